@@ -1,0 +1,118 @@
+"""The backend registry: names → lazily imported backend modules.
+
+Names carry their device: ``"numpy"``, ``"warp:cpu"``, ``"warp:cuda:0"``, ``"opencl:pocl"``,
+``"opencl:<device substring>"``. :func:`get` picks, in order, the name given, the
+``FURAO_BACKEND`` environment variable, or the fastest available backend.
+
+A backend module provides ``devices() -> list[DeviceInfo]`` and
+``create(name, precision) -> ComputeBackend``; importing it may fail (its package is not
+installed), which makes its devices unavailable with the reason, never an error here.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import threading
+from dataclasses import dataclass
+from types import ModuleType
+
+from ..params import PRECISIONS, check_choice
+from ..validation import FuraoError
+from .base import Backend, ComputeBackend
+
+__all__ = ["Backend", "ComputeBackend", "DeviceInfo", "available", "describe", "get"]
+
+#: Backend family → (module, the extra that installs what it needs).
+FAMILIES: dict[str, tuple[str, str]] = {
+    "numpy": ("furao.backends.numpy_backend", ""),
+    "warp": ("furao.backends.warp_backend", "warp"),
+    "opencl": ("furao.backends.opencl_backend", "opencl"),
+}
+ENV_VAR = "FURAO_BACKEND"
+
+
+@dataclass(frozen=True)
+class DeviceInfo:
+    """One backend device as the registry lists it."""
+
+    name: str
+    available: bool
+    reason: str = ""
+    """Why it is unavailable (empty when available)."""
+    description: str = ""
+    rank: int = 100
+    """Expected speed order for "fastest available": lower is faster."""
+    precisions: tuple[str, ...] = ("float32",)
+
+
+_lock = threading.Lock()
+_instances: dict[tuple[str, str], Backend] = {}
+
+
+def _module(family: str) -> tuple[ModuleType | None, str]:
+    module_name, extra = FAMILIES[family]
+    try:
+        return importlib.import_module(module_name), ""
+    except ImportError as exc:
+        hint = f" (pip install 'furao[{extra}]')" if extra else ""
+        return None, f"{exc.name or exc} is not installed{hint}"
+
+
+def describe() -> list[DeviceInfo]:
+    """Every backend device this machine could have, available or not, with the reason."""
+    infos: list[DeviceInfo] = []
+    for family in FAMILIES:
+        module, reason = _module(family)
+        if module is None:
+            infos.append(DeviceInfo(name=family, available=False, reason=reason))
+            continue
+        try:
+            infos.extend(module.devices())
+        except Exception as exc:  # noqa: BLE001 - a broken driver must not break the listing
+            infos.append(DeviceInfo(name=family, available=False,
+                                    reason=f"{type(exc).__name__}: {exc}"))
+    return infos
+
+
+def available(precision: str | None = None) -> list[str]:
+    """Names of the usable backends, fastest first (optionally only those with ``precision``)."""
+    infos = [i for i in describe() if i.available
+             and (precision is None or precision in i.precisions)]
+    return [i.name for i in sorted(infos, key=lambda i: i.rank)]
+
+
+def resolve(name: str | None = None, precision: str = "float32") -> str:
+    """The backend name :func:`get` would use for ``name``."""
+    if name is None:
+        name = os.environ.get(ENV_VAR) or None
+    if name is None:
+        names = available(precision)
+        if not names:
+            raise FuraoError(f"no backend supports precision {precision!r} on this machine")
+        return names[0]
+    return name
+
+
+def get(name: str | None = None, precision: str = "float32") -> Backend:
+    """The backend ``name`` (see module doc) at ``precision``, created once and reused."""
+    check_choice("backends.get", "precision", precision, PRECISIONS)
+    name = resolve(name, precision).strip()
+    family = name.split(":", 1)[0]
+    if family not in FAMILIES:
+        raise FuraoError(
+            f"unknown backend {name!r}: use one of {', '.join(FAMILIES)} "
+            "(with a device, e.g. 'warp:cuda:0' or 'opencl:pocl')"
+        )
+    key = (name, precision)
+    with _lock:
+        if key in _instances:
+            return _instances[key]
+        module, reason = _module(family)
+        if module is None:
+            raise FuraoError(f"backend {name!r} is unavailable: {reason}")
+        impl = module.create(name, precision)
+        backend = Backend(impl)
+        _instances[key] = backend
+        _instances.setdefault((impl.name, precision), backend)
+        return backend

@@ -1,0 +1,345 @@
+"""The NumPy backend: SPEC.md's executable reference, in float32 or float64.
+
+Vectorised over pixels; the SSAO estimators loop over samples (and over pixel chunks, to
+stay in cache), never over pixels.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import colour
+from ..params import Camera, PhongComposite, SSAOParams
+from ..sampling import TILE, SampleSet
+from . import DeviceInfo
+
+#: Pixels per SSAO chunk: large enough to amortise NumPy's per-call cost, small enough for L2.
+CHUNK = 1 << 15
+
+
+def devices() -> list[DeviceInfo]:
+    return [DeviceInfo(name="numpy", available=True, description="NumPy on the host CPU",
+                       rank=50, precisions=("float32", "float64"))]
+
+
+def create(name: str, precision: str) -> NumpyBackend:
+    if name != "numpy":
+        from ..validation import FuraoError
+
+        raise FuraoError(f"unknown NumPy device {name!r}: the NumPy backend is 'numpy'")
+    return NumpyBackend(precision)
+
+
+# -- addressing and sampling (shared by every stage here) ------------------------------------
+
+
+def address(i: np.ndarray, size: int, edge: str) -> np.ndarray:
+    """Integer texel indices under ``edge`` addressing ("clamp" or "wrap")."""
+    return np.clip(i, 0, size - 1) if edge == "clamp" else np.mod(i, size)
+
+
+def bilinear(plane: np.ndarray, u: np.ndarray, v: np.ndarray, edge: str) -> np.ndarray:
+    """Sample an (H, W) or (H, W, C) buffer at continuous pixel coordinates (u, v).
+
+    Pixel (x, y) has its centre at (x + 0.5, y + 0.5); the weights are float math. Far-away
+    coordinates are brought into range before the integer conversion (same result).
+    """
+    h, w = plane.shape[:2]
+    x = u - 0.5
+    y = v - 0.5
+    x0 = np.floor(x)
+    y0 = np.floor(y)
+    wx = x - x0
+    wy = y - y0
+    if plane.ndim == 3:
+        wx = wx[..., None]
+        wy = wy[..., None]
+    if edge == "clamp":
+        x0 = np.clip(x0, -1, w)
+        y0 = np.clip(y0, -1, h)
+    else:
+        x0 = np.mod(x0, w)
+        y0 = np.mod(y0, h)
+    xi = x0.astype(np.int64)
+    yi = y0.astype(np.int64)
+    xa, xb = address(xi, w, edge), address(xi + 1, w, edge)
+    ya, yb = address(yi, h, edge), address(yi + 1, h, edge)
+    top = plane[ya, xa] * (1 - wx) + plane[ya, xb] * wx
+    bottom = plane[yb, xa] * (1 - wx) + plane[yb, xb] * wx
+    return top * (1 - wy) + bottom * wy
+
+
+def _smoothstep01(x: np.ndarray) -> np.ndarray:
+    t = np.clip(x, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def _normalize(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    length = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
+    return v / np.maximum(length, np.finfo(v.dtype).tiny), length[..., 0]
+
+
+def _shift_sum(padded: np.ndarray, weights: np.ndarray, axis: int, n: int) -> np.ndarray:
+    out = np.zeros_like(np.take(padded, np.arange(n), axis=axis))
+    for k, w in enumerate(weights):
+        out += np.take(padded, np.arange(k, k + n), axis=axis) * w
+    return out
+
+
+def tangent_frame(normals: np.ndarray, rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """T = normalize(r − N(r·N)) with r = (cos, sin, 0), fallbacks (1,0,0), (0,1,0); B = N × T."""
+    dtype = normals.dtype
+    tangent = np.zeros_like(normals)
+    todo = np.ones(normals.shape[0], dtype=bool)
+    zeros = np.zeros_like(rot[:, 0])
+    candidates = (
+        np.stack([rot[:, 0], rot[:, 1], zeros], axis=-1),
+        np.broadcast_to(np.array([1.0, 0.0, 0.0], dtype=dtype), normals.shape),
+        np.broadcast_to(np.array([0.0, 1.0, 0.0], dtype=dtype), normals.shape),
+    )
+    for r in candidates:
+        rn = np.sum(r * normals, axis=-1, keepdims=True)
+        t, length = _normalize(r - normals * rn)
+        ok = todo & (length >= 1e-6)
+        tangent[ok] = t[ok]
+        todo &= ~ok
+    return tangent, np.cross(normals, tangent)
+
+
+class NumpyBackend:
+    """Every SPEC stage as vectorised NumPy, in ``precision``."""
+
+    def __init__(self, precision: str = "float32") -> None:
+        self.name = "numpy"
+        self.precision = precision
+        self.dtype = np.dtype(precision)
+        self.device = "host CPU (NumPy " + np.__version__ + ")"
+
+    # -- data movement: host arrays are the device arrays --------------------------------
+
+    def to_device(self, host: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(host)
+
+    def to_numpy(self, array: np.ndarray) -> np.ndarray:
+        return np.asarray(array)
+
+    def from_native(self, obj: object) -> None:
+        return None
+
+    def synchronize(self) -> None:
+        return None
+
+    # -- stages 1-3 ------------------------------------------------------------------------
+
+    def _decode(self, image: np.ndarray, linear: bool, channels: slice) -> np.ndarray:
+        c = image[..., channels]
+        scale = {"uint8": 255.0, "uint16": 65535.0}.get(image.dtype.name)
+        c = c.astype(self.dtype) / self.dtype.type(scale) if scale else c.astype(self.dtype)
+        return c if linear else colour.srgb_decode(c)
+
+    def lab(self, image: np.ndarray, *, linear: bool, lstar_only: bool) -> np.ndarray:
+        grey = image.shape[2] < 3
+        if lstar_only:
+            if grey:
+                y = self._decode(image, linear, slice(0, 1))[..., 0]
+            else:
+                rgb = self._decode(image, linear, slice(0, 3))
+                y = rgb @ colour.RGB_TO_XYZ[1].astype(self.dtype)
+            return colour.lstar_from_y(y).astype(self.dtype, copy=False)
+        if grey:
+            g = self._decode(image, linear, slice(0, 1))
+            rgb = np.repeat(g, 3, axis=2)
+        else:
+            rgb = self._decode(image, linear, slice(0, 3))
+        return colour.rgb_linear_to_lab(rgb).astype(self.dtype, copy=False)
+
+    def height(self, lstar: np.ndarray, *, invert: bool, normalize: bool) -> np.ndarray:
+        h = lstar / self.dtype.type(100.0)
+        if invert:
+            h = 1.0 - h
+        if normalize:
+            lo, hi = h.min(), h.max()
+            if hi > lo:
+                h = (h - lo) / (hi - lo)
+        return h.astype(self.dtype, copy=False)
+
+    def blur(self, plane: np.ndarray, weights: np.ndarray, edge: str) -> np.ndarray:
+        r = weights.size // 2
+        taps = weights.astype(self.dtype)
+        mode = "edge" if edge == "clamp" else "wrap"
+        h, w = plane.shape
+        rows = _shift_sum(np.pad(plane, ((0, 0), (r, r)), mode=mode), taps, axis=1, n=w)
+        return _shift_sum(np.pad(rows, ((r, r), (0, 0)), mode=mode), taps, axis=0, n=h)
+
+    def albedo(self, lstar_blurred: np.ndarray, lab: np.ndarray) -> np.ndarray:
+        return colour.lab_to_rgb_linear(
+            np.stack([lstar_blurred, lab[..., 1], lab[..., 2]], axis=-1)
+        ).astype(self.dtype, copy=False)
+
+    # -- stage 4 ---------------------------------------------------------------------------
+
+    def texture_surface(self, height: np.ndarray, *, height_scale: float, z0: float,
+                        edge: str) -> tuple[np.ndarray, np.ndarray]:
+        dt = self.dtype.type
+        s = dt(height_scale)
+        h, w = height.shape
+        xs, ys = np.arange(w), np.arange(h)
+        dhdx = (height[:, address(xs + 1, w, edge)] - height[:, address(xs - 1, w, edge)]) / 2
+        dhdy = (height[address(ys + 1, h, edge), :] - height[address(ys - 1, h, edge), :]) / 2
+        n = np.stack([-s * dhdx, -s * dhdy, np.full_like(height, -1.0)], axis=-1)
+        normals, _ = _normalize(n)
+        return (dt(z0) - s * height).astype(self.dtype, copy=False), normals
+
+    def sample_uv(self, texture: np.ndarray, uv: np.ndarray, mask: np.ndarray | None, *,
+                  uv_scale: float) -> np.ndarray:
+        ht, wt = texture.shape[:2]
+        s = self.dtype.type(uv_scale)
+        out = bilinear(texture, uv[..., 0] * s * wt, (1 - uv[..., 1] * s) * ht, "wrap")
+        if mask is not None:
+            out[mask != 0] = 0
+        return out.astype(self.dtype, copy=False)
+
+    def displace(self, depth: np.ndarray, normals: np.ndarray, height: np.ndarray,
+                 mask: np.ndarray | None, *, height_scale: float) -> np.ndarray:
+        out = depth - self.dtype.type(height_scale) * height * np.abs(normals[..., 2])
+        if mask is not None:
+            out = np.where(mask != 0, depth, out)
+        return out.astype(self.dtype, copy=False)
+
+    # -- stage 5 ---------------------------------------------------------------------------
+
+    def _positions(self, xs: np.ndarray, ys: np.ndarray, z: np.ndarray,
+                   camera: Camera) -> np.ndarray:
+        """View-space positions of screen points (xs, ys) (pixel units) at depth z."""
+        dt = self.dtype.type
+        if camera.is_perspective:
+            px = (xs - dt(camera.cx)) * z / dt(camera.fx)
+            py = (ys - dt(camera.cy)) * z / dt(camera.fy)
+        else:
+            px = xs * dt(camera.pixel_size)
+            py = ys * dt(camera.pixel_size)
+        return np.stack([px, py, z], axis=-1)
+
+    def ssao(self, depth: np.ndarray, normals: np.ndarray, mask: np.ndarray | None,
+             camera: Camera, params: SSAOParams, samples: SampleSet, edge: str) -> np.ndarray:
+        h, w = depth.shape
+        ao = np.ones(h * w, dtype=self.dtype)
+        live = np.arange(h * w) if mask is None else np.flatnonzero(mask.ravel() == 0)
+        estimator = self._hemisphere if params.method == "hemisphere" else self._sao
+        offsets = samples.offsets.astype(self.dtype)
+        rotation = samples.rotation.astype(self.dtype)
+        flat_depth = depth.ravel()
+        flat_normals = normals.reshape(-1, 3)
+        for start in range(0, live.size, CHUNK):
+            idx = live[start:start + CHUNK]
+            ys, xs = np.divmod(idx, w)
+            centre_x = xs.astype(self.dtype) + self.dtype.type(0.5)
+            centre_y = ys.astype(self.dtype) + self.dtype.type(0.5)
+            p = self._positions(centre_x, centre_y, flat_depth[idx], camera)
+            rot = rotation[ys % TILE, xs % TILE]
+            ao[idx] = estimator(depth, p, flat_normals[idx], rot, centre_x, centre_y,
+                                camera, params, offsets, edge)
+        return ao.reshape(h, w)
+
+    def _hemisphere(self, depth: np.ndarray, p: np.ndarray, n: np.ndarray, rot: np.ndarray,
+                    centre_x: np.ndarray, centre_y: np.ndarray, camera: Camera,
+                    params: SSAOParams, kernel: np.ndarray, edge: str) -> np.ndarray:
+        dt = self.dtype.type
+        radius, bias = dt(params.radius), dt(params.bias)
+        t, b = tangent_frame(n, rot)
+        total = np.zeros(p.shape[0], dtype=self.dtype)
+        for kx, ky, kz in kernel:
+            s = p + (t * kx + b * ky + n * kz) * radius
+            sz = s[:, 2]
+            if camera.is_perspective:
+                safe = np.maximum(sz, dt(camera.near))
+                u = dt(camera.fx) * s[:, 0] / safe + dt(camera.cx)
+                v = dt(camera.fy) * s[:, 1] / safe + dt(camera.cy)
+            else:
+                u = s[:, 0] / dt(camera.pixel_size)
+                v = s[:, 1] / dt(camera.pixel_size)
+            zs = bilinear(depth, u, v, edge)
+            occluded = zs <= sz - bias
+            if camera.is_perspective:
+                occluded &= sz > dt(camera.near)
+            dz = np.abs(p[:, 2] - zs)
+            weight = np.where(dz <= radius, dt(1.0),
+                              _smoothstep01(radius / np.maximum(dz, radius)))
+            total += np.where(occluded, weight, dt(0.0))
+        return 1 - total / dt(kernel.shape[0])
+
+    def _sao(self, depth: np.ndarray, p: np.ndarray, n: np.ndarray, rot: np.ndarray,
+             centre_x: np.ndarray, centre_y: np.ndarray, camera: Camera, params: SSAOParams,
+             spiral: np.ndarray, edge: str) -> np.ndarray:
+        dt = self.dtype.type
+        radius, bias = dt(params.radius), dt(params.bias)
+        inv_r2 = dt(1.0) / (radius * radius)
+        eps = dt(0.01) * radius * radius
+        if camera.is_perspective:
+            screen_r = radius * dt(camera.fx) / p[:, 2]
+        else:
+            screen_r = np.full(p.shape[0], radius / dt(camera.pixel_size), dtype=self.dtype)
+        cos_phi, sin_phi = rot[:, 0], rot[:, 1]
+        total = np.zeros(p.shape[0], dtype=self.dtype)
+        for ax, ay, _alpha in spiral:
+            dx = (ax * cos_phi - ay * sin_phi) * screen_r
+            dy = (ay * cos_phi + ax * sin_phi) * screen_r
+            u, v = centre_x + dx, centre_y + dy
+            q = self._positions(u, v, bilinear(depth, u, v, edge), camera)
+            d = q - p
+            vv = np.sum(d * d, axis=-1)
+            vn = np.sum(d * n, axis=-1)
+            fall = np.maximum(dt(1.0) - vv * inv_r2, dt(0.0))
+            total += fall * fall * fall * np.maximum((vn - bias) / (vv + eps), dt(0.0))
+        scale = dt(params.intensity) * dt(5.0) / dt(spiral.shape[0])
+        a = np.clip(dt(1.0) - scale * total, dt(0.0), dt(1.0))
+        return a if params.power == 1.0 else a ** dt(params.power)
+
+    def denoise(self, ao: np.ndarray, mask: np.ndarray | None, size: int) -> np.ndarray:
+        lo, hi = size // 2, (size + 1) // 2 - 1
+        valid = np.ones_like(ao) if mask is None else (mask == 0).astype(self.dtype)
+        ones = np.ones(size, dtype=self.dtype)
+        h, w = ao.shape
+        pad = ((lo, hi), (lo, hi))
+
+        def box(x: np.ndarray) -> np.ndarray:
+            padded = np.pad(x, pad, mode="edge")
+            rows = _shift_sum(padded, ones, axis=1, n=w)
+            return _shift_sum(rows, ones, axis=0, n=h)
+
+        num, den = box(ao * valid), box(valid)
+        out = num / np.maximum(den, self.dtype.type(1.0))
+        if mask is not None:
+            out = np.where(mask != 0, self.dtype.type(1.0), out)
+        return out.astype(self.dtype, copy=False)
+
+    # -- stage 6 ---------------------------------------------------------------------------
+
+    def composite(self, albedo: np.ndarray, ao: np.ndarray | None, normals: np.ndarray,
+                  depth: np.ndarray, mask: np.ndarray | None, camera: Camera,
+                  phong: PhongComposite) -> np.ndarray:
+        dt = self.dtype
+        light = np.asarray(phong.light_dir, dtype=dt)
+        light_colour = np.asarray(phong.light_color, dtype=dt)
+        n_dot_l = normals @ light
+        shade = dt.type(phong.kd) * np.maximum(n_dot_l, dt.type(0.0))
+        if ao is not None:
+            shade = shade + dt.type(phong.ka) * ao
+        linear = albedo * shade[..., None] * light_colour
+        if phong.ks > 0.0:
+            if camera.is_perspective:
+                h, w = depth.shape
+                ys, xs = np.mgrid[0:h, 0:w].astype(dt)
+                p = self._positions(xs + dt.type(0.5), ys + dt.type(0.5), depth, camera)
+                view, _ = _normalize(-p)
+            else:
+                view = np.broadcast_to(np.array([0.0, 0.0, -1.0], dtype=dt), normals.shape)
+            reflected = normals * (2 * n_dot_l)[..., None] - light
+            r_dot_v = np.maximum(np.sum(reflected * view, axis=-1), dt.type(0.0))
+            spec = np.where(n_dot_l > 0, dt.type(phong.ks) * r_dot_v ** dt.type(phong.shininess),
+                            dt.type(0.0))
+            linear = linear + spec[..., None] * light_colour
+        out = np.clip(colour.srgb_encode(linear), 0.0, 1.0)
+        if mask is not None:
+            out[mask != 0] = np.asarray(phong.background, dtype=dt)
+        return out.astype(dt, copy=False)

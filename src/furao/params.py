@@ -1,0 +1,231 @@
+"""Typed, frozen, validated value objects: the parameters of every stage.
+
+Each class checks its fields on construction; a bad value raises ``ValueError`` naming the
+field, the value and the allowed range, e.g.
+``SSAOParams.radius = -1.0 is out of range: must be > 0``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+Edge = Literal["clamp", "wrap"]
+Method = Literal["hemisphere", "sao"]
+Precision = Literal["float32", "float64"]
+
+EDGES: tuple[str, ...] = ("clamp", "wrap")
+METHODS: tuple[str, ...] = ("hemisphere", "sao")
+PRECISIONS: tuple[str, ...] = ("float32", "float64")
+
+#: Largest kernel any estimator accepts (the converged references use 4096).
+MAX_SAMPLES = 65536
+#: Largest box-denoise footprint, pixels.
+MAX_BLUR = 64
+
+
+def _fail(owner: str, name: str, value: object, allowed: str) -> ValueError:
+    return ValueError(f"{owner}.{name} = {value!r} is out of range: must be {allowed}")
+
+
+def check_real(
+    owner: str,
+    name: str,
+    value: object,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    hi_open: bool = False,
+) -> float:
+    """Return ``value`` as a finite float inside [lo, hi] (open ends where asked), else raise."""
+    allowed = " and ".join(
+        part
+        for part in (
+            None if lo is None else (f"> {lo:g}" if lo_open else f">= {lo:g}"),
+            None if hi is None else (f"< {hi:g}" if hi_open else f"<= {hi:g}"),
+        )
+        if part
+    ) or "a finite number"
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise _fail(owner, name, value, f"a real number ({allowed})")
+    v = float(value)
+    if not math.isfinite(v):
+        raise _fail(owner, name, value, f"finite ({allowed})")
+    if lo is not None and (v <= lo if lo_open else v < lo):
+        raise _fail(owner, name, value, allowed)
+    if hi is not None and (v >= hi if hi_open else v > hi):
+        raise _fail(owner, name, value, allowed)
+    return v
+
+
+def check_int(owner: str, name: str, value: object, *, lo: int, hi: int) -> int:
+    """Return ``value`` as an int inside [lo, hi], else raise."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise _fail(owner, name, value, f"an integer in [{lo}, {hi}]")
+    if not lo <= int(value) <= hi:
+        raise _fail(owner, name, value, f"an integer in [{lo}, {hi}]")
+    return int(value)
+
+
+def check_choice(owner: str, name: str, value: object, choices: tuple[str, ...]) -> str:
+    """Return ``value`` if it is one of ``choices``, else raise."""
+    if value not in choices:
+        raise _fail(owner, name, value, "one of " + ", ".join(repr(c) for c in choices))
+    return str(value)
+
+
+def check_vector(
+    owner: str, name: str, value: object, *, nonneg: bool = False, unit: bool = False
+) -> tuple[float, float, float]:
+    """Return a 3-vector of finite floats (normalised if ``unit``), else raise."""
+    try:
+        vec = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise _fail(owner, name, value, "a sequence of 3 real numbers") from None
+    if vec.shape != (3,) or not np.all(np.isfinite(vec)):
+        raise _fail(owner, name, value, "a sequence of 3 finite real numbers")
+    if nonneg and np.any(vec < 0):
+        raise _fail(owner, name, value, "3 numbers >= 0")
+    if unit:
+        length = float(np.linalg.norm(vec))
+        if length < 1e-12:
+            raise _fail(owner, name, value, "a non-zero direction")
+        vec = vec / length
+    return (float(vec[0]), float(vec[1]), float(vec[2]))
+
+
+def _set(obj: object, name: str, value: object) -> None:
+    object.__setattr__(obj, name, value)
+
+
+@dataclass(frozen=True)
+class SSAOParams:
+    """Screen-space ambient occlusion (SPEC stage 5).
+
+    Lengths (``radius``, ``height_scale``, ``bias``) are in view-space units: pixels in the
+    texture view, scene units on a model.
+    """
+
+    samples: int = 64
+    """Kernel size N, 1 .. 65536."""
+    radius: float = 12.0
+    """World radius R of the sampled neighbourhood, > 0."""
+    method: Method = "hemisphere"
+    """"hemisphere" (the paper's SSAO) or "sao" (Scalable Ambient Obscurance)."""
+    height_scale: float = 10.0
+    """Height scale s: the height map's 0..1 becomes 0..s of relief, >= 0."""
+    bias: float = 0.25
+    """Depth bias (hemisphere) / normal bias (sao), >= 0."""
+    intensity: float = 1.0
+    """SAO intensity, >= 0 (the hemisphere estimator ignores it)."""
+    power: float = 1.0
+    """SAO contrast exponent, > 0 (the hemisphere estimator ignores it)."""
+    blur: int = 4
+    """Box-denoise footprint b in pixels, 0 .. 64; 0 and 1 skip the pass."""
+    seed: int = 0
+    """Seed of the host-made sample kernel and rotation tile, >= 0."""
+
+    def __post_init__(self) -> None:
+        o = "SSAOParams"
+        _set(self, "samples", check_int(o, "samples", self.samples, lo=1, hi=MAX_SAMPLES))
+        _set(self, "radius", check_real(o, "radius", self.radius, lo=0.0, lo_open=True))
+        _set(self, "method", check_choice(o, "method", self.method, METHODS))
+        _set(self, "height_scale", check_real(o, "height_scale", self.height_scale, lo=0.0))
+        _set(self, "bias", check_real(o, "bias", self.bias, lo=0.0))
+        _set(self, "intensity", check_real(o, "intensity", self.intensity, lo=0.0))
+        _set(self, "power", check_real(o, "power", self.power, lo=0.0, lo_open=True))
+        _set(self, "blur", check_int(o, "blur", self.blur, lo=0, hi=MAX_BLUR))
+        _set(self, "seed", check_int(o, "seed", self.seed, lo=0, hi=2**63 - 1))
+
+    @property
+    def denoises(self) -> bool:
+        """Whether the box-denoise pass runs (``blur >= 2``)."""
+        return self.blur >= 2
+
+
+@dataclass(frozen=True)
+class PhongComposite:
+    """Phong composite (SPEC stage 6): ambient from AO, diffuse and specular from the light.
+
+    Directions are in view space (camera looks along +z, y down); ``light_dir`` points from the
+    surface toward the light and is normalised on construction.
+    """
+
+    ka: float = 0.6
+    """Ambient weight (multiplies the AO term), >= 0."""
+    kd: float = 0.6
+    """Diffuse weight, >= 0."""
+    ks: float = 0.0
+    """Specular weight, >= 0; 0 runs no specular code."""
+    shininess: float = 32.0
+    """Phong exponent, > 0."""
+    light_dir: tuple[float, float, float] = (-0.35, -0.45, -0.82)
+    """Direction to the light (view space), any non-zero length."""
+    light_color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Linear RGB light colour, each >= 0."""
+    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """sRGB colour of masked pixels, each in [0, 1]."""
+
+    def __post_init__(self) -> None:
+        o = "PhongComposite"
+        for name in ("ka", "kd", "ks"):
+            _set(self, name, check_real(o, name, getattr(self, name), lo=0.0))
+        _set(self, "shininess", check_real(o, "shininess", self.shininess, lo=0.0, lo_open=True))
+        _set(self, "light_dir", check_vector(o, "light_dir", self.light_dir, unit=True))
+        _set(self, "light_color", check_vector(o, "light_color", self.light_color, nonneg=True))
+        bg = check_vector(o, "background", self.background, nonneg=True)
+        if max(bg) > 1.0:
+            raise _fail(o, "background", self.background, "3 numbers in [0, 1]")
+        _set(self, "background", bg)
+
+    @property
+    def needs_ao(self) -> bool:
+        """Whether the ambient term (and hence SSAO) contributes (``ka > 0``)."""
+        return self.ka > 0.0
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Projection of the view-space surface to pixels (SPEC stage 4).
+
+    Use :meth:`orthographic` (the texture view: pixel size 1, lengths in pixels) or
+    :meth:`perspective` (intrinsics in pixels; the camera looks along +z, y down).
+    """
+
+    kind: Literal["orthographic", "perspective"] = "orthographic"
+    pixel_size: float = 1.0
+    """Orthographic: view-space length of one pixel, > 0."""
+    fx: float = 1.0
+    fy: float = 1.0
+    cx: float = 0.0
+    cy: float = 0.0
+    near: float = field(default=1e-6)
+    """Perspective: points closer than this (z <= near) never occlude, > 0."""
+
+    def __post_init__(self) -> None:
+        o = "Camera"
+        check_choice(o, "kind", self.kind, ("orthographic", "perspective"))
+        _set(self, "pixel_size", check_real(o, "pixel_size", self.pixel_size, lo=0.0, lo_open=True))
+        for name in ("fx", "fy"):
+            _set(self, name, check_real(o, name, getattr(self, name), lo=0.0, lo_open=True))
+        for name in ("cx", "cy"):
+            _set(self, name, check_real(o, name, getattr(self, name)))
+        _set(self, "near", check_real(o, "near", self.near, lo=0.0, lo_open=True))
+
+    @classmethod
+    def orthographic(cls, pixel_size: float = 1.0) -> Camera:
+        """Orthographic camera; pixel (x, y) sits at ((x+0.5)·px, (y+0.5)·px)."""
+        return cls(kind="orthographic", pixel_size=pixel_size)
+
+    @classmethod
+    def perspective(cls, fx: float, fy: float, cx: float, cy: float) -> Camera:
+        """Pinhole camera with focal lengths and principal point in pixels."""
+        return cls(kind="perspective", fx=fx, fy=fy, cx=cx, cy=cy)
+
+    @property
+    def is_perspective(self) -> bool:
+        return self.kind == "perspective"
