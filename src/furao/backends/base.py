@@ -65,8 +65,13 @@ class ComputeBackend(Protocol):
         """Wait until all queued device work has finished."""
         ...
 
-    def lab(self, image: DeviceArray, *, linear: bool, lstar_only: bool) -> DeviceArray:
-        """Decode (stage 1) and convert to L*a*b* (stage 2): (H, W) L* or (H, W, 3) Lab."""
+    def lab(self, image: DeviceArray, *, linear: bool,
+            lstar_only: bool) -> tuple[DeviceArray, DeviceArray | None]:
+        """Decode (stage 1) and convert to L*a*b* (stage 2).
+
+        Returns (L* (H, W), a*b* (H, W, 2)); with ``lstar_only`` only Y is computed and the
+        second item is None.
+        """
         ...
 
     def height(self, lstar: DeviceArray, *, invert: bool, normalize: bool) -> DeviceArray:
@@ -77,8 +82,8 @@ class ComputeBackend(Protocol):
         """Separable blur with the odd-length float64 ``weights``: rows, then columns."""
         ...
 
-    def albedo(self, lstar_blurred: DeviceArray, lab: DeviceArray) -> DeviceArray:
-        """Lab(L*_blurred, a*, b*) → linear RGB (H, W, 3), negatives clamped to 0."""
+    def albedo(self, lstar_blurred: DeviceArray, ab: DeviceArray) -> DeviceArray:
+        """Lab(L*_blurred (H, W), a*b* (H, W, 2)) → linear RGB (H, W, 3), negatives → 0."""
         ...
 
     def texture_surface(
@@ -212,21 +217,22 @@ class Backend:
             host = host.astype(self.dtype, copy=False)
         return self.impl.to_device(np.ascontiguousarray(host))
 
-    def lab(self, rgb_linear: object, *, to_numpy: bool = True) -> Any:
-        """Linear RGB (H, W, 3) float → CIE L*a*b* (H, W, 3)."""
-        return self._out(self.impl.lab(self.prepare_image(rgb_linear, linear=True),
-                                       linear=True, lstar_only=False), to_numpy)
+    def lab(self, rgb_linear: object, *, linear: bool = True, to_numpy: bool = True) -> Any:
+        """Linear RGB (H, W, 3) float → CIE L*a*b* (H, W, 3) (any image with ``linear=False``).
 
-    def lab_from_image(self, image: object, *, linear: bool = False,
-                       to_numpy: bool = True) -> Any:
-        """Any supported image (uint8/16, sRGB or linear float) → L*a*b* (H, W, 3)."""
-        dev = self.prepare_image(image, linear=linear)
-        return self._out(self.impl.lab(dev, linear=linear, lstar_only=False), to_numpy)
+        With ``to_numpy=False`` the device pair (L* (H, W), a*b* (H, W, 2)) is returned.
+        """
+        dev = self.prepare_image(rgb_linear, linear=linear)
+        lstar, ab = self.impl.lab(dev, linear=linear, lstar_only=False)
+        if not to_numpy:
+            return lstar, ab
+        return np.concatenate([self.impl.to_numpy(lstar)[..., None], self.impl.to_numpy(ab)],
+                              axis=-1)
 
     def lstar(self, image: object, *, linear: bool = False, to_numpy: bool = True) -> Any:
-        """Any supported image → L* (H, W), computing only Y."""
+        """Any supported image (uint8/16, sRGB or linear float) → L* (H, W), computing only Y."""
         dev = self.prepare_image(image, linear=linear)
-        return self._out(self.impl.lab(dev, linear=linear, lstar_only=True), to_numpy)
+        return self._out(self.impl.lab(dev, linear=linear, lstar_only=True)[0], to_numpy)
 
     def height(self, lstar: object, *, invert: bool = False, normalize: bool = False,
                to_numpy: bool = True) -> Any:
@@ -243,11 +249,11 @@ class Backend:
         out = plane if sigma == 0.0 else self.impl.blur(plane, gaussian_weights(sigma), edge)
         return self._out(out, to_numpy)
 
-    def albedo(self, lstar_blurred: object, lab: object, *, to_numpy: bool = True) -> Any:
-        """Lab with L* replaced by the blurred L* → linear RGB (H, W, 3)."""
+    def albedo(self, lstar_blurred: object, ab: object, *, to_numpy: bool = True) -> Any:
+        """Blurred L* (H, W) with the photo's a*b* (H, W, 2) → linear RGB (H, W, 3)."""
         plane, shape = self._plane("lstar_blurred", lstar_blurred)
-        lab_dev = self._field("lab", lab, (*shape, 3))
-        return self._out(self.impl.albedo(plane, lab_dev), to_numpy)
+        ab_dev = self._field("ab", ab, (*shape, 2))
+        return self._out(self.impl.albedo(plane, ab_dev), to_numpy)
 
     def texture_surface(self, height: object, height_scale: float, edge: Edge = "clamp", *,
                         to_numpy: bool = True) -> tuple[Any, Any]:

@@ -137,7 +137,8 @@ class NumpyBackend:
         c = c.astype(self.dtype) / self.dtype.type(scale) if scale else c.astype(self.dtype)
         return c if linear else colour.srgb_decode(c)
 
-    def lab(self, image: np.ndarray, *, linear: bool, lstar_only: bool) -> np.ndarray:
+    def lab(self, image: np.ndarray, *, linear: bool,
+            lstar_only: bool) -> tuple[np.ndarray, np.ndarray | None]:
         grey = image.shape[2] < 3
         if lstar_only:
             if grey:
@@ -145,13 +146,14 @@ class NumpyBackend:
             else:
                 rgb = self._decode(image, linear, slice(0, 3))
                 y = rgb @ colour.RGB_TO_XYZ[1].astype(self.dtype)
-            return colour.lstar_from_y(y).astype(self.dtype, copy=False)
+            return colour.lstar_from_y(y).astype(self.dtype, copy=False), None
         if grey:
             g = self._decode(image, linear, slice(0, 1))
             rgb = np.repeat(g, 3, axis=2)
         else:
             rgb = self._decode(image, linear, slice(0, 3))
-        return colour.rgb_linear_to_lab(rgb).astype(self.dtype, copy=False)
+        lab = colour.rgb_linear_to_lab(rgb).astype(self.dtype, copy=False)
+        return np.ascontiguousarray(lab[..., 0]), np.ascontiguousarray(lab[..., 1:])
 
     def height(self, lstar: np.ndarray, *, invert: bool, normalize: bool) -> np.ndarray:
         h = lstar / self.dtype.type(100.0)
@@ -171,9 +173,9 @@ class NumpyBackend:
         rows = _shift_sum(np.pad(plane, ((0, 0), (r, r)), mode=mode), taps, axis=1, n=w)
         return _shift_sum(np.pad(rows, ((r, r), (0, 0)), mode=mode), taps, axis=0, n=h)
 
-    def albedo(self, lstar_blurred: np.ndarray, lab: np.ndarray) -> np.ndarray:
+    def albedo(self, lstar_blurred: np.ndarray, ab: np.ndarray) -> np.ndarray:
         return colour.lab_to_rgb_linear(
-            np.stack([lstar_blurred, lab[..., 1], lab[..., 2]], axis=-1)
+            np.stack([lstar_blurred, ab[..., 0], ab[..., 1]], axis=-1)
         ).astype(self.dtype, copy=False)
 
     # -- stage 4 ---------------------------------------------------------------------------
