@@ -6,8 +6,10 @@ Phong-shaded image, on a flat texture or a 3D model, on NumPy, Warp or OpenCL.
 
 from __future__ import annotations
 
-from . import backends
+from . import backends, samples
+from .heightmap import HeightMap
 from .params import Camera, PhongComposite, SSAOParams
+from .pipeline import Plan, RenderResult, render
 from .validation import FuraoError, InputRangeWarning
 
 __version__ = "0.1.0"
@@ -15,9 +17,14 @@ __version__ = "0.1.0"
 __all__ = [
     "Camera",
     "FuraoError",
+    "HeightMap",
     "InputRangeWarning",
     "PhongComposite",
+    "Plan",
+    "RenderResult",
     "SSAOParams",
     "__version__",
     "backends",
+    "render",
+    "samples",
 ]

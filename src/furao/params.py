@@ -116,12 +116,13 @@ class SSAOParams:
     """World radius R of the sampled neighbourhood, > 0."""
     method: Method = "hemisphere"
     """"hemisphere" (the paper's SSAO) or "sao" (Scalable Ambient Obscurance)."""
-    height_scale: float = 10.0
+    height_scale: float = 24.0
     """Height scale s: the height map's 0..1 becomes 0..s of relief, >= 0."""
     bias: float = 0.25
     """Depth bias (hemisphere) / normal bias (sao), >= 0."""
-    intensity: float = 1.0
-    """SAO intensity, >= 0 (the hemisphere estimator ignores it)."""
+    intensity: float = 4.0
+    """SAO intensity, >= 0 (the hemisphere estimator ignores it). SAO's sum scales as 1/R,
+    so a larger radius wants a proportionally larger intensity for the same darkness."""
     power: float = 1.0
     """SAO contrast exponent, > 0 (the hemisphere estimator ignores it)."""
     blur: int = 4

@@ -1,0 +1,114 @@
+"""HeightMap: a fur texture and the options of its texture-space stages (SPEC stages 1–3).
+
+The texture-space results (L*, a*b*, height, blurred L*, albedo) depend only on the image and
+these options, so :func:`furao.render` computes them once per backend and keeps them on the
+HeightMap for every later frame of the same texture.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .backends.base import MAX_SIGMA
+from .io import read_image
+from .params import EDGES, Edge, check_choice, check_real
+from .validation import FuraoError, alpha_mask, as_image
+
+
+@dataclass(frozen=True, eq=False)
+class HeightMap:
+    """A checked fur texture plus its texture-space options.
+
+    Build one with :meth:`from_image` (a file) or :meth:`from_array` (an ndarray).
+    """
+
+    image: np.ndarray
+    """The checked source, (H, W, C) uint8 / uint16 / float, read-only."""
+    blur_sigma: float = 2.0
+    """De-shading Gaussian σ in pixels, 0 .. 1024; 0 keeps L* as it is."""
+    invert: bool = False
+    """Use 1 − L*/100 as height (dark fur high)."""
+    normalize: bool = False
+    """Stretch the height map min–max to [0, 1] (a constant map stays as it is)."""
+    edge: Edge = "clamp"
+    """Addressing at the borders: "clamp", or "wrap" for tileable textures."""
+    linear: bool = False
+    """Float input is linear light (may exceed 1) instead of sRGB-encoded."""
+    source: str | None = None
+    """Where the image came from (a path), for reports."""
+    _cache: dict[tuple[str, str], dict[str, Any]] = field(
+        default_factory=dict, repr=False, compare=False
+    )
+
+    def __post_init__(self) -> None:
+        o = "HeightMap"
+        object.__setattr__(self, "blur_sigma",
+                           check_real(o, "blur_sigma", self.blur_sigma, lo=0.0, hi=MAX_SIGMA))
+        check_choice(o, "edge", self.edge, EDGES)
+        for flag in ("invert", "normalize", "linear"):
+            if not isinstance(getattr(self, flag), (bool, np.bool_)):
+                raise ValueError(f"{o}.{flag} = {getattr(self, flag)!r} is out of range: "
+                                 "must be True or False")
+        image = as_image(self.image, linear=self.linear)
+        if image is self.image:
+            image = image.copy()
+        image.setflags(write=False)
+        object.__setattr__(self, "image", image)
+
+    @classmethod
+    def from_array(cls, image: object, *, blur_sigma: float = 2.0, invert: bool = False,
+                   normalize: bool = False, edge: Edge = "clamp", linear: bool = False,
+                   source: str | None = None) -> HeightMap:
+        """From an (H, W) or (H, W, C) uint8 / uint16 / float array (C = 1..4, alpha last)."""
+        return cls(image=image, blur_sigma=blur_sigma, invert=invert,  # type: ignore[arg-type]
+                   normalize=normalize, edge=edge, linear=linear, source=source)
+
+    @classmethod
+    def from_image(cls, path: str | os.PathLike[str], *, blur_sigma: float = 2.0,
+                   invert: bool = False, normalize: bool = False,
+                   edge: Edge = "clamp") -> HeightMap:
+        """From an image file (8/16-bit PNG, JPEG, …; grey, RGB or with alpha)."""
+        return cls.from_array(read_image(path), blur_sigma=blur_sigma, invert=invert,
+                              normalize=normalize, edge=edge, source=str(Path(path)))
+
+    @classmethod
+    def from_sample(cls, size: int | tuple[int, int] = 512, seed: int = 0, *,
+                    blur_sigma: float = 2.0, edge: Edge = "wrap") -> HeightMap:
+        """The built-in procedural fur (:func:`furao.samples.fur`), tileable."""
+        from .samples import fur
+
+        return cls.from_array(fur(size, seed).image, blur_sigma=blur_sigma, edge=edge,
+                              source=f"built-in fur (size={size}, seed={seed})")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(H, W) in pixels."""
+        return int(self.image.shape[0]), int(self.image.shape[1])
+
+    @property
+    def mask(self) -> np.ndarray | None:
+        """uint8 (H, W), 1 where alpha is 0 (no fur), or None when fully covered."""
+        return alpha_mask(self.image)
+
+    def cache_for(self, backend: str, precision: str) -> dict[str, Any]:
+        """The kept texture-space results of one backend (the pipeline fills it)."""
+        return self._cache.setdefault((backend, precision), {})
+
+    def clear_cache(self) -> None:
+        """Forget every kept texture-space result."""
+        self._cache.clear()
+
+    def with_options(self, **changes: Any) -> HeightMap:
+        """A copy with other options (and an empty cache)."""
+        fields = {k: getattr(self, k) for k in
+                  ("image", "blur_sigma", "invert", "normalize", "edge", "linear", "source")}
+        unknown = set(changes) - set(fields)
+        if unknown:
+            raise FuraoError(f"HeightMap has no option(s) {', '.join(sorted(unknown))}")
+        fields.update(changes)
+        return HeightMap(**fields)

@@ -1,0 +1,50 @@
+"""Side-by-side labelled panels of maps (the paper's Figure 4 layout)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from .io import quantize
+
+#: Height of the label strip above each tile, pixels.
+LABEL_HEIGHT = 28
+GAP = 6
+
+
+def _to_rgb8(image: np.ndarray) -> Image.Image:
+    data = quantize(np.asarray(image), 8)
+    if data.ndim == 3 and data.shape[2] == 1:
+        data = data[..., 0]
+    if data.ndim == 2:
+        return Image.fromarray(data, "L").convert("RGB")
+    if data.shape[2] == 2:
+        data = np.repeat(data[..., :1], 3, axis=2)
+    return Image.fromarray(np.ascontiguousarray(data[..., :3]), "RGB")
+
+
+def panel(tiles: Sequence[tuple[str, np.ndarray]], *, tile_width: int | None = None,
+          background: tuple[int, int, int] = (24, 24, 24)) -> np.ndarray:
+    """Lay out (label, image) pairs left to right with labels above; returns uint8 RGB.
+
+    Images are float [0, 1] or uint8/uint16, grey or RGB; each is scaled to ``tile_width``
+    (default: the first image's width, at most 512 px).
+    """
+    if not tiles:
+        raise ValueError("panel needs at least one tile")
+    pictures = [_to_rgb8(img) for _, img in tiles]
+    width = tile_width or min(pictures[0].width, 512)
+    scaled = [p.resize((width, max(1, round(p.height * width / p.width))), Image.LANCZOS)
+              for p in pictures]
+    height = max(p.height for p in scaled)
+    out = Image.new("RGB", (len(scaled) * width + (len(scaled) + 1) * GAP,
+                            height + LABEL_HEIGHT + 2 * GAP), background)
+    draw = ImageDraw.Draw(out)
+    font = ImageFont.load_default(size=18)
+    for k, ((label, _), picture) in enumerate(zip(tiles, scaled, strict=True)):
+        x = GAP + k * (width + GAP)
+        draw.text((x + 4, GAP), label, fill=(235, 235, 235), font=font)
+        out.paste(picture, (x, GAP + LABEL_HEIGHT))
+    return np.asarray(out)

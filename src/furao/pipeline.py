@@ -1,0 +1,318 @@
+"""The plan (which stages a request needs, and why) and :func:`render`.
+
+Requested outputs decide the stages: a height map alone never runs SSAO or the composite;
+L* alone never computes a*, b*; σ = 0, blur < 2, ka = 0 and ks = 0 turn their work off.
+Texture-space results are kept on the HeightMap per backend, so later frames of the same
+texture skip them (the plan says so).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import backends
+from .backends.base import Backend
+from .heightmap import HeightMap
+from .params import PhongComposite, SSAOParams
+from .sampling import gaussian_weights, samples_for
+from .surface import Surface, TextureView, View
+from .validation import FuraoError
+
+#: Every output :func:`render` can return.
+OUTPUTS: tuple[str, ...] = (
+    "lstar", "height", "lstar_blurred", "albedo", "depth", "normals", "ao", "composite",
+)
+#: Stages in execution order; the first four are texture space (kept across frames).
+STAGES: tuple[str, ...] = (
+    "upload", "lab", "height", "blur", "albedo", "surface", "ssao", "denoise", "composite",
+    "download",
+)
+TEXTURE_STAGES = ("upload", "lab", "height", "blur", "albedo")
+
+
+@dataclass(frozen=True)
+class StagePlan:
+    """One stage of a plan: whether it runs, and why (or why not)."""
+
+    name: str
+    runs: bool
+    reason: str
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The stages one :func:`render` call runs, in order, each with its reason."""
+
+    backend: str
+    view: str
+    outputs: tuple[str, ...]
+    stages: tuple[StagePlan, ...]
+    needs: frozenset[str] = frozenset()
+    """Every intermediate the outputs depend on ("lstar", "ab", "height", …)."""
+
+    def runs(self, name: str) -> bool:
+        """Whether stage ``name`` runs."""
+        return any(s.name == name and s.runs for s in self.stages)
+
+    def explain(self) -> str:
+        """A readable table: each stage run or skipped, and why."""
+        lines = [f"plan on {self.backend} ({self.view}), outputs: {', '.join(self.outputs)}"]
+        width = max(len(s.name) for s in self.stages)
+        for s in self.stages:
+            mark = "run " if s.runs else "skip"
+            lines.append(f"  {mark} {s.name:<{width}}  {s.reason}")
+        return "\n".join(lines)
+
+
+@dataclass
+class RenderResult:
+    """The outputs of :func:`render`, per-stage seconds and the plan."""
+
+    outputs: dict[str, Any]
+    timings: dict[str, float]
+    plan: Plan
+    backend: str
+
+    def __getattr__(self, name: str) -> Any:
+        if name in OUTPUTS:
+            return self.outputs.get(name)
+        raise AttributeError(name)
+
+    @property
+    def total_seconds(self) -> float:
+        return float(sum(self.timings.values()))
+
+
+def _check_outputs(outputs: Iterable[str] | str) -> tuple[str, ...]:
+    wanted = (outputs,) if isinstance(outputs, str) else tuple(outputs)
+    if not wanted:
+        raise FuraoError("outputs is empty: ask for at least one of " + ", ".join(OUTPUTS))
+    unknown = [o for o in wanted if o not in OUTPUTS]
+    if unknown:
+        raise FuraoError(f"unknown output(s) {', '.join(map(repr, unknown))}: use "
+                         + ", ".join(OUTPUTS))
+    return tuple(dict.fromkeys(wanted))
+
+
+def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
+              phong: PhongComposite, backend: str, view: View | None = None,
+              kept: Iterable[str] = ()) -> Plan:
+    """Decide the stages for ``outputs``; ``kept`` names texture results already computed."""
+    wanted = _check_outputs(outputs)
+    view = TextureView() if view is None else view
+    kept = set(kept)
+    need = set(wanted)
+    if "composite" in need:
+        need |= {"albedo", "normals"}
+        if phong.needs_ao:
+            need.add("ao")
+    if "ao" in need:
+        need.add("normals")
+    if need & {"depth", "normals"}:
+        need.add("height")
+    if "albedo" in need:
+        need |= {"lstar_blurred", "ab"}
+    if need & {"height", "lstar_blurred"}:
+        need.add("lstar")
+
+    stages: list[StagePlan] = []
+
+    def add(name: str, runs: bool, reason: str) -> None:
+        stages.append(StagePlan(name, runs, reason))
+
+    def texture(name: str, key: str, needed: bool, reason: str) -> None:
+        if not needed:
+            add(name, False, f"not needed for {', '.join(wanted)}")
+        elif key in kept:
+            add(name, False, "kept from an earlier frame of this texture")
+        else:
+            add(name, True, reason)
+
+    lab_keys = {"lstar", "ab"} if "ab" in need else {"lstar"}
+    lab_needed = bool(need & lab_keys)
+    lab_kept = lab_keys <= kept
+    add("upload", lab_needed and not lab_kept,
+        "image to the device" if lab_needed and not lab_kept else
+        ("texture results kept from an earlier frame" if lab_needed else "nothing to upload"))
+    if not lab_needed:
+        add("lab", False, f"not needed for {', '.join(wanted)}")
+    elif lab_kept:
+        add("lab", False, "kept from an earlier frame of this texture")
+    else:
+        add("lab", True, "decode + L*, a*, b* (albedo needs a*, b*)" if "ab" in need
+            else "decode + L* only (no output needs a*, b*: only Y is computed)")
+    texture("height", "height", "height" in need,
+            "h = L*/100" + (", inverted" if hm.invert else "")
+            + (", min-max normalised" if hm.normalize else ""))
+    if "lstar_blurred" in need and hm.blur_sigma == 0.0:
+        add("blur", False, "σ = 0 is the identity: blurred L* is L*")
+    else:
+        taps = gaussian_weights(hm.blur_sigma).size
+        texture("blur", "lstar_blurred", "lstar_blurred" in need,
+                f"separable Gaussian σ = {hm.blur_sigma:g} px ({taps} taps, {hm.edge})")
+    texture("albedo", "albedo", "albedo" in need, "Lab(blurred L*, a*, b*) → linear RGB")
+    surface_needed = bool(need & {"depth", "normals"})
+    add("surface", surface_needed,
+        f"{view.label}: depth and normals, height scale {ssao.height_scale:g}"
+        if surface_needed else f"not needed for {', '.join(wanted)}")
+    if "ao" in need:
+        add("ssao", True, f"{ssao.method}, N = {ssao.samples}, R = {ssao.radius:g}"
+            + (", masked pixels skipped" if hm.mask is not None else ""))
+        add("denoise", ssao.denoises,
+            f"{ssao.blur}×{ssao.blur} box" if ssao.denoises else
+            f"blur = {ssao.blur}: the identity")
+    elif "composite" in need:
+        add("ssao", False, "ka = 0: the composite has no ambient term")
+        add("denoise", False, "no SSAO")
+    else:
+        add("ssao", False, f"not needed for {', '.join(wanted)}")
+        add("denoise", False, "no SSAO")
+    if "composite" in need:
+        terms = ["ambient (AO)" if phong.needs_ao else None,
+                 "diffuse" if phong.kd > 0 else None,
+                 "specular" if phong.ks > 0 else None]
+        add("composite", True, "Phong: " + (" + ".join(t for t in terms if t) or "black")
+            + ("" if phong.ks > 0 else " (ks = 0: no specular code)"))
+    else:
+        add("composite", False, f"not needed for {', '.join(wanted)}")
+    add("download", True, "results to NumPy")
+    return Plan(backend=backend, view=view.label, outputs=wanted, stages=tuple(stages),
+                needs=frozenset(need))
+
+
+class _Clock:
+    """Per-stage wall time, synchronising the device around each stage."""
+
+    def __init__(self, backend: Backend) -> None:
+        self.backend = backend
+        self.seconds: dict[str, float] = {}
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        self.backend.impl.synchronize()
+        start = time.perf_counter()
+        yield
+        self.backend.impl.synchronize()
+        self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
+
+
+@dataclass
+class _Frame:
+    """What one render call holds on the device."""
+
+    kept: dict[str, Any]
+    surface: Surface | None = None
+    screen: dict[str, Any] = field(default_factory=dict)
+
+
+def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite | None = None,
+           outputs: Iterable[str] | str = ("ao", "composite"), backend: str | Backend | None = None,
+           precision: str = "float32", view: View | None = None,
+           to_numpy: bool = True) -> RenderResult:
+    """Run the stages ``outputs`` need on one backend; return outputs, timings and the plan.
+
+    ``backend``: a name (see :func:`furao.backends.get`), a Backend, or None for
+    FURAO_BACKEND / the fastest available. ``view``: the texture view (default) or a scene
+    view from :mod:`furao.scene`. Outputs are NumPy arrays unless ``to_numpy=False``.
+    """
+    if not isinstance(hm, HeightMap):
+        raise FuraoError(f"render needs a furao.HeightMap, got {type(hm).__name__}")
+    ssao = SSAOParams() if ssao is None else ssao
+    phong = PhongComposite() if phong is None else phong
+    if not isinstance(ssao, SSAOParams):
+        raise FuraoError(f"ssao must be furao.SSAOParams, got {type(ssao).__name__}")
+    if not isinstance(phong, PhongComposite):
+        raise FuraoError(f"phong must be furao.PhongComposite, got {type(phong).__name__}")
+    be = backend if isinstance(backend, Backend) else backends.get(backend, precision)
+    view = TextureView() if view is None else view
+    kept = hm.cache_for(be.name, be.precision)
+    plan = make_plan(hm, outputs, ssao, phong, be.name, view, kept)
+    clock = _Clock(be)
+    frame = _Frame(kept=kept)
+    impl = be.impl
+
+    if plan.runs("upload"):
+        with clock.stage("upload"):
+            kept["image"] = be.prepare_image(hm.image, linear=hm.linear)
+            mask = hm.mask
+            kept["mask"] = None if mask is None else impl.to_device(mask)
+    if plan.runs("lab"):
+        with clock.stage("lab"):
+            lstar, ab = impl.lab(kept["image"], linear=hm.linear,
+                                 lstar_only="ab" not in plan.needs)
+            kept["lstar"] = lstar
+            if ab is not None:
+                kept["ab"] = ab
+    if plan.runs("height"):
+        with clock.stage("height"):
+            kept["height"] = impl.height(kept["lstar"], invert=hm.invert,
+                                         normalize=hm.normalize)
+    if plan.runs("blur"):
+        with clock.stage("blur"):
+            kept["lstar_blurred"] = impl.blur(kept["lstar"], gaussian_weights(hm.blur_sigma),
+                                              hm.edge)
+    if hm.blur_sigma == 0.0 and "lstar" in kept:
+        kept.setdefault("lstar_blurred", kept["lstar"])
+    if plan.runs("albedo"):
+        with clock.stage("albedo"):
+            kept["albedo"] = impl.albedo(kept["lstar_blurred"], kept["ab"])
+    if plan.runs("surface"):
+        with clock.stage("surface"):
+            frame.surface = view.surface(be, kept["height"], kept.get("mask"), ssao, hm.edge)
+    surface = frame.surface
+    if plan.runs("ssao"):
+        assert surface is not None
+        with clock.stage("ssao"):
+            frame.screen["ao"] = impl.ssao(surface.depth, surface.normals, surface.mask,
+                                           surface.camera, ssao, samples_for(ssao), surface.edge)
+        if plan.runs("denoise"):
+            with clock.stage("denoise"):
+                frame.screen["ao"] = impl.denoise(frame.screen["ao"], surface.mask, ssao.blur)
+    if plan.runs("composite"):
+        assert surface is not None
+        with clock.stage("composite"):
+            albedo = kept["albedo"]
+            if surface.to_screen is not None:
+                albedo = surface.to_screen(albedo)
+            frame.screen["composite"] = impl.composite(
+                albedo, frame.screen.get("ao"), surface.normals, surface.depth, surface.mask,
+                surface.camera, phong)
+
+    results: dict[str, Any] = {}
+    with clock.stage("download"):
+        for name in plan.outputs:
+            if name in ("depth", "normals"):
+                assert surface is not None
+                value = surface.depth if name == "depth" else surface.normals
+            elif name in frame.screen:
+                value = frame.screen[name]
+            else:
+                value = kept[name]
+            results[name] = impl.to_numpy(value) if to_numpy else value
+    if not to_numpy:
+        clock.seconds.pop("download", None)
+    return RenderResult(outputs=results, timings=clock.seconds, plan=plan, backend=be.name)
+
+
+def as_display(result: RenderResult, name: str) -> np.ndarray:
+    """An output as a float [0, 1] picture: L* / 100, height, AO and composite as they are,
+    albedo sRGB-encoded, normals mapped from [−1, 1]."""
+    from .colour import srgb_encode
+
+    value = np.asarray(result.outputs[name], dtype=np.float64)
+    if name in ("lstar", "lstar_blurred"):
+        return np.clip(value / 100.0, 0.0, 1.0)
+    if name == "albedo":
+        return np.clip(srgb_encode(value), 0.0, 1.0)
+    if name == "normals":
+        return np.clip(value * 0.5 + 0.5, 0.0, 1.0)
+    if name == "depth":
+        lo, hi = float(value.min()), float(value.max())
+        return (value - lo) / (hi - lo) if hi > lo else np.zeros_like(value)
+    return np.clip(value, 0.0, 1.0)
