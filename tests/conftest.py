@@ -2,11 +2,18 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
 import furao
 from furao import backends
+
+with warnings.catch_warnings():
+    # colour-science warns at import that SciPy-backed features are off; none are used here
+    warnings.simplefilter("ignore")
+    import colour  # noqa: F401
 
 BACKENDS = backends.available()
 

@@ -1,3 +1,4 @@
+# ruff: noqa: UP018 - Warp needs typed constructors (float(0.0)) for loop-carried variables
 """NVIDIA Warp kernels of every SPEC stage, float32, shared by "warp:cpu" and "warp:cuda:N".
 
 Fixed kernels are defined here at import; kernels whose options turn work off (edge mode,
@@ -5,8 +6,6 @@ mask, camera kind, estimator, specular term…) come from ``*_kernel(...)`` fact
 each variant once, with the options as compile-time constants (``wp.static``), and cache it.
 Every constant of the colour formulas is read from :mod:`furao.colour` through ``wp.constant``.
 """
-
-from __future__ import annotations
 
 from collections.abc import Callable
 from typing import Any
@@ -164,7 +163,7 @@ def _bilinear(wrap: bool) -> Any:
 
 
 def lab_kernel(dtype: Any, scale: float, grey: bool, linear: bool, lstar_only: bool) -> Any:
-    """Generic decode + Lab / L* kernel over an (H, W, C) image of ``dtype``."""
+    """Generic decode + L* (and a*b* unless ``lstar_only``) over an (H, W, C) image."""
 
     def build() -> Any:
         inv = 1.0 / scale
@@ -178,7 +177,7 @@ def lab_kernel(dtype: Any, scale: float, grey: bool, linear: bool, lstar_only: b
 
         @wp.kernel(module="unique")
         def lab(image: wp.array3d(dtype=dtype), lstar: wp.array2d(dtype=float),
-                lab_out: wp.array3d(dtype=float)):
+                ab: wp.array3d(dtype=float)):
             y, x = wp.tid()
             if wp.static(grey):
                 g = decode(float(image[y, x, 0]))
@@ -193,9 +192,9 @@ def lab_kernel(dtype: Any, scale: float, grey: bool, linear: bool, lstar_only: b
                     lstar[y, x] = lstar_of_y(wp.dot(Y_ROW, rgb))
             else:
                 lab_v = lab_of_rgb(rgb)
-                lab_out[y, x, 0] = lab_v[0]
-                lab_out[y, x, 1] = lab_v[1]
-                lab_out[y, x, 2] = lab_v[2]
+                lstar[y, x] = lab_v[0]
+                ab[y, x, 0] = lab_v[1]
+                ab[y, x, 1] = lab_v[2]
 
         return lab
 
@@ -267,6 +266,13 @@ def height_kernel(invert: bool, normalize: bool) -> Any:
 
 
 @wp.kernel
+def reset_bounds(bounds: wp.array(dtype=float)):
+    """bounds = (+inf, −inf): the identity of the min–max reduction."""
+    bounds[0] = float(wp.inf)
+    bounds[1] = float(-wp.inf)
+
+
+@wp.kernel
 def height_bounds(lstar: wp.array(dtype=float), invert: int, per_thread: int,
                   bounds: wp.array(dtype=float)):
     """Min and max of h = L*/100 (or 1 − h) into bounds[0], bounds[1] (preset to ±inf)."""
@@ -313,13 +319,13 @@ def blur_kernel(wrap: bool, vertical: bool) -> Any:
 
 
 @wp.kernel
-def albedo_kernel(lstar: wp.array2d(dtype=float), lab: wp.array3d(dtype=float),
+def albedo_kernel(lstar: wp.array2d(dtype=float), ab: wp.array3d(dtype=float),
                   out: wp.array3d(dtype=float)):
     """Lab(L*_blurred, a*, b*) → linear RGB, negatives clamped to 0."""
     y, x = wp.tid()
     fy = (lstar[y, x] + 16.0) / 116.0
-    fx = fy + lab[y, x, 1] / 500.0
-    fz = fy - lab[y, x, 2] / 200.0
+    fx = fy + ab[y, x, 0] / 500.0
+    fz = fy - ab[y, x, 1] / 200.0
     xyz = wp.vec3(lab_f_inverse(fx) * WHITE[0], lab_f_inverse(fy) * WHITE[1],
                   lab_f_inverse(fz) * WHITE[2])
     rgb = XYZ_TO_RGB * xyz

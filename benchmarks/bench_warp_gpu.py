@@ -1,0 +1,336 @@
+"""Warp backend benchmark: Full HD, N = 64, texture view; each variant checked, then timed.
+
+Every variant is first checked against the NumPy float64 backend (full frame for the
+per-pixel stages, two corner windows for SSAO, whose reference is slow), then timed with CUDA
+events: a CUDA graph holds ``--reps`` launches of the variant over rotating input sets (so
+that the inputs do not sit in L2 and host launch latency is not measured), each graph replay
+is timed, and the median over ``--replays`` replays divided by ``--reps`` is reported.
+Kernels are compiled by the warm-up calls, never inside a timing.
+
+    python benchmarks/bench_warp_gpu.py --out results_dir [--device warp:cuda:0]
+
+Writes ``warp_<card>.json`` into ``--out`` and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+import furao
+from furao import Camera, PhongComposite, SSAOParams
+from furao.backends import get
+from furao.backends.base import z0_for
+from furao.backends.warp_backend import WarpBackend
+from furao.sampling import gaussian_weights, samples_for
+from furao.samples import fur
+
+H, W = 1080, 1920
+SETS = 3
+"""Input sets the timed graph rotates through (each SSAO set is 33 MB, so 3 exceed L2)."""
+LSTAR_SETS = 8
+"""Input sets for the L* stage (14.5 MB a set)."""
+
+
+def hd_image(seed: int, shift: int) -> np.ndarray:
+    """A Full-HD uint8 fur photo: the built-in 512² sample, tiled, rolled by ``shift``."""
+    tile = fur(512, seed).image
+    big = np.tile(tile, (H // 512 + 2, W // 512 + 2, 1))
+    return np.ascontiguousarray(np.roll(big, (shift, 2 * shift), axis=(0, 1))[:H, :W])
+
+
+def time_graph(device: Any, launch: Callable[[int], None], sets: int, reps: int,
+               replays: int) -> dict[str, float]:
+    """Median ms per launch of ``launch(set_index)`` (graph of ``reps`` launches).
+
+    On the CPU (no graphs, no events) the wall time of single synchronised launches.
+    """
+    for i in range(sets):  # warm-up: compiles, caches device tables
+        launch(i)
+    wp.synchronize_device(device)
+    if not device.is_cuda:
+        walls = []
+        for k in range(replays):
+            t0 = time.perf_counter()
+            launch(k % sets)
+            wp.synchronize_device(device)
+            walls.append((time.perf_counter() - t0) * 1e3)
+        walls.sort()
+        return {"median_ms": statistics.median(walls), "min_ms": walls[0],
+                "p90_ms": walls[int(0.9 * (len(walls) - 1))],
+                "single_launch_median_ms": statistics.median(walls), "launches": replays}
+    with wp.ScopedCapture(device=device) as capture:
+        for r in range(reps):
+            launch(r % sets)
+    start = wp.Event(device, enable_timing=True)
+    stop = wp.Event(device, enable_timing=True)
+    for _ in range(3):
+        wp.capture_launch(capture.graph)
+    times = []
+    for _ in range(replays):
+        wp.record_event(start)
+        wp.capture_launch(capture.graph)
+        wp.record_event(stop)
+        wp.synchronize_event(stop)
+        times.append(wp.get_event_elapsed_time(start, stop) / reps)
+    # plain (non-graph) event timing of single launches, for comparison
+    singles = []
+    for k in range(replays):
+        wp.record_event(start)
+        launch(k % sets)
+        wp.record_event(stop)
+        wp.synchronize_event(stop)
+        singles.append(wp.get_event_elapsed_time(start, stop))
+    times.sort()
+    return {"median_ms": statistics.median(times), "min_ms": times[0],
+            "p90_ms": times[int(0.9 * (len(times) - 1))],
+            "single_launch_median_ms": statistics.median(singles),
+            "launches": reps * replays}
+
+
+def check(name: str, got: np.ndarray, want: np.ndarray, *, atol: float,
+          hard_step: bool = False) -> dict[str, Any]:
+    """Compare with the float64 reference; SPEC's hemisphere rule where ``hard_step``."""
+    diff = np.abs(got.astype(np.float64) - want)
+    ok_frac = float(np.mean(diff <= atol))
+    if hard_step:
+        ok = ok_frac >= 0.995 and float(diff.mean()) <= 1e-4
+    else:
+        ok = float(diff.max()) <= atol
+    result = {"max_abs": float(diff.max()), "mean_abs": float(diff.mean()),
+              "within_tol": ok_frac, "ok": bool(ok and np.all(np.isfinite(got)))}
+    print(f"  check {name:<28} max {result['max_abs']:.2e} mean {result['mean_abs']:.2e} "
+          f"within {ok_frac:.4f} {'OK' if result['ok'] else 'FAIL'}", flush=True)
+    return result
+
+
+def ssao_windows(ref: furao.backends.Backend, depth: np.ndarray, normals: np.ndarray,
+                 got: np.ndarray, params: SSAOParams, edge: str, size: int) -> np.ndarray:
+    """|ΔA| on two corner windows (image edges included), away from the windows' own cuts."""
+    margin = int(np.ceil(params.radius)) + 3
+    diffs = []
+    for y0, x0 in ((0, 0), (H - size, W - size)):
+        window = (slice(y0, y0 + size), slice(x0, x0 + size))
+        want = ref.ssao(depth[window], normals[window], SSAOParams(
+            samples=params.samples, radius=params.radius, method=params.method,
+            bias=params.bias, intensity=params.intensity, power=params.power, blur=0,
+            seed=params.seed), edge=edge)
+        keep = (slice(0, size - margin), slice(0, size - margin)) if y0 == 0 else \
+            (slice(margin, size), slice(margin, size))
+        diffs.append((got[window][keep], want[keep]))
+    return np.concatenate([d[0].ravel() for d in diffs]), \
+        np.concatenate([d[1].ravel() for d in diffs])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results"))
+    ap.add_argument("--device", default="warp:cuda:0")
+    ap.add_argument("--reps", type=int, default=20)
+    ap.add_argument("--replays", type=int, default=50)
+    ap.add_argument("--window", type=int, default=160, help="SSAO check window side, px")
+    ap.add_argument("--edge", default="clamp", choices=["clamp", "wrap"])
+    ap.add_argument("--size", default="1920x1080", help="W×H, e.g. 480x270 for a CPU run")
+    args = ap.parse_args()
+    global H, W
+    W, H = (int(v) for v in args.size.lower().split("x"))
+
+    t_start = time.time()
+    backend = get(args.device)
+    impl = backend.impl
+    assert isinstance(impl, WarpBackend)
+    dev = impl.wp_device
+    ref = get("numpy", "float64")
+    print(f"device {impl.device}  warp {wp.__version__}  furao {furao.__version__}", flush=True)
+    results: dict[str, Any] = {
+        "device": impl.device, "backend": impl.name, "warp": wp.__version__,
+        "furao": furao.__version__, "python": platform.python_version(),
+        "numpy": np.__version__, "size": [W, H], "samples": 64, "edge": args.edge,
+        "reps_per_graph": args.reps, "replays": args.replays, "stages": {}, "checks": {},
+    }
+    stages: dict[str, Any] = results["stages"]
+    checks: dict[str, Any] = results["checks"]
+
+    def record(name: str, timing: dict[str, float], target: float | None = None) -> None:
+        timing = dict(timing)
+        if target is not None:
+            timing["target_ms"] = target
+        stages[name] = timing
+        print(f"  time  {name:<28} {timing['median_ms']:.4f} ms (graph median; single "
+              f"{timing['single_launch_median_ms']:.4f})", flush=True)
+
+    # -- inputs ----------------------------------------------------------------------------
+    images_host = [hd_image(1, 37 * i) for i in range(LSTAR_SETS)]
+    images = [impl.to_device(im) for im in images_host]
+    lstar_out = [wp.empty((H, W), dtype=float, device=dev) for _ in range(LSTAR_SETS)]
+
+    # -- L* ----------------------------------------------------------------------------------
+    print("L* stage", flush=True)
+    want_l = ref.lstar(images_host[0])
+    for variant, vec in (("lstar_plain", False), ("lstar_vec4_lut", True)):
+        impl.lstar_into(images[0], lstar_out[0], linear=False, vectorised=vec)
+        checks[variant] = check(variant, lstar_out[0].numpy(), want_l, atol=1e-3)
+        record(variant, time_graph(dev, lambda i, v=vec: impl.lstar_into(
+            images[i], lstar_out[i], linear=False, vectorised=v), LSTAR_SETS, args.reps,
+            args.replays), 0.008)
+
+    # -- texture-space stages and the surface -------------------------------------------------
+    print("texture stages", flush=True)
+    sigma, scale, edge = 2.0, SSAOParams().height_scale, args.edge
+    taps = impl.tap_array(gaussian_weights(sigma))
+    bufs = []
+    for i in range(SETS):
+        bufs.append({
+            "image": images[i], "lstar": wp.empty((H, W), dtype=float, device=dev),
+            "ab": wp.empty((H, W, 2), dtype=float, device=dev),
+            "height": wp.empty((H, W), dtype=float, device=dev),
+            "rows": wp.empty((H, W), dtype=float, device=dev),
+            "blurred": wp.empty((H, W), dtype=float, device=dev),
+            "albedo": wp.empty((H, W, 3), dtype=float, device=dev),
+            "depth": wp.empty((H, W), dtype=float, device=dev),
+            "normals": wp.empty((H, W, 3), dtype=float, device=dev),
+            "ao": wp.empty((H, W), dtype=float, device=dev),
+            "ao_dn": wp.empty((H, W), dtype=float, device=dev),
+            "rgb": wp.empty((H, W, 3), dtype=float, device=dev),
+        })
+    params = SSAOParams()
+    phong = PhongComposite()
+    camera = Camera.orthographic()
+    apron = impl.tiled_apron(camera, params)
+    for b in bufs:
+        b["padded"] = wp.empty(impl.padded_shape((H, W), apron or 4), dtype=float, device=dev)
+
+    def lab(i: int) -> None:
+        b = bufs[i]
+        impl.lab_into(b["image"], b["lstar"], b["ab"], linear=False)
+
+    def height(i: int) -> None:
+        impl.height_into(bufs[i]["lstar"], bufs[i]["height"], invert=False, normalize=False)
+
+    def blur(i: int) -> None:
+        b = bufs[i]
+        impl.blur_into(b["lstar"], taps, edge, b["rows"], b["blurred"])
+
+    def albedo(i: int) -> None:
+        impl.albedo_into(bufs[i]["blurred"], bufs[i]["ab"], bufs[i]["albedo"])
+
+    def surface(i: int) -> None:
+        b = bufs[i]
+        impl.texture_surface_into(b["height"], b["depth"], b["normals"], height_scale=scale,
+                                  z0=z0_for(scale), edge=edge)
+
+    for i in range(SETS):
+        for f in (lab, height, blur, albedo, surface):
+            f(i)
+    b0 = bufs[0]
+    want_l, want_ab = ref.impl.lab(images_host[0], linear=False, lstar_only=False)
+    checks["lab_L"] = check("lab L*", b0["lstar"].numpy(), want_l, atol=1e-3)
+    checks["lab_ab"] = check("lab a*b*", b0["ab"].numpy(), want_ab, atol=1e-3)
+    lstar_host = b0["lstar"].numpy().astype(np.float64)
+    checks["height"] = check("height", b0["height"].numpy(),
+                             ref.height(lstar_host), atol=1e-6)
+    want_blur = ref.blur(lstar_host, sigma, edge)
+    checks["blur"] = check("blur", b0["blurred"].numpy(), want_blur, atol=1e-3)
+    checks["albedo"] = check("albedo", b0["albedo"].numpy(),
+                             ref.albedo(b0["blurred"].numpy().astype(np.float64),
+                                        b0["ab"].numpy().astype(np.float64)), atol=1e-5)
+    depth_ref, normals_ref = ref.texture_surface(b0["height"].numpy().astype(np.float64),
+                                                 scale, edge)
+    checks["depth"] = check("depth", b0["depth"].numpy(), depth_ref, atol=1e-5)
+    checks["normals"] = check("normals", b0["normals"].numpy(), normals_ref, atol=1e-5)
+    for name, f in (("lab", lab), ("height", height), ("blur", blur), ("albedo", albedo),
+                    ("texture_surface", surface)):
+        record(name, time_graph(dev, f, SETS, args.reps, args.replays))
+
+    # -- SSAO ----------------------------------------------------------------------------------
+    print(f"SSAO (apron {apron})", flush=True)
+    depth_host = b0["depth"].numpy().astype(np.float64)
+    normals_host = b0["normals"].numpy().astype(np.float64)
+    for method in ("hemisphere", "sao"):
+        p = SSAOParams(method=method, blur=0)
+        samples = samples_for(p)
+        for variant in ("plain", "tiled"):
+            impl.ssao_variant = "plain" if variant == "plain" else "auto"
+            name = f"ssao_{method}_{variant}"
+
+            def run(i: int, p: SSAOParams = p, s: Any = samples) -> None:
+                b = bufs[i]
+                impl.ssao_into(b["depth"], b["normals"], None, camera, p, s, edge, b["ao"],
+                               b["padded"])
+
+            run(0)
+            got, want = ssao_windows(ref, depth_host, normals_host, b0["ao"].numpy(), p,
+                                     edge, args.window)
+            checks[name] = check(name, got, want, atol=1e-3, hard_step=method == "hemisphere")
+            record(name, time_graph(dev, run, SETS, args.reps, args.replays), 0.10)
+    impl.ssao_variant = "auto"
+
+    def denoise(i: int) -> None:
+        impl.denoise_into(bufs[i]["ao"], None, params.blur, bufs[i]["ao_dn"])
+
+    def composite(i: int) -> None:
+        b = bufs[i]
+        impl.composite_into(b["albedo"], b["ao_dn"], b["normals"], b["depth"], None, camera,
+                            phong, b["rgb"])
+
+    for i in range(SETS):
+        denoise(i)
+        composite(i)
+    ao_host = b0["ao"].numpy().astype(np.float64)
+    want_dn = ref.impl.denoise(ao_host, None, params.blur)
+    checks["denoise"] = check("denoise", b0["ao_dn"].numpy(), want_dn, atol=1e-5)
+    checks["composite"] = check("composite", b0["rgb"].numpy(), ref.composite(
+        b0["albedo"].numpy().astype(np.float64), b0["ao_dn"].numpy().astype(np.float64),
+        normals_host, phong), atol=1e-4)
+    record("denoise", time_graph(dev, denoise, SETS, args.reps, args.replays))
+    record("composite", time_graph(dev, composite, SETS, args.reps, args.replays))
+
+    # -- the whole texture-view frame ---------------------------------------------------------
+    print("frame", flush=True)
+    hemi = samples_for(params)
+    for variant in ("plain", "tiled"):
+        def frame(i: int, v: str = variant) -> None:
+            impl.ssao_variant = "plain" if v == "plain" else "auto"
+            b = bufs[i]
+            lab(i)
+            height(i)
+            blur(i)
+            albedo(i)
+            surface(i)
+            impl.ssao_into(b["depth"], b["normals"], None, camera, params, hemi, edge, b["ao"],
+                           b["padded"])
+            denoise(i)
+            composite(i)
+
+        record(f"frame_{variant}", time_graph(dev, frame, SETS, args.reps, args.replays),
+               0.25)
+    impl.ssao_variant = "auto"
+
+    results["wall_s"] = time.time() - t_start
+    results["all_checks_ok"] = all(c["ok"] for c in checks.values())
+    card = "cpu" if not dev.is_cuda else impl.wp_device.name.replace(" ", "_").replace("/", "_")
+    if (W, H) != (1920, 1080):
+        card += f"_{W}x{H}"
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / f"warp_{card}.json"
+    path.write_text(json.dumps(results, indent=2) + "\n")
+    print(f"\n{'stage':<30}{'median ms':>12}{'target':>10}")
+    for name, t in stages.items():
+        target = f"{t['target_ms']:.3f}" if "target_ms" in t else ""
+        print(f"{name:<30}{t['median_ms']:>12.4f}{target:>10}")
+    print(f"checks ok: {results['all_checks_ok']}  wall {results['wall_s']:.0f} s  -> {path}")
+    return 0 if results["all_checks_ok"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,240 @@
+/* SPEC stages 1-4 and 6, one pixel per work-item.
+ *
+ * Options (besides common.cl's): IN_T (image element type), CHANNELS (1..4), DECODE_LUT
+ * (uint8 input through a host-made 256-entry table), IN_SCALE (255 or 65535 for integer
+ * input), LINEAR, LSTAR_ONLY, INVERT, SPECULAR, HAS_AO, PERSPECTIVE, HAS_MASK, TEX_CHANNELS.
+ */
+
+/* -- stages 1-2: decode and L*a*b* ---------------------------------------------------------- */
+
+#ifdef IN_T
+inline REAL decode(IN_T c, __global const REAL *lut) {
+#ifdef DECODE_LUT
+    return lut[c];
+#else
+#ifdef IN_SCALE
+    REAL v = (REAL)c / IN_SCALE;
+#else
+    REAL v = (REAL)c;
+#endif
+#ifdef LINEAR
+    return v;
+#else
+    return srgb_decode(v);
+#endif
+#endif
+}
+
+/* (n, CHANNELS) image -> L* (n) or L*a*b* (n, 3) */
+__kernel void lab(__global const IN_T *image, __global const REAL *lut, const int n,
+                  __global REAL *out) {
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    __global const IN_T *p = image + i * CHANNELS;
+#if CHANNELS >= 3
+    const REAL r = decode(p[0], lut), g = decode(p[1], lut), b = decode(p[2], lut);
+#else
+    const REAL r = decode(p[0], lut), g = r, b = r;
+#endif
+#if defined(LSTAR_ONLY) && CHANNELS < 3
+    out[i] = RL(116.0) * lab_f(r / C_WHITE_Y) - RL(16.0);
+#elif defined(LSTAR_ONLY)
+    const REAL yy = r * C_RGB2XYZ_10 + g * C_RGB2XYZ_11 + b * C_RGB2XYZ_12;
+    out[i] = RL(116.0) * lab_f(yy / C_WHITE_Y) - RL(16.0);
+#else
+    const REAL xx = r * C_RGB2XYZ_00 + g * C_RGB2XYZ_01 + b * C_RGB2XYZ_02;
+    const REAL yy = r * C_RGB2XYZ_10 + g * C_RGB2XYZ_11 + b * C_RGB2XYZ_12;
+    const REAL zz = r * C_RGB2XYZ_20 + g * C_RGB2XYZ_21 + b * C_RGB2XYZ_22;
+    const REAL fx = lab_f(xx / C_WHITE_X), fy = lab_f(yy / C_WHITE_Y), fz = lab_f(zz / C_WHITE_Z);
+    out[3 * i] = RL(116.0) * fy - RL(16.0);
+    out[3 * i + 1] = RL(500.0) * (fx - fy);
+    out[3 * i + 2] = RL(200.0) * (fy - fz);
+#endif
+}
+#endif
+
+/* -- stage 3: height, de-shading blur, albedo ----------------------------------------------- */
+
+__kernel void height(__global const REAL *lstar, const int n, __global REAL *out) {
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    REAL h = lstar[i] / RL(100.0);
+#ifdef INVERT
+    h = RL(1.0) - h;
+#endif
+    out[i] = h;
+}
+
+/* min-max to [0, 1] with the device-side extrema; a constant plane stays as it is */
+__kernel void normalize(__global REAL *plane, __global const REAL *lo,
+                        __global const REAL *hi, const int n) {
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    const REAL a = lo[0], b = hi[0];
+    if (b > a) plane[i] = (plane[i] - a) / (b - a);
+}
+
+/* one pass of the separable blur: taps along x (STEP_X) or y, `edge` addressing */
+__kernel void blur_pass(__global const REAL *src, __global const REAL *taps, const int ntaps,
+                        const int w, const int h, __global REAL *dst) {
+    const int x = get_global_id(0), y = get_global_id(1);
+    if (x >= w || y >= h) return;
+    const int r = ntaps / 2;
+    REAL acc = RL(0.0);
+#ifdef STEP_X
+    __global const REAL *line = src + y * w;
+    if (x >= r && x + r < w) {
+        for (int k = 0; k < ntaps; ++k) acc += line[x - r + k] * taps[k];
+    } else {
+        for (int k = 0; k < ntaps; ++k) acc += line[address(x - r + k, w)] * taps[k];
+    }
+#else
+    if (y >= r && y + r < h) {
+        for (int k = 0; k < ntaps; ++k) acc += src[(y - r + k) * w + x] * taps[k];
+    } else {
+        for (int k = 0; k < ntaps; ++k) acc += src[address(y - r + k, h) * w + x] * taps[k];
+    }
+#endif
+    dst[y * w + x] = acc;
+}
+
+/* Lab(L*_blurred, a*, b*) -> linear RGB, negatives clamped to 0 */
+__kernel void albedo(__global const REAL *lstar, __global const REAL *lab, const int n,
+                     __global REAL *out) {
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    const REAL fy = (lstar[i] + RL(16.0)) / RL(116.0);
+    const REAL fx = fy + lab[3 * i + 1] / RL(500.0);
+    const REAL fz = fy - lab[3 * i + 2] / RL(200.0);
+    const REAL xx = lab_f_inverse(fx) * C_WHITE_X;
+    const REAL yy = lab_f_inverse(fy) * C_WHITE_Y;
+    const REAL zz = lab_f_inverse(fz) * C_WHITE_Z;
+    out[3 * i] = fmax(xx * C_XYZ2RGB_00 + yy * C_XYZ2RGB_01 + zz * C_XYZ2RGB_02, RL(0.0));
+    out[3 * i + 1] = fmax(xx * C_XYZ2RGB_10 + yy * C_XYZ2RGB_11 + zz * C_XYZ2RGB_12, RL(0.0));
+    out[3 * i + 2] = fmax(xx * C_XYZ2RGB_20 + yy * C_XYZ2RGB_21 + zz * C_XYZ2RGB_22, RL(0.0));
+}
+
+/* -- stage 4: the surface -------------------------------------------------------------------- */
+
+/* texture view: depth z0 - s h, normal normalize(-s dh/dx, -s dh/dy, -1), central differences */
+__kernel void texture_surface(__global const REAL *height, const int w, const int h,
+                              const REAL s, const REAL z0, __global REAL *depth,
+                              __global REAL *normals) {
+    const int x = get_global_id(0), y = get_global_id(1);
+    if (x >= w || y >= h) return;
+    const int row = y * w;
+    const REAL dhdx = (height[row + address(x + 1, w)] - height[row + address(x - 1, w)]) / RL(2.0);
+    const REAL dhdy =
+        (height[address(y + 1, h) * w + x] - height[address(y - 1, h) * w + x]) / RL(2.0);
+    const REAL nx = -s * dhdx, ny = -s * dhdy, nz = RL(-1.0);
+    const REAL len = fmax(sqrt(nx * nx + ny * ny + nz * nz), RL(1e-30));
+    const int i = row + x;
+    depth[i] = z0 - s * height[i];
+    normals[3 * i] = nx / len;
+    normals[3 * i + 1] = ny / len;
+    normals[3 * i + 2] = nz / len;
+}
+
+#ifdef TEX_CHANNELS
+/* bilinear, wrap-addressed lookup of a (ht, wt, TEX_CHANNELS) texture at uv * scale */
+__kernel void sample_uv(__global const REAL *tex, const int wt, const int ht,
+                        __global const REAL *uv, __global const uchar *mask, const int n,
+                        const REAL scale, __global REAL *out) {
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    __global REAL *o = out + i * TEX_CHANNELS;
+#ifdef HAS_MASK
+    if (mask[i]) {
+        for (int c = 0; c < TEX_CHANNELS; ++c) o[c] = RL(0.0);
+        return;
+    }
+#endif
+    const REAL u = uv[2 * i] * scale * (REAL)wt;
+    const REAL v = (RL(1.0) - uv[2 * i + 1] * scale) * (REAL)ht;
+    const REAL x = u - RL(0.5), y = v - RL(0.5);
+    REAL x0 = floor(x), y0 = floor(y);
+    const REAL wx = x - x0, wy = y - y0;
+    x0 = fmod(x0, (REAL)wt);
+    x0 = x0 < RL(0.0) ? x0 + (REAL)wt : x0;
+    y0 = fmod(y0, (REAL)ht);
+    y0 = y0 < RL(0.0) ? y0 + (REAL)ht : y0;
+    const int xa = (int)x0, ya = (int)y0;
+    const int xb = xa + 1 == wt ? 0 : xa + 1, yb = ya + 1 == ht ? 0 : ya + 1;
+    __global const REAL *t00 = tex + (ya * wt + xa) * TEX_CHANNELS;
+    __global const REAL *t01 = tex + (ya * wt + xb) * TEX_CHANNELS;
+    __global const REAL *t10 = tex + (yb * wt + xa) * TEX_CHANNELS;
+    __global const REAL *t11 = tex + (yb * wt + xb) * TEX_CHANNELS;
+    for (int c = 0; c < TEX_CHANNELS; ++c) {
+        const REAL top = t00[c] * (RL(1.0) - wx) + t01[c] * wx;
+        const REAL bottom = t10[c] * (RL(1.0) - wx) + t11[c] * wx;
+        o[c] = top * (RL(1.0) - wy) + bottom * wy;
+    }
+}
+#endif
+
+/* mesh view: depth - s h |n_z| on unmasked pixels */
+__kernel void displace(__global const REAL *depth, __global const REAL *normals,
+                       __global const REAL *height, __global const uchar *mask, const int n,
+                       const REAL s, __global REAL *out) {
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    REAL d = depth[i] - s * height[i] * fabs(normals[3 * i + 2]);
+#ifdef HAS_MASK
+    d = mask[i] ? depth[i] : d;
+#endif
+    out[i] = d;
+}
+
+/* -- stage 6: Phong composite ---------------------------------------------------------------- */
+
+/* params: ka, kd, ks, shininess, light (3), light colour (3), background (3),
+ *         camera fx, fy, cx, cy */
+__kernel void composite(__global const REAL *albedo, __global const REAL *ao,
+                        __global const REAL *normals, __global const REAL *depth,
+                        __global const uchar *mask, __constant REAL *prm, const int w,
+                        const int h, __global REAL *out) {
+    const int x = get_global_id(0), y = get_global_id(1);
+    if (x >= w || y >= h) return;
+    const int i = y * w + x;
+#ifdef HAS_MASK
+    if (mask[i]) {
+        out[3 * i] = prm[10];
+        out[3 * i + 1] = prm[11];
+        out[3 * i + 2] = prm[12];
+        return;
+    }
+#endif
+    const REAL nx = normals[3 * i], ny = normals[3 * i + 1], nz = normals[3 * i + 2];
+    const REAL lx = prm[4], ly = prm[5], lz = prm[6];
+    const REAL n_dot_l = nx * lx + ny * ly + nz * lz;
+    REAL shade = prm[1] * fmax(n_dot_l, RL(0.0));
+#ifdef HAS_AO
+    shade = shade + prm[0] * ao[i];
+#endif
+#ifdef SPECULAR
+#ifdef PERSPECTIVE
+    const REAL z = depth[i];
+    const REAL vx0 = -(((REAL)x + RL(0.5) - prm[15]) * z / prm[13]);
+    const REAL vy0 = -(((REAL)y + RL(0.5) - prm[16]) * z / prm[14]);
+    const REAL vz0 = -z;
+    const REAL vlen = fmax(sqrt(vx0 * vx0 + vy0 * vy0 + vz0 * vz0), RL(1e-30));
+    const REAL vx = vx0 / vlen, vy = vy0 / vlen, vz = vz0 / vlen;
+#else
+    const REAL vx = RL(0.0), vy = RL(0.0), vz = RL(-1.0);
+#endif
+    const REAL rx = nx * (RL(2.0) * n_dot_l) - lx;
+    const REAL ry = ny * (RL(2.0) * n_dot_l) - ly;
+    const REAL rz = nz * (RL(2.0) * n_dot_l) - lz;
+    const REAL r_dot_v = fmax(rx * vx + ry * vy + rz * vz, RL(0.0));
+    const REAL spec = n_dot_l > RL(0.0) ? prm[2] * pow(r_dot_v, prm[3]) : RL(0.0);
+#endif
+    for (int c = 0; c < 3; ++c) {
+        const REAL lc = prm[7 + c];
+#ifdef SPECULAR
+        const REAL linear = albedo[3 * i + c] * shade * lc + spec * lc;
+#else
+        const REAL linear = albedo[3 * i + c] * shade * lc;
+#endif
+        out[3 * i + c] = clamp(srgb_encode(linear), RL(0.0), RL(1.0));
+    }
+}

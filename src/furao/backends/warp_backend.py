@@ -1,0 +1,407 @@
+"""The Warp backend: every SPEC stage as NVIDIA Warp kernels, float32, on CUDA or the CPU.
+
+Names: ``"warp:cuda:N"`` (one per CUDA device) and ``"warp:cpu"``. Device arrays are
+``wp.array`` and stay on the device between stages. Warp is initialised on the first
+:func:`devices` / :func:`create` call, quietly; set ``FURAO_WARP_CACHE`` to choose the kernel
+cache directory (read once, before Warp initialises). Warp runs CPU kernels on one thread, so
+"warp:cpu" is a correctness and portability backend, not a fast one.
+
+The kernels live in :mod:`furao.backends.warp_kernels`; this module launches them.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from ..params import Camera, PhongComposite, SSAOParams
+from ..sampling import SampleSet
+from ..validation import FuraoError
+from . import DeviceInfo
+from . import warp_kernels as K
+
+#: Environment variable naming Warp's kernel cache directory.
+CACHE_ENV = "FURAO_WARP_CACHE"
+#: Rank of the CUDA and CPU devices in the registry's "fastest available" order.
+RANK_CUDA = 0
+RANK_CPU = 40
+
+_init_lock = threading.Lock()
+_initialised = False
+
+
+def init() -> None:
+    """Initialise Warp once, quietly, honouring ``FURAO_WARP_CACHE`` for the kernel cache."""
+    global _initialised
+    with _init_lock:
+        if _initialised:
+            return
+        # quiet: no greeting, no per-module compile lines, no "no CUDA driver" notice
+        wp.config.log_level = wp.LOG_ERROR
+        cache = os.environ.get(CACHE_ENV)
+        if cache:
+            wp.config.kernel_cache_dir = os.path.abspath(os.path.expanduser(cache))
+        wp.init()
+        _initialised = True
+
+
+def devices() -> list[DeviceInfo]:
+    """"warp:cpu" always, plus one "warp:cuda:N" per CUDA device Warp finds."""
+    init()
+    infos = []
+    for dev in wp.get_cuda_devices():
+        infos.append(DeviceInfo(name=f"warp:{dev.alias}", available=True,
+                                description=f"Warp {wp.__version__} on {dev.name} ({dev.alias})",
+                                rank=RANK_CUDA, precisions=("float32",)))
+    infos.append(DeviceInfo(name="warp:cpu", available=True,
+                            description=f"Warp {wp.__version__} on the host CPU (one thread)",
+                            rank=RANK_CPU, precisions=("float32",)))
+    return infos
+
+
+def create(name: str, precision: str) -> WarpBackend:
+    """The backend for ``name`` ("warp", "warp:cpu", "warp:cuda", "warp:cuda:N")."""
+    if precision != "float32":
+        raise FuraoError(f"the Warp backend computes in float32 only, not {precision!r}: "
+                         "use precision='float32', or the 'numpy' backend for float64")
+    init()
+    device = name.split(":", 1)[1] if ":" in name else ""
+    if device in ("", "cuda"):
+        cuda = wp.get_cuda_devices()
+        if device == "cuda" and not cuda:
+            raise FuraoError(f"backend {name!r}: Warp finds no CUDA device on this machine")
+        device = cuda[0].alias if cuda else "cpu"
+    known = ["cpu"] + [d.alias for d in wp.get_cuda_devices()]
+    if device not in known:
+        raise FuraoError(f"unknown Warp device {name!r}: this machine has "
+                         + ", ".join("warp:" + k for k in known))
+    return WarpBackend(device)
+
+
+_DTYPES: dict[str, Any] = {"uint8": wp.uint8, "uint16": wp.uint16, "float32": wp.float32}
+_SCALES = {"uint8": 255.0, "uint16": 65535.0, "float32": 1.0}
+
+
+def _np_dtype(array: wp.array) -> str:
+    return np.dtype(wp.dtype_to_numpy(array.dtype)).name
+
+
+class WarpBackend:
+    """Every SPEC stage as Warp kernels on one Warp device, float32."""
+
+    precision = "float32"
+    dtype = np.dtype(np.float32)
+
+    def __init__(self, device: str) -> None:
+        self.wp_device = wp.get_device(device)
+        self.name = f"warp:{self.wp_device.alias}"
+        self.device = f"{self.wp_device.name} ({self.wp_device.alias}, Warp {wp.__version__})"
+        self.is_cuda = self.wp_device.is_cuda
+        self._dummy_mask = wp.zeros((1, 1), dtype=wp.uint8, device=self.wp_device)
+        self._dummy_plane = wp.zeros((1, 1), dtype=float, device=self.wp_device)
+        self._bounds = wp.zeros(2, dtype=float, device=self.wp_device)
+        self._luts = {lin: wp.array(K.srgb_lut(lin), dtype=float, device=self.wp_device)
+                      for lin in (False, True)}
+        self._taps: dict[bytes, wp.array] = {}
+        self._sample_arrays: dict[int, tuple[SampleSet, wp.array, wp.array]] = {}
+        #: "auto" picks the tiled SSAO where it applies; "plain" forces the global-memory one.
+        self.ssao_variant = "auto"
+
+    # -- data movement -------------------------------------------------------------------
+
+    def to_device(self, host: np.ndarray) -> wp.array:
+        host = np.ascontiguousarray(host)
+        if host.dtype == np.float64:
+            host = host.astype(np.float32)
+        if host.dtype == np.bool_:
+            host = host.astype(np.uint8)
+        return wp.array(host, dtype=wp.dtype_from_numpy(host.dtype), device=self.wp_device)
+
+    def to_numpy(self, array: wp.array) -> np.ndarray:
+        return array.numpy()
+
+    def from_native(self, obj: object) -> wp.array | None:
+        """Adopt a ``wp.array`` of this device, or (zero-copy) a CUDA-array-interface or DLPack
+        array on this device, of dtype float32, uint8 or uint16; anything else gives None."""
+        if isinstance(obj, np.ndarray):
+            return None
+        arr: wp.array | None = None
+        if isinstance(obj, wp.array):
+            arr = obj
+        elif self.is_cuda and hasattr(obj, "__cuda_array_interface__"):
+            try:
+                arr = wp.array(obj, device=self.wp_device)
+            except (TypeError, ValueError, RuntimeError):
+                arr = None
+        elif hasattr(obj, "__dlpack__"):
+            try:
+                arr = wp.from_dlpack(obj)
+            except (TypeError, ValueError, RuntimeError, BufferError):
+                arr = None
+        if arr is None or arr.device != self.wp_device or not arr.is_contiguous:
+            return None
+        if _np_dtype(arr) not in _DTYPES:
+            return None
+        return arr
+
+    def synchronize(self) -> None:
+        wp.synchronize_device(self.wp_device)
+
+    # -- helpers -------------------------------------------------------------------------
+
+    def _empty(self, shape: tuple[int, ...], dtype: Any = float) -> wp.array:
+        return wp.empty(shape, dtype=dtype, device=self.wp_device)
+
+    def _launch(self, kernel: Any, dim: tuple[int, ...], inputs: list[Any]) -> None:
+        wp.launch(kernel, dim=dim, inputs=inputs, device=self.wp_device)
+
+    def _mask(self, mask: wp.array | None) -> wp.array:
+        return self._dummy_mask if mask is None else mask
+
+    def _tap_array(self, weights: np.ndarray) -> wp.array:
+        key = np.asarray(weights, dtype=np.float32).tobytes()
+        taps = self._taps.get(key)
+        if taps is None:
+            if len(self._taps) > 32:
+                self._taps.clear()
+            taps = wp.array(np.frombuffer(key, dtype=np.float32), dtype=float,
+                            device=self.wp_device)
+            self._taps[key] = taps
+        return taps
+
+    def _samples(self, samples: SampleSet) -> tuple[wp.array, wp.array]:
+        """Device copies of a sample set: offsets as vec4 (w = 0), rotations as vec2."""
+        hit = self._sample_arrays.get(id(samples))
+        if hit is not None and hit[0] is samples:
+            return hit[1], hit[2]
+        offsets = np.zeros((samples.count, 4), dtype=np.float32)
+        offsets[:, :3] = samples.offsets
+        rotation = samples.rotation.reshape(16, 2).astype(np.float32)
+        dev = (wp.array(offsets, dtype=wp.vec4, device=self.wp_device),
+               wp.array(rotation, dtype=wp.vec2, device=self.wp_device))
+        if len(self._sample_arrays) > 16:
+            self._sample_arrays.clear()
+        self._sample_arrays[id(samples)] = (samples, *dev)
+        return dev
+
+    # -- stages 1-3 ------------------------------------------------------------------------
+
+    def lab(self, image: wp.array, *, linear: bool,
+            lstar_only: bool) -> tuple[wp.array, wp.array | None]:
+        h, w, c = image.shape
+        lstar = self._empty((h, w))
+        if lstar_only:
+            self.lstar_into(image, lstar, linear=linear)
+            return lstar, None
+        ab = self._empty((h, w, 2))
+        self.lab_into(image, lstar, ab, linear=linear)
+        return lstar, ab
+
+    def lab_into(self, image: wp.array, lstar: wp.array, ab: wp.array, *,
+                 linear: bool) -> None:
+        """L* (H, W) and a*b* (H, W, 2) of ``image`` into the given float32 arrays."""
+        h, w, c = image.shape
+        kind = _np_dtype(image)
+        kernel = K.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, False)
+        self._launch(kernel, (h, w), [image, lstar, ab])
+
+    def lstar_into(self, image: wp.array, out: wp.array, *, linear: bool,
+                   vectorised: bool = True) -> None:
+        """L* of ``image`` into the (H, W) float32 ``out``.
+
+        uint8 images take the vectorised kernel (4 pixels a thread, a byte → value table)
+        where the pixel count is a multiple of 4 and the buffers are aligned; ``vectorised``
+        False forces the one-pixel-a-thread kernel (the benchmark's reference peer).
+        """
+        h, w, c = image.shape
+        kind = _np_dtype(image)
+        if (vectorised and kind == "uint8" and (h * w) % 4 == 0 and image.ptr % 4 == 0
+                and out.ptr % 16 == 0):
+            words = wp.array(ptr=image.ptr, dtype=wp.uint32, shape=(h * w * c // 4,),
+                             device=self.wp_device)
+            quads = wp.array(ptr=out.ptr, dtype=wp.vec4, shape=(h * w // 4,),
+                             device=self.wp_device)
+            self._launch(K.lstar_u8_kernel(c), (h * w // 4,), [words, self._luts[linear], quads])
+            return
+        kernel = K.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, True)
+        self._launch(kernel, (h, w), [image, out, self._dummy_plane.reshape((1, 1, 1))])
+
+    def height(self, lstar: wp.array, *, invert: bool, normalize: bool) -> wp.array:
+        out = self._empty(tuple(lstar.shape))
+        self.height_into(lstar, out, invert=invert, normalize=normalize)
+        return out
+
+    def height_into(self, lstar: wp.array, out: wp.array, *, invert: bool,
+                    normalize: bool) -> None:
+        """h = L*/100 (1 − h, min–max on the device) into ``out``."""
+        h, w = lstar.shape
+        bounds = self._bounds
+        if normalize:
+            per_thread = 64
+            self._launch(K.reset_bounds, (1,), [bounds])
+            self._launch(K.height_bounds, (math.ceil(h * w / per_thread),),
+                         [lstar.flatten(), int(invert), per_thread, bounds])
+        self._launch(K.height_kernel(invert, normalize), (h, w), [lstar, bounds, out])
+
+    def blur(self, plane: wp.array, weights: np.ndarray, edge: str) -> wp.array:
+        shape = tuple(plane.shape)
+        out = self._empty(shape)
+        self.blur_into(plane, self._tap_array(weights), edge, self._empty(shape), out)
+        return out
+
+    def blur_into(self, plane: wp.array, taps: wp.array, edge: str, rows: wp.array,
+                  out: wp.array) -> None:
+        """Rows pass into ``rows``, columns pass into ``out`` (taps: float32 device array)."""
+        h, w = plane.shape
+        wrap = edge == "wrap"
+        self._launch(K.blur_kernel(wrap, False), (h, w), [plane, taps, rows])
+        self._launch(K.blur_kernel(wrap, True), (h, w), [rows, taps, out])
+
+    def tap_array(self, weights: np.ndarray) -> wp.array:
+        """The blur taps as a (cached) float32 device array."""
+        return self._tap_array(weights)
+
+    def albedo(self, lstar_blurred: wp.array, ab: wp.array) -> wp.array:
+        h, w = lstar_blurred.shape
+        out = self._empty((h, w, 3))
+        self.albedo_into(lstar_blurred, ab, out)
+        return out
+
+    def albedo_into(self, lstar_blurred: wp.array, ab: wp.array, out: wp.array) -> None:
+        """Linear-RGB albedo (H, W, 3) into ``out``."""
+        self._launch(K.albedo_kernel, tuple(lstar_blurred.shape), [lstar_blurred, ab, out])
+
+    # -- stage 4 ---------------------------------------------------------------------------
+
+    def texture_surface(self, height: wp.array, *, height_scale: float, z0: float,
+                        edge: str) -> tuple[wp.array, wp.array]:
+        h, w = height.shape
+        depth = self._empty((h, w))
+        normals = self._empty((h, w, 3))
+        self.texture_surface_into(height, depth, normals, height_scale=height_scale, z0=z0,
+                                  edge=edge)
+        return depth, normals
+
+    def texture_surface_into(self, height: wp.array, depth: wp.array, normals: wp.array, *,
+                             height_scale: float, z0: float, edge: str) -> None:
+        """Texture-view depth (H, W) and normals (H, W, 3) into the given arrays."""
+        self._launch(K.texture_surface_kernel(edge == "wrap"), tuple(height.shape),
+                     [height, float(height_scale), float(z0), depth, normals])
+
+    def sample_uv(self, texture: wp.array, uv: wp.array, mask: wp.array | None, *,
+                  uv_scale: float) -> wp.array:
+        h, w = uv.shape[:2]
+        out = self._empty((h, w, texture.shape[2]))
+        self._launch(K.sample_uv_kernel(mask is not None), (h, w),
+                     [texture, uv, self._mask(mask), float(uv_scale), out])
+        return out
+
+    def displace(self, depth: wp.array, normals: wp.array, height: wp.array,
+                 mask: wp.array | None, *, height_scale: float) -> wp.array:
+        h, w = depth.shape
+        out = self._empty((h, w))
+        self._launch(K.displace_kernel(mask is not None), (h, w),
+                     [depth, normals, height, self._mask(mask), float(height_scale), out])
+        return out
+
+    # -- stage 5 ---------------------------------------------------------------------------
+
+    @staticmethod
+    def _cam(camera: Camera, params: SSAOParams, count: int) -> K.Cam:
+        cam = K.Cam()
+        cam.fx, cam.fy, cam.cx, cam.cy = camera.fx, camera.fy, camera.cx, camera.cy
+        cam.near = camera.near
+        cam.pixel = camera.pixel_size
+        cam.radius = params.radius
+        cam.bias = params.bias
+        cam.scale = params.intensity * 5.0 / count
+        cam.power = params.power
+        return cam
+
+    def tiled_apron(self, camera: Camera, params: SSAOParams) -> int | None:
+        """The apron of the tiled SSAO for this camera and radius, or None (plain kernel)."""
+        if self.ssao_variant == "plain" or camera.is_perspective:
+            return None
+        need = math.ceil(params.radius / camera.pixel_size) + 2
+        return next((a for a in K.APRONS if a >= need), None)
+
+    def ssao(self, depth: wp.array, normals: wp.array, mask: wp.array | None,
+             camera: Camera, params: SSAOParams, samples: SampleSet, edge: str) -> wp.array:
+        out = self._empty(tuple(depth.shape))
+        self.ssao_into(depth, normals, mask, camera, params, samples, edge, out)
+        return out
+
+    def ssao_into(self, depth: wp.array, normals: wp.array, mask: wp.array | None,
+                  camera: Camera, params: SSAOParams, samples: SampleSet, edge: str,
+                  out: wp.array, padded: wp.array | None = None) -> None:
+        """Raw A into ``out``; ``padded`` is an optional scratch buffer for the tiled kernel
+        (shape from :meth:`padded_shape`), allocated here when not given."""
+        h, w = depth.shape
+        offsets, rotation = self._samples(samples)
+        cam = self._cam(camera, params, samples.count)
+        apron = self.tiled_apron(camera, params)
+        wrap = edge == "wrap"
+        if apron is None:
+            kernel = K.ssao_plain_kernel(params.method, camera.is_perspective,
+                                         mask is not None, wrap)
+            self._launch(kernel, (h, w), [depth, normals, self._mask(mask), offsets, rotation,
+                                          cam, out])
+            return
+        shape = self.padded_shape((h, w), apron)
+        if padded is None or tuple(padded.shape) != shape:
+            padded = self._empty(shape)
+        self._launch(K.pad_kernel(wrap), shape, [depth, apron, padded])
+        kernel = K.ssao_tiled_kernel(params.method, mask is not None, apron)
+        grid = (math.ceil(h / K.TILE_H), math.ceil(w / K.TILE_W))
+        wp.launch_tiled(kernel, dim=grid, inputs=[padded, normals, self._mask(mask), offsets,
+                                                  rotation, cam, out],
+                        block_dim=K.TILE_THREADS, device=self.wp_device)
+
+    @staticmethod
+    def padded_shape(shape: tuple[int, int], apron: int) -> tuple[int, int]:
+        """Padded depth of the tiled SSAO: whole tiles plus the apron on each side."""
+        h, w = shape
+        return (math.ceil(h / K.TILE_H) * K.TILE_H + 2 * apron,
+                math.ceil(w / K.TILE_W) * K.TILE_W + 2 * apron)
+
+    def denoise(self, ao: wp.array, mask: wp.array | None, size: int) -> wp.array:
+        out = self._empty(tuple(ao.shape))
+        self.denoise_into(ao, mask, size, out)
+        return out
+
+    def denoise_into(self, ao: wp.array, mask: wp.array | None, size: int,
+                     out: wp.array) -> None:
+        """size×size masked box average of ``ao`` into ``out``."""
+        self._launch(K.denoise_kernel(mask is not None), tuple(ao.shape),
+                     [ao, self._mask(mask), int(size), out])
+
+    # -- stage 6 ---------------------------------------------------------------------------
+
+    def composite(self, albedo: wp.array, ao: wp.array | None, normals: wp.array,
+                  depth: wp.array, mask: wp.array | None, camera: Camera,
+                  phong: PhongComposite) -> wp.array:
+        h, w = albedo.shape[:2]
+        out = self._empty((h, w, 3))
+        self.composite_into(albedo, ao, normals, depth, mask, camera, phong, out)
+        return out
+
+    def composite_into(self, albedo: wp.array, ao: wp.array | None, normals: wp.array,
+                       depth: wp.array, mask: wp.array | None, camera: Camera,
+                       phong: PhongComposite, out: wp.array) -> None:
+        """Phong → sRGB (H, W, 3) into ``out``."""
+        h, w = albedo.shape[:2]
+        ph = K.Phong()
+        ph.ka, ph.kd, ph.ks, ph.shininess = phong.ka, phong.kd, phong.ks, phong.shininess
+        ph.light = wp.vec3(*phong.light_dir)
+        ph.light_colour = wp.vec3(*phong.light_color)
+        ph.background = wp.vec3(*phong.background)
+        ph.fx, ph.fy, ph.cx, ph.cy = camera.fx, camera.fy, camera.cx, camera.cy
+        kernel = K.composite_kernel(ao is not None, phong.ks > 0.0, camera.is_perspective,
+                                    mask is not None)
+        self._launch(kernel, (h, w), [albedo, self._dummy_plane if ao is None else ao,
+                                      normals, depth, self._mask(mask), ph, out])

@@ -1,0 +1,77 @@
+"""`furao render` and `furao backends` end to end."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from furao.cli import main
+from furao.io import write_png
+
+OUTPUTS = ("height.png", "ao.png", "albedo.png", "composite.png", "panel.png")
+
+
+def test_render_builtin_sample_writes_every_file(tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["render", "-o", str(tmp_path), "--size", "48", "--backend", "numpy",
+                 "--samples", "8"]) == 0
+    out = capsys.readouterr().out
+    assert "backend numpy, 48×48 px" in out and "timings (ms)" in out and "run  ssao" in out
+    for name in OUTPUTS:
+        with Image.open(tmp_path / name) as im:
+            im.verify()
+    with Image.open(tmp_path / "height.png") as im:
+        assert im.mode.startswith("I;16") and im.size == (48, 48)
+        assert np.asarray(im).max() > 256  # really 16-bit data
+    with Image.open(tmp_path / "composite.png") as im:
+        assert im.mode == "RGB" and im.size == (48, 48)
+    with Image.open(tmp_path / "panel.png") as im:
+        assert im.width > 4 * 48
+
+
+def test_render_a_file_with_alpha(tmp_path: Path) -> None:
+    rgba = np.random.default_rng(1).integers(0, 256, (20, 30, 4), dtype=np.uint8)
+    write_png(tmp_path / "in.png", rgba)
+    assert main(["render", str(tmp_path / "in.png"), "-o", str(tmp_path / "o"),
+                 "--backend", "numpy", "--samples", "4", "--method", "sao"]) == 0
+    with Image.open(tmp_path / "o" / "ao.png") as im:
+        assert im.size == (30, 20)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["render", "{tmp}/missing.png"], "image file not found"),
+        (["render", "{tmp}/corrupt.png"], "cannot read image"),
+        (["render", "--radius", "-1"], "SSAOParams.radius = -1.0 is out of range"),
+        (["render", "--samples", "0"], "SSAOParams.samples = 0"),
+        (["render", "--backend", "nope"], "unknown backend 'nope'"),
+        (["render", "--sigma", "-2"], "blur_sigma = -2.0"),
+        (["render", "--light", "0,0,0"], "light_dir"),
+    ],
+)
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str],
+                                                  args: list[str], message: str) -> None:
+    (tmp_path / "corrupt.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+    outdir = tmp_path / "out"
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in args] + ["-o", str(outdir), "--size", "16"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("furao: error: ") and message in err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert not outdir.exists()
+
+
+def test_debug_shows_traceback(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--debug", "render", str(tmp_path / "missing.png")]) == 2
+    assert "Traceback" in capsys.readouterr().err
+
+
+def test_backends_lists_numpy(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["backends"]) == 0
+    out = capsys.readouterr().out
+    assert "numpy" in out and "available" in out and "default:" in out

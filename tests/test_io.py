@@ -1,0 +1,62 @@
+"""Image files: 8/16-bit PNG, JPEG, grey, RGBA; atomic writes; bad files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import furao
+from furao.io import read_image, write_png
+
+
+def test_png_round_trips(tmp_path: Path, rng: np.random.Generator) -> None:
+    cases = {
+        "grey8": rng.integers(0, 256, (5, 7), dtype=np.uint8),
+        "grey16": rng.integers(0, 65536, (5, 7), dtype=np.uint16),
+        "rgb8": rng.integers(0, 256, (5, 7, 3), dtype=np.uint8),
+        "rgb16": rng.integers(0, 65536, (5, 7, 3), dtype=np.uint16),
+        "rgba8": rng.integers(0, 256, (5, 7, 4), dtype=np.uint8),
+        "rgba16": rng.integers(0, 65536, (5, 7, 4), dtype=np.uint16),
+        "la8": rng.integers(0, 256, (5, 7, 2), dtype=np.uint8),
+    }
+    for name, data in cases.items():
+        path = write_png(tmp_path / f"{name}.png", data, bits=16 if data.dtype == np.uint16 else 8)
+        back = read_image(path)
+        assert back.dtype == data.dtype, name
+        np.testing.assert_array_equal(back, data, err_msg=name)
+
+
+def test_float_is_quantised_with_rounding(tmp_path: Path) -> None:
+    path = write_png(tmp_path / "f.png", np.array([[0.0, 0.5, 1.0, 1.5]]), bits=16)
+    np.testing.assert_array_equal(read_image(path), [[0, 32768, 65535, 65535]])
+
+
+def test_jpeg_and_palette(tmp_path: Path, rng: np.random.Generator) -> None:
+    rgb = rng.integers(0, 256, (16, 16, 3), dtype=np.uint8)
+    Image.fromarray(rgb).save(tmp_path / "a.jpg", quality=95)
+    got = read_image(tmp_path / "a.jpg")
+    assert got.shape == (16, 16, 3) and got.dtype == np.uint8
+    Image.fromarray(rgb).convert("P").save(tmp_path / "p.png")
+    assert read_image(tmp_path / "p.png").shape == (16, 16, 3)
+
+
+def test_missing_and_corrupt_files(tmp_path: Path) -> None:
+    with pytest.raises(furao.FuraoError, match="image file not found"):
+        read_image(tmp_path / "nope.png")
+    (tmp_path / "bad.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 40)
+    with pytest.raises(furao.FuraoError, match="cannot read image"):
+        read_image(tmp_path / "bad.png")
+    (tmp_path / "text.jpg").write_text("not an image")
+    with pytest.raises(furao.FuraoError, match="cannot read image"):
+        read_image(tmp_path / "text.jpg")
+
+
+def test_failed_write_leaves_nothing(tmp_path: Path) -> None:
+    with pytest.raises(furao.FuraoError):
+        write_png(tmp_path / "x.png", np.zeros((3, 3, 5)))
+    assert list(tmp_path.iterdir()) == []
+    target = write_png(tmp_path / "ok.png", np.zeros((3, 3)))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ok.png"] and target.exists()

@@ -1,0 +1,59 @@
+"""Parameter objects: frozen, validated, errors name field, value and range."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from furao import Camera, HeightMap, PhongComposite, SSAOParams
+
+
+@pytest.mark.parametrize(
+    ("cls", "field", "value", "message"),
+    [
+        (SSAOParams, "samples", 0, r"SSAOParams.samples = 0 is out of range: must be an integer"),
+        (SSAOParams, "samples", 2.5, r"SSAOParams.samples = 2.5"),
+        (SSAOParams, "radius", -1.0, r"SSAOParams.radius = -1.0 is out of range: must be > 0"),
+        (SSAOParams, "radius", math.nan, r"SSAOParams.radius = nan is out of range: must be finite"),
+        (SSAOParams, "method", "hbao", r"SSAOParams.method = 'hbao' is out of range: must be one "
+                                      r"of 'hemisphere', 'sao'"),
+        (SSAOParams, "height_scale", -0.1, r"SSAOParams.height_scale = -0.1"),
+        (SSAOParams, "bias", -1, r"must be >= 0"),
+        (SSAOParams, "power", 0.0, r"SSAOParams.power = 0.0 is out of range: must be > 0"),
+        (SSAOParams, "blur", 65, r"SSAOParams.blur = 65 .* \[0, 64\]"),
+        (SSAOParams, "seed", -1, r"SSAOParams.seed = -1"),
+        (SSAOParams, "radius", "big", r"SSAOParams.radius = 'big' is out of range: must be a real"),
+        (PhongComposite, "ka", -0.5, r"PhongComposite.ka = -0.5"),
+        (PhongComposite, "shininess", 0, r"PhongComposite.shininess = 0"),
+        (PhongComposite, "light_dir", (0, 0, 0), r"PhongComposite.light_dir .* non-zero"),
+        (PhongComposite, "light_dir", (1, 2), r"PhongComposite.light_dir .* 3"),
+        (PhongComposite, "background", (2, 0, 0), r"PhongComposite.background .* \[0, 1\]"),
+        (Camera, "pixel_size", 0.0, r"Camera.pixel_size = 0.0"),
+        (Camera, "kind", "fisheye", r"Camera.kind = 'fisheye'"),
+    ],
+)
+def test_bad_values_name_field_value_and_range(cls: type, field: str, value: object,
+                                               message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        cls(**{field: value})
+
+
+def test_frozen_and_normalised() -> None:
+    phong = PhongComposite(light_dir=(0.0, 0.0, -2.0))
+    assert phong.light_dir == (0.0, 0.0, -1.0)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        phong.ka = 2.0  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        SSAOParams().samples = 3  # type: ignore[misc]
+
+
+def test_heightmap_validates_options() -> None:
+    image = [[0.5]]
+    with pytest.raises(ValueError, match=r"HeightMap.blur_sigma = -1"):
+        HeightMap.from_array(image, blur_sigma=-1)
+    with pytest.raises(ValueError, match=r"HeightMap.edge = 'mirror'"):
+        HeightMap.from_array(image, edge="mirror")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"HeightMap.invert = 'yes'"):
+        HeightMap.from_array(image, invert="yes")  # type: ignore[arg-type]

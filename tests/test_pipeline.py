@@ -1,0 +1,109 @@
+"""The plan: only the stages the outputs need, kept texture results, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import furao
+from furao import HeightMap, PhongComposite, SSAOParams, render
+
+
+def runs(result: furao.RenderResult) -> set[str]:
+    return {s.name for s in result.plan.stages if s.runs}
+
+
+def test_height_alone_runs_no_ssao_or_composite() -> None:
+    hm = HeightMap.from_sample(32)
+    res = render(hm, outputs=("height",), backend="numpy")
+    assert runs(res) == {"upload", "lab", "height", "download"}
+    assert "L* only" in res.plan.explain()
+    assert "ab" not in hm.cache_for("numpy", "float32")  # a*, b* never computed
+    assert set(res.timings) == {"upload", "lab", "height", "download"}
+
+
+def test_texture_results_are_kept_across_frames() -> None:
+    hm = HeightMap.from_sample(32)
+    first = render(hm, outputs=("composite",), backend="numpy")
+    assert {"lab", "blur", "albedo"} <= runs(first)
+    second = render(hm, SSAOParams(radius=5.0), outputs=("composite",), backend="numpy")
+    assert runs(second) == {"surface", "ssao", "denoise", "composite", "download"}
+    assert "kept from an earlier frame" in second.plan.explain()
+    assert "lab" not in second.timings
+
+
+def test_switches_that_turn_work_off() -> None:
+    hm = HeightMap.from_sample(32, blur_sigma=0.0)
+    res = render(hm, SSAOParams(blur=0), PhongComposite(ka=0.0, ks=0.0),
+                 outputs=("composite",), backend="numpy")
+    plan = {s.name: s for s in res.plan.stages}
+    assert not plan["blur"].runs and "σ = 0" in plan["blur"].reason
+    assert not plan["ssao"].runs and "ka = 0" in plan["ssao"].reason
+    assert not plan["denoise"].runs
+    assert "no specular code" in plan["composite"].reason
+    res = render(hm, SSAOParams(blur=1), outputs=("ao",), backend="numpy")
+    assert not res.plan.runs("denoise")
+
+
+def test_alpha_masks_pixels_out_of_ssao() -> None:
+    rng = np.random.default_rng(0)
+    rgba = rng.integers(0, 256, (24, 24, 4), dtype=np.uint8)
+    rgba[..., 3] = 255
+    rgba[:8, :8, 3] = 0
+    hm = HeightMap.from_array(rgba)
+    res = render(hm, outputs=("ao", "composite"), backend="numpy")
+    np.testing.assert_array_equal(res.ao[:8, :8], 1.0)
+    np.testing.assert_array_equal(res.composite[:8, :8], 0.0)
+    assert res.ao[8:, 8:].min() < 1.0
+    assert "masked pixels skipped" in res.plan.explain()
+
+
+@pytest.mark.parametrize(
+    ("image", "message"),
+    [
+        (np.array([[np.nan, 0.5], [0.2, np.inf]]), r"2 non-finite value\(s\).*index \(0, 0"),
+        (np.zeros((0, 4, 3), np.uint8), "empty"),
+        (np.zeros((4, 4, 5), np.uint8), "channels"),
+        (np.zeros((2, 2, 2, 3), np.uint8), "dimension"),
+        (np.zeros((4, 4), np.int32), "unsupported dtype int32"),
+        (np.zeros((4, 4), complex), "unsupported dtype complex"),
+    ],
+)
+def test_bad_images_get_one_line_errors(image: np.ndarray, message: str) -> None:
+    with pytest.raises(furao.FuraoError, match=message) as info:
+        HeightMap.from_array(image)
+    assert "\n" not in str(info.value)
+
+
+def test_out_of_range_srgb_floats_are_clipped_with_a_count() -> None:
+    image = np.array([[[-0.5, 0.5, 1.5]]])
+    with pytest.warns(furao.InputRangeWarning, match="2 sRGB value"):
+        hm = HeightMap.from_array(image)
+    np.testing.assert_array_equal(hm.image, [[[0.0, 0.5, 1.0]]])
+    # linear (HDR) input may exceed 1
+    hdr = HeightMap.from_array(np.array([[[2.0, 3.0, 4.0]]]), linear=True)
+    assert render(hdr, outputs=("height",), backend="numpy").height[0, 0] > 1.0
+
+
+def test_unknown_outputs_and_backends() -> None:
+    hm = HeightMap.from_sample(16)
+    with pytest.raises(furao.FuraoError, match="unknown output"):
+        render(hm, outputs=("shadow",), backend="numpy")
+    with pytest.raises(furao.FuraoError, match="outputs is empty"):
+        render(hm, outputs=(), backend="numpy")
+    with pytest.raises(furao.FuraoError, match="unknown backend 'vulkan'"):
+        render(hm, outputs=("height",), backend="vulkan")
+
+
+def test_env_var_selects_backend(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("FURAO_BACKEND", "numpy")
+    assert furao.backends.resolve() == "numpy"
+    monkeypatch.setenv("FURAO_BACKEND", "nonsense")
+    with pytest.raises(furao.FuraoError, match="unknown backend"):
+        furao.backends.get()
+
+
+def test_float64_precision_runs_on_numpy() -> None:
+    hm = HeightMap.from_sample(16)
+    res = render(hm, outputs=("ao",), backend="numpy", precision="float64")
+    assert res.ao.dtype == np.float64
