@@ -16,7 +16,8 @@ from furao import Camera, HeightMap, PhongComposite, SSAOParams
         (SSAOParams, "samples", 0, r"SSAOParams.samples = 0 is out of range: must be an integer"),
         (SSAOParams, "samples", 2.5, r"SSAOParams.samples = 2.5"),
         (SSAOParams, "radius", -1.0, r"SSAOParams.radius = -1.0 is out of range: must be > 0"),
-        (SSAOParams, "radius", math.nan, r"SSAOParams.radius = nan is out of range: must be finite"),
+        (SSAOParams, "radius", math.nan, r"SSAOParams.radius = nan is out of range: "
+                                         r"must be finite"),
         (SSAOParams, "method", "hbao", r"SSAOParams.method = 'hbao' is out of range: must be one "
                                       r"of 'hemisphere', 'sao'"),
         (SSAOParams, "height_scale", -0.1, r"SSAOParams.height_scale = -0.1"),

@@ -18,8 +18,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..params import Camera, Edge, PhongComposite, SSAOParams, check_choice, check_real
 from ..params import EDGES as _EDGES
+from ..params import Camera, Edge, PhongComposite, SSAOParams, check_choice, check_real
 from ..sampling import SampleSet, gaussian_weights, samples_for
 from ..validation import (
     FuraoError,
@@ -282,7 +282,8 @@ class Backend:
         mask_host = as_mask(mask, shape)
         live = depth_host if mask_host is None else depth_host[mask_host == 0]
         if live.size and float(live.min()) <= 0.0:
-            raise FuraoError("depth must be > 0 on every unmasked pixel (the camera looks along +z)")
+            raise FuraoError("depth must be > 0 on every unmasked pixel "
+                             "(the camera looks along +z)")
         normals_dev = self._native(normals)
         if normals_dev is None:
             normals_dev = self.impl.to_device(

@@ -63,9 +63,10 @@ def bilinear(plane: np.ndarray, u: np.ndarray, v: np.ndarray, edge: str) -> np.n
     xi = x0.astype(np.int64)
     yi = y0.astype(np.int64)
     xa, xb = address(xi, w, edge), address(xi + 1, w, edge)
-    ya, yb = address(yi, h, edge), address(yi + 1, h, edge)
-    top = plane[ya, xa] * (1 - wx) + plane[ya, xb] * wx
-    bottom = plane[yb, xa] * (1 - wx) + plane[yb, xb] * wx
+    ya, yb = address(yi, h, edge) * w, address(yi + 1, h, edge) * w
+    flat = plane.reshape(h * w, *plane.shape[2:])
+    top = flat[ya + xa] * (1 - wx) + flat[ya + xb] * wx
+    bottom = flat[yb + xa] * (1 - wx) + flat[yb + xb] * wx
     return top * (1 - wy) + bottom * wy
 
 
@@ -211,8 +212,8 @@ class NumpyBackend:
     # -- stage 5 ---------------------------------------------------------------------------
 
     def _positions(self, xs: np.ndarray, ys: np.ndarray, z: np.ndarray,
-                   camera: Camera) -> np.ndarray:
-        """View-space positions of screen points (xs, ys) (pixel units) at depth z."""
+                   camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """View-space positions (x, y, z components) of screen points (xs, ys) at depth z."""
         dt = self.dtype.type
         if camera.is_perspective:
             px = (xs - dt(camera.cx)) * z / dt(camera.fx)
@@ -220,7 +221,7 @@ class NumpyBackend:
         else:
             px = xs * dt(camera.pixel_size)
             py = ys * dt(camera.pixel_size)
-        return np.stack([px, py, z], axis=-1)
+        return px, py, z
 
     def ssao(self, depth: np.ndarray, normals: np.ndarray, mask: np.ndarray | None,
              camera: Camera, params: SSAOParams, samples: SampleSet, edge: str) -> np.ndarray:
@@ -243,54 +244,61 @@ class NumpyBackend:
                                 camera, params, offsets, edge)
         return ao.reshape(h, w)
 
-    def _hemisphere(self, depth: np.ndarray, p: np.ndarray, n: np.ndarray, rot: np.ndarray,
-                    centre_x: np.ndarray, centre_y: np.ndarray, camera: Camera,
+    def _hemisphere(self, depth: np.ndarray, p: tuple[np.ndarray, ...], n: np.ndarray,
+                    rot: np.ndarray, centre_x: np.ndarray, centre_y: np.ndarray, camera: Camera,
                     params: SSAOParams, kernel: np.ndarray, edge: str) -> np.ndarray:
         dt = self.dtype.type
         radius, bias = dt(params.radius), dt(params.bias)
         t, b = tangent_frame(n, rot)
-        total = np.zeros(p.shape[0], dtype=self.dtype)
+        # the frame scaled by R, as components: S = P + R·(kx T + ky B + kz N)
+        frame = [np.ascontiguousarray(a[:, c] * radius) for a in (t, b, n) for c in range(3)]
+        tx, ty, tz, bx, by, bz, nx, ny, nz = frame
+        px, py, pz = p
+        total = np.zeros(pz.shape[0], dtype=self.dtype)
         for kx, ky, kz in kernel:
-            s = p + (t * kx + b * ky + n * kz) * radius
-            sz = s[:, 2]
+            sx = px + tx * kx + bx * ky + nx * kz
+            sy = py + ty * kx + by * ky + ny * kz
+            sz = pz + tz * kx + bz * ky + nz * kz
             if camera.is_perspective:
                 safe = np.maximum(sz, dt(camera.near))
-                u = dt(camera.fx) * s[:, 0] / safe + dt(camera.cx)
-                v = dt(camera.fy) * s[:, 1] / safe + dt(camera.cy)
+                u = dt(camera.fx) * sx / safe + dt(camera.cx)
+                v = dt(camera.fy) * sy / safe + dt(camera.cy)
             else:
-                u = s[:, 0] / dt(camera.pixel_size)
-                v = s[:, 1] / dt(camera.pixel_size)
+                u = sx / dt(camera.pixel_size)
+                v = sy / dt(camera.pixel_size)
             zs = bilinear(depth, u, v, edge)
             occluded = zs <= sz - bias
             if camera.is_perspective:
                 occluded &= sz > dt(camera.near)
-            dz = np.abs(p[:, 2] - zs)
+            dz = np.abs(pz - zs)
             weight = np.where(dz <= radius, dt(1.0),
                               _smoothstep01(radius / np.maximum(dz, radius)))
             total += np.where(occluded, weight, dt(0.0))
         return 1 - total / dt(kernel.shape[0])
 
-    def _sao(self, depth: np.ndarray, p: np.ndarray, n: np.ndarray, rot: np.ndarray,
+    def _sao(self, depth: np.ndarray, p: tuple[np.ndarray, ...], n: np.ndarray,
+             rot: np.ndarray,
              centre_x: np.ndarray, centre_y: np.ndarray, camera: Camera, params: SSAOParams,
              spiral: np.ndarray, edge: str) -> np.ndarray:
         dt = self.dtype.type
         radius, bias = dt(params.radius), dt(params.bias)
         inv_r2 = dt(1.0) / (radius * radius)
         eps = dt(0.01) * radius * radius
+        px, py, pz = p
+        nx, ny, nz = (np.ascontiguousarray(n[:, c]) for c in range(3))
         if camera.is_perspective:
-            screen_r = radius * dt(camera.fx) / p[:, 2]
+            screen_r = radius * dt(camera.fx) / pz
         else:
-            screen_r = np.full(p.shape[0], radius / dt(camera.pixel_size), dtype=self.dtype)
-        cos_phi, sin_phi = rot[:, 0], rot[:, 1]
-        total = np.zeros(p.shape[0], dtype=self.dtype)
+            screen_r = np.full(pz.shape[0], radius / dt(camera.pixel_size), dtype=self.dtype)
+        cos_r, sin_r = rot[:, 0] * screen_r, rot[:, 1] * screen_r
+        total = np.zeros(pz.shape[0], dtype=self.dtype)
         for ax, ay, _alpha in spiral:
-            dx = (ax * cos_phi - ay * sin_phi) * screen_r
-            dy = (ay * cos_phi + ax * sin_phi) * screen_r
-            u, v = centre_x + dx, centre_y + dy
-            q = self._positions(u, v, bilinear(depth, u, v, edge), camera)
-            d = q - p
-            vv = np.sum(d * d, axis=-1)
-            vn = np.sum(d * n, axis=-1)
+            u = centre_x + (ax * cos_r - ay * sin_r)
+            v = centre_y + (ay * cos_r + ax * sin_r)
+            qx, qy, qz = self._positions(u, v, bilinear(depth, u, v, edge), camera)
+            dx, dy, dz = qx - px, qy - py, qz - pz
+            vv = dx * dx + dy * dy + dz * dz
+            vn = dx * nx + dy * ny + dz * nz
             fall = np.maximum(dt(1.0) - vv * inv_r2, dt(0.0))
             total += fall * fall * fall * np.maximum((vn - bias) / (vv + eps), dt(0.0))
         scale = dt(params.intensity) * dt(5.0) / dt(spiral.shape[0])
@@ -333,7 +341,7 @@ class NumpyBackend:
                 h, w = depth.shape
                 ys, xs = np.mgrid[0:h, 0:w].astype(dt)
                 p = self._positions(xs + dt.type(0.5), ys + dt.type(0.5), depth, camera)
-                view, _ = _normalize(-p)
+                view, _ = _normalize(-np.stack(p, axis=-1))
             else:
                 view = np.broadcast_to(np.array([0.0, 0.0, -1.0], dtype=dt), normals.shape)
             reflected = normals * (2 * n_dot_l)[..., None] - light
