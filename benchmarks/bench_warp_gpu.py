@@ -32,14 +32,16 @@ from furao import Camera, PhongComposite, SSAOParams
 from furao.backends import get
 from furao.backends.base import z0_for
 from furao.backends.warp_backend import WarpBackend
-from furao.sampling import gaussian_weights, samples_for
 from furao.samples import fur
+from furao.sampling import gaussian_weights, samples_for
 
 H, W = 1080, 1920
 SETS = 3
 """Input sets the timed graph rotates through (each SSAO set is 33 MB, so 3 exceed L2)."""
 LSTAR_SETS = 8
 """Input sets for the L* stage (14.5 MB a set)."""
+BACKEND_VARIANT = {"fast": "auto", "fast2": "classes"}
+"""The backend's ``ssao_variant`` of each benchmarked SSAO variant (others: the same name)."""
 
 
 def hd_image(seed: int, shift: int) -> np.ndarray:
@@ -177,7 +179,7 @@ def main() -> int:
     # -- L* ----------------------------------------------------------------------------------
     print("L* stage", flush=True)
     want_l = ref.lstar(images_host[0])
-    for variant, vec in (("lstar_plain", False), ("lstar_vec4_lut", True)):
+    for variant, vec in (("lstar_plain", False), ("lstar_vec4_lut", 4), ("lstar_vec16_lut", 16)):
         impl.lstar_into(images[0], lstar_out[0], linear=False, vectorised=vec)
         checks[variant] = check(variant, lstar_out[0].numpy(), want_l, atol=1e-3)
         record(variant, time_graph(dev, lambda i, v=vec: impl.lstar_into(
@@ -259,8 +261,11 @@ def main() -> int:
     for method in ("hemisphere", "sao"):
         p = SSAOParams(method=method, blur=0)
         samples = samples_for(p)
-        for variant in ("plain", "tiled"):
-            impl.ssao_variant = "plain" if variant == "plain" else "auto"
+        # v3 (the "classes" backend variant): the class-deinterleaved SAO kernel and the
+        # two-pixel hemisphere kernel ("fast2"), timed beside the earlier variants
+        v3 = "fast2" if method == "hemisphere" else "classes"
+        for variant in ("plain", "tiled", "fast", v3):
+            impl.ssao_variant = BACKEND_VARIANT.get(variant, variant)
             name = f"ssao_{method}_{variant}"
 
             def run(i: int, p: SSAOParams = p, s: Any = samples) -> None:
@@ -298,9 +303,9 @@ def main() -> int:
     # -- the whole texture-view frame ---------------------------------------------------------
     print("frame", flush=True)
     hemi = samples_for(params)
-    for variant in ("plain", "tiled"):
+    for variant in ("plain", "tiled", "fast", "classes"):
         def frame(i: int, v: str = variant) -> None:
-            impl.ssao_variant = "plain" if v == "plain" else "auto"
+            impl.ssao_variant = BACKEND_VARIANT.get(v, v)
             b = bufs[i]
             lab(i)
             height(i)

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import os
 import warnings
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
 
 import furao
 from furao import backends
@@ -16,6 +18,20 @@ with warnings.catch_warnings():
     import colour  # noqa: F401
 
 BACKENDS = backends.available()
+
+# Hypothesis profiles: "default" keeps CI fast; "long" (FURAO_HYPOTHESIS_PROFILE=long) runs
+# >= 10,000 examples per property. No deadline: a backend compiles each kernel variant on
+# first use. The backend fixture hands out one cached instance, so reusing it across the
+# examples of a test is safe.
+_HYPOTHESIS_COMMON = {
+    "deadline": None,
+    "print_blob": True,
+    "suppress_health_check": [HealthCheck.function_scoped_fixture, HealthCheck.too_slow,
+                              HealthCheck.data_too_large],
+}
+settings.register_profile("default", max_examples=40, **_HYPOTHESIS_COMMON)
+settings.register_profile("long", max_examples=10_000, **_HYPOTHESIS_COMMON)
+settings.load_profile(os.environ.get("FURAO_HYPOTHESIS_PROFILE", "default"))
 
 
 @pytest.fixture(params=BACKENDS)

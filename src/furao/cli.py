@@ -34,6 +34,18 @@ def _vector(text: str) -> tuple[float, float, float]:
     return (x, y, z)
 
 
+def _size(text: str) -> int | tuple[int, int]:
+    """--size: N (an int) or WxH."""
+    if text.strip().isdigit():
+        return int(text)
+    from .scene.camera import parse_size
+
+    try:
+        return parse_size(text)
+    except FuraoError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _add_render(sub: argparse._SubParsersAction) -> None:
     d_ssao, d_phong = SSAOParams(), PhongComposite()
     p = sub.add_parser("render", help="height, AO, albedo and composite maps of a fur image",
@@ -43,10 +55,17 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--backend", help="backend name (see 'furao backends'); default: "
                    "FURAO_BACKEND or the fastest available")
     p.add_argument("--precision", choices=PRECISIONS, default="float32")
-    p.add_argument("--size", type=int, default=512,
-                   help="side of the built-in fur in pixels [%(default)s]")
+    p.add_argument("--size", type=_size, default=None,
+                   help="without --model: side N (or WxH) of the built-in fur [512]; with "
+                   "--model: the frame, WxH (or N for N×N) [960x540]")
     p.add_argument("--seed", type=int, default=d_ssao.seed,
                    help="seed of the built-in fur and of the SSAO samples [%(default)s]")
+    g = p.add_argument_group("3D scene")
+    g.add_argument("--model", help="render on a model: sphere, torus, plane or a mesh file "
+                   "(OBJ, PLY, STL, glTF/GLB; no UVs → spherical projection)")
+    g.add_argument("--turntable", type=int, default=0, metavar="N",
+                   help="with --model: N frames spinning the model once, plus an animated GIF "
+                   "(and MP4 when imageio-ffmpeg is installed)")
     g = p.add_argument_group("texture")
     g.add_argument("--sigma", type=float, default=2.0, help="de-shading blur σ, px [%(default)s]")
     g.add_argument("--invert", action="store_true", help="dark fur is high")
@@ -79,13 +98,20 @@ def _render(args: argparse.Namespace) -> int:
                       power=args.power, blur=args.blur, seed=args.seed)
     phong = PhongComposite(ka=args.ka, kd=args.kd, ks=args.ks, shininess=args.shininess,
                            light_dir=args.light)
+    if args.model is None and args.turntable:
+        raise FuraoError("--turntable needs --model")
     if args.image is None:
-        hm = HeightMap.from_sample(args.size, args.seed, blur_sigma=args.sigma,
+        side = 512 if args.size is None or args.model is not None else args.size
+        hm = HeightMap.from_sample(side, args.seed, blur_sigma=args.sigma,
                                    edge=args.edge or "wrap")
         hm = hm.with_options(invert=args.invert, normalize=args.normalize)
     else:
         hm = HeightMap.from_image(args.image, blur_sigma=args.sigma, invert=args.invert,
                                   normalize=args.normalize, edge=args.edge or "clamp")
+    if args.model is not None:
+        from .scene.command import render_model
+
+        return render_model(args, hm, ssao, phong)
     result = render(hm, ssao=ssao, phong=phong, backend=args.backend, precision=args.precision,
                     outputs=("height", "albedo", "ao", "composite"))
     texture = np.asarray(hm.image)
@@ -135,6 +161,15 @@ def _backends(args: argparse.Namespace) -> int:
 
 #: Sub-command installers; each adds its parser and sets ``run``.
 COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_render, _add_backends]
+
+
+def _add_bench(sub: argparse._SubParsersAction) -> None:
+    from .bench import add_parser
+
+    add_parser(sub)
+
+
+COMMANDS.append(_add_bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -141,16 +141,20 @@ def as_normals(name: str, normals: object, shape: tuple[int, int], dtype: np.dty
     Normals are renormalised in float64 before the cast, so slightly off-unit input is fine.
     """
     n = as_field(name, normals, (*shape, 3), np.float64)
-    length = np.sqrt(np.sum(n * n, axis=-1))
+    # the length scaled by the largest component, so that it never overflows (a finite
+    # 1e200 normal is still a direction) or underflows
+    big = np.abs(n).max(axis=-1, keepdims=True)
+    scaled = n / np.where(big > 0.0, big, 1.0)
+    length = big[..., 0] * np.sqrt(np.sum(scaled * scaled, axis=-1))
     bad = length < 1e-12
     if mask is not None:
         bad &= mask == 0
     if bad.any():
         raise FuraoError(
-            f"{name} has {int(bad.sum())} zero-length normal(s) on unmasked pixels; "
-            f"the first is at index {_first_bad(bad)}"
+            f"{name} has {int(bad.sum())} zero-length (< 1e-12) normal(s) on unmasked "
+            f"pixels; the first is at index {_first_bad(bad)}"
         )
-    n = n / np.maximum(length, 1e-12)[..., None]
+    n = scaled / np.maximum(np.sqrt(np.sum(scaled * scaled, axis=-1)), 1e-300)[..., None]
     if mask is not None:
         n[mask != 0] = (0.0, 0.0, -1.0)
     return np.ascontiguousarray(n, dtype=dtype)

@@ -189,9 +189,16 @@ class NumpyBackend:
         xs, ys = np.arange(w), np.arange(h)
         dhdx = (height[:, address(xs + 1, w, edge)] - height[:, address(xs - 1, w, edge)]) / 2
         dhdy = (height[address(ys + 1, h, edge), :] - height[address(ys - 1, h, edge), :]) / 2
-        n = np.stack([-s * dhdx, -s * dhdy, np.full_like(height, -1.0)], axis=-1)
+        gx, gy = s * dhdx, s * dhdy
+        # normalise (−gx, −gy, −1) scaled by its largest component, so that a huge height
+        # scale never overflows the squared length
+        big = np.maximum(np.maximum(np.abs(gx), np.abs(gy)), dt(1.0))
+        n = np.stack([-gx / big, -gy / big, dt(-1.0) / big], axis=-1)
         normals, _ = _normalize(n)
-        return (dt(z0) - s * height).astype(self.dtype, copy=False), normals
+        # z0 − s·h as (z0 − s) + s·(1 − h): the base (z0 − s = 1) is exact, so the depth stays
+        # >= 1 in float32 even where s·h rounds to z0 (s >= 2^24)
+        base = dt(z0 - height_scale)
+        return (base + s * (dt(1.0) - height)).astype(self.dtype, copy=False), normals
 
     def sample_uv(self, texture: np.ndarray, uv: np.ndarray, mask: np.ndarray | None, *,
                   uv_scale: float) -> np.ndarray:
@@ -281,9 +288,12 @@ class NumpyBackend:
              centre_x: np.ndarray, centre_y: np.ndarray, camera: Camera, params: SSAOParams,
              spiral: np.ndarray, edge: str) -> np.ndarray:
         dt = self.dtype.type
-        radius, bias = dt(params.radius), dt(params.bias)
-        inv_r2 = dt(1.0) / (radius * radius)
-        eps = dt(0.01) * radius * radius
+        radius = dt(params.radius)
+        # normalised form: v/R, so no R² (which overflows float32 for R > 1.8e19) appears;
+        # (vn − β)/(vv + 0.01R²) = ((v/R)·n − β/R) / (R·(|v/R|² + 0.01))
+        with np.errstate(over="ignore"):
+            inv_r = dt(1.0 / params.radius)
+            bias_r = dt(params.bias / params.radius)
         px, py, pz = p
         nx, ny, nz = (np.ascontiguousarray(n[:, c]) for c in range(3))
         if camera.is_perspective:
@@ -292,17 +302,27 @@ class NumpyBackend:
             screen_r = np.full(pz.shape[0], radius / dt(camera.pixel_size), dtype=self.dtype)
         cos_r, sin_r = rot[:, 0] * screen_r, rot[:, 1] * screen_r
         total = np.zeros(pz.shape[0], dtype=self.dtype)
-        for ax, ay, _alpha in spiral:
-            u = centre_x + (ax * cos_r - ay * sin_r)
-            v = centre_y + (ay * cos_r + ax * sin_r)
-            qx, qy, qz = self._positions(u, v, bilinear(depth, u, v, edge), camera)
-            dx, dy, dz = qx - px, qy - py, qz - pz
-            vv = dx * dx + dy * dy + dz * dz
-            vn = dx * nx + dy * ny + dz * nz
-            fall = np.maximum(dt(1.0) - vv * inv_r2, dt(0.0))
-            total += fall * fall * fall * np.maximum((vn - bias) / (vv + eps), dt(0.0))
-        scale = dt(params.intensity) * dt(5.0) / dt(spiral.shape[0])
-        a = np.clip(dt(1.0) - scale * total, dt(0.0), dt(1.0))
+        # a far masked depth (1e30, FLT_MAX) may overflow v; such samples are outside the
+        # radius and masked out below, so the overflow is expected and harmless
+        with np.errstate(over="ignore", invalid="ignore"):
+            for ax, ay, _alpha in spiral:
+                u = centre_x + (ax * cos_r - ay * sin_r)
+                v = centre_y + (ay * cos_r + ax * sin_r)
+                qx, qy, qz = self._positions(u, v, bilinear(depth, u, v, edge), camera)
+                dx, dy, dz = (qx - px) * inv_r, (qy - py) * inv_r, (qz - pz) * inv_r
+                vv = dx * dx + dy * dy + dz * dz
+                vn = dx * nx + dy * ny + dz * nz
+                # only samples inside the radius (vv < 1) contribute; elsewhere v may be huge
+                # (a far masked depth), and inf/inf must not leak a NaN into the sum
+                inside = vv < dt(1.0)
+                fall = np.where(inside, dt(1.0) - vv, dt(0.0))
+                term = np.where(inside, (vn - bias_r) / (vv + dt(0.01)), dt(0.0))
+                total += fall * fall * fall * np.maximum(term, dt(0.0))
+        scale = dt(params.intensity) * dt(5.0) / dt(spiral.shape[0]) * inv_r
+        # 1/R is inf in float32 for R < 3e-39; nothing sampled (total = 0) must stay A = 1
+        with np.errstate(invalid="ignore"):
+            occlusion = np.where(total > 0, scale * total, dt(0.0))
+        a = np.clip(dt(1.0) - occlusion, dt(0.0), dt(1.0))
         return a if params.power == 1.0 else a ** dt(params.power)
 
     def denoise(self, ao: np.ndarray, mask: np.ndarray | None, size: int) -> np.ndarray:

@@ -27,6 +27,13 @@ from . import warp_kernels as K
 
 #: Environment variable naming Warp's kernel cache directory.
 CACHE_ENV = "FURAO_WARP_CACHE"
+#: Environment variable choosing the SSAO kernel variant (see :data:`SSAO_VARIANTS`).
+SSAO_ENV = "FURAO_WARP_SSAO"
+#: SSAO kernel variants: "auto"/"fast" (the fast tiled kernel where it applies, the default),
+#: "tiled" (the first tiled kernel), "plain" (global memory, any camera), "classes" (v3: the
+#: class-deinterleaved SAO kernel and the two-pixel hemisphere kernel, falling back to "fast"
+#: where they do not apply).
+SSAO_VARIANTS = ("auto", "fast", "tiled", "plain", "classes")
 #: Rank of the CUDA and CPU devices in the registry's "fastest available" order.
 RANK_CUDA = 0
 RANK_CPU = 40
@@ -41,8 +48,12 @@ def init() -> None:
     with _init_lock:
         if _initialised:
             return
-        # quiet: no greeting, no per-module compile lines, no "no CUDA driver" notice
-        wp.config.log_level = wp.LOG_ERROR
+        # quiet: no greeting and no per-module compile lines (log_level since Warp 1.19,
+        # quiet before it)
+        if hasattr(wp, "LOG_ERROR"):
+            wp.config.log_level = wp.LOG_ERROR
+        else:
+            wp.config.quiet = True
         cache = os.environ.get(CACHE_ENV)
         if cache:
             wp.config.kernel_cache_dir = os.path.abspath(os.path.expanduser(cache))
@@ -83,6 +94,15 @@ def create(name: str, precision: str) -> WarpBackend:
     return WarpBackend(device)
 
 
+def ssao_variant_from_env() -> str:
+    """The SSAO variant named by ``FURAO_WARP_SSAO`` ("auto" when unset)."""
+    variant = os.environ.get(SSAO_ENV, "auto").strip().lower() or "auto"
+    if variant not in SSAO_VARIANTS:
+        raise FuraoError(f"{SSAO_ENV}={variant!r} is not an SSAO variant: use one of "
+                         + ", ".join(SSAO_VARIANTS))
+    return variant
+
+
 _DTYPES: dict[str, Any] = {"uint8": wp.uint8, "uint16": wp.uint16, "float32": wp.float32}
 _SCALES = {"uint8": 255.0, "uint16": 65535.0, "float32": 1.0}
 
@@ -109,8 +129,9 @@ class WarpBackend:
                       for lin in (False, True)}
         self._taps: dict[bytes, wp.array] = {}
         self._sample_arrays: dict[int, tuple[SampleSet, wp.array, wp.array]] = {}
-        #: "auto" picks the tiled SSAO where it applies; "plain" forces the global-memory one.
-        self.ssao_variant = "auto"
+        #: SSAO kernel choice, one of :data:`SSAO_VARIANTS` (default from ``FURAO_WARP_SSAO``).
+        self.ssao_variant = ssao_variant_from_env()
+        self._class_arrays: dict[tuple[Any, ...], tuple[wp.array, ...]] = {}
 
     # -- data movement -------------------------------------------------------------------
 
@@ -181,6 +202,8 @@ class WarpBackend:
             return hit[1], hit[2]
         offsets = np.zeros((samples.count, 4), dtype=np.float32)
         offsets[:, :3] = samples.offsets
+        if samples.method == "sao":
+            offsets[:, 3] = samples.offsets[:, 2] ** 2  # α², for the fast kernel's |v_xy|²
         rotation = samples.rotation.reshape(16, 2).astype(np.float32)
         dev = (wp.array(offsets, dtype=wp.vec4, device=self.wp_device),
                wp.array(rotation, dtype=wp.vec2, device=self.wp_device))
@@ -207,29 +230,41 @@ class WarpBackend:
         """L* (H, W) and a*b* (H, W, 2) of ``image`` into the given float32 arrays."""
         h, w, c = image.shape
         kind = _np_dtype(image)
-        kernel = K.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, False)
-        self._launch(kernel, (h, w), [image, lstar, ab])
+        lut = kind == "uint8"
+        kernel = K.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, False, lut)
+        self._launch(kernel, (h, w), [image, self._luts[linear], lstar, ab])
 
     def lstar_into(self, image: wp.array, out: wp.array, *, linear: bool,
-                   vectorised: bool = True) -> None:
+                   vectorised: bool | int = True) -> None:
         """L* of ``image`` into the (H, W) float32 ``out``.
 
-        uint8 images take the vectorised kernel (4 pixels a thread, a byte → value table)
-        where the pixel count is a multiple of 4 and the buffers are aligned; ``vectorised``
-        False forces the one-pixel-a-thread kernel (the benchmark's reference peer).
+        uint8 images take a vectorised kernel (a byte → value table for the decode, 4 pixels
+        a thread) where the pixel count and the buffers' alignment allow it. ``vectorised``
+        picks the kernel for benchmarks: True or 4 (that one), 16 (16 pixels a thread), or
+        False (the one-pixel-a-thread kernel, the reference peer).
         """
         h, w, c = image.shape
+        n = h * w
         kind = _np_dtype(image)
-        if (vectorised and kind == "uint8" and (h * w) % 4 == 0 and image.ptr % 4 == 0
-                and out.ptr % 16 == 0):
-            words = wp.array(ptr=image.ptr, dtype=wp.uint32, shape=(h * w * c // 4,),
+        width = 0
+        if vectorised and kind == "uint8" and out.ptr % 16 == 0:
+            if vectorised == 16 and n % 16 == 0 and image.ptr % 16 == 0:
+                width = 16
+            elif vectorised in (True, 4) and n % 4 == 0 and image.ptr % 4 == 0:
+                width = 4
+        quads = wp.array(ptr=out.ptr, dtype=wp.vec4, shape=(n // 4,), device=self.wp_device)
+        if width == 16:
+            words = wp.array(ptr=image.ptr, dtype=wp.vec4ui, shape=(n * c // 16,),
                              device=self.wp_device)
-            quads = wp.array(ptr=out.ptr, dtype=wp.vec4, shape=(h * w // 4,),
+            self._launch(K.lstar_u8x16_kernel(c), (n // 16,), [words, self._luts[linear], quads])
+        elif width == 4:
+            words = wp.array(ptr=image.ptr, dtype=wp.uint32, shape=(n * c // 4,),
                              device=self.wp_device)
-            self._launch(K.lstar_u8_kernel(c), (h * w // 4,), [words, self._luts[linear], quads])
-            return
-        kernel = K.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, True)
-        self._launch(kernel, (h, w), [image, out, self._dummy_plane.reshape((1, 1, 1))])
+            self._launch(K.lstar_u8_kernel(c), (n // 4,), [words, self._luts[linear], quads])
+        else:
+            kernel = K.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, True)
+            self._launch(kernel, (h, w), [image, self._luts[linear], out,
+                                          self._dummy_plane.reshape((1, 1, 1))])
 
     def height(self, lstar: wp.array, *, invert: bool, normalize: bool) -> wp.array:
         out = self._empty(tuple(lstar.shape))
@@ -291,7 +326,7 @@ class WarpBackend:
                              height_scale: float, z0: float, edge: str) -> None:
         """Texture-view depth (H, W) and normals (H, W, 3) into the given arrays."""
         self._launch(K.texture_surface_kernel(edge == "wrap"), tuple(height.shape),
-                     [height, float(height_scale), float(z0), depth, normals])
+                     [height, float(height_scale), float(z0 - height_scale), depth, normals])
 
     def sample_uv(self, texture: wp.array, uv: wp.array, mask: wp.array | None, *,
                   uv_scale: float) -> wp.array:
@@ -319,7 +354,12 @@ class WarpBackend:
         cam.pixel = camera.pixel_size
         cam.radius = params.radius
         cam.bias = params.bias
-        cam.scale = params.intensity * 5.0 / count
+        # computed in float64, cast once: SPEC's normalised SAO (v/R) as the NumPy backend
+        with np.errstate(over="ignore", divide="ignore"):
+            inv_r = np.float32(1.0 / params.radius)
+            cam.inv_r = float(inv_r)
+            cam.bias_r = float(np.float32(params.bias / params.radius))
+            cam.scale = float(np.float32(params.intensity * 5.0 / count) * inv_r)
         cam.power = params.power
         return cam
 
@@ -329,6 +369,36 @@ class WarpBackend:
             return None
         need = math.ceil(params.radius / camera.pixel_size) + 2
         return next((a for a in K.APRONS if a >= need), None)
+
+    def _fast(self, params: SSAOParams) -> bool:
+        return (self.ssao_variant in ("auto", "fast", "classes")
+                and params.samples <= K.SAMPLE_TILE)
+
+    def _classes(self, params: SSAOParams) -> bool:
+        """Whether the v3 kernels apply (SAO: the class table fits in shared memory)."""
+        if self.ssao_variant != "classes":
+            return False
+        if params.method == "sao":
+            return params.samples <= K.CLASS_SAMPLES
+        return params.samples <= K.SAMPLE_TILE
+
+    def _class_tables(self, samples: SampleSet, camera: Camera, params: SSAOParams,
+                      apron: int) -> tuple[wp.array, ...]:
+        """Device copies of the classes kernel's column map and per-(class, sample) tables."""
+        key = (id(samples), float(params.radius), float(camera.pixel_size), apron)
+        hit = self._class_arrays.get(key)
+        if hit is not None and hit[0] is samples:
+            return hit[1:]
+        weights, screen, index = K.class_tables(samples.offsets, samples.rotation,
+                                                params.radius, camera.pixel_size, apron)
+        dev = (wp.array(K.class_columns(apron), dtype=int, device=self.wp_device),
+               wp.array(weights, dtype=wp.vec4, device=self.wp_device),
+               wp.array(screen, dtype=wp.vec4, device=self.wp_device),
+               wp.array(index, dtype=wp.vec2i, device=self.wp_device))
+        if len(self._class_arrays) > 16:
+            self._class_arrays.clear()
+        self._class_arrays[key] = (samples, *dev)
+        return dev
 
     def ssao(self, depth: wp.array, normals: wp.array, mask: wp.array | None,
              camera: Camera, params: SSAOParams, samples: SampleSet, edge: str) -> wp.array:
@@ -356,7 +426,23 @@ class WarpBackend:
         if padded is None or tuple(padded.shape) != shape:
             padded = self._empty(shape)
         self._launch(K.pad_kernel(wrap), shape, [depth, apron, padded])
-        kernel = K.ssao_tiled_kernel(params.method, mask is not None, apron)
+        if self._classes(params):
+            if params.method == "sao":
+                cols, weights, screen, index = self._class_tables(samples, camera, params,
+                                                                  apron)
+                kernel = K.ssao_classes_kernel(mask is not None, apron,
+                                               weights.shape[0] // 16, self.is_cuda)
+                grid = (math.ceil(h / K.CLASS_TILE), math.ceil(w / K.CLASS_TILE))
+                wp.launch_tiled(kernel, dim=grid,
+                                inputs=[padded, normals, self._mask(mask), cols, weights,
+                                        screen, index, cam, out],
+                                block_dim=K.TILE_THREADS, device=self.wp_device)
+                return
+            kernel = K.ssao_fast2_kernel(mask is not None, apron, self.is_cuda)
+        elif self._fast(params):
+            kernel = K.ssao_fast_kernel(params.method, mask is not None, apron, self.is_cuda)
+        else:
+            kernel = K.ssao_tiled_kernel(params.method, mask is not None, apron)
         grid = (math.ceil(h / K.TILE_H), math.ceil(w / K.TILE_W))
         wp.launch_tiled(kernel, dim=grid, inputs=[padded, normals, self._mask(mask), offsets,
                                                   rotation, cam, out],
@@ -364,10 +450,11 @@ class WarpBackend:
 
     @staticmethod
     def padded_shape(shape: tuple[int, int], apron: int) -> tuple[int, int]:
-        """Padded depth of the tiled SSAO: whole tiles plus the apron on each side."""
+        """Padded depth of the tiled SSAO: whole tiles, the apron on each side and one more
+        column (the fast kernel's odd row stride)."""
         h, w = shape
         return (math.ceil(h / K.TILE_H) * K.TILE_H + 2 * apron,
-                math.ceil(w / K.TILE_W) * K.TILE_W + 2 * apron)
+                math.ceil(w / K.TILE_W) * K.TILE_W + 2 * apron + 1)
 
     def denoise(self, ao: wp.array, mask: wp.array | None, size: int) -> wp.array:
         out = self._empty(tuple(ao.shape))

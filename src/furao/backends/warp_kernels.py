@@ -42,7 +42,11 @@ TILE_H = 16
 TILE_W = 32
 TILE_THREADS = 256
 #: Aprons (pixels) the tiled SSAO is compiled for; a larger screen radius uses the plain kernel.
-APRONS = (4, 8, 12, 16, 24, 32)
+APRONS = tuple(range(4, 33, 2))
+
+#: No adjoint kernels: nothing here is differentiated, and skipping them halves compile time.
+_OPTIONS = {"enable_backward": False}
+wp.set_module_options(_OPTIONS)
 
 _cache: dict[tuple[Any, ...], Any] = {}
 
@@ -162,29 +166,36 @@ def _bilinear(wrap: bool) -> Any:
 # -- stages 1-2: decode and Lab --------------------------------------------------------------
 
 
-def lab_kernel(dtype: Any, scale: float, grey: bool, linear: bool, lstar_only: bool) -> Any:
-    """Generic decode + L* (and a*b* unless ``lstar_only``) over an (H, W, C) image."""
+def lab_kernel(dtype: Any, scale: float, grey: bool, linear: bool, lstar_only: bool,
+               use_lut: bool = False) -> Any:
+    """Generic decode + L* (and a*b* unless ``lstar_only``) over an (H, W, C) image.
+
+    ``use_lut`` (uint8 only) decodes through the byte → value table instead of the formula.
+    """
 
     def build() -> Any:
         inv = 1.0 / scale
 
         @wp.func
-        def decode(v: float) -> float:
+        def decode(v: float, lut: wp.array(dtype=float)) -> float:
+            if wp.static(use_lut):
+                return lut[int(v)]
             c = v * inv
             if wp.static(linear):
                 return c
             return srgb_decode(c)
 
-        @wp.kernel(module="unique")
-        def lab(image: wp.array3d(dtype=dtype), lstar: wp.array2d(dtype=float),
-                ab: wp.array3d(dtype=float)):
+        @wp.kernel(module="unique", module_options=_OPTIONS)
+        def lab(image: wp.array3d(dtype=dtype), lut: wp.array(dtype=float),
+                lstar: wp.array2d(dtype=float), ab: wp.array3d(dtype=float)):
             y, x = wp.tid()
             if wp.static(grey):
-                g = decode(float(image[y, x, 0]))
+                g = decode(float(image[y, x, 0]), lut)
                 rgb = wp.vec3(g, g, g)
             else:
-                rgb = wp.vec3(decode(float(image[y, x, 0])), decode(float(image[y, x, 1])),
-                              decode(float(image[y, x, 2])))
+                rgb = wp.vec3(decode(float(image[y, x, 0]), lut),
+                              decode(float(image[y, x, 1]), lut),
+                              decode(float(image[y, x, 2]), lut))
             if wp.static(lstar_only):
                 if wp.static(grey):
                     lstar[y, x] = lstar_of_y(rgb[0])
@@ -198,11 +209,11 @@ def lab_kernel(dtype: Any, scale: float, grey: bool, linear: bool, lstar_only: b
 
         return lab
 
-    return _variant(("lab", str(dtype), scale, grey, linear, lstar_only), build)
+    return _variant(("lab", str(dtype), scale, grey, linear, lstar_only, use_lut), build)
 
 
 def lstar_u8_kernel(channels: int) -> Any:
-    """L* of a uint8 image, 4 pixels per thread: ``channels`` 32-bit words in, one vec4 out.
+    """L* of a uint8 image, 4 pixels per thread: ``channels`` 32-bit words in, 4 floats out.
 
     ``lut`` maps a byte to its decoded (sRGB or linear) value, so no transfer function runs
     per pixel.
@@ -226,7 +237,7 @@ def lstar_u8_kernel(channels: int) -> Any:
                       + Y_ROW[2] * lut[byte(words, p * channels + 2, base)])
             return lstar_of_y(yv)
 
-        @wp.kernel(module="unique")
+        @wp.kernel(module="unique", module_options=_OPTIONS)
         def lstar4(words: wp.array(dtype=wp.uint32), lut: wp.array(dtype=float),
                    out: wp.array(dtype=wp.vec4)):
             t = wp.tid()
@@ -239,6 +250,44 @@ def lstar_u8_kernel(channels: int) -> Any:
     return _variant(("lstar_u8", channels), build)
 
 
+def lstar_u8x16_kernel(channels: int) -> Any:
+    """L* of a uint8 image, 16 pixels per thread (4·``channels`` words in, 16 floats out)."""
+
+    def build() -> Any:
+        nw = 4 * channels  # 32-bit words per thread
+
+        @wp.kernel(module="unique", module_options=_OPTIONS)
+        def lstar16(words: wp.array(dtype=wp.vec4ui), lut: wp.array(dtype=float),
+                    out: wp.array(dtype=wp.vec4)):
+            t = wp.tid()
+            w = wp.vector(length=nw, dtype=wp.uint32)
+            for j in range(channels):
+                v = words[t * channels + j]
+                w[4 * j] = v[0]
+                w[4 * j + 1] = v[1]
+                w[4 * j + 2] = v[2]
+                w[4 * j + 3] = v[3]
+            for q in range(4):
+                ls = wp.vec4()
+                for p in range(4):
+                    k = (4 * q + p) * channels
+                    b0 = int((w[k // 4] >> wp.uint32(8 * (k % 4))) & wp.uint32(255))
+                    if wp.static(channels < 3):
+                        yv = lut[b0]
+                    else:
+                        b1 = int((w[(k + 1) // 4] >> wp.uint32(8 * ((k + 1) % 4)))
+                                 & wp.uint32(255))
+                        b2 = int((w[(k + 2) // 4] >> wp.uint32(8 * ((k + 2) % 4)))
+                                 & wp.uint32(255))
+                        yv = Y_ROW[0] * lut[b0] + Y_ROW[1] * lut[b1] + Y_ROW[2] * lut[b2]
+                    ls[p] = lstar_of_y(yv)
+                out[4 * t + q] = ls
+
+        return lstar16
+
+    return _variant(("lstar_u8x16", channels), build)
+
+
 # -- stage 3: height, blur, albedo ------------------------------------------------------------
 
 
@@ -246,7 +295,7 @@ def height_kernel(invert: bool, normalize: bool) -> Any:
     """h = L*/100, optionally 1 − h, optionally (h − lo)/(hi − lo) with lo, hi on the device."""
 
     def build() -> Any:
-        @wp.kernel(module="unique")
+        @wp.kernel(module="unique", module_options=_OPTIONS)
         def height(lstar: wp.array2d(dtype=float), bounds: wp.array(dtype=float),
                    out: wp.array2d(dtype=float)):
             y, x = wp.tid()
@@ -297,7 +346,7 @@ def blur_kernel(wrap: bool, vertical: bool) -> Any:
     def build() -> Any:
         address = _address(wrap)
 
-        @wp.kernel(module="unique")
+        @wp.kernel(module="unique", module_options=_OPTIONS)
         def blur(src: wp.array2d(dtype=float), taps: wp.array(dtype=float),
                  dst: wp.array2d(dtype=float)):
             y, x = wp.tid()
@@ -338,22 +387,26 @@ def albedo_kernel(lstar: wp.array2d(dtype=float), ab: wp.array3d(dtype=float),
 
 
 def texture_surface_kernel(wrap: bool) -> Any:
-    """Depth z0 − s·h and height-map normals normalize(−s·∂h/∂x, −s·∂h/∂y, −1)."""
+    """Depth z0 − s·h (as base + s·(1 − h), base = z0 − s) and the height-map normals
+    normalize(−s·∂h/∂x, −s·∂h/∂y, −1)."""
 
     def build() -> Any:
         address = _address(wrap)
 
-        @wp.kernel(module="unique")
-        def surface(height: wp.array2d(dtype=float), s: float, z0: float,
+        @wp.kernel(module="unique", module_options=_OPTIONS)
+        def surface(height: wp.array2d(dtype=float), s: float, base: float,
                     depth: wp.array2d(dtype=float), normals: wp.array3d(dtype=float)):
             y, x = wp.tid()
             h = height.shape[0]
             w = height.shape[1]
-            dhdx = (height[y, address(x + 1, w)] - height[y, address(x - 1, w)]) / 2.0
-            dhdy = (height[address(y + 1, h), x] - height[address(y - 1, h), x]) / 2.0
-            n = wp.vec3(-s * dhdx, -s * dhdy, -1.0)
+            gx = s * ((height[y, address(x + 1, w)] - height[y, address(x - 1, w)]) / 2.0)
+            gy = s * ((height[address(y + 1, h), x] - height[address(y - 1, h), x]) / 2.0)
+            # scaled by its largest component so that a huge s never overflows |n|²
+            big = wp.max(wp.max(wp.abs(gx), wp.abs(gy)), 1.0)
+            n = wp.vec3(-gx / big, -gy / big, -1.0 / big)
             n = n / wp.length(n)
-            depth[y, x] = z0 - s * height[y, x]
+            # z0 − s·h as (z0 − s) + s·(1 − h): exact base, depth >= 1 even for s >= 2^24
+            depth[y, x] = base + s * (1.0 - height[y, x])
             normals[y, x, 0] = n[0]
             normals[y, x, 1] = n[1]
             normals[y, x, 2] = n[2]
@@ -367,7 +420,7 @@ def sample_uv_kernel(masked: bool) -> Any:
     """Bilinear wrap lookup of a (Ht, Wt, C) texture at x = u·s·Wt, y = (1 − v·s)·Ht."""
 
     def build() -> Any:
-        @wp.kernel(module="unique")
+        @wp.kernel(module="unique", module_options=_OPTIONS)
         def sample_uv(tex: wp.array3d(dtype=float), uv: wp.array3d(dtype=float),
                       mask: wp.array2d(dtype=wp.uint8), s: float,
                       out: wp.array3d(dtype=float)):
@@ -406,7 +459,7 @@ def displace_kernel(masked: bool) -> Any:
     """Mesh view: depth − s·h·|n_z| on unmasked pixels."""
 
     def build() -> Any:
-        @wp.kernel(module="unique")
+        @wp.kernel(module="unique", module_options=_OPTIONS)
         def displace(depth: wp.array2d(dtype=float), normals: wp.array3d(dtype=float),
                      height: wp.array2d(dtype=float), mask: wp.array2d(dtype=wp.uint8),
                      s: float, out: wp.array2d(dtype=float)):
@@ -438,8 +491,12 @@ class Cam:
     pixel: float
     radius: float
     bias: float
+    inv_r: float
+    """1/R: SAO works on v/R so that no R² appears (it would overflow for huge R)."""
+    bias_r: float
+    """SAO: β/R."""
     scale: float
-    """SAO: intensity·5/N."""
+    """SAO: intensity·5/(N·R)."""
     power: float
 
 
@@ -464,6 +521,27 @@ def frame_tangent(n: wp.vec3, c: float, s: float) -> wp.vec3:
     return t
 
 
+@wp.func
+def sao_term(vv: float, vn: float, bias_r: float) -> float:
+    """One SAO sample in the normalised form: vv = |v/R|², vn = (v/R)·n; 0 outside R."""
+    if vv < 1.0:
+        fall = 1.0 - vv
+        return fall * fall * fall * wp.max((vn - bias_r) / (vv + 0.01), 0.0)
+    return 0.0
+
+
+@wp.func
+def sao_finish(total: float, cam: Cam) -> float:
+    """A = clamp(1 − intensity·5/(N·R)·Σ, 0, 1)^power (nothing sampled stays A = 1)."""
+    occlusion = float(0.0)
+    if total > 0.0:
+        occlusion = cam.scale * total
+    a = wp.clamp(1.0 - occlusion, 0.0, 1.0)
+    if cam.power != 1.0:
+        a = wp.pow(a, cam.power)
+    return a
+
+
 def ssao_plain_kernel(method: str, perspective: bool, masked: bool, wrap: bool) -> Any:
     """SSAO, one thread per pixel, bilinear depth reads from global memory (any camera)."""
 
@@ -477,7 +555,7 @@ def ssao_plain_kernel(method: str, perspective: bool, masked: bool, wrap: bool) 
                 return wp.vec3((u - cam.cx) * z / cam.fx, (v - cam.cy) * z / cam.fy, z)
             return wp.vec3(u * cam.pixel, v * cam.pixel, z)
 
-        @wp.kernel(module="unique")
+        @wp.kernel(module="unique", module_options=_OPTIONS)
         def ssao(depth: wp.array2d(dtype=float), normals: wp.array3d(dtype=float),
                  mask: wp.array2d(dtype=wp.uint8), offsets: wp.array(dtype=wp.vec4),
                  rotation: wp.array(dtype=wp.vec2), cam: Cam, out: wp.array2d(dtype=float)):
@@ -519,8 +597,6 @@ def ssao_plain_kernel(method: str, perspective: bool, masked: bool, wrap: bool) 
                         total += weight
                 a = 1.0 - total / float(count)
             else:
-                inv_r2 = 1.0 / (cam.radius * cam.radius)
-                eps = 0.01 * cam.radius * cam.radius
                 if wp.static(perspective):
                     screen_r = cam.radius * cam.fx / p[2]
                 else:
@@ -531,14 +607,9 @@ def ssao_plain_kernel(method: str, perspective: bool, masked: bool, wrap: bool) 
                     dy = (k[1] * rot[0] + k[0] * rot[1]) * screen_r
                     u = cxp + dx
                     v = cyp + dy
-                    d = position(u, v, bilinear(depth, u, v), cam) - p
-                    vv = wp.dot(d, d)
-                    vn = wp.dot(d, n)
-                    fall = wp.max(1.0 - vv * inv_r2, 0.0)
-                    total += fall * fall * fall * wp.max((vn - cam.bias) / (vv + eps), 0.0)
-                a = wp.clamp(1.0 - cam.scale * total, 0.0, 1.0)
-                if cam.power != 1.0:
-                    a = wp.pow(a, cam.power)
+                    d = (position(u, v, bilinear(depth, u, v), cam) - p) * cam.inv_r
+                    total += sao_term(wp.dot(d, d), wp.dot(d, n), cam.bias_r)
+                a = sao_finish(total, cam)
             out[y, x] = a
 
         return ssao
@@ -552,7 +623,7 @@ def pad_kernel(wrap: bool) -> Any:
     def build() -> Any:
         address = _address(wrap)
 
-        @wp.kernel(module="unique")
+        @wp.kernel(module="unique", module_options=_OPTIONS)
         def pad(src: wp.array2d(dtype=float), apron: int, dst: wp.array2d(dtype=float)):
             y, x = wp.tid()
             h = src.shape[0]
@@ -578,7 +649,7 @@ def ssao_tiled_kernel(method: str, masked: bool, apron: int) -> Any:
         th = TILE_H + 2 * apron
         tw = TILE_W + 2 * apron
 
-        @wp.kernel(module="unique")
+        @wp.kernel(module="unique", module_options=_OPTIONS)
         def ssao(padded: wp.array2d(dtype=float), normals: wp.array3d(dtype=float),
                  mask: wp.array2d(dtype=wp.uint8), offsets: wp.array(dtype=wp.vec4),
                  rotation: wp.array(dtype=wp.vec2), cam: Cam, out: wp.array2d(dtype=float)):
@@ -640,11 +711,10 @@ def ssao_tiled_kernel(method: str, masked: bool, apron: int) -> Any:
                             total += weight
                     a = 1.0 - total / float(count)
                 else:
-                    inv_r2 = 1.0 / (cam.radius * cam.radius)
-                    eps = 0.01 * cam.radius * cam.radius
                     rs = cam.radius * inv_px
                     rc = rot[0] * rs
                     rn = rot[1] * rs
+                    sv = cam.pixel * cam.inv_r
                     for i in range(count):
                         k = offsets[i]
                         dx = k[0] * rc - k[1] * rn
@@ -663,16 +733,13 @@ def ssao_tiled_kernel(method: str, masked: bool, apron: int) -> Any:
                         z11 = wp.tile_extract(tile, yi + 1, xi + 1)
                         top = z00 + (z01 - z00) * wx
                         zq = top + (z10 + (z11 - z10) * wx - top) * wy
-                        vx = dx * cam.pixel
-                        vy = dy * cam.pixel
-                        vz = zq - pz
+                        vx = dx * sv
+                        vy = dy * sv
+                        vz = (zq - pz) * cam.inv_r
                         vv = vx * vx + vy * vy + vz * vz
                         vn = vx * n[0] + vy * n[1] + vz * n[2]
-                        fall = wp.max(1.0 - vv * inv_r2, 0.0)
-                        total += fall * fall * fall * wp.max((vn - cam.bias) / (vv + eps), 0.0)
-                    a = wp.clamp(1.0 - cam.scale * total, 0.0, 1.0)
-                    if cam.power != 1.0:
-                        a = wp.pow(a, cam.power)
+                        total += sao_term(vv, vn, cam.bias_r)
+                    a = sao_finish(total, cam)
                 out[y, x] = a
 
         return ssao
@@ -680,11 +747,501 @@ def ssao_tiled_kernel(method: str, masked: bool, apron: int) -> Any:
     return _variant(("ssao_tiled", method, masked, apron), build)
 
 
+#: Samples the fast tiled SSAO keeps in shared memory (a larger N uses the other kernels).
+SAMPLE_TILE = 256
+#: 1.5·2^23: x + MAGIC − MAGIC rounds x to an integer in two exact float additions.
+MAGIC = wp.constant(12582912.0)
+
+
+@wp.func
+def floor_small(x: float) -> float:
+    """floor(x + 0.5) for |x| < 2^22 (ties to even): two float adds, no conversion unit.
+
+    Bilinear interpolation is continuous, so where a tie picks the other texel pair the
+    interpolated value is the same.
+    """
+    return (x + MAGIC) - MAGIC
+
+
+def ssao_fast_kernel(method: str, masked: bool, apron: int, fast_math: bool) -> Any:
+    """Orthographic SSAO over shared-memory tiles, tuned for throughput.
+
+    Same contract as :func:`ssao_tiled_kernel`, and also: the sample table sits in shared
+    memory; the texel pair is found with float rounding (:func:`floor_small`) and one
+    float→int conversion per sample instead of four; the tile rows are padded to an odd
+    stride (fewer bank conflicts); per-pixel constants are folded so that each sample
+    costs three FMAs per coordinate; ``fast_math`` (CUDA only) makes the divisions
+    approximate.
+    """
+
+    def build() -> Any:
+        hemisphere = method == "hemisphere"
+        th = TILE_H + 2 * apron
+        tw = TILE_W + 2 * apron + 1
+        ftw = float(tw)
+        tsize = th * tw
+
+        @wp.kernel(module="unique", module_options={**_OPTIONS, "fast_math": fast_math})
+        def ssao(padded: wp.array2d(dtype=float), normals: wp.array3d(dtype=float),
+                 mask: wp.array2d(dtype=wp.uint8), offsets: wp.array(dtype=wp.vec4),
+                 rotation: wp.array(dtype=wp.vec2), cam: Cam, out: wp.array2d(dtype=float)):
+            by, bx, lane = wp.tid()
+            tile2 = wp.tile_load(padded, shape=(th, tw), offset=(by * TILE_H, bx * TILE_W),
+                                 storage="shared", bounds_check=False)
+            tile = wp.tile_reshape(tile2, shape=(tsize,))
+            table = wp.tile_load(offsets, shape=(SAMPLE_TILE,), offset=(0,),
+                                 storage="shared", bounds_check=True)
+            h = out.shape[0]
+            w = out.shape[1]
+            count = offsets.shape[0]
+            inv_px = 1.0 / cam.pixel
+            radius = cam.radius
+            for pix in range(lane, TILE_H * TILE_W, wp.block_dim()):
+                ly = pix // TILE_W
+                lx = pix - ly * TILE_W
+                y = by * TILE_H + ly
+                x = bx * TILE_W + lx
+                if y >= h or x >= w:
+                    continue
+                if wp.static(masked):
+                    if mask[y, x] != wp.uint8(0):
+                        out[y, x] = 1.0
+                        continue
+                n = wp.vec3(normals[y, x, 0], normals[y, x, 1], normals[y, x, 2])
+                rot = rotation[(y % 4) * 4 + x % 4]
+                pz = wp.tile_extract(tile, (ly + apron) * tw + lx + apron)
+                # SPEC's x' = u − 0.5 in tile coordinates, minus another 0.5 for floor_small
+                bu = float(lx + apron) - 0.5
+                bv = float(ly + apron) - 0.5
+                total = float(0.0)
+                if wp.static(hemisphere):
+                    t = frame_tangent(n, rot[0], rot[1])
+                    b = wp.cross(n, t)
+                    s = radius * inv_px
+                    su0 = t[0] * s
+                    su1 = b[0] * s
+                    su2 = n[0] * s
+                    sv0 = t[1] * s
+                    sv1 = b[1] * s
+                    sv2 = n[1] * s
+                    sw0 = t[2] * radius
+                    sw1 = b[2] * radius
+                    sw2 = n[2] * radius
+                    zb = pz - cam.bias
+                    for i in range(count):
+                        k = wp.tile_extract(table, i)
+                        um = ((bu + su0 * k[0]) + su1 * k[1]) + su2 * k[2]
+                        vm = ((bv + sv0 * k[0]) + sv1 * k[1]) + sv2 * k[2]
+                        limit = ((zb + sw0 * k[0]) + sw1 * k[1]) + sw2 * k[2]
+                        x0 = floor_small(um)
+                        y0 = floor_small(vm)
+                        wx = (um - x0) + 0.5
+                        wy = (vm - y0) + 0.5
+                        j = int(y0 * ftw + x0)
+                        z00 = wp.tile_extract(tile, j)
+                        z01 = wp.tile_extract(tile, j + 1)
+                        z10 = wp.tile_extract(tile, j + tw)
+                        z11 = wp.tile_extract(tile, j + tw + 1)
+                        top = z00 + (z01 - z00) * wx
+                        zs = top + ((z10 + (z11 - z10) * wx) - top) * wy
+                        if zs <= limit:
+                            dz = wp.abs(pz - zs)
+                            weight = float(1.0)
+                            if dz > radius:
+                                weight = smoothstep01(radius / dz)
+                            total += weight
+                    a = 1.0 - total / float(count)
+                else:
+                    rs = radius * inv_px
+                    rc = rot[0] * rs
+                    rn = rot[1] * rs
+                    # with v/R: v·n's screen part is k0·A + k1·B; |v_xy|² is α²·(R_s·px/R)²
+                    sv = cam.pixel * cam.inv_r
+                    coef_a = sv * (rc * n[0] + rn * n[1])
+                    coef_b = sv * (rc * n[1] - rn * n[0])
+                    rpx2 = (rs * sv) * (rs * sv)
+                    nz = n[2]
+                    inv_r = cam.inv_r
+                    bias_r = cam.bias_r
+                    for i in range(count):
+                        k = wp.tile_extract(table, i)
+                        um = (bu + k[0] * rc) - k[1] * rn
+                        vm = (bv + k[1] * rc) + k[0] * rn
+                        x0 = floor_small(um)
+                        y0 = floor_small(vm)
+                        wx = (um - x0) + 0.5
+                        wy = (vm - y0) + 0.5
+                        j = int(y0 * ftw + x0)
+                        z00 = wp.tile_extract(tile, j)
+                        z01 = wp.tile_extract(tile, j + 1)
+                        z10 = wp.tile_extract(tile, j + tw)
+                        z11 = wp.tile_extract(tile, j + tw + 1)
+                        top = z00 + (z01 - z00) * wx
+                        vz = ((top + ((z10 + (z11 - z10) * wx) - top) * wy) - pz) * inv_r
+                        vv = vz * vz + k[3] * rpx2
+                        vn = (vz * nz + k[0] * coef_a) + k[1] * coef_b
+                        total += sao_term(vv, vn, bias_r)
+                    a = sao_finish(total, cam)
+                out[y, x] = a
+
+        return ssao
+
+    return _variant(("ssao_fast", method, masked, apron, fast_math), build)
+
+
+# -- v3: class-deinterleaved SAO and two-pixel hemisphere -----------------------------------
+
+#: Side (pixels) of the block region of :func:`ssao_classes_kernel`: 16 classes × 8 × 8 pixels.
+CLASS_TILE = 32
+#: Most samples (rounded up to a multiple of 4) the classes kernel keeps in shared memory.
+CLASS_SAMPLES = 128
+#: Blocks per SM the classes kernel is compiled for (``__launch_bounds__``: caps registers,
+#: which the unrolled two-pixel loop would otherwise push past 160).
+CLASS_BLOCKS = 3
+
+
+def class_layout(apron: int) -> tuple[int, int, int]:
+    """(rows, phase width S, row stride L) of the classes kernel's deinterleaved depth tile.
+
+    Row Y of the tile holds its texels X in phase order: texel X sits at column
+    (X mod 4)·S + X div 4, so the lanes of a warp (one rotation class, pixels 4 apart)
+    read consecutive words. L = 4S + 2 (≡ 2 mod 4) spreads the warp's four pixel rows over
+    distinct banks.
+    """
+    rows = CLASS_TILE + 2 * apron
+    phase = (CLASS_TILE + 2 * apron + 3) // 4
+    return rows, phase, 4 * phase + 2
+
+
+def class_columns(apron: int) -> np.ndarray:
+    """Source column (relative to the block's origin) of each column of the tile."""
+    _, phase, stride = class_layout(apron)
+    c = np.arange(stride)
+    cols = 4 * (c % phase) + c // phase
+    cols[c >= 4 * phase] = 0  # the two stride-padding columns (never read)
+    return cols.astype(np.int32)
+
+
+def class_tables(offsets: np.ndarray, rotation: np.ndarray, radius: float, pixel: float,
+                 apron: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-(class, sample) constants of the orthographic SAO, float64 math, float32 out.
+
+    ``offsets`` (N, ≥2): the unrotated spiral; ``rotation`` (4, 4, 2). Class c = 4·(y mod 4)
+    + x mod 4. Returns, each of 16·NP rows (NP = N rounded up to a multiple of 4):
+    bilinear weights over R (w00, w01, w10, w11)/R; (v_x/R, v_y/R, 1 − |v_xy/R|²,
+    |v_xy/R|² + 0.01); the tile offsets (c00, c01) of the texels (x0, y0), (x0 + 1, y0)
+    relative to the lane's base (rows y0 + 1 are one row stride further). Padding samples
+    have 1 − |v_xy|² = −1, so they never contribute.
+    """
+    _, phase, stride = class_layout(apron)
+    count = offsets.shape[0]
+    padded = -(-count // 4) * 4
+    weights = np.zeros((16, padded, 4))
+    screen = np.zeros((16, padded, 4))
+    screen[:, :, 2] = -1.0
+    screen[:, :, 3] = 1.01
+    index = np.zeros((16, padded, 2), dtype=np.int64)
+    rs = radius / pixel
+    with np.errstate(over="ignore", divide="ignore"):
+        inv_r = 1.0 / radius
+    a0 = offsets[:, 0].astype(np.float64)
+    a1 = offsets[:, 1].astype(np.float64)
+    for cls in range(16):
+        cy, cx = divmod(cls, 4)
+        cos, sin = (float(v) for v in rotation[cy, cx])
+        dx = (a0 * cos - a1 * sin) * rs
+        dy = (a1 * cos + a0 * sin) * rs
+        di = np.floor(dx)
+        dj = np.floor(dy)
+        wx = dx - di
+        wy = dy - dj
+        weights[cls, :count] = np.stack([(1 - wx) * (1 - wy), wx * (1 - wy), (1 - wx) * wy,
+                                         wx * wy], axis=1) * inv_r
+        vx = dx * pixel * inv_r
+        vy = dy * pixel * inv_r
+        vxy = vx * vx + vy * vy
+        screen[cls, :count] = np.stack([vx, vy, 1.0 - vxy, vxy + 0.01], axis=1)
+        x0 = (cx + apron + di).astype(np.int64)
+        y0 = (cy + apron + dj).astype(np.int64)
+        index[cls, :count, 0] = y0 * stride + (x0 % 4) * phase + x0 // 4
+        index[cls, :count, 1] = y0 * stride + ((x0 + 1) % 4) * phase + (x0 + 1) // 4
+        index[cls, count:] = index[cls, 0]
+    # w/R overflows float32 for R < ~1e-38: such samples give v_z = ±inf or NaN, and the
+    # kernel's max(·, 0) factors make them contribute 0 (A = 1, as the reference)
+    with np.errstate(over="ignore"):
+        w32 = weights.reshape(-1, 4).astype(np.float32)
+        s32 = screen.reshape(-1, 4).astype(np.float32)
+    return w32, s32, index.reshape(-1, 2).astype(np.int32)
+
+
+def ssao_classes_kernel(masked: bool, apron: int, samples: int, fast_math: bool) -> Any:
+    """Orthographic SAO, deinterleaved by rotation class (launch with ``wp.launch_tiled``).
+
+    For an orthographic camera the SAO tap of sample k is the same screen offset for every
+    pixel of a rotation class (x mod 4, y mod 4), so its texel offsets, bilinear weights and
+    v_xy come from a per-(class, sample) table made on the host (:func:`class_tables`).
+    A block covers CLASS_TILE² pixels; each warp takes one class at a time, lane (i, j)
+    (i < 8, j < 4) the pixels (4i + cx, 4j + cy) and (4i + cx, 4j + cy + 16), so the table
+    entry is one broadcast for the warp and shared by both pixels. The depth tile is loaded
+    deinterleaved (:func:`class_layout`) from the padded depth, so the warp's loads are free
+    of bank conflicts. ``samples`` is N rounded up to a multiple of 4 (the loop is unrolled
+    by 4).
+    """
+
+    def build() -> Any:
+        rows, phase, stride = class_layout(apron)
+        tsize = rows * stride
+        entries = 16 * samples
+        half = 16 * stride  # tile offset of the second pixel (16 rows down)
+
+        @wp.func
+        def accumulate(total: float, tile: wp.tile(dtype=float, shape=(tsize,)), ja: int,
+                       jb: int, wgt: wp.vec4, scr: wp.vec4, pzr: float, n: wp.vec3,
+                       bias_r: float) -> float:
+            """total + one SAO sample, without a branch.
+
+            max(1 − |v/R|², 0)³ · max((v/R)·n − β/R, 0) / (|v/R|² + 0.01): outside the
+            radius the first factor is 0 and the second finite or NaN, which max turns to 0.
+            """
+            vz = (((wp.tile_extract(tile, ja) * wgt[0] - pzr)
+                   + wp.tile_extract(tile, jb) * wgt[1])
+                  + wp.tile_extract(tile, ja + stride) * wgt[2]) \
+                + wp.tile_extract(tile, jb + stride) * wgt[3]
+            vz2 = vz * vz
+            fall = wp.max(scr[2] - vz2, 0.0)
+            num = ((vz * n[2] - bias_r) + scr[0] * n[0]) + scr[1] * n[1]
+            term = wp.max(num / (vz2 + scr[3]), 0.0)
+            return total + (fall * fall) * (fall * term)
+
+        @wp.kernel(module="unique", module_options={**_OPTIONS, "fast_math": fast_math},
+                   launch_bounds=(TILE_THREADS, CLASS_BLOCKS))
+        def ssao(padded: wp.array2d(dtype=float), normals: wp.array3d(dtype=float),
+                 mask: wp.array2d(dtype=wp.uint8), columns: wp.array(dtype=int),
+                 weights: wp.array(dtype=wp.vec4), screen: wp.array(dtype=wp.vec4),
+                 index: wp.array(dtype=wp.vec2i), cam: Cam, out: wp.array2d(dtype=float)):
+            by, bx, lane = wp.tid()
+            cols = wp.tile_load(columns, shape=(stride,), offset=(0,), storage="shared",
+                                bounds_check=False)
+            tile2 = wp.tile_load_indexed(padded, indices=cols, shape=(rows, stride),
+                                         offset=(by * CLASS_TILE, bx * CLASS_TILE), axis=1,
+                                         storage="shared")
+            tile = wp.tile_reshape(tile2, shape=(tsize,))
+            wt = wp.tile_load(weights, shape=(entries,), offset=(0,), storage="shared",
+                              bounds_check=False)
+            st = wp.tile_load(screen, shape=(entries,), offset=(0,), storage="shared",
+                              bounds_check=False)
+            it = wp.tile_load(index, shape=(entries,), offset=(0,), storage="shared",
+                              bounds_check=False)
+            h = out.shape[0]
+            w = out.shape[1]
+            bias_r = cam.bias_r
+            inv_r = cam.inv_r
+            # work item = (class, lane of a 32-wide warp); any block size covers all 512
+            for item in range(lane, 16 * 32, wp.block_dim()):
+                cls = item // 32
+                q = item - 32 * cls
+                i = q % 8
+                j = q // 8
+                base = 4 * j * stride + i
+                cy = cls // 4
+                cx = cls - 4 * cy
+                x = bx * CLASS_TILE + 4 * i + cx
+                ya = by * CLASS_TILE + 4 * j + cy
+                yb = ya + 16
+                live_a = x < w and ya < h
+                live_b = x < w and yb < h
+                if wp.static(masked):
+                    if live_a:
+                        if mask[ya, x] != wp.uint8(0):
+                            out[ya, x] = 1.0
+                            live_a = False
+                    if live_b:
+                        if mask[yb, x] != wp.uint8(0):
+                            out[yb, x] = 1.0
+                            live_b = False
+                if not (live_a or live_b):
+                    continue
+                xc = wp.min(x, w - 1)
+                yac = wp.min(ya, h - 1)
+                ybc = wp.min(yb, h - 1)
+                na = wp.vec3(normals[yac, xc, 0], normals[yac, xc, 1], normals[yac, xc, 2])
+                nb = wp.vec3(normals[ybc, xc, 0], normals[ybc, xc, 1], normals[ybc, xc, 2])
+                xt = cx + apron
+                centre = base + (cy + apron) * stride + (xt % 4) * phase + xt // 4
+                pza = wp.tile_extract(tile, centre) * inv_r
+                pzb = wp.tile_extract(tile, centre + half) * inv_r
+                ta = float(0.0)
+                tb = float(0.0)
+                row = cls * samples
+                # a runtime trip count: a constant one would be unrolled whole by the compiler
+                for k4 in range(weights.shape[0] // 64):
+                    for u in range(4):
+                        e = row + 4 * k4 + u
+                        wgt = wp.tile_extract(wt, e)
+                        scr = wp.tile_extract(st, e)
+                        off = wp.tile_extract(it, e)
+                        ja = base + off[0]
+                        jb = base + off[1]
+                        ta = accumulate(ta, tile, ja, jb, wgt, scr, pza, na, bias_r)
+                        tb = accumulate(tb, tile, ja + half, jb + half, wgt, scr, pzb, nb,
+                                        bias_r)
+                if live_a:
+                    out[ya, x] = sao_finish(ta, cam)
+                if live_b:
+                    out[yb, x] = sao_finish(tb, cam)
+
+        return ssao
+
+    return _variant(("ssao_classes", masked, apron, samples, fast_math), build)
+
+
+@wp.struct
+class HemiPixel:
+    """Per-pixel constants of the fast hemisphere loop: the frame scaled to tile units."""
+
+    su: wp.vec3
+    sv: wp.vec3
+    sw: wp.vec3
+    bu: float
+    bv: float
+    zb: float
+    pz: float
+
+
+@wp.func
+def hemi_pixel(n: wp.vec3, rot: wp.vec2, pz: float, lx: int, ly: int, apron: int,
+               cam: Cam) -> HemiPixel:
+    """The frame T, B, N of a pixel folded into the tile-coordinate FMAs of its samples."""
+    t = frame_tangent(n, rot[0], rot[1])
+    b = wp.cross(n, t)
+    s = cam.radius / cam.pixel
+    hp = HemiPixel()
+    hp.su = wp.vec3(t[0], b[0], n[0]) * s
+    hp.sv = wp.vec3(t[1], b[1], n[1]) * s
+    hp.sw = wp.vec3(t[2], b[2], n[2]) * cam.radius
+    # SPEC's x' = u − 0.5 in tile coordinates
+    hp.bu = float(lx + apron)
+    hp.bv = float(ly + apron)
+    hp.zb = pz - cam.bias
+    hp.pz = pz
+    return hp
+
+
+def ssao_fast2_kernel(masked: bool, apron: int, fast_math: bool) -> Any:
+    """The fast tiled hemisphere SSAO with two pixels a thread (launch with ``wp.launch_tiled``).
+
+    Same tiles, padding and results as :func:`ssao_fast_kernel`; each thread evaluates the
+    pixels (x, y) and (x, y + TILE_H/2) in one sample loop unrolled by 2, so each sample-table
+    read and the loop overhead serve four samples, and the two pixels' dependent chains
+    (shared load → bilinear → compare) overlap.
+    """
+
+    def build() -> Any:
+        th = TILE_H + 2 * apron
+        tw = TILE_W + 2 * apron + 1
+        ftw = float(tw)
+        tsize = th * tw
+        pair = TILE_H * TILE_W // 2
+
+        @wp.func
+        def sample(tile: wp.tile(dtype=float, shape=(tsize,)), k: wp.vec4, hp: HemiPixel,
+                   radius: float) -> float:
+            kk = wp.vec3(k[0], k[1], k[2])
+            um = ((hp.bu + hp.su[0] * kk[0]) + hp.su[1] * kk[1]) + hp.su[2] * kk[2]
+            vm = ((hp.bv + hp.sv[0] * kk[0]) + hp.sv[1] * kk[1]) + hp.sv[2] * kk[2]
+            limit = ((hp.zb + hp.sw[0] * kk[0]) + hp.sw[1] * kk[1]) + hp.sw[2] * kk[2]
+            # floor on the conversion unit (one instruction) rather than floor_small's
+            # four adds: with two pixels a thread the issue slots are the scarcer resource
+            x0 = wp.floor(um)
+            y0 = wp.floor(vm)
+            wx = um - x0
+            wy = vm - y0
+            j = int(y0 * ftw + x0)
+            z00 = wp.tile_extract(tile, j)
+            z01 = wp.tile_extract(tile, j + 1)
+            z10 = wp.tile_extract(tile, j + tw)
+            z11 = wp.tile_extract(tile, j + tw + 1)
+            top = z00 + (z01 - z00) * wx
+            zs = top + ((z10 + (z11 - z10) * wx) - top) * wy
+            weight = float(0.0)
+            if zs <= limit:
+                weight = 1.0
+                dz = wp.abs(hp.pz - zs)
+                if dz > radius:
+                    weight = smoothstep01(radius / dz)
+            return weight
+
+        @wp.kernel(module="unique", module_options={**_OPTIONS, "fast_math": fast_math})
+        def ssao(padded: wp.array2d(dtype=float), normals: wp.array3d(dtype=float),
+                 mask: wp.array2d(dtype=wp.uint8), offsets: wp.array(dtype=wp.vec4),
+                 rotation: wp.array(dtype=wp.vec2), cam: Cam, out: wp.array2d(dtype=float)):
+            by, bx, lane = wp.tid()
+            tile2 = wp.tile_load(padded, shape=(th, tw), offset=(by * TILE_H, bx * TILE_W),
+                                 storage="shared", bounds_check=False)
+            tile = wp.tile_reshape(tile2, shape=(tsize,))
+            table = wp.tile_load(offsets, shape=(SAMPLE_TILE,), offset=(0,),
+                                 storage="shared", bounds_check=True)
+            h = out.shape[0]
+            w = out.shape[1]
+            count = offsets.shape[0]
+            radius = cam.radius
+            for pix in range(lane, pair, wp.block_dim()):
+                ly = pix // TILE_W
+                lx = pix - ly * TILE_W
+                lyb = ly + TILE_H // 2
+                x = bx * TILE_W + lx
+                ya = by * TILE_H + ly
+                yb = by * TILE_H + lyb
+                live_a = x < w and ya < h
+                live_b = x < w and yb < h
+                if wp.static(masked):
+                    if live_a:
+                        if mask[ya, x] != wp.uint8(0):
+                            out[ya, x] = 1.0
+                            live_a = False
+                    if live_b:
+                        if mask[yb, x] != wp.uint8(0):
+                            out[yb, x] = 1.0
+                            live_b = False
+                if not (live_a or live_b):
+                    continue
+                xc = wp.min(x, w - 1)
+                yac = wp.min(ya, h - 1)
+                ybc = wp.min(yb, h - 1)
+                na = wp.vec3(normals[yac, xc, 0], normals[yac, xc, 1], normals[yac, xc, 2])
+                nb = wp.vec3(normals[ybc, xc, 0], normals[ybc, xc, 1], normals[ybc, xc, 2])
+                rot = rotation[(ya % 4) * 4 + x % 4]  # yb ≡ ya (mod 4)
+                pza = wp.tile_extract(tile, (ly + apron) * tw + lx + apron)
+                pzb = wp.tile_extract(tile, (lyb + apron) * tw + lx + apron)
+                hpa = hemi_pixel(na, rot, pza, lx, ly, apron, cam)
+                hpb = hemi_pixel(nb, rot, pzb, lx, lyb, apron, cam)
+                ta = float(0.0)
+                tb = float(0.0)
+                pairs = count // 2
+                for i2 in range(pairs):
+                    for u in range(2):
+                        k = wp.tile_extract(table, 2 * i2 + u)
+                        ta += sample(tile, k, hpa, radius)
+                        tb += sample(tile, k, hpb, radius)
+                if count - 2 * pairs == 1:
+                    k = wp.tile_extract(table, count - 1)
+                    ta += sample(tile, k, hpa, radius)
+                    tb += sample(tile, k, hpb, radius)
+                if live_a:
+                    out[ya, x] = 1.0 - ta / float(count)
+                if live_b:
+                    out[yb, x] = 1.0 - tb / float(count)
+
+        return ssao
+
+    return _variant(("ssao_fast2", masked, apron, fast_math), build)
+
+
 def denoise_kernel(masked: bool) -> Any:
     """size×size box average over offsets −size//2 .. (size+1)//2 − 1, clamp edges."""
 
     def build() -> Any:
-        @wp.kernel(module="unique")
+        @wp.kernel(module="unique", module_options=_OPTIONS)
         def denoise(ao: wp.array2d(dtype=float), mask: wp.array2d(dtype=wp.uint8), size: int,
                     out: wp.array2d(dtype=float)):
             y, x = wp.tid()
@@ -740,7 +1297,7 @@ def composite_kernel(has_ao: bool, specular: bool, perspective: bool, masked: bo
     """Phong → sRGB; the specular code exists only in the ``specular`` variant."""
 
     def build() -> Any:
-        @wp.kernel(module="unique")
+        @wp.kernel(module="unique", module_options=_OPTIONS)
         def composite(albedo: wp.array3d(dtype=float), ao: wp.array2d(dtype=float),
                       normals: wp.array3d(dtype=float), depth: wp.array2d(dtype=float),
                       mask: wp.array2d(dtype=wp.uint8), ph: Phong,

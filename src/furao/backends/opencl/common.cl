@@ -10,10 +10,16 @@
 #ifdef REAL_DOUBLE
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 typedef double REAL;
+typedef double2 real2;
+typedef double8 real8;
+#define REAL_UINT ulong
 #define RL(x) (x)
 #define CONV_REAL convert_double
 #else
 typedef float REAL;
+typedef float2 real2;
+typedef float8 real8;
+#define REAL_UINT uint
 #define RL(x) (x##f)
 #define CONV_REAL convert_float
 #endif
@@ -51,6 +57,32 @@ typedef float REAL;
 #define CONV_REALV CAT(convert_float, VS)
 #endif
 
+/* PAIRS(p, i, a, b): a = p[i], b = p[i + 1], lane by lane: the lane indices go to private
+ * memory, each lane's pair is one 2-element load, and the halves come back as two vectors
+ * (measurably faster on CPUs than building the vectors element by element) */
+#if VW == 1
+#define PAIRS(p, i, a, b)                      \
+    {                                          \
+        const real2 t_ = vload2(0, (p) + (i)); \
+        (a) = t_.x;                            \
+        (b) = t_.y;                            \
+    }
+#else
+#define PAIRS(p, i, a, b)                                      \
+    {                                                          \
+        int i_[VW];                                            \
+        REAL a_[VW], b_[VW];                                   \
+        CAT(vstore, VW)(i, 0, i_);                             \
+        for (int l_ = 0; l_ < VW; ++l_) {                      \
+            const real2 t_ = vload2(0, (p) + i_[l_]);          \
+            a_[l_] = t_.x;                                     \
+            b_[l_] = t_.y;                                     \
+        }                                                      \
+        (a) = CAT(vload, VW)(0, a_);                           \
+        (b) = CAT(vload, VW)(0, b_);                           \
+    }
+#endif
+
 #if VW == 2
 #define LANES ((intV)(0, 1))
 #define GATHER(p, i) ((realV)((p)[(i).s0], (p)[(i).s1]))
@@ -81,23 +113,108 @@ inline int address(int i, int size) {
 #endif
 }
 
+/* x0 mod size (result in [0, size)) for integer-valued x0, as a float: exact while |x0| is
+ * below 2^24 (float) or 2^53 (double); beyond that, the library fmod (slow, never in practice) */
+#ifdef REAL_DOUBLE
+#define WRAP_EXACT RL(9007199254740992.0)
+#else
+#define WRAP_EXACT RL(16777216.0)
+#endif
+inline realV wrap_coord(realV x0, REAL size) {
+    if (ANY(fabs(x0) >= WRAP_EXACT)) {
+        /* lanes of masked pixels may hold ±Inf or NaN here (fmod gives NaN): texel 0 */
+        realV m = fmod(x0, (realV)size);
+        m = m < RL(0.0) ? m + size : m;
+        return m >= RL(0.0) && m < size ? m : (realV)RL(0.0);
+    }
+    realV r = x0 - floor(x0 / size) * size;
+    r = r < RL(0.0) ? r + size : r;
+    r = r >= size ? r - size : r;
+    /* a NaN coordinate (a masked pixel's tap, whose result is discarded) reads texel 0 */
+    return r >= RL(0.0) && r < size ? r : (realV)RL(0.0);
+}
+
 /* -- colour (SPEC stages 1, 2, 6) ---------------------------------------------------------- */
+
+/* natural log of x > 0 without a library call: x = 2^e m, m in [sqrt(1/2), sqrt(2)),
+ * log m = 2 atanh(s), s = (m - 1)/(m + 1), |s| < 0.172 (series to the last term that matters) */
+inline REAL log_positive(REAL x) {
+#ifdef REAL_DOUBLE
+    long bits = as_long(x);
+    long e = ((bits >> 52) & 0x7ff) - 1023;
+    REAL m = as_double((bits & 0x000fffffffffffffL) | 0x3ff0000000000000L);
+#else
+    int bits = as_int(x);
+    int e = ((bits >> 23) & 0xff) - 127;
+    REAL m = as_float((bits & 0x007fffff) | 0x3f800000);
+#endif
+    const int big = m > RL(1.4142135623730951);
+    m = big ? m * RL(0.5) : m;
+    e += big;
+    const REAL s = (m - RL(1.0)) / (m + RL(1.0));
+    const REAL s2 = s * s;
+#ifdef REAL_DOUBLE
+    REAL p = RL(1.0) / RL(23.0);
+    p = p * s2 + RL(1.0) / RL(21.0);
+    p = p * s2 + RL(1.0) / RL(19.0);
+    p = p * s2 + RL(1.0) / RL(17.0);
+    p = p * s2 + RL(1.0) / RL(15.0);
+    p = p * s2 + RL(1.0) / RL(13.0);
+#else
+    REAL p = RL(1.0) / RL(13.0);
+#endif
+    p = p * s2 + RL(1.0) / RL(11.0);
+    p = p * s2 + RL(1.0) / RL(9.0);
+    p = p * s2 + RL(1.0) / RL(7.0);
+    p = p * s2 + RL(1.0) / RL(5.0);
+    p = p * s2 + RL(1.0) / RL(3.0);
+    p = p * s2 + RL(1.0);
+    return (REAL)e * RL(0.6931471805599453) + RL(2.0) * s * p;
+}
+
+/* x^y for x >= 0 (normal or zero) and y > 0, as exp(y log x): the library pow is a slow
+ * scalar call on CPU implementations */
+inline REAL pow_positive(REAL x, REAL y) {
+    return x > RL(0.0) ? exp(y * log_positive(x)) : RL(0.0);
+}
 
 inline REAL srgb_decode(REAL c) {
     return c <= C_SRGB_DECODE_BREAK
                ? c / C_SRGB_LINEAR_SLOPE
-               : pow((fmax(c, C_SRGB_DECODE_BREAK) + C_SRGB_A) / (RL(1.0) + C_SRGB_A), C_SRGB_GAMMA);
+               : pow_positive((fmax(c, C_SRGB_DECODE_BREAK) + C_SRGB_A) / (RL(1.0) + C_SRGB_A),
+                              C_SRGB_GAMMA);
 }
 
 inline REAL srgb_encode(REAL c) {
     return c <= C_SRGB_ENCODE_BREAK
                ? c * C_SRGB_LINEAR_SLOPE
-               : (RL(1.0) + C_SRGB_A) * pow(fmax(c, C_SRGB_ENCODE_BREAK), RL(1.0) / C_SRGB_GAMMA) -
+               : (RL(1.0) + C_SRGB_A) *
+                         pow_positive(fmax(c, C_SRGB_ENCODE_BREAK), RL(1.0) / C_SRGB_GAMMA) -
                      C_SRGB_A;
 }
 
+/* cube root of t > 0: exponent-thirds first guess, then Newton steps (no library call, so
+ * PoCL vectorises it; float: 3 steps, double: 5, each squaring the relative error) */
+inline REAL cbrt_positive(REAL t) {
+#ifdef REAL_DOUBLE
+    REAL c = as_double(as_long(t) / 3 + 0x2A9F7893782DA1CEL);
+    c -= (c * c * c - t) / (RL(3.0) * c * c);
+    c -= (c * c * c - t) / (RL(3.0) * c * c);
+    c -= (c * c * c - t) / (RL(3.0) * c * c);
+    c -= (c * c * c - t) / (RL(3.0) * c * c);
+    c -= (c * c * c - t) / (RL(3.0) * c * c);
+#else
+    REAL c = as_float(as_int(t) / 3 + 709921077);
+    c -= (c * c * c - t) / (RL(3.0) * c * c);
+    c -= (c * c * c - t) / (RL(3.0) * c * c);
+    c -= (c * c * c - t) / (RL(3.0) * c * c);
+#endif
+    return c;
+}
+
 inline REAL lab_f(REAL t) {
-    return t > C_LAB_EPSILON ? cbrt(fmax(t, C_LAB_EPSILON)) : t * C_LAB_SLOPE + C_LAB_OFFSET;
+    return t > C_LAB_EPSILON ? cbrt_positive(fmax(t, C_LAB_EPSILON))
+                             : t * C_LAB_SLOPE + C_LAB_OFFSET;
 }
 
 inline REAL lab_f_inverse(REAL f) {
@@ -106,9 +223,13 @@ inline REAL lab_f_inverse(REAL f) {
 
 /* -- bilinear sampling at continuous pixel coordinates (centres at +0.5) ------------------- */
 
-/* One buffer of (h, w) REAL at (u, v), VW lanes at once. Far coordinates are brought into
- * range before the integer conversion, as in the reference. */
-inline realV bilinear_v(__global const REAL *plane, int w, int h, realV u, realV v) {
+/* Bilinear sample of an (h, w) plane at (u, v), VW lanes at once, read from its padded copy
+ * (see the `pad` kernel): row j, column i of the copy hold the plane's texel
+ * (addr(j - 1), addr(i - 1)), so both x neighbours are adjacent in memory and no lookup needs
+ * addressing. Far coordinates are brought into range before the integer conversion, as in
+ * the reference. */
+inline realV bilinear_padded(__global const REAL *padded, int w, int h, realV u, realV v) {
+    const int wp = w + 3;
     realV x = u - RL(0.5);
     realV y = v - RL(0.5);
     realV x0 = floor(x);
@@ -116,25 +237,91 @@ inline realV bilinear_v(__global const REAL *plane, int w, int h, realV u, realV
     realV wx = x - x0;
     realV wy = y - y0;
 #ifdef EDGE_WRAP
-    realV fw = (realV)((REAL)w), fh = (realV)((REAL)h);
-    x0 = fmod(x0, fw);
-    x0 = x0 < RL(0.0) ? x0 + fw : x0;
-    y0 = fmod(y0, fh);
-    y0 = y0 < RL(0.0) ? y0 + fh : y0;
-    intV xa = CONV_INTV(x0), ya = CONV_INTV(y0);
-    intV xb = xa + 1, yb = ya + 1;
-    xb = xb == w ? (intV)0 : xb;
-    yb = yb == h ? (intV)0 : yb;
+    x0 = wrap_coord(x0, (REAL)w);
+    y0 = wrap_coord(y0, (REAL)h);
 #else
-    x0 = clamp(x0, (realV)RL(-1.0), (realV)((REAL)w));
-    y0 = clamp(y0, (realV)RL(-1.0), (realV)((REAL)h));
-    intV xi = CONV_INTV(x0), yi = CONV_INTV(y0);
-    intV xa = clamp(xi, (intV)0, (intV)(w - 1)), xb = clamp(xi + 1, (intV)0, (intV)(w - 1));
-    intV ya = clamp(yi, (intV)0, (intV)(h - 1)), yb = clamp(yi + 1, (intV)0, (intV)(h - 1));
+    /* fmax / fmin map a NaN coordinate (a masked pixel's tap, discarded) to -1 */
+    x0 = fmin(fmax(x0, (realV)RL(-1.0)), (realV)((REAL)w));
+    y0 = fmin(fmax(y0, (realV)RL(-1.0)), (realV)((REAL)h));
 #endif
-    ya *= w;
-    yb *= w;
-    realV top = GATHER(plane, ya + xa) * (RL(1.0) - wx) + GATHER(plane, ya + xb) * wx;
-    realV bottom = GATHER(plane, yb + xa) * (RL(1.0) - wx) + GATHER(plane, yb + xb) * wx;
+    intV j = (CONV_INTV(y0) + 1) * wp + CONV_INTV(x0) + 1;
+    realV a, b, c, d;
+    PAIRS(padded, j, a, b);
+    j += wp;
+    PAIRS(padded, j, c, d);
+    realV top = a * (RL(1.0) - wx) + b * wx;
+    realV bottom = c * (RL(1.0) - wx) + d * wx;
     return top * (RL(1.0) - wy) + bottom * wy;
+}
+
+/* floor of a coordinate well inside the int range (the interior paths' taps): truncation and
+ * a correction, exact, and cheaper than the library floor on CPUs */
+inline realV floor_small(realV x) {
+    const realV t = CONV_REALV(CONV_INTV(x));
+    return t > x ? t - RL(1.0) : t;
+}
+
+/* The same sample where every texel it touches is inside the plane: no addressing at all. */
+inline realV bilinear_interior(__global const REAL *plane, int w, realV u, realV v) {
+    realV x = u - RL(0.5);
+    realV y = v - RL(0.5);
+    realV x0 = floor_small(x);
+    realV y0 = floor_small(y);
+    realV wx = x - x0;
+    realV wy = y - y0;
+    intV j = CONV_INTV(y0) * w + CONV_INTV(x0);
+    realV a, b, c, d;
+    PAIRS(plane, j, a, b);
+    j += w;
+    PAIRS(plane, j, c, d);
+    realV top = a * (RL(1.0) - wx) + b * wx;
+    realV bottom = c * (RL(1.0) - wx) + d * wx;
+    return top * (RL(1.0) - wy) + bottom * wy;
+}
+
+#if VW == 16
+/* bilinear_interior for 16 pixels of one row whose taps share one offset per x mod 4 (SAO's
+ * spiral under an orthographic camera): lanes 4q + g read the texels of lane g moved 4q to the
+ * right, so four contiguous loads per row replace sixteen lane-by-lane ones. Checked per
+ * call: where rounding breaks the pattern, the lane-by-lane loads run. */
+inline realV bilinear_interior_rows(__global const REAL *plane, int w, realV u, realV v) {
+    realV x = u - RL(0.5);
+    realV y = v - RL(0.5);
+    realV x0 = floor_small(x);
+    realV y0 = floor_small(y);
+    realV wx = x - x0;
+    realV wy = y - y0;
+    intV j = CONV_INTV(y0) * w + CONV_INTV(x0);
+    const intV expect =
+        j.s0123012301230123 + (intV)(0, 0, 0, 0, 4, 4, 4, 4, 8, 8, 8, 8, 12, 12, 12, 12);
+    realV a, b, c, d;
+    if (all(j == expect)) {
+        typedef CAT(REAL_UINT, 16) mask16;
+        const mask16 m1 = (mask16)(0, 16, 4, 20, 8, 24, 12, 28, 1, 17, 5, 21, 9, 25, 13, 29);
+        const mask16 ma = (mask16)(0, 1, 16, 17, 2, 3, 18, 19, 4, 5, 20, 21, 6, 7, 22, 23);
+        const mask16 mb = (mask16)(8, 9, 24, 25, 10, 11, 26, 27, 12, 13, 28, 29, 14, 15, 30, 31);
+        realV x01 = shuffle2(vload16(0, plane + j.s0), vload16(0, plane + j.s1), m1);
+        realV x23 = shuffle2(vload16(0, plane + j.s2), vload16(0, plane + j.s3), m1);
+        a = shuffle2(x01, x23, ma);
+        b = shuffle2(x01, x23, mb);
+        x01 = shuffle2(vload16(0, plane + j.s0 + w), vload16(0, plane + j.s1 + w), m1);
+        x23 = shuffle2(vload16(0, plane + j.s2 + w), vload16(0, plane + j.s3 + w), m1);
+        c = shuffle2(x01, x23, ma);
+        d = shuffle2(x01, x23, mb);
+    } else {
+        PAIRS(plane, j, a, b);
+        j += w;
+        PAIRS(plane, j, c, d);
+    }
+    realV top = a * (RL(1.0) - wx) + b * wx;
+    realV bottom = c * (RL(1.0) - wx) + d * wx;
+    return top * (RL(1.0) - wy) + bottom * wy;
+}
+#endif
+
+/* (h + 3, w + 3) padded copy of an (h, w) plane under `edge` addressing: one texel before
+ * and two after each row and column. Global size (w + 3, h + 3). */
+__kernel void pad(__global const REAL *plane, const int w, const int h, __global REAL *padded) {
+    const int i = get_global_id(0), j = get_global_id(1);
+    padded[j * (w + 3) + i] = plane[address(j - 1, h) * w + address(i - 1, w)];
 }

@@ -2,7 +2,9 @@
  *
  * Options: METHOD_SAO (else the hemisphere estimator), PERSPECTIVE (else orthographic),
  * HAS_MASK, EDGE_WRAP, HAS_POWER (SAO power != 1), plus those of common.cl.
- * Global size: (ceil(w / VW), h). Samples and rotations come from the host.
+ * Global size: (ceil(w / VW), h). Samples and rotations come from the host; `padded` is the
+ * depth's padded copy (common.cl). Each work-item shades VW adjacent pixels with explicit
+ * vector types: CPU implementations do not vectorise a kernel with a sample loop themselves.
  */
 
 /* camera: fx, fy, cx, cy, near (perspective) or px (orthographic), all pixels */
@@ -19,12 +21,70 @@ inline realV smoothstep01(realV x) {
     return t * t * (RL(3.0) - RL(2.0) * t);
 }
 
-__kernel void ssao(__global const REAL *depth, __global const REAL *normals,
+#define INTERIOR_SAMPLE(u, v) bilinear_interior(depth, w, u, v)
+#if VW == 16 && !defined(PERSPECTIVE)
+#define SAO_INTERIOR_SAMPLE(u, v) bilinear_interior_rows(depth, w, u, v)
+#else
+#define SAO_INTERIOR_SAMPLE(u, v) bilinear_interior(depth, w, u, v)
+#endif
+#define EDGE_SAMPLE(u, v) bilinear_padded(padded, w, h, u, v)
+
+/* hemisphere: screen point of S (perspective: points at z <= near never occlude) */
+#ifdef PERSPECTIVE
+#define PROJECT(sx, sy, sz)                                     \
+    const realV inv_z = RL(1.0) / fmax(sz, (realV)cam_near); \
+    const realV u = cam_fx * sx * inv_z + cam_cx;            \
+    const realV v = cam_fy * sy * inv_z + cam_cy;
+#define OCCLUDED(zs, sz) ((zs) <= (sz) - bias && (sz) > cam_near)
+#else
+#define PROJECT(sx, sy, sz)         \
+    const realV u = sx * inv_px; \
+    const realV v = sy * inv_px;
+#define OCCLUDED(zs, sz) ((zs) <= (sz) - bias)
+#endif
+
+/* one tap of each estimator; SAMPLE is the depth lookup (interior or edge-addressed) */
+#define HEMISPHERE_TAP(SAMPLE)                                                                \
+    {                                                                                         \
+        const REAL kx = offsets[3 * k], ky = offsets[3 * k + 1], kz = offsets[3 * k + 2];     \
+        const realV sx = px + rtx * kx + rbx * ky + rnx * kz;                                 \
+        const realV sy = py + rty * kx + rby * ky + rny * kz;                                 \
+        const realV sz = pz + rtz * kx + rbz * ky + rnz * kz;                                 \
+        PROJECT(sx, sy, sz)                                                                   \
+        const realV zs = SAMPLE(u, v);                                                        \
+        const realV dz = fabs(pz - zs);                                                       \
+        realV weight = (realV)RL(1.0); /* the range test only where some lane needs it */  \
+        if (ANY(dz > radius))                                                                 \
+            weight = dz <= radius ? weight : smoothstep01(radius / fmax(dz, (realV)radius));  \
+        total += OCCLUDED(zs, sz) ? weight : (realV)RL(0.0);                                  \
+    }
+
+/* SAO in the normalised form: v/R, so no R^2 appears (it overflows float32 for huge R);
+ * only taps inside the radius (vv < 1) contribute, so a far depth never makes inf/inf */
+#define SAO_TAP(SAMPLE)                                                                       \
+    {                                                                                         \
+        const REAL ax = offsets[3 * k], ay = offsets[3 * k + 1];                              \
+        const realV u = cx + (ax * cos_r - ay * sin_r);                                       \
+        const realV v = cy + (ay * cos_r + ax * sin_r);                                       \
+        const realV qz = SAMPLE(u, v);                                                        \
+        const realV dx = (POS_X(u, qz) - px) * inv_r, dy = (POS_Y(v, qz) - py) * inv_r;       \
+        const realV dzv = (qz - pz) * inv_r;                                                  \
+        const realV vv = dx * dx + dy * dy + dzv * dzv;                                       \
+        const realV vn = dx * nx + dy * ny + dzv * nz;                                        \
+        const realV fall = vv < RL(1.0) ? RL(1.0) - vv : (realV)RL(0.0);                      \
+        const realV term = vv < RL(1.0) ? (vn - bias_r) / (vv + RL(0.01)) : (realV)RL(0.0);   \
+        total += fall * fall * fall * fmax(term, (realV)RL(0.0));                             \
+    }
+
+__kernel void ssao(__global const REAL *depth, __global const REAL *padded,
+                   __global const REAL *normals,
                    __global const uchar *mask, __global const REAL *offsets,
                    __global const REAL *rotation, const int w, const int h, const int count,
                    const REAL radius, const REAL bias, const REAL intensity, const REAL power,
+                   const REAL inv_r, const REAL bias_r,
                    const REAL cam_fx, const REAL cam_fy, const REAL cam_cx, const REAL cam_cy,
-                   const REAL cam_near, const REAL cam_px, __global REAL *out) {
+                   const REAL cam_near, const REAL cam_px, const int reach,
+                   __global REAL *out) {
     const int x0 = get_global_id(0) * VW;
     const int y = get_global_id(1);
     if (x0 >= w || y >= h) return;
@@ -50,6 +110,10 @@ __kernel void ssao(__global const REAL *depth, __global const REAL *normals,
     const intV tile = ((y & 3) * 4 + (xs & 3)) * 2;
     const realV rc = GATHER(rotation, tile), rs = GATHER(rotation, tile + 1);
     realV total = (realV)RL(0.0);
+    /* every tap of these VW pixels lies `reach` pixels or less away (the host bounds it for
+     * orthographic cameras): then no lookup needs edge addressing (3 more columns to the
+     * right for the row loads of bilinear_interior_rows) */
+    const int interior = x0 >= reach && x0 + VW + 2 + reach < w && y >= reach && y + reach < h;
 
 #ifndef METHOD_SAO
     /* tangent frame: T = normalize(r - N (r.N)), fallbacks (1,0,0) then (0,1,0); B = N x T */
@@ -73,56 +137,40 @@ __kernel void ssao(__global const REAL *depth, __global const REAL *normals,
     ty /= len;
     tz /= len;
     const realV bx = ny * tz - nz * ty, by = nz * tx - nx * tz, bz = nx * ty - ny * tx;
+    /* the frame scaled by R: S = P + kx T' + ky B' + kz N' */
+    const realV rtx = tx * radius, rty = ty * radius, rtz = tz * radius;
+    const realV rbx = bx * radius, rby = by * radius, rbz = bz * radius;
+    const realV rnx = nx * radius, rny = ny * radius, rnz = nz * radius;
 #ifndef PERSPECTIVE
     const REAL inv_px = RL(1.0) / cam_px;
 #endif
-    for (int k = 0; k < count; ++k) {
-        const REAL kx = offsets[3 * k], ky = offsets[3 * k + 1], kz = offsets[3 * k + 2];
-        const realV sx = px + (tx * kx + bx * ky + nx * kz) * radius;
-        const realV sy = py + (ty * kx + by * ky + ny * kz) * radius;
-        const realV sz = pz + (tz * kx + bz * ky + nz * kz) * radius;
-#ifdef PERSPECTIVE
-        const realV inv_z = RL(1.0) / fmax(sz, (realV)cam_near);
-        const realV u = cam_fx * sx * inv_z + cam_cx;
-        const realV v = cam_fy * sy * inv_z + cam_cy;
-#else
-        const realV u = sx * inv_px;
-        const realV v = sy * inv_px;
-#endif
-        const realV zs = bilinear_v(depth, w, h, u, v);
-        const realV dz = fabs(pz - zs);
-        const realV weight =
-            dz <= radius ? (realV)RL(1.0) : smoothstep01(radius / fmax(dz, (realV)radius));
-#ifdef PERSPECTIVE
-        total += (zs <= sz - bias && sz > cam_near) ? weight : (realV)RL(0.0);
-#else
-        total += zs <= sz - bias ? weight : (realV)RL(0.0);
-#endif
+    if (interior) {
+        for (int k = 0; k < count; ++k) HEMISPHERE_TAP(INTERIOR_SAMPLE)
+    } else {
+        for (int k = 0; k < count; ++k) HEMISPHERE_TAP(EDGE_SAMPLE)
     }
     realV ao = RL(1.0) - total / (REAL)count;
 #else
-    /* SAO: spiral taps of screen radius R_s, c_k = (1 - vv/R^2)^3 max((vn - b)/(vv + eps), 0) */
+    /* SAO: spiral taps of screen radius R_s; with v/R,
+     * c_k = (1 - vv)^3 max((vn - b/R)/(vv + 0.01), 0) for vv < 1, and
+     * A = 1 - intensity 5/(N R) sum c_k (SPEC's form divided through by R^6) */
 #ifdef PERSPECTIVE
     const realV screen_r = radius * cam_fx / pz;
 #else
     const realV screen_r = (realV)(radius / cam_px);
 #endif
-    const REAL inv_r2 = RL(1.0) / (radius * radius);
-    const REAL eps = RL(0.01) * radius * radius;
-    for (int k = 0; k < count; ++k) {
-        const REAL ax = offsets[3 * k], ay = offsets[3 * k + 1];
-        const realV u = cx + (ax * rc - ay * rs) * screen_r;
-        const realV v = cy + (ay * rc + ax * rs) * screen_r;
-        const realV qz = bilinear_v(depth, w, h, u, v);
-        const realV dx = POS_X(u, qz) - px, dy = POS_Y(v, qz) - py, dzv = qz - pz;
-        const realV vv = dx * dx + dy * dy + dzv * dzv;
-        const realV vn = dx * nx + dy * ny + dzv * nz;
-        const realV fall = fmax(RL(1.0) - vv * inv_r2, (realV)RL(0.0));
-        total += fall * fall * fall * fmax((vn - bias) / (vv + eps), (realV)RL(0.0));
+    const realV cos_r = rc * screen_r, sin_r = rs * screen_r;
+    if (interior) {
+        for (int k = 0; k < count; ++k) SAO_TAP(SAO_INTERIOR_SAMPLE)
+    } else {
+        for (int k = 0; k < count; ++k) SAO_TAP(EDGE_SAMPLE)
     }
-    realV ao = clamp(RL(1.0) - intensity * RL(5.0) / (REAL)count * total, RL(0.0), RL(1.0));
+    /* 1/R is inf in float32 for R < 3e-39: where nothing was sampled (total = 0), A = 1 */
+    const realV occlusion =
+        total > RL(0.0) ? intensity * RL(5.0) / (REAL)count * inv_r * total : (realV)RL(0.0);
+    realV ao = clamp(RL(1.0) - occlusion, RL(0.0), RL(1.0));
 #ifdef HAS_POWER
-    ao = pow(ao, (realV)power);
+    ao = pow(ao, (realV)power); /* rare option: the library pow is fine here */
 #endif
 #endif
 #ifdef HAS_MASK

@@ -3,11 +3,20 @@
  * Options (besides common.cl's): IN_T (image element type), CHANNELS (1..4), DECODE_LUT
  * (uint8 input through a host-made 256-entry table), IN_SCALE (255 or 65535 for integer
  * input), LINEAR, LSTAR_ONLY, INVERT, SPECULAR, HAS_AO, PERSPECTIVE, HAS_MASK, TEX_CHANNELS.
+ *
+ * The global size is the exact element count (or (w, h)), so the kernels have no bounds test:
+ * straight-line kernels are what PoCL vectorises across work-items.
  */
 
 /* -- stages 1-2: decode and L*a*b* ---------------------------------------------------------- */
 
 #ifdef IN_T
+/* element type conversion to REAL */
+__kernel void cast(__global const IN_T *src, const int n, __global REAL *dst) {
+    const int i = get_global_id(0);
+    dst[i] = (REAL)src[i];
+}
+
 inline REAL decode(IN_T c, __global const REAL *lut) {
 #ifdef DECODE_LUT
     return lut[c];
@@ -25,11 +34,11 @@ inline REAL decode(IN_T c, __global const REAL *lut) {
 #endif
 }
 
-/* (n, CHANNELS) image -> L* (n) or L*a*b* (n, 3) */
+/* (n, CHANNELS) image -> L* (n) and, unless LSTAR_ONLY, a* then b* as two planes (2n): the
+ * `interleave` kernel makes the (n, 2) a*b* (interleaved stores keep PoCL from vectorising) */
 __kernel void lab(__global const IN_T *image, __global const REAL *lut, const int n,
-                  __global REAL *out) {
+                  __global REAL *out, __global REAL *ab) {
     const int i = get_global_id(0);
-    if (i >= n) return;
     __global const IN_T *p = image + i * CHANNELS;
 #if CHANNELS >= 3
     const REAL r = decode(p[0], lut), g = decode(p[1], lut), b = decode(p[2], lut);
@@ -46,18 +55,32 @@ __kernel void lab(__global const IN_T *image, __global const REAL *lut, const in
     const REAL yy = r * C_RGB2XYZ_10 + g * C_RGB2XYZ_11 + b * C_RGB2XYZ_12;
     const REAL zz = r * C_RGB2XYZ_20 + g * C_RGB2XYZ_21 + b * C_RGB2XYZ_22;
     const REAL fx = lab_f(xx / C_WHITE_X), fy = lab_f(yy / C_WHITE_Y), fz = lab_f(zz / C_WHITE_Z);
-    out[3 * i] = RL(116.0) * fy - RL(16.0);
-    out[3 * i + 1] = RL(500.0) * (fx - fy);
-    out[3 * i + 2] = RL(200.0) * (fy - fz);
+    out[i] = RL(116.0) * fy - RL(16.0);
+    ab[i] = RL(500.0) * (fx - fy);
+    ab[i + n] = RL(200.0) * (fy - fz);
 #endif
 }
 #endif
+
+/* two planes (2n) -> (n, 2) pairs; work-item k writes pairs 8k .. 8k + 7 */
+__kernel void interleave(__global const REAL *planes, const int n, __global REAL *pairs) {
+    const int k = get_global_id(0);
+    if (8 * k + 8 <= n) {
+        const real8 a = vload8(k, planes), b = vload8(k, planes + n);
+        vstore8(shuffle2(a, b, (CAT(REAL_UINT, 8))(0, 8, 1, 9, 2, 10, 3, 11)), 2 * k, pairs);
+        vstore8(shuffle2(a, b, (CAT(REAL_UINT, 8))(4, 12, 5, 13, 6, 14, 7, 15)), 2 * k + 1, pairs);
+    } else {
+        for (int i = 8 * k; i < n; ++i) {
+            pairs[2 * i] = planes[i];
+            pairs[2 * i + 1] = planes[i + n];
+        }
+    }
+}
 
 /* -- stage 3: height, de-shading blur, albedo ----------------------------------------------- */
 
 __kernel void height(__global const REAL *lstar, const int n, __global REAL *out) {
     const int i = get_global_id(0);
-    if (i >= n) return;
     REAL h = lstar[i] / RL(100.0);
 #ifdef INVERT
     h = RL(1.0) - h;
@@ -65,11 +88,34 @@ __kernel void height(__global const REAL *lstar, const int n, __global REAL *out
     out[i] = h;
 }
 
+/* partial extrema: work-item g scans elements g, g + G, g + 2G, ... */
+__kernel void minmax_partial(__global const REAL *plane, const int n, __global REAL *lo,
+                             __global REAL *hi) {
+    const int g = get_global_id(0), stride = get_global_size(0);
+    REAL a = plane[min(g, n - 1)], b = a;
+    for (int i = g; i < n; i += stride) {
+        a = fmin(a, plane[i]);
+        b = fmax(b, plane[i]);
+    }
+    lo[g] = a;
+    hi[g] = b;
+}
+
+/* the extrema of the m partial results, in place at index 0 (one work-item) */
+__kernel void minmax_final(__global REAL *lo, __global REAL *hi, const int m) {
+    REAL a = lo[0], b = hi[0];
+    for (int i = 1; i < m; ++i) {
+        a = fmin(a, lo[i]);
+        b = fmax(b, hi[i]);
+    }
+    lo[0] = a;
+    hi[0] = b;
+}
+
 /* min-max to [0, 1] with the device-side extrema; a constant plane stays as it is */
-__kernel void normalize(__global REAL *plane, __global const REAL *lo,
+__kernel void normalize_range(__global REAL *plane, __global const REAL *lo,
                         __global const REAL *hi, const int n) {
     const int i = get_global_id(0);
-    if (i >= n) return;
     const REAL a = lo[0], b = hi[0];
     if (b > a) plane[i] = (plane[i] - a) / (b - a);
 }
@@ -78,7 +124,6 @@ __kernel void normalize(__global REAL *plane, __global const REAL *lo,
 __kernel void blur_pass(__global const REAL *src, __global const REAL *taps, const int ntaps,
                         const int w, const int h, __global REAL *dst) {
     const int x = get_global_id(0), y = get_global_id(1);
-    if (x >= w || y >= h) return;
     const int r = ntaps / 2;
     REAL acc = RL(0.0);
 #ifdef STEP_X
@@ -99,13 +144,12 @@ __kernel void blur_pass(__global const REAL *src, __global const REAL *taps, con
 }
 
 /* Lab(L*_blurred, a*, b*) -> linear RGB, negatives clamped to 0 */
-__kernel void albedo(__global const REAL *lstar, __global const REAL *lab, const int n,
+__kernel void albedo(__global const REAL *lstar, __global const REAL *ab, const int n,
                      __global REAL *out) {
     const int i = get_global_id(0);
-    if (i >= n) return;
     const REAL fy = (lstar[i] + RL(16.0)) / RL(116.0);
-    const REAL fx = fy + lab[3 * i + 1] / RL(500.0);
-    const REAL fz = fy - lab[3 * i + 2] / RL(200.0);
+    const REAL fx = fy + ab[2 * i] / RL(500.0);
+    const REAL fz = fy - ab[2 * i + 1] / RL(200.0);
     const REAL xx = lab_f_inverse(fx) * C_WHITE_X;
     const REAL yy = lab_f_inverse(fy) * C_WHITE_Y;
     const REAL zz = lab_f_inverse(fz) * C_WHITE_Z;
@@ -116,20 +160,25 @@ __kernel void albedo(__global const REAL *lstar, __global const REAL *lab, const
 
 /* -- stage 4: the surface -------------------------------------------------------------------- */
 
-/* texture view: depth z0 - s h, normal normalize(-s dh/dx, -s dh/dy, -1), central differences */
+/* texture view: depth z0 - s h, normal normalize(-s dh/dx, -s dh/dy, -1), central differences;
+ * base = z0 - s, rounded once on the host */
 __kernel void texture_surface(__global const REAL *height, const int w, const int h,
-                              const REAL s, const REAL z0, __global REAL *depth,
+                              const REAL s, const REAL base, __global REAL *depth,
                               __global REAL *normals) {
     const int x = get_global_id(0), y = get_global_id(1);
-    if (x >= w || y >= h) return;
     const int row = y * w;
     const REAL dhdx = (height[row + address(x + 1, w)] - height[row + address(x - 1, w)]) / RL(2.0);
     const REAL dhdy =
         (height[address(y + 1, h) * w + x] - height[address(y - 1, h) * w + x]) / RL(2.0);
-    const REAL nx = -s * dhdx, ny = -s * dhdy, nz = RL(-1.0);
+    /* (-gx, -gy, -1) scaled by its largest component before normalising, so that a huge
+     * height scale never overflows the squared length */
+    const REAL gx = s * dhdx, gy = s * dhdy;
+    const REAL big = fmax(fmax(fabs(gx), fabs(gy)), RL(1.0));
+    const REAL nx = -gx / big, ny = -gy / big, nz = RL(-1.0) / big;
     const REAL len = fmax(sqrt(nx * nx + ny * ny + nz * nz), RL(1e-30));
     const int i = row + x;
-    depth[i] = z0 - s * height[i];
+    /* z0 - s h as (z0 - s) + s (1 - h): the base is exact, so depth >= base always */
+    depth[i] = base + s * (RL(1.0) - height[i]);
     normals[3 * i] = nx / len;
     normals[3 * i + 1] = ny / len;
     normals[3 * i + 2] = nz / len;
@@ -141,7 +190,6 @@ __kernel void sample_uv(__global const REAL *tex, const int wt, const int ht,
                         __global const REAL *uv, __global const uchar *mask, const int n,
                         const REAL scale, __global REAL *out) {
     const int i = get_global_id(0);
-    if (i >= n) return;
     __global REAL *o = out + i * TEX_CHANNELS;
 #ifdef HAS_MASK
     if (mask[i]) {
@@ -154,10 +202,8 @@ __kernel void sample_uv(__global const REAL *tex, const int wt, const int ht,
     const REAL x = u - RL(0.5), y = v - RL(0.5);
     REAL x0 = floor(x), y0 = floor(y);
     const REAL wx = x - x0, wy = y - y0;
-    x0 = fmod(x0, (REAL)wt);
-    x0 = x0 < RL(0.0) ? x0 + (REAL)wt : x0;
-    y0 = fmod(y0, (REAL)ht);
-    y0 = y0 < RL(0.0) ? y0 + (REAL)ht : y0;
+    x0 = wrap_coord(x0, (REAL)wt);
+    y0 = wrap_coord(y0, (REAL)ht);
     const int xa = (int)x0, ya = (int)y0;
     const int xb = xa + 1 == wt ? 0 : xa + 1, yb = ya + 1 == ht ? 0 : ya + 1;
     __global const REAL *t00 = tex + (ya * wt + xa) * TEX_CHANNELS;
@@ -177,7 +223,6 @@ __kernel void displace(__global const REAL *depth, __global const REAL *normals,
                        __global const REAL *height, __global const uchar *mask, const int n,
                        const REAL s, __global REAL *out) {
     const int i = get_global_id(0);
-    if (i >= n) return;
     REAL d = depth[i] - s * height[i] * fabs(normals[3 * i + 2]);
 #ifdef HAS_MASK
     d = mask[i] ? depth[i] : d;
@@ -194,7 +239,6 @@ __kernel void composite(__global const REAL *albedo, __global const REAL *ao,
                         __global const uchar *mask, __constant REAL *prm, const int w,
                         const int h, __global REAL *out) {
     const int x = get_global_id(0), y = get_global_id(1);
-    if (x >= w || y >= h) return;
     const int i = y * w + x;
 #ifdef HAS_MASK
     if (mask[i]) {
@@ -226,15 +270,15 @@ __kernel void composite(__global const REAL *albedo, __global const REAL *ao,
     const REAL ry = ny * (RL(2.0) * n_dot_l) - ly;
     const REAL rz = nz * (RL(2.0) * n_dot_l) - lz;
     const REAL r_dot_v = fmax(rx * vx + ry * vy + rz * vz, RL(0.0));
-    const REAL spec = n_dot_l > RL(0.0) ? prm[2] * pow(r_dot_v, prm[3]) : RL(0.0);
+    const REAL spec = n_dot_l > RL(0.0) ? prm[2] * pow_positive(r_dot_v, prm[3]) : RL(0.0);
 #endif
-    for (int c = 0; c < 3; ++c) {
-        const REAL lc = prm[7 + c];
 #ifdef SPECULAR
-        const REAL linear = albedo[3 * i + c] * shade * lc + spec * lc;
+#define SHADE(c) (albedo[3 * i + c] * shade * prm[7 + c] + spec * prm[7 + c])
 #else
-        const REAL linear = albedo[3 * i + c] * shade * lc;
+#define SHADE(c) (albedo[3 * i + c] * shade * prm[7 + c])
 #endif
-        out[3 * i + c] = clamp(srgb_encode(linear), RL(0.0), RL(1.0));
-    }
+    /* written out per channel: a loop here would keep PoCL from vectorising the kernel */
+    out[3 * i] = clamp(srgb_encode(SHADE(0)), RL(0.0), RL(1.0));
+    out[3 * i + 1] = clamp(srgb_encode(SHADE(1)), RL(0.0), RL(1.0));
+    out[3 * i + 2] = clamp(srgb_encode(SHADE(2)), RL(0.0), RL(1.0));
 }

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Every GPU figure of the project in one sitting: the CUDA / NVIDIA-OpenCL test subset, then
+# the Warp variant benchmark, the stage table, the OpenCL comparison and the mesh frame.
+#
+#   bash benchmarks/gpu_session.sh OUTDIR      (warp-lang and pyopencl importable)
+#
+# Each step has its own time limit so that one slow step cannot take the others with it; the
+# logs and JSON results land in OUTDIR, packed into OUTDIR.tar.gz at the end.
+set -u
+out=${1:-gpu-results}
+mkdir -p "$out"
+nvidia-smi --query-gpu=name,driver_version,clocks.max.sm,memory.total --format=csv \
+  > "$out/nvidia-smi.csv" 2>&1
+step() {
+  local name=$1 limit=$2 start rc
+  shift 2
+  start=$(date +%s)
+  timeout "$limit" "$@" > "$out/$name.log" 2>&1
+  rc=$?
+  echo "== $name: rc=$rc in $(( $(date +%s) - start )) s"
+  tail -n "${TAIL:-12}" "$out/$name.log"
+}
+step tests 50 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_colour.py \
+  -k "cuda or nvidia"
+step warp 130 python3 benchmarks/bench_warp_gpu.py --device warp:cuda:0 --out "$out"
+step table 80 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nvidia \
+  --out "$out" --no-progress
+step opencl 40 python3 benchmarks/bench_opencl.py --device nvidia --numpy-repeats 1 --out "$out/opencl_nvidia.json"
+step scene 80 python3 benchmarks/bench_scene.py --gpu --out "$out"
+tar -czf "$out.tar.gz" -C "$(dirname "$out")" "$(basename "$out")"

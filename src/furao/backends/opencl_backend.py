@@ -1,0 +1,625 @@
+"""The OpenCL backend: every SPEC stage as OpenCL C kernels (``opencl/*.cl``), via PyOpenCL.
+
+Devices are named ``"opencl:pocl"`` (PoCL's multi-threaded CPU device) and
+``"opencl:<slug>"`` (a short lowercase slug of any other device's name, e.g.
+``"opencl:nvidia-h100-80gb-hbm3"``); :func:`create` also accepts any case-insensitive
+substring of a device or platform name (``"opencl:nvidia"``), and plain ``"opencl"``, which
+honours ``PYOPENCL_CTX`` when it is set and otherwise takes the fastest usable device.
+
+Programs are built once per (device, option set) and cached with their ``cl.Kernel`` objects;
+options that switch work off are compile-time ``#define``\\ s, colour constants come from
+:mod:`furao.colour` as ``-D`` options, and ``-cl-fast-relaxed-math`` is used only when asked
+for (``fast_math=True`` or ``FURAO_OPENCL_FAST_MATH=1``). Device arrays are
+``pyopencl.array.Array``; data stays on the device between stages.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import threading
+from dataclasses import dataclass, field
+from importlib import resources
+
+import numpy as np
+import pyopencl as cl
+import pyopencl.array as cla
+
+from .. import colour
+from ..params import Camera, PhongComposite, SSAOParams
+from ..sampling import SampleSet
+from ..validation import FuraoError
+from . import DeviceInfo
+
+#: How to get an OpenCL platform (PoCL, a CPU implementation, comes with the extra).
+INSTALL_HINT = "pip install 'furao[opencl]'"
+#: Set to 1 to build every program with -cl-fast-relaxed-math.
+FAST_MATH_ENV = "FURAO_OPENCL_FAST_MATH"
+#: Registry ranks ("fastest available" order): GPUs, then PoCL's CPU device, then the rest.
+RANK_GPU, RANK_POCL, RANK_OTHER = 10, 20, 30
+#: Widest SIMD the vectorised kernels use on CPU devices (lanes of one work-item).
+MAX_VECTOR_WIDTH = 16
+
+_PROBE_SOURCE = """
+__kernel void probe(__global float *a) { a[get_global_id(0)] = cbrt(a[0]) + 1.0f; }
+"""
+_IN_TYPES = {"uint8": "uchar", "uint16": "ushort", "float32": "float", "float64": "double"}
+
+
+# -- device discovery ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Found:
+    """One OpenCL device as discovered: its registry name and whether it can build kernels."""
+
+    name: str
+    device: cl.Device
+    platform_name: str
+    platform_version: str
+    usable: bool
+    reason: str
+    rank: int
+    fp64: bool
+
+    @property
+    def description(self) -> str:
+        d = self.device
+        kind = cl.device_type.to_string(d.type).lower()
+        return (f"{d.name.strip()} ({kind}, {d.max_compute_units} compute units) on "
+                f"{self.platform_name.strip()}, {d.version.strip()}")
+
+
+_scan_lock = threading.Lock()
+_scan: list[_Found] | None = None
+_scan_error: str = ""
+
+
+def _slug(text: str) -> str:
+    """Short lowercase slug of a device name: runs of other characters become one '-'."""
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "device"
+
+
+def _is_pocl_cpu(device: cl.Device, platform_name: str) -> bool:
+    pocl = "portable computing language" in platform_name.lower() or "pocl" in platform_name.lower()
+    return pocl and bool(device.type & cl.device_type.CPU)
+
+
+def _probe(device: cl.Device) -> str:
+    """Build a one-line kernel on ``device``: '' if it works, else the reason it does not."""
+    try:
+        state = _state(device)
+        cl.Program(state.context, _PROBE_SOURCE).build()
+    except Exception as exc:  # noqa: BLE001 - a broken driver must not hide the other devices
+        lines = [ln.strip() for ln in str(exc).splitlines() if "error" in ln.lower()]
+        detail = next((ln for ln in lines if not ln.startswith("clBuildProgram")), "")
+        return f"the device cannot build OpenCL programs ({detail or type(exc).__name__})"
+    return ""
+
+
+def _discover() -> tuple[list[_Found], str]:
+    try:
+        platforms = cl.get_platforms()
+    except cl.Error as exc:
+        return [], f"no OpenCL platform found ({exc}); {INSTALL_HINT} installs PoCL (a CPU OpenCL)"
+    if not platforms:
+        return [], f"no OpenCL platform found; {INSTALL_HINT} installs PoCL (a CPU OpenCL)"
+    raw: list[tuple[cl.Device, str, str]] = []
+    for platform in platforms:
+        try:
+            raw.extend((d, platform.name, platform.version) for d in platform.get_devices())
+        except cl.Error:
+            continue  # a platform with no devices
+    if not raw:
+        return [], f"no OpenCL device found; {INSTALL_HINT} installs PoCL (a CPU OpenCL)"
+    found: list[_Found] = []
+    taken: set[str] = set()
+    for device, platform_name, platform_version in raw:
+        reason = _probe(device)
+        pocl = _is_pocl_cpu(device, platform_name)
+        base = "pocl" if pocl and not reason and "pocl" not in taken else _slug(device.name)
+        name, k = base, 2
+        while name in taken:
+            name, k = f"{base}-{k}", k + 1
+        taken.add(name)
+        gpu = bool(device.type & cl.device_type.GPU)
+        rank = RANK_GPU if gpu else RANK_POCL if pocl else RANK_OTHER
+        found.append(_Found(name=f"opencl:{name}", device=device, platform_name=platform_name,
+                            platform_version=platform_version.strip(), usable=not reason,
+                            reason=reason, rank=rank, fp64="cl_khr_fp64" in device.extensions))
+    return found, ""
+
+
+def _devices_found() -> tuple[list[_Found], str]:
+    global _scan, _scan_error
+    with _scan_lock:
+        if _scan is None:
+            _scan, _scan_error = _discover()
+        return _scan, _scan_error
+
+
+def refresh() -> None:
+    """Forget the discovered devices (and their contexts), so the next call scans again."""
+    global _scan, _scan_error
+    with _scan_lock:
+        _scan, _scan_error = None, ""
+    with _states_lock:
+        _states.clear()
+
+
+def devices() -> list[DeviceInfo]:
+    """One entry per OpenCL device found, or one unavailable entry saying why there is none."""
+    found, error = _devices_found()
+    if error:
+        return [DeviceInfo(name="opencl", available=False, reason=error)]
+    return [DeviceInfo(name=f.name, available=f.usable, reason=f.reason,
+                       description=f.description, rank=f.rank,
+                       precisions=("float32", "float64") if f.fp64 else ("float32",))
+            for f in found]
+
+
+def _select(name: str) -> _Found:
+    """The device that ``name`` ("opencl", "opencl:<name or substring>") stands for."""
+    found, error = _devices_found()
+    if error:
+        raise FuraoError(f"backend {name!r} is unavailable: {error}")
+    usable = sorted((f for f in found if f.usable), key=lambda f: f.rank)
+    query = name.split(":", 1)[1].strip().lower() if ":" in name else ""
+    if not query:
+        if os.environ.get("PYOPENCL_CTX"):
+            return _from_pyopencl_ctx(found)
+        if not usable:
+            raise FuraoError("no usable OpenCL device: " + "; ".join(
+                f"{f.name}: {f.reason}" for f in found))
+        return usable[0]
+    exact = [f for f in found if f.name == f"opencl:{query}"]
+    matches = exact or [f for f in found if query in f.name.lower()
+                        or query in f.device.name.lower() or query in f.platform_name.lower()
+                        or (query == "pocl" and _is_pocl_cpu(f.device, f.platform_name))]
+    if not matches:
+        names = ", ".join(f.name for f in found)
+        raise FuraoError(f"no OpenCL device matches {name!r}; found: {names}")
+    ok = sorted((f for f in matches if f.usable), key=lambda f: f.rank)
+    if not ok:
+        raise FuraoError(f"backend {name!r} is unavailable: {matches[0].reason}")
+    return ok[0]
+
+
+def _from_pyopencl_ctx(found: list[_Found]) -> _Found:
+    value = os.environ.get("PYOPENCL_CTX", "")
+    try:
+        device = cl.create_some_context(interactive=False).devices[0]
+    except Exception as exc:  # noqa: BLE001 - pyopencl raises several kinds here
+        raise FuraoError(f"PYOPENCL_CTX={value!r} selects no OpenCL device: {exc}") from None
+    for f in found:
+        if f.device.int_ptr == device.int_ptr or (
+                f.device.name == device.name and f.platform_name == device.platform.name):
+            if not f.usable:
+                raise FuraoError(f"PYOPENCL_CTX={value!r} selects {f.name}: {f.reason}")
+            return f
+    raise FuraoError(f"PYOPENCL_CTX={value!r} selects {device.name!r}, which is not listed")
+
+
+def create(name: str, precision: str, *, fast_math: bool | None = None) -> OpenCLBackend:
+    """The OpenCL backend on the device ``name`` names, at ``precision``.
+
+    ``fast_math`` (default: the ``FURAO_OPENCL_FAST_MATH`` environment variable) builds with
+    ``-cl-fast-relaxed-math``; results may then leave SPEC's tolerances.
+    """
+    if fast_math is None:
+        fast_math = os.environ.get(FAST_MATH_ENV, "").strip() in ("1", "true", "yes", "on")
+    return OpenCLBackend(_select(name), precision, fast_math=fast_math)
+
+
+# -- per-device state: context, queue, program and kernel caches -------------------------------
+
+
+@dataclass
+class _DeviceState:
+    device: cl.Device
+    context: cl.Context
+    queue: cl.CommandQueue
+    programs: dict[tuple[str, tuple[str, ...]], cl.Program] = field(default_factory=dict)
+    kernels: dict[tuple[str, tuple[str, ...], str], cl.Kernel] = field(default_factory=dict)
+    builds: int = 0
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+_states_lock = threading.Lock()
+_states: dict[int, _DeviceState] = {}
+_sources: dict[str, str] = {}
+
+
+def _state(device: cl.Device) -> _DeviceState:
+    with _states_lock:
+        state = _states.get(device.int_ptr)
+        if state is None:
+            context = cl.Context([device])
+            state = _DeviceState(device, context, cl.CommandQueue(context))
+            _states[device.int_ptr] = state
+        return state
+
+
+def _source(program: str) -> str:
+    """common.cl followed by ``<program>.cl``, read from the package once."""
+    if program not in _sources:
+        folder = resources.files("furao.backends") / "opencl"
+        common = (folder / "common.cl").read_text(encoding="utf-8")
+        _sources[program] = common + "\n" + (folder / f"{program}.cl").read_text(encoding="utf-8")
+    return _sources[program]
+
+
+def _literal(value: float, double: bool) -> str:
+    text = repr(float(value))
+    return f"({text})" if double else f"({text}f)"
+
+
+def colour_defines(double: bool) -> list[str]:
+    """The -D options carrying :mod:`furao.colour`'s constants (C_* names in common.cl)."""
+    values: dict[str, float] = {
+        "SRGB_DECODE_BREAK": colour.SRGB_DECODE_BREAK,
+        "SRGB_ENCODE_BREAK": colour.SRGB_ENCODE_BREAK,
+        "SRGB_LINEAR_SLOPE": colour.SRGB_LINEAR_SLOPE,
+        "SRGB_GAMMA": colour.SRGB_GAMMA,
+        "SRGB_A": colour.SRGB_A,
+        "LAB_DELTA": colour.LAB_DELTA,
+        "LAB_EPSILON": colour.LAB_EPSILON,
+        "LAB_SLOPE": colour.LAB_SLOPE,
+        "LAB_OFFSET": colour.LAB_OFFSET,
+    }
+    for axis, white in zip("XYZ", colour.WHITE_XYZ, strict=True):
+        values[f"WHITE_{axis}"] = white
+    for r in range(3):
+        for c in range(3):
+            values[f"RGB2XYZ_{r}{c}"] = colour.RGB_TO_XYZ[r, c]
+            values[f"XYZ2RGB_{r}{c}"] = colour.XYZ_TO_RGB[r, c]
+    return [f"-DC_{key}={_literal(v, double)}" for key, v in values.items()]
+
+
+def _vector_width(device: cl.Device, double: bool) -> int:
+    """SIMD lanes per work-item for the SSAO kernels: the CPU's preferred width, 1 on GPUs."""
+    if not device.type & cl.device_type.CPU:
+        return 1
+    preferred = (device.preferred_vector_width_double if double
+                 else device.preferred_vector_width_float)
+    width = 1
+    while width * 2 <= min(max(int(preferred), 1), MAX_VECTOR_WIDTH):
+        width *= 2
+    return width
+
+
+# -- the backend --------------------------------------------------------------------------------
+
+
+class OpenCLBackend:
+    """Every SPEC stage as OpenCL C kernels on one device, in ``precision``."""
+
+    def __init__(self, found: _Found, precision: str = "float32", *,
+                 fast_math: bool = False) -> None:
+        if precision == "float64" and not found.fp64:
+            raise FuraoError(
+                f"{found.name} ({found.device.name.strip()}) has no cl_khr_fp64: "
+                "precision='float64' needs it; use precision='float32'")
+        self.name = found.name
+        self.precision = precision
+        self.dtype = np.dtype(precision)
+        self.device = found.description
+        self.platform_version = found.platform_version
+        """The OpenCL platform's version string (names the implementation and its release)."""
+        self.fast_math = fast_math
+        self._state = _state(found.device)
+        self.context = self._state.context
+        self.queue = self._state.queue
+        dev = found.device
+        self.max_alloc = int(dev.max_mem_alloc_size)
+        """Largest single buffer the device allows, bytes."""
+        double = precision == "float64"
+        self.vector_width = _vector_width(dev, double)
+        """SIMD lanes per work-item of the SSAO kernels (1 on GPUs)."""
+        self.device_cores = int(dev.max_compute_units) if dev.type & cl.device_type.CPU else 1
+        """Host threads the device keeps busy (CPU devices: its compute units), else 1."""
+        base = ["-DREAL_DOUBLE"] if double else []
+        if fast_math:
+            base.append("-cl-fast-relaxed-math")
+        self._base = tuple(base + colour_defines(double))
+        self._real = self.dtype.type
+        self._tables: dict[tuple[object, ...], cla.Array] = {}
+
+    # -- programs and kernels ----------------------------------------------------------------
+
+    @property
+    def program_builds(self) -> int:
+        """How many programs have been built on this backend's device so far."""
+        return self._state.builds
+
+    def kernel(self, program: str, name: str, *defines: str) -> cl.Kernel:
+        """The cached kernel ``name`` of ``program`` built with ``defines`` (``-D`` options)."""
+        options = self._base + tuple(sorted(f"-D{d}" for d in defines))
+        state = self._state
+        key = (program, options, name)
+        knl = state.kernels.get(key)
+        if knl is not None:
+            return knl
+        with state.lock:
+            prg = state.programs.get((program, options))
+            if prg is None:
+                try:
+                    prg = cl.Program(self.context, _source(program)).build(options=list(options))
+                except cl.Error as exc:
+                    raise FuraoError(f"OpenCL program {program}.cl failed to build on "
+                                     f"{self.name}: {exc}") from None
+                state.programs[(program, options)] = prg
+                state.builds += 1
+            knl = state.kernels.setdefault(key, cl.Kernel(prg, name))
+        return knl
+
+    def _run(self, knl: cl.Kernel, size: tuple[int, ...], *args: object) -> None:
+        knl(self.queue, size, None, *args)
+
+    def _i(self, value: int) -> np.int32:
+        return np.int32(value)
+
+    def _r(self, value: float) -> np.floating:
+        """A kernel scalar in the working precision (beyond its range: ±inf, on purpose)."""
+        with np.errstate(over="ignore"):
+            return self._real(value)
+
+    # -- data movement -----------------------------------------------------------------------
+
+    def _check_size(self, shape: tuple[int, ...], dtype: np.dtype, what: str) -> None:
+        count = math.prod(shape)
+        nbytes = count * np.dtype(dtype).itemsize
+        if nbytes > self.max_alloc:
+            raise FuraoError(
+                f"{what} of shape {tuple(shape)} ({nbytes / 2**20:.1f} MiB) exceeds the largest "
+                f"buffer {self.name} allows ({self.max_alloc / 2**20:.1f} MiB); "
+                "use a smaller image")
+        if count * 3 >= 2**31:
+            raise FuraoError(f"{what} of shape {tuple(shape)} has too many elements for 32-bit "
+                             "indexing in the OpenCL kernels")
+
+    def _empty(self, shape: tuple[int, ...], dtype: np.dtype | None = None) -> cla.Array:
+        dtype = self.dtype if dtype is None else np.dtype(dtype)
+        self._check_size(shape, dtype, "an output")
+        return cla.empty(self.queue, shape, dtype)
+
+    def to_device(self, host: np.ndarray) -> cla.Array:
+        host = np.ascontiguousarray(host)
+        self._check_size(host.shape, host.dtype, "an input")
+        return cla.to_device(self.queue, host)
+
+    def to_numpy(self, array: cla.Array) -> np.ndarray:
+        return array.get(queue=self.queue)
+
+    def from_native(self, obj: object) -> cla.Array | None:
+        if isinstance(obj, cla.Array) and obj.context == self.context and obj.flags.c_contiguous:
+            return obj
+        return None
+
+    def synchronize(self) -> None:
+        self.queue.finish()
+
+    def _table(self, key: tuple[object, ...], make: object) -> cla.Array:
+        """A small host-made table uploaded once (keyed by what it depends on)."""
+        table = self._tables.get(key)
+        if table is None:
+            host = make() if callable(make) else make
+            table = cla.to_device(self.queue, np.ascontiguousarray(host, dtype=self.dtype))
+            if len(self._tables) > 64:
+                self._tables.clear()
+            self._tables[key] = table
+        return table
+
+    def _real_array(self, array: cla.Array) -> cla.Array:
+        """``array`` in the working dtype (converted on the device where it is not)."""
+        if array.dtype == self.dtype:
+            return array
+        out = self._empty(array.shape)
+        knl = self.kernel("stages", "cast", f"IN_T={_IN_TYPES[array.dtype.name]}",
+                          "CHANNELS=1")
+        self._run(knl, (max(array.size, 1),), array.data, self._i(array.size), out.data)
+        return out
+
+    # -- stages 1-3 ----------------------------------------------------------------------------
+
+    def lab(self, image: cla.Array, *, linear: bool,
+            lstar_only: bool) -> tuple[cla.Array, cla.Array | None]:
+        if image.dtype.kind == "f":
+            image = self._real_array(image)
+        h, w, channels = image.shape
+        kind = image.dtype.name
+        defines = [f"IN_T={_IN_TYPES[kind]}", f"CHANNELS={channels}"]
+        if linear:
+            defines.append("LINEAR")
+        if lstar_only:
+            defines.append("LSTAR_ONLY")
+        if kind == "uint8":
+            defines.append("DECODE_LUT")
+            lut = self._table(("decode", linear), lambda: self._decode_table(linear))
+        else:
+            lut = None
+            if kind == "uint16":
+                defines.append(f"IN_SCALE={_literal(65535.0, self.precision == 'float64')}")
+        n = h * w
+        lstar = self._empty((h, w))
+        planes = None if lstar_only else self._empty((2, h, w))
+        knl = self.kernel("stages", "lab", *defines)
+        self._run(knl, (n,), image.data, None if lut is None else lut.data, self._i(n),
+                  lstar.data, None if planes is None else planes.data)
+        if planes is None:
+            return lstar, None
+        ab = self._empty((h, w, 2))
+        self._run(self.kernel("stages", "interleave"), ((n + 7) // 8,), planes.data,
+                  self._i(n), ab.data)
+        return lstar, ab
+
+    @staticmethod
+    def _decode_table(linear: bool) -> np.ndarray:
+        """uint8 code → linear value, in float64 (SPEC stage 1)."""
+        c = np.arange(256, dtype=np.float64) / 255.0
+        return c if linear else colour.srgb_decode(c)
+
+    def height(self, lstar: cla.Array, *, invert: bool, normalize: bool) -> cla.Array:
+        lstar = self._real_array(lstar)
+        n = lstar.size
+        out = self._empty(lstar.shape)
+        self._run(self.kernel("stages", "height", *(["INVERT"] if invert else [])), (n,),
+                  lstar.data, self._i(n), out.data)
+        if normalize:
+            parts = min(n, 1024)
+            lo, hi = self._empty((parts,)), self._empty((parts,))
+            self._run(self.kernel("stages", "minmax_partial"), (parts,), out.data, self._i(n),
+                      lo.data, hi.data)
+            self._run(self.kernel("stages", "minmax_final"), (1,), lo.data, hi.data,
+                      self._i(parts))
+            self._run(self.kernel("stages", "normalize_range"), (n,), out.data, lo.data, hi.data,
+                      self._i(n))
+        return out
+
+    def blur(self, plane: cla.Array, weights: np.ndarray, edge: str) -> cla.Array:
+        plane = self._real_array(plane)
+        h, w = plane.shape
+        taps = self._table(("taps", weights.tobytes()), weights)
+        wrap = ["EDGE_WRAP"] if edge == "wrap" else []
+        rows, out = self._empty((h, w)), self._empty((h, w))
+        n = self._i(weights.size)
+        self._run(self.kernel("stages", "blur_pass", "STEP_X", *wrap), (w, h), plane.data,
+                  taps.data, n, self._i(w), self._i(h), rows.data)
+        self._run(self.kernel("stages", "blur_pass", *wrap), (w, h), rows.data, taps.data, n,
+                  self._i(w), self._i(h), out.data)
+        return out
+
+    def albedo(self, lstar_blurred: cla.Array, ab: cla.Array) -> cla.Array:
+        lstar_blurred, ab = self._real_array(lstar_blurred), self._real_array(ab)
+        h, w = lstar_blurred.shape
+        out = self._empty((h, w, 3))
+        self._run(self.kernel("stages", "albedo"), (h * w,), lstar_blurred.data, ab.data,
+                  self._i(h * w), out.data)
+        return out
+
+    # -- stage 4 -------------------------------------------------------------------------------
+
+    def texture_surface(self, height: cla.Array, *, height_scale: float, z0: float,
+                        edge: str) -> tuple[cla.Array, cla.Array]:
+        height = self._real_array(height)
+        h, w = height.shape
+        depth, normals = self._empty((h, w)), self._empty((h, w, 3))
+        knl = self.kernel("stages", "texture_surface", *(["EDGE_WRAP"] if edge == "wrap" else []))
+        self._run(knl, (w, h), height.data, self._i(w), self._i(h), self._r(height_scale),
+                  self._r(z0 - height_scale), depth.data, normals.data)
+        return depth, normals
+
+    def sample_uv(self, texture: cla.Array, uv: cla.Array, mask: cla.Array | None, *,
+                  uv_scale: float) -> cla.Array:
+        texture, uv = self._real_array(texture), self._real_array(uv)
+        ht, wt, channels = texture.shape
+        h, w = uv.shape[:2]
+        out = self._empty((h, w, channels))
+        defines = [f"TEX_CHANNELS={channels}"] + (["HAS_MASK"] if mask is not None else [])
+        self._run(self.kernel("stages", "sample_uv", *defines), (h * w,), texture.data,
+                  self._i(wt), self._i(ht), uv.data, None if mask is None else mask.data,
+                  self._i(h * w), self._r(uv_scale), out.data)
+        return out
+
+    def displace(self, depth: cla.Array, normals: cla.Array, height: cla.Array,
+                 mask: cla.Array | None, *, height_scale: float) -> cla.Array:
+        depth, normals = self._real_array(depth), self._real_array(normals)
+        height = self._real_array(height)
+        n = depth.size
+        out = self._empty(depth.shape)
+        knl = self.kernel("stages", "displace", *(["HAS_MASK"] if mask is not None else []))
+        self._run(knl, (n,), depth.data, normals.data, height.data,
+                  None if mask is None else mask.data, self._i(n), self._r(height_scale),
+                  out.data)
+        return out
+
+    # -- stage 5 -------------------------------------------------------------------------------
+
+    def ssao(self, depth: cla.Array, normals: cla.Array, mask: cla.Array | None,
+             camera: Camera, params: SSAOParams, samples: SampleSet, edge: str) -> cla.Array:
+        depth, normals = self._real_array(depth), self._real_array(normals)
+        h, w = depth.shape
+        vw = self.vector_width
+        defines = [f"VW={vw}"]
+        if samples.method == "sao":
+            defines.append("METHOD_SAO")
+            if params.power != 1.0:
+                defines.append("HAS_POWER")
+        if camera.is_perspective:
+            defines.append("PERSPECTIVE")
+        if mask is not None:
+            defines.append("HAS_MASK")
+        if edge == "wrap":
+            defines.append("EDGE_WRAP")
+        key = (samples.method, samples.offsets.tobytes(), samples.rotation.tobytes())
+        offsets = self._table(("offsets", *key), samples.offsets)
+        rotation = self._table(("rotation", *key), samples.rotation)
+        reach = self._reach(camera, params, samples, w, h)
+        padded = self._empty((h + 3, w + 3))
+        self._run(self.kernel("ssao", "pad", *defines), (w + 3, h + 3), depth.data, self._i(w),
+                  self._i(h), padded.data)
+        out = self._empty((h, w))
+        r = self._r
+        self._run(self.kernel("ssao", "ssao", *defines), ((w + vw - 1) // vw, h), depth.data,
+                  padded.data, normals.data, None if mask is None else mask.data, offsets.data,
+                  rotation.data, self._i(w), self._i(h), self._i(samples.count),
+                  r(params.radius), r(params.bias), r(params.intensity), r(params.power),
+                  r(1.0 / params.radius), r(params.bias / params.radius),
+                  r(camera.fx), r(camera.fy), r(camera.cx), r(camera.cy), r(camera.near),
+                  r(camera.pixel_size), self._i(reach), out.data)
+        return out
+
+    @staticmethod
+    def _reach(camera: Camera, params: SSAOParams, samples: SampleSet, w: int, h: int) -> int:
+        """Pixels that bound how far any tap lands from its pixel (orthographic cameras), with
+        a margin for the bilinear footprint; w + h (never interior) for perspective."""
+        if camera.is_perspective:
+            return w + h
+        if samples.method == "sao":
+            longest = float(np.max(samples.offsets[:, 2]))  # α ≤ 1
+        else:
+            longest = float(np.max(np.linalg.norm(samples.offsets, axis=1)))
+        reach = params.radius * longest / camera.pixel_size * (1.0 + 1e-6)
+        return int(min(math.ceil(reach) + 2, w + h))
+
+    def denoise(self, ao: cla.Array, mask: cla.Array | None, size: int) -> cla.Array:
+        ao = self._real_array(ao)
+        h, w = ao.shape
+        lo, hi = self._i(size // 2), self._i((size + 1) // 2 - 1)
+        masked = ["HAS_MASK"] if mask is not None else []
+        m = None if mask is None else mask.data
+        num, den, out = self._empty((h, w)), self._empty((h, w)), self._empty((h, w))
+        self._run(self.kernel("ssao", "box_rows", *masked), (w, h), ao.data, m, self._i(w),
+                  self._i(h), lo, hi, num.data, den.data)
+        self._run(self.kernel("ssao", "box_cols", *masked), (w, h), num.data, den.data, m,
+                  self._i(w), self._i(h), lo, hi, out.data)
+        return out
+
+    # -- stage 6 -------------------------------------------------------------------------------
+
+    def composite(self, albedo: cla.Array, ao: cla.Array | None, normals: cla.Array,
+                  depth: cla.Array, mask: cla.Array | None, camera: Camera,
+                  phong: PhongComposite) -> cla.Array:
+        albedo, normals, depth = (self._real_array(a) for a in (albedo, normals, depth))
+        h, w = depth.shape
+        defines = []
+        if ao is not None:
+            defines.append("HAS_AO")
+            ao = self._real_array(ao)
+        if phong.ks > 0.0:
+            defines.append("SPECULAR")
+            if camera.is_perspective:
+                defines.append("PERSPECTIVE")
+        if mask is not None:
+            defines.append("HAS_MASK")
+        values = (phong.ka, phong.kd, phong.ks, phong.shininess, *phong.light_dir,
+                  *phong.light_color, *phong.background, camera.fx, camera.fy, camera.cx,
+                  camera.cy)
+        prm = self._table(("phong", values), np.asarray(values, dtype=np.float64))
+        out = self._empty((h, w, 3))
+        self._run(self.kernel("stages", "composite", *defines), (w, h), albedo.data,
+                  None if ao is None else ao.data, normals.data, depth.data,
+                  None if mask is None else mask.data, prm.data, self._i(w), self._i(h),
+                  out.data)
+        return out

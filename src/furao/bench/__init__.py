@@ -1,0 +1,96 @@
+"""The benchmark harness behind ``furao bench table|error|scaling|height``.
+
+- :mod:`.timing` — warm-up + medians on the backend's clock (device events where offered);
+- :mod:`.meta` — machine, versions and devices recorded in every result;
+- :mod:`.output` — atomic JSON / CSV / PNG writing, progress bars;
+- :mod:`.table`, :mod:`.error`, :mod:`.scaling`, :mod:`.height` — one report each.
+
+Each ``run_*`` writes ``<name>.json`` (+ CSV, PNG) into the output folder and returns the result.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from .timing import EventTimer, Timing, device_timer, measure
+
+__all__ = ["COMMANDS", "EventTimer", "Timing", "add_parser", "device_timer", "main", "measure",
+           "run"]
+
+#: Default output folder (relative to the working directory).
+DEFAULT_OUT = Path("benchmarks") / "results"
+
+
+def _runner(name: str) -> Callable[..., dict[str, Any]]:
+    if name == "table":
+        from .table import run_table
+        return run_table
+    if name == "error":
+        from .error import run_error
+        return run_error
+    if name == "scaling":
+        from .scaling import run_scaling
+        return run_scaling
+    from .height import run_height
+    return run_height
+
+
+#: Report name → what it measures.
+COMMANDS: dict[str, str] = {
+    "table": "every stage and the frame at 1920×1080, N = 64, vs the paper's GTX 1080; "
+             "L* peers (OpenCV, scikit-image, colour-science, PyTorch)",
+    "error": "time vs error of both estimators, N = 4..256, vs converged and ray-marched AO",
+    "scaling": "time vs pixels (0.25-8 MP) and vs N, with log-log slopes",
+    "height": "L*-height vs the true height of the built-in fur, and the AO error it causes",
+}
+
+
+def run(name: str, out: Path = DEFAULT_OUT, *, quick: bool = False,
+        backends: list[str] | None = None, show: bool = True) -> dict[str, Any]:
+    """Run one report (see :data:`COMMANDS`) into folder ``out``."""
+    if name not in COMMANDS:
+        raise ValueError(f"unknown benchmark {name!r}: use one of {', '.join(COMMANDS)}")
+    return _runner(name)(Path(out), quick=quick, backend_names=backends, show=show)
+
+
+def _add_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quick", action="store_true",
+                   help="small sizes and few repeats (a smoke test, under a minute)")
+    p.add_argument("--backends", nargs="+", metavar="NAME",
+                   help="backend names (default: every available one)")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                   help="output folder [%(default)s]")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def _run_args(args: argparse.Namespace) -> int:
+    from .output import log
+
+    result = run(args.report, args.out, quick=args.quick, backends=args.backends,
+                 show=not args.no_progress)
+    written = [f"{args.report}.json", f"{args.report}.csv", *result.get("figures", [])]
+    log(f"wrote {', '.join(str(Path(args.out) / w) for w in written)}")
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Installer for ``furao bench`` (see :data:`furao.cli.COMMANDS`)."""
+    p = sub.add_parser("bench", help="benchmarks: table | error | scaling | height",
+                       description="Run one benchmark report; results (JSON, CSV, PNG) go to "
+                                   "--out. " + " ".join(f"{k}: {v}." for k, v in
+                                                         COMMANDS.items()))
+    p.add_argument("report", choices=list(COMMANDS))
+    _add_options(p)
+    p.set_defaults(run=_run_args)
+
+
+def main(report: str, argv: Sequence[str] | None = None) -> int:
+    """Entry point of the thin scripts benchmarks/bench_<report>.py."""
+    p = argparse.ArgumentParser(prog=f"bench_{report}.py", description=COMMANDS[report])
+    _add_options(p)
+    args = p.parse_args(argv)
+    args.report = report
+    return _run_args(args)

@@ -1,0 +1,134 @@
+"""What every result records: the machine, library versions and the backends' devices."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import importlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+#: Python packages whose versions are recorded (import name → label).
+PACKAGES: dict[str, str] = {
+    "numpy": "numpy", "warp": "warp-lang", "pyopencl": "pyopencl", "cv2": "opencv",
+    "skimage": "scikit-image", "colour": "colour-science", "torch": "torch",
+    "matplotlib": "matplotlib", "tqdm": "tqdm", "scipy": "scipy",
+}
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _memory_gib() -> float | None:
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal:"):
+                return round(int(line.split()[1]) / 2**20, 1)
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+def _gpus() -> list[str]:
+    """NVIDIA GPUs as nvidia-smi names them (name, memory, driver), if it is there."""
+    exe = shutil.which("nvidia-smi")
+    if exe is None:
+        return []
+    try:
+        out = subprocess.run([exe, "--query-gpu=name,memory.total,driver_version",
+                              "--format=csv,noheader"], capture_output=True, text=True,
+                             timeout=20, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return []
+    return [line.strip() for line in out.stdout.splitlines() if line.strip()]
+
+
+def _version(module: str) -> str | None:
+    try:
+        mod = importlib.import_module(module)
+    except Exception:  # noqa: BLE001 - a missing or broken package is simply not recorded
+        return None
+    return str(getattr(mod, "__version__", "unknown"))
+
+
+def _git() -> dict[str, Any]:
+    root = Path(__file__).resolve().parents[3]
+    exe = shutil.which("git")
+    if exe is None or not (root / ".git").exists():
+        return {}
+    try:
+        head = subprocess.run([exe, "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
+                              text=True, timeout=10, check=False).stdout.strip()
+        dirty = subprocess.run([exe, "-C", str(root), "status", "--porcelain",
+                                "--untracked-files=no"], capture_output=True, text=True,
+                               timeout=10, check=False).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return {}
+    return {"commit": head, "dirty": bool(dirty)} if head else {}
+
+
+def load_average() -> list[float] | None:
+    """1-, 5- and 15-minute load averages (other work on the machine skews host timings)."""
+    try:
+        return [round(v, 2) for v in os.getloadavg()]
+    except (AttributeError, OSError):
+        return None
+
+
+def machine(load_at_start: list[float] | None = None) -> dict[str, Any]:
+    """Host, CPU, memory, GPUs, Python and package versions, load, time of the run (UTC)."""
+    from .. import __version__
+
+    threads = {k: os.environ[k] for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS",
+                                          "OPENBLAS_NUM_THREADS", "FURAO_BACKEND")
+               if k in os.environ}
+    info: dict[str, Any] = {
+        "time_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "host": platform.node(),
+        "platform": platform.platform(),
+        "cpu": _cpu_model(),
+        "cpu_count": os.cpu_count(),
+        "memory_gib": _memory_gib(),
+        "gpus": _gpus(),
+        "python": sys.version.split()[0],
+        "furao": __version__,
+        "packages": {label: v for mod, label in PACKAGES.items()
+                     if (v := _version(mod)) is not None},
+        "environment": threads,
+        "load_average_start": load_at_start,
+        "load_average_end": load_average(),
+    }
+    git = _git()
+    if git:
+        info["git"] = git
+    return info
+
+
+def backend_info(backend: Any) -> dict[str, Any]:
+    """Name, precision and device of one :class:`furao.backends.Backend`."""
+    impl = backend.impl
+    info: dict[str, Any] = {"name": backend.name, "precision": backend.precision,
+                            "device": backend.device}
+    variant = getattr(impl, "ssao_variant", None)
+    if variant is not None:
+        info["ssao_variant"] = variant
+    return info
+
+
+def registry() -> list[dict[str, Any]]:
+    """Every backend device the registry lists, available or not, with the reason."""
+    from .. import backends
+
+    return [{"name": i.name, "available": i.available, "description": i.description,
+             "reason": i.reason} for i in backends.describe()]

@@ -1,0 +1,238 @@
+"""Markdown tables from benchmark results (for docs/benchmarks.md).
+
+``python -m furao.bench.report DIR [DIR ...]`` prints the tables of every table.json,
+error.json, scaling.json and height.json found in the folders given.
+
+``python -m furao.bench.report --doc docs/benchmarks.md --cpu DIR [--gpu DIR]`` rewrites the
+generated sections of the document, the text between ``<!-- bench:KEY -->`` and
+``<!-- /bench:KEY -->`` (KEY: table, error, error-summary, scaling, height from the CPU
+folder; table-gpu from the GPU folder), leaving the prose around them as it is.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+
+def _ms(v: float | None) -> str:
+    if v is None:
+        return "–"
+    return f"{v:.4g}" if v < 1000 else f"{v:,.0f}"
+
+
+def _cell(text: str, width: int = 70) -> str:
+    text = str(text).replace("|", "/")
+    return text if len(text) <= width else text[:width - 1] + "…"
+
+
+def _md(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(_cell(h) for h in header) + " |",
+             "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(_cell(c, 110) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def machine_line(result: dict[str, Any]) -> str:
+    m = result["machine"]
+    gpus = "; GPUs: " + ", ".join(m["gpus"]) if m.get("gpus") else ""
+    pk = m.get("packages", {})
+    versions = ", ".join(f"{k} {pk[k]}" for k in ("numpy", "warp-lang", "pyopencl") if k in pk)
+    return (f"{m['cpu']} ({m['cpu_count']} logical cores, {m.get('memory_gib')} GiB){gpus}; "
+            f"Python {m['python']}, {versions}; run {m['time_utc']}")
+
+
+def table_md(result: dict[str, Any]) -> str:
+    """Stage × backend medians (ms) and the ratio to the paper; then the L* peers."""
+    rows = result["rows"]
+    failed = "".join(f"\n\nFailed: {f['backend']}: {f['error']}" for f in result.get("failed", []))
+    if not rows:
+        return "No backend finished." + failed
+    names = list(dict.fromkeys(r["backend"] for r in rows))
+    stages = list(dict.fromkeys(r["stage"] for r in rows))
+    by = {(r["backend"], r["stage"]): r for r in rows}
+    what = {r["stage"]: r["what"] for r in rows}
+    body = []
+    for s in stages:
+        cells = [what[s]]
+        for n in names:
+            r = by.get((n, s))
+            if r is None:
+                cells.append("–")
+                continue
+            ratio = f" (×{r['ratio_vs_paper']:.3g})" if "ratio_vs_paper" in r else ""
+            runs = f" [{r['repeats']}]" if r["repeats"] < 20 else ""
+            cells.append(f"{_ms(r['median_ms'])}{ratio}{runs}")
+        paper = next((by[(n, s)].get("paper_ms") for n in names if (n, s) in by), None)
+        cells.append(_ms(paper) if paper else "")
+        body.append(cells)
+    clocks = {n: by[(n, stages[0])]["clock"] for n in names}
+    header = ["stage (ms, median)"] + [f"{n} [{clocks[n]}]" for n in names] + ["paper GTX 1080"]
+    out = [_md(header, body)]
+    peers = [p for p in result["peers"] if "median_ms" in p]
+    if peers:
+        lstar = [(n, by[(n, "lstar")]) for n in names if (n, "lstar") in by]
+        prow = [[f"furao {n}", _cell(r["device"], 48), _ms(r["median_ms"]),
+                 f"{r['ratio_vs_paper']:.3g}", f"{r['max_abs_dlstar']:.2e}"] for n, r in lstar]
+        prow += [[p["peer"], _cell(p["device"], 48), _ms(p["median_ms"]),
+                  f"{p['ratio_vs_paper']:.3g}", f"{p['max_abs_dlstar']:.2e}"] for p in peers]
+        out.append(_md(["L* at the same size", "device", "ms (median)", "× paper",
+                        "max abs ΔL* vs colour-science"], prow))
+    skipped = [f"{p['peer']}: {p['skipped']}" for p in result["peers"] if "skipped" in p]
+    if skipped:
+        out.append("Skipped peers: " + "; ".join(skipped) + ".")
+    return "\n\n".join(out) + failed
+
+
+def error_md(result: dict[str, Any], backend: str | None = None) -> str:
+    """RMSE / mean / p99 against both references for one backend (default: the first)."""
+    rows = result["rows"]
+    backend = backend or rows[0]["backend"]
+    body = []
+    for r in rows:
+        if r["backend"] != backend:
+            continue
+        star = {k: " ★" if r[f"{k}_pareto"] else "" for k in ("converged", "reference")}
+        body.append([r["preset"], _ms(r["time_ms"]),
+                     f"{r['converged_rmse']:.4f}{star['converged']}",
+                     f"{r['converged_mean']:+.4f}", f"{r['converged_p99_abs']:.4f}",
+                     f"{r['reference_rmse']:.4f}{star['reference']}",
+                     f"{r['reference_mean']:+.4f}", f"{r['reference_p99_abs']:.4f}",
+                     "–" if r.get("reference_corr") is None else f"{r['reference_corr']:.3f}"])
+    header = ["preset", f"ms ({rows[0]['pixels']} px)", "RMSE vs conv.", "mean vs conv.",
+              "p99 vs conv.", "RMSE vs ray-marched", "mean vs ray-marched",
+              "p99 vs ray-marched", "corr. with ray-marched"]
+    return f"Backend {backend} (★ = on the Pareto front of that backend):\n\n" + \
+        _md(header, body)
+
+
+def scaling_md(result: dict[str, Any]) -> str:
+    """Log-log slopes per backend and stage."""
+    body = [[name, k, f"{v:.3f}"] for name, d in result["slopes"].items() for k, v in d.items()]
+    out = [_md(["backend", "stage vs sweep", "log-log slope"], body)]
+    for sweep, key, unit in (("pixels", "megapixels", "MP"), ("samples", "samples", "N =")):
+        rows = [r for r in result["rows"] if r["sweep"] == sweep]
+        xs = sorted({r[key] for r in rows})
+        groups: dict[tuple[str, str], dict[float, float]] = {}
+        for r in rows:
+            groups.setdefault((r["backend"], r["stage"]), {})[r[key]] = r["time_ms"]
+        out.append(_md([f"ms (median) at {unit}"] + [f"{x:.3g}" for x in xs],
+                       [[f"{b} {s}"] + [_ms(g.get(x)) for x in xs]
+                        for (b, s), g in groups.items()]))
+    return "\n\n".join(out)
+
+
+def height_md(result: dict[str, Any]) -> str:
+    rows = result["rows"]
+    body = [[str(r["seed"]), f"{r['pearson']:.4f}", f"{r['spearman']:.4f}",
+             f"{r['hemisphere L*/100 rmse']:.4f}", f"{r['hemisphere L* normalised rmse']:.4f}",
+             f"{r['sao L*/100 rmse']:.4f}", f"{r['sao L* normalised rmse']:.4f}"] for r in rows]
+    return _md(["seed", "Pearson r", "Spearman ρ", "hemisphere RMSE (L*/100)",
+                "hemisphere RMSE (normalised)", "sao RMSE (L*/100)", "sao RMSE (normalised)"],
+               body)
+
+
+def error_summary_md(result: dict[str, Any]) -> str:
+    """Which presets are on the Pareto front of each backend, and converged vs ray-marched."""
+    lines = []
+    for key, label in (("converged", "the same estimator converged"),
+                       ("reference", "the ray-marched reference")):
+        for name, entry in result["pareto_front"][key].items():
+            on = "is" if entry.get("default_on_front") else "is not"
+            lines.append(f"- vs {label}, {name}: front = {'; '.join(entry['all'])}. "
+                         f"The default preset ({entry.get('default_preset', '–')}) {on} on it.")
+    conv = result.get("converged_vs_reference", {})
+    if conv:
+        lines.append("")
+        lines.append(_md(["converged estimator vs ray-marched", "RMSE", "mean", "p99",
+                          "corr."],
+                         [[k, f"{v['rmse']:.4f}", f"{v['mean']:+.4f}", f"{v['p99_abs']:.4f}",
+                           "–" if v.get("corr") is None else f"{v['corr']:.3f}"]
+                          for k, v in conv.items()]))
+    return "\n".join(lines)
+
+
+def height_summary_md(result: dict[str, Any]) -> str:
+    s = result["summary"]
+    ref = result.get("reference_ao_error", {})
+    lines = [height_md(result), "",
+             f"Mean over seeds: Pearson r = {s['pearson_mean']:.3f}, Spearman ρ = "
+             f"{s['spearman_mean']:.3f}."]
+    body = [[k, f"{v['rmse']:.4f}", f"{v['mean']:+.4f}", f"{v['p99_abs']:.4f}"]
+            for k, v in ref.items() if isinstance(v, dict)]
+    if body:
+        region = ref.get("region_y0_y1_x0_x1")
+        lines += ["", f"Ray-marched reference AO (M = {ref.get('rays')}, crop rows/cols "
+                  f"{region}) of the L*-height against that of the true height:", "",
+                  _md(["height used", "RMSE", "mean", "p99"], body)]
+    return "\n".join(lines)
+
+
+def sections(folder: Path, gpu: Path | None = None) -> dict[str, str]:
+    """The generated sections of docs/benchmarks.md, by key."""
+    out: dict[str, str] = {}
+
+    def load(d: Path, name: str) -> dict[str, Any] | None:
+        path = d / f"{name}.json"
+        return json.loads(path.read_text()) if path.is_file() else None
+
+    if (r := load(folder, "table")) is not None:
+        out["table"] = f"Machine: {machine_line(r)}.\n\n{table_md(r)}"
+    if (r := load(folder, "error")) is not None:
+        out["error"] = f"Machine: {machine_line(r)}.\n\n" + "\n\n".join(
+            error_md(r, n) for n in dict.fromkeys(x["backend"] for x in r["rows"]))
+        out["error-summary"] = error_summary_md(r)
+    if (r := load(folder, "scaling")) is not None:
+        out["scaling"] = f"Machine: {machine_line(r)}.\n\n{scaling_md(r)}"
+    if (r := load(folder, "height")) is not None:
+        out["height"] = height_summary_md(r)
+    if gpu is not None and (r := load(gpu, "table")) is not None:
+        out["table-gpu"] = f"Machine: {machine_line(r)}.\n\n{table_md(r)}"
+    return out
+
+
+def update_doc(doc: Path, folder: Path, gpu: Path | None = None) -> list[str]:
+    """Rewrite the generated sections of ``doc``; return the keys replaced."""
+    from ..io import write_bytes
+
+    text = doc.read_text()
+    done = []
+    for key, body in sections(folder, gpu).items():
+        begin, end = f"<!-- bench:{key} -->", f"<!-- /bench:{key} -->"
+        if begin in text and end in text:
+            head, rest = text.split(begin, 1)
+            _, tail = rest.split(end, 1)
+            text = f"{head}{begin}\n{body}\n{end}{tail}"
+            done.append(key)
+    write_bytes(doc, text.encode("utf-8"))
+    return done
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if "--doc" in args:
+        import argparse
+
+        p = argparse.ArgumentParser(prog="python -m furao.bench.report")
+        p.add_argument("--doc", type=Path, required=True)
+        p.add_argument("--cpu", type=Path, default=Path("benchmarks/results"))
+        p.add_argument("--gpu", type=Path)
+        ns = p.parse_args(args)
+        print("updated: " + ", ".join(update_doc(ns.doc, ns.cpu, ns.gpu)))
+        return 0
+    folders = [Path(a) for a in args] or [Path("benchmarks/results")]
+    for folder in folders:
+        for name, fn in (("table", table_md), ("error", error_md), ("scaling", scaling_md),
+                         ("height", height_md)):
+            path = folder / f"{name}.json"
+            if path.is_file():
+                result = json.loads(path.read_text())
+                print(f"### {name} ({path})\n\n{machine_line(result)}\n\n{fn(result)}\n")  # type: ignore[operator]
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

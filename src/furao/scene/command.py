@@ -1,0 +1,161 @@
+"""``furao render --model …``: one frame or a turntable of a model, written after computing.
+
+One frame writes ``composite.png``, ``ao.png``, ``normals.png`` and ``panel.png``; a turntable
+of N frames writes ``frames/frame_000.png`` …, ``turntable.gif`` and, when imageio-ffmpeg is
+installed, ``turntable.mp4``. SSAO lengths given on the command line are in texture pixels
+(texels) and are converted to world units with the model's texel size.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__, backends
+from ..heightmap import HeightMap
+from ..io import atomic_path, quantize, write_png
+from ..panel import panel
+from ..params import PhongComposite, SSAOParams
+from ..pipeline import TEXTURE_STAGES, RenderResult, as_display
+from ..validation import FuraoError
+from .mesh import model
+from .view import Scene, render_scene, render_turntable
+
+#: Frame size when --size is not given.
+DEFAULT_FRAME = (960, 540)
+#: Turntable playback rate, frames per second.
+FPS = 12
+#: Most turntable frames.
+MAX_FRAMES = 3600
+
+
+def have_mp4() -> bool:
+    """Whether MP4 writing is available (imageio-ffmpeg is installed)."""
+    return importlib.util.find_spec("imageio_ffmpeg") is not None
+
+
+def write_gif(path: str | Path, frames: Sequence[np.ndarray], fps: float = FPS) -> Path:
+    """An endlessly looping animated GIF of uint8 RGB frames (atomic write)."""
+    import imageio.v3 as iio
+
+    target = Path(path)
+    with atomic_path(target) as tmp:
+        iio.imwrite(tmp, np.stack(frames), extension=".gif", plugin="pillow",
+                    duration=round(1000.0 / fps), loop=0)
+    return target
+
+
+def write_mp4(path: str | Path, frames: Sequence[np.ndarray], fps: float = FPS) -> Path:
+    """An H.264 MP4 of uint8 RGB frames through imageio-ffmpeg (odd sides padded by one
+    pixel: the encoder's 4:2:0 chroma needs even sides)."""
+    import imageio_ffmpeg
+
+    h, w = frames[0].shape[:2]
+    hp, wp = h + h % 2, w + w % 2
+    target = Path(path)
+    with atomic_path(target) as tmp:
+        writer = imageio_ffmpeg.write_frames(str(tmp), (wp, hp), fps=fps, macro_block_size=2,
+                                             output_params=["-f", "mp4"])
+        writer.send(None)
+        for f in frames:
+            if (hp, wp) != (h, w):
+                f = np.pad(f, ((0, hp - h), (0, wp - w), (0, 0)), mode="edge")
+            writer.send(np.ascontiguousarray(f[..., :3]))
+        writer.close()
+    return target
+
+
+def _progress(total: int) -> tuple[Callable[[int, int], None], Callable[[], None]]:
+    """A progress callback (tqdm when installed, else a counter on stderr) and its closer."""
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        def count(k: int, n: int) -> None:
+            end = "\n" if k == n else ""
+            print(f"\rframe {k}/{n}", end=end, file=sys.stderr, flush=True)
+
+        return count, lambda: None
+    bar = tqdm(total=total, unit="frame", desc="turntable", file=sys.stderr)
+    return (lambda k, n: bar.update(1)), bar.close
+
+
+def _frame_size(size: int | tuple[int, int] | None) -> tuple[int, int]:
+    if size is None:
+        return DEFAULT_FRAME
+    if isinstance(size, int):
+        return size, size
+    return size
+
+
+def _texture_picture(hm: HeightMap) -> np.ndarray:
+    t = np.asarray(hm.image)
+    if t.dtype.kind == "u":
+        t = t.astype(np.float64) / (255.0 if t.dtype == np.uint8 else 65535.0)
+    return t[..., :3] if t.shape[2] >= 3 else t[..., 0]
+
+
+def _timings(result: RenderResult) -> str:
+    return ", ".join(f"{k} {v * 1e3:.2f}" for k, v in result.timings.items())
+
+
+def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
+                 phong: PhongComposite) -> int:
+    """Render ``hm`` on ``args.model`` as the ``render`` command's options say."""
+    frames = int(args.turntable or 0)
+    if not 0 <= frames <= MAX_FRAMES:
+        raise FuraoError(f"--turntable {frames} is out of range: must be 0 .. {MAX_FRAMES}")
+    width, height = _frame_size(args.size)
+    scene = Scene.of(model(args.model), width=width, height=height, light_view=args.light)
+    be = backends.get(args.backend, args.precision)
+    out = Path(args.outdir)
+    print(f"furao {__version__}: {hm.source} on {scene.mesh.name} "
+          f"({scene.mesh.triangle_count} triangles)")
+    texel = scene.texel_size(hm.shape)
+    world = scene.world_params(ssao, hm.shape)
+    print(f"backend {be.name}, {width}×{height} px, {args.precision}; texel = {texel:.4g} "
+          f"world units: radius {world.radius:.4g}, height scale {world.height_scale:.4g}")
+    if frames == 0:
+        result = render_scene(hm, scene, ssao, phong, ("ao", "normals", "composite"), be)
+        composite = as_display(result, "composite")
+        picture = panel([("texture", _texture_picture(hm)),
+                         (f"AO ({ssao.method}, N={ssao.samples})", as_display(result, "ao")),
+                         ("composite", composite)])
+        written = [write_png(out / "composite.png", composite),
+                   write_png(out / "ao.png", as_display(result, "ao")),
+                   write_png(out / "normals.png", as_display(result, "normals")),
+                   write_png(out / "panel.png", picture)]
+        print(f"timings (ms): {_timings(result)}; total {result.total_seconds * 1e3:.1f}")
+        print(result.plan.explain())
+        print("wrote " + ", ".join(str(p) for p in written))
+        return 0
+    update, close = _progress(frames)
+    try:
+        results = render_turntable(hm, scene, frames, ssao, phong, ("composite",), be,
+                                   progress=update)
+    finally:
+        close()
+    pictures = [quantize(as_display(r, "composite"), 8) for r in results]
+    written = [write_png(out / "frames" / f"frame_{k:03d}.png", p)
+               for k, p in enumerate(pictures)]
+    animations = [write_gif(out / "turntable.gif", pictures)]
+    if have_mp4():
+        animations.append(write_mp4(out / "turntable.mp4", pictures))
+    tex_ms = [sum(v for k, v in r.timings.items() if k in TEXTURE_STAGES) * 1e3
+              for r in results]
+    frame_ms = [r.total_seconds * 1e3 - t for r, t in zip(results, tex_ms, strict=True)]
+    print(f"texture stages: {tex_ms[0]:.2f} ms in frame 1, "
+          f"{sum(tex_ms[1:]):.2f} ms in the {frames - 1} other frame(s); "
+          f"per frame (surface, SSAO, shading): median {float(np.median(frame_ms)):.2f} ms")
+    print(f"frame 1 timings (ms): {_timings(results[0])}")
+    print("frame 1 " + results[0].plan.explain())
+    if frames > 1:
+        print(f"frame 2 timings (ms): {_timings(results[1])}")
+        print("frame 2 " + results[1].plan.explain())
+    print(f"wrote {len(written)} frames in {out / 'frames'}, "
+          + ", ".join(str(p) for p in animations))
+    return 0

@@ -1,0 +1,288 @@
+"""Triangle meshes with UVs: the :class:`Mesh` type and the procedural plane, sphere and torus.
+
+UV conventions: texel x = u·Wt, y = (1 − v)·Ht (v points up), wrap addressing, so integer
+steps of u or v repeat the texture. The procedural shapes choose their UV ranges so that a
+texel is about square on the surface (the sphere's u spans [0, 2] around its equator, which is
+twice its pole-to-pole length; the torus repeats round(R/r) times around its ring).
+
+A mesh without UVs gets a *projection* computed per ray hit from the object-space hit point
+(so a projection has no seam triangles):
+
+- ``"spherical"``: about the bounding-box centre c, with d = p − c:
+  u = (atan2(d_x, d_z) / π) mod 2 ∈ [0, 2), v = 1/2 + asin(d_y / |d|) / π ∈ [0, 1] — the
+  same UVs as :func:`uv_sphere`.
+- ``"box"``: the dominant axis of the face normal picks the plane, with L the largest
+  bounding-box side and lo its minimum corner: |n_x| largest → (u, v) = ((z − lo_z)/L,
+  (y − lo_y)/L); |n_y| → ((x − lo_x)/L, (z − lo_z)/L); else ((x − lo_x)/L, (y − lo_y)/L).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from ..params import check_int, check_real
+from ..validation import FuraoError
+
+UVMode = Literal["vertex", "spherical", "box"]
+UV_MODES: tuple[str, ...] = ("vertex", "spherical", "box")
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """An indexed triangle mesh in object space, with per-vertex normals and UVs.
+
+    Built by :func:`plane`, :func:`uv_sphere`, :func:`torus` or
+    :func:`furao.scene.mesh.load_mesh`; arrays are read-only.
+    """
+
+    vertices: np.ndarray
+    """(V, 3) float64 positions, world units."""
+    faces: np.ndarray
+    """(F, 3) int32 vertex indices, counter-clockwise seen from outside."""
+    normals: np.ndarray
+    """(V, 3) float64 unit vertex normals (interpolated across each face)."""
+    uvs: np.ndarray | None
+    """(V, 2) float64 texture coordinates, or None when ``uv_mode`` is a projection."""
+    uv_mode: UVMode = "vertex"
+    """"vertex" (interpolate ``uvs``), or the "spherical" / "box" projection (module doc)."""
+    name: str = "mesh"
+    _device: dict[Any, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        v = np.ascontiguousarray(self.vertices, dtype=np.float64)
+        f = np.ascontiguousarray(self.faces, dtype=np.int32)
+        n = np.ascontiguousarray(self.normals, dtype=np.float64)
+        if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] < 3:
+            raise FuraoError(f"mesh {self.name!r}: vertices must be V×3 (V >= 3), got {v.shape}")
+        if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] < 1:
+            raise FuraoError(f"mesh {self.name!r}: faces must be F×3 (F >= 1), got {f.shape}")
+        if f.min() < 0 or f.max() >= v.shape[0]:
+            raise FuraoError(f"mesh {self.name!r}: a face index is outside 0..{v.shape[0] - 1}")
+        if n.shape != v.shape:
+            raise FuraoError(f"mesh {self.name!r}: normals must match vertices {v.shape}")
+        if not (np.all(np.isfinite(v)) and np.all(np.isfinite(n))):
+            raise FuraoError(f"mesh {self.name!r}: vertices or normals are not finite")
+        if self.uv_mode not in UV_MODES:
+            raise FuraoError(f"mesh {self.name!r}: uv_mode {self.uv_mode!r} is not one of "
+                             + ", ".join(UV_MODES))
+        uv = None
+        if self.uv_mode == "vertex":
+            if self.uvs is None:
+                raise FuraoError(f"mesh {self.name!r}: uv_mode 'vertex' needs uvs")
+            uv = np.ascontiguousarray(self.uvs, dtype=np.float64)
+            if uv.shape != (v.shape[0], 2) or not np.all(np.isfinite(uv)):
+                raise FuraoError(f"mesh {self.name!r}: uvs must be finite V×2, got {uv.shape}")
+        for name, a in (("vertices", v), ("faces", f), ("normals", n), ("uvs", uv)):
+            if a is not None:
+                a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+    # -- measures -----------------------------------------------------------------------
+
+    @property
+    def triangle_count(self) -> int:
+        return int(self.faces.shape[0])
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(min corner, max corner) of the bounding box."""
+        return self.vertices.min(axis=0), self.vertices.max(axis=0)
+
+    @property
+    def center(self) -> np.ndarray:
+        """Bounding-box centre (the spherical projection's centre)."""
+        lo, hi = self.bounds
+        return (lo + hi) / 2.0
+
+    @property
+    def radius(self) -> float:
+        """Radius of the bounding sphere about :attr:`center`."""
+        return float(np.max(np.linalg.norm(self.vertices - self.center, axis=1)))
+
+    @property
+    def extent(self) -> float:
+        """Largest bounding-box side (the box projection's scale)."""
+        lo, hi = self.bounds
+        return float(max(np.max(hi - lo), 1e-12))
+
+    def project_uv(self, points: np.ndarray, face_normals: np.ndarray) -> np.ndarray:
+        """UVs of object-space ``points`` (..., 3) under this mesh's projection (float64)."""
+        p = np.asarray(points, dtype=np.float64)
+        if self.uv_mode == "spherical":
+            d = p - self.center
+            u = np.mod(np.arctan2(d[..., 0], d[..., 2]) / math.pi, 2.0)
+            r = np.maximum(np.linalg.norm(d, axis=-1), 1e-30)
+            v = 0.5 + np.arcsin(np.clip(d[..., 1] / r, -1.0, 1.0)) / math.pi
+            return np.stack([u, v], axis=-1)
+        if self.uv_mode == "box":
+            lo, _ = self.bounds
+            q = (p - lo) / self.extent
+            a = np.abs(np.asarray(face_normals, dtype=np.float64))
+            ax = (a[..., 0] >= a[..., 1]) & (a[..., 0] >= a[..., 2])
+            ay = ~ax & (a[..., 1] >= a[..., 2])
+            u = np.where(ax, q[..., 2], q[..., 0])
+            v = np.where(ax, q[..., 1], np.where(ay, q[..., 2], q[..., 1]))
+            return np.stack([u, v], axis=-1)
+        raise FuraoError(f"mesh {self.name!r} has vertex UVs, not a projection")
+
+    def face_normals(self) -> np.ndarray:
+        """(F, 3) unit geometric normals from the winding (zero for degenerate faces)."""
+        p = self.vertices[self.faces]
+        n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        length = np.linalg.norm(n, axis=1, keepdims=True)
+        return n / np.maximum(length, 1e-300)
+
+    def texel_size(self, texture_shape: tuple[int, int], uv_scale: float = 1.0) -> float:
+        """World length of one texture texel on this surface (area-weighted median over
+        faces), for a (Ht, Wt) texture tiled ``uv_scale`` times per unit of UV."""
+        ht, wt = texture_shape
+        p = self.vertices[self.faces]
+        area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+        if self.uv_mode == "vertex":
+            assert self.uvs is not None
+            t = self.uvs[self.faces]
+        else:
+            fn = np.repeat(self.face_normals()[:, None, :], 3, axis=1)
+            t = self.project_uv(p, fn)
+        e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+        uv_area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) * wt * ht * uv_scale**2
+        ok = (uv_area > 0) & (area > 0)
+        # a projection's seam faces span a whole repeat: the median ignores them
+        if self.uv_mode != "vertex":
+            ok &= np.abs(e1).max(axis=1) < 0.5
+            ok &= np.abs(e2).max(axis=1) < 0.5
+        if not ok.any():
+            raise FuraoError(f"mesh {self.name!r}: no face has a non-degenerate UV area")
+        ratio = np.sqrt(area[ok] / uv_area[ok])
+        order = np.argsort(ratio)
+        cum = np.cumsum(area[ok][order])
+        return float(ratio[order][np.searchsorted(cum, cum[-1] / 2.0)])
+
+
+# -- helpers ------------------------------------------------------------------------------
+
+
+def smooth_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted vertex normals, shared by vertices at the same position (so UV seams,
+    where vertices are split, do not show in the shading)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    scale = max(float(np.ptp(v, axis=0).max()), 1e-12)
+    keys = np.round(v / (scale * 1e-7)).astype(np.int64)
+    _, group = np.unique(keys, axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    p = v[f]
+    fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # length = 2·area
+    acc = np.zeros((int(group.max()) + 1, 3))
+    for k in range(3):
+        np.add.at(acc, group[f[:, k]], fn)
+    n = acc[group]
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    fallback = np.array([0.0, 0.0, 1.0])
+    return np.where(length > 1e-300, n / np.maximum(length, 1e-300), fallback)
+
+
+def _grid_faces(rows: int, cols: int) -> np.ndarray:
+    """Two triangles per cell of a (rows+1) × (cols+1) vertex grid."""
+    i, j = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+    a = (i * (cols + 1) + j).ravel()
+    b, c, d = a + 1, a + cols + 1, a + cols + 2
+    return np.concatenate([np.stack([a, c, b], 1), np.stack([b, c, d], 1)])
+
+
+def _orient(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Faces re-wound so each geometric normal agrees with its vertices' normals."""
+    p = vertices[faces]
+    fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    flip = np.sum(fn * normals[faces].sum(axis=1), axis=1) < 0
+    out = faces.copy()
+    out[flip] = out[flip][:, [0, 2, 1]]
+    return out
+
+
+def _drop_degenerate(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    p = vertices[faces]
+    area2 = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    return faces[area2 > 1e-12 * max(float(area2.max()), 1e-300)]
+
+
+# -- procedural shapes ----------------------------------------------------------------------
+
+
+def plane(width: float = 2.0, height: float = 2.0, *, segments: int = 1,
+          repeats: float = 1.0) -> Mesh:
+    """A ``width`` × ``height`` rectangle in the z = 0 plane, centred, facing +z.
+
+    UVs: u = (x/width + 1/2)·repeats·(width/height), v = (y/height + 1/2)·repeats, so texels
+    stay square; ``segments`` subdivides each side (1 .. 4096).
+    """
+    width = check_real("plane", "width", width, lo=0.0, lo_open=True)
+    height = check_real("plane", "height", height, lo=0.0, lo_open=True)
+    segments = check_int("plane", "segments", segments, lo=1, hi=4096)
+    repeats = check_real("plane", "repeats", repeats, lo=0.0, lo_open=True)
+    s = np.linspace(0.0, 1.0, segments + 1)
+    gy, gx = np.meshgrid(s, s, indexing="ij")
+    verts = np.stack([(gx.ravel() - 0.5) * width, (gy.ravel() - 0.5) * height,
+                      np.zeros(gx.size)], axis=1)
+    uvs = np.stack([gx.ravel() * repeats * width / height, gy.ravel() * repeats], axis=1)
+    normals = np.tile([0.0, 0.0, 1.0], (verts.shape[0], 1))
+    faces = _orient(verts, _grid_faces(segments, segments), normals)
+    return Mesh(verts, faces, normals, uvs, "vertex", name="plane")
+
+
+def uv_sphere(radius: float = 1.0, *, rings: int = 64, segments: int = 128) -> Mesh:
+    """A latitude–longitude sphere at the origin: ``rings`` bands pole to pole (2 .. 4096),
+    ``segments`` around (3 .. 8192); (rings − 1)·2·segments triangles.
+
+    p = r·(sin θ sin φ, cos θ, sin θ cos φ), θ ∈ [0, π] from the +y pole, φ ∈ [0, 2π];
+    u = φ/π ∈ [0, 2], v = 1 − θ/π; normals are the exact sphere normals.
+    """
+    radius = check_real("uv_sphere", "radius", radius, lo=0.0, lo_open=True)
+    rings = check_int("uv_sphere", "rings", rings, lo=2, hi=4096)
+    segments = check_int("uv_sphere", "segments", segments, lo=3, hi=8192)
+    theta = np.linspace(0.0, math.pi, rings + 1)
+    phi = np.linspace(0.0, 2.0 * math.pi, segments + 1)
+    t, f = np.meshgrid(theta, phi, indexing="ij")
+    normals = np.stack([np.sin(t) * np.sin(f), np.cos(t), np.sin(t) * np.cos(f)], axis=-1)
+    normals = normals.reshape(-1, 3)
+    normals[: segments + 1] = (0.0, 1.0, 0.0)  # exact poles
+    normals[-(segments + 1):] = (0.0, -1.0, 0.0)
+    verts = normals * radius
+    uvs = np.stack([f.ravel() / math.pi, 1.0 - t.ravel() / math.pi], axis=1)
+    faces = _drop_degenerate(verts, _orient(verts, _grid_faces(rings, segments), normals))
+    return Mesh(verts, faces, normals, uvs, "vertex", name="sphere")
+
+
+def torus(major: float = 1.0, minor: float = 0.4, *, rings: int = 128,
+          segments: int = 64) -> Mesh:
+    """A torus about the y axis: ring radius ``major``, tube radius ``minor`` (< major);
+    ``rings`` steps around the ring (3 .. 8192), ``segments`` around the tube (3 .. 4096).
+
+    p = ((R + r cos ψ) sin φ, r sin ψ, (R + r cos ψ) cos φ); u = k·φ/2π with
+    k = max(1, round(R/r)) repeats around the ring, v = ψ/2π.
+    """
+    major = check_real("torus", "major", major, lo=0.0, lo_open=True)
+    minor = check_real("torus", "minor", minor, lo=0.0, lo_open=True)
+    if minor >= major:
+        raise FuraoError(f"torus: minor radius {minor:g} must be < major radius {major:g}")
+    rings = check_int("torus", "rings", rings, lo=3, hi=8192)
+    segments = check_int("torus", "segments", segments, lo=3, hi=4096)
+    phi = np.linspace(0.0, 2.0 * math.pi, rings + 1)
+    psi = np.linspace(0.0, 2.0 * math.pi, segments + 1)
+    f, s = np.meshgrid(phi, psi, indexing="ij")
+    normals = np.stack([np.cos(s) * np.sin(f), np.sin(s), np.cos(s) * np.cos(f)], axis=-1)
+    ring = np.stack([np.sin(f), np.zeros_like(f), np.cos(f)], axis=-1)
+    verts = (ring * major + normals * minor).reshape(-1, 3)
+    normals = normals.reshape(-1, 3)
+    k = max(1, round(major / minor))
+    uvs = np.stack([f.ravel() * k / (2 * math.pi), s.ravel() / (2 * math.pi)], axis=1)
+    faces = _orient(verts, _grid_faces(rings, segments), normals)
+    return Mesh(verts, faces, normals, uvs, "vertex", name="torus")
+
+
+#: Built-in models by name → factory (default arguments).
+BUILTIN: dict[str, Any] = {"sphere": uv_sphere, "torus": torus, "plane": plane}

@@ -1,0 +1,102 @@
+"""Loading OBJ, PLY, STL, glTF / GLB and other trimesh formats as a :class:`Mesh`.
+
+A file's UVs are used when every part of it has them; otherwise the whole mesh gets the UV
+projection ``uv_fallback`` ("spherical", the default, or "box"; see
+:mod:`furao.scene.geometry`). Vertex normals are recomputed, area-weighted and shared by
+vertices at the same position, so UV seams (split vertices) do not show in the shading.
+Scenes (glTF, multi-object OBJ) are flattened with their node transforms. Anything trimesh
+cannot read, or a file without triangles, raises a one-line :class:`~furao.FuraoError`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..validation import FuraoError
+from .geometry import BUILTIN, Mesh, smooth_normals
+
+FALLBACKS: tuple[str, ...] = ("spherical", "box")
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= 160 else text[:157] + "..."
+
+
+def _parts(loaded: object) -> list[object]:
+    import trimesh
+
+    if isinstance(loaded, trimesh.Scene):
+        parts = []
+        for node in loaded.graph.nodes_geometry:
+            transform, name = loaded.graph[node]
+            geom = loaded.geometry[name]
+            if isinstance(geom, trimesh.Trimesh):
+                geom = geom.copy()
+                geom.apply_transform(transform)
+                parts.append(geom)
+        return parts
+    return [loaded] if isinstance(loaded, trimesh.Trimesh) else []
+
+
+def _uv_of(part: object) -> np.ndarray | None:
+    visual = getattr(part, "visual", None)
+    uv = getattr(visual, "uv", None) if getattr(visual, "kind", None) == "texture" else None
+    if uv is None:
+        return None
+    uv = np.asarray(uv, dtype=np.float64)
+    n = len(part.vertices)  # type: ignore[attr-defined]
+    return uv if uv.shape == (n, 2) and np.all(np.isfinite(uv)) else None
+
+
+def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical") -> Mesh:
+    """Read a mesh file with trimesh; see the module doc for UVs, normals and errors."""
+    if uv_fallback not in FALLBACKS:
+        raise FuraoError(f"uv_fallback {uv_fallback!r} is not one of {', '.join(FALLBACKS)}")
+    p = Path(path)
+    if not p.is_file():
+        raise FuraoError(f"mesh file not found: {p}")
+    try:
+        import trimesh
+    except ImportError:
+        raise FuraoError("loading meshes needs trimesh: pip install 'furao[mesh]'") from None
+    try:
+        loaded = trimesh.load(str(p), process=False)
+        parts = _parts(loaded)
+    except Exception as exc:  # noqa: BLE001 - trimesh raises many types for bad files
+        raise FuraoError(f"cannot read mesh {p}: {_one_line(exc)}") from None
+    parts = [m for m in parts if len(m.faces) and len(m.vertices) >= 3]  # type: ignore[attr-defined]
+    if not parts:
+        raise FuraoError(f"cannot read mesh {p}: it holds no triangles")
+    verts, faces, uvs = [], [], []
+    offset = 0
+    for m in parts:
+        v = np.asarray(m.vertices, dtype=np.float64)  # type: ignore[attr-defined]
+        f = np.asarray(m.faces, dtype=np.int64)  # type: ignore[attr-defined]
+        verts.append(v)
+        faces.append(f + offset)
+        uvs.append(_uv_of(m))
+        offset += v.shape[0]
+    vertices = np.concatenate(verts)
+    tri = np.concatenate(faces)
+    if not np.all(np.isfinite(vertices)):
+        raise FuraoError(f"cannot read mesh {p}: it has non-finite vertex positions")
+    p3 = vertices[tri]
+    area2 = np.linalg.norm(np.cross(p3[:, 1] - p3[:, 0], p3[:, 2] - p3[:, 0]), axis=1)
+    tri = tri[area2 > 0]
+    if tri.size == 0:
+        raise FuraoError(f"cannot read mesh {p}: every triangle is degenerate")
+    normals = smooth_normals(vertices, tri)
+    if all(u is not None for u in uvs):
+        return Mesh(vertices, tri, normals, np.concatenate(uvs), "vertex", name=p.name)
+    return Mesh(vertices, tri, normals, None, uv_fallback, name=p.name)  # type: ignore[arg-type]
+
+
+def model(spec: str, *, uv_fallback: str = "spherical") -> Mesh:
+    """A built-in shape by name ("sphere", "torus", "plane") or a mesh file path."""
+    if spec in BUILTIN:
+        return BUILTIN[spec]()
+    return load_mesh(spec, uv_fallback=uv_fallback)

@@ -1,0 +1,386 @@
+"""3D scenes: camera, procedural and loaded meshes, the ray-cast G-buffer (against closed forms
+and between the two casters), the mesh view on every backend (against the NumPy float64
+reference within SPEC.md's tolerances), turntables and the CLI."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+import furao
+from furao import FuraoError, PhongComposite, SSAOParams, backends
+from furao.cli import main
+from furao.scene import (
+    LookAtCamera,
+    MeshView,
+    RayFrame,
+    Scene,
+    load_mesh,
+    plane,
+    raycast,
+    render_scene,
+    render_turntable,
+    torus,
+    uv_sphere,
+)
+from furao.scene.command import have_mp4
+
+trimesh = pytest.importorskip("trimesh")
+
+CASTERS = ["numpy", "warp:cpu"]
+
+
+@pytest.fixture(scope="module")
+def sphere() -> furao.scene.Mesh:
+    return uv_sphere(1.0, rings=48, segments=96)
+
+
+@pytest.fixture(scope="module")
+def fur() -> furao.HeightMap:
+    return furao.HeightMap.from_sample(96, seed=5)
+
+
+def closed_form_sphere(camera: LookAtCamera) -> dict[str, np.ndarray]:
+    """The exact unit sphere at the origin seen by ``camera``: depth, view normal, uv, the
+    closest distance of each ray to the centre, and the hit mask."""
+    d_view = camera.view_directions().reshape(-1, 3)
+    length = np.linalg.norm(d_view, axis=1)
+    d = (d_view / length[:, None]) @ camera.rotation
+    o = np.asarray(camera.eye)
+    b = d @ o
+    closest = np.sqrt(np.maximum(o @ o - b * b, 0.0))
+    hit = closest <= 1.0
+    t = -b - np.sqrt(np.maximum(b * b - (o @ o - 1.0), 0.0))
+    p = o + d * t[:, None]
+    u = np.mod(np.arctan2(p[:, 0], p[:, 2]) / math.pi, 2.0)
+    v = 1.0 - np.arccos(np.clip(p[:, 1], -1, 1)) / math.pi
+    shape = camera.shape
+    return {"depth": (t / length).reshape(shape), "normals": (p @ camera.rotation.T).reshape(
+        *shape, 3), "uv": np.stack([u, v], 1).reshape(*shape, 2),
+        "closest": closest.reshape(shape), "hit": hit.reshape(shape),
+        "cos": np.abs(np.sum(p * d, axis=1)).reshape(shape)}
+
+
+# -- camera -----------------------------------------------------------------------------------
+
+
+def test_look_at_camera_projects_like_a_pinhole() -> None:
+    cam = LookAtCamera(eye=(1.0, 2.0, 4.0), target=(0.0, 0.5, 0.0), fov_y=50.0, width=200,
+                       height=100)
+    r = cam.rotation
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(r) == pytest.approx(1.0)
+    # the target is straight ahead, at its distance
+    np.testing.assert_allclose(cam.to_view(cam.target), [0, 0, np.linalg.norm(
+        np.subtract(cam.target, cam.eye))], atol=1e-12)
+    # world up goes up the screen (view y points down)
+    assert (r @ np.array([0.0, 1.0, 0.0]))[1] < 0
+    # a point at half the vertical field of view above the axis lands on the top edge
+    c = cam.camera
+    half = math.radians(25.0)
+    p_view = np.array([0.0, -math.tan(half), 1.0]) * 3.0
+    assert c.fy * p_view[1] / p_view[2] + c.cy == pytest.approx(0.0, abs=1e-9)
+    assert (c.cx, c.cy, c.fx) == (100.0, 50.0, c.fy)
+    np.testing.assert_allclose(cam.view_matrix[:3, :3], r)
+    with pytest.raises(FuraoError, match="coincide"):
+        LookAtCamera(eye=(0, 0, 0), target=(0, 0, 0))
+    with pytest.raises(FuraoError, match="parallel"):
+        LookAtCamera(eye=(0, 3, 0), target=(0, 0, 0), up=(0, 1, 0))
+
+
+def test_framing_fills_the_frame() -> None:
+    cam = LookAtCamera.framing((0.0, 0.0, 0.0), 1.0, width=120, height=80, fill=0.5)
+    gb = raycast(uv_sphere(1.0, rings=32, segments=64), RayFrame.of(cam, uv_sphere()), "warp:cpu")
+    rows = np.flatnonzero((gb.numpy().mask == 0).any(axis=1))
+    # the sphere's silhouette spans about `fill` of the frame height
+    assert (rows.max() - rows.min() + 1) / 80 == pytest.approx(0.5, abs=0.05)
+
+
+# -- geometry ---------------------------------------------------------------------------------
+
+
+def test_procedural_shapes_are_consistent() -> None:
+    for mesh in (uv_sphere(2.0, rings=8, segments=16), torus(1.0, 0.25, rings=24, segments=12),
+                 plane(3.0, 1.5, segments=4)):
+        fn = mesh.face_normals()
+        vn = mesh.normals[mesh.faces].mean(axis=1)
+        # counter-clockwise from outside: every face normal agrees with its vertex normals
+        assert np.all(np.sum(fn * vn, axis=1) > 0)
+        np.testing.assert_allclose(np.linalg.norm(mesh.normals, axis=1), 1.0, atol=1e-12)
+    s = uv_sphere(2.0, rings=8, segments=16)
+    np.testing.assert_allclose(np.linalg.norm(s.vertices, axis=1), 2.0)
+    t = torus(1.0, 0.25, rings=24, segments=12)
+    ring = np.hypot(t.vertices[:, 0], t.vertices[:, 2])
+    np.testing.assert_allclose(np.hypot(ring - 1.0, t.vertices[:, 1]), 0.25, atol=1e-12)
+    assert t.uvs is not None and t.uvs[:, 0].max() == pytest.approx(4.0)  # round(R/r) repeats
+
+
+def test_texel_size_of_a_plane() -> None:
+    # 4 × 2 plane, 3 repeats over its height: one texel of a 64² texture is 2 / (3·64) long
+    mesh = plane(4.0, 2.0, repeats=3.0)
+    assert mesh.texel_size((64, 64)) == pytest.approx(2.0 / 192.0)
+    assert mesh.texel_size((64, 64), uv_scale=2.0) == pytest.approx(1.0 / 192.0)
+
+
+# -- G-buffer ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("caster", CASTERS)
+def test_sphere_gbuffer_matches_the_closed_form(sphere: furao.scene.Mesh, caster: str) -> None:
+    cam = LookAtCamera(eye=(0.3, 0.8, 3.2), fov_y=45.0, width=64, height=48)
+    gb = raycast(sphere, RayFrame.of(cam, sphere), caster).numpy()
+    ref = closed_form_sphere(cam)
+    # the mesh is inscribed: its hits lie within the sagitta δ of the sphere
+    sag = 1.0 - math.cos(math.pi / 48)
+    hit = gb.mask == 0
+    differ = hit != ref["hit"]
+    assert np.all(ref["closest"][differ] >= 1.0 - sag)
+    assert np.all(gb.depth[~hit] == pytest.approx(gb.far))
+    good = hit & ref["hit"] & (ref["cos"] > 0.3)
+    assert good.sum() > 500
+    depth_err = gb.depth[good] - ref["depth"][good]
+    assert depth_err.min() > -1e-5  # never in front of the true sphere
+    assert depth_err.max() < sag / 0.3 + 1e-5
+    cosang = np.sum(gb.normals[good] * ref["normals"][good], axis=1)
+    assert cosang.min() > math.cos(2 * sag / 0.3)
+    # normals face the camera: n · view ray < 0
+    p_view = cam.view_directions()[good]
+    assert np.all(np.sum(gb.normals[good] * p_view, axis=1) < 0)
+    # uv of the UV sphere = the closed-form φ/π, 1 − θ/π (away from the u seam)
+    du = np.abs(gb.uv[good, 0] - ref["uv"][good, 0])
+    du = np.minimum(du, 2.0 - du)
+    assert du.max() < 0.02 and np.abs(gb.uv[good, 1] - ref["uv"][good, 1]).max() < 0.01
+
+
+@pytest.mark.parametrize("mesh_name", ["torus", "spherical", "box"])
+def test_warp_bvh_agrees_with_the_numpy_caster(mesh_name: str, tmp_path: Path) -> None:
+    if mesh_name == "torus":
+        mesh = torus(1.0, 0.35, rings=48, segments=24)
+    else:
+        path = tmp_path / "box.ply"
+        trimesh.creation.box(extents=(1.0, 1.4, 0.8)).export(path)
+        mesh = load_mesh(path, uv_fallback=mesh_name)
+    cam = LookAtCamera.framing(mesh.center, mesh.radius, width=64, height=48,
+                               direction=(0.6, 0.7, 1.0))
+    frame = RayFrame.of(cam, mesh, model_rotation=furao.scene.rotation_about((0, 1, 0), 0.4))
+    a = raycast(mesh, frame, "numpy")
+    b = raycast(mesh, frame, "warp:cpu").numpy()
+    same = (a.mask == 0) & (b.mask == 0)
+    assert np.mean(a.mask != b.mask) <= 0.005 and same.sum() > 300
+    np.testing.assert_allclose(b.depth[same], a.depth[same], rtol=1e-5, atol=1e-5)
+    close = np.sum(a.normals[same] * b.normals[same], axis=1) > 1 - 1e-6
+    assert np.mean(close) >= 0.995  # box edges may pick either face
+    duv = np.abs(a.uv[same] - b.uv[same])
+    duv = np.minimum(duv, np.abs(duv - 2.0))  # the spherical projection's u wraps at 2
+    assert np.mean(duv.max(axis=1) < 1e-4) >= 0.995
+
+
+# -- mesh files -------------------------------------------------------------------------------
+
+
+def _textured_sphere() -> object:
+    s = uv_sphere(1.0, rings=12, segments=24)
+    visual = trimesh.visual.TextureVisuals(uv=np.asarray(s.uvs))
+    return trimesh.Trimesh(np.asarray(s.vertices), np.asarray(s.faces), visual=visual,
+                           process=False)
+
+
+@pytest.mark.parametrize("suffix", [".obj", ".glb"])
+def test_mesh_files_keep_their_uvs(tmp_path: Path, suffix: str) -> None:
+    path = tmp_path / f"ball{suffix}"
+    src = _textured_sphere()
+    src.export(path)
+    mesh = load_mesh(path)
+    assert mesh.uv_mode == "vertex" and mesh.triangle_count == len(src.faces)
+    # same positions and uvs, vertex by vertex (formats may reorder: match by position+uv)
+    used = np.unique(np.asarray(mesh.faces))  # formats may drop unreferenced vertices
+    key = np.round(np.hstack([mesh.vertices, mesh.uvs])[used], 5)
+    used = np.unique(src.faces)
+    ref = np.round(np.hstack([src.vertices, src.visual.uv])[used], 5)
+    assert {tuple(k) for k in key} == {tuple(k) for k in ref}
+    np.testing.assert_allclose(np.linalg.norm(mesh.normals, axis=1), 1.0, atol=1e-9)
+
+
+def test_mesh_without_uvs_gets_the_spherical_projection(tmp_path: Path) -> None:
+    s = uv_sphere(1.0, rings=48, segments=96)
+    path = tmp_path / "ball.ply"
+    trimesh.Trimesh(np.asarray(s.vertices), np.asarray(s.faces), process=False).export(path)
+    mesh = load_mesh(path)
+    assert mesh.uv_mode == "spherical" and mesh.uvs is None
+    cam = LookAtCamera(eye=(0.2, 0.5, 3.0), width=48, height=40)
+    a = raycast(mesh, RayFrame.of(cam, mesh), "warp:cpu").numpy()
+    b = raycast(s, RayFrame.of(cam, s), "warp:cpu").numpy()
+    live = (a.mask == 0) & (b.mask == 0)
+    du = np.abs(a.uv[live, 0] - b.uv[live, 0])
+    du = np.minimum(du, 2.0 - du)
+    # the projection is the UV sphere's own mapping (up to tessellation)
+    assert np.median(du) < 1e-3 and np.abs(a.uv[live, 1] - b.uv[live, 1]).max() < 0.01
+    assert load_mesh(path, uv_fallback="box").uv_mode == "box"
+
+
+def test_bad_mesh_files_give_one_line_errors(tmp_path: Path) -> None:
+    bad = tmp_path / "broken.glb"
+    bad.write_bytes(b"glTF not really a model")
+    for path, match in ((bad, "cannot read mesh"), (tmp_path / "none.obj", "not found")):
+        with pytest.raises(FuraoError, match=match) as info:
+            load_mesh(path)
+        assert "\n" not in str(info.value)
+    empty = tmp_path / "empty.obj"
+    empty.write_text("# nothing\n")
+    with pytest.raises(FuraoError, match="cannot read mesh"):
+        load_mesh(empty)
+    with pytest.raises(FuraoError, match="uv_fallback"):
+        load_mesh(empty, uv_fallback="cylinder")
+
+
+# -- shading on every backend -----------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def shared_gbuffer() -> tuple[Scene, furao.scene.GBuffer]:
+    scene = Scene.of(torus(1.0, 0.4, rings=64, segments=32), width=80, height=56,
+                     uv_scale=0.5)
+    return scene, scene.gbuffer("numpy")
+
+
+@pytest.mark.parametrize("method", ["hemisphere", "sao"])
+def test_every_backend_shades_the_same_gbuffer(backend: backends.Backend, reference:
+                                               backends.Backend, fur: furao.HeightMap,
+                                               shared_gbuffer: tuple, method: str) -> None:
+    scene, gb = shared_gbuffer
+    ssao = scene.world_params(SSAOParams(method=method, samples=32, blur=0), fur.shape)
+    phong = scene.phong(PhongComposite(ks=0.3))
+    view = MeshView(gbuffer=gb, uv_scale=scene.uv_scale)
+    outs = ("depth", "ao", "composite")
+    got = furao.render(fur, ssao, phong, outs, backend, view=view)
+    ref = furao.render(fur, ssao, phong, outs, reference, view=view)
+    live = gb.mask == 0
+    np.testing.assert_allclose(got.depth[live], ref.depth[live], rtol=0, atol=2e-5)
+    err = np.abs(got.ao - ref.ao)[live]
+    if method == "sao":
+        assert err.max() <= 1e-3
+    else:
+        assert np.mean(err <= 1e-3) >= 0.995 and err.mean() <= 1e-4
+    # background: unoccluded and the background colour, on every backend
+    assert np.all(got.ao[~live] == 1.0) and np.all(got.composite[~live] == 0.0)
+    assert np.percentile(np.abs(got.composite - ref.composite)[live], 99.5) <= 2e-3
+    assert ref.ao[live].min() < 0.8  # the fur does occlude
+
+
+def test_displacement_is_s_h_abs_nz(backend: backends.Backend) -> None:
+    # constant height h = L*/100 of a uniform grey texture: depth shifts by s·h·|n_z|
+    grey = np.full((16, 16, 3), 128, dtype=np.uint8)
+    hm = furao.HeightMap.from_array(grey, blur_sigma=0.0, edge="wrap")
+    h = float(backends.get("numpy", "float64").lstar(grey)[0, 0]) / 100.0
+    scene = Scene.of(uv_sphere(1.0, rings=24, segments=48), width=40, height=30)
+    gb = scene.gbuffer("warp:cpu").numpy()
+    res = furao.render(hm, SSAOParams(height_scale=0.2), outputs="depth", backend=backend,
+                       view=MeshView(gbuffer=gb))
+    live = gb.mask == 0
+    expect = gb.depth - 0.2 * h * np.abs(gb.normals[..., 2])
+    np.testing.assert_allclose(res.depth[live], expect[live], rtol=0, atol=1e-5)
+    np.testing.assert_array_equal(res.depth[~live], gb.depth[~live])
+
+
+# -- turntables, texel units, coverage --------------------------------------------------------
+
+
+def test_texture_stages_run_once_per_turntable(fur: furao.HeightMap) -> None:
+    hm = fur.with_options()  # an empty cache
+    scene = Scene.of(uv_sphere(1.0, rings=16, segments=32), width=40, height=30)
+    results = render_turntable(hm, scene, 3, SSAOParams(samples=8), backend="numpy")
+    texture = ("lab", "height", "blur", "albedo")
+    assert all(s in results[0].timings for s in texture)
+    for r in results[1:]:
+        assert not any(s in r.timings for s in (*texture, "upload"))
+        assert all(not r.plan.runs(s) for s in texture)
+        assert "kept from an earlier frame" in r.plan.explain()
+        assert r.plan.runs("surface") and r.plan.runs("ssao")
+    # the model turns: frames differ
+    assert np.abs(results[0].composite - results[1].composite).max() > 0.05
+
+
+def test_texel_units_convert_to_world_units(fur: furao.HeightMap) -> None:
+    scene = Scene.of(plane(2.0, 2.0), width=32, height=32)
+    t = 2.0 / fur.shape[0]
+    w = scene.world_params(SSAOParams(radius=12, height_scale=24, bias=0.5, intensity=4),
+                           fur.shape)
+    assert (w.radius, w.height_scale, w.bias, w.intensity) == pytest.approx(
+        (12 * t, 24 * t, 0.5 * t, 4 * t))
+
+
+def test_quarter_coverage(fur: furao.HeightMap) -> None:
+    # a plane filling half the width and half the height of the view covers a quarter
+    cam = LookAtCamera(eye=(0.0, 0.0, 2.0), fov_y=90.0, width=64, height=64)
+    full = Scene(plane(4.0, 4.0), cam)
+    quarter = Scene(plane(2.0, 2.0), cam)
+    assert full.gbuffer().coverage == 1.0
+    assert quarter.gbuffer().coverage == pytest.approx(0.25, abs=1e-9)
+    res = render_scene(fur, quarter, SSAOParams(samples=8), backend="numpy",
+                       outputs=("ao", "composite"))
+    assert np.all(res.ao[:16] == 1.0)
+
+
+# -- command line -----------------------------------------------------------------------------
+
+
+def test_cli_renders_one_frame(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["render", "--model", "sphere", "--size", "96x64", "--samples", "16",
+                 "--backend", "numpy", "-o", str(tmp_path)]) == 0
+    for name in ("composite", "ao", "normals"):
+        assert iio.imread(tmp_path / f"{name}.png").shape[:2] == (64, 96)
+    assert "mesh view (sphere, 96×64" in capsys.readouterr().out
+
+
+def test_cli_turntable(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    obj = tmp_path / "ball.obj"
+    _textured_sphere().export(obj)
+    assert main(["render", "--model", str(obj), "--size", "96x64", "--turntable", "3",
+                 "--samples", "8", "--backend", "numpy", "-o", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    frames = sorted((tmp_path / "out" / "frames").glob("frame_*.png"))
+    assert len(frames) == 3 and iio.imread(frames[0]).shape == (64, 96, 3)
+    gif = iio.imread(tmp_path / "out" / "turntable.gif", index=None)
+    assert gif.shape[:3] == (3, 64, 96)
+    assert "0.00 ms in the 2 other frame(s)" in out
+    assert "kept from an earlier frame" in out
+    if have_mp4():
+        head = (tmp_path / "out" / "turntable.mp4").read_bytes()[:12]
+        assert head[4:8] == b"ftyp"
+
+
+def test_cli_size_meanings(tmp_path: Path) -> None:
+    # without --model, WxH is the built-in fur's size; with --model, N is an N×N frame
+    assert main(["render", "--size", "40x24", "--samples", "4", "--backend", "numpy",
+                 "-o", str(tmp_path / "t")]) == 0
+    assert iio.imread(tmp_path / "t" / "composite.png").shape[:2] == (24, 40)
+    assert main(["render", "--model", "torus", "--size", "36", "--samples", "4",
+                 "--backend", "numpy", "-o", str(tmp_path / "m")]) == 0
+    assert iio.imread(tmp_path / "m" / "composite.png").shape[:2] == (36, 36)
+
+
+def test_progress_counter_without_tqdm(monkeypatch: pytest.MonkeyPatch,
+                                       capsys: pytest.CaptureFixture[str]) -> None:
+    import sys
+
+    from furao.scene import command
+
+    monkeypatch.setitem(sys.modules, "tqdm", None)  # import tqdm → ImportError
+    update, close = command._progress(2)
+    update(1, 2)
+    update(2, 2)
+    close()
+    assert capsys.readouterr().err.endswith("frame 2/2\n")
+
+
+def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.ply"
+    bad.write_bytes(b"ply\nformat nonsense\n")
+    assert main(["render", "--model", str(bad), "--size", "32x32", "-o", str(tmp_path)]) == 2
+    assert main(["render", "--turntable", "3", "-o", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "cannot read mesh" in err and "--turntable needs --model" in err

@@ -1,0 +1,404 @@
+"""Warp-specific behaviour: device listing, precision, device arrays and interop, kernel
+caching, the tiled and vectorised fast paths against the NumPy float64 reference.
+
+The cross-backend stage suite (test_stages.py) covers every stage on "warp:cpu" (and on CUDA
+when present); here are the things only the Warp backend has.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+wp = pytest.importorskip("warp")
+
+from furao import Camera, FuraoError, PhongComposite, SSAOParams, backends  # noqa: E402
+from furao.backends import warp_backend  # noqa: E402
+from furao.backends import warp_kernels as K  # noqa: E402
+from furao.sampling import samples_for  # noqa: E402
+
+CUDA = [d.name for d in warp_backend.devices() if d.name.startswith("warp:cuda")]
+DEVICES = ["warp:cpu", *CUDA[:1]]
+needs_cuda = pytest.mark.skipif(not CUDA, reason="no CUDA device")
+
+
+@pytest.fixture(params=DEVICES)
+def wb(request: pytest.FixtureRequest) -> backends.Backend:
+    return backends.get(request.param)
+
+
+@pytest.fixture(scope="module")
+def ref() -> backends.Backend:
+    return backends.get("numpy", "float64")
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(7)
+
+
+def fur_surface(rng: np.random.Generator, h: int = 40, w: int = 52,
+                scale: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
+    """A rough height field's texture-view depth and normals (float64, NumPy reference)."""
+    ref = backends.get("numpy", "float64")
+    height = ref.blur(rng.random((h, w)), 1.2, "wrap")
+    height = (height - height.min()) / (height.max() - height.min())
+    return ref.texture_surface(height, scale, "clamp")
+
+
+# -- registry ---------------------------------------------------------------------------------
+
+
+def test_devices_listing() -> None:
+    infos = {d.name: d for d in warp_backend.devices()}
+    cpu = infos["warp:cpu"]
+    assert cpu.available and cpu.rank == 40 and cpu.precisions == ("float32",)
+    assert "one thread" in cpu.description
+    for name in CUDA:
+        assert infos[name].rank == 0 and infos[name].precisions == ("float32",)
+        assert name.split(":")[-1].isdigit()
+    assert "warp:cpu" in backends.available()
+    assert "warp:cpu" not in backends.available("float64")
+
+
+def test_float64_is_refused_in_one_line() -> None:
+    with pytest.raises(FuraoError, match="float32 only") as info:
+        warp_backend.create("warp:cpu", "float64")
+    assert "\n" not in str(info.value)
+    with pytest.raises(FuraoError):
+        backends.get("warp:cpu", "float64")
+
+
+def test_unknown_device_is_an_error() -> None:
+    with pytest.raises(FuraoError, match="unknown Warp device"):
+        warp_backend.create("warp:cuda:99", "float32")
+
+
+def test_import_is_lazy_and_cache_dir_is_honoured(tmp_path: os.PathLike[str]) -> None:
+    code = (
+        "import warp._src.context as c\n"
+        "import furao.backends.warp_backend as b\n"
+        "assert c.runtime is None, 'warp initialised at import'\n"
+        "b.create('warp:cpu', 'float32')\n"
+        "import warp as wp\n"
+        "print(wp.config.kernel_cache_dir)\n"
+    )
+    env = dict(os.environ, FURAO_WARP_CACHE=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True)
+    # Warp keeps one subfolder per Warp version under the chosen directory
+    assert out.stdout.strip().splitlines()[-1].startswith(str(tmp_path))
+    assert "initialized" not in out.stdout  # quiet
+
+
+# -- device arrays ----------------------------------------------------------------------------
+
+
+def test_results_stay_on_the_device(wb: backends.Backend, ref: backends.Backend,
+                                    rng: np.random.Generator) -> None:
+    image = rng.integers(0, 256, (24, 30, 3), dtype=np.uint8)
+    lstar = wb.lstar(image, to_numpy=False)
+    assert isinstance(lstar, wp.array) and lstar.device == wb.impl.wp_device
+    height = wb.height(lstar, to_numpy=False)
+    depth, normals = wb.texture_surface(height, 6.0, to_numpy=False)
+    assert isinstance(depth, wp.array) and tuple(normals.shape) == (24, 30, 3)
+    params = SSAOParams(radius=4.0, samples=16)
+    ao = wb.ssao(depth, normals, params)
+    d_ref, n_ref = ref.texture_surface(ref.height(ref.lstar(image)), 6.0)
+    np.testing.assert_allclose(depth.numpy(), d_ref, atol=1e-5)
+    diff = np.abs(ao - ref.ssao(d_ref, n_ref, params))
+    assert np.mean(diff <= 1e-3) >= 0.995 and diff.mean() <= 1e-4
+
+
+def test_from_native(wb: backends.Backend) -> None:
+    impl = wb.impl
+    host = np.ones((3, 4), dtype=np.float32)
+    assert impl.from_native(host) is None
+    dev = impl.to_device(host)
+    assert impl.from_native(dev) is dev
+    assert impl.from_native(wp.array(host, dtype=wp.float64, device=impl.wp_device)) is None
+    other = "cpu" if impl.is_cuda else (CUDA[0].split(":", 1)[1] if CUDA else None)
+    if other is not None:
+        assert impl.from_native(wp.array(host, device=other)) is None
+
+
+@needs_cuda
+def test_cuda_interop_without_copy() -> None:
+    impl = backends.get(CUDA[0]).impl
+    adopted = []
+    torch = pytest.importorskip("torch")
+    t = torch.rand((16, 20), device=f"cuda:{impl.wp_device.ordinal}")
+    a = impl.from_native(t)
+    assert a is not None and a.ptr == t.data_ptr()
+    adopted.append(a)
+
+    class DLPackOnly:
+        def __init__(self, tensor: object) -> None:
+            self.tensor = tensor
+
+        def __dlpack__(self, **kwargs: object) -> object:
+            return self.tensor.__dlpack__(**kwargs)  # type: ignore[attr-defined]
+
+        def __dlpack_device__(self) -> object:
+            return self.tensor.__dlpack_device__()  # type: ignore[attr-defined]
+
+    b = impl.from_native(DLPackOnly(t))
+    assert b is not None and b.ptr == t.data_ptr()
+    wb = backends.get(CUDA[0])
+    np.testing.assert_allclose(wb.height(t), t.cpu().numpy() / 100, atol=1e-7)
+
+
+def test_cpu_dlpack_adoption() -> None:
+    impl = backends.get("warp:cpu").impl
+    host = np.arange(12, dtype=np.float32).reshape(3, 4)
+
+    class DLPackOnly:
+        def __dlpack__(self, **kwargs: object) -> object:
+            return host.__dlpack__(**kwargs)
+
+        def __dlpack_device__(self) -> object:
+            return host.__dlpack_device__()
+
+    arr = impl.from_native(DLPackOnly())
+    assert arr is not None and arr.ptr == host.ctypes.data
+
+
+# -- kernel caching -----------------------------------------------------------------------------
+
+
+def _loaded_execs() -> int:
+    kernels = [*K._cache.values(), K.albedo_kernel, K.height_bounds, K.reset_bounds]
+    modules = {id(k.module): k.module for k in kernels}
+    return sum(len(m.execs) for m in modules.values())
+
+
+def test_no_recompiles_per_call(wb: backends.Backend, rng: np.random.Generator) -> None:
+    image = rng.integers(0, 256, (20, 24, 3), dtype=np.uint8)
+    depth, normals = fur_surface(rng, 20, 24)
+    params = [SSAOParams(radius=3.0, samples=8, method=m) for m in ("hemisphere", "sao")]
+
+    def frame(img: np.ndarray) -> None:
+        lab = wb.lab(img, linear=False, to_numpy=False)
+        wb.blur(lab[0], 1.5, "wrap", to_numpy=False)
+        wb.height(lab[0], normalize=True, to_numpy=False)
+        for p in params:
+            wb.ssao(depth, normals, p)
+
+    frame(image)
+    before = (K.variant_count(), _loaded_execs())
+    frame(rng.integers(0, 256, (20, 24, 3), dtype=np.uint8))
+    frame(image[:, ::-1].copy())
+    assert (K.variant_count(), _loaded_execs()) == before
+
+
+def test_disabled_work_is_a_separate_variant() -> None:
+    plain = K.composite_kernel(True, False, False, False)
+    specular = K.composite_kernel(True, True, False, False)
+    assert plain is not specular
+    assert plain is K.composite_kernel(True, False, False, False)
+    assert K.ssao_tiled_kernel("sao", False, 8) is not K.ssao_tiled_kernel("sao", True, 8)
+
+
+# -- fast paths against the float64 reference ---------------------------------------------
+
+
+@pytest.mark.parametrize("channels", [1, 2, 3, 4])
+@pytest.mark.parametrize("linear", [False, True])
+def test_vectorised_lstar(wb: backends.Backend, ref: backends.Backend,
+                          rng: np.random.Generator, channels: int, linear: bool) -> None:
+    image = rng.integers(0, 256, (12, 20, channels), dtype=np.uint8)
+    want = ref.lstar(image, linear=linear)
+    impl = wb.impl
+    dev = impl.to_device(image)
+    for vec in (True, 16, 4, False):
+        out = wp.empty((12, 20), dtype=float, device=impl.wp_device)
+        impl.lstar_into(dev, out, linear=linear, vectorised=vec)
+        np.testing.assert_allclose(out.numpy(), want, atol=1e-3, rtol=0)
+    # an odd pixel count takes the one-pixel-a-thread kernel
+    np.testing.assert_allclose(wb.lstar(image[:11, :13], linear=linear),
+                               want[:11, :13], atol=1e-3, rtol=0)
+
+
+@pytest.mark.parametrize("method", ["hemisphere", "sao"])
+@pytest.mark.parametrize("edge", ["clamp", "wrap"])
+@pytest.mark.parametrize("masked", [False, True])
+def test_tiled_and_plain_ssao_match_reference(wb: backends.Backend, ref: backends.Backend,
+                                              rng: np.random.Generator, method: str,
+                                              edge: str, masked: bool) -> None:
+    depth, normals = fur_surface(rng, 37, 70)
+    mask = None
+    if masked:
+        mask = np.zeros(depth.shape, dtype=bool)
+        mask[5:15, 10:40] = True
+    params = SSAOParams(method=method, radius=5.0, samples=24, blur=0, seed=3)
+    camera = Camera.orthographic(0.8)
+    assert wb.impl.tiled_apron(camera, params) is not None
+    want = ref.ssao(depth, normals, params, camera, mask, edge)
+    impl = wb.impl
+    try:
+        for variant in ("auto", "tiled", "plain"):
+            impl.ssao_variant = variant
+            got = wb.ssao(depth, normals, params, camera, mask, edge)
+            diff = np.abs(got - want)
+            if method == "sao":
+                assert diff.max() <= 1e-3
+            else:
+                assert np.mean(diff <= 1e-3) >= 0.995 and diff.mean() <= 1e-4
+            if masked:
+                assert np.all(got[mask] == 1.0)
+    finally:
+        impl.ssao_variant = "auto"
+
+
+def test_large_radius_falls_back_to_plain(wb: backends.Backend, ref: backends.Backend,
+                                          rng: np.random.Generator) -> None:
+    depth, normals = fur_surface(rng, 20, 30, scale=40.0)
+    params = SSAOParams(method="sao", radius=60.0, samples=16, blur=0)
+    assert wb.impl.tiled_apron(Camera.orthographic(), params) is None
+    np.testing.assert_allclose(wb.ssao(depth, normals, params),
+                               ref.ssao(depth, normals, params), atol=1e-3, rtol=0)
+
+
+def test_samples_are_host_made(wb: backends.Backend) -> None:
+    params = SSAOParams(samples=12, seed=5)
+    offsets, rotation = wb.impl._samples(samples_for(params))
+    np.testing.assert_allclose(offsets.numpy()[:, :3], samples_for(params).offsets, atol=1e-7)
+    np.testing.assert_allclose(rotation.numpy(), samples_for(params).rotation.reshape(16, 2),
+                               atol=1e-7)
+
+
+def test_remaining_stages_match_reference(wb: backends.Backend, ref: backends.Backend,
+                                          rng: np.random.Generator) -> None:
+    """uv lookup, displacement, perspective SSAO, masked Phong with specular, grey Lab."""
+    tex = rng.random((9, 13, 3))
+    uv = rng.random((10, 12, 2)) * 3 - 1
+    mask = np.zeros((10, 12), dtype=bool)
+    mask[2:4, 3:9] = True
+    np.testing.assert_allclose(wb.sample_uv(tex, uv, mask, uv_scale=1.5),
+                               ref.sample_uv(tex, uv, mask, uv_scale=1.5), atol=1e-5)
+    depth, normals = fur_surface(rng, 10, 12)
+    height = rng.random((10, 12))
+    got = wb.impl.displace(*(wb.impl.to_device(a.astype(np.float32)) for a in
+                             (depth, normals, height)), wb.impl.to_device(mask.astype(np.uint8)),
+                           height_scale=2.0)
+    np.testing.assert_allclose(got.numpy(), ref.impl.displace(
+        depth, normals, height, mask.astype(np.uint8), height_scale=2.0), atol=1e-5)
+    camera = Camera.perspective(30.0, 30.0, 6.0, 5.0)
+    for method in ("hemisphere", "sao"):
+        p = SSAOParams(method=method, radius=0.5, samples=16, blur=3)
+        diff = np.abs(wb.ssao(depth * 3, normals, p, camera, mask)
+                      - ref.ssao(depth * 3, normals, p, camera, mask))
+        assert np.mean(diff <= 1e-3) >= 0.995 and diff.mean() <= 1e-4
+    albedo = rng.random((10, 12, 3))
+    ao = rng.random((10, 12))
+    phong = PhongComposite(ks=0.4, shininess=8.0, background=(0.2, 0.3, 0.4))
+    np.testing.assert_allclose(wb.composite(albedo, ao, normals, phong, camera, depth * 3, mask),
+                               ref.composite(albedo, ao, normals, phong, camera, depth * 3,
+                                             mask), atol=1e-5)
+    grey = rng.integers(0, 65536, (6, 7), dtype=np.uint16)
+    np.testing.assert_allclose(wb.lab(grey, linear=False), ref.lab(grey, linear=False),
+                               atol=1e-3)
+
+
+# -- v3 SSAO kernels ("classes": class-deinterleaved SAO, two-pixel hemisphere) -------------
+
+
+@pytest.mark.parametrize("method", ["hemisphere", "sao"])
+@pytest.mark.parametrize("edge", ["clamp", "wrap"])
+@pytest.mark.parametrize("masked", [False, True])
+@pytest.mark.parametrize("size", [(37, 70), (45, 29)])
+def test_classes_variant_matches_reference(wb: backends.Backend, ref: backends.Backend,
+                                           rng: np.random.Generator, method: str, edge: str,
+                                           masked: bool, size: tuple[int, int]) -> None:
+    depth, normals = fur_surface(rng, *size)
+    mask = None
+    if masked:
+        mask = np.zeros(depth.shape, dtype=bool)
+        mask[5:15, 3:21] = True
+        mask[-1, -1] = True
+    # 23 samples: not a multiple of 4 (padding of the class table, the odd sample)
+    params = SSAOParams(method=method, radius=5.0, samples=23, blur=0, seed=3)
+    camera = Camera.orthographic(0.8)
+    impl = wb.impl
+    want = ref.ssao(depth, normals, params, camera, mask, edge)
+    try:
+        impl.ssao_variant = "classes"
+        assert impl._classes(params) and impl.tiled_apron(camera, params) is not None
+        got = wb.ssao(depth, normals, params, camera, mask, edge)
+    finally:
+        impl.ssao_variant = "auto"
+    name = "ssao_classes" if method == "sao" else "ssao_fast2"
+    assert any(key[0] == name for key in K._cache)
+    diff = np.abs(got - want)
+    if method == "sao":
+        assert diff.max() <= 1e-3
+    else:
+        assert np.mean(diff <= 1e-3) >= 0.995 and diff.mean() <= 1e-4
+    if masked:
+        assert np.all(got[mask] == 1.0)
+
+
+def test_classes_variant_power_and_intensity(wb: backends.Backend, ref: backends.Backend,
+                                             rng: np.random.Generator) -> None:
+    depth, normals = fur_surface(rng, 33, 41, scale=6.0)
+    params = SSAOParams(method="sao", radius=7.0, samples=64, blur=0, bias=0.2,
+                        intensity=1.7, power=2.0, seed=11)
+    want = ref.ssao(depth, normals, params)
+    impl = wb.impl
+    try:
+        impl.ssao_variant = "classes"
+        got = wb.ssao(depth, normals, params)
+    finally:
+        impl.ssao_variant = "auto"
+    assert np.abs(got - want).max() <= 1e-3
+
+
+def test_classes_variant_falls_back(wb: backends.Backend, ref: backends.Backend,
+                                    rng: np.random.Generator) -> None:
+    """More samples than the class table holds: the fast kernel; perspective: plain."""
+    depth, normals = fur_surface(rng, 20, 26)
+    params = SSAOParams(method="sao", radius=3.0, samples=K.CLASS_SAMPLES + 3, blur=0)
+    impl = wb.impl
+    try:
+        impl.ssao_variant = "classes"
+        assert not impl._classes(params) and impl._fast(params)
+        got = wb.ssao(depth, normals, params)
+        camera = Camera.perspective(30.0, 30.0, 13.0, 10.0)
+        small = SSAOParams(method="sao", radius=0.5, samples=16, blur=0)
+        persp = wb.ssao(depth * 3, normals, small, camera)
+    finally:
+        impl.ssao_variant = "auto"
+    assert np.abs(got - ref.ssao(depth, normals, params)).max() <= 1e-3
+    assert np.abs(persp - ref.ssao(depth * 3, normals, small, camera)).max() <= 1e-3
+
+
+def test_class_tables() -> None:
+    samples = samples_for(SSAOParams(method="sao", samples=10, seed=4))
+    apron = 8
+    weights, screen, index = K.class_tables(samples.offsets, samples.rotation, 5.0, 1.0, apron)
+    rows, phase, stride = K.class_layout(apron)
+    assert weights.shape == (16 * 12, 4) and stride % 4 == 2 and 4 * phase >= 32 + 2 * apron
+    live = np.tile(np.arange(12) < 10, 16)
+    np.testing.assert_allclose(weights[live].sum(axis=1), 1 / 5.0, rtol=1e-6)
+    assert np.all(screen[~live, 2] < 0)  # padding samples never contribute
+    assert index.min() >= 0 and index.max() + stride < rows * stride
+    # the column map puts texel X of a row at (X mod 4)·S + X div 4
+    cols = K.class_columns(apron)
+    x = np.arange(32 + 2 * apron)
+    np.testing.assert_array_equal(cols[(x % 4) * phase + x // 4], x)
+
+
+def test_ssao_variant_from_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(warp_backend.SSAO_ENV, "classes")
+    assert warp_backend.create("warp:cpu", "float32").ssao_variant == "classes"
+    monkeypatch.setenv(warp_backend.SSAO_ENV, "Tiled")
+    assert warp_backend.create("warp:cpu", "float32").ssao_variant == "tiled"
+    monkeypatch.delenv(warp_backend.SSAO_ENV)
+    assert warp_backend.create("warp:cpu", "float32").ssao_variant == "auto"
+    monkeypatch.setenv(warp_backend.SSAO_ENV, "fastest")
+    with pytest.raises(FuraoError, match="FURAO_WARP_SSAO"):
+        warp_backend.create("warp:cpu", "float32")
