@@ -63,7 +63,7 @@ def table_md(result: dict[str, Any]) -> str:
             if r is None:
                 cells.append("–")
                 continue
-            ratio = f" (×{r['ratio_vs_paper']:.3g})" if "ratio_vs_paper" in r else ""
+            ratio = "" if "ratio_vs_paper" not in r else f" (×{_ms(r['ratio_vs_paper'])})"
             runs = f" [{r['repeats']}]" if r["repeats"] < 20 else ""
             cells.append(f"{_ms(r['median_ms'])}{ratio}{runs}")
         paper = next((by[(n, s)].get("paper_ms") for n in names if (n, s) in by), None)
