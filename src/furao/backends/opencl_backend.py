@@ -236,7 +236,10 @@ def _state(device: cl.Device) -> _DeviceState:
         state = _states.get(device.int_ptr)
         if state is None:
             context = cl.Context([device])
-            state = _DeviceState(device, context, cl.CommandQueue(context))
+            # profiling on, so that device events can time the stages (furao.bench)
+            queue = cl.CommandQueue(
+                context, properties=cl.command_queue_properties.PROFILING_ENABLE)
+            state = _DeviceState(device, context, queue)
             _states[device.int_ptr] = state
         return state
 
