@@ -11,9 +11,13 @@ The kernels live in :mod:`furao.backends.warp_kernels`; this module launches the
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import sys
+import tempfile
 import threading
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -40,6 +44,35 @@ RANK_CPU = 40
 
 _init_lock = threading.Lock()
 _initialised = False
+#: What Warp's native code prints on a machine without a CUDA driver: expected there (the
+#: registry simply lists no CUDA device), so it is not shown.
+NO_DRIVER_LINE = "Warp CUDA warning: Could not find or load the NVIDIA CUDA driver"
+
+
+@contextlib.contextmanager
+def _without_no_driver_warning() -> Iterator[None]:
+    """Capture file descriptor 2 around Warp's start; pass on everything but the no-driver line."""
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):  # no real stderr (embedded, captured)
+        yield
+        return
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    with tempfile.TemporaryFile(mode="w+b") as sink:
+        os.dup2(sink.fileno(), fd)
+        try:
+            yield
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, fd)
+            os.close(saved)
+            sink.seek(0)
+            text = sink.read().decode(errors="replace")
+            kept = [line for line in text.splitlines(keepends=True)
+                    if not line.startswith(NO_DRIVER_LINE)]
+            if kept:
+                sys.stderr.write("".join(kept))
 
 
 def init() -> None:
@@ -57,7 +90,8 @@ def init() -> None:
         cache = os.environ.get(CACHE_ENV)
         if cache:
             wp.config.kernel_cache_dir = os.path.abspath(os.path.expanduser(cache))
-        wp.init()
+        with _without_no_driver_warning():
+            wp.init()
         _initialised = True
 
 
