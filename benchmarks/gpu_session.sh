@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Every GPU figure of the project in one sitting: the CUDA / NVIDIA-OpenCL test subset, then
-# the Warp variant benchmark, the stage table, the OpenCL comparison and the mesh frame.
+# the Warp variant benchmark, the stage table (Warp CUDA beside NVIDIA OpenCL) and the mesh frame.
 #
 #   bash benchmarks/gpu_session.sh OUTDIR      (warp-lang and pyopencl importable)
 #
@@ -20,11 +20,10 @@ step() {
   echo "== $name: rc=$rc in $(( $(date +%s) - start )) s"
   tail -n "${TAIL:-12}" "$out/$name.log"
 }
-step tests 50 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_colour.py \
+step tests 40 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_colour.py \
   -k "cuda or nvidia"
-step warp 130 python3 benchmarks/bench_warp_gpu.py --device warp:cuda:0 --out "$out"
-step table 80 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nvidia \
+step warp 110 python3 benchmarks/bench_warp_gpu.py --device warp:cuda:0 --out "$out"
+step table 70 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nvidia \
   --out "$out" --no-progress
-step opencl 40 python3 benchmarks/bench_opencl.py --device nvidia --numpy-repeats 1 --out "$out/opencl_nvidia.json"
-step scene 80 python3 benchmarks/bench_scene.py --gpu --out "$out"
+step scene 60 python3 benchmarks/bench_scene.py --gpu --out "$out"
 tar -czf "$out.tar.gz" -C "$(dirname "$out")" "$(basename "$out")"

@@ -33,10 +33,11 @@ from . import warp_kernels as K
 CACHE_ENV = "FURAO_WARP_CACHE"
 #: Environment variable choosing the SSAO kernel variant (see :data:`SSAO_VARIANTS`).
 SSAO_ENV = "FURAO_WARP_SSAO"
-#: SSAO kernel variants: "auto"/"fast" (the fast tiled kernel where it applies, the default),
-#: "tiled" (the first tiled kernel), "plain" (global memory, any camera), "classes" (v3: the
-#: class-deinterleaved SAO kernel and the two-pixel hemisphere kernel, falling back to "fast"
-#: where they do not apply).
+#: SSAO kernel variants: "auto" (the default: on CUDA the class-deinterleaved kernel for SAO
+#: and the fast tiled kernel for the hemisphere, the fastest measured of each), "fast" (the
+#: fast tiled kernel for both), "tiled" (the first tiled kernel), "plain" (global memory, any
+#: camera), "classes" (the class-deinterleaved SAO kernel and the two-pixel hemisphere
+#: kernel); each falls back to "fast", then "plain", where it does not apply.
 SSAO_VARIANTS = ("auto", "fast", "tiled", "plain", "classes")
 #: Rank of the CUDA and CPU devices in the registry's "fastest available" order.
 RANK_CUDA = 0
@@ -409,12 +410,18 @@ class WarpBackend:
                 and params.samples <= K.SAMPLE_TILE)
 
     def _classes(self, params: SSAOParams) -> bool:
-        """Whether the v3 kernels apply (SAO: the class table fits in shared memory)."""
-        if self.ssao_variant != "classes":
-            return False
+        """Whether the v3 kernels apply (SAO: the class table fits in shared memory).
+
+        "auto" takes the classes kernel for SAO on CUDA, where it measured 0.245 ms against
+        the fast kernel's 0.288 ms (H100, Full HD, N = 64); the two-pixel hemisphere kernel
+        measured slower than the fast one (0.291 against 0.281 ms), so only "classes" asks
+        for it.
+        """
         if params.method == "sao":
-            return params.samples <= K.CLASS_SAMPLES
-        return params.samples <= K.SAMPLE_TILE
+            wanted = self.ssao_variant == "classes" or (self.ssao_variant == "auto"
+                                                        and self.is_cuda)
+            return wanted and params.samples <= K.CLASS_SAMPLES
+        return self.ssao_variant == "classes" and params.samples <= K.SAMPLE_TILE
 
     def _class_tables(self, samples: SampleSet, camera: Camera, params: SSAOParams,
                       apron: int) -> tuple[wp.array, ...]:
