@@ -133,7 +133,8 @@ def _render(args: argparse.Namespace) -> int:
     print(f"furao {__version__}: {hm.source}")
     print(f"backend {result.backend}, {w}×{h} px, {args.precision}")
     print("timings (ms): " + ", ".join(f"{k} {v * 1e3:.2f}" for k, v in result.timings.items())
-          + f"; total {result.total_seconds * 1e3:.1f}")
+          + f"; total {result.total_seconds * 1e3:.1f} (a backend's first frame includes "
+          "building its kernels; see 'furao bench' for steady-state times)")
     print(result.plan.explain())
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
