@@ -2,7 +2,7 @@
 # Every GPU figure of the project in one sitting: the CUDA / NVIDIA-OpenCL test subset, then
 # the Warp variant benchmark, the stage table (Warp CUDA beside NVIDIA OpenCL) and the mesh frame.
 #
-#   bash benchmarks/gpu_session.sh OUTDIR      (warp-lang and pyopencl importable)
+#   bash benchmarks/run_gpu.sh OUTDIR      (warp-lang and pyopencl importable)
 #
 # Each step has its own time limit so that one slow step cannot take the others with it; the
 # logs and JSON results land in OUTDIR, packed into OUTDIR.tar.gz at the end.
