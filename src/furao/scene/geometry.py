@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Literal
 
 import numpy as np
@@ -87,23 +88,31 @@ class Mesh:
     def triangle_count(self) -> int:
         return int(self.faces.shape[0])
 
-    @property
+    # the vertices are read-only, so the measures are computed once (a frame's ray cast
+    # asks for them every frame)
+
+    @cached_property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """(min corner, max corner) of the bounding box."""
-        return self.vertices.min(axis=0), self.vertices.max(axis=0)
+        """(min corner, max corner) of the bounding box (read-only arrays)."""
+        lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        lo.setflags(write=False)
+        hi.setflags(write=False)
+        return lo, hi
 
-    @property
+    @cached_property
     def center(self) -> np.ndarray:
-        """Bounding-box centre (the spherical projection's centre)."""
+        """Bounding-box centre (the spherical projection's centre; read-only)."""
         lo, hi = self.bounds
-        return (lo + hi) / 2.0
+        c = (lo + hi) / 2.0
+        c.setflags(write=False)
+        return c
 
-    @property
+    @cached_property
     def radius(self) -> float:
         """Radius of the bounding sphere about :attr:`center`."""
         return float(np.max(np.linalg.norm(self.vertices - self.center, axis=1)))
 
-    @property
+    @cached_property
     def extent(self) -> float:
         """Largest bounding-box side (the box projection's scale)."""
         lo, hi = self.bounds
@@ -140,6 +149,16 @@ class Mesh:
         """World length of one texture texel on this surface (area-weighted median over
         faces), for a (Ht, Wt) texture tiled ``uv_scale`` times per unit of UV."""
         ht, wt = texture_shape
+        texels = math.sqrt(float(wt) * float(ht)) * abs(float(uv_scale))
+        if not texels > 0.0:
+            raise FuraoError(f"mesh {self.name!r}: no face has a non-degenerate UV area")
+        return self._uv_length / texels
+
+    @cached_property
+    def _uv_length(self) -> float:
+        """Area-weighted median over faces of √(world area / UV area): the world length of
+        one unit of UV (every face's ratio scales alike with the texture, so one median
+        serves every texture size and ``uv_scale``)."""
         p = self.vertices[self.faces]
         area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
         if self.uv_mode == "vertex":
@@ -149,7 +168,7 @@ class Mesh:
             fn = np.repeat(self.face_normals()[:, None, :], 3, axis=1)
             t = self.project_uv(p, fn)
         e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
-        uv_area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) * wt * ht * uv_scale**2
+        uv_area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
         ok = (uv_area > 0) & (area > 0)
         # a projection's seam faces span a whole repeat: the median ignores them
         if self.uv_mode != "vertex":
