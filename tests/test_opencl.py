@@ -2,7 +2,8 @@
 precision, fast math, and the errors for a missing platform, fp64 and device limits.
 
 The stage results themselves are covered for every backend by tests/test_stages.py; here they
-are checked only where OpenCL-specific code paths (vector tails, float64) decide them.
+are checked only where OpenCL-specific code paths (vector tails, float64) decide them. The GPU
+kernel shape, forced on this device, has its own stage suite: tests/test_opencl_shapes.py.
 """
 
 from __future__ import annotations
@@ -206,10 +207,15 @@ def test_buffers_over_the_device_limit_are_refused(found) -> None:
 # -- OpenCL-specific code paths -----------------------------------------------------------------
 
 
+@pytest.mark.parametrize("shape", ob.KERNEL_SHAPES)
 @pytest.mark.parametrize("method", ["hemisphere", "sao"])
-def test_ssao_vector_tails_masks_and_cameras(found, method: str) -> None:
-    """Widths that are no multiple of the SIMD width, masked lanes, wrap and perspective."""
-    ocl, ref = get(found.name, "float32"), get("numpy", "float64")
+def test_ssao_vector_tails_masks_and_cameras(found, method: str, shape: str) -> None:
+    """Widths that are no multiple of the SIMD width (or of the GPU shape's blocks), masked
+    lanes, wrap and perspective, in both kernel shapes."""
+    from furao.backends.base import Backend
+
+    ocl = Backend(ob.OpenCLBackend(found, "float32", kernel_shape=shape))
+    ref = get("numpy", "float64")
     h, w = 19, 2 * ob.MAX_VECTOR_WIDTH + 5
     depth, normals = ref.texture_surface(_terrain(h, w).astype(np.float64), 6.0)
     mask = np.zeros((h, w), dtype=bool)
@@ -256,8 +262,12 @@ def test_every_vector_width_agrees(found, width: int) -> None:
             assert np.mean(diff <= 1e-3) >= 0.995 and diff.mean() <= 1e-4
 
 
-def test_data_stays_on_the_device_between_stages(found) -> None:
-    ocl, ref = get(found.name, "float32"), get("numpy", "float64")
+@pytest.mark.parametrize("shape", ob.KERNEL_SHAPES)
+def test_data_stays_on_the_device_between_stages(found, shape: str) -> None:
+    from furao.backends.base import Backend
+
+    ocl = Backend(ob.OpenCLBackend(found, "float32", kernel_shape=shape))
+    ref = get("numpy", "float64")
     image = np.random.default_rng(2).integers(0, 256, (17, 29, 3), dtype=np.uint8)
     lstar = ocl.lstar(image, to_numpy=False)
     assert isinstance(lstar, ob.cla.Array)

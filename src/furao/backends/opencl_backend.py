@@ -11,6 +11,17 @@ options that switch work off are compile-time ``#define``\\ s, colour constants 
 :mod:`furao.colour` as ``-D`` options, and ``-cl-fast-relaxed-math`` is used only when asked
 for (``fast_math=True`` or ``FURAO_OPENCL_FAST_MATH=1``). Device arrays are
 ``pyopencl.array.Array``; data stays on the device between stages.
+
+Kernel shapes: every stage has two. The CPU shape (PoCL and other CPU devices) launches exact
+global sizes with no local size, so kernels need no bounds test and PoCL vectorises them across
+work-items; SSAO shades several adjacent pixels per work-item with explicit vector types. The
+GPU shape (``-DGPU_SHAPE``) launches explicit local sizes (256, or 32 x 8 for images) with
+global sizes rounded up and a bounds test, reads uint8 images as whole 32-bit words (4 pixels
+per work-item), writes a*b* interleaved directly, and runs the blur, the denoise and
+orthographic SSAO from tiles in local memory (falling back to the global-memory kernels where
+a tile would not fit). The shape follows the device type (GPU devices: "gpu", others: "cpu");
+``kernel_shape="cpu" | "gpu"`` (:func:`create`, :class:`OpenCLBackend`) or the environment
+variable ``FURAO_OPENCL_SHAPE=cpu|gpu`` forces one, e.g. to test the GPU shape on PoCL.
 """
 
 from __future__ import annotations
@@ -40,6 +51,16 @@ FAST_MATH_ENV = "FURAO_OPENCL_FAST_MATH"
 RANK_GPU, RANK_POCL, RANK_OTHER = 10, 20, 30
 #: Widest SIMD the vectorised kernels use on CPU devices (lanes of one work-item).
 MAX_VECTOR_WIDTH = 16
+#: Set to "cpu" or "gpu" to force a kernel shape (default: from the device type).
+SHAPE_ENV = "FURAO_OPENCL_SHAPE"
+#: The kernel shapes (see the module docstring).
+KERNEL_SHAPES = ("cpu", "gpu")
+#: GPU shape: local size of 1-D kernels and of 2-D (image) kernels, work-items.
+LOCAL_1D, LOCAL_2D = 256, (32, 8)
+#: GPU shape: pixel block (and local size) of the tiled SSAO and denoise kernels.
+TILE_W, TILE_H = 32, 16
+#: GPU shape: pixels per work-item of the vertical blur pass (rows LOCAL_2D[1] apart).
+BLUR_ROWS = 4
 
 _PROBE_SOURCE = """
 __kernel void probe(__global float *a) { a[get_global_id(0)] = cbrt(a[0]) + 1.0f; }
@@ -201,15 +222,33 @@ def _from_pyopencl_ctx(found: list[_Found]) -> _Found:
     raise FuraoError(f"PYOPENCL_CTX={value!r} selects {device.name!r}, which is not listed")
 
 
-def create(name: str, precision: str, *, fast_math: bool | None = None) -> OpenCLBackend:
+def create(name: str, precision: str, *, fast_math: bool | None = None,
+           kernel_shape: str | None = None) -> OpenCLBackend:
     """The OpenCL backend on the device ``name`` names, at ``precision``.
 
     ``fast_math`` (default: the ``FURAO_OPENCL_FAST_MATH`` environment variable) builds with
-    ``-cl-fast-relaxed-math``; results may then leave SPEC's tolerances.
+    ``-cl-fast-relaxed-math``; results may then leave SPEC's tolerances. ``kernel_shape``
+    ("cpu" or "gpu"; default: ``FURAO_OPENCL_SHAPE``, else from the device type) picks the
+    kernels' shape (see the module docstring).
     """
     if fast_math is None:
         fast_math = os.environ.get(FAST_MATH_ENV, "").strip() in ("1", "true", "yes", "on")
-    return OpenCLBackend(_select(name), precision, fast_math=fast_math)
+    return OpenCLBackend(_select(name), precision, fast_math=fast_math,
+                         kernel_shape=kernel_shape)
+
+
+def default_shape(device: cl.Device) -> str:
+    """The kernel shape for ``device``: ``FURAO_OPENCL_SHAPE`` if set, else "gpu" on GPUs."""
+    forced = os.environ.get(SHAPE_ENV, "").strip().lower()
+    if forced:
+        if forced not in KERNEL_SHAPES:
+            raise FuraoError(f"{SHAPE_ENV}={forced!r} is not a kernel shape: use 'cpu' or 'gpu'")
+        return forced
+    return "gpu" if device.type & cl.device_type.GPU else "cpu"
+
+
+def _round_up(size: int, step: int) -> int:
+    return -(-size // step) * step
 
 
 # -- per-device state: context, queue, program and kernel caches -------------------------------
@@ -299,7 +338,7 @@ class OpenCLBackend:
     """Every SPEC stage as OpenCL C kernels on one device, in ``precision``."""
 
     def __init__(self, found: _Found, precision: str = "float32", *,
-                 fast_math: bool = False) -> None:
+                 fast_math: bool = False, kernel_shape: str | None = None) -> None:
         if precision == "float64" and not found.fp64:
             raise FuraoError(
                 f"{found.name} ({found.device.name.strip()}) has no cl_khr_fp64: "
@@ -317,6 +356,13 @@ class OpenCLBackend:
         dev = found.device
         self.max_alloc = int(dev.max_mem_alloc_size)
         """Largest single buffer the device allows, bytes."""
+        self.local_mem = int(dev.local_mem_size)
+        """Local memory of one work-group, bytes (bounds the GPU shape's tiles)."""
+        self.max_constant = int(dev.max_constant_buffer_size)
+        """Largest __constant buffer, bytes (bounds the GPU shape's blur taps)."""
+        self.max_group = int(dev.max_work_group_size)
+        """Most work-items in one work-group."""
+        self.kernel_shape = default_shape(dev) if kernel_shape is None else kernel_shape
         double = precision == "float64"
         self.vector_width = _vector_width(dev, double)
         """SIMD lanes per work-item of the SSAO kernels (1 on GPUs)."""
@@ -332,12 +378,30 @@ class OpenCLBackend:
     # -- programs and kernels ----------------------------------------------------------------
 
     @property
+    def kernel_shape(self) -> str:
+        """"cpu" or "gpu": which kernels the stages launch (settable; see the module doc)."""
+        return self._shape
+
+    @kernel_shape.setter
+    def kernel_shape(self, shape: str) -> None:
+        if shape not in KERNEL_SHAPES:
+            raise FuraoError(f"kernel_shape={shape!r} is not a kernel shape: use 'cpu' or 'gpu'")
+        self._shape = shape
+
+    @property
+    def _gpu(self) -> bool:
+        return self._shape == "gpu"
+
+    @property
     def program_builds(self) -> int:
         """How many programs have been built on this backend's device so far."""
         return self._state.builds
 
     def kernel(self, program: str, name: str, *defines: str) -> cl.Kernel:
         """The cached kernel ``name`` of ``program`` built with ``defines`` (``-D`` options)."""
+        if self._gpu:
+            defines = (*defines, "GPU_SHAPE", f"TILE_W={TILE_W}", f"TILE_H={TILE_H}",
+                       f"BLUR_ROWS={BLUR_ROWS}")
         options = self._base + tuple(sorted(f"-D{d}" for d in defines))
         state = self._state
         key = (program, options, name)
@@ -357,8 +421,24 @@ class OpenCLBackend:
             knl = state.kernels.setdefault(key, cl.Kernel(prg, name))
         return knl
 
-    def _run(self, knl: cl.Kernel, size: tuple[int, ...], *args: object) -> None:
-        knl(self.queue, size, None, *args)
+    def _run(self, knl: cl.Kernel, size: tuple[int, ...], *args: object,
+             local: tuple[int, ...] | None = None) -> None:
+        """Launch ``knl`` over ``size`` work-items: exactly (CPU shape), or rounded up to
+        whole work-groups of ``local`` (GPU shape; default 256 or 32 x 8)."""
+        if not self._gpu:
+            knl(self.queue, size, None, *args)
+            return
+        if local is None:
+            local = (LOCAL_1D,) if len(size) == 1 else LOCAL_2D
+        rounded = tuple(_round_up(s, g) for s, g in zip(size, local, strict=True))
+        knl(self.queue, rounded, local, *args)
+
+    def _fits(self, knl: cl.Kernel, local: tuple[int, ...], nbytes: int) -> bool:
+        """Whether ``knl`` runs with work-groups of ``local`` and ``nbytes`` of local memory."""
+        items = math.prod(local)
+        most = knl.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE,
+                                       self._state.device)
+        return items <= min(most, self.max_group) and nbytes <= self.local_mem
 
     def _i(self, value: int) -> np.int32:
         return np.int32(value)
@@ -446,6 +526,14 @@ class OpenCLBackend:
                 defines.append(f"IN_SCALE={_literal(65535.0, self.precision == 'float64')}")
         n = h * w
         lstar = self._empty((h, w))
+        if self._gpu:
+            # a*b* interleaved by the kernel; uint8: 4 pixels (CHANNELS words) per work-item
+            ab_out = None if lstar_only else self._empty((h, w, 2))
+            name, items = ("lab_words", -(-n // 4)) if kind == "uint8" else ("lab", n)
+            self._run(self.kernel("stages", name, *defines), (items,), image.data,
+                      None if lut is None else lut.data, self._i(n), lstar.data,
+                      None if ab_out is None else ab_out.data)
+            return lstar, ab_out
         planes = None if lstar_only else self._empty((2, h, w))
         knl = self.kernel("stages", "lab", *defines)
         self._run(knl, (n,), image.data, None if lut is None else lut.data, self._i(n),
@@ -469,7 +557,16 @@ class OpenCLBackend:
         out = self._empty(lstar.shape)
         self._run(self.kernel("stages", "height", *(["INVERT"] if invert else [])), (n,),
                   lstar.data, self._i(n), out.data)
-        if normalize:
+        if normalize and self._gpu:
+            groups = max(1, min(1024, -(-n // (LOCAL_1D * 8))))
+            lo, hi = self._empty((groups,)), self._empty((groups,))
+            self._run(self.kernel("stages", "minmax_groups"), (groups * LOCAL_1D,), out.data,
+                      self._i(n), lo.data, hi.data)
+            self._run(self.kernel("stages", "minmax_groups_final"), (LOCAL_1D,), lo.data,
+                      hi.data, self._i(groups))
+            self._run(self.kernel("stages", "normalize_range"), (n,), out.data, lo.data,
+                      hi.data, self._i(n))
+        elif normalize:
             parts = min(n, 1024)
             lo, hi = self._empty((parts,)), self._empty((parts,))
             self._run(self.kernel("stages", "minmax_partial"), (parts,), out.data, self._i(n),
@@ -487,11 +584,39 @@ class OpenCLBackend:
         wrap = ["EDGE_WRAP"] if edge == "wrap" else []
         rows, out = self._empty((h, w)), self._empty((h, w))
         n = self._i(weights.size)
+        if self._gpu and weights.size * self.dtype.itemsize <= self.max_constant:
+            self._blur_tiled(plane, taps, weights.size, wrap, rows, out)
+            return out
         self._run(self.kernel("stages", "blur_pass", "STEP_X", *wrap), (w, h), plane.data,
                   taps.data, n, self._i(w), self._i(h), rows.data)
         self._run(self.kernel("stages", "blur_pass", *wrap), (w, h), rows.data, taps.data, n,
                   self._i(w), self._i(h), out.data)
         return out
+
+    def _blur_tiled(self, plane: cla.Array, taps: cla.Array, ntaps: int, wrap: list[str],
+                    rows: cla.Array, out: cla.Array) -> None:
+        """GPU shape: both blur passes from local-memory tiles (each pass falls back to the
+        global-memory kernel, with its bounds test, where its tile would not fit)."""
+        h, w = plane.shape
+        r, size = ntaps // 2, self.dtype.itemsize
+        n, wi, hi = self._i(ntaps), self._i(w), self._i(h)
+        across = self.kernel("stages", "blur_rows_tile", *wrap)
+        line = (LOCAL_1D + 2 * r) * size
+        if self._fits(across, (LOCAL_1D, 1), line):
+            self._run(across, (w, h), plane.data, taps.data, n, wi, hi, cl.LocalMemory(line),
+                      rows.data, local=(LOCAL_1D, 1))
+        else:
+            self._run(self.kernel("stages", "blur_pass", "STEP_X", *wrap), (w, h), plane.data,
+                      taps.data, n, wi, hi, rows.data)
+        down = self.kernel("stages", "blur_cols_tile", *wrap)
+        tw, th = LOCAL_2D
+        tile = tw * (th * BLUR_ROWS + 2 * r) * size
+        if self._fits(down, LOCAL_2D, tile):
+            self._run(down, (w, -(-h // BLUR_ROWS)), rows.data, taps.data, n, wi, hi,
+                      cl.LocalMemory(tile), out.data)
+        else:
+            self._run(self.kernel("stages", "blur_pass", *wrap), (w, h), rows.data, taps.data,
+                      n, wi, hi, out.data)
 
     def albedo(self, lstar_blurred: cla.Array, ab: cla.Array) -> cla.Array:
         lstar_blurred, ab = self._real_array(lstar_blurred), self._real_array(ab)
@@ -543,7 +668,7 @@ class OpenCLBackend:
              camera: Camera, params: SSAOParams, samples: SampleSet, edge: str) -> cla.Array:
         depth, normals = self._real_array(depth), self._real_array(normals)
         h, w = depth.shape
-        vw = self.vector_width
+        vw = 1 if self._gpu else self.vector_width
         defines = [f"VW={vw}"]
         if samples.method == "sao":
             defines.append("METHOD_SAO")
@@ -558,6 +683,10 @@ class OpenCLBackend:
         key = (samples.method, samples.offsets.tobytes(), samples.rotation.tobytes())
         offsets = self._table(("offsets", *key), samples.offsets)
         rotation = self._table(("rotation", *key), samples.rotation)
+        if self._gpu and not camera.is_perspective:
+            tiled = self._ssao_tiled(depth, normals, mask, camera, params, samples, defines)
+            if tiled is not None:
+                return tiled
         reach = self._reach(camera, params, samples, w, h)
         padded = self._empty((h + 3, w + 3))
         self._run(self.kernel("ssao", "pad", *defines), (w + 3, h + 3), depth.data, self._i(w),
@@ -573,18 +702,64 @@ class OpenCLBackend:
                   r(camera.pixel_size), self._i(reach), out.data)
         return out
 
+    def _ssao_tiled(self, depth: cla.Array, normals: cla.Array, mask: cla.Array | None,
+                    camera: Camera, params: SSAOParams, samples: SampleSet,
+                    defines: list[str]) -> cla.Array | None:
+        """GPU shape, orthographic camera: A from the tiled kernel, or None where its depth
+        tile (the block plus the taps' reach) and sample table do not fit in local memory."""
+        h, w = depth.shape
+        reach = self._tap_reach(camera, params, samples)
+        if reach > 4 * (w + h + TILE_W + TILE_H):  # taps far outside the image: no tile
+            return None
+        apron = int(reach)
+        size = self.dtype.itemsize
+        tile = ((TILE_W + 2 * apron) | 1) * (TILE_H + 2 * apron) * size
+        table = samples.count * 4 * size
+        knl = self.kernel("ssao", "ssao_tile", *defines)
+        if not self._fits(knl, (TILE_W, TILE_H), tile + table):
+            return None
+        key = (samples.method, samples.offsets.tobytes(), samples.rotation.tobytes())
+        rotation = self._table(("rotation", *key), samples.rotation)
+        offsets = self._table(("offsets4", *key), lambda: self._offsets4(samples))
+        out = self._empty((h, w))
+        r = self._r
+        self._run(knl, (w, h), depth.data, normals.data, None if mask is None else mask.data,
+                  offsets.data, rotation.data, self._i(w), self._i(h), self._i(samples.count),
+                  r(params.radius), r(params.bias), r(params.intensity), r(params.power),
+                  r(1.0 / params.radius), r(params.bias / params.radius), r(camera.pixel_size),
+                  self._i(apron), cl.LocalMemory(tile), cl.LocalMemory(table), out.data,
+                  local=(TILE_W, TILE_H))
+        return out
+
     @staticmethod
-    def _reach(camera: Camera, params: SSAOParams, samples: SampleSet, w: int, h: int) -> int:
+    def _offsets4(samples: SampleSet) -> np.ndarray:
+        """The GPU shape's (N, 4) sample table: hemisphere kx, ky, kz, 0; SAO ax, ay,
+        ax² + ay², 0 (float64, cast on upload)."""
+        table = np.zeros((samples.count, 4), dtype=np.float64)
+        table[:, :3] = samples.offsets
+        if samples.method == "sao":
+            table[:, 2] = np.sum(samples.offsets[:, :2] ** 2, axis=1)
+        return table
+
+    @staticmethod
+    def _tap_reach(camera: Camera, params: SSAOParams, samples: SampleSet) -> float:
         """Pixels that bound how far any tap lands from its pixel (orthographic cameras), with
-        a margin for the bilinear footprint; w + h (never interior) for perspective."""
-        if camera.is_perspective:
-            return w + h
+        a margin of 2 for the bilinear footprint, rounded up."""
         if samples.method == "sao":
             longest = float(np.max(samples.offsets[:, 2]))  # α ≤ 1
         else:
             longest = float(np.max(np.linalg.norm(samples.offsets, axis=1)))
         reach = params.radius * longest / camera.pixel_size * (1.0 + 1e-6)
-        return int(min(math.ceil(reach) + 2, w + h))
+        return float(math.ceil(reach) + 2) if math.isfinite(reach) else math.inf
+
+    @classmethod
+    def _reach(cls, camera: Camera, params: SSAOParams, samples: SampleSet, w: int,
+               h: int) -> int:
+        """Pixels that bound how far any tap lands from its pixel (orthographic cameras), with
+        a margin for the bilinear footprint; w + h (never interior) for perspective."""
+        if camera.is_perspective:
+            return w + h
+        return int(min(cls._tap_reach(camera, params, samples), w + h))
 
     def denoise(self, ao: cla.Array, mask: cla.Array | None, size: int) -> cla.Array:
         ao = self._real_array(ao)
@@ -592,6 +767,16 @@ class OpenCLBackend:
         lo, hi = self._i(size // 2), self._i((size + 1) // 2 - 1)
         masked = ["HAS_MASK"] if mask is not None else []
         m = None if mask is None else mask.data
+        if self._gpu:
+            knl = self.kernel("ssao", "box_tile", *masked)
+            plane = (TILE_W + size - 1) * (TILE_H + size - 1) * self.dtype.itemsize
+            second = plane if mask is not None else self.dtype.itemsize
+            if self._fits(knl, (TILE_W, TILE_H), plane + second):
+                out = self._empty((h, w))
+                self._run(knl, (w, h), ao.data, m, self._i(w), self._i(h), lo, hi,
+                          cl.LocalMemory(plane), cl.LocalMemory(second), out.data,
+                          local=(TILE_W, TILE_H))
+                return out
         num, den, out = self._empty((h, w)), self._empty((h, w)), self._empty((h, w))
         self._run(self.kernel("ssao", "box_rows", *masked), (w, h), ao.data, m, self._i(w),
                   self._i(h), lo, hi, num.data, den.data)

@@ -4,6 +4,7 @@
  *   REAL_DOUBLE      work in double (needs cl_khr_fp64), else float
  *   VW               SIMD width of the vectorised kernels (1, 2, 4, 8 or 16)
  *   EDGE_WRAP        wrap addressing (else clamp)
+ *   GPU_SHAPE        the GPU kernel shape (see IN_RANGE); else the CPU shape
  *   C_*              colour constants generated from furao/colour.py
  */
 
@@ -11,6 +12,7 @@
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 typedef double REAL;
 typedef double2 real2;
+typedef double4 real4;
 typedef double8 real8;
 #define REAL_UINT ulong
 #define RL(x) (x)
@@ -18,6 +20,7 @@ typedef double8 real8;
 #else
 typedef float REAL;
 typedef float2 real2;
+typedef float4 real4;
 typedef float8 real8;
 #define REAL_UINT uint
 #define RL(x) (x##f)
@@ -26,6 +29,16 @@ typedef float8 real8;
 
 #ifndef VW
 #define VW 1
+#endif
+
+/* IN_RANGE(cond): the bounds test of the GPU shape, whose global sizes are rounded up to a
+ * multiple of an explicit local size; nothing in the CPU shape, whose global sizes are exact
+ * (straight-line kernels are what PoCL vectorises across work-items) */
+#ifdef GPU_SHAPE
+#define IN_RANGE(cond) \
+    if (!(cond)) return
+#else
+#define IN_RANGE(cond)
 #endif
 
 #define CAT_(a, b) a##b
@@ -323,5 +336,6 @@ inline realV bilinear_interior_rows(__global const REAL *plane, int w, realV u, 
  * and two after each row and column. Global size (w + 3, h + 3). */
 __kernel void pad(__global const REAL *plane, const int w, const int h, __global REAL *padded) {
     const int i = get_global_id(0), j = get_global_id(1);
+    IN_RANGE(i < w + 3 && j < h + 3);
     padded[j * (w + 3) + i] = plane[address(j - 1, h) * w + address(i - 1, w)];
 }

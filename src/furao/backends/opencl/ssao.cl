@@ -43,6 +43,30 @@ inline realV smoothstep01(realV x) {
 #define OCCLUDED(zs, sz) ((zs) <= (sz) - bias)
 #endif
 
+/* tangent frame: T = normalize(r - N (r.N)), fallbacks (1,0,0) then (0,1,0); B = N x T;
+ * declares tx, ty, tz and bx, by, bz from the rotation (rc, rs) and the normal (nx, ny, nz) */
+#define TANGENT_FRAME                                                                          \
+    realV rn = rc * nx + rs * ny;                                                              \
+    realV tx = rc - nx * rn, ty = rs - ny * rn, tz = -(nz * rn);                               \
+    realV len = sqrt(tx * tx + ty * ty + tz * tz);                                             \
+    if (ANY(len < RL(1e-6))) {                                                                 \
+        realV ax = RL(1.0) - nx * nx, ay = -(ny * nx), az = -(nz * nx); /* r = (1, 0, 0) */    \
+        realV alen = sqrt(ax * ax + ay * ay + az * az);                                        \
+        realV bx = -(nx * ny), by = RL(1.0) - ny * ny, bz = -(nz * ny); /* r = (0, 1, 0) */    \
+        realV blen = sqrt(bx * bx + by * by + bz * bz);                                        \
+        realV use_a = len < RL(1e-6) ? (realV)RL(1.0) : (realV)RL(0.0);                        \
+        realV use_b = use_a != RL(0.0) && alen < RL(1e-6) ? (realV)RL(1.0) : (realV)RL(0.0);   \
+        tx = use_b != RL(0.0) ? bx : (use_a != RL(0.0) ? ax : tx);                             \
+        ty = use_b != RL(0.0) ? by : (use_a != RL(0.0) ? ay : ty);                             \
+        tz = use_b != RL(0.0) ? bz : (use_a != RL(0.0) ? az : tz);                             \
+        len = use_b != RL(0.0) ? blen : (use_a != RL(0.0) ? alen : len);                       \
+    }                                                                                          \
+    len = fmax(len, (realV)RL(1e-30));                                                         \
+    tx /= len;                                                                                 \
+    ty /= len;                                                                                 \
+    tz /= len;                                                                                 \
+    const realV bx = ny * tz - nz * ty, by = nz * tx - nx * tz, bz = nx * ty - ny * tx;
+
 /* one tap of each estimator; SAMPLE is the depth lookup (interior or edge-addressed) */
 #define HEMISPHERE_TAP(SAMPLE)                                                                \
     {                                                                                         \
@@ -116,27 +140,7 @@ __kernel void ssao(__global const REAL *depth, __global const REAL *padded,
     const int interior = x0 >= reach && x0 + VW + 2 + reach < w && y >= reach && y + reach < h;
 
 #ifndef METHOD_SAO
-    /* tangent frame: T = normalize(r - N (r.N)), fallbacks (1,0,0) then (0,1,0); B = N x T */
-    realV rn = rc * nx + rs * ny;
-    realV tx = rc - nx * rn, ty = rs - ny * rn, tz = -(nz * rn);
-    realV len = sqrt(tx * tx + ty * ty + tz * tz);
-    if (ANY(len < RL(1e-6))) {
-        realV ax = RL(1.0) - nx * nx, ay = -(ny * nx), az = -(nz * nx); /* r = (1, 0, 0) */
-        realV alen = sqrt(ax * ax + ay * ay + az * az);
-        realV bx = -(nx * ny), by = RL(1.0) - ny * ny, bz = -(nz * ny); /* r = (0, 1, 0) */
-        realV blen = sqrt(bx * bx + by * by + bz * bz);
-        realV use_a = len < RL(1e-6) ? (realV)RL(1.0) : (realV)RL(0.0);
-        realV use_b = use_a != RL(0.0) && alen < RL(1e-6) ? (realV)RL(1.0) : (realV)RL(0.0);
-        tx = use_b != RL(0.0) ? bx : (use_a != RL(0.0) ? ax : tx);
-        ty = use_b != RL(0.0) ? by : (use_a != RL(0.0) ? ay : ty);
-        tz = use_b != RL(0.0) ? bz : (use_a != RL(0.0) ? az : tz);
-        len = use_b != RL(0.0) ? blen : (use_a != RL(0.0) ? alen : len);
-    }
-    len = fmax(len, (realV)RL(1e-30));
-    tx /= len;
-    ty /= len;
-    tz /= len;
-    const realV bx = ny * tz - nz * ty, by = nz * tx - nx * tz, bz = nx * ty - ny * tx;
+    TANGENT_FRAME
     /* the frame scaled by R: S = P + kx T' + ky B' + kz N' */
     const realV rtx = tx * radius, rty = ty * radius, rtz = tz * radius;
     const realV rbx = bx * radius, rby = by * radius, rbz = bz * radius;
@@ -223,3 +227,182 @@ __kernel void box_cols(__global const REAL *num, __global const REAL *den,
 #endif
     out[y * w + x] = a;
 }
+
+/* -- the GPU shape's tiled kernels --------------------------------------------------------------
+ * A (TILE_W, TILE_H) work-group shades a TILE_W x TILE_H pixel block, one pixel per work-item,
+ * from a copy in local memory of the block and an apron around it (`edge` addressing done
+ * once, at the load). The host picks these kernels only where the copy fits. */
+
+#ifdef GPU_SHAPE
+
+/* a / b, approximate only where the caller asked for fast math */
+#ifdef __FAST_RELAXED_MATH__
+#define DIVIDE(a, b) native_divide(a, b)
+#else
+#define DIVIDE(a, b) ((a) / (b))
+#endif
+
+#ifndef PERSPECTIVE
+/* Bilinear depth from the local tile (row stride `stride`) at ex = x' - 0.5, ey = y' - 0.5,
+ * with (x', y') = (u - 0.5, v - 0.5) in the tile's texel coordinates: the texel pair starts at
+ * rint(ex) (= floor(x') but for exact ties, where the weight becomes 1 on the same texels), so
+ * x' - rint(ex) is in [0, 1]. The coordinates are first clamped to [0, emx] x [0, emy] (only
+ * ever moves a NaN; the apron holds every finite tap). Without fast math, rint is two exact
+ * float adds of 1.5 2^23 and the integer comes from the sum's bits. */
+inline REAL tile_bilinear(__local const REAL *tile, const int stride, REAL ex, REAL ey,
+                          const REAL emx, const REAL emy) {
+    ex = fmin(fmax(ex, RL(0.0)), emx);
+    ey = fmin(fmax(ey, RL(0.0)), emy);
+#if defined(__FAST_RELAXED_MATH__) || defined(REAL_DOUBLE)
+    const REAL nx = rint(ex), ny = rint(ey);
+    const int ix = (int)nx, iy = (int)ny;
+#else
+    const float fx = ex + 12582912.0f, fy = ey + 12582912.0f;
+    const float nx = fx - 12582912.0f, ny = fy - 12582912.0f;
+    const int ix = as_int(fx) - 0x4B400000, iy = as_int(fy) - 0x4B400000;
+#endif
+    const REAL wx = (ex - nx) + RL(0.5), wy = (ey - ny) + RL(0.5);
+    __local const REAL *t = tile + iy * stride + ix;
+    const REAL a = t[0], b = t[1], c = t[stride], d = t[stride + 1];
+    const REAL top = a + wx * (b - a), bottom = c + wx * (d - c);
+    return top + wy * (bottom - top);
+}
+
+/* SSAO under an orthographic camera: the depth tile with an apron of `apron` texels (the
+ * farthest tap's reach, in pixels, plus 2 for the bilinear footprint) and the sample table
+ * ((N, 4): hemisphere kx, ky, kz; SAO ax, ay, ax^2 + ay^2) go to local memory once; every tap
+ * is then ~3 FMAs per coordinate and four local reads. Global size: the image rounded up to
+ * whole blocks. Local memory: tile (TILE_H + 2 apron) x ((TILE_W + 2 apron) | 1), offs N. */
+__kernel __attribute__((reqd_work_group_size(TILE_W, TILE_H, 1))) void ssao_tile(
+    __global const REAL *depth, __global const REAL *normals, __global const uchar *mask,
+    __global const real4 *offsets, __global const REAL *rotation, const int w, const int h,
+    const int count, const REAL radius, const REAL bias, const REAL intensity,
+    const REAL power, const REAL inv_r, const REAL bias_r, const REAL cam_px, const int apron,
+    __local REAL *tile, __local real4 *offs, __global REAL *out) {
+    const int lx = get_local_id(0), ly = get_local_id(1);
+    const int gx = get_group_id(0) * TILE_W - apron, gy = get_group_id(1) * TILE_H - apron;
+    const int tw = TILE_W + 2 * apron, th = TILE_H + 2 * apron;
+    const int stride = tw | 1; /* odd: the rows of a warp's taps spread over the banks */
+    for (int k = ly * TILE_W + lx; k < count; k += TILE_W * TILE_H) offs[k] = offsets[k];
+    for (int ty = ly; ty < th; ty += TILE_H) {
+        __global const REAL *row = depth + address(gy + ty, h) * w;
+        for (int tx = lx; tx < tw; tx += TILE_W) tile[ty * stride + tx] = row[address(gx + tx, w)];
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    const int x = gx + apron + lx, y = gy + apron + ly;
+    if (x >= w || y >= h) return;
+    const int i = y * w + x;
+#ifdef HAS_MASK
+    if (mask[i]) {
+        out[i] = RL(1.0);
+        return;
+    }
+#endif
+    const REAL pz = tile[(ly + apron) * stride + lx + apron];
+    const REAL nx = normals[3 * i], ny = normals[3 * i + 1], nz = normals[3 * i + 2];
+    const int entry = ((y & 3) * 4 + (x & 3)) * 2;
+    const REAL rc = rotation[entry], rs = rotation[entry + 1];
+    /* this pixel's centre in tile coordinates, less 1 (see tile_bilinear) */
+    const REAL ex = (REAL)(lx + apron) - RL(0.5), ey = (REAL)(ly + apron) - RL(0.5);
+    const REAL emx = (REAL)(tw - 2), emy = (REAL)(th - 2);
+    const REAL screen_r = radius / cam_px; /* pixels per unit of the sample table */
+    REAL total = RL(0.0);
+#ifndef METHOD_SAO
+    TANGENT_FRAME
+    /* screen offsets of the frame (pixels), its depth components (view units) */
+    const REAL tsx = tx * screen_r, bsx = bx * screen_r, nsx = nx * screen_r;
+    const REAL tsy = ty * screen_r, bsy = by * screen_r, nsy = ny * screen_r;
+    const REAL tzr = tz * radius, bzr = bz * radius, nzr = nz * radius;
+    const REAL pz_bias = pz - bias;
+    for (int k = 0; k < count; ++k) {
+        const real4 o = offs[k];
+        const REAL zs = tile_bilinear(tile, stride, ex + o.x * tsx + o.y * bsx + o.z * nsx,
+                                      ey + o.x * tsy + o.y * bsy + o.z * nsy, emx, emy);
+        const REAL sz_bias = pz_bias + o.x * tzr + o.y * bzr + o.z * nzr;
+        const REAL dz = fabs(pz - zs);
+        REAL weight = RL(1.0);
+        if (dz > radius) { /* the division only where the range test needs it */
+            const REAL q = DIVIDE(radius, dz);
+            weight = q * q * (RL(3.0) - RL(2.0) * q);
+        }
+        total += zs <= sz_bias ? weight : RL(0.0);
+    }
+    REAL ao = RL(1.0) - total / (REAL)count;
+#else
+    /* SAO with v/R (as the `ssao` kernel): orthographic, so v's x, y are the rotated table
+     * entry itself, |v_xy|^2 is the table's third column, and v_xy.N folds into n1, n2 */
+    const REAL cos_r = rc * screen_r, sin_r = rs * screen_r;
+    const REAL n1 = rc * nx + rs * ny, n2 = rc * ny - rs * nx;
+    for (int k = 0; k < count; ++k) {
+        const real4 o = offs[k];
+        const REAL qz = tile_bilinear(tile, stride, ex + o.x * cos_r - o.y * sin_r,
+                                      ey + o.y * cos_r + o.x * sin_r, emx, emy);
+        const REAL dzv = (qz - pz) * inv_r;
+        const REAL vv = o.z + dzv * dzv;
+        if (vv < RL(1.0)) {
+            const REAL vn = o.x * n1 + o.y * n2 + dzv * nz;
+            const REAL fall = RL(1.0) - vv;
+            const REAL term = DIVIDE(vn - bias_r, vv + RL(0.01));
+            total += fall * fall * fall * fmax(term, RL(0.0));
+        }
+    }
+    const REAL occlusion =
+        total > RL(0.0) ? intensity * RL(5.0) / (REAL)count * inv_r * total : RL(0.0);
+    REAL ao = clamp(RL(1.0) - occlusion, RL(0.0), RL(1.0));
+#ifdef HAS_POWER
+    ao = pow(ao, power);
+#endif
+#endif
+    out[i] = ao;
+}
+#endif
+
+/* SPEC denoise in one pass: the block's A * valid (and, with a mask, valid) plus lo texels
+ * before and hi after in each axis (clamped) go to local memory, then each work-item sums its
+ * b x b box there. Local memory: (TILE_H + lo + hi) x (TILE_W + lo + hi), once or twice. */
+__kernel __attribute__((reqd_work_group_size(TILE_W, TILE_H, 1))) void box_tile(
+    __global const REAL *ao, __global const uchar *mask, const int w, const int h,
+    const int lo, const int hi, __local REAL *num, __local REAL *den, __global REAL *out) {
+    const int lx = get_local_id(0), ly = get_local_id(1);
+    const int gx = get_group_id(0) * TILE_W - lo, gy = get_group_id(1) * TILE_H - lo;
+    const int span = lo + hi + 1;
+    const int tw = TILE_W + span - 1, th = TILE_H + span - 1;
+    for (int ty = ly; ty < th; ty += TILE_H) {
+        const int row = clamp(gy + ty, 0, h - 1) * w;
+        for (int tx = lx; tx < tw; tx += TILE_W) {
+            const int j = row + clamp(gx + tx, 0, w - 1);
+#ifdef HAS_MASK
+            const REAL valid = mask[j] ? RL(0.0) : RL(1.0);
+            num[ty * tw + tx] = ao[j] * valid;
+            den[ty * tw + tx] = valid;
+#else
+            num[ty * tw + tx] = ao[j];
+#endif
+        }
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    const int x = gx + lo + lx, y = gy + lo + ly;
+    if (x >= w || y >= h) return;
+    REAL sn = RL(0.0);
+#ifdef HAS_MASK
+    REAL sd = RL(0.0);
+#else
+    const REAL sd = (REAL)(span * span);
+#endif
+    for (int dy = 0; dy < span; ++dy) {
+        const int t = (ly + dy) * tw + lx;
+        for (int dx = 0; dx < span; ++dx) {
+            sn += num[t + dx];
+#ifdef HAS_MASK
+            sd += den[t + dx];
+#endif
+        }
+    }
+    REAL a = sn / fmax(sd, RL(1.0));
+#ifdef HAS_MASK
+    a = mask[y * w + x] ? RL(1.0) : a;
+#endif
+    out[y * w + x] = a;
+}
+
+#endif

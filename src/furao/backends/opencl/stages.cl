@@ -4,8 +4,11 @@
  * (uint8 input through a host-made 256-entry table), IN_SCALE (255 or 65535 for integer
  * input), LINEAR, LSTAR_ONLY, INVERT, SPECULAR, HAS_AO, PERSPECTIVE, HAS_MASK, TEX_CHANNELS.
  *
- * The global size is the exact element count (or (w, h)), so the kernels have no bounds test:
- * straight-line kernels are what PoCL vectorises across work-items.
+ * CPU shape: the global size is the exact element count (or (w, h)), so the kernels have no
+ * bounds test: straight-line kernels are what PoCL vectorises across work-items. GPU shape
+ * (GPU_SHAPE): the same kernels with a bounds test (IN_RANGE) under rounded-up global sizes
+ * and explicit local sizes, plus the *_words, *_groups and *_tile kernels below, which use
+ * work-group local memory; one pixel per work-item unless a kernel says otherwise.
  */
 
 /* -- stages 1-2: decode and L*a*b* ---------------------------------------------------------- */
@@ -14,6 +17,7 @@
 /* element type conversion to REAL */
 __kernel void cast(__global const IN_T *src, const int n, __global REAL *dst) {
     const int i = get_global_id(0);
+    IN_RANGE(i < n);
     dst[i] = (REAL)src[i];
 }
 
@@ -39,6 +43,7 @@ inline REAL decode(IN_T c, __global const REAL *lut) {
 __kernel void lab(__global const IN_T *image, __global const REAL *lut, const int n,
                   __global REAL *out, __global REAL *ab) {
     const int i = get_global_id(0);
+    IN_RANGE(i < n);
     __global const IN_T *p = image + i * CHANNELS;
 #if CHANNELS >= 3
     const REAL r = decode(p[0], lut), g = decode(p[1], lut), b = decode(p[2], lut);
@@ -56,8 +61,13 @@ __kernel void lab(__global const IN_T *image, __global const REAL *lut, const in
     const REAL zz = r * C_RGB2XYZ_20 + g * C_RGB2XYZ_21 + b * C_RGB2XYZ_22;
     const REAL fx = lab_f(xx / C_WHITE_X), fy = lab_f(yy / C_WHITE_Y), fz = lab_f(zz / C_WHITE_Z);
     out[i] = RL(116.0) * fy - RL(16.0);
+#ifdef GPU_SHAPE
+    /* the (n, 2) a*b* directly: a work-item's two stores are adjacent */
+    vstore2((real2)(RL(500.0) * (fx - fy), RL(200.0) * (fy - fz)), i, ab);
+#else
     ab[i] = RL(500.0) * (fx - fy);
     ab[i + n] = RL(200.0) * (fy - fz);
+#endif
 #endif
 }
 #endif
@@ -81,6 +91,7 @@ __kernel void interleave(__global const REAL *planes, const int n, __global REAL
 
 __kernel void height(__global const REAL *lstar, const int n, __global REAL *out) {
     const int i = get_global_id(0);
+    IN_RANGE(i < n);
     REAL h = lstar[i] / RL(100.0);
 #ifdef INVERT
     h = RL(1.0) - h;
@@ -116,6 +127,7 @@ __kernel void minmax_final(__global REAL *lo, __global REAL *hi, const int m) {
 __kernel void normalize_range(__global REAL *plane, __global const REAL *lo,
                         __global const REAL *hi, const int n) {
     const int i = get_global_id(0);
+    IN_RANGE(i < n);
     const REAL a = lo[0], b = hi[0];
     if (b > a) plane[i] = (plane[i] - a) / (b - a);
 }
@@ -124,6 +136,7 @@ __kernel void normalize_range(__global REAL *plane, __global const REAL *lo,
 __kernel void blur_pass(__global const REAL *src, __global const REAL *taps, const int ntaps,
                         const int w, const int h, __global REAL *dst) {
     const int x = get_global_id(0), y = get_global_id(1);
+    IN_RANGE(x < w && y < h);
     const int r = ntaps / 2;
     REAL acc = RL(0.0);
 #ifdef STEP_X
@@ -147,6 +160,7 @@ __kernel void blur_pass(__global const REAL *src, __global const REAL *taps, con
 __kernel void albedo(__global const REAL *lstar, __global const REAL *ab, const int n,
                      __global REAL *out) {
     const int i = get_global_id(0);
+    IN_RANGE(i < n);
     const REAL fy = (lstar[i] + RL(16.0)) / RL(116.0);
     const REAL fx = fy + ab[2 * i] / RL(500.0);
     const REAL fz = fy - ab[2 * i + 1] / RL(200.0);
@@ -166,6 +180,7 @@ __kernel void texture_surface(__global const REAL *height, const int w, const in
                               const REAL s, const REAL base, __global REAL *depth,
                               __global REAL *normals) {
     const int x = get_global_id(0), y = get_global_id(1);
+    IN_RANGE(x < w && y < h);
     const int row = y * w;
     const REAL dhdx = (height[row + address(x + 1, w)] - height[row + address(x - 1, w)]) / RL(2.0);
     const REAL dhdy =
@@ -190,6 +205,7 @@ __kernel void sample_uv(__global const REAL *tex, const int wt, const int ht,
                         __global const REAL *uv, __global const uchar *mask, const int n,
                         const REAL scale, __global REAL *out) {
     const int i = get_global_id(0);
+    IN_RANGE(i < n);
     __global REAL *o = out + i * TEX_CHANNELS;
 #ifdef HAS_MASK
     if (mask[i]) {
@@ -223,6 +239,7 @@ __kernel void displace(__global const REAL *depth, __global const REAL *normals,
                        __global const REAL *height, __global const uchar *mask, const int n,
                        const REAL s, __global REAL *out) {
     const int i = get_global_id(0);
+    IN_RANGE(i < n);
     REAL d = depth[i] - s * height[i] * fabs(normals[3 * i + 2]);
 #ifdef HAS_MASK
     d = mask[i] ? depth[i] : d;
@@ -239,6 +256,7 @@ __kernel void composite(__global const REAL *albedo, __global const REAL *ao,
                         __global const uchar *mask, __constant REAL *prm, const int w,
                         const int h, __global REAL *out) {
     const int x = get_global_id(0), y = get_global_id(1);
+    IN_RANGE(x < w && y < h);
     const int i = y * w + x;
 #ifdef HAS_MASK
     if (mask[i]) {
@@ -282,3 +300,196 @@ __kernel void composite(__global const REAL *albedo, __global const REAL *ao,
     out[3 * i + 1] = clamp(srgb_encode(SHADE(1)), RL(0.0), RL(1.0));
     out[3 * i + 2] = clamp(srgb_encode(SHADE(2)), RL(0.0), RL(1.0));
 }
+
+/* -- the GPU shape's own kernels --------------------------------------------------------------- */
+
+#ifdef GPU_SHAPE
+
+/* f of SPEC stage 2 with the library cube root (a few instructions on GPUs) */
+inline REAL lab_f_gpu(REAL t) {
+    return t > C_LAB_EPSILON ? cbrt(t) : t * C_LAB_SLOPE + C_LAB_OFFSET;
+}
+
+#if defined(IN_T) && defined(DECODE_LUT)
+#ifdef __ENDIAN_LITTLE__
+#define BYTE_SHIFT(k) (8 * (k))
+#else
+#define BYTE_SHIFT(k) (24 - 8 * (k))
+#endif
+/* the code of channel ch of pixel j (0..3) among the CHANNELS words wd[] of four pixels */
+#define CODE(j, ch) \
+    ((wd[((j) * CHANNELS + (ch)) / 4] >> BYTE_SHIFT(((j) * CHANNELS + (ch)) % 4)) & 0xffu)
+
+/* uint8 (n, CHANNELS) image -> L* (n) and, unless LSTAR_ONLY, the (n, 2) a*b*. Work-item q
+ * converts pixels 4q .. 4q + 3, which are exactly CHANNELS 32-bit words of the image (one load
+ * each, consecutive work-items reading consecutive words); the 256-entry decode table sits in
+ * local memory; L* is one 4-wide store, a*b* one 8-wide store. Global size ceil(n / 4),
+ * rounded up to the local size. */
+__kernel void lab_words(__global const uint *words, __global const REAL *lut, const int n,
+                        __global REAL *out, __global REAL *ab) {
+    __local REAL table[256];
+    for (int t = get_local_id(0); t < 256; t += get_local_size(0)) table[t] = lut[t];
+    barrier(CLK_LOCAL_MEM_FENCE);
+    const int q = get_global_id(0);
+    const int first = 4 * q;
+    if (first >= n) return;
+    uint wd[CHANNELS];
+    const int whole = first + 4 <= n;
+    if (whole) {
+#pragma unroll
+        for (int c = 0; c < CHANNELS; ++c) wd[c] = words[q * CHANNELS + c];
+    } else {
+        /* the image's last pixels: bytes one by one, never past its end */
+        __global const uchar *bytes = (__global const uchar *)words;
+        const int end = n * CHANNELS;
+#pragma unroll
+        for (int c = 0; c < CHANNELS; ++c) {
+            uint v = 0u;
+#pragma unroll
+            for (int k = 0; k < 4; ++k) {
+                const int at = first * CHANNELS + 4 * c + k;
+                v |= (at < end ? (uint)bytes[at] : 0u) << BYTE_SHIFT(k);
+            }
+            wd[c] = v;
+        }
+    }
+    REAL l[4];
+#ifndef LSTAR_ONLY
+    REAL av[4], bv[4];
+#endif
+#pragma unroll
+    for (int j = 0; j < 4; ++j) {
+        const REAL r = table[CODE(j, 0)];
+#if CHANNELS >= 3
+        const REAL g = table[CODE(j, 1)], b = table[CODE(j, 2)];
+#else
+        const REAL g = r, b = r;
+#endif
+#if defined(LSTAR_ONLY) && CHANNELS < 3
+        l[j] = RL(116.0) * lab_f_gpu(r / C_WHITE_Y) - RL(16.0);
+#elif defined(LSTAR_ONLY)
+        const REAL yy = r * C_RGB2XYZ_10 + g * C_RGB2XYZ_11 + b * C_RGB2XYZ_12;
+        l[j] = RL(116.0) * lab_f_gpu(yy / C_WHITE_Y) - RL(16.0);
+#else
+        const REAL xx = r * C_RGB2XYZ_00 + g * C_RGB2XYZ_01 + b * C_RGB2XYZ_02;
+        const REAL yy = r * C_RGB2XYZ_10 + g * C_RGB2XYZ_11 + b * C_RGB2XYZ_12;
+        const REAL zz = r * C_RGB2XYZ_20 + g * C_RGB2XYZ_21 + b * C_RGB2XYZ_22;
+        const REAL fx = lab_f_gpu(xx / C_WHITE_X), fy = lab_f_gpu(yy / C_WHITE_Y),
+                   fz = lab_f_gpu(zz / C_WHITE_Z);
+        l[j] = RL(116.0) * fy - RL(16.0);
+        av[j] = RL(500.0) * (fx - fy);
+        bv[j] = RL(200.0) * (fy - fz);
+#endif
+    }
+    if (whole) {
+        vstore4((real4)(l[0], l[1], l[2], l[3]), q, out);
+#ifndef LSTAR_ONLY
+        vstore8((real8)(av[0], bv[0], av[1], bv[1], av[2], bv[2], av[3], bv[3]), q, ab);
+#endif
+    } else {
+#pragma unroll
+        for (int j = 0; j < 4; ++j) {
+            if (first + j < n) {
+                out[first + j] = l[j];
+#ifndef LSTAR_ONLY
+                ab[2 * (first + j)] = av[j];
+                ab[2 * (first + j) + 1] = bv[j];
+#endif
+            }
+        }
+    }
+}
+#endif
+
+/* min and max of one work-group's values in local memory (tree reduction; the local size is
+ * a power of two, at most 256); the result lands at index 0 */
+inline void group_extrema(__local REAL *la, __local REAL *lb, REAL a, REAL b) {
+    const int lid = get_local_id(0);
+    la[lid] = a;
+    lb[lid] = b;
+    barrier(CLK_LOCAL_MEM_FENCE);
+    for (int s = get_local_size(0) / 2; s > 0; s >>= 1) {
+        if (lid < s) {
+            la[lid] = fmin(la[lid], la[lid + s]);
+            lb[lid] = fmax(lb[lid], lb[lid + s]);
+        }
+        barrier(CLK_LOCAL_MEM_FENCE);
+    }
+}
+
+/* partial extrema, one per work-group: work-item g scans g, g + G, g + 2G, ... (coalesced) */
+__kernel void minmax_groups(__global const REAL *plane, const int n, __global REAL *lo,
+                            __global REAL *hi) {
+    __local REAL la[256], lb[256];
+    const int g = get_global_id(0), stride = get_global_size(0);
+    REAL a = plane[min(g, n - 1)], b = a;
+    for (int i = g; i < n; i += stride) {
+        a = fmin(a, plane[i]);
+        b = fmax(b, plane[i]);
+    }
+    group_extrema(la, lb, a, b);
+    if (get_local_id(0) == 0) {
+        lo[get_group_id(0)] = la[0];
+        hi[get_group_id(0)] = lb[0];
+    }
+}
+
+/* the extrema of the m partial results, in place at index 0 (one work-group) */
+__kernel void minmax_groups_final(__global REAL *lo, __global REAL *hi, const int m) {
+    __local REAL la[256], lb[256];
+    const int lid = get_local_id(0);
+    REAL a = lo[0], b = hi[0];
+    for (int i = lid; i < m; i += get_local_size(0)) {
+        a = fmin(a, lo[i]);
+        b = fmax(b, hi[i]);
+    }
+    group_extrema(la, lb, a, b); /* every read of lo, hi is done before this barrier */
+    if (lid == 0) {
+        lo[0] = la[0];
+        hi[0] = lb[0];
+    }
+}
+
+/* horizontal blur pass: a work-group of L work-items shades L pixels of one row from a local
+ * copy of them plus r texels either side (`edge` addressing done once, at the load); taps in
+ * constant memory (every work-item reads the same one). Global size (ceil(w / L) L, h). */
+__kernel void blur_rows_tile(__global const REAL *src, __constant REAL *taps, const int ntaps,
+                             const int w, const int h, __local REAL *line, __global REAL *dst) {
+    const int lx = get_local_id(0), size = get_local_size(0);
+    const int x0 = get_group_id(0) * size, y = get_global_id(1);
+    const int r = ntaps / 2;
+    __global const REAL *row = src + y * w;
+    for (int t = lx; t < size + 2 * r; t += size) line[t] = row[address(x0 - r + t, w)];
+    barrier(CLK_LOCAL_MEM_FENCE);
+    const int x = x0 + lx;
+    if (x >= w) return;
+    REAL acc = RL(0.0);
+    for (int k = 0; k < ntaps; ++k) acc += line[lx + k] * taps[k];
+    dst[y * w + x] = acc;
+}
+
+/* vertical blur pass: a (W, H) work-group shades a W x (H BLUR_ROWS) block, each work-item
+ * BLUR_ROWS pixels of one column (H apart), from a local copy of the block's columns plus r
+ * rows above and below. Global size (ceil(w / W) W, ceil(h / (H BLUR_ROWS)) H). */
+__kernel void blur_cols_tile(__global const REAL *src, __constant REAL *taps, const int ntaps,
+                             const int w, const int h, __local REAL *tile, __global REAL *dst) {
+    const int lx = get_local_id(0), ly = get_local_id(1);
+    const int tw = get_local_size(0), th = get_local_size(1);
+    const int x = get_group_id(0) * tw + lx;
+    const int y0 = get_group_id(1) * th * BLUR_ROWS;
+    const int r = ntaps / 2;
+    const int xs = min(x, w - 1);
+    for (int t = ly; t < th * BLUR_ROWS + 2 * r; t += th)
+        tile[t * tw + lx] = src[address(y0 - r + t, h) * w + xs];
+    barrier(CLK_LOCAL_MEM_FENCE);
+    if (x >= w) return;
+    for (int q = 0; q < BLUR_ROWS; ++q) {
+        const int yl = ly + q * th;
+        if (y0 + yl >= h) return;
+        REAL acc = RL(0.0);
+        for (int k = 0; k < ntaps; ++k) acc += tile[(yl + k) * tw + lx] * taps[k];
+        dst[(y0 + yl) * w + x] = acc;
+    }
+}
+
+#endif
