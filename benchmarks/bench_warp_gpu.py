@@ -40,7 +40,7 @@ SETS = 3
 """Input sets the timed graph rotates through (each SSAO set is 33 MB, so 3 exceed L2)."""
 LSTAR_SETS = 8
 """Input sets for the L* stage (14.5 MB a set)."""
-BACKEND_VARIANT = {"fast": "auto", "fast2": "classes"}
+BACKEND_VARIANT = {"fast2": "classes"}
 """The backend's ``ssao_variant`` of each benchmarked SSAO variant (others: the same name)."""
 
 
@@ -262,9 +262,10 @@ def main() -> int:
         p = SSAOParams(method=method, blur=0)
         samples = samples_for(p)
         # v3 (the "classes" backend variant): the class-deinterleaved SAO kernel and the
-        # two-pixel hemisphere kernel ("fast2"), timed beside the earlier variants
+        # two-pixel hemisphere kernel ("fast2"); v4 ("quad"): the tile of bilinear terms;
+        # all timed beside the earlier variants
         v3 = "fast2" if method == "hemisphere" else "classes"
-        for variant in ("plain", "tiled", "fast", v3):
+        for variant in ("plain", "tiled", "fast", v3, "quad"):
             impl.ssao_variant = BACKEND_VARIANT.get(variant, variant)
             name = f"ssao_{method}_{variant}"
 
@@ -303,7 +304,7 @@ def main() -> int:
     # -- the whole texture-view frame ---------------------------------------------------------
     print("frame", flush=True)
     hemi = samples_for(params)
-    for variant in ("plain", "tiled", "fast", "classes"):
+    for variant in ("plain", "tiled", "fast", "classes", "quad"):
         def frame(i: int, v: str = variant) -> None:
             impl.ssao_variant = BACKEND_VARIANT.get(v, v)
             b = bufs[i]

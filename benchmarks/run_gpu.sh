@@ -2,18 +2,25 @@
 # Every GPU figure of the project in one sitting: the CUDA / NVIDIA-OpenCL test subset, then
 # the Warp variant benchmark, the stage table (Warp CUDA beside NVIDIA OpenCL) and the mesh frame.
 #
-#   bash benchmarks/run_gpu.sh OUTDIR      (warp-lang and pyopencl importable)
+#   bash benchmarks/run_gpu.sh OUTDIR [STEPS]     (warp-lang and pyopencl importable)
+#
+# STEPS: a comma-separated subset of tests,warp,table,scene,profile (default: all but
+# profile). "profile" runs benchmarks/profile_gpu.py under Nsight Compute (ncu) and lists the
+# compiled kernels' registers, shared memory and spills (cuobjdump).
 #
 # Each step has its own time limit so that one slow step cannot take the others with it; the
 # logs and JSON results land in OUTDIR, packed into OUTDIR.tar.gz at the end.
 set -u
 out=${1:-gpu-results}
+steps=",${2:-tests,warp,table,scene},"
 mkdir -p "$out"
+export FURAO_WARP_CACHE=${FURAO_WARP_CACHE:-/tmp/furao-warp-cache}
 nvidia-smi --query-gpu=name,driver_version,clocks.max.sm,memory.total --format=csv \
   > "$out/nvidia-smi.csv" 2>&1
 step() {
   local name=$1 limit=$2 start rc
   shift 2
+  case $steps in *",$name,"*) ;; *) return 0 ;; esac
   start=$(date +%s)
   timeout "$limit" "$@" > "$out/$name.log" 2>&1
   rc=$?
@@ -26,4 +33,12 @@ step warp 110 python3 benchmarks/bench_warp_gpu.py --device warp:cuda:0 --out "$
 step table 70 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nvidia \
   --out "$out" --no-progress
 step scene 60 python3 benchmarks/bench_scene.py --gpu --out "$out"
+step profile 300 ncu --profile-from-start off --clock-control none --print-units base \
+  --section SpeedOfLight --section LaunchStats --section Occupancy --section WarpStateStats \
+  --section SchedulerStats --section ComputeWorkloadAnalysis --section MemoryWorkloadAnalysis \
+  --section InstructionStats python3 benchmarks/profile_gpu.py
+case $steps in *",profile,"*)
+  find "$FURAO_WARP_CACHE" -name '*.cubin' -exec cuobjdump -res-usage {} \; \
+    > "$out/resources.txt" 2>&1 ;;
+esac
 tar -czf "$out.tar.gz" -C "$(dirname "$out")" "$(basename "$out")"

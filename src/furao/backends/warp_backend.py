@@ -37,8 +37,9 @@ SSAO_ENV = "FURAO_WARP_SSAO"
 #: and the fast tiled kernel for the hemisphere, the fastest measured of each), "fast" (the
 #: fast tiled kernel for both), "tiled" (the first tiled kernel), "plain" (global memory, any
 #: camera), "classes" (the class-deinterleaved SAO kernel and the two-pixel hemisphere
-#: kernel); each falls back to "fast", then "plain", where it does not apply.
-SSAO_VARIANTS = ("auto", "fast", "tiled", "plain", "classes")
+#: kernel), "quad" (the tile of centred bilinear terms, both estimators); each falls back to
+#: "fast", then "plain", where it does not apply.
+SSAO_VARIANTS = ("auto", "fast", "tiled", "plain", "classes", "quad")
 #: Rank of the CUDA and CPU devices in the registry's "fastest available" order.
 RANK_CUDA = 0
 RANK_CPU = 40
@@ -406,7 +407,7 @@ class WarpBackend:
         return next((a for a in K.APRONS if a >= need), None)
 
     def _fast(self, params: SSAOParams) -> bool:
-        return (self.ssao_variant in ("auto", "fast", "classes")
+        return (self.ssao_variant in ("auto", "fast", "classes", "quad")
                 and params.samples <= K.SAMPLE_TILE)
 
     def _classes(self, params: SSAOParams) -> bool:
@@ -480,6 +481,8 @@ class WarpBackend:
                                 block_dim=K.TILE_THREADS, device=self.wp_device)
                 return
             kernel = K.ssao_fast2_kernel(mask is not None, apron, self.is_cuda)
+        elif self.ssao_variant == "quad" and self._fast(params):
+            kernel = K.ssao_quad_kernel(params.method, mask is not None, apron, self.is_cuda)
         elif self._fast(params):
             kernel = K.ssao_fast_kernel(params.method, mask is not None, apron, self.is_cuda)
         else:

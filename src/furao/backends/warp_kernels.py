@@ -1237,6 +1237,175 @@ def ssao_fast2_kernel(masked: bool, apron: int, fast_math: bool) -> Any:
     return _variant(("ssao_fast2", masked, apron, fast_math), build)
 
 
+# -- v4: centred bilinear terms in shared memory ---------------------------------------------
+
+
+@wp.func
+def quad_terms(z00: float, z01: float, z10: float, z11: float) -> wp.vec4:
+    """Bilinear blend of a texel quad as P + Dx·wx + Dy·wy + Dxy·wx·wy, wx, wy ∈ [−½, ½]
+    measured from the quad's centre: (P, Dx, Dy, Dxy)."""
+    top = z00 + z01
+    bottom = z10 + z11
+    return wp.vec4(0.25 * (top + bottom), 0.5 * ((z01 - z00) + (z11 - z10)),
+                   0.5 * (bottom - top), (z11 - z10) - (z01 - z00))
+
+
+#: Blocks per SM the quad kernel is compiled for (caps its registers at 64).
+QUAD_BLOCKS = 4
+
+
+def quad_layout(apron: int) -> tuple[int, int, int]:
+    """(rows, row stride, padded size) of the quad tile of :func:`ssao_quad_kernel`."""
+    rows = TILE_H + 2 * apron
+    stride = TILE_W + 2 * apron
+    size = -(-rows * stride // TILE_THREADS) * TILE_THREADS
+    return rows, stride, size
+
+
+def ssao_quad_kernel(method: str, masked: bool, apron: int, fast_math: bool) -> Any:
+    """Orthographic SSAO over a tile of bilinear terms (launch with ``wp.launch_tiled``).
+
+    Same contract, padded depth and block shape as :func:`ssao_fast_kernel`. The block
+    first turns its depth tile into one (P, Dx, Dy, Dxy) entry per texel quad
+    (:func:`quad_terms`), so that a sample reads one 16-byte word instead of four texels and
+    blends with three FMAs: zs = (P + Dy·wy) + wx·(Dx + Dxy·wy), with wx, wy ∈ [−½, ½] the
+    offsets from the quad's centre, which float rounding (:func:`floor_small`) gives in one
+    add each. Hemisphere: when the block's depth range is within R no sample can be
+    down-weighted, and the block runs a loop without the range weight. The block size must
+    divide TILE_THREADS.
+    """
+
+    def build() -> Any:
+        hemisphere = method == "hemisphere"
+        rows, stride, size = quad_layout(apron)
+        fstride = float(stride)
+        live = rows * stride
+
+        @wp.func
+        def hemi_sample(quad: wp.tile(dtype=wp.vec4, shape=(size,)), k: wp.vec4,
+                        hp: HemiPixel, radius: float, weighted: bool) -> float:
+            um = ((hp.bu + hp.su[0] * k[0]) + hp.su[1] * k[1]) + hp.su[2] * k[2]
+            vm = ((hp.bv + hp.sv[0] * k[0]) + hp.sv[1] * k[1]) + hp.sv[2] * k[2]
+            limit = ((hp.zb + hp.sw[0] * k[0]) + hp.sw[1] * k[1]) + hp.sw[2] * k[2]
+            x0 = floor_small(um)
+            y0 = floor_small(vm)
+            wx = um - x0
+            wy = vm - y0
+            q = wp.tile_extract(quad, int(y0 * fstride + x0))
+            zs = (q[0] + q[2] * wy) + wx * (q[1] + q[3] * wy)
+            weight = float(1.0)
+            if weighted:
+                # R/max(|Δz|, R) is 1 within R, so one smoothstep covers both cases
+                t = radius / wp.max(hp.pz - zs, radius)
+                weight = t * t * (3.0 - 2.0 * t)
+            return wp.where(zs <= limit, weight, 0.0)
+
+        @wp.func
+        def sao_sample(quad: wp.tile(dtype=wp.vec4, shape=(size,)), k: wp.vec4, bu: float,
+                       bv: float, rc: float, rn: float, pzr: float, inv_r: float,
+                       coef_a: float, coef_b: float, nz: float, bias_r: float) -> float:
+            um = (bu + k[0] * rc) - k[1] * rn
+            vm = (bv + k[1] * rc) + k[0] * rn
+            x0 = floor_small(um)
+            y0 = floor_small(vm)
+            wx = um - x0
+            wy = vm - y0
+            q = wp.tile_extract(quad, int(y0 * fstride + x0))
+            vz = ((q[0] + q[2] * wy) + wx * (q[1] + q[3] * wy)) * inv_r - pzr
+            vv = vz * vz + k[3]
+            num = ((k[0] * coef_a - bias_r) + k[1] * coef_b) + vz * nz
+            # outside R the first factor is 0 (and the second finite or NaN: max makes it 0)
+            fall = wp.max(1.0 - vv, 0.0)
+            return (fall * fall) * (fall * wp.max(num / (vv + 0.01), 0.0))
+
+        @wp.kernel(module="unique", module_options={**_OPTIONS, "fast_math": fast_math},
+                   launch_bounds=(TILE_THREADS, QUAD_BLOCKS))
+        def ssao(padded: wp.array2d(dtype=float), normals: wp.array3d(dtype=float),
+                 mask: wp.array2d(dtype=wp.uint8), offsets: wp.array(dtype=wp.vec4),
+                 rotation: wp.array(dtype=wp.vec2), cam: Cam, out: wp.array2d(dtype=float)):
+            by, bx, lane = wp.tid()
+            oy = by * TILE_H
+            ox = bx * TILE_W
+            quad = wp.tile_zeros(shape=(size,), dtype=wp.vec4, storage="shared")
+            threads = wp.block_dim()
+            lo = float(3.0e38)
+            hi = float(-3.0e38)
+            for f in range(size // threads):
+                e = f * threads + lane
+                terms = wp.vec4(0.0)
+                if e < live:
+                    r = e // stride
+                    c = e - r * stride
+                    z00 = padded[oy + r, ox + c]
+                    z01 = padded[oy + r, ox + c + 1]
+                    z10 = padded[oy + r + 1, ox + c]
+                    z11 = padded[oy + r + 1, ox + c + 1]
+                    terms = quad_terms(z00, z01, z10, z11)
+                    lo = wp.min(lo, wp.min(wp.min(z00, z01), wp.min(z10, z11)))
+                    hi = wp.max(hi, wp.max(wp.max(z00, z01), wp.max(z10, z11)))
+                quad[e] = terms  # every thread assigns (the assignment synchronises)
+            table = wp.tile_load(offsets, shape=(SAMPLE_TILE,), offset=(0,),
+                                 storage="shared", bounds_check=True)
+            weighted = True
+            if wp.static(hemisphere):
+                low = wp.tile_extract(wp.tile_min(wp.tile(lo)), 0)
+                high = wp.tile_extract(wp.tile_max(wp.tile(hi)), 0)
+                weighted = not (high - low <= cam.radius)
+            h = out.shape[0]
+            w = out.shape[1]
+            count = offsets.shape[0]
+            radius = cam.radius
+            inv_r = cam.inv_r
+            bias_r = cam.bias_r
+            for pix in range(lane, TILE_H * TILE_W, threads):
+                ly = pix // TILE_W
+                lx = pix - ly * TILE_W
+                y = oy + ly
+                x = ox + lx
+                if y >= h or x >= w:
+                    continue
+                if wp.static(masked):
+                    if mask[y, x] != wp.uint8(0):
+                        out[y, x] = 1.0
+                        continue
+                n = wp.vec3(normals[y, x, 0], normals[y, x, 1], normals[y, x, 2])
+                rot = rotation[(y % 4) * 4 + x % 4]
+                pz = padded[y + apron, x + apron]
+                total = float(0.0)
+                if wp.static(hemisphere):
+                    # tile coordinates of SPEC's x' = u − 0.5, less ½ more for floor_small
+                    hp = hemi_pixel(n, rot, pz, lx, ly, apron, cam)
+                    hp.bu = hp.bu - 0.5
+                    hp.bv = hp.bv - 0.5
+                    if weighted:
+                        for i in range(count):
+                            total += hemi_sample(quad, wp.tile_extract(table, i), hp, radius,
+                                                 True)
+                    else:
+                        for i in range(count):
+                            total += hemi_sample(quad, wp.tile_extract(table, i), hp, radius,
+                                                 False)
+                    out[y, x] = 1.0 - total / float(count)
+                else:
+                    rs = radius / cam.pixel
+                    rc = rot[0] * rs
+                    rn = rot[1] * rs
+                    sv = cam.pixel * inv_r
+                    coef_a = sv * (rc * n[0] + rn * n[1])
+                    coef_b = sv * (rc * n[1] - rn * n[0])
+                    bu = float(lx + apron) - 0.5
+                    bv = float(ly + apron) - 0.5
+                    pzr = pz * inv_r
+                    for i in range(count):
+                        total += sao_sample(quad, wp.tile_extract(table, i), bu, bv, rc, rn,
+                                            pzr, inv_r, coef_a, coef_b, n[2], bias_r)
+                    out[y, x] = sao_finish(total, cam)
+
+        return ssao
+
+    return _variant(("ssao_quad", method, masked, apron, fast_math), build)
+
+
 def denoise_kernel(masked: bool) -> Any:
     """size×size box average over offsets −size//2 .. (size+1)//2 − 1, clamp edges."""
 
