@@ -179,6 +179,33 @@ def test_warp_bvh_agrees_with_the_numpy_caster(mesh_name: str, tmp_path: Path) -
     assert np.mean(duv.max(axis=1) < 1e-4) >= 0.995
 
 
+@pytest.mark.parametrize("fill", [0.4, 1.0, 3.0])
+def test_screen_bounds_hold_every_hit(sphere: furao.scene.Mesh, fill: float) -> None:
+    """The Warp caster skips pixels outside RayFrame.screen_bounds: every pixel the NumPy
+    caster (which casts every ray) finds a hit at lies inside it, and the rectangle is
+    tight for a framed sphere (not the whole frame)."""
+    scene = Scene.of(sphere, width=80, height=60, fov_y=35.0, fill=fill)
+    for angle in (0.0, 0.7):
+        frame = RayFrame.of(scene.camera, sphere,
+                            model_rotation=furao.scene.rotation_about((1, 1, 0), angle))
+        x0, y0, x1, y1 = frame.screen_bounds(sphere)
+        hits = raycast(sphere, frame, "numpy").mask == 0
+        ys, xs = np.nonzero(hits)
+        assert xs.min() >= x0 and xs.max() < x1 and ys.min() >= y0 and ys.max() < y1
+        if fill < 1.0:
+            assert (x1 - x0) * (y1 - y0) < 0.8 * 80 * 60
+        warp = raycast(sphere, frame, "warp:cpu").numpy()
+        assert np.mean(warp.mask != (~hits).astype(np.uint8)) <= 0.005
+
+
+def test_screen_bounds_cover_the_frame_from_inside() -> None:
+    """An eye inside the bounding box (a corner behind it) keeps the whole frame."""
+    mesh = plane(4.0, 4.0)
+    cam = LookAtCamera(eye=(0.0, 0.0, 0.0), target=(0.0, 0.0, -1.0), fov_y=60.0, width=32,
+                       height=24)
+    assert RayFrame.of(cam, mesh).screen_bounds(mesh) == (0, 0, 32, 24)
+
+
 # -- mesh files -------------------------------------------------------------------------------
 
 

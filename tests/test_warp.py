@@ -240,7 +240,7 @@ def test_tiled_and_plain_ssao_match_reference(wb: backends.Backend, ref: backend
     want = ref.ssao(depth, normals, params, camera, mask, edge)
     impl = wb.impl
     try:
-        for variant in ("auto", "tiled", "plain"):
+        for variant in ("auto", "quad", "fast", "tiled", "plain"):
             impl.ssao_variant = variant
             got = wb.ssao(depth, normals, params, camera, mask, edge)
             diff = np.abs(got - want)
@@ -261,6 +261,35 @@ def test_large_radius_falls_back_to_plain(wb: backends.Backend, ref: backends.Ba
     assert wb.impl.tiled_apron(Camera.orthographic(), params) is None
     np.testing.assert_allclose(wb.ssao(depth, normals, params),
                                ref.ssao(depth, normals, params), atol=1e-3, rtol=0)
+
+
+@pytest.mark.parametrize("method", ["hemisphere", "sao"])
+@pytest.mark.parametrize("radius", [0.4, 3.0])
+def test_perspective_quad_kernel_matches_reference(wb: backends.Backend,
+                                                   ref: backends.Backend,
+                                                   rng: np.random.Generator, method: str,
+                                                   radius: float) -> None:
+    """The perspective kernel over clamped quad terms: taps far outside the frame (the
+    larger radius) and at its edges clamp as SPEC's bilinear lookup does; masked pixels
+    stay 1; non-unit normals are taken as given (so is the range weight)."""
+    depth, normals = fur_surface(rng, 23, 31)
+    depth = depth * 0.2 + 4.0
+    normals = normals * 1.3
+    mask = np.zeros(depth.shape, dtype=bool)
+    mask[:3, :5] = True
+    camera = Camera.perspective(40.0, 44.0, 15.0, 11.0)
+    params = SSAOParams(method=method, radius=radius, samples=32, blur=0, seed=7)
+    want = ref.ssao(depth, normals, params, camera, mask)
+    impl = wb.impl
+    before = set(K._cache)
+    got = wb.ssao(depth, normals, params, camera, mask)
+    assert ("ssao_quad_perspective", method, True, impl.is_cuda) in set(K._cache) | before
+    diff = np.abs(got - want)
+    if method == "sao":
+        assert diff.max() <= 1e-3
+    else:
+        assert np.mean(diff <= 1e-3) >= 0.995 and diff.mean() <= 1e-4
+    assert np.all(got[mask] == 1.0) and want[~mask].min() < 0.99
 
 
 def test_samples_are_host_made(wb: backends.Backend) -> None:

@@ -33,8 +33,9 @@ from . import warp_kernels as K
 CACHE_ENV = "FURAO_WARP_CACHE"
 #: Environment variable choosing the SSAO kernel variant (see :data:`SSAO_VARIANTS`).
 SSAO_ENV = "FURAO_WARP_SSAO"
-#: SSAO kernel variants: "auto" (the default: on CUDA the class-deinterleaved kernel for SAO
-#: and the fast tiled kernel for the hemisphere, the fastest measured of each), "fast" (the
+#: SSAO kernel variants: "auto" (the default, the fastest measured: the quad kernel, except
+#: the class-deinterleaved kernel for SAO on the CPU; perspective cameras with clamp edges
+#: read the clamped quad terms from global memory), "fast" (the
 #: fast tiled kernel for both), "tiled" (the first tiled kernel), "plain" (global memory, any
 #: camera), "classes" (the class-deinterleaved SAO kernel and the two-pixel hemisphere
 #: kernel), "quad" (the tile of centred bilinear terms, both estimators); each falls back to
@@ -413,16 +414,24 @@ class WarpBackend:
     def _classes(self, params: SSAOParams) -> bool:
         """Whether the v3 kernels apply (SAO: the class table fits in shared memory).
 
-        "auto" takes the classes kernel for SAO on CUDA, where it measured 0.245 ms against
-        the fast kernel's 0.288 ms (H100, Full HD, N = 64); the two-pixel hemisphere kernel
-        measured slower than the fast one (0.291 against 0.281 ms), so only "classes" asks
-        for it.
+        "auto" takes the classes kernel for SAO on the CPU, where it runs 2.7× faster than
+        the quad kernel (Warp's CPU path runs a block on one thread, and the class table
+        removes most per-sample work); on CUDA the quad kernel measured as fast (0.242
+        against 0.245 ms, H100, Full HD, N = 64) with a quarter less shared memory. The
+        two-pixel hemisphere kernel measured slower than the fast one (0.291 against
+        0.281 ms), so only "classes" asks for it.
         """
         if params.method == "sao":
             wanted = self.ssao_variant == "classes" or (self.ssao_variant == "auto"
-                                                        and self.is_cuda)
+                                                        and not self.is_cuda)
             return wanted and params.samples <= K.CLASS_SAMPLES
         return self.ssao_variant == "classes" and params.samples <= K.SAMPLE_TILE
+
+    def _quad(self, params: SSAOParams) -> bool:
+        """Whether the quad kernel applies: asked for, or "auto" (the fastest measured for
+        the hemisphere on CUDA, 0.264 against the fast kernel's 0.281 ms, and on the CPU;
+        for SAO on CUDA)."""
+        return self.ssao_variant in ("quad", "auto") and self._fast(params)
 
     def _class_tables(self, samples: SampleSet, camera: Camera, params: SSAOParams,
                       apron: int) -> tuple[wp.array, ...]:
@@ -458,6 +467,15 @@ class WarpBackend:
         cam = self._cam(camera, params, samples.count)
         apron = self.tiled_apron(camera, params)
         wrap = edge == "wrap"
+        if (camera.is_perspective and not wrap and self.ssao_variant not in ("plain", "tiled")
+                and (h + 1) * (w + 1) <= K.QUAD_PERSPECTIVE_LIMIT):
+            quads = wp.empty((h + 1, w + 1), dtype=wp.vec4, device=self.wp_device)
+            self._launch(K.quad_plane_kernel(), (h + 1, w + 1), [depth, quads])
+            kernel = K.ssao_quad_perspective_kernel(params.method, mask is not None,
+                                                    self.is_cuda)
+            self._launch(kernel, (h, w), [depth, quads.flatten(), normals, self._mask(mask),
+                                          offsets, rotation, cam, out])
+            return
         if apron is None:
             kernel = K.ssao_plain_kernel(params.method, camera.is_perspective,
                                          mask is not None, wrap)
@@ -481,7 +499,7 @@ class WarpBackend:
                                 block_dim=K.TILE_THREADS, device=self.wp_device)
                 return
             kernel = K.ssao_fast2_kernel(mask is not None, apron, self.is_cuda)
-        elif self.ssao_variant == "quad" and self._fast(params):
+        elif self._quad(params):
             kernel = K.ssao_quad_kernel(params.method, mask is not None, apron, self.is_cuda)
         elif self._fast(params):
             kernel = K.ssao_fast_kernel(params.method, mask is not None, apron, self.is_cuda)

@@ -1296,7 +1296,7 @@ def ssao_quad_kernel(method: str, masked: bool, apron: int, fast_math: bool) -> 
             weight = float(1.0)
             if weighted:
                 # R/max(|Δz|, R) is 1 within R, so one smoothstep covers both cases
-                t = radius / wp.max(hp.pz - zs, radius)
+                t = radius / wp.max(wp.abs(hp.pz - zs), radius)
                 weight = t * t * (3.0 - 2.0 * t)
             return wp.where(zs <= limit, weight, 0.0)
 
@@ -1404,6 +1404,136 @@ def ssao_quad_kernel(method: str, masked: bool, apron: int, fast_math: bool) -> 
         return ssao
 
     return _variant(("ssao_quad", method, masked, apron, fast_math), build)
+
+
+def quad_plane_kernel() -> Any:
+    """The (H + 1) × (W + 1) bilinear terms of a plane under clamp addressing: entry (r, c)
+    holds :func:`quad_terms` of texels (r − 1 .. r, c − 1 .. c), so that every quad a
+    clamped bilinear lookup can touch is one entry (launch over (H + 1, W + 1))."""
+
+    def build() -> Any:
+        @wp.kernel(module="unique", module_options=_OPTIONS)
+        def quads(plane: wp.array2d(dtype=float), out: wp.array2d(dtype=wp.vec4)):
+            r, c = wp.tid()
+            h = plane.shape[0]
+            w = plane.shape[1]
+            y0 = clamp_index(r - 1, h)
+            y1 = clamp_index(r, h)
+            x0 = clamp_index(c - 1, w)
+            x1 = clamp_index(c, w)
+            out[r, c] = quad_terms(plane[y0, x0], plane[y0, x1], plane[y1, x0], plane[y1, x1])
+
+        return quads
+
+    return _variant(("quad_plane",), build)
+
+
+#: Largest (H + 1)·(W + 1) of :func:`ssao_quad_perspective_kernel`: its quad index is float
+#: arithmetic, exact below 2^24.
+QUAD_PERSPECTIVE_LIMIT = 1 << 24
+
+
+def ssao_quad_perspective_kernel(method: str, masked: bool, fast_math: bool) -> Any:
+    """Perspective SSAO, one thread a pixel, each tap one 16-byte read of the clamped quad
+    terms (:func:`quad_plane_kernel`), so a tap blends with three FMAs and needs no edge
+    addressing: the tap position is clamped to the quads, where a clamped quad's terms do
+    not depend on the weights. Same results as :func:`ssao_plain_kernel` with clamp edges.
+    """
+
+    def build() -> Any:
+        hemisphere = method == "hemisphere"
+
+        @wp.func
+        def lookup(quads: wp.array(dtype=wp.vec4), um: float, vm: float, wm: float,
+                   hm: float, row: float) -> float:
+            """Clamped bilinear depth at tap coordinates (um, vm) = SPEC's (x', y') − ½.
+
+            The lower bound sits just inside −1.5, which would round (ties to even) to −2.
+            """
+            uc = wp.clamp(um, -1.49, wm)
+            vc = wp.clamp(vm, -1.49, hm)
+            x0 = floor_small(uc)
+            y0 = floor_small(vc)
+            wx = uc - x0
+            wy = vc - y0
+            q = quads[int(y0 * row + (x0 + (row + 1.0)))]
+            return (q[0] + q[2] * wy) + wx * (q[1] + q[3] * wy)
+
+        @wp.kernel(module="unique", module_options={**_OPTIONS, "fast_math": fast_math})
+        def ssao(depth: wp.array2d(dtype=float), quads: wp.array(dtype=wp.vec4),
+                 normals: wp.array3d(dtype=float), mask: wp.array2d(dtype=wp.uint8),
+                 offsets: wp.array(dtype=wp.vec4), rotation: wp.array(dtype=wp.vec2),
+                 cam: Cam, out: wp.array2d(dtype=float)):
+            y, x = wp.tid()
+            if wp.static(masked):
+                if mask[y, x] != wp.uint8(0):
+                    out[y, x] = 1.0
+                    return
+            h = depth.shape[0]
+            w = depth.shape[1]
+            row = float(w + 1)
+            wm = float(w) - 1.5
+            hm = float(h) - 1.5
+            n = wp.vec3(normals[y, x, 0], normals[y, x, 1], normals[y, x, 2])
+            rot = rotation[(y % 4) * 4 + x % 4]
+            pz = depth[y, x]
+            ax = (float(x) + 0.5 - cam.cx) / cam.fx
+            ay = (float(y) + 0.5 - cam.cy) / cam.fy
+            count = offsets.shape[0]
+            total = float(0.0)
+            radius = cam.radius
+            if wp.static(hemisphere):
+                t = frame_tangent(n, rot[0], rot[1])
+                b = wp.cross(n, t)
+                # S scaled by (fx, fy, 1): the projection is then x' − ½ = S'x/Sz + cx − 1
+                ex = wp.vec3(t[0] * cam.fx, b[0] * cam.fx, n[0] * cam.fx) * radius
+                ey = wp.vec3(t[1] * cam.fy, b[1] * cam.fy, n[1] * cam.fy) * radius
+                ez = wp.vec3(t[2], b[2], n[2]) * radius
+                sx0 = ax * pz * cam.fx
+                sy0 = ay * pz * cam.fy
+                cxm = cam.cx - 1.0
+                cym = cam.cy - 1.0
+                near = cam.near
+                for i in range(count):
+                    k = offsets[i]
+                    sx = ((sx0 + ex[0] * k[0]) + ex[1] * k[1]) + ex[2] * k[2]
+                    sy = ((sy0 + ey[0] * k[0]) + ey[1] * k[1]) + ey[2] * k[2]
+                    sz = ((pz + ez[0] * k[0]) + ez[1] * k[1]) + ez[2] * k[2]
+                    inv = 1.0 / wp.max(sz, near)
+                    zs = lookup(quads, sx * inv + cxm, sy * inv + cym, wm, hm, row)
+                    # R/max(|Δz|, R) is 1 within R, so one smoothstep covers both cases
+                    tw = wp.min(radius / wp.max(wp.abs(pz - zs), radius), 1.0)
+                    weight = tw * tw * (3.0 - 2.0 * tw)
+                    total += wp.where(zs <= sz - cam.bias and sz > near, weight, 0.0)
+                out[y, x] = 1.0 - total / float(count)
+            else:
+                screen_r = radius * cam.fx / pz
+                rc = rot[0] * screen_r
+                rn = rot[1] * screen_r
+                um0 = float(x) - 0.5
+                vm0 = float(y) - 0.5
+                inv_r = cam.inv_r
+                ifx = 1.0 / cam.fx
+                ify = 1.0 / cam.fy
+                px = ax * pz * inv_r
+                py = ay * pz * inv_r
+                pzr = pz * inv_r
+                for i in range(count):
+                    k = offsets[i]
+                    dx = k[0] * rc - k[1] * rn
+                    dy = k[1] * rc + k[0] * rn
+                    zr = lookup(quads, um0 + dx, vm0 + dy, wm, hm, row) * inv_r
+                    # Q − P over R, with Q at the unclamped tap (as the reference)
+                    vx = (ax + dx * ifx) * zr - px
+                    vy = (ay + dy * ify) * zr - py
+                    vz = zr - pzr
+                    total += sao_term(vx * vx + vy * vy + vz * vz,
+                                      vx * n[0] + vy * n[1] + vz * n[2], cam.bias_r)
+                out[y, x] = sao_finish(total, cam)
+
+        return ssao
+
+    return _variant(("ssao_quad_perspective", method, masked, fast_math), build)
 
 
 def denoise_kernel(masked: bool) -> Any:

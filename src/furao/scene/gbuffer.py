@@ -65,6 +65,27 @@ class RayFrame:
         return cls(eye=eye_obj, rotation=r_view @ m, camera=camera.camera,
                    height=camera.height, width=camera.width, far=float(far))
 
+    def screen_bounds(self, mesh: Mesh) -> tuple[int, int, int, int]:
+        """Pixel rectangle (x0, y0, x1, y1), half-open, outside which no ray can meet the
+        mesh: the projected corners of its bounding box, a pixel of margin on each side.
+        The whole frame where a corner is not in front of the eye."""
+        lo, hi = mesh.bounds
+        corners = np.array([[a[0], b[1], c[2]] for a in (lo, hi) for b in (lo, hi)
+                            for c in (lo, hi)])
+        view = (corners - self.eye) @ self.rotation.T
+        z = view[:, 2]
+        if not np.all(z > 1e-9 * max(float(np.max(np.abs(view))), 1e-300)):
+            return 0, 0, self.width, self.height
+        cam = self.camera
+        # pixel (x, y) casts through (x + 0.5 − cx)/fx: x = fx·X/Z + cx − 0.5
+        px = cam.fx * view[:, 0] / z + cam.cx - 0.5
+        py = cam.fy * view[:, 1] / z + cam.cy - 0.5
+        x0 = int(np.clip(np.floor(px.min()) - 1, 0, self.width))
+        x1 = int(np.clip(np.ceil(px.max()) + 2, 0, self.width))
+        y0 = int(np.clip(np.floor(py.min()) - 1, 0, self.height))
+        y1 = int(np.clip(np.ceil(py.max()) + 2, 0, self.height))
+        return x0, y0, x1, y1
+
 
 @dataclass
 class GBuffer:
@@ -259,7 +280,9 @@ class WarpMesh:
         self.normals = wp.array(mesh.normals.astype(f32), dtype=wp.vec3, device=self.device)
         uvs = mesh.uvs if mesh.uvs is not None else np.zeros((1, 2))
         self.uvs = wp.array(uvs.astype(f32), dtype=wp.vec2, device=self.device)
-        self.bvh = wp.Mesh(points=self.points, indices=self.indices)
+        # SAH: built on the host once per mesh, the fastest to traverse (Warp's default on
+        # CUDA is the quicker-to-build LBVH)
+        self.bvh = wp.Mesh(points=self.points, indices=self.indices, bvh_constructor="sah")
 
     @classmethod
     def of(cls, mesh: Mesh, device: str) -> WarpMesh:
@@ -301,6 +324,7 @@ def raycast_warp(mesh: Mesh, frame: RayFrame, device: str = "cpu", *,
     fr.center = wp.vec3(*[float(v) for v in mesh.center])
     fr.lo = wp.vec3(*[float(v) for v in mesh.bounds[0]])
     fr.inv_extent = 1.0 / mesh.extent
+    fr.x0, fr.y0, fr.x1, fr.y1 = frame.screen_bounds(mesh)
     h, w = frame.height, frame.width
     dev = wm.device
     if sync:

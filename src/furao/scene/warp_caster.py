@@ -23,6 +23,25 @@ class Frame:
     center: wp.vec3
     lo: wp.vec3
     inv_extent: float
+    x0: int
+    """Pixel rectangle [x0, x1) × [y0, y1) outside which no ray meets the mesh."""
+    y0: int
+    x1: int
+    y1: int
+
+
+@wp.func
+def background(far: float, x: int, y: int, depth: wp.array2d(dtype=float),
+               normals: wp.array3d(dtype=float), uv: wp.array3d(dtype=float),
+               mask: wp.array2d(dtype=wp.uint8)):
+    """A pixel that sees no surface: depth ``far``, normal −z, uv 0, masked."""
+    depth[y, x] = far
+    normals[y, x, 0] = 0.0
+    normals[y, x, 1] = 0.0
+    normals[y, x, 2] = -1.0
+    uv[y, x, 0] = 0.0
+    uv[y, x, 1] = 0.0
+    mask[y, x] = wp.uint8(1)
 
 
 @wp.kernel(module="unique")
@@ -35,15 +54,12 @@ def gbuffer_kernel(mesh: wp.uint64, indices: wp.array(dtype=wp.int32),
     dv = wp.vec3((float(x) + 0.5 - fr.cx) / fr.fx, (float(y) + 0.5 - fr.cy) / fr.fy, 1.0)
     dlen = wp.length(dv)
     d = wp.transpose(fr.rot) @ (dv / dlen)
+    if x < fr.x0 or x >= fr.x1 or y < fr.y0 or y >= fr.y1:
+        background(fr.far, x, y, depth, normals, uv, mask)
+        return
     q = wp.mesh_query_ray(mesh, fr.eye, d, fr.far * dlen)
     if not q.result:
-        depth[y, x] = fr.far
-        normals[y, x, 0] = 0.0
-        normals[y, x, 1] = 0.0
-        normals[y, x, 2] = -1.0
-        uv[y, x, 0] = 0.0
-        uv[y, x, 1] = 0.0
-        mask[y, x] = wp.uint8(1)
+        background(fr.far, x, y, depth, normals, uv, mask)
         return
     i0 = indices[q.face * 3]
     i1 = indices[q.face * 3 + 1]
