@@ -42,6 +42,8 @@ LSTAR_SETS = 8
 """Input sets for the L* stage (14.5 MB a set)."""
 BACKEND_VARIANT = {"fast2": "classes"}
 """The backend's ``ssao_variant`` of each benchmarked SSAO variant (others: the same name)."""
+CLASS_CONFIGS = ((512, 2, 4), (512, 2, 2), (256, 4, 2), (256, 4, 4), (512, 1, 4))
+"""Classes-kernel occupancy variants timed beside the default (threads, blocks/SM, unroll)."""
 
 
 def hd_image(seed: int, shift: int) -> np.ndarray:
@@ -179,7 +181,8 @@ def main() -> int:
     # -- L* ----------------------------------------------------------------------------------
     print("L* stage", flush=True)
     want_l = ref.lstar(images_host[0])
-    for variant, vec in (("lstar_plain", False), ("lstar_vec4_lut", 4), ("lstar_vec16_lut", 16)):
+    for variant, vec in (("lstar_plain", False), ("lstar_vec4_lut", 4), ("lstar_vec16_lut", 16),
+                         ("lstar_vec4_shared_lut", "shared")):
         impl.lstar_into(images[0], lstar_out[0], linear=False, vectorised=vec)
         checks[variant] = check(variant, lstar_out[0].numpy(), want_l, atol=1e-3)
         record(variant, time_graph(dev, lambda i, v=vec: impl.lstar_into(
@@ -279,6 +282,18 @@ def main() -> int:
                                      edge, args.window)
             checks[name] = check(name, got, want, atol=1e-3, hard_step=method == "hemisphere")
             record(name, time_graph(dev, run, SETS, args.reps, args.replays), 0.10)
+            if variant == "classes":
+                # occupancy variants: (threads, blocks per SM, unroll)
+                default = impl.classes_config
+                for config in CLASS_CONFIGS:
+                    impl.classes_config = config
+                    tag = f"{name}_{config[0]}x{config[1]}u{config[2]}"
+                    run(0)
+                    got, want = ssao_windows(ref, depth_host, normals_host, b0["ao"].numpy(),
+                                             p, edge, args.window)
+                    checks[tag] = check(tag, got, want, atol=1e-3)
+                    record(tag, time_graph(dev, run, SETS, args.reps, args.replays), 0.10)
+                impl.classes_config = default
     impl.ssao_variant = "auto"
 
     def denoise(i: int) -> None:

@@ -168,6 +168,8 @@ class WarpBackend:
         self._sample_arrays: dict[int, tuple[SampleSet, wp.array, wp.array]] = {}
         #: SSAO kernel choice, one of :data:`SSAO_VARIANTS` (default from ``FURAO_WARP_SSAO``).
         self.ssao_variant = ssao_variant_from_env()
+        #: (threads per block, blocks per SM, sample-loop unroll) of the classes kernel.
+        self.classes_config: tuple[int, int, int] = (K.TILE_THREADS, K.CLASS_BLOCKS, 4)
         self._class_arrays: dict[tuple[Any, ...], tuple[wp.array, ...]] = {}
 
     # -- data movement -------------------------------------------------------------------
@@ -272,13 +274,14 @@ class WarpBackend:
         self._launch(kernel, (h, w), [image, self._luts[linear], lstar, ab])
 
     def lstar_into(self, image: wp.array, out: wp.array, *, linear: bool,
-                   vectorised: bool | int = True) -> None:
+                   vectorised: bool | int | str = True) -> None:
         """L* of ``image`` into the (H, W) float32 ``out``.
 
         uint8 images take a vectorised kernel (a byte → value table for the decode, 4 pixels
         a thread) where the pixel count and the buffers' alignment allow it. ``vectorised``
-        picks the kernel for benchmarks: True or 4 (that one), 16 (16 pixels a thread), or
-        False (the one-pixel-a-thread kernel, the reference peer).
+        picks the kernel for benchmarks: True or 4 (that one), "shared" (the same with the
+        table in shared memory, several groups a thread), 16 (16 pixels a thread), or False
+        (the one-pixel-a-thread kernel, the reference peer).
         """
         h, w, c = image.shape
         n = h * w
@@ -287,7 +290,7 @@ class WarpBackend:
         if vectorised and kind == "uint8" and out.ptr % 16 == 0:
             if vectorised == 16 and n % 16 == 0 and image.ptr % 16 == 0:
                 width = 16
-            elif vectorised in (True, 4) and n % 4 == 0 and image.ptr % 4 == 0:
+            elif vectorised in (True, 4, "shared") and n % 4 == 0 and image.ptr % 4 == 0:
                 width = 4
         quads = wp.array(ptr=out.ptr, dtype=wp.vec4, shape=(n // 4,), device=self.wp_device)
         if width == 16:
@@ -297,7 +300,14 @@ class WarpBackend:
         elif width == 4:
             words = wp.array(ptr=image.ptr, dtype=wp.uint32, shape=(n * c // 4,),
                              device=self.wp_device)
-            self._launch(K.lstar_u8_kernel(c), (n // 4,), [words, self._luts[linear], quads])
+            if vectorised == "shared":
+                blocks = -(-(n // 4) // K.LSTAR_BLOCK_GROUPS)
+                wp.launch_tiled(K.lstar_u8_tiled_kernel(c), dim=(blocks,),
+                                inputs=[words, self._luts[linear], quads],
+                                block_dim=K.TILE_THREADS, device=self.wp_device)
+            else:
+                self._launch(K.lstar_u8_kernel(c), (n // 4,),
+                             [words, self._luts[linear], quads])
         else:
             kernel = K.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, True)
             self._launch(kernel, (h, w), [image, self._luts[linear], out,
@@ -490,13 +500,15 @@ class WarpBackend:
             if params.method == "sao":
                 cols, weights, screen, index = self._class_tables(samples, camera, params,
                                                                   apron)
+                threads, min_blocks, unroll = self.classes_config
                 kernel = K.ssao_classes_kernel(mask is not None, apron,
-                                               weights.shape[0] // 16, self.is_cuda)
+                                               weights.shape[0] // 16, self.is_cuda,
+                                               threads, min_blocks, unroll)
                 grid = (math.ceil(h / K.CLASS_TILE), math.ceil(w / K.CLASS_TILE))
                 wp.launch_tiled(kernel, dim=grid,
                                 inputs=[padded, normals, self._mask(mask), cols, weights,
                                         screen, index, cam, out],
-                                block_dim=K.TILE_THREADS, device=self.wp_device)
+                                block_dim=threads, device=self.wp_device)
                 return
             kernel = K.ssao_fast2_kernel(mask is not None, apron, self.is_cuda)
         elif self._quad(params):

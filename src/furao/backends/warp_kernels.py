@@ -250,6 +250,56 @@ def lstar_u8_kernel(channels: int) -> Any:
     return _variant(("lstar_u8", channels), build)
 
 
+#: Pixel groups (of 4 pixels) one block of :func:`lstar_u8_tiled_kernel` converts.
+LSTAR_BLOCK_GROUPS = 4 * TILE_THREADS
+
+
+def lstar_u8_tiled_kernel(channels: int) -> Any:
+    """L* of a uint8 image with the byte table in shared memory (launch with
+    ``wp.launch_tiled``, one block per LSTAR_BLOCK_GROUPS groups of 4 pixels).
+
+    As :func:`lstar_u8_kernel`, but a table lookup is a shared-memory read rather than a
+    cached global load, and each thread converts several groups, the block's threads
+    side by side, so every load and store of the block is contiguous.
+    """
+
+    def build() -> Any:
+        @wp.func
+        def byte(word: wp.uint32, k: int) -> int:
+            return int((word >> wp.uint32(8 * k)) & wp.uint32(255))
+
+        @wp.kernel(module="unique", module_options=_OPTIONS)
+        def lstar4(words: wp.array(dtype=wp.uint32), lut: wp.array(dtype=float),
+                   out: wp.array(dtype=wp.vec4)):
+            block, lane = wp.tid()
+            table = wp.tile_load(lut, shape=(256,), offset=(0,), storage="shared",
+                                 bounds_check=False)
+            start = block * LSTAR_BLOCK_GROUPS
+            end = wp.min(start + LSTAR_BLOCK_GROUPS, out.shape[0])
+            for g in range(start + lane, end, wp.block_dim()):
+                base = g * channels
+                w = wp.vector(length=channels, dtype=wp.uint32)
+                for j in range(channels):
+                    w[j] = words[base + j]
+                ls = wp.vec4()
+                for p in range(4):
+                    k = p * channels
+                    if wp.static(channels < 3):
+                        yv = wp.tile_extract(table, byte(w[k // 4], k % 4))
+                    else:
+                        yv = (Y_ROW[0] * wp.tile_extract(table, byte(w[k // 4], k % 4))
+                              + Y_ROW[1] * wp.tile_extract(table, byte(w[(k + 1) // 4],
+                                                                        (k + 1) % 4))
+                              + Y_ROW[2] * wp.tile_extract(table, byte(w[(k + 2) // 4],
+                                                                        (k + 2) % 4)))
+                    ls[p] = lstar_of_y(yv)
+                out[g] = ls
+
+        return lstar4
+
+    return _variant(("lstar_u8_tiled", channels), build)
+
+
 def lstar_u8x16_kernel(channels: int) -> Any:
     """L* of a uint8 image, 16 pixels per thread (4·``channels`` words in, 16 floats out)."""
 
@@ -974,7 +1024,9 @@ def class_tables(offsets: np.ndarray, rotation: np.ndarray, radius: float, pixel
     return w32, s32, index.reshape(-1, 2).astype(np.int32)
 
 
-def ssao_classes_kernel(masked: bool, apron: int, samples: int, fast_math: bool) -> Any:
+def ssao_classes_kernel(masked: bool, apron: int, samples: int, fast_math: bool,
+                        threads: int = TILE_THREADS, min_blocks: int = CLASS_BLOCKS,
+                        unroll: int = 4) -> Any:
     """Orthographic SAO, deinterleaved by rotation class (launch with ``wp.launch_tiled``).
 
     For an orthographic camera the SAO tap of sample k is the same screen offset for every
@@ -984,8 +1036,9 @@ def ssao_classes_kernel(masked: bool, apron: int, samples: int, fast_math: bool)
     (i < 8, j < 4) the pixels (4i + cx, 4j + cy) and (4i + cx, 4j + cy + 16), so the table
     entry is one broadcast for the warp and shared by both pixels. The depth tile is loaded
     deinterleaved (:func:`class_layout`) from the padded depth, so the warp's loads are free
-    of bank conflicts. ``samples`` is N rounded up to a multiple of 4 (the loop is unrolled
-    by 4).
+    of bank conflicts. ``samples`` is N rounded up to a multiple of 4; the sample loop is
+    unrolled by ``unroll`` (1, 2 or 4), and the kernel is compiled for blocks of
+    ``threads`` threads (a divisor of 512), ``min_blocks`` of them per SM.
     """
 
     def build() -> Any:
@@ -1014,7 +1067,7 @@ def ssao_classes_kernel(masked: bool, apron: int, samples: int, fast_math: bool)
             return total + (fall * fall) * (fall * term)
 
         @wp.kernel(module="unique", module_options={**_OPTIONS, "fast_math": fast_math},
-                   launch_bounds=(TILE_THREADS, CLASS_BLOCKS))
+                   launch_bounds=(threads, min_blocks))
         def ssao(padded: wp.array2d(dtype=float), normals: wp.array3d(dtype=float),
                  mask: wp.array2d(dtype=wp.uint8), columns: wp.array(dtype=int),
                  weights: wp.array(dtype=wp.vec4), screen: wp.array(dtype=wp.vec4),
@@ -1074,9 +1127,9 @@ def ssao_classes_kernel(masked: bool, apron: int, samples: int, fast_math: bool)
                 tb = float(0.0)
                 row = cls * samples
                 # a runtime trip count: a constant one would be unrolled whole by the compiler
-                for k4 in range(weights.shape[0] // 64):
-                    for u in range(4):
-                        e = row + 4 * k4 + u
+                for k4 in range(weights.shape[0] // (16 * unroll)):
+                    for u in range(unroll):
+                        e = row + unroll * k4 + u
                         wgt = wp.tile_extract(wt, e)
                         scr = wp.tile_extract(st, e)
                         off = wp.tile_extract(it, e)
@@ -1092,7 +1145,8 @@ def ssao_classes_kernel(masked: bool, apron: int, samples: int, fast_math: bool)
 
         return ssao
 
-    return _variant(("ssao_classes", masked, apron, samples, fast_math), build)
+    return _variant(("ssao_classes", masked, apron, samples, fast_math, threads, min_blocks,
+                     unroll), build)
 
 
 @wp.struct
