@@ -121,7 +121,8 @@ def run_cpu(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def quarter_ratios(rows: list[dict[str, Any]]) -> dict[str, float]:
-    """Frame time of the quarter plane over the full plane, per backend (and method)."""
+    """Frame time of the quarter plane over the full plane, per backend (and method); on the
+    GPU also the ratio of the CUDA-graph times (device work only, "… graph")."""
     out = {}
     for r in rows:
         if r["scene"] == "plane, quarter":
@@ -129,6 +130,8 @@ def quarter_ratios(rows: list[dict[str, Any]]) -> dict[str, float]:
             full = next(f for f in rows if f["scene"] == "plane, full frame"
                         and f["backend"] == r["backend"] and f.get("method") == r.get("method"))
             out[key] = r["frame_ms"] / full["frame_ms"]
+            if r.get("graph_ms") and full.get("graph_ms"):
+                out[f"{key} graph"] = r["graph_ms"] / full["graph_ms"]
     return out
 
 

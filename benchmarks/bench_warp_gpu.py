@@ -42,7 +42,7 @@ LSTAR_SETS = 8
 """Input sets for the L* stage (14.5 MB a set)."""
 BACKEND_VARIANT = {"fast2": "classes"}
 """The backend's ``ssao_variant`` of each benchmarked SSAO variant (others: the same name)."""
-CLASS_CONFIGS = ((512, 2, 4), (512, 2, 2), (256, 4, 2), (256, 4, 4), (512, 1, 4))
+CLASS_CONFIGS = ((256, 3, 4), (512, 2, 4), (512, 2, 2), (256, 4, 2), (256, 4, 4))
 """Classes-kernel occupancy variants timed beside the default (threads, blocks/SM, unroll)."""
 
 
@@ -181,8 +181,7 @@ def main() -> int:
     # -- L* ----------------------------------------------------------------------------------
     print("L* stage", flush=True)
     want_l = ref.lstar(images_host[0])
-    for variant, vec in (("lstar_plain", False), ("lstar_vec4_lut", 4), ("lstar_vec16_lut", 16),
-                         ("lstar_vec4_shared_lut", "shared")):
+    for variant, vec in (("lstar_plain", False), ("lstar_vec4_lut", 4), ("lstar_vec16_lut", 16)):
         impl.lstar_into(images[0], lstar_out[0], linear=False, vectorised=vec)
         checks[variant] = check(variant, lstar_out[0].numpy(), want_l, atol=1e-3)
         record(variant, time_graph(dev, lambda i, v=vec: impl.lstar_into(

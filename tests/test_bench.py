@@ -5,19 +5,37 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from furao import backends
 from furao.bench import measure
-from furao.bench.common import error_stats
+from furao.bench import timing as btiming
+from furao.bench.common import EDGE, error_stats
 from furao.bench.error import pareto_front
 from furao.bench.height import pearson, spearman
 from furao.bench.report import update_doc
 from furao.bench.scaling import loglog_slope
+from furao.bench.table import device_ratios, ratio_lines
+from furao.bench.timing import measure_stage
 from furao.cli import main as cli_main
 from furao.reference import reference_ao, texture_surface
+from furao.sampling import gaussian_weights
+
+
+def _pocl() -> bool:
+    try:
+        return "opencl:pocl" in backends.available()
+    except Exception:  # noqa: BLE001 - no OpenCL at all
+        return False
+
+
+needs_pocl = pytest.mark.skipif(not _pocl(), reason="no PoCL OpenCL device here")
 
 # -- timing ------------------------------------------------------------------------------
 
@@ -86,6 +104,181 @@ def test_measure_falls_back_to_host_without_events() -> None:
             return None
 
     assert measure(lambda: None, impl=Plain(), repeats=2, warmup=1).clock == "host"
+
+
+# -- device time -------------------------------------------------------------------------
+
+
+class _FakeEvent:
+    def __init__(self, start: int, end: int) -> None:
+        self.profile = SimpleNamespace(start=start, end=end)
+        self.waited = False
+
+    def wait(self) -> None:
+        self.waited = True
+
+
+class _RecordingImpl(_FakeImpl):
+    """An OpenCL-like backend object: ``record_events`` and a profiling queue."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._logs: list[list[_FakeEvent]] = []
+        cl = pytest.importorskip("pyopencl")
+        self.queue = SimpleNamespace(properties=cl.command_queue_properties.PROFILING_ENABLE)
+
+    @contextmanager
+    def record_events(self) -> Iterator[list[_FakeEvent]]:
+        log: list[_FakeEvent] = []
+        self._logs.append(log)
+        try:
+            yield log
+        finally:
+            self._logs.remove(log)
+
+    def launch(self, ns: int) -> None:
+        for log in self._logs:
+            log.append(_FakeEvent(1000, 1000 + ns))
+
+
+def test_measure_stage_sums_the_kernel_events_of_each_timed_run() -> None:
+    impl = _RecordingImpl()
+    calls = []
+
+    def work() -> None:
+        calls.append(1)
+        impl.launch(2_000)
+        impl.launch(500 * len(calls))  # a later run's second kernel takes longer
+
+    t, d = measure_stage(work, impl=impl, repeats=3, warmup=2)
+    assert t.clock == "fake-events" and t.repeats == 3 and len(calls) == 5
+    assert d.clock == "opencl-kernel-events"
+    # the timed runs are calls 3, 4, 5 (the warm-up ones are not recorded)
+    assert d.samples_s == pytest.approx([(2_000 + 500 * k) * 1e-9 for k in (3, 4, 5)])
+    assert d.as_dict()["device_ms"] == pytest.approx(4_000 * 1e-6)
+    assert d.as_dict()["device_kernels"] == 2
+    assert all(len(ev) == 2 and all(e.waited for e in ev) for ev in t.events)
+    assert impl._logs == []  # recording ends with the timed runs
+
+
+def test_measure_stage_without_kernels_has_no_device_time() -> None:
+    t, d = measure_stage(lambda: None, impl=_RecordingImpl(), repeats=2, warmup=1)
+    assert t.repeats == 2 and d.median_ms is None and "no kernels" in d.note
+
+
+def test_measure_stage_host_backend_has_no_device_clock() -> None:
+    t, d = measure_stage(lambda: None, impl=_FakeImpl(), repeats=2, warmup=1)
+    row = d.as_dict()
+    assert t.clock == "fake-events"
+    assert row["device_ms"] is None and row["device_clock"] == "none"
+    assert row["device_samples_ms"] == []
+
+
+def _fake_warp(monkeypatch: pytest.MonkeyPatch, elapsed_ms: float, fail: bool = False) -> dict:
+    """Replace the Warp calls the CUDA-graph clock makes (no GPU here) with recorders."""
+    wp = pytest.importorskip("warp")
+    seen: dict = {"captured": 0, "launches": 0, "events": []}
+
+    class Capture:
+        def __init__(self, device: object) -> None:
+            seen["device"] = device
+            self.graph = None
+
+        def __enter__(self) -> Capture:
+            seen["capturing"] = True
+            return self
+
+        def __exit__(self, *exc: object) -> None:
+            seen["capturing"] = False
+            self.graph = "graph"
+
+    def work_in_capture() -> None:
+        if fail:
+            raise RuntimeError("Cannot synchronize device while graph capture is active\nmore")
+        assert seen["capturing"]
+        seen["captured"] += 1
+
+    class Stream:
+        def record_event(self, event: object) -> None:
+            seen["events"].append(event)
+
+    def launch(graph: object) -> None:
+        assert graph == "graph"
+        seen["launches"] += 1
+
+    monkeypatch.setattr(wp, "ScopedCapture", Capture)
+    monkeypatch.setattr(wp, "capture_launch", launch)
+    monkeypatch.setattr(wp, "synchronize_device", lambda device=None: None)
+    monkeypatch.setattr(wp, "get_stream", lambda device=None: Stream())
+    monkeypatch.setattr(wp, "Event", lambda device=None, enable_timing=False: object())
+    monkeypatch.setattr(wp, "get_event_elapsed_time", lambda a, b, synchronize=True: elapsed_ms)
+    seen["work"] = work_in_capture
+    return seen
+
+
+def test_measure_stage_times_cuda_graph_replays(monkeypatch: pytest.MonkeyPatch) -> None:
+    seen = _fake_warp(monkeypatch, elapsed_ms=2.5)
+    impl = _FakeImpl()
+    impl.wp_device = SimpleNamespace(is_cuda=True)  # type: ignore[attr-defined]
+    direct = []
+    t, d = measure_stage(lambda: direct.append(1), impl=impl, repeats=4, warmup=1,
+                         graph_calls=5, graph_fn=seen["work"])
+    assert len(direct) == 5 and t.repeats == 4  # warm-up + timed runs, outside the graph
+    assert seen["captured"] == 5 and seen["device"] is impl.wp_device
+    assert seen["launches"] == 1 + 4 and len(seen["events"]) == 2 * 4
+    row = d.as_dict()
+    assert row["device_clock"] == "cuda-graph" and row["device_graph_calls"] == 5
+    assert row["device_samples_ms"] == pytest.approx([0.5] * 4)  # 2.5 ms per 5 calls
+    assert row["device_ms"] == pytest.approx(0.5) and "device_note" not in row
+
+
+def test_measure_stage_reports_a_failed_capture(monkeypatch: pytest.MonkeyPatch) -> None:
+    seen = _fake_warp(monkeypatch, elapsed_ms=1.0, fail=True)
+    impl = _FakeImpl()
+    impl.wp_device = SimpleNamespace(is_cuda=True)  # type: ignore[attr-defined]
+    _, d = measure_stage(lambda: None, impl=impl, repeats=2, warmup=1, graph_fn=seen["work"])
+    row = d.as_dict()
+    assert row["device_ms"] is None and row["device_clock"] == "cuda-graph"
+    assert row["device_note"] == ("graph capture failed (RuntimeError: Cannot synchronize "
+                                  "device while graph capture is active)")
+    _, d = measure_stage(lambda: None, impl=impl, repeats=2, warmup=1, graph_skip="no graph")
+    assert d.median_ms is None and d.note == "no graph" and seen["launches"] == 0
+
+
+def test_device_ratios() -> None:
+    rows = [{"backend": "a", "stage": "x", "device_ms": 2.0},
+            {"backend": "a", "stage": "y", "device_ms": None},
+            {"backend": "b", "stage": "x", "device_ms": 3.0},
+            {"backend": "b", "stage": "y", "device_ms": 1.0}]
+    ratios = device_ratios(rows)
+    assert ratios == {"b vs a": {"x": 1.5, "y": None}}
+    assert ratio_lines(ratios) == ["  device time b vs a: x 1.50×, y –"]
+    assert device_ratios(rows[:2]) == {}
+    assert ratio_lines({"b vs a": {"x": None}}) == []
+
+
+@needs_pocl
+@pytest.mark.parametrize("shape", ["cpu", "gpu"])
+def test_opencl_record_events_collects_the_blur_kernels(shape: str) -> None:
+    from furao.backends import opencl_backend as ob
+
+    impl = ob.create("opencl:pocl", "float32", kernel_shape=shape)
+    plane = impl.to_device(np.random.default_rng(0).random((48, 64), dtype=np.float32))
+    taps = gaussian_weights(2.0)
+    impl.blur(plane, taps, EDGE)  # build the programs first
+    impl.synchronize()
+    with impl.record_events() as events:
+        with impl.record_events() as inner:
+            impl.blur(plane, taps, EDGE)
+        impl.albedo(plane, impl.to_device(np.zeros((48, 64, 2), dtype=np.float32)))
+    impl.synchronize()
+    impl.blur(plane, taps, EDGE)  # not recorded: the blocks have ended
+    assert len(inner) >= 2 and len(events) == len(inner) + 1
+    assert all(isinstance(e, ob.cl.Event) for e in events) and events[:len(inner)] == inner
+    ns = [e.profile.end - e.profile.start for e in events]
+    assert all(n >= 0 for n in ns) and sum(ns[:len(inner)]) > 0
+    assert btiming._kernel_seconds(inner) == pytest.approx(sum(ns[:len(inner)]) * 1e-9)
+    assert impl._recording == []
 
 
 # -- statistics ----------------------------------------------------------------------------
@@ -256,6 +449,39 @@ def test_quick_table(tmp_path: Path) -> None:
     text = doc.read_text()
     assert text.startswith("intro\n") and text.endswith("outro\n") and "old" not in text
     assert "| L* (decode + Y + CIE f) |" in text
+
+
+@needs_pocl
+def test_quick_table_device_time(tmp_path: Path) -> None:
+    names = ["numpy", "warp:cpu", "opencl:pocl"]
+    names = [n for n in names if n in backends.available()]
+    assert cli_main(["bench", "table", "--quick", "--backends", *names, "--out", str(tmp_path),
+                     "--no-progress"]) == 0
+    data = _load(tmp_path / "table.json")
+    assert not data["failed"]
+    by = {(r["backend"], r["stage"]): r for r in data["rows"]}
+    stages = {s for _, s in by}
+    assert len(stages) == 11
+    for stage in stages:
+        r = by[("opencl:pocl", stage)]
+        assert r["device_clock"] == "opencl-kernel-events"
+        assert math.isfinite(r["device_ms"]) and r["device_ms"] > 0, stage
+        assert r["device_ms"] <= 1.5 * r["median_ms"], stage
+        assert len(r["device_samples_ms"]) == r["repeats"]
+        assert r["device_ms"] == pytest.approx(float(np.median(r["device_samples_ms"])))
+        for host in names[:-1]:
+            assert by[(host, stage)]["device_ms"] is None
+            assert by[(host, stage)]["device_clock"] == "none"
+    assert "upload" in by[("opencl:pocl", "frame_cold")]["device_note"]
+    # the kept frame's events are those of its stages' kernels
+    kernels = {s: by[("opencl:pocl", s)]["device_kernels"] for s in stages}
+    assert kernels["frame_kept"] == sum(kernels[s] for s in ("surface", "ssao_hemisphere",
+                                                             "denoise", "composite"))
+    assert kernels["frame_cold"] > kernels["frame_kept"]
+    ratios = data["device_ratio"][f"opencl:pocl vs {names[0]}"]
+    assert set(ratios) == stages and all(v is None for v in ratios.values())
+    header = (tmp_path / "table.csv").read_text().splitlines()[0].split(",")
+    assert {"median_ms", "device_ms", "device_clock", "device_note"} <= set(header)
 
 
 def test_quick_error(tmp_path: Path) -> None:

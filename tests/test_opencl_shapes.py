@@ -17,6 +17,7 @@ from tolerances import assert_ao_agrees, assert_within, lab_tolerance
 
 from furao import Camera, FuraoError, PhongComposite, SSAOParams
 from furao.backends import Backend, get
+from furao.sampling import samples_for
 
 cl = pytest.importorskip("pyopencl")
 ob = pytest.importorskip("furao.backends.opencl_backend")
@@ -39,17 +40,18 @@ def found():
 
 
 class Spy:
-    """An OpenCL backend whose kernel lookups are recorded (which kernels a stage ran)."""
+    """An OpenCL backend whose kernel launches are recorded (which kernels a stage ran)."""
 
     def __init__(self, impl: object) -> None:
         self.names: list[str] = []
-        real = impl.kernel
+        real = impl._run
 
-        def kernel(program: str, name: str, *defines: str) -> object:
-            self.names.append(name)
-            return real(program, name, *defines)
+        def run(knl: object, size: tuple[int, ...], *args: object,
+                local: tuple[int, ...] | None = None) -> None:
+            self.names.append(knl.function_name)
+            real(knl, size, *args, local=local)
 
-        impl.kernel = kernel
+        impl._run = run
 
 
 def _gpu_backend(found, precision: str = "float32") -> tuple[Backend, Spy]:
@@ -151,7 +153,7 @@ def test_float64_gpu_shape_matches_the_reference(found, ref) -> None:
         np.testing.assert_allclose(backend.ssao(depth, normals, params, edge="wrap"),
                                    ref.ssao(depth, normals, params, edge="wrap"),
                                    rtol=0, atol=1e-9)
-    assert {"lab_words", "ssao_tile", "box_tile"} <= set(spy.names)
+    assert {"lab_words", "ssao_quad", "box_tile"} <= set(spy.names)
 
 
 @pytest.mark.parametrize("shape", SIZES)
@@ -273,15 +275,22 @@ def test_ssao_tiled_and_perspective(gpu, ref, shape, method: str) -> None:
     depth, normals = ref.texture_surface(_terrain(h, w), 6.0, "clamp")
     mask = np.zeros(shape, dtype=bool)
     mask[h // 4: h // 2 + 1, : w // 2 + 1] = True
+    full = backend.impl.local_mem
     for camera, edge, masked, radius in _ssao_cases(h, w):
         m = mask if masked else None
         params = SSAOParams(method=method, samples=24, radius=radius, blur=0,
                             power=1.5 if method == "sao" else 1.0)
-        spy.names.clear()
-        got = backend.ssao(depth, normals, params, camera=camera, mask=m, edge=edge)
-        assert_ao_agrees(backend, ref, got, depth, normals, params, camera, m, edge)
-        kernels = [n for n in spy.names if n != "pad"]
-        assert kernels == (["ssao"] if camera.is_perspective else ["ssao_tile"])
+        # the quad tile, then (local memory for the texel tile only) the texel tile
+        apron = int(backend.impl._tap_reach(camera, params, samples_for(params)))
+        texels = (((32 + 2 * apron) | 1) * (16 + 2 * apron) + 24 * 4) * 4
+        for local_mem, tiled in ((full, "ssao_quad"), (texels, "ssao_tile")):
+            backend.impl.local_mem = local_mem
+            spy.names.clear()
+            got = backend.ssao(depth, normals, params, camera=camera, mask=m, edge=edge)
+            assert_ao_agrees(backend, ref, got, depth, normals, params, camera, m, edge)
+            kernels = [n for n in spy.names if n != "pad"]
+            assert kernels == (["ssao"] if camera.is_perspective else [tiled])
+        backend.impl.local_mem = full
 
 
 @pytest.mark.parametrize("method", ["hemisphere", "sao"])
@@ -313,7 +322,7 @@ def test_ssao_default_parameters_on_fur(gpu, ref, small_fur, method: str) -> Non
     got = backend.ssao(depth, normals, params, edge="wrap")
     assert_ao_agrees(backend, ref, got, depth, normals, params, Camera.orthographic(), None,
                      "wrap")
-    assert {"ssao_tile", "box_tile"} <= set(spy.names)
+    assert {"ssao_quad", "box_tile"} <= set(spy.names)
 
 
 def _box_reference(ao: np.ndarray, mask: np.ndarray | None, b: int) -> np.ndarray:
@@ -348,8 +357,7 @@ def test_denoise_tile(gpu, shape, b: int, masked: bool) -> None:
         spy.names.clear()
         got = impl.to_numpy(impl.denoise(impl.to_device(ao.astype(np.float32)), m, b))
         assert_within("denoise", backend, got, want, 1e-6, (shape, b, masked))
-        assert spy.names == (["box_tile"] if local_mem is None else
-                             ["box_tile", "box_rows", "box_cols"])
+        assert spy.names == (["box_tile"] if local_mem is None else ["box_rows", "box_cols"])
 
 
 # -- stage 6 ------------------------------------------------------------------------------------

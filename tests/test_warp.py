@@ -210,12 +210,11 @@ def test_disabled_work_is_a_separate_variant() -> None:
 @pytest.mark.parametrize("linear", [False, True])
 def test_vectorised_lstar(wb: backends.Backend, ref: backends.Backend,
                           rng: np.random.Generator, channels: int, linear: bool) -> None:
-    # 76×60 = 1140 groups of 4: the shared-table kernel runs two blocks, one partly filled
     image = rng.integers(0, 256, (76, 60, channels), dtype=np.uint8)
     want = ref.lstar(image, linear=linear)
     impl = wb.impl
     dev = impl.to_device(image)
-    for vec in (True, 16, 4, "shared", False):
+    for vec in (True, 16, 4, False):
         out = wp.empty((76, 60), dtype=float, device=impl.wp_device)
         impl.lstar_into(dev, out, linear=linear, vectorised=vec)
         np.testing.assert_allclose(out.numpy(), want, atol=1e-3, rtol=0)

@@ -30,6 +30,8 @@ import math
 import os
 import re
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from importlib import resources
 
@@ -374,6 +376,7 @@ class OpenCLBackend:
         self._base = tuple(base + colour_defines(double))
         self._real = self.dtype.type
         self._tables: dict[tuple[object, ...], cla.Array] = {}
+        self._recording: list[list[cl.Event]] = []
 
     # -- programs and kernels ----------------------------------------------------------------
 
@@ -421,17 +424,34 @@ class OpenCLBackend:
             knl = state.kernels.setdefault(key, cl.Kernel(prg, name))
         return knl
 
+    @contextmanager
+    def record_events(self) -> Iterator[list[cl.Event]]:
+        """Collect the event of every kernel this backend enqueues while the block runs.
+
+        The list is filled in launch order (uploads and other copies are not kernels and are
+        not recorded); with the queue's profiling on, each event's ``profile.start`` and
+        ``profile.end`` time the kernel on the device (see :mod:`furao.bench.timing`).
+        """
+        events: list[cl.Event] = []
+        self._recording.append(events)
+        try:
+            yield events
+        finally:
+            self._recording = [r for r in self._recording if r is not events]
+
     def _run(self, knl: cl.Kernel, size: tuple[int, ...], *args: object,
              local: tuple[int, ...] | None = None) -> None:
         """Launch ``knl`` over ``size`` work-items: exactly (CPU shape), or rounded up to
         whole work-groups of ``local`` (GPU shape; default 256 or 32 x 8)."""
         if not self._gpu:
-            knl(self.queue, size, None, *args)
-            return
-        if local is None:
-            local = (LOCAL_1D,) if len(size) == 1 else LOCAL_2D
-        rounded = tuple(_round_up(s, g) for s, g in zip(size, local, strict=True))
-        knl(self.queue, rounded, local, *args)
+            event = knl(self.queue, size, None, *args)
+        else:
+            if local is None:
+                local = (LOCAL_1D,) if len(size) == 1 else LOCAL_2D
+            rounded = tuple(_round_up(s, g) for s, g in zip(size, local, strict=True))
+            event = knl(self.queue, rounded, local, *args)
+        for events in self._recording:  # empty unless record_events() is active
+            events.append(event)
 
     def _fits(self, knl: cl.Kernel, local: tuple[int, ...], nbytes: int) -> bool:
         """Whether ``knl`` runs with work-groups of ``local`` and ``nbytes`` of local memory."""
@@ -713,11 +733,15 @@ class OpenCLBackend:
             return None
         apron = int(reach)
         size = self.dtype.itemsize
-        tile = ((TILE_W + 2 * apron) | 1) * (TILE_H + 2 * apron) * size
         table = samples.count * 4 * size
-        knl = self.kernel("ssao", "ssao_tile", *defines)
+        # the quad tile where it fits (one 16-byte read a tap), else the texel tile
+        tile = (TILE_W + 2 * apron) * (TILE_H + 2 * apron) * 4 * size
+        knl = self.kernel("ssao", "ssao_quad", *defines)
         if not self._fits(knl, (TILE_W, TILE_H), tile + table):
-            return None
+            tile = ((TILE_W + 2 * apron) | 1) * (TILE_H + 2 * apron) * size
+            knl = self.kernel("ssao", "ssao_tile", *defines)
+            if not self._fits(knl, (TILE_W, TILE_H), tile + table):
+                return None
         key = (samples.method, samples.offsets.tobytes(), samples.rotation.tobytes())
         rotation = self._table(("rotation", *key), samples.rotation)
         offsets = self._table(("offsets4", *key), lambda: self._offsets4(samples))

@@ -33,8 +33,8 @@ from . import warp_kernels as K
 CACHE_ENV = "FURAO_WARP_CACHE"
 #: Environment variable choosing the SSAO kernel variant (see :data:`SSAO_VARIANTS`).
 SSAO_ENV = "FURAO_WARP_SSAO"
-#: SSAO kernel variants: "auto" (the default, the fastest measured: the quad kernel, except
-#: the class-deinterleaved kernel for SAO on the CPU; perspective cameras with clamp edges
+#: SSAO kernel variants: "auto" (the default, the fastest measured: the quad kernel for the
+#: hemisphere, the class-deinterleaved kernel for SAO; perspective cameras with clamp edges
 #: read the clamped quad terms from global memory), "fast" (the
 #: fast tiled kernel for both), "tiled" (the first tiled kernel), "plain" (global memory, any
 #: camera), "classes" (the class-deinterleaved SAO kernel and the two-pixel hemisphere
@@ -168,8 +168,11 @@ class WarpBackend:
         self._sample_arrays: dict[int, tuple[SampleSet, wp.array, wp.array]] = {}
         #: SSAO kernel choice, one of :data:`SSAO_VARIANTS` (default from ``FURAO_WARP_SSAO``).
         self.ssao_variant = ssao_variant_from_env()
-        #: (threads per block, blocks per SM, sample-loop unroll) of the classes kernel.
-        self.classes_config: tuple[int, int, int] = (K.TILE_THREADS, K.CLASS_BLOCKS, 4)
+        #: (threads per block, blocks per SM, sample-loop unroll) of the classes kernel: on
+        #: CUDA 512 threads and no register cap, the fastest of the configurations timed
+        #: (0.221 ms against 0.243 ms for 256 threads, 3 blocks per SM; H100, Full HD).
+        self.classes_config: tuple[int, int, int] = (
+            (512, 1, 4) if self.is_cuda else (K.TILE_THREADS, K.CLASS_BLOCKS, 4))
         self._class_arrays: dict[tuple[Any, ...], tuple[wp.array, ...]] = {}
 
     # -- data movement -------------------------------------------------------------------
@@ -274,14 +277,13 @@ class WarpBackend:
         self._launch(kernel, (h, w), [image, self._luts[linear], lstar, ab])
 
     def lstar_into(self, image: wp.array, out: wp.array, *, linear: bool,
-                   vectorised: bool | int | str = True) -> None:
+                   vectorised: bool | int = True) -> None:
         """L* of ``image`` into the (H, W) float32 ``out``.
 
         uint8 images take a vectorised kernel (a byte → value table for the decode, 4 pixels
         a thread) where the pixel count and the buffers' alignment allow it. ``vectorised``
-        picks the kernel for benchmarks: True or 4 (that one), "shared" (the same with the
-        table in shared memory, several groups a thread), 16 (16 pixels a thread), or False
-        (the one-pixel-a-thread kernel, the reference peer).
+        picks the kernel for benchmarks: True or 4 (that one), 16 (16 pixels a thread), or
+        False (the one-pixel-a-thread kernel, the reference peer).
         """
         h, w, c = image.shape
         n = h * w
@@ -290,7 +292,7 @@ class WarpBackend:
         if vectorised and kind == "uint8" and out.ptr % 16 == 0:
             if vectorised == 16 and n % 16 == 0 and image.ptr % 16 == 0:
                 width = 16
-            elif vectorised in (True, 4, "shared") and n % 4 == 0 and image.ptr % 4 == 0:
+            elif vectorised in (True, 4) and n % 4 == 0 and image.ptr % 4 == 0:
                 width = 4
         quads = wp.array(ptr=out.ptr, dtype=wp.vec4, shape=(n // 4,), device=self.wp_device)
         if width == 16:
@@ -300,14 +302,7 @@ class WarpBackend:
         elif width == 4:
             words = wp.array(ptr=image.ptr, dtype=wp.uint32, shape=(n * c // 4,),
                              device=self.wp_device)
-            if vectorised == "shared":
-                blocks = -(-(n // 4) // K.LSTAR_BLOCK_GROUPS)
-                wp.launch_tiled(K.lstar_u8_tiled_kernel(c), dim=(blocks,),
-                                inputs=[words, self._luts[linear], quads],
-                                block_dim=K.TILE_THREADS, device=self.wp_device)
-            else:
-                self._launch(K.lstar_u8_kernel(c), (n // 4,),
-                             [words, self._luts[linear], quads])
+            self._launch(K.lstar_u8_kernel(c), (n // 4,), [words, self._luts[linear], quads])
         else:
             kernel = K.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, True)
             self._launch(kernel, (h, w), [image, self._luts[linear], out,
@@ -424,23 +419,21 @@ class WarpBackend:
     def _classes(self, params: SSAOParams) -> bool:
         """Whether the v3 kernels apply (SAO: the class table fits in shared memory).
 
-        "auto" takes the classes kernel for SAO on the CPU, where it runs 2.7× faster than
-        the quad kernel (Warp's CPU path runs a block on one thread, and the class table
-        removes most per-sample work); on CUDA the quad kernel measured as fast (0.242
-        against 0.245 ms, H100, Full HD, N = 64) with a quarter less shared memory. The
-        two-pixel hemisphere kernel measured slower than the fast one (0.291 against
-        0.281 ms), so only "classes" asks for it.
+        "auto" takes the classes kernel for SAO: on CUDA it measured 0.221 ms against the
+        quad kernel's 0.240 ms (H100, Full HD, N = 64), and on the CPU, where Warp runs a
+        block on one thread, 2.7× faster than the quad kernel. The two-pixel hemisphere
+        kernel measured slower than the fast one (0.288 against 0.279 ms), so only
+        "classes" asks for it.
         """
         if params.method == "sao":
-            wanted = self.ssao_variant == "classes" or (self.ssao_variant == "auto"
-                                                        and not self.is_cuda)
+            wanted = self.ssao_variant in ("classes", "auto")
             return wanted and params.samples <= K.CLASS_SAMPLES
         return self.ssao_variant == "classes" and params.samples <= K.SAMPLE_TILE
 
     def _quad(self, params: SSAOParams) -> bool:
-        """Whether the quad kernel applies: asked for, or "auto" (the fastest measured for
-        the hemisphere on CUDA, 0.264 against the fast kernel's 0.281 ms, and on the CPU;
-        for SAO on CUDA)."""
+        """Whether the quad kernel applies: asked for, or "auto" for the hemisphere (the
+        fastest measured, 0.262 against the fast kernel's 0.279 ms on CUDA, and on the
+        CPU); SAO where the classes table does not fit."""
         return self.ssao_variant in ("quad", "auto") and self._fast(params)
 
     def _class_tables(self, samples: SampleSet, camera: Camera, params: SSAOParams,

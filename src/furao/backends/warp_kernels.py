@@ -250,56 +250,6 @@ def lstar_u8_kernel(channels: int) -> Any:
     return _variant(("lstar_u8", channels), build)
 
 
-#: Pixel groups (of 4 pixels) one block of :func:`lstar_u8_tiled_kernel` converts.
-LSTAR_BLOCK_GROUPS = 4 * TILE_THREADS
-
-
-def lstar_u8_tiled_kernel(channels: int) -> Any:
-    """L* of a uint8 image with the byte table in shared memory (launch with
-    ``wp.launch_tiled``, one block per LSTAR_BLOCK_GROUPS groups of 4 pixels).
-
-    As :func:`lstar_u8_kernel`, but a table lookup is a shared-memory read rather than a
-    cached global load, and each thread converts several groups, the block's threads
-    side by side, so every load and store of the block is contiguous.
-    """
-
-    def build() -> Any:
-        @wp.func
-        def byte(word: wp.uint32, k: int) -> int:
-            return int((word >> wp.uint32(8 * k)) & wp.uint32(255))
-
-        @wp.kernel(module="unique", module_options=_OPTIONS)
-        def lstar4(words: wp.array(dtype=wp.uint32), lut: wp.array(dtype=float),
-                   out: wp.array(dtype=wp.vec4)):
-            block, lane = wp.tid()
-            table = wp.tile_load(lut, shape=(256,), offset=(0,), storage="shared",
-                                 bounds_check=False)
-            start = block * LSTAR_BLOCK_GROUPS
-            end = wp.min(start + LSTAR_BLOCK_GROUPS, out.shape[0])
-            for g in range(start + lane, end, wp.block_dim()):
-                base = g * channels
-                w = wp.vector(length=channels, dtype=wp.uint32)
-                for j in range(channels):
-                    w[j] = words[base + j]
-                ls = wp.vec4()
-                for p in range(4):
-                    k = p * channels
-                    if wp.static(channels < 3):
-                        yv = wp.tile_extract(table, byte(w[k // 4], k % 4))
-                    else:
-                        yv = (Y_ROW[0] * wp.tile_extract(table, byte(w[k // 4], k % 4))
-                              + Y_ROW[1] * wp.tile_extract(table, byte(w[(k + 1) // 4],
-                                                                        (k + 1) % 4))
-                              + Y_ROW[2] * wp.tile_extract(table, byte(w[(k + 2) // 4],
-                                                                        (k + 2) % 4)))
-                    ls[p] = lstar_of_y(yv)
-                out[g] = ls
-
-        return lstar4
-
-    return _variant(("lstar_u8_tiled", channels), build)
-
-
 def lstar_u8x16_kernel(channels: int) -> Any:
     """L* of a uint8 image, 16 pixels per thread (4·``channels`` words in, 16 floats out)."""
 

@@ -65,13 +65,20 @@ def table_md(result: dict[str, Any]) -> str:
                 continue
             ratio = "" if "ratio_vs_paper" not in r else f" (×{_ms(r['ratio_vs_paper'])})"
             runs = f" [{r['repeats']}]" if r["repeats"] < 20 else ""
-            cells.append(f"{_ms(r['median_ms'])}{ratio}{runs}")
+            device = "" if r.get("device_ms") is None else f"; device {_ms(r['device_ms'])}"
+            cells.append(f"{_ms(r['median_ms'])}{ratio}{device}{runs}")
         paper = next((by[(n, s)].get("paper_ms") for n in names if (n, s) in by), None)
         cells.append(_ms(paper) if paper else "")
         body.append(cells)
     clocks = {n: by[(n, stages[0])]["clock"] for n in names}
-    header = ["stage (ms, median)"] + [f"{n} [{clocks[n]}]" for n in names] + ["paper GTX 1080"]
+    header = ["stage (ms, median call; device)"] + [f"{n} [{clocks[n]}]" for n in names] \
+        + ["paper GTX 1080"]
     out = [_md(header, body)]
+    ratios = result.get("device_ratio") or {}
+    if ratios:
+        rrows = [[what[s]] + [("–" if per.get(s) is None else f"{per[s]:.2f}×")
+                              for per in ratios.values()] for s in stages]
+        out.append(_md(["device time ratio"] + list(ratios), rrows))
     peers = [p for p in result["peers"] if "median_ms" in p]
     if peers:
         lstar = [(n, by[(n, "lstar")]) for n in names if (n, "lstar") in by]

@@ -3,6 +3,13 @@
 Stages are timed on device arrays (no transfers), the frame through :func:`furao.render`
 (``to_numpy=False``). The L* stage is also timed for peer libraries on the host, each with its
 largest |ΔL*| against colour-science in float64.
+
+Every backend row has two times (:func:`furao.bench.timing.measure_stage`): the call time
+(``median_ms``: one call between two device markers, host launch gaps included) and the device
+time (``device_ms``: the device's execution of the row's kernels alone, from a CUDA graph's
+replays on Warp CUDA devices and from kernel events on OpenCL; None on host-only backends).
+With several backends, ``device_ratio`` gives each later backend's device time over the
+first's, per stage.
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from .. import colour as fcolour
+from ..backends.base import Backend
 from ..heightmap import HeightMap
 from ..params import Camera, PhongComposite, SSAOParams
 from ..pipeline import render
@@ -30,7 +38,7 @@ from .common import (
 )
 from .meta import backend_info, load_average, machine, registry
 from .output import log, progress, write_csv, write_json
-from .timing import Timing, measure
+from .timing import GRAPH_CALLS, Timing, measure, measure_stage
 
 
 @dataclass(frozen=True)
@@ -46,6 +54,8 @@ class TableConfig:
     """Per-row time budget: a slower row times fewer runs (at least ``min_repeats``)."""
     min_repeats: int = 5
     sigma: float = 2.0
+    graph_calls: int = GRAPH_CALLS
+    """Calls of a stage in the CUDA graph whose replays give its device time (Warp CUDA)."""
 
     @classmethod
     def quick(cls) -> TableConfig:
@@ -196,6 +206,57 @@ def peer_rows(image: np.ndarray, ref: np.ndarray, cfg: TableConfig) -> list[dict
     return rows
 
 
+class _NoSync:
+    """A backend implementation whose ``synchronize()`` does nothing, so that a whole frame
+    (which synchronises around each stage) can be captured in a CUDA graph."""
+
+    def __init__(self, impl: Any) -> None:
+        self._impl = impl
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._impl, name)
+
+    def synchronize(self) -> None:
+        return None
+
+
+#: Why the cold frame has no CUDA graph on Warp (it uploads the image from host memory).
+COLD_GRAPH_SKIP = ("not captured: the cold frame uploads the image from host memory, which a "
+                   "CUDA graph cannot replay safely")
+#: What the cold frame's kernel events leave out on OpenCL.
+COLD_KERNELS_NOTE = "kernels only: the image upload (a copy, not a kernel) is not counted"
+
+
+def _ms(value: float | None) -> str:
+    return "–" if value is None else f"{value:.3f}"
+
+
+def device_ratios(rows: list[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
+    """Per stage, each later backend's device time over the first backend's.
+
+    Keyed "<later> vs <first>"; a stage without both device times gives None.
+    """
+    names = list(dict.fromkeys(r["backend"] for r in rows))
+    by = {(r["backend"], r["stage"]): r.get("device_ms") for r in rows}
+    stages = list(dict.fromkeys(r["stage"] for r in rows))
+    out: dict[str, dict[str, float | None]] = {}
+    first = names[0] if names else ""
+    for other in names[1:]:
+        ratios: dict[str, float | None] = {}
+        for stage in stages:
+            a, b = by.get((first, stage)), by.get((other, stage))
+            ratios[stage] = b / a if a and b is not None else None
+        out[f"{other} vs {first}"] = ratios
+    return out
+
+
+def ratio_lines(ratios: dict[str, dict[str, float | None]]) -> list[str]:
+    """One summary line per backend pair with any device-time ratio."""
+    return [f"  device time {pair}: " + ", ".join(
+                f"{stage} {'–' if v is None else f'{v:.2f}×'}" for stage, v in per_stage.items())
+            for pair, per_stage in ratios.items() if any(v is not None for v in per_stage.values())]
+
+
 def backend_rows(backend: Any, image: np.ndarray, ref: np.ndarray,
                  cfg: TableConfig, show: bool) -> list[dict[str, Any]]:
     """Every stage and the frame on one backend."""
@@ -212,8 +273,14 @@ def backend_rows(backend: Any, image: np.ndarray, ref: np.ndarray,
     albedo = impl.albedo(blurred, ab)
     ao = impl.ssao(scene.depth, scene.normals, None, cam, base, samples_for(base), EDGE)
     hm = HeightMap.from_array(image, blur_sigma=cfg.sigma, edge=EDGE)
+    unsynced = Backend(_NoSync(impl))
+
     def frame() -> None:
         render(hm, ssao=base, phong=phong, outputs=("composite",), backend=backend,
+               to_numpy=False)
+
+    def frame_graph() -> None:  # the frame without its host synchronisations (graph capture)
+        render(hm, ssao=base, phong=phong, outputs=("composite",), backend=unsynced,
                to_numpy=False)
 
     work: list[tuple[str, str | None, Any, Any]] = [
@@ -247,9 +314,14 @@ def backend_rows(backend: Any, image: np.ndarray, ref: np.ndarray,
     rows: list[dict[str, Any]] = []
     info = backend_info(backend)
     for key, label, fn, setup in progress(work, desc=f"table {backend.name}", enabled=show):
-        t = measure(fn, setup=setup, **kw)
+        frame_row = key.startswith("frame_")
+        cold = key == "frame_cold"
+        t, d = measure_stage(fn, setup=setup, graph_calls=cfg.graph_calls,
+                             graph_fn=frame_graph if frame_row else None,
+                             graph_skip=COLD_GRAPH_SKIP if cold else "",
+                             device_note=COLD_KERNELS_NOTE if cold else "", **kw)
         row: dict[str, Any] = {"backend": backend.name, "device": backend.device,
-                               "stage": key, "what": label, **t.as_dict()}
+                               "stage": key, "what": label, **t.as_dict(), **d.as_dict()}
         paper = {"lstar": PAPER_MS["lstar"], "ssao_hemisphere": PAPER_MS["ssao"],
                  "ssao_sao": PAPER_MS["ssao"],
                  "frame_kept": PAPER_MS["lstar"] + PAPER_MS["ssao"],
@@ -258,8 +330,10 @@ def backend_rows(backend: Any, image: np.ndarray, ref: np.ndarray,
             row["paper_ms"] = paper
             row["ratio_vs_paper"] = t.median_ms / paper
         rows.append(row)
-        log(f"  {backend.name:<12} {key:<16} {t.median_ms:10.3f} ms  ({t.repeats} runs, "
-            f"{t.clock}{'; ' + t.note if t.note else ''})")
+        log(f"  {backend.name:<12} {key:<16} {t.median_ms:10.3f} ms  device "
+            f"{_ms(d.median_ms):>9} ms  ({t.repeats} runs, {t.clock}, {d.clock}"
+            f"{'; ' + t.note if t.note else ''}"
+            f"{'; ' + d.note if d.note and d.clock != 'none' else ''})")
     lstar = impl.to_numpy(impl.lab(scene.image, linear=False, lstar_only=True)[0])
     rows[0]["max_abs_dlstar"] = float(np.max(np.abs(lstar.astype(np.float64) - ref)))
     rows[0]["backend_info"] = info
@@ -285,6 +359,9 @@ def run_table(out: Path, *, quick: bool = False, backend_names: list[str] | None
         except Exception as exc:  # noqa: BLE001 - one broken backend must not lose the others
             failed.append({"backend": backend.name, "error": f"{type(exc).__name__}: {exc}"})
             log(f"  {backend.name}: failed ({type(exc).__name__}: {exc})")
+    ratios = device_ratios(rows)
+    for line in ratio_lines(ratios):
+        log(line)
     peers = peer_rows(image, ref, cfg)
     for p in peers:
         if "median_ms" in p:
@@ -304,6 +381,7 @@ def run_table(out: Path, *, quick: bool = False, backend_names: list[str] | None
         "registry": registry(),
         "lstar_reference": ref_what,
         "rows": rows,
+        "device_ratio": ratios,
         "failed": failed,
         "peers": peers,
     }
@@ -311,7 +389,8 @@ def run_table(out: Path, *, quick: bool = False, backend_names: list[str] | None
     write_csv(out / "table.csv", [
         {k: r.get(k) for k in ("backend", "device", "stage", "what", "median_ms", "min_ms",
                                "max_ms", "repeats", "clock", "paper_ms", "ratio_vs_paper",
-                               "max_abs_dlstar", "note")} for r in rows
+                               "max_abs_dlstar", "note", "device_ms", "device_clock",
+                               "device_note")} for r in rows
     ] + [
         {"backend": "peer: " + p["peer"], "device": p["device"], "stage": "lstar",
          "what": p.get("what", p.get("skipped", "")), "median_ms": p.get("median_ms"),

@@ -10,7 +10,19 @@ Clocks, in order of preference:
    after the work, read from their profiling counters;
 4. otherwise ``impl.synchronize()`` then ``time.perf_counter`` around the work ("host").
 
-Every result says which clock it came from.
+Every result says which clock it came from. These clocks time one call of the work between
+two markers, so they include the host's launch gaps (Python, argument packing, allocations)
+whenever the device waits for the host: the *call time*.
+
+:func:`measure_stage` adds the *device time*, the device's execution of the work's kernels
+alone:
+
+- Warp on CUDA ("cuda-graph"): the work captured once in a CUDA graph (``graph_calls`` calls),
+  replayed, each replay timed with CUDA events; a sample is one replay's time / ``graph_calls``;
+- OpenCL backends offering ``record_events()`` ("opencl-kernel-events"): the events of the
+  kernels each timed call enqueues, summed over (profile.end − profile.start); copies are not
+  kernels and are not counted;
+- anything else ("none"): no device time (host-only backends have none of their own).
 """
 
 from __future__ import annotations
@@ -18,10 +30,14 @@ from __future__ import annotations
 import statistics
 import time
 from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext, suppress
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-__all__ = ["EventTimer", "Timing", "device_timer", "measure"]
+__all__ = ["DeviceTiming", "EventTimer", "Timing", "device_timer", "measure", "measure_stage"]
+
+#: Calls of the work in one CUDA graph (device time on Warp CUDA devices).
+GRAPH_CALLS = 10
 
 
 class EventTimer(Protocol):
@@ -119,6 +135,8 @@ class Timing:
     warmup: int
     note: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    events: list[list[Any]] = field(default_factory=list, repr=False)
+    """With ``measure(record_events=...)``: the events each timed run enqueued, per sample."""
 
     @property
     def repeats(self) -> int:
@@ -155,13 +173,17 @@ class Timing:
 def measure(fn: Callable[[], object], *, impl: object | None = None, repeats: int = 20,
             warmup: int = 3, setup: Callable[[], object] | None = None,
             use_events: bool = True, budget_s: float | None = None,
-            min_repeats: int = 3) -> Timing:
+            min_repeats: int = 3,
+            record_events: Callable[[], AbstractContextManager[list[Any]]] | None = None,
+            ) -> Timing:
     """Run ``fn`` ``warmup`` times, then time ``repeats`` runs; the device is synchronised.
 
     ``impl``: the backend implementation object (``Backend.impl``) whose device runs ``fn``;
     None for host-only work. ``setup`` runs (untimed) before each run. ``budget_s``: when
     the last warm-up run says ``repeats`` runs would take longer, fewer runs are timed (never
-    fewer than ``min_repeats``), and the Timing's note says so.
+    fewer than ``min_repeats``), and the Timing's note says so. ``record_events`` (e.g.
+    ``OpenCLBackend.record_events``): entered around the timed runs; the events each timed
+    run's ``fn`` adds to its list (read outside the timed span) go to ``Timing.events``.
     """
     sync = getattr(impl, "synchronize", _noop) if impl is not None else _noop
     timer = device_timer(impl) if (impl is not None and use_events) else None
@@ -182,30 +204,178 @@ def measure(fn: Callable[[], object], *, impl: object | None = None, repeats: in
                     f"(budget {budget_s:g} s)")
             repeats = fewer
     samples: list[float] = []
-    for _ in range(repeats):
+    events: list[list[Any]] = []
+    with record_events() if record_events is not None else nullcontext([]) as log:
+        for _ in range(repeats):
+            if setup is not None:
+                setup()
+            sync()
+            first = len(log)
+            if timer is not None:
+                try:
+                    timer.start()
+                    fn()
+                    samples.append(timer.stop())
+                    events.append(log[first:])
+                    continue
+                except Exception as exc:  # noqa: BLE001 - a broken event clock: use the host's
+                    note = (note + "; " if note else "") + \
+                        f"device events failed ({type(exc).__name__}: {exc}); host clock used"
+                    timer = None
+                    samples.clear()
+                    events.clear()
+                    sync()
+                    first = len(log)
+            start = time.perf_counter()
+            fn()
+            sync()
+            samples.append(time.perf_counter() - start)
+            events.append(log[first:])
+        while len(samples) < repeats:  # runs lost to a failed event clock
+            first = len(log)
+            start = time.perf_counter()
+            fn()
+            sync()
+            samples.append(time.perf_counter() - start)
+            events.append(log[first:])
+    return Timing(samples_s=samples, clock=timer.clock if timer is not None else "host",
+                  warmup=max(1, warmup), note=note,
+                  events=events if record_events is not None else [])
+
+
+@dataclass
+class DeviceTiming:
+    """Device time of one piece of work, seconds per call (no samples: none measured)."""
+
+    samples_s: list[float]
+    clock: str
+    note: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def median_ms(self) -> float | None:
+        """Median device time, ms; None when there is none."""
+        return float(statistics.median(self.samples_s)) * 1e3 if self.samples_s else None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "device_ms": self.median_ms,
+            "device_clock": self.clock,
+            "device_samples_ms": [s * 1e3 for s in self.samples_s],
+            **({"device_note": self.note} if self.note else {}),
+            **self.extra,
+        }
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
+
+
+def _join(*parts: str) -> str:
+    return "; ".join(p for p in parts if p)
+
+
+def _kernel_seconds(events: list[Any]) -> float:
+    """Summed (profile.end − profile.start) of completed OpenCL events, seconds."""
+    total = 0
+    for event in events:
+        event.wait()
+        total += event.profile.end - event.profile.start
+    return total * 1e-9
+
+
+def _records_events(impl: object) -> bool:
+    """Whether ``impl`` offers ``record_events()`` on a queue with profiling on."""
+    if not callable(getattr(impl, "record_events", None)):
+        return False
+    queue = getattr(impl, "queue", None)
+    try:
+        import pyopencl as cl
+
+        return bool(queue is not None
+                    and queue.properties & cl.command_queue_properties.PROFILING_ENABLE)
+    except Exception:  # noqa: BLE001 - no PyOpenCL, or not an OpenCL queue
+        return False
+
+
+def _graph_times(fn: Callable[[], object], device: Any, replays: int,
+                 calls: int) -> DeviceTiming:
+    """Capture ``calls`` calls of ``fn`` in one CUDA graph; time ``replays`` replays."""
+    import warp as wp
+
+    extra = {"device_graph_calls": calls}
+    try:
+        wp.synchronize_device(device)
+        with wp.ScopedCapture(device=device) as capture:
+            for _ in range(calls):
+                fn()
+        graph = capture.graph
+        wp.capture_launch(graph)  # the first launch instantiates the graph: untimed
+        wp.synchronize_device(device)
+        stream = wp.get_stream(device)
+        begin = wp.Event(device, enable_timing=True)
+        end = wp.Event(device, enable_timing=True)
+        samples: list[float] = []
+        for _ in range(replays):
+            stream.record_event(begin)
+            wp.capture_launch(graph)
+            stream.record_event(end)
+            samples.append(float(wp.get_event_elapsed_time(begin, end)) * 1e-3 / calls)
+    except Exception as exc:  # noqa: BLE001 - a stage that cannot be captured has no device time
+        with suppress(Exception):  # the capture's own error is the one reported
+            wp.synchronize_device(device)
+        return DeviceTiming([], "cuda-graph", note=f"graph capture failed ({_one_line(exc)})",
+                            extra=extra)
+    return DeviceTiming(samples, "cuda-graph", extra=extra)
+
+
+def measure_stage(fn: Callable[[], object], *, impl: object, repeats: int = 20,
+                  warmup: int = 3, setup: Callable[[], object] | None = None,
+                  budget_s: float | None = None, min_repeats: int = 3,
+                  graph_calls: int = GRAPH_CALLS, graph_fn: Callable[[], object] | None = None,
+                  graph_skip: str = "", device_note: str = "") -> tuple[Timing, DeviceTiming]:
+    """:func:`measure`'s call time of ``fn``, and its device time (see the module docstring).
+
+    OpenCL: the kernel events are those of the very runs the call time times. Warp CUDA: after
+    those runs, ``graph_fn`` (default ``fn``; it must not synchronise the device) captured in
+    one graph of ``graph_calls`` calls (fewer where ``budget_s`` asks), the graph replayed as
+    many times as the call time ran; ``setup`` runs on the host before each captured call;
+    ``graph_skip`` (a reason) skips the capture. ``device_note`` is added to the device
+    time's note.
+    """
+    kw: dict[str, Any] = {"impl": impl, "repeats": repeats, "warmup": warmup, "setup": setup,
+                          "budget_s": budget_s, "min_repeats": min_repeats}
+    if _records_events(impl):
+        ocl: Any = impl
+        t = measure(fn, record_events=ocl.record_events, **kw)
+        note = device_note
+        if not all(t.events):
+            return t, DeviceTiming([], "opencl-kernel-events",
+                                   note=_join("no kernels enqueued", note))
+        return t, DeviceTiming([_kernel_seconds(ev) for ev in t.events],
+                               "opencl-kernel-events", note=note,
+                               extra={"device_kernels": max(len(ev) for ev in t.events)})
+    t = measure(fn, **kw)
+    device = getattr(impl, "wp_device", None)
+    if device is None or not getattr(device, "is_cuda", False):
+        why = ("an OpenCL queue without profiling: no kernel times"
+               if getattr(impl, "queue", None) is not None
+               else "host-only backend: no device clock")
+        return t, DeviceTiming([], "none", note=why)
+    if graph_skip:
+        return t, DeviceTiming([], "cuda-graph", note=graph_skip)
+    calls = max(1, graph_calls)
+    if budget_s is not None and t.median_s * calls * t.repeats > budget_s:
+        calls = max(1, int(budget_s / max(t.median_s * t.repeats, 1e-9)))
+
+    work = fn if graph_fn is None else graph_fn
+
+    def call() -> None:
         if setup is not None:
             setup()
-        sync()
-        if timer is not None:
-            try:
-                timer.start()
-                fn()
-                samples.append(timer.stop())
-                continue
-            except Exception as exc:  # noqa: BLE001 - a broken event clock: use the host's
-                note = (note + "; " if note else "") + \
-                    f"device events failed ({type(exc).__name__}: {exc}); host clock used"
-                timer = None
-                samples.clear()
-                sync()
-        start = time.perf_counter()
-        fn()
-        sync()
-        samples.append(time.perf_counter() - start)
-    while len(samples) < repeats:  # runs lost to a failed event clock
-        start = time.perf_counter()
-        fn()
-        sync()
-        samples.append(time.perf_counter() - start)
-    return Timing(samples_s=samples, clock=timer.clock if timer is not None else "host",
-                  warmup=max(1, warmup), note=note)
+        work()
+
+    d = _graph_times(call, device, t.repeats, calls)
+    d.note = _join(d.note, device_note)
+    return t, d

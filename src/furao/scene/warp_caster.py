@@ -44,7 +44,7 @@ def background(far: float, x: int, y: int, depth: wp.array2d(dtype=float),
     mask[y, x] = wp.uint8(1)
 
 
-@wp.kernel(module="unique")
+@wp.kernel(module="unique", module_options={"enable_backward": False})
 def gbuffer_kernel(mesh: wp.uint64, indices: wp.array(dtype=wp.int32),
                    points: wp.array(dtype=wp.vec3), vnormals: wp.array(dtype=wp.vec3),
                    vuv: wp.array(dtype=wp.vec2), fr: Frame, depth: wp.array2d(dtype=float),

@@ -355,6 +355,122 @@ __kernel __attribute__((reqd_work_group_size(TILE_W, TILE_H, 1))) void ssao_tile
 #endif
     out[i] = ao;
 }
+/* 1/x for the taps' range weight and SAO term: the device's reciprocal instruction in float
+ * (within 2 ulp, far inside SPEC's 1e-3 on A), exact in double */
+#ifdef REAL_DOUBLE
+#define TAP_RECIP(x) (RL(1.0) / (x))
+#else
+#define TAP_RECIP(x) native_recip(x)
+#endif
+
+/* Bilinear blend of a texel quad (a b / c d) as P + Dx wx + Dy wy + Dxy wx wy with wx, wy in
+ * [-1/2, 1/2] measured from the quad's centre: (P, Dx, Dy, Dxy). */
+inline real4 quad_terms(const REAL a, const REAL b, const REAL c, const REAL d) {
+    const REAL top = a + b, bottom = c + d;
+    return (real4)(RL(0.25) * (top + bottom), RL(0.5) * ((b - a) + (d - c)),
+                   RL(0.5) * (bottom - top), (d - c) - (b - a));
+}
+
+/* Bilinear depth from the local quad tile at ex = x' - 0.5, ey = y' - 0.5 (tile texel
+ * coordinates, as tile_bilinear): one 16-byte read and three FMAs. */
+inline REAL quad_bilinear(__local const real4 *quads, const int stride, REAL ex, REAL ey,
+                          const REAL emx, const REAL emy) {
+    ex = fmin(fmax(ex, RL(0.0)), emx);
+    ey = fmin(fmax(ey, RL(0.0)), emy);
+#if defined(__FAST_RELAXED_MATH__) || defined(REAL_DOUBLE)
+    const REAL nx = rint(ex), ny = rint(ey);
+    const int ix = (int)nx, iy = (int)ny;
+#else
+    const float fx = ex + 12582912.0f, fy = ey + 12582912.0f;
+    const float nx = fx - 12582912.0f, ny = fy - 12582912.0f;
+    const int ix = as_int(fx) - 0x4B400000, iy = as_int(fy) - 0x4B400000;
+#endif
+    const REAL wx = ex - nx, wy = ey - ny;
+    const real4 q = quads[iy * stride + ix];
+    return (q.x + q.z * wy) + wx * (q.y + q.w * wy);
+}
+
+/* As ssao_tile, over a tile of quad terms (quad (ty, tx) holds texels ty..ty+1, tx..tx+1 of
+ * the block's apron-extended depth, `edge`-addressed): a tap reads one 16-byte word instead
+ * of four texels, and the range weight and the SAO term are branch-free. Local memory: quads
+ * (TILE_H + 2 apron) x (TILE_W + 2 apron) real4, offs N real4. */
+__kernel __attribute__((reqd_work_group_size(TILE_W, TILE_H, 1))) void ssao_quad(
+    __global const REAL *depth, __global const REAL *normals, __global const uchar *mask,
+    __global const real4 *offsets, __global const REAL *rotation, const int w, const int h,
+    const int count, const REAL radius, const REAL bias, const REAL intensity,
+    const REAL power, const REAL inv_r, const REAL bias_r, const REAL cam_px, const int apron,
+    __local real4 *quads, __local real4 *offs, __global REAL *out) {
+    const int lx = get_local_id(0), ly = get_local_id(1);
+    const int gx = get_group_id(0) * TILE_W - apron, gy = get_group_id(1) * TILE_H - apron;
+    const int stride = TILE_W + 2 * apron, th = TILE_H + 2 * apron;
+    for (int k = ly * TILE_W + lx; k < count; k += TILE_W * TILE_H) offs[k] = offsets[k];
+    for (int ty = ly; ty < th; ty += TILE_H) {
+        __global const REAL *r0 = depth + address(gy + ty, h) * w;
+        __global const REAL *r1 = depth + address(gy + ty + 1, h) * w;
+        for (int tx = lx; tx < stride; tx += TILE_W) {
+            const int c0 = address(gx + tx, w), c1 = address(gx + tx + 1, w);
+            quads[ty * stride + tx] = quad_terms(r0[c0], r0[c1], r1[c0], r1[c1]);
+        }
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    const int x = gx + apron + lx, y = gy + apron + ly;
+    if (x >= w || y >= h) return;
+    const int i = y * w + x;
+#ifdef HAS_MASK
+    if (mask[i]) {
+        out[i] = RL(1.0);
+        return;
+    }
+#endif
+    const REAL pz = depth[i];
+    const REAL nx = normals[3 * i], ny = normals[3 * i + 1], nz = normals[3 * i + 2];
+    const int entry = ((y & 3) * 4 + (x & 3)) * 2;
+    const REAL rc = rotation[entry], rs = rotation[entry + 1];
+    const REAL ex = (REAL)(lx + apron) - RL(0.5), ey = (REAL)(ly + apron) - RL(0.5);
+    const REAL emx = (REAL)(stride - 1), emy = (REAL)(th - 1);
+    const REAL screen_r = radius / cam_px;
+    REAL total = RL(0.0);
+#ifndef METHOD_SAO
+    TANGENT_FRAME
+    const REAL tsx = tx * screen_r, bsx = bx * screen_r, nsx = nx * screen_r;
+    const REAL tsy = ty * screen_r, bsy = by * screen_r, nsy = ny * screen_r;
+    const REAL tzr = tz * radius, bzr = bz * radius, nzr = nz * radius;
+    const REAL pz_bias = pz - bias;
+    for (int k = 0; k < count; ++k) {
+        const real4 o = offs[k];
+        const REAL zs = quad_bilinear(quads, stride, ex + o.x * tsx + o.y * bsx + o.z * nsx,
+                                      ey + o.x * tsy + o.y * bsy + o.z * nsy, emx, emy);
+        const REAL sz_bias = pz_bias + o.x * tzr + o.y * bzr + o.z * nzr;
+        /* R / max(|dz|, R) is 1 within R: one smoothstep covers both cases */
+        const REAL q = fmin(radius * TAP_RECIP(fmax(fabs(pz - zs), radius)), RL(1.0));
+        total += zs <= sz_bias ? q * q * (RL(3.0) - RL(2.0) * q) : RL(0.0);
+    }
+    REAL ao = RL(1.0) - total / (REAL)count;
+#else
+    const REAL cos_r = rc * screen_r, sin_r = rs * screen_r;
+    const REAL n1 = rc * nx + rs * ny, n2 = rc * ny - rs * nx;
+    const REAL pz_r = pz * inv_r;
+    for (int k = 0; k < count; ++k) {
+        const real4 o = offs[k];
+        const REAL dzv = quad_bilinear(quads, stride, ex + o.x * cos_r - o.y * sin_r,
+                                       ey + o.y * cos_r + o.x * sin_r, emx, emy) * inv_r - pz_r;
+        const REAL vv = o.z + dzv * dzv;
+        /* outside R the first factor is 0 and the second finite or NaN, which fmax makes 0 */
+        const REAL fall = fmax(RL(1.0) - vv, RL(0.0));
+        const REAL term = fmax(((o.x * n1 - bias_r) + o.y * n2 + dzv * nz) *
+                               TAP_RECIP(vv + RL(0.01)), RL(0.0));
+        total += fall * fall * fall * term;
+    }
+    const REAL occlusion =
+        total > RL(0.0) ? intensity * RL(5.0) / (REAL)count * inv_r * total : RL(0.0);
+    REAL ao = clamp(RL(1.0) - occlusion, RL(0.0), RL(1.0));
+#ifdef HAS_POWER
+    ao = pow(ao, power);
+#endif
+#endif
+    out[i] = ao;
+}
+
 #endif
 
 /* SPEC denoise in one pass: the block's A * valid (and, with a mask, valid) plus lo texels

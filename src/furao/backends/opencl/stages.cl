@@ -322,14 +322,13 @@ inline REAL lab_f_gpu(REAL t) {
 
 /* uint8 (n, CHANNELS) image -> L* (n) and, unless LSTAR_ONLY, the (n, 2) a*b*. Work-item q
  * converts pixels 4q .. 4q + 3, which are exactly CHANNELS 32-bit words of the image (one load
- * each, consecutive work-items reading consecutive words); the 256-entry decode table sits in
- * local memory; L* is one 4-wide store, a*b* one 8-wide store. Global size ceil(n / 4),
- * rounded up to the local size. */
-__kernel void lab_words(__global const uint *words, __global const REAL *lut, const int n,
-                        __global REAL *out, __global REAL *ab) {
-    __local REAL table[256];
-    for (int t = get_local_id(0); t < 256; t += get_local_size(0)) table[t] = lut[t];
-    barrier(CLK_LOCAL_MEM_FENCE);
+ * each, consecutive work-items reading consecutive words); the 256-entry decode table is read
+ * through the cache (in the Warp backend's L* kernel a shared-memory copy measured slower on
+ * an H100: scattered byte codes meet bank conflicts, and every block pays for the copy); L* is
+ * one 4-wide store, a*b* one 8-wide store. Global size ceil(n / 4), rounded up to the local
+ * size. */
+__kernel void lab_words(__global const uint *words, __global const REAL *restrict table,
+                        const int n, __global REAL *out, __global REAL *ab) {
     const int q = get_global_id(0);
     const int first = 4 * q;
     if (first >= n) return;
