@@ -282,7 +282,7 @@ def test_ssao_tiled_and_perspective(gpu, ref, shape, method: str) -> None:
                             power=1.5 if method == "sao" else 1.0)
         # the quad tile, then (local memory for the texel tile only) the texel tile
         apron = int(backend.impl._tap_reach(camera, params, samples_for(params)))
-        texels = (((32 + 2 * apron) | 1) * (16 + 2 * apron) + 24 * 4) * 4
+        texels = (((ob.TILE_W + 2 * apron) | 1) * (ob.TILE_H + 2 * apron) + 24 * 4) * 4
         for local_mem, tiled in ((full, "ssao_quad"), (texels, "ssao_tile")):
             backend.impl.local_mem = local_mem
             spy.names.clear()
@@ -405,3 +405,20 @@ def test_whole_frame_through_the_gpu_shape(gpu, ref, small_fur) -> None:
     assert_ao_agrees(backend, ref, ao, host_depth.astype(np.float64),
                      host_normals.astype(np.float64), params, Camera.orthographic(), None,
                      "wrap")
+
+
+@pytest.mark.parametrize("groups", [2, 3])
+def test_lab_words_several_groups_a_work_item(found, ref, groups: int,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """FURAO_OPENCL_LAB_GROUPS: each work-item converts several groups of 4 pixels."""
+    monkeypatch.setenv(ob.LAB_GROUPS_ENV, str(groups))
+    backend, spy = _gpu_backend(found)
+    assert backend.impl.lab_groups == groups
+    image = np.random.default_rng(groups).integers(0, 256, (37, 23, 3), dtype=np.uint8)
+    want = ref.lab(image, linear=False)
+    assert_within("lab", backend, backend.lab(image, linear=False), want, lab_tolerance(want),
+                  (37, 23))
+    assert "lab_words" in spy.names
+    monkeypatch.setenv(ob.LAB_GROUPS_ENV, "0")
+    with pytest.raises(FuraoError, match="FURAO_OPENCL_LAB_GROUPS"):
+        _gpu_backend(found)

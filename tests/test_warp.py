@@ -281,9 +281,12 @@ def test_perspective_quad_kernel_matches_reference(wb: backends.Backend,
     params = SSAOParams(method=method, radius=radius, samples=32, blur=0, seed=7)
     want = ref.ssao(depth, normals, params, camera, mask)
     impl = wb.impl
-    before = set(K._cache)
-    got = wb.ssao(depth, normals, params, camera, mask)
-    assert ("ssao_quad_perspective", method, True, impl.is_cuda) in set(K._cache) | before
+    try:
+        impl.ssao_variant = "quad"
+        got = wb.ssao(depth, normals, params, camera, mask)
+    finally:
+        impl.ssao_variant = "auto"
+    assert ("ssao_quad_perspective", method, True, impl.is_cuda) in K._cache
     diff = np.abs(got - want)
     if method == "sao":
         assert diff.max() <= 1e-3

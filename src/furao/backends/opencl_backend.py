@@ -57,10 +57,15 @@ MAX_VECTOR_WIDTH = 16
 SHAPE_ENV = "FURAO_OPENCL_SHAPE"
 #: The kernel shapes (see the module docstring).
 KERNEL_SHAPES = ("cpu", "gpu")
+#: Set to a positive integer: groups of 4 pixels each work-item of the GPU shape's uint8
+#: L* / L*a*b* kernel converts (default 1; a tuning knob for benchmarks).
+LAB_GROUPS_ENV = "FURAO_OPENCL_LAB_GROUPS"
 #: GPU shape: local size of 1-D kernels and of 2-D (image) kernels, work-items.
 LOCAL_1D, LOCAL_2D = 256, (32, 8)
-#: GPU shape: pixel block (and local size) of the tiled SSAO and denoise kernels.
-TILE_W, TILE_H = 32, 16
+#: GPU shape: pixel block (and local size) of the tiled SSAO and denoise kernels; 256
+#: work-items, which NVIDIA's OpenCL allows for them (it reports 256 as their largest
+#: work-group, so a 32 × 16 block would leave them unused).
+TILE_W, TILE_H = 32, 8
 #: GPU shape: pixels per work-item of the vertical blur pass (rows LOCAL_2D[1] apart).
 BLUR_ROWS = 4
 
@@ -336,6 +341,15 @@ def _vector_width(device: cl.Device, double: bool) -> int:
 # -- the backend --------------------------------------------------------------------------------
 
 
+def _lab_groups_from_env() -> int:
+    text = os.environ.get(LAB_GROUPS_ENV, "").strip()
+    if not text:
+        return 1
+    if not text.isdigit() or int(text) < 1:
+        raise FuraoError(f"{LAB_GROUPS_ENV}={text!r} must be a positive integer")
+    return int(text)
+
+
 class OpenCLBackend:
     """Every SPEC stage as OpenCL C kernels on one device, in ``precision``."""
 
@@ -376,6 +390,10 @@ class OpenCLBackend:
         self._base = tuple(base + colour_defines(double))
         self._real = self.dtype.type
         self._tables: dict[tuple[object, ...], cla.Array] = {}
+        #: GPU shape: groups of 4 pixels each work-item of the uint8 L* / L*a*b* kernel
+        #: converts (one group a pass, the work-items side by side); from
+        #: ``FURAO_OPENCL_LAB_GROUPS``, default 1.
+        self.lab_groups = _lab_groups_from_env()
         self._recording: list[list[cl.Event]] = []
 
     # -- programs and kernels ----------------------------------------------------------------
@@ -549,7 +567,8 @@ class OpenCLBackend:
         if self._gpu:
             # a*b* interleaved by the kernel; uint8: 4 pixels (CHANNELS words) per work-item
             ab_out = None if lstar_only else self._empty((h, w, 2))
-            name, items = ("lab_words", -(-n // 4)) if kind == "uint8" else ("lab", n)
+            name, items = (("lab_words", -(-n // (4 * self.lab_groups)))
+                           if kind == "uint8" else ("lab", n))
             self._run(self.kernel("stages", name, *defines), (items,), image.data,
                       None if lut is None else lut.data, self._i(n), lstar.data,
                       None if ab_out is None else ab_out.data)

@@ -34,8 +34,8 @@ CACHE_ENV = "FURAO_WARP_CACHE"
 #: Environment variable choosing the SSAO kernel variant (see :data:`SSAO_VARIANTS`).
 SSAO_ENV = "FURAO_WARP_SSAO"
 #: SSAO kernel variants: "auto" (the default, the fastest measured: the quad kernel for the
-#: hemisphere, the class-deinterleaved kernel for SAO; perspective cameras with clamp edges
-#: read the clamped quad terms from global memory), "fast" (the
+#: hemisphere, the class-deinterleaved kernel for SAO; for the hemisphere, perspective
+#: cameras with clamp edges read clamped quad terms from global memory), "fast" (the
 #: fast tiled kernel for both), "tiled" (the first tiled kernel), "plain" (global memory, any
 #: camera), "classes" (the class-deinterleaved SAO kernel and the two-pixel hemisphere
 #: kernel), "quad" (the tile of centred bilinear terms, both estimators); each falls back to
@@ -436,6 +436,15 @@ class WarpBackend:
         CPU); SAO where the classes table does not fit."""
         return self.ssao_variant in ("quad", "auto") and self._fast(params)
 
+    def _quad_perspective(self, params: SSAOParams) -> bool:
+        """Whether a perspective camera takes the kernel over clamped quad terms: asked for
+        ("quad"), or "auto" for the hemisphere, where the mesh frames measured faster with
+        it (H100, Full HD: 1.062 against 1.112 ms for the full-frame plane); SAO measured
+        slower with it (1.195 against 1.113 ms) and keeps the plain kernel."""
+        if self.ssao_variant == "quad":
+            return True
+        return self.ssao_variant == "auto" and params.method == "hemisphere"
+
     def _class_tables(self, samples: SampleSet, camera: Camera, params: SSAOParams,
                       apron: int) -> tuple[wp.array, ...]:
         """Device copies of the classes kernel's column map and per-(class, sample) tables."""
@@ -470,7 +479,7 @@ class WarpBackend:
         cam = self._cam(camera, params, samples.count)
         apron = self.tiled_apron(camera, params)
         wrap = edge == "wrap"
-        if (camera.is_perspective and not wrap and self.ssao_variant not in ("plain", "tiled")
+        if (camera.is_perspective and not wrap and self._quad_perspective(params)
                 and (h + 1) * (w + 1) <= K.QUAD_PERSPECTIVE_LIMIT):
             quads = wp.empty((h + 1, w + 1), dtype=wp.vec4, device=self.wp_device)
             self._launch(K.quad_plane_kernel(), (h + 1, w + 1), [depth, quads])

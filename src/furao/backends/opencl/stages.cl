@@ -325,75 +325,77 @@ inline REAL lab_f_gpu(REAL t) {
  * each, consecutive work-items reading consecutive words); the 256-entry decode table is read
  * through the cache (in the Warp backend's L* kernel a shared-memory copy measured slower on
  * an H100: scattered byte codes meet bank conflicts, and every block pays for the copy); L* is
- * one 4-wide store, a*b* one 8-wide store. Global size ceil(n / 4), rounded up to the local
- * size. */
+ * one 4-wide store, a*b* one 8-wide store. Global size ceil(n / 4) (or fewer work-items, each
+ * taking several groups), rounded up to the local size. */
 __kernel void lab_words(__global const uint *words, __global const REAL *restrict table,
                         const int n, __global REAL *out, __global REAL *ab) {
-    const int q = get_global_id(0);
-    const int first = 4 * q;
-    if (first >= n) return;
-    uint wd[CHANNELS];
-    const int whole = first + 4 <= n;
-    if (whole) {
+    /* work-item q converts groups q, q + G, q + 2G, ... (G the global size), so each of the
+     * group's loads and stores stays contiguous across the work-items */
+    for (int q = get_global_id(0); 4 * q < n; q += get_global_size(0)) {
+        const int first = 4 * q;
+        uint wd[CHANNELS];
+        const int whole = first + 4 <= n;
+        if (whole) {
 #pragma unroll
-        for (int c = 0; c < CHANNELS; ++c) wd[c] = words[q * CHANNELS + c];
-    } else {
-        /* the image's last pixels: bytes one by one, never past its end */
-        __global const uchar *bytes = (__global const uchar *)words;
-        const int end = n * CHANNELS;
+            for (int c = 0; c < CHANNELS; ++c) wd[c] = words[q * CHANNELS + c];
+        } else {
+            /* the image's last pixels: bytes one by one, never past its end */
+            __global const uchar *bytes = (__global const uchar *)words;
+            const int end = n * CHANNELS;
 #pragma unroll
-        for (int c = 0; c < CHANNELS; ++c) {
-            uint v = 0u;
+            for (int c = 0; c < CHANNELS; ++c) {
+                uint v = 0u;
 #pragma unroll
-            for (int k = 0; k < 4; ++k) {
-                const int at = first * CHANNELS + 4 * c + k;
-                v |= (at < end ? (uint)bytes[at] : 0u) << BYTE_SHIFT(k);
+                for (int k = 0; k < 4; ++k) {
+                    const int at = first * CHANNELS + 4 * c + k;
+                    v |= (at < end ? (uint)bytes[at] : 0u) << BYTE_SHIFT(k);
+                }
+                wd[c] = v;
             }
-            wd[c] = v;
         }
-    }
-    REAL l[4];
-#ifndef LSTAR_ONLY
-    REAL av[4], bv[4];
-#endif
-#pragma unroll
-    for (int j = 0; j < 4; ++j) {
-        const REAL r = table[CODE(j, 0)];
-#if CHANNELS >= 3
-        const REAL g = table[CODE(j, 1)], b = table[CODE(j, 2)];
-#else
-        const REAL g = r, b = r;
-#endif
-#if defined(LSTAR_ONLY) && CHANNELS < 3
-        l[j] = RL(116.0) * lab_f_gpu(r / C_WHITE_Y) - RL(16.0);
-#elif defined(LSTAR_ONLY)
-        const REAL yy = r * C_RGB2XYZ_10 + g * C_RGB2XYZ_11 + b * C_RGB2XYZ_12;
-        l[j] = RL(116.0) * lab_f_gpu(yy / C_WHITE_Y) - RL(16.0);
-#else
-        const REAL xx = r * C_RGB2XYZ_00 + g * C_RGB2XYZ_01 + b * C_RGB2XYZ_02;
-        const REAL yy = r * C_RGB2XYZ_10 + g * C_RGB2XYZ_11 + b * C_RGB2XYZ_12;
-        const REAL zz = r * C_RGB2XYZ_20 + g * C_RGB2XYZ_21 + b * C_RGB2XYZ_22;
-        const REAL fx = lab_f_gpu(xx / C_WHITE_X), fy = lab_f_gpu(yy / C_WHITE_Y),
-                   fz = lab_f_gpu(zz / C_WHITE_Z);
-        l[j] = RL(116.0) * fy - RL(16.0);
-        av[j] = RL(500.0) * (fx - fy);
-        bv[j] = RL(200.0) * (fy - fz);
-#endif
-    }
-    if (whole) {
-        vstore4((real4)(l[0], l[1], l[2], l[3]), q, out);
-#ifndef LSTAR_ONLY
-        vstore8((real8)(av[0], bv[0], av[1], bv[1], av[2], bv[2], av[3], bv[3]), q, ab);
-#endif
-    } else {
+        REAL l[4];
+    #ifndef LSTAR_ONLY
+        REAL av[4], bv[4];
+    #endif
 #pragma unroll
         for (int j = 0; j < 4; ++j) {
-            if (first + j < n) {
-                out[first + j] = l[j];
-#ifndef LSTAR_ONLY
-                ab[2 * (first + j)] = av[j];
-                ab[2 * (first + j) + 1] = bv[j];
-#endif
+            const REAL r = table[CODE(j, 0)];
+    #if CHANNELS >= 3
+            const REAL g = table[CODE(j, 1)], b = table[CODE(j, 2)];
+    #else
+            const REAL g = r, b = r;
+    #endif
+    #if defined(LSTAR_ONLY) && CHANNELS < 3
+            l[j] = RL(116.0) * lab_f_gpu(r / C_WHITE_Y) - RL(16.0);
+    #elif defined(LSTAR_ONLY)
+            const REAL yy = r * C_RGB2XYZ_10 + g * C_RGB2XYZ_11 + b * C_RGB2XYZ_12;
+            l[j] = RL(116.0) * lab_f_gpu(yy / C_WHITE_Y) - RL(16.0);
+    #else
+            const REAL xx = r * C_RGB2XYZ_00 + g * C_RGB2XYZ_01 + b * C_RGB2XYZ_02;
+            const REAL yy = r * C_RGB2XYZ_10 + g * C_RGB2XYZ_11 + b * C_RGB2XYZ_12;
+            const REAL zz = r * C_RGB2XYZ_20 + g * C_RGB2XYZ_21 + b * C_RGB2XYZ_22;
+            const REAL fx = lab_f_gpu(xx / C_WHITE_X), fy = lab_f_gpu(yy / C_WHITE_Y),
+                       fz = lab_f_gpu(zz / C_WHITE_Z);
+            l[j] = RL(116.0) * fy - RL(16.0);
+            av[j] = RL(500.0) * (fx - fy);
+            bv[j] = RL(200.0) * (fy - fz);
+    #endif
+        }
+        if (whole) {
+            vstore4((real4)(l[0], l[1], l[2], l[3]), q, out);
+    #ifndef LSTAR_ONLY
+            vstore8((real8)(av[0], bv[0], av[1], bv[1], av[2], bv[2], av[3], bv[3]), q, ab);
+    #endif
+        } else {
+#pragma unroll
+            for (int j = 0; j < 4; ++j) {
+                if (first + j < n) {
+                    out[first + j] = l[j];
+    #ifndef LSTAR_ONLY
+                    ab[2 * (first + j)] = av[j];
+                    ab[2 * (first + j) + 1] = bv[j];
+    #endif
+                }
             }
         }
     }
