@@ -755,7 +755,7 @@ class OpenCLBackend:
         table = samples.count * 4 * size
         # the quad tile where it fits (one 16-byte read a tap), else the texel tile
         tile = (TILE_W + 2 * apron) * (TILE_H + 2 * apron) * 4 * size
-        knl = self.kernel("ssao", "ssao_quad", *defines)
+        knl = self.kernel("ssao", "ssao_quad", *defines, "QUAD_TILE")
         if not self._fits(knl, (TILE_W, TILE_H), tile + table):
             tile = ((TILE_W + 2 * apron) | 1) * (TILE_H + 2 * apron) * size
             knl = self.kernel("ssao", "ssao_tile", *defines)

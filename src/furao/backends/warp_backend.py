@@ -34,8 +34,8 @@ CACHE_ENV = "FURAO_WARP_CACHE"
 #: Environment variable choosing the SSAO kernel variant (see :data:`SSAO_VARIANTS`).
 SSAO_ENV = "FURAO_WARP_SSAO"
 #: SSAO kernel variants: "auto" (the default, the fastest measured: the quad kernel for the
-#: hemisphere, the class-deinterleaved kernel for SAO; for the hemisphere, perspective
-#: cameras with clamp edges read clamped quad terms from global memory), "fast" (the
+#: hemisphere, the class-deinterleaved kernel for SAO; perspective cameras with clamp edges
+#: read clamped quad terms from global memory), "fast" (the
 #: fast tiled kernel for both), "tiled" (the first tiled kernel), "plain" (global memory, any
 #: camera), "classes" (the class-deinterleaved SAO kernel and the two-pixel hemisphere
 #: kernel), "quad" (the tile of centred bilinear terms, both estimators); each falls back to
@@ -437,13 +437,9 @@ class WarpBackend:
         return self.ssao_variant in ("quad", "auto") and self._fast(params)
 
     def _quad_perspective(self, params: SSAOParams) -> bool:
-        """Whether a perspective camera takes the kernel over clamped quad terms: asked for
-        ("quad"), or "auto" for the hemisphere, where the mesh frames measured faster with
-        it (H100, Full HD: 1.062 against 1.112 ms for the full-frame plane); SAO measured
-        slower with it (1.195 against 1.113 ms) and keeps the plain kernel."""
-        if self.ssao_variant == "quad":
-            return True
-        return self.ssao_variant == "auto" and params.method == "hemisphere"
+        """Whether a perspective camera takes the kernel over clamped quad terms ("auto" and
+        "quad"; the mesh frames of docs/scenes.md were measured with it)."""
+        return self.ssao_variant in ("auto", "quad")
 
     def _class_tables(self, samples: SampleSet, camera: Camera, params: SSAOParams,
                       apron: int) -> tuple[wp.array, ...]:

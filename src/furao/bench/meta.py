@@ -120,9 +120,12 @@ def backend_info(backend: Any) -> dict[str, Any]:
     impl = backend.impl
     info: dict[str, Any] = {"name": backend.name, "precision": backend.precision,
                             "device": backend.device}
-    variant = getattr(impl, "ssao_variant", None)
-    if variant is not None:
-        info["ssao_variant"] = variant
+    # the kernel choices a result depends on (Warp's SSAO variant and classes configuration,
+    # OpenCL's kernel shape and L* groups per work-item)
+    for key in ("ssao_variant", "classes_config", "kernel_shape", "lab_groups"):
+        value = getattr(impl, key, None)
+        if value is not None:
+            info[key] = list(value) if isinstance(value, tuple) else value
     return info
 
 

@@ -206,12 +206,22 @@ def measure(fn: Callable[[], object], *, impl: object | None = None, repeats: in
     samples: list[float] = []
     events: list[list[Any]] = []
     with record_events() if record_events is not None else nullcontext([]) as log:
+
+        def host_run() -> None:
+            """One run on the host clock, with the events it recorded."""
+            first = len(log)
+            start = time.perf_counter()
+            fn()
+            sync()
+            samples.append(time.perf_counter() - start)
+            events.append(log[first:])
+
         for _ in range(repeats):
             if setup is not None:
                 setup()
             sync()
-            first = len(log)
             if timer is not None:
+                first = len(log)
                 try:
                     timer.start()
                     fn()
@@ -225,19 +235,9 @@ def measure(fn: Callable[[], object], *, impl: object | None = None, repeats: in
                     samples.clear()
                     events.clear()
                     sync()
-                    first = len(log)
-            start = time.perf_counter()
-            fn()
-            sync()
-            samples.append(time.perf_counter() - start)
-            events.append(log[first:])
+            host_run()
         while len(samples) < repeats:  # runs lost to a failed event clock
-            first = len(log)
-            start = time.perf_counter()
-            fn()
-            sync()
-            samples.append(time.perf_counter() - start)
-            events.append(log[first:])
+            host_run()
     return Timing(samples_s=samples, clock=timer.clock if timer is not None else "host",
                   warmup=max(1, warmup), note=note,
                   events=events if record_events is not None else [])

@@ -235,134 +235,40 @@ __kernel void box_cols(__global const REAL *num, __global const REAL *den,
 
 #ifdef GPU_SHAPE
 
-/* a / b, approximate only where the caller asked for fast math */
-#ifdef __FAST_RELAXED_MATH__
-#define DIVIDE(a, b) native_divide(a, b)
-#else
-#define DIVIDE(a, b) ((a) / (b))
-#endif
-
-#ifndef PERSPECTIVE
-/* Bilinear depth from the local tile (row stride `stride`) at ex = x' - 0.5, ey = y' - 0.5,
- * with (x', y') = (u - 0.5, v - 0.5) in the tile's texel coordinates: the texel pair starts at
- * rint(ex) (= floor(x') but for exact ties, where the weight becomes 1 on the same texels), so
- * x' - rint(ex) is in [0, 1]. The coordinates are first clamped to [0, emx] x [0, emy] (only
- * ever moves a NaN; the apron holds every finite tap). Without fast math, rint is two exact
- * float adds of 1.5 2^23 and the integer comes from the sum's bits. */
-inline REAL tile_bilinear(__local const REAL *tile, const int stride, REAL ex, REAL ey,
-                          const REAL emx, const REAL emy) {
-    ex = fmin(fmax(ex, RL(0.0)), emx);
-    ey = fmin(fmax(ey, RL(0.0)), emy);
-#if defined(__FAST_RELAXED_MATH__) || defined(REAL_DOUBLE)
-    const REAL nx = rint(ex), ny = rint(ey);
-    const int ix = (int)nx, iy = (int)ny;
-#else
-    const float fx = ex + 12582912.0f, fy = ey + 12582912.0f;
-    const float nx = fx - 12582912.0f, ny = fy - 12582912.0f;
-    const int ix = as_int(fx) - 0x4B400000, iy = as_int(fy) - 0x4B400000;
-#endif
-    const REAL wx = (ex - nx) + RL(0.5), wy = (ey - ny) + RL(0.5);
-    __local const REAL *t = tile + iy * stride + ix;
-    const REAL a = t[0], b = t[1], c = t[stride], d = t[stride + 1];
-    const REAL top = a + wx * (b - a), bottom = c + wx * (d - c);
-    return top + wy * (bottom - top);
-}
-
-/* SSAO under an orthographic camera: the depth tile with an apron of `apron` texels (the
- * farthest tap's reach, in pixels, plus 2 for the bilinear footprint) and the sample table
- * ((N, 4): hemisphere kx, ky, kz; SAO ax, ay, ax^2 + ay^2) go to local memory once; every tap
- * is then ~3 FMAs per coordinate and four local reads. Global size: the image rounded up to
- * whole blocks. Local memory: tile (TILE_H + 2 apron) x ((TILE_W + 2 apron) | 1), offs N. */
-__kernel __attribute__((reqd_work_group_size(TILE_W, TILE_H, 1))) void ssao_tile(
-    __global const REAL *depth, __global const REAL *normals, __global const uchar *mask,
-    __global const real4 *offsets, __global const REAL *rotation, const int w, const int h,
-    const int count, const REAL radius, const REAL bias, const REAL intensity,
-    const REAL power, const REAL inv_r, const REAL bias_r, const REAL cam_px, const int apron,
-    __local REAL *tile, __local real4 *offs, __global REAL *out) {
-    const int lx = get_local_id(0), ly = get_local_id(1);
-    const int gx = get_group_id(0) * TILE_W - apron, gy = get_group_id(1) * TILE_H - apron;
-    const int tw = TILE_W + 2 * apron, th = TILE_H + 2 * apron;
-    const int stride = tw | 1; /* odd: the rows of a warp's taps spread over the banks */
-    for (int k = ly * TILE_W + lx; k < count; k += TILE_W * TILE_H) offs[k] = offsets[k];
-    for (int ty = ly; ty < th; ty += TILE_H) {
-        __global const REAL *row = depth + address(gy + ty, h) * w;
-        for (int tx = lx; tx < tw; tx += TILE_W) tile[ty * stride + tx] = row[address(gx + tx, w)];
-    }
-    barrier(CLK_LOCAL_MEM_FENCE);
-    const int x = gx + apron + lx, y = gy + apron + ly;
-    if (x >= w || y >= h) return;
-    const int i = y * w + x;
-#ifdef HAS_MASK
-    if (mask[i]) {
-        out[i] = RL(1.0);
-        return;
-    }
-#endif
-    const REAL pz = tile[(ly + apron) * stride + lx + apron];
-    const REAL nx = normals[3 * i], ny = normals[3 * i + 1], nz = normals[3 * i + 2];
-    const int entry = ((y & 3) * 4 + (x & 3)) * 2;
-    const REAL rc = rotation[entry], rs = rotation[entry + 1];
-    /* this pixel's centre in tile coordinates, less 1 (see tile_bilinear) */
-    const REAL ex = (REAL)(lx + apron) - RL(0.5), ey = (REAL)(ly + apron) - RL(0.5);
-    const REAL emx = (REAL)(tw - 2), emy = (REAL)(th - 2);
-    const REAL screen_r = radius / cam_px; /* pixels per unit of the sample table */
-    REAL total = RL(0.0);
-#ifndef METHOD_SAO
-    TANGENT_FRAME
-    /* screen offsets of the frame (pixels), its depth components (view units) */
-    const REAL tsx = tx * screen_r, bsx = bx * screen_r, nsx = nx * screen_r;
-    const REAL tsy = ty * screen_r, bsy = by * screen_r, nsy = ny * screen_r;
-    const REAL tzr = tz * radius, bzr = bz * radius, nzr = nz * radius;
-    const REAL pz_bias = pz - bias;
-    for (int k = 0; k < count; ++k) {
-        const real4 o = offs[k];
-        const REAL zs = tile_bilinear(tile, stride, ex + o.x * tsx + o.y * bsx + o.z * nsx,
-                                      ey + o.x * tsy + o.y * bsy + o.z * nsy, emx, emy);
-        const REAL sz_bias = pz_bias + o.x * tzr + o.y * bzr + o.z * nzr;
-        const REAL dz = fabs(pz - zs);
-        REAL weight = RL(1.0);
-        if (dz > radius) { /* the division only where the range test needs it */
-            const REAL q = DIVIDE(radius, dz);
-            weight = q * q * (RL(3.0) - RL(2.0) * q);
-        }
-        total += zs <= sz_bias ? weight : RL(0.0);
-    }
-    REAL ao = RL(1.0) - total / (REAL)count;
-#else
-    /* SAO with v/R (as the `ssao` kernel): orthographic, so v's x, y are the rotated table
-     * entry itself, |v_xy|^2 is the table's third column, and v_xy.N folds into n1, n2 */
-    const REAL cos_r = rc * screen_r, sin_r = rs * screen_r;
-    const REAL n1 = rc * nx + rs * ny, n2 = rc * ny - rs * nx;
-    for (int k = 0; k < count; ++k) {
-        const real4 o = offs[k];
-        const REAL qz = tile_bilinear(tile, stride, ex + o.x * cos_r - o.y * sin_r,
-                                      ey + o.y * cos_r + o.x * sin_r, emx, emy);
-        const REAL dzv = (qz - pz) * inv_r;
-        const REAL vv = o.z + dzv * dzv;
-        if (vv < RL(1.0)) {
-            const REAL vn = o.x * n1 + o.y * n2 + dzv * nz;
-            const REAL fall = RL(1.0) - vv;
-            const REAL term = DIVIDE(vn - bias_r, vv + RL(0.01));
-            total += fall * fall * fall * fmax(term, RL(0.0));
-        }
-    }
-    const REAL occlusion =
-        total > RL(0.0) ? intensity * RL(5.0) / (REAL)count * inv_r * total : RL(0.0);
-    REAL ao = clamp(RL(1.0) - occlusion, RL(0.0), RL(1.0));
-#ifdef HAS_POWER
-    ao = pow(ao, power);
-#endif
-#endif
-    out[i] = ao;
-}
 /* 1/x for the taps' range weight and SAO term: the device's reciprocal instruction in float
- * (within 2 ulp, far inside SPEC's 1e-3 on A), exact in double */
+ * (its error is far below SPEC's 1e-3 on A; the tests check it on each device), exact in
+ * double */
 #ifdef REAL_DOUBLE
 #define TAP_RECIP(x) (RL(1.0) / (x))
 #else
 #define TAP_RECIP(x) native_recip(x)
 #endif
 
+#ifndef PERSPECTIVE
+/* The texel pair of a tap at ex = x' - 0.5, ey = y' - 0.5 (tile texel coordinates, (x', y')
+ * SPEC's u - 0.5, v - 0.5): nx = rint(ex) (= floor(x') but for exact ties, where the weight
+ * comes out 1 on the same texels), the integer ix, iy, and ex - nx in [-1/2, 1/2]. The
+ * coordinates are first clamped to [0, emx] x [0, emy] (only ever moves a NaN: the apron
+ * holds every finite tap). Without fast math, rint is two exact float adds of 1.5 2^23 and
+ * the integer comes from the sum's bits. */
+#if defined(__FAST_RELAXED_MATH__) || defined(REAL_DOUBLE)
+#define TAP_CELL(ex, ey, emx, emy)                                              \
+    ex = fmin(fmax(ex, RL(0.0)), emx);                                          \
+    ey = fmin(fmax(ey, RL(0.0)), emy);                                          \
+    const REAL nx = rint(ex), ny = rint(ey);                                    \
+    const int ix = (int)nx, iy = (int)ny;                                       \
+    const REAL wx = ex - nx, wy = ey - ny;
+#else
+#define TAP_CELL(ex, ey, emx, emy)                                              \
+    ex = fmin(fmax(ex, RL(0.0)), emx);                                          \
+    ey = fmin(fmax(ey, RL(0.0)), emy);                                          \
+    const float fx = ex + 12582912.0f, fy = ey + 12582912.0f;                   \
+    const float nx = fx - 12582912.0f, ny = fy - 12582912.0f;                   \
+    const int ix = as_int(fx) - 0x4B400000, iy = as_int(fy) - 0x4B400000;       \
+    const REAL wx = ex - nx, wy = ey - ny;
+#endif
+
+#ifdef QUAD_TILE
 /* Bilinear blend of a texel quad (a b / c d) as P + Dx wx + Dy wy + Dxy wx wy with wx, wy in
  * [-1/2, 1/2] measured from the quad's centre: (P, Dx, Dy, Dxy). */
 inline real4 quad_terms(const REAL a, const REAL b, const REAL c, const REAL d) {
@@ -370,48 +276,70 @@ inline real4 quad_terms(const REAL a, const REAL b, const REAL c, const REAL d) 
     return (real4)(RL(0.25) * (top + bottom), RL(0.5) * ((b - a) + (d - c)),
                    RL(0.5) * (bottom - top), (d - c) - (b - a));
 }
-
-/* Bilinear depth from the local quad tile at ex = x' - 0.5, ey = y' - 0.5 (tile texel
- * coordinates, as tile_bilinear): one 16-byte read and three FMAs. */
-inline REAL quad_bilinear(__local const real4 *quads, const int stride, REAL ex, REAL ey,
+typedef real4 tile_t;
+/* the quad tile: one 16-byte read and three FMAs a tap */
+inline REAL tile_bilinear(__local const real4 *tile, const int stride, REAL ex, REAL ey,
                           const REAL emx, const REAL emy) {
-    ex = fmin(fmax(ex, RL(0.0)), emx);
-    ey = fmin(fmax(ey, RL(0.0)), emy);
-#if defined(__FAST_RELAXED_MATH__) || defined(REAL_DOUBLE)
-    const REAL nx = rint(ex), ny = rint(ey);
-    const int ix = (int)nx, iy = (int)ny;
-#else
-    const float fx = ex + 12582912.0f, fy = ey + 12582912.0f;
-    const float nx = fx - 12582912.0f, ny = fy - 12582912.0f;
-    const int ix = as_int(fx) - 0x4B400000, iy = as_int(fy) - 0x4B400000;
-#endif
-    const REAL wx = ex - nx, wy = ey - ny;
-    const real4 q = quads[iy * stride + ix];
+    TAP_CELL(ex, ey, emx, emy)
+    const real4 q = tile[iy * stride + ix];
     return (q.x + q.z * wy) + wx * (q.y + q.w * wy);
 }
+#else
+typedef REAL tile_t;
+/* the texel tile: four reads, three lerps */
+inline REAL tile_bilinear(__local const REAL *tile, const int stride, REAL ex, REAL ey,
+                          const REAL emx, const REAL emy) {
+    TAP_CELL(ex, ey, emx, emy)
+    __local const REAL *t = tile + iy * stride + ix;
+    const REAL a = t[0], b = t[1], c = t[stride], d = t[stride + 1];
+    const REAL top = a + (wx + RL(0.5)) * (b - a), bottom = c + (wx + RL(0.5)) * (d - c);
+    return top + (wy + RL(0.5)) * (bottom - top);
+}
+#endif
 
-/* As ssao_tile, over a tile of quad terms (quad (ty, tx) holds texels ty..ty+1, tx..tx+1 of
- * the block's apron-extended depth, `edge`-addressed): a tap reads one 16-byte word instead
- * of four texels, and the range weight and the SAO term are branch-free. Local memory: quads
- * (TILE_H + 2 apron) x (TILE_W + 2 apron) real4, offs N real4. */
-__kernel __attribute__((reqd_work_group_size(TILE_W, TILE_H, 1))) void ssao_quad(
+/* SSAO under an orthographic camera: the block's depth with an apron of `apron` texels (the
+ * farthest tap's reach, in pixels, plus 2 for the bilinear footprint), `edge`-addressed, and
+ * the sample table ((N, 4): hemisphere kx, ky, kz; SAO ax, ay, ax^2 + ay^2) go to local
+ * memory once; every tap is then ~3 FMAs per coordinate and a local lookup. With QUAD_TILE
+ * (kernel `ssao_quad`) the tile holds quad terms (entry (ty, tx): texels ty..ty+1,
+ * tx..tx+1), else texels (kernel `ssao_tile`, odd row stride). The range weight and the SAO
+ * term are branch-free. Global size: the image rounded up to whole blocks. Local memory:
+ * quads (TILE_H + 2 apron) x (TILE_W + 2 apron) real4, or texels (TILE_H + 2 apron) x
+ * ((TILE_W + 2 apron) | 1); offs N real4. */
+#ifdef QUAD_TILE
+#define SSAO_TILE_KERNEL ssao_quad
+#else
+#define SSAO_TILE_KERNEL ssao_tile
+#endif
+__kernel __attribute__((reqd_work_group_size(TILE_W, TILE_H, 1))) void SSAO_TILE_KERNEL(
     __global const REAL *depth, __global const REAL *normals, __global const uchar *mask,
     __global const real4 *offsets, __global const REAL *rotation, const int w, const int h,
     const int count, const REAL radius, const REAL bias, const REAL intensity,
     const REAL power, const REAL inv_r, const REAL bias_r, const REAL cam_px, const int apron,
-    __local real4 *quads, __local real4 *offs, __global REAL *out) {
+    __local tile_t *tile, __local real4 *offs, __global REAL *out) {
     const int lx = get_local_id(0), ly = get_local_id(1);
     const int gx = get_group_id(0) * TILE_W - apron, gy = get_group_id(1) * TILE_H - apron;
-    const int stride = TILE_W + 2 * apron, th = TILE_H + 2 * apron;
+    const int tw = TILE_W + 2 * apron, th = TILE_H + 2 * apron;
     for (int k = ly * TILE_W + lx; k < count; k += TILE_W * TILE_H) offs[k] = offsets[k];
+#ifdef QUAD_TILE
+    const int stride = tw;
     for (int ty = ly; ty < th; ty += TILE_H) {
         __global const REAL *r0 = depth + address(gy + ty, h) * w;
         __global const REAL *r1 = depth + address(gy + ty + 1, h) * w;
-        for (int tx = lx; tx < stride; tx += TILE_W) {
+        for (int tx = lx; tx < tw; tx += TILE_W) {
             const int c0 = address(gx + tx, w), c1 = address(gx + tx + 1, w);
-            quads[ty * stride + tx] = quad_terms(r0[c0], r0[c1], r1[c0], r1[c1]);
+            tile[ty * stride + tx] = quad_terms(r0[c0], r0[c1], r1[c0], r1[c1]);
         }
     }
+    const REAL emx = (REAL)(tw - 1), emy = (REAL)(th - 1);
+#else
+    const int stride = tw | 1; /* odd: the rows of a warp's taps spread over the banks */
+    for (int ty = ly; ty < th; ty += TILE_H) {
+        __global const REAL *row = depth + address(gy + ty, h) * w;
+        for (int tx = lx; tx < tw; tx += TILE_W) tile[ty * stride + tx] = row[address(gx + tx, w)];
+    }
+    const REAL emx = (REAL)(tw - 2), emy = (REAL)(th - 2);
+#endif
     barrier(CLK_LOCAL_MEM_FENCE);
     const int x = gx + apron + lx, y = gy + apron + ly;
     if (x >= w || y >= h) return;
@@ -426,19 +354,20 @@ __kernel __attribute__((reqd_work_group_size(TILE_W, TILE_H, 1))) void ssao_quad
     const REAL nx = normals[3 * i], ny = normals[3 * i + 1], nz = normals[3 * i + 2];
     const int entry = ((y & 3) * 4 + (x & 3)) * 2;
     const REAL rc = rotation[entry], rs = rotation[entry + 1];
+    /* this pixel's centre in tile coordinates, less 1 (see TAP_CELL) */
     const REAL ex = (REAL)(lx + apron) - RL(0.5), ey = (REAL)(ly + apron) - RL(0.5);
-    const REAL emx = (REAL)(stride - 1), emy = (REAL)(th - 1);
-    const REAL screen_r = radius / cam_px;
+    const REAL screen_r = radius / cam_px; /* pixels per unit of the sample table */
     REAL total = RL(0.0);
 #ifndef METHOD_SAO
     TANGENT_FRAME
+    /* screen offsets of the frame (pixels), its depth components (view units) */
     const REAL tsx = tx * screen_r, bsx = bx * screen_r, nsx = nx * screen_r;
     const REAL tsy = ty * screen_r, bsy = by * screen_r, nsy = ny * screen_r;
     const REAL tzr = tz * radius, bzr = bz * radius, nzr = nz * radius;
     const REAL pz_bias = pz - bias;
     for (int k = 0; k < count; ++k) {
         const real4 o = offs[k];
-        const REAL zs = quad_bilinear(quads, stride, ex + o.x * tsx + o.y * bsx + o.z * nsx,
+        const REAL zs = tile_bilinear(tile, stride, ex + o.x * tsx + o.y * bsx + o.z * nsx,
                                       ey + o.x * tsy + o.y * bsy + o.z * nsy, emx, emy);
         const REAL sz_bias = pz_bias + o.x * tzr + o.y * bzr + o.z * nzr;
         /* R / max(|dz|, R) is 1 within R: one smoothstep covers both cases */
@@ -447,12 +376,14 @@ __kernel __attribute__((reqd_work_group_size(TILE_W, TILE_H, 1))) void ssao_quad
     }
     REAL ao = RL(1.0) - total / (REAL)count;
 #else
+    /* SAO with v/R (as the `ssao` kernel): orthographic, so v's x, y are the rotated table
+     * entry itself, |v_xy|^2 is the table's third column, and v_xy.N folds into n1, n2 */
     const REAL cos_r = rc * screen_r, sin_r = rs * screen_r;
     const REAL n1 = rc * nx + rs * ny, n2 = rc * ny - rs * nx;
     const REAL pz_r = pz * inv_r;
     for (int k = 0; k < count; ++k) {
         const real4 o = offs[k];
-        const REAL dzv = quad_bilinear(quads, stride, ex + o.x * cos_r - o.y * sin_r,
+        const REAL dzv = tile_bilinear(tile, stride, ex + o.x * cos_r - o.y * sin_r,
                                        ey + o.y * cos_r + o.x * sin_r, emx, emy) * inv_r - pz_r;
         const REAL vv = o.z + dzv * dzv;
         /* outside R the first factor is 0 and the second finite or NaN, which fmax makes 0 */
