@@ -18,6 +18,12 @@ with warnings.catch_warnings():
     import colour  # noqa: F401
 
 BACKENDS = backends.available()
+#: PoCL again with the OpenCL GPU kernel shape forced, so that the kernels GPUs run are held
+#: to the same suite on any machine.
+GPU_SHAPE_ON_POCL = "opencl:pocl[gpu shape]"
+if "opencl:pocl" in BACKENDS:
+    BACKENDS.append(GPU_SHAPE_ON_POCL)
+_forced: dict[str, backends.Backend] = {}
 
 # Hypothesis profiles: "default" keeps CI fast; "long" (FURAO_HYPOTHESIS_PROFILE=long) runs
 # >= 10,000 examples per property. No deadline: a backend compiles each kernel variant on
@@ -37,6 +43,13 @@ settings.load_profile(os.environ.get("FURAO_HYPOTHESIS_PROFILE", "default"))
 @pytest.fixture(params=BACKENDS)
 def backend(request: pytest.FixtureRequest) -> backends.Backend:
     """Each available backend at float32 (the working precision everywhere)."""
+    if request.param == GPU_SHAPE_ON_POCL:
+        if GPU_SHAPE_ON_POCL not in _forced:
+            from furao.backends import opencl_backend
+
+            impl = opencl_backend.create("opencl:pocl", "float32", kernel_shape="gpu")
+            _forced[GPU_SHAPE_ON_POCL] = backends.Backend(impl)
+        return _forced[GPU_SHAPE_ON_POCL]
     return backends.get(request.param, "float32")
 
 
