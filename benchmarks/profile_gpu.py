@@ -1,8 +1,10 @@
 """Kernels to read with Nsight Compute: each Warp variant and scene step launched once inside
 a profiler range, after its warm-up (compilation and first launch are outside the range).
 
-    ncu --profile-from-start off --clock-control none --set full \
+    ncu --profile-from-start off --clock-control none [--section ... | --set full] \
         python benchmarks/profile_gpu.py [--size 1920x1080] [--no-scene]
+
+(``benchmarks/run_gpu.sh OUT profile`` runs it with the sections it reads.)
 
 It reuses the variant benchmark (checks included) with each timing replaced by a single
 profiled launch, then the mesh frame of ``bench_scene.py --gpu`` step by step.

@@ -295,6 +295,56 @@ def test_perspective_quad_kernel_matches_reference(wb: backends.Backend,
     assert np.all(got[mask] == 1.0) and want[~mask].min() < 0.99
 
 
+@pytest.mark.parametrize("spike", [1e-5, 1e30])
+def test_perspective_quad_kernel_far_apart_depths(wb: backends.Backend, ref: backends.Backend,
+                                                  spike: float) -> None:
+    """Neighbouring depths orders of magnitude apart: the quad kernel blends a quad's texels
+    as SPEC's convex combination, so SAO stays within SPEC's 1e-3 (a blend of differences
+    would lose the small depth next to a huge one). Spikes of 1e3–1e6 at depth 4 are beyond
+    float32 for every backend, NumPy's float32 included (|ΔA| up to 0.4), and left out."""
+    h, w = 40, 52
+    ys, xs = np.mgrid[0:h, 0:w]
+    depth = 4.0 + 0.3 * np.sin(xs / 3.0) * np.cos(ys / 4.0)
+    depth[(xs + 3 * ys) % 7 == 0] = spike
+    normals = np.dstack([-0.3 * np.cos(xs / 3.0), 0.2 * np.sin(ys / 4.0), -np.ones_like(depth)])
+    normals /= np.linalg.norm(normals, axis=2, keepdims=True)
+    camera = Camera.perspective(40.0, 40.0, w / 2, h / 2)
+    params = SSAOParams(method="sao", samples=32, radius=3.0, blur=0)
+    try:
+        wb.impl.ssao_variant = "quad"
+        got = wb.ssao(depth, normals, params, camera)
+    finally:
+        wb.impl.ssao_variant = "auto"
+    assert np.abs(got - ref.ssao(depth, normals, params, camera)).max() <= 1e-3
+
+
+@pytest.mark.parametrize("apron", [4, 14, 32])
+def test_quad_tile_reads_stay_in_the_padded_depth(apron: int) -> None:
+    """The quad tile of the last block reads padded texels r + 1, c + 1 of its last quad:
+    inside the padded depth, and every tap's quad (reach ≤ apron − 2) inside the tile."""
+    rows, stride, _ = K.quad_layout(apron)
+    for h, w in ((16, 32), (37, 70), (1080, 1920), (1, 1)):
+        ph, pw = warp_backend.WarpBackend.padded_shape((h, w), apron)
+        oy = (-(-h // K.TILE_H) - 1) * K.TILE_H
+        ox = (-(-w // K.TILE_W) - 1) * K.TILE_W
+        assert oy + (rows - 1) + 1 <= ph - 1 and ox + (stride - 1) + 1 <= pw - 1
+    reach = apron - 2
+    assert (K.TILE_H - 1) + apron + reach <= rows - 1
+    assert (K.TILE_W - 1) + apron + reach <= stride - 1
+
+
+def test_classes_config_is_checked(wb: backends.Backend) -> None:
+    impl = wb.impl
+    before = impl.classes_config
+    for bad in ((256, 3, 8), (256, 3, 3), (100, 1, 4), (256, 0, 4), (1024, 1, 4)):
+        with pytest.raises(FuraoError, match="classes_config"):
+            impl.classes_config = bad
+    assert impl.classes_config == before
+    impl.classes_config = (128, 2, 2)
+    assert impl.classes_config == (128, 2, 2)
+    impl.classes_config = before
+
+
 def test_samples_are_host_made(wb: backends.Backend) -> None:
     params = SSAOParams(samples=12, seed=5)
     offsets, rotation = wb.impl._samples(samples_for(params))

@@ -345,7 +345,7 @@ def _lab_groups_from_env() -> int:
     text = os.environ.get(LAB_GROUPS_ENV, "").strip()
     if not text:
         return 1
-    if not text.isdigit() or int(text) < 1:
+    if not text.isdecimal() or not text.isascii() or int(text) < 1:
         raise FuraoError(f"{LAB_GROUPS_ENV}={text!r} must be a positive integer")
     return int(text)
 

@@ -168,10 +168,8 @@ class WarpBackend:
         self._sample_arrays: dict[int, tuple[SampleSet, wp.array, wp.array]] = {}
         #: SSAO kernel choice, one of :data:`SSAO_VARIANTS` (default from ``FURAO_WARP_SSAO``).
         self.ssao_variant = ssao_variant_from_env()
-        #: (threads per block, blocks per SM, sample-loop unroll) of the classes kernel: on
-        #: CUDA 512 threads and no register cap, the fastest of the configurations timed
-        #: (0.221 ms against 0.243 ms for 256 threads, 3 blocks per SM; H100, Full HD).
-        self.classes_config: tuple[int, int, int] = (
+        self._quad_scratch: dict[tuple[int, int], wp.array] = {}
+        self._classes_config: tuple[int, int, int] = (
             (512, 1, 4) if self.is_cuda else (K.TILE_THREADS, K.CLASS_BLOCKS, 4))
         self._class_arrays: dict[tuple[Any, ...], tuple[wp.array, ...]] = {}
 
@@ -412,33 +410,58 @@ class WarpBackend:
         need = math.ceil(params.radius / camera.pixel_size) + 2
         return next((a for a in K.APRONS if a >= need), None)
 
+    @property
+    def classes_config(self) -> tuple[int, int, int]:
+        """(threads per block, blocks per SM, sample-loop unroll) of the classes kernel: on
+        CUDA 512 threads and no register cap, the fastest of the configurations timed
+        (0.222 ms against 0.243 ms for 256 threads, 3 blocks per SM; H100, Full HD)."""
+        return self._classes_config
+
+    @classes_config.setter
+    def classes_config(self, config: tuple[int, int, int]) -> None:
+        threads, blocks, unroll = (int(v) for v in config)
+        if threads < 32 or 512 % threads or blocks < 1 or unroll not in (1, 2, 4):
+            raise FuraoError(f"classes_config {tuple(config)!r}: threads must divide 512 "
+                             "(32..512), blocks per SM be >= 1 and unroll 1, 2 or 4")
+        self._classes_config = (threads, blocks, unroll)
+
+    def _shared_fits(self, nbytes: int) -> bool:
+        """Whether a block's ``nbytes`` of shared memory fit this device (CPU: always)."""
+        if not self.is_cuda:
+            return True
+        return nbytes + 2048 <= int(self.wp_device.max_shared_memory_per_block)
+
     def _fast(self, params: SSAOParams) -> bool:
         return (self.ssao_variant in ("auto", "fast", "classes", "quad")
                 and params.samples <= K.SAMPLE_TILE)
 
-    def _classes(self, params: SSAOParams) -> bool:
+    def _classes(self, params: SSAOParams, apron: int | None = None) -> bool:
         """Whether the v3 kernels apply (SAO: the class table fits in shared memory).
 
-        "auto" takes the classes kernel for SAO: on CUDA it measured 0.221 ms against the
+        "auto" takes the classes kernel for SAO: on CUDA it measured 0.222 ms against the
         quad kernel's 0.240 ms (H100, Full HD, N = 64), and on the CPU, where Warp runs a
         block on one thread, 2.7× faster than the quad kernel. The two-pixel hemisphere
-        kernel measured slower than the fast one (0.288 against 0.279 ms), so only
+        kernel measured slower than the fast one (0.291 against 0.281 ms), so only
         "classes" asks for it.
         """
         if params.method == "sao":
             wanted = self.ssao_variant in ("classes", "auto")
-            return wanted and params.samples <= K.CLASS_SAMPLES
+            return wanted and params.samples <= K.CLASS_SAMPLES and (apron is None or
+                                                                   self._shared_fits(
+                K.class_tile_bytes(apron, params.samples)))
         return self.ssao_variant == "classes" and params.samples <= K.SAMPLE_TILE
 
-    def _quad(self, params: SSAOParams) -> bool:
+    def _quad(self, params: SSAOParams, apron: int | None = None) -> bool:
         """Whether the quad kernel applies: asked for, or "auto" for the hemisphere (the
-        fastest measured, 0.262 against the fast kernel's 0.279 ms on CUDA, and on the
-        CPU); SAO where the classes table does not fit."""
-        return self.ssao_variant in ("quad", "auto") and self._fast(params)
+        fastest measured, 0.264 against the fast kernel's 0.281 ms on CUDA, and on the
+        CPU); SAO where the classes table does not fit. Not where its tile exceeds the
+        device's shared memory (the fast kernel's tile is a quarter of it)."""
+        return (self.ssao_variant in ("quad", "auto") and self._fast(params)
+                and (apron is None or self._shared_fits(K.quad_tile_bytes(apron))))
 
     def _quad_perspective(self, params: SSAOParams) -> bool:
-        """Whether a perspective camera takes the kernel over clamped quad terms ("auto" and
-        "quad"; the mesh frames of docs/scenes.md were measured with it)."""
+        """Whether a perspective camera takes the kernel over clamped texel quads ("auto"
+        and "quad"; the mesh frames of docs/scenes.md were measured with it)."""
         return self.ssao_variant in ("auto", "quad")
 
     def _class_tables(self, samples: SampleSet, camera: Camera, params: SSAOParams,
@@ -477,7 +500,12 @@ class WarpBackend:
         wrap = edge == "wrap"
         if (camera.is_perspective and not wrap and self._quad_perspective(params)
                 and (h + 1) * (w + 1) <= K.QUAD_PERSPECTIVE_LIMIT):
-            quads = wp.empty((h + 1, w + 1), dtype=wp.vec4, device=self.wp_device)
+            quads = self._quad_scratch.get((h, w))
+            if quads is None:  # kept per size: 16 bytes a texel, rewritten by every call
+                if len(self._quad_scratch) > 4:
+                    self._quad_scratch.clear()
+                quads = wp.empty((h + 1, w + 1), dtype=wp.vec4, device=self.wp_device)
+                self._quad_scratch[(h, w)] = quads
             self._launch(K.quad_plane_kernel(), (h + 1, w + 1), [depth, quads])
             kernel = K.ssao_quad_perspective_kernel(params.method, mask is not None,
                                                     self.is_cuda)
@@ -494,7 +522,7 @@ class WarpBackend:
         if padded is None or tuple(padded.shape) != shape:
             padded = self._empty(shape)
         self._launch(K.pad_kernel(wrap), shape, [depth, apron, padded])
-        if self._classes(params):
+        if self._classes(params, apron):
             if params.method == "sao":
                 cols, weights, screen, index = self._class_tables(samples, camera, params,
                                                                   apron)
@@ -509,7 +537,7 @@ class WarpBackend:
                                 block_dim=threads, device=self.wp_device)
                 return
             kernel = K.ssao_fast2_kernel(mask is not None, apron, self.is_cuda)
-        elif self._quad(params):
+        elif self._quad(params, apron):
             kernel = K.ssao_quad_kernel(params.method, mask is not None, apron, self.is_cuda)
         elif self._fast(params):
             kernel = K.ssao_fast_kernel(params.method, mask is not None, apron, self.is_cuda)

@@ -913,6 +913,13 @@ def class_layout(apron: int) -> tuple[int, int, int]:
     return rows, phase, 4 * phase + 2
 
 
+def class_tile_bytes(apron: int, samples: int) -> int:
+    """Shared memory of :func:`ssao_classes_kernel` (depth tile, column map, tables), bytes."""
+    rows, _, stride = class_layout(apron)
+    padded = -(-samples // 4) * 4
+    return rows * stride * 4 + stride * 4 + 16 * padded * 40
+
+
 def class_columns(apron: int) -> np.ndarray:
     """Source column (relative to the block's origin) of each column of the tile."""
     _, phase, stride = class_layout(apron)
@@ -1259,11 +1266,21 @@ QUAD_BLOCKS = 4
 
 
 def quad_layout(apron: int) -> tuple[int, int, int]:
-    """(rows, row stride, padded size) of the quad tile of :func:`ssao_quad_kernel`."""
-    rows = TILE_H + 2 * apron
+    """(rows, row stride, padded size) of the quad tile of :func:`ssao_quad_kernel`.
+
+    Quad (r, c) reads padded texels r..r+1, c..c+1 of the block's region; the last row of
+    quads would read one row past the padded depth (whose extra column covers the last
+    column), and no tap reaches it (the apron is the taps' reach + 2), so it is left out.
+    """
+    rows = TILE_H + 2 * apron - 1
     stride = TILE_W + 2 * apron
     size = -(-rows * stride // TILE_THREADS) * TILE_THREADS
     return rows, stride, size
+
+
+def quad_tile_bytes(apron: int) -> int:
+    """Shared memory of :func:`ssao_quad_kernel` (quad tile and sample table), bytes."""
+    return quad_layout(apron)[2] * 16 + SAMPLE_TILE * 16
 
 
 def ssao_quad_kernel(method: str, masked: bool, apron: int, fast_math: bool) -> Any:
@@ -1411,9 +1428,9 @@ def ssao_quad_kernel(method: str, masked: bool, apron: int, fast_math: bool) -> 
 
 
 def quad_plane_kernel() -> Any:
-    """The (H + 1) × (W + 1) bilinear terms of a plane under clamp addressing: entry (r, c)
-    holds :func:`quad_terms` of texels (r − 1 .. r, c − 1 .. c), so that every quad a
-    clamped bilinear lookup can touch is one entry (launch over (H + 1, W + 1))."""
+    """The (H + 1) × (W + 1) texel quads of a plane under clamp addressing: entry (r, c)
+    holds texels (r − 1, c − 1), (r − 1, c), (r, c − 1), (r, c), clamped, so that every
+    quad a clamped bilinear lookup can touch is one entry (launch over (H + 1, W + 1))."""
 
     def build() -> Any:
         @wp.kernel(module="unique", module_options=_OPTIONS)
@@ -1425,7 +1442,7 @@ def quad_plane_kernel() -> Any:
             y1 = clamp_index(r, h)
             x0 = clamp_index(c - 1, w)
             x1 = clamp_index(c, w)
-            out[r, c] = quad_terms(plane[y0, x0], plane[y0, x1], plane[y1, x0], plane[y1, x1])
+            out[r, c] = wp.vec4(plane[y0, x0], plane[y0, x1], plane[y1, x0], plane[y1, x1])
 
         return quads
 
@@ -1438,10 +1455,10 @@ QUAD_PERSPECTIVE_LIMIT = 1 << 24
 
 
 def ssao_quad_perspective_kernel(method: str, masked: bool, fast_math: bool) -> Any:
-    """Perspective SSAO, one thread a pixel, each tap one 16-byte read of the clamped quad
-    terms (:func:`quad_plane_kernel`), so a tap blends with three FMAs and needs no edge
-    addressing: the tap position is clamped to the quads, where a clamped quad's terms do
-    not depend on the weights. Same results as :func:`ssao_plain_kernel` with clamp edges.
+    """Perspective SSAO, one thread a pixel, each tap one read of a clamped texel quad
+    (:func:`quad_plane_kernel`), so a tap needs no edge addressing: the tap position is
+    clamped to the quads, where a clamped quad's texels do not depend on the weights. The
+    results of :func:`ssao_plain_kernel` with clamp edges, to float32 rounding.
     """
 
     def build() -> Any:
@@ -1458,10 +1475,14 @@ def ssao_quad_perspective_kernel(method: str, masked: bool, fast_math: bool) -> 
             vc = wp.clamp(vm, -1.49, hm)
             x0 = floor_small(uc)
             y0 = floor_small(vc)
-            wx = uc - x0
-            wy = vc - y0
+            wx = (uc - x0) + 0.5
+            wy = (vc - y0) + 0.5
             q = quads[int(y0 * row + (x0 + (row + 1.0)))]
-            return (q[0] + q[2] * wy) + wx * (q[1] + q[3] * wy)
+            # SPEC's convex blend (as the plain kernel): exact at the texels, and its error
+            # scales with the result even where neighbouring depths differ by far
+            top = q[0] * (1.0 - wx) + q[1] * wx
+            bottom = q[2] * (1.0 - wx) + q[3] * wx
+            return top * (1.0 - wy) + bottom * wy
 
         @wp.kernel(module="unique", module_options={**_OPTIONS, "fast_math": fast_math})
         def ssao(depth: wp.array2d(dtype=float), quads: wp.array(dtype=wp.vec4),

@@ -74,7 +74,8 @@ def table_md(result: dict[str, Any]) -> str:
     header = ["stage (ms, median call; device)"] + [f"{n} [{clocks[n]}]" for n in names] \
         + ["paper GTX 1080"]
     out = [_md(header, body)]
-    ratios = result.get("device_ratio") or {}
+    ratios = {pair: per for pair, per in (result.get("device_ratio") or {}).items()
+              if any(v is not None for v in per.values())}
     if ratios:
         rrows = [[what[s]] + [("–" if per.get(s) is None else f"{per[s]:.2f}×")
                               for per in ratios.values()] for s in stages]

@@ -237,6 +237,9 @@ def measure(fn: Callable[[], object], *, impl: object | None = None, repeats: in
                     sync()
             host_run()
         while len(samples) < repeats:  # runs lost to a failed event clock
+            if setup is not None:
+                setup()
+            sync()
             host_run()
     return Timing(samples_s=samples, clock=timer.clock if timer is not None else "host",
                   warmup=max(1, warmup), note=note,
