@@ -333,6 +333,27 @@ def test_quad_tile_reads_stay_in_the_padded_depth(apron: int) -> None:
     assert (K.TILE_W - 1) + apron + reach <= stride - 1
 
 
+@pytest.mark.parametrize("method", ["hemisphere", "sao"])
+def test_tiles_too_big_for_shared_memory_fall_back(wb: backends.Backend, ref: backends.Backend,
+                                                   rng: np.random.Generator, method: str,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """A device whose shared memory holds neither the quad nor the classes tile takes the
+    fast kernel (its tile is a quarter of the quad tile), with the same results."""
+    impl = wb.impl
+    depth, normals = fur_surface(rng, 21, 35)
+    params = SSAOParams(method=method, radius=4.0, samples=16, blur=0, seed=2)
+    monkeypatch.setattr(impl, "_shared_fits", lambda nbytes: False)
+    apron = impl.tiled_apron(Camera.orthographic(), params)
+    assert not impl._quad(params, apron) and not impl._classes(params, apron)
+    got = wb.ssao(depth, normals, params)
+    assert ("ssao_fast", method, False, apron, impl.is_cuda) in K._cache
+    diff = np.abs(got - ref.ssao(depth, normals, params))
+    if method == "sao":
+        assert diff.max() <= 1e-3
+    else:
+        assert np.mean(diff <= 1e-3) >= 0.995 and diff.mean() <= 1e-4
+
+
 def test_classes_config_is_checked(wb: backends.Backend) -> None:
     impl = wb.impl
     before = impl.classes_config
