@@ -14,7 +14,7 @@ set -u
 out=${1:-gpu-results}
 steps=",${2:-tests,warp,table,scene},"
 mkdir -p "$out"
-export FURAO_WARP_CACHE=${FURAO_WARP_CACHE:-/tmp/furao-warp-cache}
+export FURAO_WARP_CACHE=${FURAO_WARP_CACHE:-${TMPDIR:-/tmp}/furao-warp-cache}
 nvidia-smi --query-gpu=name,driver_version,clocks.max.sm,memory.total --format=csv \
   > "$out/nvidia-smi.csv" 2>&1
 step() {
