@@ -12,6 +12,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from tolerances import assert_spec_agrees
 
 from furao import Camera, FuraoError, SSAOParams
 from furao.backends import get
@@ -232,11 +233,7 @@ def test_ssao_vector_tails_masks_and_cameras(found, method: str, shape: str) -> 
             params = dataclasses.replace(params, radius=0.4)
         got = ocl.ssao(depth, normals, params, camera=camera, mask=m, edge=edge)
         want = ref.ssao(depth, normals, params, camera=camera, mask=m, edge=edge)
-        diff = np.abs(got - want)
-        if method == "sao":
-            assert diff.max() <= 1e-3
-        else:
-            assert np.mean(diff <= 1e-3) >= 0.995 and diff.mean() <= 1e-4
+        assert_spec_agrees(got, want, method)
         if m is not None:
             assert np.all(got[m] == 1.0)
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import colour as cs
 import numpy as np
 import pytest
+from tolerances import assert_spec_agrees
 
 import furao
 from furao import Camera, PhongComposite, SSAOParams
@@ -138,15 +139,6 @@ def test_ao_in_unit_interval_and_masked_is_one(backend: Backend, rng: np.random.
     assert ao[~mask].min() < 0.9
 
 
-def agreement(a: np.ndarray, ref: np.ndarray, method: str) -> None:
-    diff = np.abs(a.astype(np.float64) - ref)
-    if method == "sao":
-        assert diff.max() <= 1e-3
-    else:
-        assert np.mean(diff <= 1e-3) >= 0.995
-        assert diff.mean() <= 1e-4
-
-
 @pytest.mark.parametrize("edge", ["clamp", "wrap"])
 @pytest.mark.parametrize("method", METHODS)
 def test_ssao_agrees_with_float64_reference(backend: Backend, reference: Backend,
@@ -158,7 +150,7 @@ def test_ssao_agrees_with_float64_reference(backend: Backend, reference: Backend
     params = SSAOParams(method=method, samples=32, radius=9.0, seed=5)
     ref = reference.ssao(depth, normals, params, edge=edge)
     got = backend.ssao(depth.astype(np.float32), normals.astype(np.float32), params, edge=edge)
-    agreement(got, ref, method)
+    assert_spec_agrees(got, ref, method)
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -175,7 +167,7 @@ def test_perspective_ssao_agrees(backend: Backend, reference: Backend,
     ref = reference.ssao(depth, normals, params, camera=camera, mask=mask)
     got = backend.ssao(depth.astype(np.float32), normals.astype(np.float32), params,
                        camera=camera, mask=mask)
-    agreement(got, ref, method)
+    assert_spec_agrees(got, ref, method)
     assert ref[~mask].min() < 0.99
 
 

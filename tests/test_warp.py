@@ -16,6 +16,8 @@ import pytest
 
 wp = pytest.importorskip("warp")
 
+from tolerances import assert_spec_agrees  # noqa: E402
+
 from furao import Camera, FuraoError, PhongComposite, SSAOParams, backends  # noqa: E402
 from furao.backends import warp_backend  # noqa: E402
 from furao.backends import warp_kernels as K  # noqa: E402
@@ -243,11 +245,7 @@ def test_tiled_and_plain_ssao_match_reference(wb: backends.Backend, ref: backend
         for variant in ("auto", "quad", "fast", "tiled", "plain"):
             impl.ssao_variant = variant
             got = wb.ssao(depth, normals, params, camera, mask, edge)
-            diff = np.abs(got - want)
-            if method == "sao":
-                assert diff.max() <= 1e-3
-            else:
-                assert np.mean(diff <= 1e-3) >= 0.995 and diff.mean() <= 1e-4
+            assert_spec_agrees(got, want, method)
             if masked:
                 assert np.all(got[mask] == 1.0)
     finally:
@@ -287,11 +285,7 @@ def test_perspective_quad_kernel_matches_reference(wb: backends.Backend,
     finally:
         impl.ssao_variant = "auto"
     assert ("ssao_quad_perspective", method, True, impl.is_cuda) in K._cache
-    diff = np.abs(got - want)
-    if method == "sao":
-        assert diff.max() <= 1e-3
-    else:
-        assert np.mean(diff <= 1e-3) >= 0.995 and diff.mean() <= 1e-4
+    assert_spec_agrees(got, want, method)
     assert np.all(got[mask] == 1.0) and want[~mask].min() < 0.99
 
 
@@ -347,11 +341,7 @@ def test_tiles_too_big_for_shared_memory_fall_back(wb: backends.Backend, ref: ba
     assert not impl._quad(params, apron) and not impl._classes(params, apron)
     got = wb.ssao(depth, normals, params)
     assert ("ssao_fast", method, False, apron, impl.is_cuda) in K._cache
-    diff = np.abs(got - ref.ssao(depth, normals, params))
-    if method == "sao":
-        assert diff.max() <= 1e-3
-    else:
-        assert np.mean(diff <= 1e-3) >= 0.995 and diff.mean() <= 1e-4
+    assert_spec_agrees(got, ref.ssao(depth, normals, params), method)
 
 
 def test_classes_config_is_checked(wb: backends.Backend) -> None:
@@ -436,11 +426,7 @@ def test_classes_variant_matches_reference(wb: backends.Backend, ref: backends.B
         impl.ssao_variant = "auto"
     name = "ssao_classes" if method == "sao" else "ssao_fast2"
     assert any(key[0] == name for key in K._cache)
-    diff = np.abs(got - want)
-    if method == "sao":
-        assert diff.max() <= 1e-3
-    else:
-        assert np.mean(diff <= 1e-3) >= 0.995 and diff.mean() <= 1e-4
+    assert_spec_agrees(got, want, method)
     if masked:
         assert np.all(got[mask] == 1.0)
 

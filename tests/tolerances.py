@@ -254,3 +254,14 @@ def assert_ao_agrees(backend: Backend, reference: Backend, got: np.ndarray,
         diff = np.abs(got.astype(np.float64) - ref)
         assert np.mean(diff <= 1e-3) >= 0.995, "SPEC: |ΔA| <= 1e-3 on 99.5 % of pixels"
         assert diff.mean() <= 1e-4, "SPEC: mean |ΔA| <= 1e-4"
+
+
+def assert_spec_agrees(got: np.ndarray, want: np.ndarray, method: str) -> None:
+    """SPEC's agreement between backends, float32: SAO |ΔA| <= 1e-3 everywhere; hemisphere
+    |ΔA| <= 1e-3 on at least 99.5 % of pixels and mean |ΔA| <= 1e-4."""
+    diff = np.abs(np.asarray(got, dtype=np.float64) - want)
+    if method == "sao":
+        assert diff.max() <= 1e-3
+    else:
+        assert np.mean(diff <= 1e-3) >= 0.995
+        assert diff.mean() <= 1e-4

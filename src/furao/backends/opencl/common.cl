@@ -274,15 +274,20 @@ inline realV floor_small(realV x) {
     return t > x ? t - RL(1.0) : t;
 }
 
+/* SPEC's bilinear cell of the tap (u, v) in a plane of row length w, interior taps only:
+ * the weights wx, wy and the index j of the cell's first texel */
+#define INTERIOR_CELL(u, v, w)                         \
+    realV x = (u) - RL(0.5);                           \
+    realV y = (v) - RL(0.5);                           \
+    realV x0 = floor_small(x);                         \
+    realV y0 = floor_small(y);                         \
+    realV wx = x - x0;                                 \
+    realV wy = y - y0;                                 \
+    intV j = CONV_INTV(y0) * (w) + CONV_INTV(x0);
+
 /* The same sample where every texel it touches is inside the plane: no addressing at all. */
 inline realV bilinear_interior(__global const REAL *plane, int w, realV u, realV v) {
-    realV x = u - RL(0.5);
-    realV y = v - RL(0.5);
-    realV x0 = floor_small(x);
-    realV y0 = floor_small(y);
-    realV wx = x - x0;
-    realV wy = y - y0;
-    intV j = CONV_INTV(y0) * w + CONV_INTV(x0);
+    INTERIOR_CELL(u, v, w)
     realV a, b, c, d;
     PAIRS(plane, j, a, b);
     j += w;
@@ -298,13 +303,7 @@ inline realV bilinear_interior(__global const REAL *plane, int w, realV u, realV
  * right, so four contiguous loads per row replace sixteen lane-by-lane ones. Checked per
  * call: where rounding breaks the pattern, the lane-by-lane loads run. */
 inline realV bilinear_interior_rows(__global const REAL *plane, int w, realV u, realV v) {
-    realV x = u - RL(0.5);
-    realV y = v - RL(0.5);
-    realV x0 = floor_small(x);
-    realV y0 = floor_small(y);
-    realV wx = x - x0;
-    realV wy = y - y0;
-    intV j = CONV_INTV(y0) * w + CONV_INTV(x0);
+    INTERIOR_CELL(u, v, w)
     const intV expect =
         j.s0123012301230123 + (intV)(0, 0, 0, 0, 4, 4, 4, 4, 8, 8, 8, 8, 12, 12, 12, 12);
     realV a, b, c, d;
