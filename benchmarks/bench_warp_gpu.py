@@ -30,6 +30,7 @@ import warp as wp
 import furao
 from furao import Camera, PhongComposite, SSAOParams
 from furao.backends import get
+from furao.backends import warp_kernels as K
 from furao.backends.base import z0_for
 from furao.backends.warp_backend import WarpBackend
 from furao.samples import fur
@@ -255,6 +256,13 @@ def main() -> int:
     for name, f in (("lab", lab), ("height", height), ("blur", blur), ("albedo", albedo),
                     ("texture_surface", surface)):
         record(name, time_graph(dev, f, SETS, args.reps, args.replays))
+    # the blur with its tap loop at run time (the kernels before fixed tap counts)
+    impl.blur_static_taps = 0
+    blur(0)
+    checks["blur_runtime_loop"] = check("blur, runtime loop", b0["blurred"].numpy(), want_blur,
+                                        atol=1e-3)
+    record("blur_runtime_loop", time_graph(dev, blur, SETS, args.reps, args.replays))
+    impl.blur_static_taps = K.BLUR_STATIC_TAPS
 
     # -- SSAO ----------------------------------------------------------------------------------
     print(f"SSAO (apron {apron})", flush=True)

@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Every GPU figure of the project in one sitting: the CUDA / NVIDIA-OpenCL test subset, then
-# the Warp variant benchmark, the stage table (Warp CUDA beside NVIDIA OpenCL) and the mesh frame.
+# the Warp variant benchmark, the OpenCL variant benchmark (beside Warp CUDA), the stage table
+# (Warp CUDA beside NVIDIA OpenCL) and the mesh frame.
 #
 #   bash benchmarks/run_gpu.sh OUTDIR [STEPS]     (warp-lang and pyopencl importable)
 #
-# STEPS: a comma-separated subset of tests,warp,table,scene,profile (default: all but
+# STEPS: a comma-separated subset of tests,warp,opencl,table,scene,profile (default: all but
 # profile). "profile" runs benchmarks/profile_gpu.py under Nsight Compute (ncu) and lists the
 # compiled kernels' registers, shared memory and spills (cuobjdump).
 #
@@ -12,7 +13,7 @@
 # logs and JSON results land in OUTDIR, packed into OUTDIR.tar.gz at the end.
 set -u
 out=${1:-gpu-results}
-steps=",${2:-tests,warp,table,scene},"
+steps=",${2:-tests,warp,opencl,table,scene},"
 mkdir -p "$out"
 export FURAO_WARP_CACHE=${FURAO_WARP_CACHE:-${TMPDIR:-/tmp}/furao-warp-cache}
 nvidia-smi --query-gpu=name,driver_version,clocks.max.sm,memory.total --format=csv \
@@ -30,6 +31,8 @@ step() {
 step tests 40 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_colour.py \
   -k "cuda or nvidia"
 step warp 110 python3 benchmarks/bench_warp_gpu.py --device warp:cuda:0 --out "$out"
+step opencl 150 python3 benchmarks/bench_opencl_gpu.py --device nvidia --peer warp:cuda:0 \
+  --out "$out"
 step table 70 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nvidia \
   --out "$out" --no-progress
 step scene 60 python3 benchmarks/bench_scene.py --gpu --out "$out"

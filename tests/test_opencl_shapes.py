@@ -44,11 +44,13 @@ class Spy:
 
     def __init__(self, impl: object) -> None:
         self.names: list[str] = []
+        self.sizes: list[tuple[int, ...]] = []
         real = impl._run
 
         def run(knl: object, size: tuple[int, ...], *args: object,
                 local: tuple[int, ...] | None = None) -> None:
             self.names.append(knl.function_name)
+            self.sizes.append(size)
             real(knl, size, *args, local=local)
 
         impl._run = run
@@ -267,30 +269,57 @@ def _ssao_cases(h: int, w: int) -> list[tuple[Camera, str, bool, float]]:
     ]
 
 
+#: Each orthographic SSAO kernel the GPU shape can take: (ssao_tile, kernel, pixel rows a
+#: work-item shades).
+TILED = [("quad2", "ssao_quad", 2), ("quad", "ssao_quad", 1), ("texel", "ssao_tile", 1),
+         ("global", "ssao", 1)]
+
+
+def _tile_bytes(impl: object, camera: Camera, params: SSAOParams, kind: str) -> int:
+    """Local memory the tile of ``kind`` and the sample table take, bytes (float32)."""
+    apron = int(impl._tap_reach(camera, params, samples_for(params)))
+    rows = ob.TILE_H * (2 if kind == "quad2" else 1) + 2 * apron
+    entries = ((ob.TILE_W + 2 * apron) | 1) * rows if kind == "texel" \
+        else (ob.TILE_W + 2 * apron) * rows * 4
+    return (entries + params.samples * 4) * 4
+
+
 @pytest.mark.parametrize("shape", [(37, 23), (1, 1), (19, 70), (40, 33)])
 @pytest.mark.parametrize("method", ["hemisphere", "sao"])
 def test_ssao_tiled_and_perspective(gpu, ref, shape, method: str) -> None:
+    """Every tile kind, named and picked by "auto" as local memory shrinks, against NumPy."""
     backend, spy = gpu
+    impl = backend.impl
     h, w = shape
     depth, normals = ref.texture_surface(_terrain(h, w), 6.0, "clamp")
     mask = np.zeros(shape, dtype=bool)
     mask[h // 4: h // 2 + 1, : w // 2 + 1] = True
-    full = backend.impl.local_mem
+    full = impl.local_mem
     for camera, edge, masked, radius in _ssao_cases(h, w):
         m = mask if masked else None
         params = SSAOParams(method=method, samples=24, radius=radius, blur=0,
                             power=1.5 if method == "sao" else 1.0)
-        # the quad tile, then (local memory for the texel tile only) the texel tile
-        apron = int(backend.impl._tap_reach(camera, params, samples_for(params)))
-        texels = (((ob.TILE_W + 2 * apron) | 1) * (ob.TILE_H + 2 * apron) + 24 * 4) * 4
-        for local_mem, tiled in ((full, "ssao_quad"), (texels, "ssao_tile")):
-            backend.impl.local_mem = local_mem
+        runs = [(kind, full, kernel, rows) for kind, kernel, rows in TILED]
+        # "auto" on less local memory each time: quad2, quad, the texel tile, the global kernel
+        runs += [("auto", _tile_bytes(impl, camera, params, kind), kernel, rows)
+                 for kind, kernel, rows in TILED[:3]]
+        runs.append(("auto", _tile_bytes(impl, camera, params, "texel") - 4, "ssao", 1))
+        for kind, local_mem, kernel, rows in runs:
+            impl.ssao_tile, impl.local_mem = kind, local_mem
             spy.names.clear()
+            spy.sizes.clear()
             got = backend.ssao(depth, normals, params, camera=camera, mask=m, edge=edge)
             assert_ao_agrees(backend, ref, got, depth, normals, params, camera, m, edge)
             kernels = [n for n in spy.names if n != "pad"]
-            assert kernels == (["ssao"] if camera.is_perspective else [tiled])
-        backend.impl.local_mem = full
+            assert kernels == (["ssao"] if camera.is_perspective else [kernel]), kind
+            if kernel == "ssao_quad" and not camera.is_perspective:
+                assert spy.sizes[-1] == (w, -(-h // rows))
+    impl.ssao_tile, impl.local_mem = "auto", full
+
+
+def test_ssao_tile_names_are_checked(gpu) -> None:
+    with pytest.raises(FuraoError, match="ssao_tile='quad3' is not an SSAO tile"):
+        gpu[0].impl.ssao_tile = "quad3"
 
 
 @pytest.mark.parametrize("method", ["hemisphere", "sao"])

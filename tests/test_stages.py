@@ -190,13 +190,15 @@ def box_reference(ao: np.ndarray, mask: np.ndarray, b: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize("b", [2, 3, 4])
+@pytest.mark.parametrize("masked", [True, False])
 def test_denoise_is_masked_box_average(backend: Backend, rng: np.random.Generator,
-                                       b: int) -> None:
+                                       b: int, masked: bool) -> None:
     # a flat surface makes the raw AO exactly 1, so test the pass through its own entry
     ao = rng.random((13, 17)).astype(np.float32)
-    mask = rng.random((13, 17)) < 0.25
+    mask = rng.random((13, 17)) < 0.25 if masked else np.zeros((13, 17), dtype=bool)
     impl = backend.impl
-    got = impl.to_numpy(impl.denoise(impl.to_device(ao), impl.to_device(mask.astype(np.uint8)),
+    got = impl.to_numpy(impl.denoise(impl.to_device(ao),
+                                     impl.to_device(mask.astype(np.uint8)) if masked else None,
                                      b))
     np.testing.assert_allclose(got, box_reference(ao.astype(np.float64), mask, b), atol=1e-6)
 

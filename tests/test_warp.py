@@ -356,6 +356,22 @@ def test_classes_config_is_checked(wb: backends.Backend) -> None:
     impl.classes_config = before
 
 
+@pytest.mark.parametrize("edge", ["clamp", "wrap"])
+@pytest.mark.parametrize("sigma", [1.0, 4.0, 9.0])
+def test_blur_fixed_and_runtime_tap_counts(wb: backends.Backend, ref: backends.Backend,
+                                           rng: np.random.Generator, edge: str,
+                                           sigma: float) -> None:
+    """Passes compiled for their tap count (σ 1, 4: 7, 25 taps) and the runtime loop (σ 9:
+    55 taps, and every σ with the fixed kernels off) agree with NumPy float64."""
+    x = (rng.random((40, 70)) * 100).astype(np.float32)
+    want = ref.blur(x.astype(np.float64), sigma, edge)
+    impl = wb.impl
+    for static in (K.BLUR_STATIC_TAPS, 0):
+        impl.blur_static_taps = static
+        np.testing.assert_allclose(wb.blur(x, sigma, edge), want, rtol=0, atol=2e-4)
+    impl.blur_static_taps = K.BLUR_STATIC_TAPS
+
+
 def test_samples_are_host_made(wb: backends.Backend) -> None:
     params = SSAOParams(samples=12, seed=5)
     offsets, rotation = wb.impl._samples(samples_for(params))

@@ -68,6 +68,10 @@ LOCAL_1D, LOCAL_2D = 256, (32, 8)
 TILE_W, TILE_H = 32, 8
 #: GPU shape: pixels per work-item of the vertical blur pass (rows LOCAL_2D[1] apart).
 BLUR_ROWS = 4
+#: GPU shape, orthographic SSAO: the kernels ``ssao_tile`` may name, in the order "auto"
+#: tries them (each where its local memory fits): the quad-term tile with two pixel rows a
+#: work-item ("quad2"), with one ("quad"), the texel tile ("texel"), the global kernel.
+SSAO_TILES = ("quad2", "quad", "texel", "global")
 
 _PROBE_SOURCE = """
 __kernel void probe(__global float *a) { a[get_global_id(0)] = cbrt(a[0]) + 1.0f; }
@@ -394,6 +398,7 @@ class OpenCLBackend:
         #: converts (one group a pass, the work-items side by side); from
         #: ``FURAO_OPENCL_LAB_GROUPS``, default 1.
         self.lab_groups = _lab_groups_from_env()
+        self.ssao_tile = "auto"
         self._recording: list[list[cl.Event]] = []
 
     # -- programs and kernels ----------------------------------------------------------------
@@ -408,6 +413,20 @@ class OpenCLBackend:
         if shape not in KERNEL_SHAPES:
             raise FuraoError(f"kernel_shape={shape!r} is not a kernel shape: use 'cpu' or 'gpu'")
         self._shape = shape
+
+    @property
+    def ssao_tile(self) -> str:
+        """GPU shape, orthographic SSAO: "auto" (the first of :data:`SSAO_TILES` that fits
+        the device's local memory) or one of them (settable, for benchmarks and tests; a
+        tile that does not fit falls back to the global kernel)."""
+        return self._ssao_tile
+
+    @ssao_tile.setter
+    def ssao_tile(self, tile: str) -> None:
+        if tile != "auto" and tile not in SSAO_TILES:
+            raise FuraoError(f"ssao_tile={tile!r} is not an SSAO tile: use 'auto' or one of "
+                             f"{', '.join(SSAO_TILES)}")
+        self._ssao_tile = tile
 
     @property
     def _gpu(self) -> bool:
@@ -753,20 +772,30 @@ class OpenCLBackend:
         apron = int(reach)
         size = self.dtype.itemsize
         table = samples.count * 4 * size
-        # the quad tile where it fits (one 16-byte read a tap), else the texel tile
-        tile = (TILE_W + 2 * apron) * (TILE_H + 2 * apron) * 4 * size
-        knl = self.kernel("ssao", "ssao_quad", *defines, "QUAD_TILE")
-        if not self._fits(knl, (TILE_W, TILE_H), tile + table):
-            tile = ((TILE_W + 2 * apron) | 1) * (TILE_H + 2 * apron) * size
-            knl = self.kernel("ssao", "ssao_tile", *defines)
-            if not self._fits(knl, (TILE_W, TILE_H), tile + table):
+        wanted = SSAO_TILES if self._ssao_tile == "auto" else (self._ssao_tile,)
+        for kind in wanted:
+            if kind == "global":
                 return None
+            rows = 2 if kind == "quad2" else 1
+            th = rows * TILE_H + 2 * apron
+            if kind == "texel":  # four reads a tap, an odd row stride
+                tile = ((TILE_W + 2 * apron) | 1) * th * size
+                knl = self.kernel("ssao", "ssao_tile", *defines)
+            else:  # one 16-byte read of quad terms a tap
+                tile = (TILE_W + 2 * apron) * th * 4 * size
+                knl = self.kernel("ssao", "ssao_quad", *defines, "QUAD_TILE",
+                                  f"SSAO_ROWS={rows}")
+            if self._fits(knl, (TILE_W, TILE_H), tile + table):
+                break
+        else:
+            return None
         key = (samples.method, samples.offsets.tobytes(), samples.rotation.tobytes())
         rotation = self._table(("rotation", *key), samples.rotation)
         offsets = self._table(("offsets4", *key), lambda: self._offsets4(samples))
         out = self._empty((h, w))
         r = self._r
-        self._run(knl, (w, h), depth.data, normals.data, None if mask is None else mask.data,
+        self._run(knl, (w, -(-h // rows)), depth.data, normals.data,
+                  None if mask is None else mask.data,
                   offsets.data, rotation.data, self._i(w), self._i(h), self._i(samples.count),
                   r(params.radius), r(params.bias), r(params.intensity), r(params.power),
                   r(1.0 / params.radius), r(params.bias / params.radius), r(camera.pixel_size),

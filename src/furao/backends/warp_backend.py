@@ -165,6 +165,9 @@ class WarpBackend:
         self._luts = {lin: wp.array(K.srgb_lut(lin), dtype=float, device=self.wp_device)
                       for lin in (False, True)}
         self._taps: dict[bytes, wp.array] = {}
+        #: Blur passes of at most this many taps run a kernel compiled for their count (one
+        #: per radius, the tap loop unrolled); longer ones, or all with 0, loop at run time.
+        self.blur_static_taps = K.BLUR_STATIC_TAPS
         self._sample_arrays: dict[int, tuple[SampleSet, wp.array, wp.array]] = {}
         #: SSAO kernel choice, one of :data:`SSAO_VARIANTS` (default from ``FURAO_WARP_SSAO``).
         self.ssao_variant = ssao_variant_from_env()
@@ -334,8 +337,10 @@ class WarpBackend:
         """Rows pass into ``rows``, columns pass into ``out`` (taps: float32 device array)."""
         h, w = plane.shape
         wrap = edge == "wrap"
-        self._launch(K.blur_kernel(wrap, False), (h, w), [plane, taps, rows])
-        self._launch(K.blur_kernel(wrap, True), (h, w), [rows, taps, out])
+        count = taps.shape[0]
+        fixed = count if count <= self.blur_static_taps else 0
+        self._launch(K.blur_kernel(wrap, False, fixed), (h, w), [plane, taps, rows])
+        self._launch(K.blur_kernel(wrap, True, fixed), (h, w), [rows, taps, out])
 
     def tap_array(self, weights: np.ndarray) -> wp.array:
         """The blur taps as a (cached) float32 device array."""

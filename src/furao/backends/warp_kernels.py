@@ -117,6 +117,9 @@ def clamp_index(i: int, n: int) -> int:
 
 @wp.func
 def wrap_index(i: int, n: int) -> int:
+    # indices already in range (nearly all) skip the two integer divisions
+    if i >= 0 and i < n:
+        return i
     return ((i % n) + n) % n
 
 
@@ -340,31 +343,59 @@ def height_bounds(lstar: wp.array(dtype=float), invert: int, per_thread: int,
     wp.atomic_max(bounds, 1, hi)
 
 
-def blur_kernel(wrap: bool, vertical: bool) -> Any:
-    """One pass of the separable blur: taps along x (rows) or y (columns)."""
+#: Most taps a blur pass is compiled for as a fixed, unrolled count (larger: a runtime loop).
+BLUR_STATIC_TAPS = 25
+
+
+def blur_kernel(wrap: bool, vertical: bool, taps: int = 0) -> Any:
+    """One pass of the separable blur: taps along x (rows) or y (columns).
+
+    ``taps`` > 0 compiles the pass for exactly that many taps, the loop unrolled (one module
+    per count, so per radius); 0 loops over ``taps.shape[0]`` at run time.
+    """
 
     def build() -> Any:
         address = _address(wrap)
+        fixed = taps > 0
 
         @wp.kernel(module="unique", module_options=_OPTIONS)
-        def blur(src: wp.array2d(dtype=float), taps: wp.array(dtype=float),
+        def blur(src: wp.array2d(dtype=float), weights: wp.array(dtype=float),
                  dst: wp.array2d(dtype=float)):
             y, x = wp.tid()
             h = src.shape[0]
             w = src.shape[1]
-            n = taps.shape[0]
+            n = weights.shape[0]
+            if wp.static(fixed):
+                n = wp.static(taps)
             r = n // 2
             acc = float(0.0)
-            for k in range(n):
-                if wp.static(vertical):
-                    acc += src[address(y + k - r, h), x] * taps[k]
+            if wp.static(vertical):
+                if y >= r and y + r < h:  # the window inside the image: no addressing
+                    if wp.static(fixed):
+                        for k in range(wp.static(taps)):
+                            acc += src[y + k - r, x] * weights[k]
+                    else:
+                        for k in range(n):
+                            acc += src[y + k - r, x] * weights[k]
                 else:
-                    acc += src[y, address(x + k - r, w)] * taps[k]
+                    for k in range(n):
+                        acc += src[address(y + k - r, h), x] * weights[k]
+            else:
+                if x >= r and x + r < w:
+                    if wp.static(fixed):
+                        for k in range(wp.static(taps)):
+                            acc += src[y, x + k - r] * weights[k]
+                    else:
+                        for k in range(n):
+                            acc += src[y, x + k - r] * weights[k]
+                else:
+                    for k in range(n):
+                        acc += src[y, address(x + k - r, w)] * weights[k]
             dst[y, x] = acc
 
         return blur
 
-    return _variant(("blur", wrap, vertical), build)
+    return _variant(("blur", wrap, vertical, taps), build)
 
 
 @wp.kernel
@@ -1579,6 +1610,14 @@ def denoise_kernel(masked: bool) -> Any:
             hi = (size + 1) // 2 - 1
             num = float(0.0)
             den = float(0.0)
+            if wp.static(not masked):
+                if x >= lo and x + hi < w and y >= lo and y + hi < h:
+                    # the box inside the image: no clamping, every texel counts
+                    for j in range(-lo, hi + 1):
+                        for i in range(-lo, hi + 1):
+                            num += ao[y + j, x + i]
+                    out[y, x] = num / float(size * size)
+                    return
             for j in range(-lo, hi + 1):
                 yy = clamp_index(y + j, h)
                 for i in range(-lo, hi + 1):

@@ -304,8 +304,14 @@ inline REAL tile_bilinear(__local const REAL *tile, const int stride, REAL ex, R
  * (kernel `ssao_quad`) the tile holds quad terms (entry (ty, tx): texels ty..ty+1,
  * tx..tx+1), else texels (kernel `ssao_tile`, odd row stride). The range weight and the SAO
  * term are branch-free. Global size: the image rounded up to whole blocks. Local memory:
- * quads (TILE_H + 2 apron) x (TILE_W + 2 apron) real4, or texels (TILE_H + 2 apron) x
- * ((TILE_W + 2 apron) | 1); offs N real4. */
+ * quads (BLOCK_H + 2 apron) x (TILE_W + 2 apron) real4, or texels (BLOCK_H + 2 apron) x
+ * ((TILE_W + 2 apron) | 1); offs N real4, where the block is BLOCK_H = SSAO_ROWS x TILE_H
+ * rows: with SSAO_ROWS = 2 a work-item shades two pixels TILE_H rows apart, and the apron
+ * is loaded once for twice the pixels. */
+#ifndef SSAO_ROWS
+#define SSAO_ROWS 1
+#endif
+#define BLOCK_H (TILE_H * SSAO_ROWS)
 #ifdef QUAD_TILE
 #define SSAO_TILE_KERNEL ssao_quad
 #else
@@ -318,8 +324,8 @@ __kernel __attribute__((reqd_work_group_size(TILE_W, TILE_H, 1))) void SSAO_TILE
     const REAL power, const REAL inv_r, const REAL bias_r, const REAL cam_px, const int apron,
     __local tile_t *tile, __local real4 *offs, __global REAL *out) {
     const int lx = get_local_id(0), ly = get_local_id(1);
-    const int gx = get_group_id(0) * TILE_W - apron, gy = get_group_id(1) * TILE_H - apron;
-    const int tw = TILE_W + 2 * apron, th = TILE_H + 2 * apron;
+    const int gx = get_group_id(0) * TILE_W - apron, gy = get_group_id(1) * BLOCK_H - apron;
+    const int tw = TILE_W + 2 * apron, th = BLOCK_H + 2 * apron;
     for (int k = ly * TILE_W + lx; k < count; k += TILE_W * TILE_H) offs[k] = offsets[k];
 #ifdef QUAD_TILE
     const int stride = tw;
@@ -341,65 +347,69 @@ __kernel __attribute__((reqd_work_group_size(TILE_W, TILE_H, 1))) void SSAO_TILE
     const REAL emx = (REAL)(tw - 2), emy = (REAL)(th - 2);
 #endif
     barrier(CLK_LOCAL_MEM_FENCE);
-    const int x = gx + apron + lx, y = gy + apron + ly;
-    if (x >= w || y >= h) return;
-    const int i = y * w + x;
+    const int x = gx + apron + lx;
+    for (int row = 0; row < SSAO_ROWS; ++row) {
+        const int py = ly + row * TILE_H; /* the pixel's row in the block */
+        const int y = gy + apron + py;
+        if (x >= w || y >= h) break;
+        const int i = y * w + x;
 #ifdef HAS_MASK
-    if (mask[i]) {
-        out[i] = RL(1.0);
-        return;
-    }
+        if (mask[i]) {
+            out[i] = RL(1.0);
+            continue;
+        }
 #endif
-    const REAL pz = depth[i];
-    const REAL nx = normals[3 * i], ny = normals[3 * i + 1], nz = normals[3 * i + 2];
-    const int entry = ((y & 3) * 4 + (x & 3)) * 2;
-    const REAL rc = rotation[entry], rs = rotation[entry + 1];
-    /* this pixel's centre in tile coordinates, less 1 (see TAP_CELL) */
-    const REAL ex = (REAL)(lx + apron) - RL(0.5), ey = (REAL)(ly + apron) - RL(0.5);
-    const REAL screen_r = radius / cam_px; /* pixels per unit of the sample table */
-    REAL total = RL(0.0);
+        const REAL pz = depth[i];
+        const REAL nx = normals[3 * i], ny = normals[3 * i + 1], nz = normals[3 * i + 2];
+        const int entry = ((y & 3) * 4 + (x & 3)) * 2;
+        const REAL rc = rotation[entry], rs = rotation[entry + 1];
+        /* this pixel's centre in tile coordinates, less 1 (see TAP_CELL) */
+        const REAL ex = (REAL)(lx + apron) - RL(0.5), ey = (REAL)(py + apron) - RL(0.5);
+        const REAL screen_r = radius / cam_px; /* pixels per unit of the sample table */
+        REAL total = RL(0.0);
 #ifndef METHOD_SAO
-    TANGENT_FRAME
-    /* screen offsets of the frame (pixels), its depth components (view units) */
-    const REAL tsx = tx * screen_r, bsx = bx * screen_r, nsx = nx * screen_r;
-    const REAL tsy = ty * screen_r, bsy = by * screen_r, nsy = ny * screen_r;
-    const REAL tzr = tz * radius, bzr = bz * radius, nzr = nz * radius;
-    const REAL pz_bias = pz - bias;
-    for (int k = 0; k < count; ++k) {
-        const real4 o = offs[k];
-        const REAL zs = tile_bilinear(tile, stride, ex + o.x * tsx + o.y * bsx + o.z * nsx,
-                                      ey + o.x * tsy + o.y * bsy + o.z * nsy, emx, emy);
-        const REAL sz_bias = pz_bias + o.x * tzr + o.y * bzr + o.z * nzr;
-        /* R / max(|dz|, R) is 1 within R: one smoothstep covers both cases */
-        const REAL q = fmin(radius * TAP_RECIP(fmax(fabs(pz - zs), radius)), RL(1.0));
-        total += zs <= sz_bias ? q * q * (RL(3.0) - RL(2.0) * q) : RL(0.0);
-    }
-    REAL ao = RL(1.0) - total / (REAL)count;
+        TANGENT_FRAME
+        /* screen offsets of the frame (pixels), its depth components (view units) */
+        const REAL tsx = tx * screen_r, bsx = bx * screen_r, nsx = nx * screen_r;
+        const REAL tsy = ty * screen_r, bsy = by * screen_r, nsy = ny * screen_r;
+        const REAL tzr = tz * radius, bzr = bz * radius, nzr = nz * radius;
+        const REAL pz_bias = pz - bias;
+        for (int k = 0; k < count; ++k) {
+            const real4 o = offs[k];
+            const REAL zs = tile_bilinear(tile, stride, ex + o.x * tsx + o.y * bsx + o.z * nsx,
+                                          ey + o.x * tsy + o.y * bsy + o.z * nsy, emx, emy);
+            const REAL sz_bias = pz_bias + o.x * tzr + o.y * bzr + o.z * nzr;
+            /* R / max(|dz|, R) is 1 within R: one smoothstep covers both cases */
+            const REAL q = fmin(radius * TAP_RECIP(fmax(fabs(pz - zs), radius)), RL(1.0));
+            total += zs <= sz_bias ? q * q * (RL(3.0) - RL(2.0) * q) : RL(0.0);
+        }
+        REAL ao = RL(1.0) - total / (REAL)count;
 #else
-    /* SAO with v/R (as the `ssao` kernel): orthographic, so v's x, y are the rotated table
-     * entry itself, |v_xy|^2 is the table's third column, and v_xy.N folds into n1, n2 */
-    const REAL cos_r = rc * screen_r, sin_r = rs * screen_r;
-    const REAL n1 = rc * nx + rs * ny, n2 = rc * ny - rs * nx;
-    const REAL pz_r = pz * inv_r;
-    for (int k = 0; k < count; ++k) {
-        const real4 o = offs[k];
-        const REAL dzv = tile_bilinear(tile, stride, ex + o.x * cos_r - o.y * sin_r,
-                                       ey + o.y * cos_r + o.x * sin_r, emx, emy) * inv_r - pz_r;
-        const REAL vv = o.z + dzv * dzv;
-        /* outside R the first factor is 0 and the second finite or NaN, which fmax makes 0 */
-        const REAL fall = fmax(RL(1.0) - vv, RL(0.0));
-        const REAL term = fmax(((o.x * n1 - bias_r) + o.y * n2 + dzv * nz) *
-                               TAP_RECIP(vv + RL(0.01)), RL(0.0));
-        total += fall * fall * fall * term;
-    }
-    const REAL occlusion =
-        total > RL(0.0) ? intensity * RL(5.0) / (REAL)count * inv_r * total : RL(0.0);
-    REAL ao = clamp(RL(1.0) - occlusion, RL(0.0), RL(1.0));
+        /* SAO with v/R (as the `ssao` kernel): orthographic, so v's x, y are the rotated table
+         * entry itself, |v_xy|^2 is the table's third column, and v_xy.N folds into n1, n2 */
+        const REAL cos_r = rc * screen_r, sin_r = rs * screen_r;
+        const REAL n1 = rc * nx + rs * ny, n2 = rc * ny - rs * nx;
+        const REAL pz_r = pz * inv_r;
+        for (int k = 0; k < count; ++k) {
+            const real4 o = offs[k];
+            const REAL dzv = tile_bilinear(tile, stride, ex + o.x * cos_r - o.y * sin_r,
+                                           ey + o.y * cos_r + o.x * sin_r, emx, emy) * inv_r - pz_r;
+            const REAL vv = o.z + dzv * dzv;
+            /* outside R the first factor is 0 and the second finite or NaN, which fmax makes 0 */
+            const REAL fall = fmax(RL(1.0) - vv, RL(0.0));
+            const REAL term = fmax(((o.x * n1 - bias_r) + o.y * n2 + dzv * nz) *
+                                   TAP_RECIP(vv + RL(0.01)), RL(0.0));
+            total += fall * fall * fall * term;
+        }
+        const REAL occlusion =
+            total > RL(0.0) ? intensity * RL(5.0) / (REAL)count * inv_r * total : RL(0.0);
+        REAL ao = clamp(RL(1.0) - occlusion, RL(0.0), RL(1.0));
 #ifdef HAS_POWER
-    ao = pow(ao, power);
+        ao = pow(ao, power);
 #endif
 #endif
-    out[i] = ao;
+        out[i] = ao;
+    }
 }
 
 #endif

@@ -325,8 +325,9 @@ inline REAL lab_f_gpu(REAL t) {
  * each, consecutive work-items reading consecutive words); the 256-entry decode table is read
  * through the cache (in the Warp backend's L* kernel a shared-memory copy measured slower on
  * an H100: scattered byte codes meet bank conflicts, and every block pays for the copy); L* is
- * one 4-wide store, a*b* one 8-wide store. Global size ceil(n / 4) (or fewer work-items, each
- * taking several groups), rounded up to the local size. */
+ * one 16-byte store, a*b* one 32-byte store (`out` and `ab` must be whole buffers: the host
+ * always allocates them). Global size ceil(n / 4) (or fewer work-items, each taking several
+ * groups), rounded up to the local size. */
 __kernel void lab_words(__global const uint *words, __global const REAL *restrict table,
                         const int n, __global REAL *out, __global REAL *ab) {
     /* work-item q converts groups q, q + G, q + 2G, ... (G the global size), so each of the
@@ -382,9 +383,13 @@ __kernel void lab_words(__global const uint *words, __global const REAL *restric
     #endif
         }
         if (whole) {
-            vstore4((real4)(l[0], l[1], l[2], l[3]), q, out);
+            /* whole-vector stores through vector pointers: vstoreN promises only the scalar's
+             * alignment, so NVIDIA's compiler splits it into N scalar stores; `out` and `ab`
+             * are whole buffers (base-aligned far beyond 32 bytes), so these are aligned */
+            ((__global real4 *)out)[q] = (real4)(l[0], l[1], l[2], l[3]);
     #ifndef LSTAR_ONLY
-            vstore8((real8)(av[0], bv[0], av[1], bv[1], av[2], bv[2], av[3], bv[3]), q, ab);
+            ((__global real8 *)ab)[q] =
+                (real8)(av[0], bv[0], av[1], bv[1], av[2], bv[2], av[3], bv[3]);
     #endif
         } else {
 #pragma unroll

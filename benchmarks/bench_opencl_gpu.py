@@ -1,0 +1,170 @@
+"""OpenCL kernel variants on a GPU, beside the Warp CUDA backend in the same run.
+
+Full HD, N = 64, the built-in fur's texture view. For each variant of the OpenCL GPU shape's
+uint8 L* / L*a*b* kernel (``lab_groups``: groups of 4 pixels a work-item) and of its
+orthographic SSAO kernel (``ssao_tile``: "quad2", "quad", "texel", "global"), and for the
+Warp CUDA backend's default, in one run:
+
+- checked first: L* against colour-science in float64 (largest |ΔL*|), A against the Warp
+  CUDA backend's A over the whole frame (SPEC's agreement rule: largest |ΔA|, the share of
+  pixels within 1e-3, mean |ΔA|), the kernels that ran named;
+- then timed on the device (:func:`furao.bench.timing.measure_stage`, medians): OpenCL as
+  the summed kernel events of each call, Warp as CUDA-graph replays of the same call.
+
+    python benchmarks/bench_opencl_gpu.py --out DIR [--device nvidia] [--peer warp:cuda:0]
+
+Writes ``opencl_gpu_<device>.json`` into ``--out`` and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from furao import SSAOParams, backends
+from furao.bench.common import EDGE, FULL_HD, device_scene, fur_image
+from furao.bench.meta import backend_info, machine
+from furao.bench.output import log, write_json
+from furao.bench.table import lstar_reference
+from furao.bench.timing import measure_stage
+from furao.params import Camera
+from furao.sampling import samples_for
+
+LAB_GROUPS = (1, 2, 4, 8)
+SSAO_TILES = ("auto", "quad2", "quad", "texel", "global")
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in name.split(":", 1)[-1]).strip("_")
+
+
+class KernelNames:
+    """Records the kernels an OpenCL backend enqueues (which variant really ran)."""
+
+    def __init__(self, impl: Any) -> None:
+        self.names: list[str] = []
+        real = impl._run
+
+        def run(knl: Any, size: tuple[int, ...], *args: object,
+                local: tuple[int, ...] | None = None) -> None:
+            self.names.append(knl.function_name)
+            real(knl, size, *args, local=local)
+
+        impl._run = run
+
+    def of(self, fn: Callable[[], object]) -> list[str]:
+        self.names.clear()
+        fn()
+        return list(self.names)
+
+
+def timed(impl: Any, fn: Callable[[], object], repeats: int) -> dict[str, Any]:
+    """Call time and device time of ``fn`` (medians, ms)."""
+    t, d = measure_stage(fn, impl=impl, repeats=repeats, warmup=3)
+    row = {"call_ms": t.median_ms, **d.as_dict()}
+    row.pop("device_samples_ms", None)
+    return row
+
+
+def agreement(got: np.ndarray, want: np.ndarray) -> dict[str, float]:
+    diff = np.abs(got.astype(np.float64) - want.astype(np.float64))
+    return {"max_abs_da": float(diff.max()), "share_within_1e-3": float(np.mean(diff <= 1e-3)),
+            "mean_abs_da": float(diff.mean())}
+
+
+def lstar_rows(ocl: Any, peer: Any, image: np.ndarray, repeats: int) -> dict[str, Any]:
+    """L* and L*a*b* from uint8 RGB: each ``lab_groups`` of OpenCL, and Warp's kernel."""
+    ref = lstar_reference(image)
+    impl, names = ocl.impl, KernelNames(ocl.impl)
+    dev = ocl.prepare_image(image)
+    pdev = peer.prepare_image(image)
+    out: dict[str, Any] = {}
+    for lstar_only, label in ((True, "lstar"), (False, "lab")):
+        rows: dict[str, Any] = {}
+        run = partial(impl.lab, dev, linear=False, lstar_only=lstar_only)
+        for groups in LAB_GROUPS:
+            impl.lab_groups = groups
+            got = impl.to_numpy(run()[0]).astype(np.float64)
+            rows[f"groups={groups}"] = {"kernels": names.of(run),
+                                        "max_abs_dlstar": float(np.max(np.abs(got - ref))),
+                                        **timed(impl, run, repeats)}
+        impl.lab_groups = 1
+        rows["warp"] = timed(peer.impl, partial(peer.impl.lab, pdev, linear=False,
+                                                lstar_only=lstar_only), repeats)
+        out[label] = rows
+    return out
+
+
+def ssao_rows(ocl: Any, peer: Any, image: np.ndarray, samples: int,
+              repeats: int) -> dict[str, Any]:
+    """Both estimators: each ``ssao_tile`` of OpenCL against Warp's default kernel."""
+    impl, names = ocl.impl, KernelNames(ocl.impl)
+    out: dict[str, Any] = {}
+    cam = Camera.orthographic()
+    for method in ("hemisphere", "sao"):
+        params = SSAOParams(method=method, samples=samples, blur=0)
+        sset = samples_for(params)
+        ps = device_scene(peer, image, params)
+        peer_run = partial(peer.impl.ssao, ps.depth, ps.normals, None, cam, params, sset, EDGE)
+        want = peer.impl.to_numpy(peer_run())
+        rows: dict[str, Any] = {"warp": {"ssao_variant": getattr(peer.impl, "ssao_variant", ""),
+                                         **timed(peer.impl, peer_run, repeats)}}
+        os_ = device_scene(ocl, image, params)
+        run = partial(impl.ssao, os_.depth, os_.normals, None, cam, params, sset, EDGE)
+        for tile in SSAO_TILES:
+            impl.ssao_tile = tile
+            rows[tile] = {"kernels": names.of(run), **agreement(impl.to_numpy(run()), want),
+                          **timed(impl, run, repeats)}
+        impl.ssao_tile = "auto"
+        out[method] = rows
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--device", default="nvidia", help="OpenCL device substring (default nvidia)")
+    p.add_argument("--peer", default="warp:cuda:0", help="the backend compared against")
+    p.add_argument("--width", type=int, default=FULL_HD[0])
+    p.add_argument("--height", type=int, default=FULL_HD[1])
+    p.add_argument("--samples", type=int, default=64)
+    p.add_argument("--repeats", type=int, default=30)
+    p.add_argument("--out", type=Path, required=True)
+    args = p.parse_args(argv)
+
+    name = args.device if args.device.startswith("opencl") else f"opencl:{args.device}"
+    ocl = backends.get(name, "float32")
+    peer = backends.get(args.peer, "float32")
+    log(f"{ocl!r} beside {peer!r}")
+    w, h = args.width, args.height
+    image = np.ascontiguousarray(fur_image(w, h)[0][..., :3])
+    result: dict[str, Any] = {
+        "benchmark": "opencl_gpu",
+        "machine": machine(),
+        "backend": backend_info(ocl),
+        "peer": backend_info(peer),
+        "size": [w, h],
+        "samples": args.samples,
+        "clock": "device_ms: OpenCL kernel events summed per call; Warp CUDA-graph replays",
+    }
+    result["lab"] = lstar_rows(ocl, peer, image, args.repeats)
+    result["ssao"] = ssao_rows(ocl, peer, image, args.samples, args.repeats)
+    for stage, rows in (*result["lab"].items(), *result["ssao"].items()):
+        for variant, row in rows.items():
+            extra = "".join(f" {k}={row[k]:.3g}" for k in ("max_abs_dlstar", "max_abs_da",
+                                                           "share_within_1e-3") if k in row)
+            log(f"{stage:10s} {variant:10s} device {row.get('device_ms') or float('nan'):.4f}"
+                f" ms{extra} {','.join(row.get('kernels', []))}")
+    out = args.out / f"opencl_gpu_{_slug(ocl.name)}.json"
+    write_json(out, result)
+    log(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
