@@ -256,6 +256,14 @@ def main() -> int:
     for name, f in (("lab", lab), ("height", height), ("blur", blur), ("albedo", albedo),
                     ("texture_surface", surface)):
         record(name, time_graph(dev, f, SETS, args.reps, args.replays))
+    # L*a*b* one pixel a thread (the kernel before the 4-pixel one)
+    b0["lstar"].zero_()
+    impl.lab_into(b0["image"], b0["lstar"], b0["ab"], linear=False, vectorised=False)
+    checks["lab_plain_L"] = check("lab plain L*", b0["lstar"].numpy(), want_l, atol=1e-3)
+    checks["lab_plain_ab"] = check("lab plain a*b*", b0["ab"].numpy(), want_ab, atol=1e-3)
+    record("lab_plain", time_graph(dev, lambda i: impl.lab_into(
+        bufs[i]["image"], bufs[i]["lstar"], bufs[i]["ab"], linear=False, vectorised=False),
+        SETS, args.reps, args.replays))
     # the blur with its tap loop at run time (the kernels before fixed tap counts)
     impl.blur_static_taps = 0
     blur(0)
@@ -263,6 +271,7 @@ def main() -> int:
                                         atol=1e-3)
     record("blur_runtime_loop", time_graph(dev, blur, SETS, args.reps, args.replays))
     impl.blur_static_taps = K.BLUR_STATIC_TAPS
+    lab(0)
 
     # -- SSAO ----------------------------------------------------------------------------------
     print(f"SSAO (apron {apron})", flush=True)
@@ -322,6 +331,14 @@ def main() -> int:
         normals_host, phong), atol=1e-4)
     record("denoise", time_graph(dev, denoise, SETS, args.reps, args.replays))
     record("composite", time_graph(dev, composite, SETS, args.reps, args.replays))
+    # the denoise with its box loops at run time (the kernel before fixed box sizes)
+    impl.denoise_static_size = 0
+    denoise(0)
+    checks["denoise_runtime_loop"] = check("denoise, runtime loops", b0["ao_dn"].numpy(),
+                                           want_dn, atol=1e-5)
+    record("denoise_runtime_loop", time_graph(dev, denoise, SETS, args.reps, args.replays))
+    impl.denoise_static_size = K.DENOISE_STATIC_SIZE
+    denoise(0)
 
     # -- the whole texture-view frame ---------------------------------------------------------
     print("frame", flush=True)

@@ -225,6 +225,30 @@ def test_vectorised_lstar(wb: backends.Backend, ref: backends.Backend,
                                want[:11, :13], atol=1e-3, rtol=0)
 
 
+@pytest.mark.parametrize("channels", [1, 2, 3, 4])
+@pytest.mark.parametrize("linear", [False, True])
+def test_vectorised_lab(wb: backends.Backend, rng: np.random.Generator, channels: int,
+                        linear: bool) -> None:
+    """The 4-pixels-a-thread uint8 L*a*b* kernel and the one-pixel kernel, against
+    colour-science in float64."""
+    cs = pytest.importorskip("colour")
+    image = rng.integers(0, 256, (76, 60, channels), dtype=np.uint8)
+    rgb = image[..., [0, 0, 0] if channels < 3 else [0, 1, 2]] / 255.0
+    if not linear:
+        rgb = cs.models.eotf_sRGB(rgb)
+    xyz = cs.RGB_to_XYZ(rgb, cs.RGB_COLOURSPACES["sRGB"], illuminant=cs.CCS_ILLUMINANTS[
+        "CIE 1931 2 Degree Standard Observer"]["D65"])
+    want = cs.XYZ_to_Lab(xyz, cs.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"])
+    impl = wb.impl
+    dev = impl.to_device(image)
+    for vec in (True, False):
+        lstar = wp.empty((76, 60), dtype=float, device=impl.wp_device)
+        ab = wp.empty((76, 60, 2), dtype=float, device=impl.wp_device)
+        impl.lab_into(dev, lstar, ab, linear=linear, vectorised=vec)
+        np.testing.assert_allclose(lstar.numpy(), want[..., 0], atol=1e-3, rtol=0)
+        np.testing.assert_allclose(ab.numpy(), want[..., 1:], atol=1e-3, rtol=0)
+
+
 @pytest.mark.parametrize("method", ["hemisphere", "sao"])
 @pytest.mark.parametrize("edge", ["clamp", "wrap"])
 @pytest.mark.parametrize("masked", [False, True])
@@ -370,6 +394,21 @@ def test_blur_fixed_and_runtime_tap_counts(wb: backends.Backend, ref: backends.B
         impl.blur_static_taps = static
         np.testing.assert_allclose(wb.blur(x, sigma, edge), want, rtol=0, atol=2e-4)
     impl.blur_static_taps = K.BLUR_STATIC_TAPS
+
+
+@pytest.mark.parametrize("size", [2, 3, 4, 9])
+def test_denoise_fixed_and_runtime_sizes(wb: backends.Backend, ref: backends.Backend,
+                                         rng: np.random.Generator, size: int) -> None:
+    """Boxes compiled for their size (2, 3, 4) and the runtime loops (9, and every size with
+    the fixed kernels off) agree with NumPy float64, interior and border pixels alike."""
+    ao = rng.random((23, 41)).astype(np.float32)
+    want = ref.impl.denoise(ao.astype(np.float64), None, size)
+    impl = wb.impl
+    for static in (K.DENOISE_STATIC_SIZE, 0):
+        impl.denoise_static_size = static
+        got = impl.to_numpy(impl.denoise(impl.to_device(ao), None, size))
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
+    impl.denoise_static_size = K.DENOISE_STATIC_SIZE
 
 
 def test_samples_are_host_made(wb: backends.Backend) -> None:

@@ -168,6 +168,8 @@ class WarpBackend:
         #: Blur passes of at most this many taps run a kernel compiled for their count (one
         #: per radius, the tap loop unrolled); longer ones, or all with 0, loop at run time.
         self.blur_static_taps = K.BLUR_STATIC_TAPS
+        #: Unmasked denoise boxes of at most this size run a kernel compiled for it (0: none).
+        self.denoise_static_size = K.DENOISE_STATIC_SIZE
         self._sample_arrays: dict[int, tuple[SampleSet, wp.array, wp.array]] = {}
         #: SSAO kernel choice, one of :data:`SSAO_VARIANTS` (default from ``FURAO_WARP_SSAO``).
         self.ssao_variant = ssao_variant_from_env()
@@ -269,11 +271,25 @@ class WarpBackend:
         return lstar, ab
 
     def lab_into(self, image: wp.array, lstar: wp.array, ab: wp.array, *,
-                 linear: bool) -> None:
-        """L* (H, W) and a*b* (H, W, 2) of ``image`` into the given float32 arrays."""
+                 linear: bool, vectorised: bool = True) -> None:
+        """L* (H, W) and a*b* (H, W, 2) of ``image`` into the given float32 arrays.
+
+        uint8 images take the 4-pixels-a-thread kernel where the pixel count and the
+        buffers' alignment allow it (``vectorised=False``: the one-pixel-a-thread kernel).
+        """
         h, w, c = image.shape
+        n = h * w
         kind = _np_dtype(image)
         lut = kind == "uint8"
+        if (vectorised and lut and n % 4 == 0 and image.ptr % 4 == 0 and lstar.ptr % 16 == 0
+                and ab.ptr % 16 == 0):
+            dev = self.wp_device
+            self._launch(K.lab_u8_kernel(c), (n // 4,), [
+                wp.array(ptr=image.ptr, dtype=wp.uint32, shape=(n * c // 4,), device=dev),
+                self._luts[linear],
+                wp.array(ptr=lstar.ptr, dtype=wp.vec4, shape=(n // 4,), device=dev),
+                wp.array(ptr=ab.ptr, dtype=wp.vec4, shape=(n // 2,), device=dev)])
+            return
         kernel = K.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, False, lut)
         self._launch(kernel, (h, w), [image, self._luts[linear], lstar, ab])
 
@@ -569,7 +585,8 @@ class WarpBackend:
     def denoise_into(self, ao: wp.array, mask: wp.array | None, size: int,
                      out: wp.array) -> None:
         """size×size masked box average of ``ao`` into ``out``."""
-        self._launch(K.denoise_kernel(mask is not None), tuple(ao.shape),
+        fixed = size if mask is None and size <= self.denoise_static_size else 0
+        self._launch(K.denoise_kernel(mask is not None, fixed), tuple(ao.shape),
                      [ao, self._mask(mask), int(size), out])
 
     # -- stage 6 ---------------------------------------------------------------------------

@@ -215,6 +215,13 @@ def lab_kernel(dtype: Any, scale: float, grey: bool, linear: bool, lstar_only: b
     return _variant(("lab", str(dtype), scale, grey, linear, lstar_only, use_lut), build)
 
 
+@wp.func
+def word_byte(words: wp.array(dtype=wp.uint32), k: int, base: int) -> int:
+    """Byte k (0..4·channels−1, little-endian) of the words from ``base`` on."""
+    word = words[base + k // 4]
+    return int((word >> wp.uint32(8 * (k % 4))) & wp.uint32(255))
+
+
 def lstar_u8_kernel(channels: int) -> Any:
     """L* of a uint8 image, 4 pixels per thread: ``channels`` 32-bit words in, 4 floats out.
 
@@ -223,11 +230,7 @@ def lstar_u8_kernel(channels: int) -> Any:
     """
 
     def build() -> Any:
-        @wp.func
-        def byte(words: wp.array(dtype=wp.uint32), k: int, base: int) -> int:
-            # byte k (0..4·channels−1) of this thread's words
-            word = words[base + k // 4]
-            return int((word >> wp.uint32(8 * (k % 4))) & wp.uint32(255))
+        byte = word_byte
 
         @wp.func
         def one(words: wp.array(dtype=wp.uint32), lut: wp.array(dtype=float), base: int,
@@ -251,6 +254,40 @@ def lstar_u8_kernel(channels: int) -> Any:
         return lstar4
 
     return _variant(("lstar_u8", channels), build)
+
+
+def lab_u8_kernel(channels: int) -> Any:
+    """L* and a*b* of a uint8 image, 4 pixels per thread: ``channels`` 32-bit words in, one
+    vec4 of L* and two of interleaved a*b* out (decode through ``lut`` as
+    :func:`lstar_u8_kernel`)."""
+
+    def build() -> Any:
+        @wp.func
+        def rgb(words: wp.array(dtype=wp.uint32), lut: wp.array(dtype=float), base: int,
+                p: int) -> wp.vec3:
+            if wp.static(channels < 3):
+                g = lut[word_byte(words, p * channels, base)]
+                return wp.vec3(g, g, g)
+            return wp.vec3(lut[word_byte(words, p * channels, base)],
+                           lut[word_byte(words, p * channels + 1, base)],
+                           lut[word_byte(words, p * channels + 2, base)])
+
+        @wp.kernel(module="unique", module_options=_OPTIONS)
+        def lab4(words: wp.array(dtype=wp.uint32), lut: wp.array(dtype=float),
+                 lstar: wp.array(dtype=wp.vec4), ab: wp.array(dtype=wp.vec4)):
+            t = wp.tid()
+            base = t * channels
+            c0 = lab_of_rgb(rgb(words, lut, base, 0))
+            c1 = lab_of_rgb(rgb(words, lut, base, 1))
+            c2 = lab_of_rgb(rgb(words, lut, base, 2))
+            c3 = lab_of_rgb(rgb(words, lut, base, 3))
+            lstar[t] = wp.vec4(c0[0], c1[0], c2[0], c3[0])
+            ab[2 * t] = wp.vec4(c0[1], c0[2], c1[1], c1[2])
+            ab[2 * t + 1] = wp.vec4(c2[1], c2[2], c3[1], c3[2])
+
+        return lab4
+
+    return _variant(("lab_u8", channels), build)
 
 
 def lstar_u8x16_kernel(channels: int) -> Any:
@@ -1592,8 +1629,16 @@ def ssao_quad_perspective_kernel(method: str, masked: bool, fast_math: bool) -> 
     return _variant(("ssao_quad_perspective", method, masked, fast_math), build)
 
 
-def denoise_kernel(masked: bool) -> Any:
-    """size×size box average over offsets −size//2 .. (size+1)//2 − 1, clamp edges."""
+#: Largest box the denoise is compiled for as a fixed, unrolled size (larger: runtime loops).
+DENOISE_STATIC_SIZE = 8
+
+
+def denoise_kernel(masked: bool, fixed: int = 0) -> Any:
+    """size×size box average over offsets −size//2 .. (size+1)//2 − 1, clamp edges.
+
+    ``fixed`` > 0 compiles the unmasked interior for exactly that size (loops unrolled);
+    0 loops over ``size`` at run time.
+    """
 
     def build() -> Any:
         @wp.kernel(module="unique", module_options=_OPTIONS)
@@ -1606,6 +1651,8 @@ def denoise_kernel(masked: bool) -> Any:
                 if mask[y, x] != wp.uint8(0):
                     out[y, x] = 1.0
                     return
+            if wp.static(fixed > 0):
+                size = wp.static(fixed)
             lo = size // 2
             hi = (size + 1) // 2 - 1
             num = float(0.0)
@@ -1613,9 +1660,15 @@ def denoise_kernel(masked: bool) -> Any:
             if wp.static(not masked):
                 if x >= lo and x + hi < w and y >= lo and y + hi < h:
                     # the box inside the image: no clamping, every texel counts
-                    for j in range(-lo, hi + 1):
-                        for i in range(-lo, hi + 1):
-                            num += ao[y + j, x + i]
+                    if wp.static(fixed > 0):
+                        for j in range(wp.static(-(fixed // 2)), wp.static((fixed + 1) // 2)):
+                            for i in range(wp.static(-(fixed // 2)),
+                                           wp.static((fixed + 1) // 2)):
+                                num += ao[y + j, x + i]
+                    else:
+                        for j in range(-lo, hi + 1):
+                            for i in range(-lo, hi + 1):
+                                num += ao[y + j, x + i]
                     out[y, x] = num / float(size * size)
                     return
             for j in range(-lo, hi + 1):
@@ -1633,7 +1686,7 @@ def denoise_kernel(masked: bool) -> Any:
 
         return denoise
 
-    return _variant(("denoise", masked), build)
+    return _variant(("denoise", masked, fixed), build)
 
 
 # -- stage 6: Phong composite -----------------------------------------------------------------
