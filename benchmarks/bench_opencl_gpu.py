@@ -1,7 +1,8 @@
 """OpenCL kernel variants on a GPU, beside the Warp CUDA backend in the same run.
 
 Full HD, N = 64, the built-in fur's texture view. For each variant of the OpenCL GPU shape's
-uint8 L* / L*a*b* kernel (``lab_groups``: groups of 4 pixels a work-item) and of its
+uint8 L* / L*a*b* kernel (``lab_groups``: groups of 4 pixels a work-item; outputs from the
+buffer pool, and once in new buffers) and of its
 orthographic SSAO kernel (``ssao_tile``: "quad2", "quad", "texel", "global"), and for the
 Warp CUDA backend's default, in one run:
 
@@ -36,7 +37,7 @@ from furao.bench.timing import measure_stage
 from furao.params import Camera
 from furao.sampling import samples_for
 
-LAB_GROUPS = (1, 2, 4, 8)
+LAB_GROUPS = (1, 2, 4, 0)
 SSAO_TILES = ("auto", "quad2", "quad", "texel", "global")
 
 
@@ -95,6 +96,10 @@ def lstar_rows(ocl: Any, peer: Any, image: np.ndarray, repeats: int) -> dict[str
                                         "max_abs_dlstar": float(np.max(np.abs(got - ref))),
                                         **timed(impl, run, repeats)}
         impl.lab_groups = 1
+        # outputs in new buffers every call (the backend before its buffer pool)
+        pool, impl.allocator = impl.allocator, None
+        rows["groups=1 new buffers"] = {"kernels": names.of(run), **timed(impl, run, repeats)}
+        impl.allocator = pool
         rows["warp"] = timed(peer.impl, partial(peer.impl.lab, pdev, linear=False,
                                                 lstar_only=lstar_only), repeats)
         out[label] = rows
@@ -141,6 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     ocl = backends.get(name, "float32")
     peer = backends.get(args.peer, "float32")
     log(f"{ocl!r} beside {peer!r}")
+    ocl.impl.synchronize()
     w, h = args.width, args.height
     image = np.ascontiguousarray(fur_image(w, h)[0][..., :3])
     result: dict[str, Any] = {

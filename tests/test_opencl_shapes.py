@@ -116,8 +116,11 @@ def test_the_gpu_shape_is_a_define_of_the_same_programs(found) -> None:
 
 @pytest.mark.parametrize("shape", SIZES)
 @pytest.mark.parametrize("channels", [1, 2, 3, 4])
-def test_lab_and_lstar_from_uint8_words(gpu, ref, shape, channels: int) -> None:
+@pytest.mark.parametrize("groups", [1, 3, 0])
+def test_lab_and_lstar_from_uint8_words(gpu, ref, shape, channels: int, groups: int) -> None:
+    """Groups of four pixels a work-item (1, 3) or one pixel a work-item (0)."""
     backend, spy = gpu
+    backend.impl.lab_groups = groups
     image = np.random.default_rng(channels).integers(0, 256, (*shape, channels), np.uint8)
     for linear in (False, True):
         want = ref.lab(image, linear=linear)
@@ -125,7 +128,7 @@ def test_lab_and_lstar_from_uint8_words(gpu, ref, shape, channels: int) -> None:
                       lab_tolerance(want), shape)
         assert_within("lstar", backend, backend.lstar(image, linear=linear), want[..., 0],
                       1e-3, shape)
-    assert "lab_words" in spy.names and "interleave" not in spy.names
+    assert ("lab_words" if groups else "lab") in spy.names and "interleave" not in spy.names
 
 
 @pytest.mark.parametrize("dtype", [np.uint16, np.float32])
@@ -436,10 +439,11 @@ def test_whole_frame_through_the_gpu_shape(gpu, ref, small_fur) -> None:
                      "wrap")
 
 
-@pytest.mark.parametrize("groups", [2, 3])
+@pytest.mark.parametrize("groups", [2, 3, 0])
 def test_lab_words_several_groups_a_work_item(found, ref, groups: int,
                                               monkeypatch: pytest.MonkeyPatch) -> None:
-    """FURAO_OPENCL_LAB_GROUPS: each work-item converts several groups of 4 pixels."""
+    """FURAO_OPENCL_LAB_GROUPS: each work-item converts several groups of 4 pixels (0: one
+    pixel a work-item); anything but a whole number is refused in one line."""
     monkeypatch.setenv(ob.LAB_GROUPS_ENV, str(groups))
     backend, spy = _gpu_backend(found)
     assert backend.impl.lab_groups == groups
@@ -447,7 +451,8 @@ def test_lab_words_several_groups_a_work_item(found, ref, groups: int,
     want = ref.lab(image, linear=False)
     assert_within("lab", backend, backend.lab(image, linear=False), want, lab_tolerance(want),
                   (37, 23))
-    assert "lab_words" in spy.names
-    monkeypatch.setenv(ob.LAB_GROUPS_ENV, "0")
-    with pytest.raises(FuraoError, match="FURAO_OPENCL_LAB_GROUPS"):
-        _gpu_backend(found)
+    assert ("lab_words" if groups else "lab") in spy.names
+    for bad in ("-1", "two", "1.5"):
+        monkeypatch.setenv(ob.LAB_GROUPS_ENV, bad)
+        with pytest.raises(FuraoError, match="FURAO_OPENCL_LAB_GROUPS=.* whole number"):
+            _gpu_backend(found)

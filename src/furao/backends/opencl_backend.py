@@ -34,10 +34,12 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from importlib import resources
+from typing import Any
 
 import numpy as np
 import pyopencl as cl
 import pyopencl.array as cla
+import pyopencl.tools as cl_tools
 
 from .. import colour
 from ..params import Camera, PhongComposite, SSAOParams
@@ -57,8 +59,9 @@ MAX_VECTOR_WIDTH = 16
 SHAPE_ENV = "FURAO_OPENCL_SHAPE"
 #: The kernel shapes (see the module docstring).
 KERNEL_SHAPES = ("cpu", "gpu")
-#: Set to a positive integer: groups of 4 pixels each work-item of the GPU shape's uint8
-#: L* / L*a*b* kernel converts (default 1; a tuning knob for benchmarks).
+#: Set to a whole number: groups of 4 pixels each work-item of the GPU shape's uint8
+#: L* / L*a*b* kernel converts (default 1; 0: the one-pixel-a-work-item kernel other inputs
+#: take; a tuning knob for benchmarks).
 LAB_GROUPS_ENV = "FURAO_OPENCL_LAB_GROUPS"
 #: GPU shape: local size of 1-D kernels and of 2-D (image) kernels, work-items.
 LOCAL_1D, LOCAL_2D = 256, (32, 8)
@@ -270,6 +273,9 @@ class _DeviceState:
     device: cl.Device
     context: cl.Context
     queue: cl.CommandQueue
+    pool: Any = None
+    """The device's buffer pool (``pyopencl.tools.MemoryPool``): buffers freed by the arrays
+    of every backend on this device are kept and handed out again."""
     programs: dict[tuple[str, tuple[str, ...]], cl.Program] = field(default_factory=dict)
     kernels: dict[tuple[str, tuple[str, ...], str], cl.Kernel] = field(default_factory=dict)
     builds: int = 0
@@ -289,7 +295,8 @@ def _state(device: cl.Device) -> _DeviceState:
             # profiling on, so that device events can time the stages (furao.bench)
             queue = cl.CommandQueue(
                 context, properties=cl.command_queue_properties.PROFILING_ENABLE)
-            state = _DeviceState(device, context, queue)
+            pool = cl_tools.MemoryPool(cl_tools.ImmediateAllocator(queue))
+            state = _DeviceState(device, context, queue, pool)
             _states[device.int_ptr] = state
         return state
 
@@ -349,8 +356,8 @@ def _lab_groups_from_env() -> int:
     text = os.environ.get(LAB_GROUPS_ENV, "").strip()
     if not text:
         return 1
-    if not text.isdecimal() or not text.isascii() or int(text) < 1:
-        raise FuraoError(f"{LAB_GROUPS_ENV}={text!r} must be a positive integer")
+    if not text.isdecimal() or not text.isascii():
+        raise FuraoError(f"{LAB_GROUPS_ENV}={text!r} must be a whole number (0, 1, 2, ...)")
     return int(text)
 
 
@@ -395,11 +402,17 @@ class OpenCLBackend:
         self._real = self.dtype.type
         self._tables: dict[tuple[object, ...], cla.Array] = {}
         #: GPU shape: groups of 4 pixels each work-item of the uint8 L* / L*a*b* kernel
-        #: converts (one group a pass, the work-items side by side); from
-        #: ``FURAO_OPENCL_LAB_GROUPS``, default 1.
+        #: converts (one group a pass, the work-items side by side; 0: one pixel a
+        #: work-item, the kernel of other input types); from ``FURAO_OPENCL_LAB_GROUPS``,
+        #: default 1.
         self.lab_groups = _lab_groups_from_env()
         self.ssao_tile = "auto"
         self._recording: list[list[cl.Event]] = []
+        #: The allocator of every buffer this backend makes (outputs, uploads, tables): the
+        #: device's pool, so that a stage's output reuses a buffer a freed array returned
+        #: (a fresh buffer costs a driver allocation on the host, and NVIDIA's OpenCL maps
+        #: it on first use, inside the first kernel's time); None: a new buffer every time.
+        self.allocator: Any = self._state.pool
 
     # -- programs and kernels ----------------------------------------------------------------
 
@@ -522,12 +535,12 @@ class OpenCLBackend:
     def _empty(self, shape: tuple[int, ...], dtype: np.dtype | None = None) -> cla.Array:
         dtype = self.dtype if dtype is None else np.dtype(dtype)
         self._check_size(shape, dtype, "an output")
-        return cla.empty(self.queue, shape, dtype)
+        return cla.empty(self.queue, shape, dtype, allocator=self.allocator)
 
     def to_device(self, host: np.ndarray) -> cla.Array:
         host = np.ascontiguousarray(host)
         self._check_size(host.shape, host.dtype, "an input")
-        return cla.to_device(self.queue, host)
+        return cla.to_device(self.queue, host, allocator=self.allocator)
 
     def to_numpy(self, array: cla.Array) -> np.ndarray:
         return array.get(queue=self.queue)
@@ -545,7 +558,8 @@ class OpenCLBackend:
         table = self._tables.get(key)
         if table is None:
             host = make() if callable(make) else make
-            table = cla.to_device(self.queue, np.ascontiguousarray(host, dtype=self.dtype))
+            table = cla.to_device(self.queue, np.ascontiguousarray(host, dtype=self.dtype),
+                                  allocator=self.allocator)
             if len(self._tables) > 64:
                 self._tables.clear()
             self._tables[key] = table
@@ -587,7 +601,7 @@ class OpenCLBackend:
             # a*b* interleaved by the kernel; uint8: 4 pixels (CHANNELS words) per work-item
             ab_out = None if lstar_only else self._empty((h, w, 2))
             name, items = (("lab_words", -(-n // (4 * self.lab_groups)))
-                           if kind == "uint8" else ("lab", n))
+                           if kind == "uint8" and self.lab_groups > 0 else ("lab", n))
             self._run(self.kernel("stages", name, *defines), (items,), image.data,
                       None if lut is None else lut.data, self._i(n), lstar.data,
                       None if ab_out is None else ab_out.data)
