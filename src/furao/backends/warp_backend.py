@@ -355,8 +355,9 @@ class WarpBackend:
         wrap = edge == "wrap"
         count = taps.shape[0]
         fixed = count if count <= self.blur_static_taps else 0
-        self._launch(K.blur_kernel(wrap, False, fixed), (h, w), [plane, taps, rows])
-        self._launch(K.blur_kernel(wrap, True, fixed), (h, w), [rows, taps, out])
+        outs = K.BLUR_OUTPUTS if fixed else 1
+        self._launch(K.blur_kernel(wrap, False, fixed), (h, -(-w // outs)), [plane, taps, rows])
+        self._launch(K.blur_kernel(wrap, True, fixed), (-(-h // outs), w), [rows, taps, out])
 
     def tap_array(self, weights: np.ndarray) -> wp.array:
         """The blur taps as a (cached) float32 device array."""

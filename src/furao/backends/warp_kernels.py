@@ -382,18 +382,24 @@ def height_bounds(lstar: wp.array(dtype=float), invert: int, per_thread: int,
 
 #: Most taps a blur pass is compiled for as a fixed, unrolled count (larger: a runtime loop).
 BLUR_STATIC_TAPS = 25
+#: Outputs per thread of the fixed-count blur passes (consecutive along the pass's axis).
+BLUR_OUTPUTS = 4
 
 
 def blur_kernel(wrap: bool, vertical: bool, taps: int = 0) -> Any:
     """One pass of the separable blur: taps along x (rows) or y (columns).
 
-    ``taps`` > 0 compiles the pass for exactly that many taps, the loop unrolled (one module
-    per count, so per radius); 0 loops over ``taps.shape[0]`` at run time.
+    ``taps`` > 0 compiles the pass for exactly that many taps (one module per count, so per
+    radius): a thread computes BLUR_OUTPUTS consecutive outputs along the pass from one
+    window of taps + BLUR_OUTPUTS − 1 loads, loops unrolled (launch over
+    (H, ceil(W / BLUR_OUTPUTS)) for rows, (ceil(H / BLUR_OUTPUTS), W) for columns). 0 loops
+    over ``weights.shape[0]`` at run time, one output a thread (launch over (H, W)).
     """
 
     def build() -> Any:
         address = _address(wrap)
-        fixed = taps > 0
+        if taps > 0:
+            return _blur_fixed(address, vertical, taps)
 
         @wp.kernel(module="unique", module_options=_OPTIONS)
         def blur(src: wp.array2d(dtype=float), weights: wp.array(dtype=float),
@@ -402,29 +408,19 @@ def blur_kernel(wrap: bool, vertical: bool, taps: int = 0) -> Any:
             h = src.shape[0]
             w = src.shape[1]
             n = weights.shape[0]
-            if wp.static(fixed):
-                n = wp.static(taps)
             r = n // 2
             acc = float(0.0)
             if wp.static(vertical):
                 if y >= r and y + r < h:  # the window inside the image: no addressing
-                    if wp.static(fixed):
-                        for k in range(wp.static(taps)):
-                            acc += src[y + k - r, x] * weights[k]
-                    else:
-                        for k in range(n):
-                            acc += src[y + k - r, x] * weights[k]
+                    for k in range(n):
+                        acc += src[y + k - r, x] * weights[k]
                 else:
                     for k in range(n):
                         acc += src[address(y + k - r, h), x] * weights[k]
             else:
                 if x >= r and x + r < w:
-                    if wp.static(fixed):
-                        for k in range(wp.static(taps)):
-                            acc += src[y, x + k - r] * weights[k]
-                    else:
-                        for k in range(n):
-                            acc += src[y, x + k - r] * weights[k]
+                    for k in range(n):
+                        acc += src[y, x + k - r] * weights[k]
                 else:
                     for k in range(n):
                         acc += src[y, address(x + k - r, w)] * weights[k]
@@ -433,6 +429,59 @@ def blur_kernel(wrap: bool, vertical: bool, taps: int = 0) -> Any:
         return blur
 
     return _variant(("blur", wrap, vertical, taps), build)
+
+
+def _blur_fixed(address: Any, vertical: bool, taps: int) -> Any:
+    """The fixed-count blur pass of :func:`blur_kernel` (``address``: the edge addressing)."""
+    outs = BLUR_OUTPUTS
+    span = taps + outs - 1  # the window a thread loads
+    r = taps // 2
+
+    @wp.kernel(module="unique",
+               module_options={**_OPTIONS, "max_unroll": max(span, 16)})
+    def blur_fixed(src: wp.array2d(dtype=float), weights: wp.array(dtype=float),
+                   dst: wp.array2d(dtype=float)):
+        i, j = wp.tid()
+        h = src.shape[0]
+        w = src.shape[1]
+        # (y, x) of the thread's first output; along the pass it has `outs` of them
+        y = i
+        x = j * outs
+        n = w
+        first = x
+        if wp.static(vertical):
+            y = i * outs
+            x = j
+            n = h
+            first = y
+        acc = wp.vector(length=outs, dtype=float)
+        if first >= r and first + outs - 1 + r < n:  # the window inside the image
+            win = wp.vector(length=span, dtype=float)
+            for k in range(span):
+                if wp.static(vertical):
+                    win[k] = src[y - r + k, x]
+                else:
+                    win[k] = src[y, x - r + k]
+            for k in range(taps):
+                wk = weights[k]
+                for o in range(outs):
+                    acc[o] += win[k + o] * wk
+        else:
+            for o in range(outs):
+                for k in range(taps):
+                    c = address(first + o + k - r, n)
+                    if wp.static(vertical):
+                        acc[o] += src[c, x] * weights[k]
+                    else:
+                        acc[o] += src[y, c] * weights[k]
+        for o in range(outs):
+            if first + o < n:
+                if wp.static(vertical):
+                    dst[y + o, x] = acc[o]
+                else:
+                    dst[y, x + o] = acc[o]
+
+    return blur_fixed
 
 
 @wp.kernel
