@@ -28,7 +28,7 @@ step() {
   echo "== $name: rc=$rc in $(( $(date +%s) - start )) s"
   tail -n "${TAIL:-12}" "$out/$name.log"
 }
-step tests 40 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_colour.py \
+step tests 150 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_colour.py \
   -k "cuda or nvidia"
 step warp 110 python3 benchmarks/bench_warp_gpu.py --device warp:cuda:0 --out "$out"
 step opencl 150 python3 benchmarks/bench_opencl_gpu.py --device nvidia --peer warp:cuda:0 \

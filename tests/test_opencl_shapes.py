@@ -29,7 +29,7 @@ def _usable() -> list:
 
 pytestmark = pytest.mark.skipif(not _usable(), reason="no usable OpenCL device here")
 
-SIZES = [(37, 23), (1, 1), (23, 37), (5, 70)]
+SIZES = [(37, 23), (1, 1), (23, 37), (5, 70), (8, 30)]
 
 
 @pytest.fixture(scope="module")

@@ -602,6 +602,8 @@ class OpenCLBackend:
             ab_out = None if lstar_only else self._empty((h, w, 2))
             name, items = (("lab_words", -(-n // (4 * self.lab_groups)))
                            if kind == "uint8" and self.lab_groups > 0 else ("lab", n))
+            if name == "lab_words" and self.lab_groups == 1 and n % 4 == 0:
+                defines.append("LAB_WHOLE")  # whole groups, one a work-item: no loop
             self._run(self.kernel("stages", name, *defines), (items,), image.data,
                       None if lut is None else lut.data, self._i(n), lstar.data,
                       None if ab_out is None else ab_out.data)

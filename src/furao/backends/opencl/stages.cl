@@ -330,12 +330,22 @@ inline REAL lab_f_gpu(REAL t) {
  * groups), rounded up to the local size. */
 __kernel void lab_words(__global const uint *words, __global const REAL *restrict table,
                         const int n, __global REAL *out, __global REAL *ab) {
+#ifdef LAB_WHOLE
+    /* n a multiple of 4 and one group a work-item: no loop, no partial group */
+    {
+        const int q = get_global_id(0);
+        if (4 * q >= n) return;
+        const int first = 4 * q;
+        uint wd[CHANNELS];
+        const int whole = 1;
+#else
     /* work-item q converts groups q, q + G, q + 2G, ... (G the global size), so each of the
      * group's loads and stores stays contiguous across the work-items */
     for (int q = get_global_id(0); 4 * q < n; q += get_global_size(0)) {
         const int first = 4 * q;
         uint wd[CHANNELS];
         const int whole = first + 4 <= n;
+#endif
         if (whole) {
 #pragma unroll
             for (int c = 0; c < CHANNELS; ++c) wd[c] = words[q * CHANNELS + c];
