@@ -25,7 +25,8 @@ if "opencl:pocl" in BACKENDS:
     BACKENDS.append(GPU_SHAPE_ON_POCL)
 _forced: dict[str, backends.Backend] = {}
 
-# Hypothesis profiles: "default" keeps CI fast; "long" (FURAO_HYPOTHESIS_PROFILE=long) runs
+# Hypothesis profiles: "default" keeps CI fast; "stability" (500 per property) is the run
+# docs/stability.md's table comes from; "long" (FURAO_HYPOTHESIS_PROFILE=long) runs
 # >= 10,000 examples per property. No deadline: a backend compiles each kernel variant on
 # first use. The backend fixture hands out one cached instance, so reusing it across the
 # examples of a test is safe.
@@ -36,6 +37,7 @@ _HYPOTHESIS_COMMON = {
                               HealthCheck.data_too_large],
 }
 settings.register_profile("default", max_examples=40, **_HYPOTHESIS_COMMON)
+settings.register_profile("stability", max_examples=500, **_HYPOTHESIS_COMMON)
 settings.register_profile("long", max_examples=10_000, **_HYPOTHESIS_COMMON)
 settings.load_profile(os.environ.get("FURAO_HYPOTHESIS_PROFILE", "default"))
 
