@@ -7,6 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
+from buffers import poison_new_buffers
 from hypothesis import HealthCheck, settings
 
 import furao
@@ -50,9 +51,12 @@ def backend(request: pytest.FixtureRequest) -> backends.Backend:
             from furao.backends import opencl_backend
 
             impl = opencl_backend.create("opencl:pocl", "float32", kernel_shape="gpu")
-            _forced[GPU_SHAPE_ON_POCL] = backends.Backend(impl)
+            _forced[GPU_SHAPE_ON_POCL] = backends.Backend(poison_new_buffers(impl))
         return _forced[GPU_SHAPE_ON_POCL]
-    return backends.get(request.param, "float32")
+    backend = backends.get(request.param, "float32")
+    if request.param.startswith("opencl"):
+        poison_new_buffers(backend.impl)  # pooled buffers come back with old contents
+    return backend
 
 
 @pytest.fixture(scope="session")

@@ -205,6 +205,28 @@ def test_buffers_over_the_device_limit_are_refused(found) -> None:
         backend.lab(small, linear=False, lstar_only=False)  # the a*b* output is 8 KiB
 
 
+def test_buffers_come_from_the_pool_within_the_device_limit(found) -> None:
+    """Outputs reuse pooled buffers; a buffer the pool would round up past the device's
+    largest allocation gets one of its own; free_held lets the held buffers go."""
+    backend = ob.OpenCLBackend(found, "float32")
+    pool = backend.allocator
+    assert isinstance(pool, cl.tools.MemoryPool)
+    first = backend._empty((50, 50))
+    address = first.data.int_ptr
+    del first
+    again = backend._empty((50, 50))
+    assert again.data.int_ptr == address  # the freed buffer, handed out again
+    nbytes = 250 * 4  # the pool's bin for 1000 bytes is larger than 1000
+    assert pool.alloc_size(pool.bin_number(nbytes)) > nbytes
+    backend.max_alloc = nbytes
+    own = backend._empty((250,))
+    assert own.allocator is None and own.nbytes == nbytes
+    backend.max_alloc = int(found.device.max_mem_alloc_size)
+    del again
+    backend.free_held()
+    assert pool.held_blocks == 0
+
+
 # -- OpenCL-specific code paths -----------------------------------------------------------------
 
 

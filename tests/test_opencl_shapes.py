@@ -13,6 +13,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from buffers import poison_new_buffers
 from tolerances import assert_ao_agrees, assert_within, lab_tolerance
 
 from furao import Camera, FuraoError, PhongComposite, SSAOParams
@@ -57,7 +58,7 @@ class Spy:
 
 
 def _gpu_backend(found, precision: str = "float32") -> tuple[Backend, Spy]:
-    impl = ob.OpenCLBackend(found, precision, kernel_shape="gpu")
+    impl = poison_new_buffers(ob.OpenCLBackend(found, precision, kernel_shape="gpu"))
     return Backend(impl), Spy(impl)
 
 

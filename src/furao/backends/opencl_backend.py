@@ -532,15 +532,30 @@ class OpenCLBackend:
             raise FuraoError(f"{what} of shape {tuple(shape)} has too many elements for 32-bit "
                              "indexing in the OpenCL kernels")
 
+    def _allocator_for(self, nbytes: int) -> Any:
+        """The allocator of an ``nbytes`` buffer: :attr:`allocator`, except where a pool would
+        round the buffer up past the device's largest allocation (then a buffer of its own)."""
+        pool = self.allocator
+        if (isinstance(pool, cl_tools.MemoryPool)
+                and pool.alloc_size(pool.bin_number(max(nbytes, 1))) > self.max_alloc):
+            return None
+        return pool
+
+    def free_held(self) -> None:
+        """Release the buffers the device's pool holds for reuse (buffers of live arrays stay;
+        the pool is shared by every backend on this device)."""
+        self._state.pool.free_held()
+
     def _empty(self, shape: tuple[int, ...], dtype: np.dtype | None = None) -> cla.Array:
         dtype = self.dtype if dtype is None else np.dtype(dtype)
         self._check_size(shape, dtype, "an output")
-        return cla.empty(self.queue, shape, dtype, allocator=self.allocator)
+        nbytes = math.prod(shape) * dtype.itemsize
+        return cla.empty(self.queue, shape, dtype, allocator=self._allocator_for(nbytes))
 
     def to_device(self, host: np.ndarray) -> cla.Array:
         host = np.ascontiguousarray(host)
         self._check_size(host.shape, host.dtype, "an input")
-        return cla.to_device(self.queue, host, allocator=self.allocator)
+        return cla.to_device(self.queue, host, allocator=self._allocator_for(host.nbytes))
 
     def to_numpy(self, array: cla.Array) -> np.ndarray:
         return array.get(queue=self.queue)
@@ -558,8 +573,8 @@ class OpenCLBackend:
         table = self._tables.get(key)
         if table is None:
             host = make() if callable(make) else make
-            table = cla.to_device(self.queue, np.ascontiguousarray(host, dtype=self.dtype),
-                                  allocator=self.allocator)
+            host = np.ascontiguousarray(host, dtype=self.dtype)
+            table = cla.to_device(self.queue, host, allocator=self._allocator_for(host.nbytes))
             if len(self._tables) > 64:
                 self._tables.clear()
             self._tables[key] = table
