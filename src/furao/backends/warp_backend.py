@@ -226,6 +226,10 @@ class WarpBackend:
     def _launch(self, kernel: Any, dim: tuple[int, ...], inputs: list[Any]) -> None:
         wp.launch(kernel, dim=dim, inputs=inputs, device=self.wp_device)
 
+    def _flat(self, array: wp.array, dtype: Any, count: int) -> wp.array:
+        """A 1-D view of ``count`` ``dtype`` items over a contiguous array's memory."""
+        return wp.array(ptr=array.ptr, dtype=dtype, shape=(count,), device=self.wp_device)
+
     def _mask(self, mask: wp.array | None) -> wp.array:
         return self._dummy_mask if mask is None else mask
 
@@ -283,12 +287,9 @@ class WarpBackend:
         lut = kind == "uint8"
         if (vectorised and lut and n % 4 == 0 and image.ptr % 4 == 0 and lstar.ptr % 16 == 0
                 and ab.ptr % 16 == 0):
-            dev = self.wp_device
             self._launch(K.lab_u8_kernel(c), (n // 4,), [
-                wp.array(ptr=image.ptr, dtype=wp.uint32, shape=(n * c // 4,), device=dev),
-                self._luts[linear],
-                wp.array(ptr=lstar.ptr, dtype=wp.vec4, shape=(n // 4,), device=dev),
-                wp.array(ptr=ab.ptr, dtype=wp.vec4, shape=(n // 2,), device=dev)])
+                self._flat(image, wp.uint32, n * c // 4), self._luts[linear],
+                self._flat(lstar, wp.vec4, n // 4), self._flat(ab, wp.vec4, n // 2)])
             return
         kernel = K.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, False, lut)
         self._launch(kernel, (h, w), [image, self._luts[linear], lstar, ab])
@@ -311,15 +312,14 @@ class WarpBackend:
                 width = 16
             elif vectorised in (True, 4) and n % 4 == 0 and image.ptr % 4 == 0:
                 width = 4
-        quads = wp.array(ptr=out.ptr, dtype=wp.vec4, shape=(n // 4,), device=self.wp_device)
         if width == 16:
-            words = wp.array(ptr=image.ptr, dtype=wp.vec4ui, shape=(n * c // 16,),
-                             device=self.wp_device)
-            self._launch(K.lstar_u8x16_kernel(c), (n // 16,), [words, self._luts[linear], quads])
+            self._launch(K.lstar_u8x16_kernel(c), (n // 16,), [
+                self._flat(image, wp.vec4ui, n * c // 16), self._luts[linear],
+                self._flat(out, wp.vec4, n // 4)])
         elif width == 4:
-            words = wp.array(ptr=image.ptr, dtype=wp.uint32, shape=(n * c // 4,),
-                             device=self.wp_device)
-            self._launch(K.lstar_u8_kernel(c), (n // 4,), [words, self._luts[linear], quads])
+            self._launch(K.lstar_u8_kernel(c), (n // 4,), [
+                self._flat(image, wp.uint32, n * c // 4), self._luts[linear],
+                self._flat(out, wp.vec4, n // 4)])
         else:
             kernel = K.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, True)
             self._launch(kernel, (h, w), [image, self._luts[linear], out,

@@ -236,6 +236,13 @@ inline REAL lab_f_inverse(REAL f) {
 
 /* -- bilinear sampling at continuous pixel coordinates (centres at +0.5) ------------------- */
 
+/* SPEC's bilinear blend of a texel quad (a b / c d) at weights wx, wy in [0, 1] */
+inline realV blend_texels(realV a, realV b, realV c, realV d, realV wx, realV wy) {
+    realV top = a * (RL(1.0) - wx) + b * wx;
+    realV bottom = c * (RL(1.0) - wx) + d * wx;
+    return top * (RL(1.0) - wy) + bottom * wy;
+}
+
 /* Bilinear sample of an (h, w) plane at (u, v), VW lanes at once, read from its padded copy
  * (see the `pad` kernel): row j, column i of the copy hold the plane's texel
  * (addr(j - 1), addr(i - 1)), so both x neighbours are adjacent in memory and no lookup needs
@@ -262,9 +269,7 @@ inline realV bilinear_padded(__global const REAL *padded, int w, int h, realV u,
     PAIRS(padded, j, a, b);
     j += wp;
     PAIRS(padded, j, c, d);
-    realV top = a * (RL(1.0) - wx) + b * wx;
-    realV bottom = c * (RL(1.0) - wx) + d * wx;
-    return top * (RL(1.0) - wy) + bottom * wy;
+    return blend_texels(a, b, c, d, wx, wy);
 }
 
 /* floor of a coordinate well inside the int range (the interior paths' taps): truncation and
@@ -292,9 +297,7 @@ inline realV bilinear_interior(__global const REAL *plane, int w, realV u, realV
     PAIRS(plane, j, a, b);
     j += w;
     PAIRS(plane, j, c, d);
-    realV top = a * (RL(1.0) - wx) + b * wx;
-    realV bottom = c * (RL(1.0) - wx) + d * wx;
-    return top * (RL(1.0) - wy) + bottom * wy;
+    return blend_texels(a, b, c, d, wx, wy);
 }
 
 #if VW == 16
@@ -325,9 +328,7 @@ inline realV bilinear_interior_rows(__global const REAL *plane, int w, realV u, 
         j += w;
         PAIRS(plane, j, c, d);
     }
-    realV top = a * (RL(1.0) - wx) + b * wx;
-    realV bottom = c * (RL(1.0) - wx) + d * wx;
-    return top * (RL(1.0) - wy) + bottom * wy;
+    return blend_texels(a, b, c, d, wx, wy);
 }
 #endif
 
