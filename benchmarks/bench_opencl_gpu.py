@@ -10,7 +10,13 @@ Warp CUDA backend's default, in one run:
   CUDA backend's A over the whole frame (SPEC's agreement rule: largest |ΔA|, the share of
   pixels within 1e-3, mean |ΔA|), the kernels that ran named;
 - then timed on the device (:func:`furao.bench.timing.measure_stage`, medians): OpenCL as
-  the summed kernel events of each call, Warp as CUDA-graph replays of the same call.
+  the summed kernel events of each call and as the back-to-back time of 10 calls behind a
+  held queue (``device_span_ms``), Warp as CUDA-graph replays of 10 calls;
+- L* and L*a*b* once more over 8 rotating input images (116 MB, past the L2 cache), so the
+  input comes from device memory as in a real frame;
+- the fixed cost of each clock: an empty kernel timed by its event and back to back;
+- the PTX that NVIDIA's OpenCL compiler made of the L* kernels, written under ``--out``/ptx
+  for reading with ptxas and a disassembler.
 
     python benchmarks/bench_opencl_gpu.py --out DIR [--device nvidia] [--peer warp:cuda:0]
 
@@ -20,6 +26,8 @@ Writes ``opencl_gpu_<device>.json`` into ``--out`` and prints a table.
 from __future__ import annotations
 
 import argparse
+import itertools
+import statistics
 import sys
 from collections.abc import Callable
 from functools import partial
@@ -33,12 +41,19 @@ from furao.bench.common import EDGE, FULL_HD, device_scene, fur_image
 from furao.bench.meta import backend_info, machine
 from furao.bench.output import log, write_json
 from furao.bench.table import lstar_reference
-from furao.bench.timing import measure_stage
+from furao.bench.timing import GRAPH_CALLS, measure_stage, queue_span
 from furao.params import Camera
 from furao.sampling import samples_for
 
 LAB_GROUPS = (1, 2, 4, 0)
 SSAO_TILES = ("auto", "quad2", "quad", "texel", "global")
+ROTATING_SETS = 8
+"""Input images the rotating L* rows cycle through (14.5 MB of traffic each)."""
+EMPTY_SOURCE = """
+__kernel void furao_empty(__global float *x) {
+    if (get_global_id(0) == 0x7fffffff) x[0] = 0.0f;
+}
+"""
 
 
 def _slug(name: str) -> str:
@@ -79,12 +94,23 @@ def agreement(got: np.ndarray, want: np.ndarray) -> dict[str, float]:
             "mean_abs_da": float(diff.mean())}
 
 
+def rotating(call: Callable[[Any], object], inputs: list[Any]) -> Callable[[], object]:
+    """``call`` on the next of ``inputs`` at each call (a graph captures each in turn)."""
+    cycle = itertools.cycle(inputs)
+    return lambda: call(next(cycle))
+
+
 def lstar_rows(ocl: Any, peer: Any, image: np.ndarray, repeats: int) -> dict[str, Any]:
-    """L* and L*a*b* from uint8 RGB: each ``lab_groups`` of OpenCL, and Warp's kernel."""
+    """L* and L*a*b* from uint8 RGB: each ``lab_groups`` of OpenCL, and Warp's kernel; then
+    OpenCL's default and Warp's over rotating inputs."""
     ref = lstar_reference(image)
     impl, names = ocl.impl, KernelNames(ocl.impl)
     dev = ocl.prepare_image(image)
     pdev = peer.prepare_image(image)
+    shifted = [np.ascontiguousarray(np.roll(image, 97 * k, axis=1))
+               for k in range(ROTATING_SETS)]
+    devs = [ocl.prepare_image(im) for im in shifted]
+    pdevs = [peer.prepare_image(im) for im in shifted]
     out: dict[str, Any] = {}
     for lstar_only, label in ((True, "lstar"), (False, "lab")):
         rows: dict[str, Any] = {}
@@ -102,8 +128,54 @@ def lstar_rows(ocl: Any, peer: Any, image: np.ndarray, repeats: int) -> dict[str
         impl.allocator = pool
         rows["warp"] = timed(peer.impl, partial(peer.impl.lab, pdev, linear=False,
                                                 lstar_only=lstar_only), repeats)
+        rows["groups=1 rotating"] = {"sets": ROTATING_SETS, **timed(impl, rotating(
+            partial(impl.lab, linear=False, lstar_only=lstar_only), devs), repeats)}
+        rows["warp rotating"] = {"sets": ROTATING_SETS, **timed(peer.impl, rotating(
+            partial(peer.impl.lab, linear=False, lstar_only=lstar_only), pdevs), repeats)}
         out[label] = rows
     return out
+
+
+def clock_floor(ocl: Any, repeats: int) -> dict[str, Any]:
+    """An empty kernel (one work-group of 256) on each OpenCL clock: what a clock adds."""
+    import pyopencl as cl
+
+    impl = ocl.impl
+    knl = cl.Kernel(cl.Program(impl.context, EMPTY_SOURCE).build(), "furao_empty")
+    buf = impl.to_device(np.zeros(1, np.float32))
+
+    def run() -> None:
+        impl._run(knl, (256,), buf.data, local=(256,))
+
+    events = []
+    for _ in range(repeats + 3):
+        with impl.record_events() as ev:
+            run()
+        ev[0].wait()
+        events.append((ev[0].profile.end - ev[0].profile.start) * 1e-6)
+    span = queue_span(run, impl=impl, calls=GRAPH_CALLS, replays=repeats, call_s=2e-5)
+    return {"event_ms": statistics.median(events[3:]), "span_ms": span.median_ms,
+            **span.extra}
+
+
+def dump_ptx(ocl: Any, out: Path) -> list[str]:
+    """Write the built L* / L*a*b* programs' binaries (PTX on NVIDIA) under ``out``/ptx."""
+    import pyopencl as cl
+
+    written: list[str] = []
+    folder = out / "ptx"
+    folder.mkdir(parents=True, exist_ok=True)
+    for (program, options), prg in ocl.impl._state.programs.items():
+        if program != "stages" or not any("IN_T=uchar" in o for o in options):
+            continue
+        tag = "_".join(o[2:].split("=")[0].lower() for o in options
+                       if o[2:].split("=")[0] in ("LSTAR_ONLY", "LAB_WHOLE", "GPU_SHAPE"))
+        for k, binary in enumerate(prg.get_info(cl.program_info.BINARIES)):
+            path = folder / f"stages_{tag or 'plain'}_{k}.ptx"
+            path.write_bytes(bytes(binary).rstrip(b"\0"))
+            (folder / f"{path.stem}.options").write_text(" ".join(options) + "\n")
+            written.append(path.name)
+    return written
 
 
 def ssao_rows(ocl: Any, peer: Any, image: np.ndarray, samples: int,
@@ -156,16 +228,22 @@ def main(argv: list[str] | None = None) -> int:
         "peer": backend_info(peer),
         "size": [w, h],
         "samples": args.samples,
-        "clock": "device_ms: OpenCL kernel events summed per call; Warp CUDA-graph replays",
+        "clock": "device_ms: OpenCL kernel events summed per call, device_span_ms: OpenCL "
+                 "back to back behind a held queue; Warp CUDA-graph replays",
     }
+    result["clock_floor"] = clock_floor(ocl, args.repeats)
+    log(f"empty kernel: event {result['clock_floor']['event_ms']:.4f} ms, back to back "
+        f"{result['clock_floor']['span_ms']:.4f} ms")
     result["lab"] = lstar_rows(ocl, peer, image, args.repeats)
+    result["ptx"] = dump_ptx(ocl, args.out)
     result["ssao"] = ssao_rows(ocl, peer, image, args.samples, args.repeats)
     for stage, rows in (*result["lab"].items(), *result["ssao"].items()):
         for variant, row in rows.items():
             extra = "".join(f" {k}={row[k]:.3g}" for k in ("max_abs_dlstar", "max_abs_da",
                                                            "share_within_1e-3") if k in row)
-            log(f"{stage:10s} {variant:10s} device {row.get('device_ms') or float('nan'):.4f}"
-                f" ms{extra} {','.join(row.get('kernels', []))}")
+            log(f"{stage:10s} {variant:20s} device {row.get('device_ms') or float('nan'):.4f}"
+                f" ms, back to back {row.get('device_span_ms') or float('nan'):.4f} ms"
+                f"{extra} {','.join(row.get('kernels', []))}")
     out = args.out / f"opencl_gpu_{_slug(ocl.name)}.json"
     write_json(out, result)
     log(f"wrote {out}")

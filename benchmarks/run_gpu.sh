@@ -5,15 +5,17 @@
 #
 #   bash benchmarks/run_gpu.sh OUTDIR [STEPS]     (warp-lang and pyopencl importable)
 #
-# STEPS: a comma-separated subset of tests,warp,opencl,table,scene,profile (default: all but
-# profile). "profile" runs benchmarks/profile_gpu.py under Nsight Compute (ncu) and lists the
-# compiled kernels' registers, shared memory and spills (cuobjdump).
+# STEPS: a comma-separated subset of warp,opencl,table,tests,scene,profile,profile_lstar
+# (default: all but the profiles), run in that order (the tests reuse the kernels the benchmarks
+# compiled). "profile" runs benchmarks/profile_gpu.py under Nsight Compute (ncu) and lists the
+# compiled kernels' registers, shared memory and spills (cuobjdump); "profile_lstar" profiles
+# only the Warp L* and L*a*b* kernels.
 #
 # Each step has its own time limit so that one slow step cannot take the others with it; the
 # logs and JSON results land in OUTDIR, packed into OUTDIR.tar.gz at the end.
 set -u
 out=${1:-gpu-results}
-steps=",${2:-tests,warp,opencl,table,scene},"
+steps=",${2:-warp,opencl,table,tests,scene},"
 mkdir -p "$out"
 export FURAO_WARP_CACHE=${FURAO_WARP_CACHE:-${TMPDIR:-/tmp}/furao-warp-cache}
 nvidia-smi --query-gpu=name,driver_version,clocks.max.sm,memory.total --format=csv \
@@ -28,18 +30,22 @@ step() {
   echo "== $name: rc=$rc in $(( $(date +%s) - start )) s"
   tail -n "${TAIL:-12}" "$out/$name.log"
 }
-step tests 150 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_colour.py \
-  -k "cuda or nvidia"
 step warp 110 python3 benchmarks/bench_warp_gpu.py --device warp:cuda:0 --out "$out"
 step opencl 150 python3 benchmarks/bench_opencl_gpu.py --device nvidia --peer warp:cuda:0 \
   --out "$out"
 step table 70 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nvidia \
   --out "$out" --no-progress
+step tests 180 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_colour.py \
+  -k "cuda or nvidia"
 step scene 60 python3 benchmarks/bench_scene.py --gpu --out "$out"
 step profile 300 ncu --profile-from-start off --clock-control none --print-units base \
   --section SpeedOfLight --section LaunchStats --section Occupancy --section WarpStateStats \
   --section SchedulerStats --section ComputeWorkloadAnalysis --section MemoryWorkloadAnalysis \
   --section InstructionStats python3 benchmarks/profile_gpu.py
+step profile_lstar 120 ncu --profile-from-start off --clock-control none --print-units base \
+  --kernel-name regex:'lstar|lab4' --section SpeedOfLight --section MemoryWorkloadAnalysis \
+  --section MemoryWorkloadAnalysis_Tables --section WarpStateStats --section Occupancy \
+  --section InstructionStats python3 benchmarks/profile_gpu.py --no-scene
 case $steps in *",profile,"*)
   find "$FURAO_WARP_CACHE" -name '*.cubin' -exec cuobjdump -res-usage {} \; \
     > "$out/resources.txt" 2>&1 ;;

@@ -512,3 +512,31 @@ def test_quick_scaling_and_height(tmp_path: Path) -> None:
     row = height["rows"][0]
     assert 0.0 < row["pearson"] <= 1.0  # bright fur is high: positively correlated
     assert row["hemisphere L*/100 rmse"] > 0.0
+
+
+def test_queue_span_times_back_to_back_kernels_behind_a_held_queue() -> None:
+    """On PoCL: the calls run after the holding kernel, one after another, so a call's span
+    is at least its shortest kernel and the queue was held for every replay."""
+    from furao import backends
+    from furao.bench.timing import queue_span
+
+    try:
+        backend = backends.get("opencl:pocl")
+    except Exception as exc:  # noqa: BLE001 - no PoCL here
+        pytest.skip(f"no PoCL device ({exc})")
+    impl = backend.impl
+    image = impl.to_device(np.random.default_rng(3).integers(0, 256, (64, 96, 3), np.uint8))
+
+    def call() -> object:
+        return impl.lab(image, linear=False, lstar_only=False)
+
+    call()
+    with impl.record_events() as events:
+        call()
+    events[-1].wait()
+    kernel_s = min(e.profile.end - e.profile.start for e in events) * 1e-9
+    span = queue_span(call, impl=impl, calls=4, replays=3, call_s=5e-3)
+    assert span.clock == "opencl-queue-span" and len(span.samples_s) == 3
+    assert span.extra == {"device_span_calls": 4, "device_span_held": 1.0}
+    assert min(span.samples_s) >= kernel_s * len(events) * 0.5
+    assert max(span.samples_s) < 0.5

@@ -9,7 +9,8 @@ Every backend row has two times (:func:`furao.bench.timing.measure_stage`): the 
 time (``device_ms``: the device's execution of the row's kernels alone, from a CUDA graph's
 replays on Warp CUDA devices and from kernel events on OpenCL; None on host-only backends).
 With several backends, ``device_ratio`` gives each later backend's device time over the
-first's, per stage.
+first's, per stage, and ``device_span_ratio`` the same with OpenCL's back-to-back time
+(``device_span_ms``: calls enqueued behind a held queue, the counterpart of a graph replay).
 """
 
 from __future__ import annotations
@@ -231,13 +232,19 @@ def _ms(value: float | None) -> str:
     return "–" if value is None else f"{value:.3f}"
 
 
-def device_ratios(rows: list[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
+def device_ratios(rows: list[dict[str, Any]], *,
+                  span: bool = False) -> dict[str, dict[str, float | None]]:
     """Per stage, each later backend's device time over the first backend's.
 
-    Keyed "<later> vs <first>"; a stage without both device times gives None.
+    Keyed "<later> vs <first>"; a stage without both device times gives None. ``span``: the
+    later backends' back-to-back time (``device_span_ms``, OpenCL's counterpart of a graph
+    replay) where they have one, else their device time.
     """
     names = list(dict.fromkeys(r["backend"] for r in rows))
-    by = {(r["backend"], r["stage"]): r.get("device_ms") for r in rows}
+    first_name = names[0] if names else ""
+    by = {(r["backend"], r["stage"]):
+          (r.get("device_span_ms") or r.get("device_ms")
+           if span and r["backend"] != first_name else r.get("device_ms")) for r in rows}
     stages = list(dict.fromkeys(r["stage"] for r in rows))
     out: dict[str, dict[str, float | None]] = {}
     first = names[0] if names else ""
@@ -319,6 +326,7 @@ def backend_rows(backend: Any, image: np.ndarray, ref: np.ndarray,
         t, d = measure_stage(fn, setup=setup, graph_calls=cfg.graph_calls,
                              graph_fn=frame_graph if frame_row else None,
                              graph_skip=COLD_GRAPH_SKIP if cold else "",
+                             span_calls=0 if cold else cfg.graph_calls,
                              device_note=COLD_KERNELS_NOTE if cold else "", **kw)
         row: dict[str, Any] = {"backend": backend.name, "device": backend.device,
                                "stage": key, "what": label, **t.as_dict(), **d.as_dict()}
@@ -360,8 +368,12 @@ def run_table(out: Path, *, quick: bool = False, backend_names: list[str] | None
             failed.append({"backend": backend.name, "error": f"{type(exc).__name__}: {exc}"})
             log(f"  {backend.name}: failed ({type(exc).__name__}: {exc})")
     ratios = device_ratios(rows)
+    span_ratios = device_ratios(rows, span=True)
     for line in ratio_lines(ratios):
         log(line)
+    if span_ratios != ratios:
+        for line in ratio_lines(span_ratios):
+            log(line.replace("device time", "back-to-back device time"))
     peers = peer_rows(image, ref, cfg)
     for p in peers:
         if "median_ms" in p:
@@ -382,6 +394,7 @@ def run_table(out: Path, *, quick: bool = False, backend_names: list[str] | None
         "lstar_reference": ref_what,
         "rows": rows,
         "device_ratio": ratios,
+        "device_span_ratio": span_ratios,
         "failed": failed,
         "peers": peers,
     }
@@ -390,7 +403,7 @@ def run_table(out: Path, *, quick: bool = False, backend_names: list[str] | None
         {k: r.get(k) for k in ("backend", "device", "stage", "what", "median_ms", "min_ms",
                                "max_ms", "repeats", "clock", "paper_ms", "ratio_vs_paper",
                                "max_abs_dlstar", "note", "device_ms", "device_clock",
-                               "device_note")} for r in rows
+                               "device_span_ms", "device_note")} for r in rows
     ] + [
         {"backend": "peer: " + p["peer"], "device": p["device"], "stage": "lstar",
          "what": p.get("what", p.get("skipped", "")), "median_ms": p.get("median_ms"),

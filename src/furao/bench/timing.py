@@ -21,7 +21,11 @@ alone:
   replayed, each replay timed with CUDA events; a sample is one replay's time / ``graph_calls``;
 - OpenCL backends offering ``record_events()`` ("opencl-kernel-events"): the events of the
   kernels each timed call enqueues, summed over (profile.end − profile.start); copies are not
-  kernels and are not counted;
+  kernels and are not counted. Beside it, the OpenCL counterpart of a graph replay
+  (``device_span_ms``, :func:`queue_span`): ``graph_calls`` calls enqueued back to back while
+  a one-work-item kernel holds the queue, timed from that kernel's end to the last kernel's
+  end, divided by the calls, so the launch gaps between the kernels count as they do in a
+  graph and the host's do not;
 - anything else ("none"): no device time (host-only backends have none of their own).
 """
 
@@ -34,10 +38,20 @@ from contextlib import AbstractContextManager, nullcontext, suppress
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-__all__ = ["DeviceTiming", "EventTimer", "Timing", "device_timer", "measure", "measure_stage"]
+__all__ = ["DeviceTiming", "EventTimer", "Timing", "device_timer", "measure", "measure_stage",
+           "queue_span"]
 
 #: Calls of the work in one CUDA graph (device time on Warp CUDA devices).
 GRAPH_CALLS = 10
+
+#: The kernel that holds an OpenCL queue while :func:`queue_span` enqueues the timed calls.
+_HOLD_SOURCE = """
+__kernel void furao_hold(__global float *x, const int n) {
+    float v = x[0];
+    for (int i = 0; i < n; ++i) v = fma(v, 0.999999f, 1e-7f);
+    x[0] = v;
+}
+"""
 
 
 class EventTimer(Protocol):
@@ -333,11 +347,82 @@ def _graph_times(fn: Callable[[], object], device: Any, replays: int,
     return DeviceTiming(samples, "cuda-graph", extra=extra)
 
 
+class _QueueHold:
+    """A one-work-item kernel that keeps an OpenCL queue busy for a chosen time."""
+
+    def __init__(self, impl: Any) -> None:
+        import numpy as np
+        import pyopencl as cl
+
+        self._cl, self._np = cl, np
+        self._queue = impl.queue
+        self._kernel = cl.Kernel(cl.Program(impl.context, _HOLD_SOURCE).build(), "furao_hold")
+        self._buffer = cl.Buffer(impl.context, cl.mem_flags.READ_WRITE, size=4)
+        cl.enqueue_fill_buffer(self._queue, self._buffer, np.float32(1.0), 0, 4).wait()
+        self._per_step_s = self._calibrate()
+
+    def _launch(self, steps: int) -> Any:
+        return self._kernel(self._queue, (1,), (1,), self._buffer, self._np.int32(steps))
+
+    def _calibrate(self) -> float:
+        steps = 1 << 14
+        self._launch(steps).wait()  # first launch: untimed
+        event = self._launch(steps)
+        event.wait()
+        return max((event.profile.end - event.profile.start) * 1e-9 / steps, 1e-12)
+
+    def hold(self, seconds: float) -> Any:
+        """Enqueue the kernel for about ``seconds``; its event."""
+        steps = int(min(max(seconds / self._per_step_s, 1), 2**30))
+        return self._launch(steps)
+
+    def running(self, event: Any) -> bool:
+        return bool(event.command_execution_status != self._cl.command_execution_status.COMPLETE)
+
+
+_holds: dict[int, _QueueHold] = {}
+
+
+def queue_span(fn: Callable[[], object], *, impl: Any, calls: int, replays: int,
+               call_s: float, setup: Callable[[], object] | None = None) -> DeviceTiming:
+    """Device time per call of ``calls`` back-to-back calls of ``fn`` on an OpenCL queue.
+
+    Each replay enqueues a kernel that holds the queue for about twice the host time of the
+    calls (``call_s`` a call), enqueues the calls behind it, and times from the holding
+    kernel's end to the last recorded kernel's end. ``device_span_held`` is the share of
+    replays whose calls were all enqueued while the queue was still held (otherwise the
+    span includes host gaps).
+    """
+    key = impl.queue.int_ptr
+    hold = _holds.get(key)
+    if hold is None:
+        hold = _holds[key] = _QueueHold(impl)
+    samples: list[float] = []
+    held = 0
+    for _ in range(replays):
+        impl.synchronize()
+        busy = hold.hold(max(2.0 * calls * call_s, 2e-4))
+        with impl.record_events() as events:
+            for _ in range(calls):
+                if setup is not None:
+                    setup()
+                fn()
+        held += hold.running(busy)
+        if not events:
+            return DeviceTiming([], "opencl-queue-span", note="no kernels enqueued")
+        events[-1].wait()
+        busy.wait()
+        samples.append((events[-1].profile.end - busy.profile.end) * 1e-9 / calls)
+    return DeviceTiming(samples, "opencl-queue-span",
+                        extra={"device_span_calls": calls, "device_span_held": held / replays})
+
+
 def measure_stage(fn: Callable[[], object], *, impl: object, repeats: int = 20,
                   warmup: int = 3, setup: Callable[[], object] | None = None,
                   budget_s: float | None = None, min_repeats: int = 3,
                   graph_calls: int = GRAPH_CALLS, graph_fn: Callable[[], object] | None = None,
-                  graph_skip: str = "", device_note: str = "") -> tuple[Timing, DeviceTiming]:
+                  graph_skip: str = "", device_note: str = "",
+                  span_calls: int = GRAPH_CALLS) -> tuple[Timing, DeviceTiming]:
     """:func:`measure`'s call time of ``fn``, and its device time (see the module docstring).
 
     OpenCL: the kernel events are those of the very runs the call time times. Warp CUDA: after
@@ -345,7 +430,8 @@ def measure_stage(fn: Callable[[], object], *, impl: object, repeats: int = 20,
     one graph of ``graph_calls`` calls (fewer where ``budget_s`` asks), the graph replayed as
     many times as the call time ran; ``setup`` runs on the host before each captured call;
     ``graph_skip`` (a reason) skips the capture. ``device_note`` is added to the device
-    time's note.
+    time's note. OpenCL queues also get :func:`queue_span` over ``span_calls`` calls (0: none)
+    in the device time's ``device_span_ms``.
     """
     kw: dict[str, Any] = {"impl": impl, "repeats": repeats, "warmup": warmup, "setup": setup,
                           "budget_s": budget_s, "min_repeats": min_repeats}
@@ -356,9 +442,16 @@ def measure_stage(fn: Callable[[], object], *, impl: object, repeats: int = 20,
         if not all(t.events):
             return t, DeviceTiming([], "opencl-kernel-events",
                                    note=_join("no kernels enqueued", note))
+        extra: dict[str, Any] = {"device_kernels": max(len(ev) for ev in t.events)}
+        if span_calls > 0 and getattr(impl, "context", None) is not None:
+            try:
+                span = queue_span(fn, impl=ocl, calls=span_calls, replays=t.repeats,
+                                  call_s=t.median_s, setup=setup)
+                extra.update({"device_span_ms": span.median_ms, **span.extra})
+            except Exception as exc:  # noqa: BLE001 - the kernel events still stand
+                note = _join(note, f"no queue span ({_one_line(exc)})")
         return t, DeviceTiming([_kernel_seconds(ev) for ev in t.events],
-                               "opencl-kernel-events", note=note,
-                               extra={"device_kernels": max(len(ev) for ev in t.events)})
+                               "opencl-kernel-events", note=note, extra=extra)
     t = measure(fn, **kw)
     device = getattr(impl, "wp_device", None)
     if device is None or not getattr(device, "is_cuda", False):
