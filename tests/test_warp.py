@@ -216,7 +216,7 @@ def test_vectorised_lstar(wb: backends.Backend, ref: backends.Backend,
     want = ref.lstar(image, linear=linear)
     impl = wb.impl
     dev = impl.to_device(image)
-    for vec in (True, 16, 4, False):
+    for vec in (True, 16, 4, 1, False):
         out = wp.empty((76, 60), dtype=float, device=impl.wp_device)
         impl.lstar_into(dev, out, linear=linear, vectorised=vec)
         np.testing.assert_allclose(out.numpy(), want, atol=1e-3, rtol=0)

@@ -300,19 +300,26 @@ class WarpBackend:
 
         uint8 images take a vectorised kernel (a byte → value table for the decode, 4 pixels
         a thread) where the pixel count and the buffers' alignment allow it. ``vectorised``
-        picks the kernel for benchmarks: True or 4 (that one), 16 (16 pixels a thread), or
-        False (the one-pixel-a-thread kernel, the reference peer).
+        picks the kernel for benchmarks: True or 4 (that one), 16 (16 pixels a thread), 1
+        (one pixel a thread from whole words), or False (the one-pixel-a-thread kernel of
+        byte loads, the reference peer).
         """
         h, w, c = image.shape
         n = h * w
         kind = _np_dtype(image)
         width = 0
-        if vectorised and kind == "uint8" and out.ptr % 16 == 0:
+        if vectorised is not False and kind == "uint8" and out.ptr % 16 == 0:
             if vectorised == 16 and n % 16 == 0 and image.ptr % 16 == 0:
                 width = 16
             elif vectorised in (True, 4) and n % 4 == 0 and image.ptr % 4 == 0:
                 width = 4
-        if width == 16:
+            elif vectorised == 1 and n * c % 4 == 0 and image.ptr % 4 == 0:
+                width = 1
+        if width == 1:
+            self._launch(K.lstar_u8_words_kernel(c), (n,), [
+                self._flat(image, wp.uint32, n * c // 4), self._luts[linear],
+                self._flat(out, float, n)])
+        elif width == 16:
             self._launch(K.lstar_u8x16_kernel(c), (n // 16,), [
                 self._flat(image, wp.vec4ui, n * c // 16), self._luts[linear],
                 self._flat(out, wp.vec4, n // 4)])

@@ -256,6 +256,34 @@ def lstar_u8_kernel(channels: int) -> Any:
     return _variant(("lstar_u8", channels), build)
 
 
+def lstar_u8_words_kernel(channels: int) -> Any:
+    """L* of a uint8 image, 1 pixel per thread from the one or two 32-bit words that hold its
+    ``channels`` bytes: a warp's loads and its stores are each one contiguous run (the
+    4-pixel kernel's loads and stores stride 4·``channels`` and 16 bytes across a warp)."""
+
+    def build() -> Any:
+        @wp.kernel(module="unique", module_options=_OPTIONS)
+        def lstar1w(words: wp.array(dtype=wp.uint32), lut: wp.array(dtype=float),
+                    out: wp.array(dtype=float)):
+            p = wp.tid()
+            first = p * channels
+            low = wp.uint64(words[first >> 2])
+            pair = low | (wp.uint64(words[(first + channels - 1) >> 2]) << wp.uint64(32))
+            shift = wp.uint64(8 * (first & 3))
+            c0 = int((pair >> shift) & wp.uint64(255))
+            if wp.static(channels < 3):
+                yv = lut[c0]
+            else:
+                c1 = int((pair >> (shift + wp.uint64(8))) & wp.uint64(255))
+                c2 = int((pair >> (shift + wp.uint64(16))) & wp.uint64(255))
+                yv = Y_ROW[0] * lut[c0] + Y_ROW[1] * lut[c1] + Y_ROW[2] * lut[c2]
+            out[p] = lstar_of_y(yv)
+
+        return lstar1w
+
+    return _variant(("lstar_u8_words", channels), build)
+
+
 def lab_u8_kernel(channels: int) -> Any:
     """L* and a*b* of a uint8 image, 4 pixels per thread: ``channels`` 32-bit words in, one
     vec4 of L* and two of interleaved a*b* out (decode through ``lut`` as

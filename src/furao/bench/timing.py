@@ -389,9 +389,10 @@ def queue_span(fn: Callable[[], object], *, impl: Any, calls: int, replays: int,
 
     Each replay enqueues a kernel that holds the queue for about twice the host time of the
     calls (``call_s`` a call), enqueues the calls behind it, and times from the holding
-    kernel's end to the last recorded kernel's end. ``device_span_held`` is the share of
-    replays whose calls were all enqueued while the queue was still held (otherwise the
-    span includes host gaps).
+    kernel's end to the last recorded kernel's end. Only replays whose calls were all
+    enqueued while the queue was still held count (otherwise the span would include host
+    gaps: work that waits for the device, such as a blocking copy, cannot be timed this way);
+    ``device_span_held`` is their share, and with none the timing has no samples.
     """
     key = impl.queue.int_ptr
     hold = _holds.get(key)
@@ -407,13 +408,16 @@ def queue_span(fn: Callable[[], object], *, impl: Any, calls: int, replays: int,
                 if setup is not None:
                     setup()
                 fn()
-        held += hold.running(busy)
+        was_held = hold.running(busy)
         if not events:
             return DeviceTiming([], "opencl-queue-span", note="no kernels enqueued")
         events[-1].wait()
         busy.wait()
-        samples.append((events[-1].profile.end - busy.profile.end) * 1e-9 / calls)
+        if was_held:
+            held += 1
+            samples.append((events[-1].profile.end - busy.profile.end) * 1e-9 / calls)
     return DeviceTiming(samples, "opencl-queue-span",
+                        note="" if samples else "the work waits for the device: no span",
                         extra={"device_span_calls": calls, "device_span_held": held / replays})
 
 
@@ -430,8 +434,8 @@ def measure_stage(fn: Callable[[], object], *, impl: object, repeats: int = 20,
     one graph of ``graph_calls`` calls (fewer where ``budget_s`` asks), the graph replayed as
     many times as the call time ran; ``setup`` runs on the host before each captured call;
     ``graph_skip`` (a reason) skips the capture. ``device_note`` is added to the device
-    time's note. OpenCL queues also get :func:`queue_span` over ``span_calls`` calls (0: none)
-    in the device time's ``device_span_ms``.
+    time's note. OpenCL queues also get :func:`queue_span` of ``graph_fn`` (default ``fn``)
+    over ``span_calls`` calls (0: none) in the device time's ``device_span_ms``.
     """
     kw: dict[str, Any] = {"impl": impl, "repeats": repeats, "warmup": warmup, "setup": setup,
                           "budget_s": budget_s, "min_repeats": min_repeats}
@@ -445,9 +449,11 @@ def measure_stage(fn: Callable[[], object], *, impl: object, repeats: int = 20,
         extra: dict[str, Any] = {"device_kernels": max(len(ev) for ev in t.events)}
         if span_calls > 0 and getattr(impl, "context", None) is not None:
             try:
-                span = queue_span(fn, impl=ocl, calls=span_calls, replays=t.repeats,
-                                  call_s=t.median_s, setup=setup)
+                span = queue_span(fn if graph_fn is None else graph_fn, impl=ocl,
+                                  calls=span_calls, replays=t.repeats, call_s=t.median_s,
+                                  setup=setup)
                 extra.update({"device_span_ms": span.median_ms, **span.extra})
+                note = _join(note, span.note)
             except Exception as exc:  # noqa: BLE001 - the kernel events still stand
                 note = _join(note, f"no queue span ({_one_line(exc)})")
         return t, DeviceTiming([_kernel_seconds(ev) for ev in t.events],

@@ -305,9 +305,12 @@ __kernel void composite(__global const REAL *albedo, __global const REAL *ao,
 
 #ifdef GPU_SHAPE
 
-/* f of SPEC stage 2 with the library cube root (a few instructions on GPUs) */
+/* f of SPEC stage 2 with the library cube root (a few instructions on GPUs). Both sides are
+ * computed and one is selected: as a branch (NVIDIA's compiler made one of the conditional
+ * expression) it kept each pixel's table loads behind the previous pixel's branch. */
 inline REAL lab_f_gpu(REAL t) {
-    return t > C_LAB_EPSILON ? cbrt(t) : t * C_LAB_SLOPE + C_LAB_OFFSET;
+    const REAL root = cbrt(t), line = t * C_LAB_SLOPE + C_LAB_OFFSET;
+    return select(line, root, (REAL_UINT)(t > C_LAB_EPSILON));
 }
 
 #if defined(IN_T) && defined(DECODE_LUT)
@@ -364,15 +367,19 @@ __kernel void lab_words(__global const uint *words, __global const REAL *restric
                 wd[c] = v;
             }
         }
+        /* every table load first, then the arithmetic: the loads of the four pixels overlap */
+        REAL dec[4 * CHANNELS];
+#pragma unroll
+        for (int k = 0; k < 4 * CHANNELS; ++k) dec[k] = table[CODE(k / CHANNELS, k % CHANNELS)];
         REAL l[4];
     #ifndef LSTAR_ONLY
         REAL av[4], bv[4];
     #endif
 #pragma unroll
         for (int j = 0; j < 4; ++j) {
-            const REAL r = table[CODE(j, 0)];
+            const REAL r = dec[j * CHANNELS];
     #if CHANNELS >= 3
-            const REAL g = table[CODE(j, 1)], b = table[CODE(j, 2)];
+            const REAL g = dec[j * CHANNELS + 1], b = dec[j * CHANNELS + 2];
     #else
             const REAL g = r, b = r;
     #endif
