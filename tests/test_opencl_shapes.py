@@ -119,7 +119,8 @@ def test_the_gpu_shape_is_a_define_of_the_same_programs(found) -> None:
 @pytest.mark.parametrize("channels", [1, 2, 3, 4])
 @pytest.mark.parametrize("groups", [1, 3, 0])
 def test_lab_and_lstar_from_uint8_words(gpu, ref, shape, channels: int, groups: int) -> None:
-    """Groups of four pixels a work-item (1, 3) or one pixel a work-item (0)."""
+    """Groups of four pixels a work-item (1, 3) or one pixel a work-item (0: from whole words
+    where the image's bytes are whole words, else byte by byte)."""
     backend, spy = gpu
     backend.impl.lab_groups = groups
     image = np.random.default_rng(channels).integers(0, 256, (*shape, channels), np.uint8)
@@ -129,7 +130,8 @@ def test_lab_and_lstar_from_uint8_words(gpu, ref, shape, channels: int, groups: 
                       lab_tolerance(want), shape)
         assert_within("lstar", backend, backend.lstar(image, linear=linear), want[..., 0],
                       1e-3, shape)
-    assert ("lab_words" if groups else "lab") in spy.names and "interleave" not in spy.names
+    one = "lab_word1" if shape[0] * shape[1] * channels % 4 == 0 else "lab"
+    assert ("lab_words" if groups else one) in spy.names and "interleave" not in spy.names
 
 
 @pytest.mark.parametrize("dtype", [np.uint16, np.float32])

@@ -615,8 +615,11 @@ class OpenCLBackend:
         if self._gpu:
             # a*b* interleaved by the kernel; uint8: 4 pixels (CHANNELS words) per work-item
             ab_out = None if lstar_only else self._empty((h, w, 2))
-            name, items = (("lab_words", -(-n // (4 * self.lab_groups)))
-                           if kind == "uint8" and self.lab_groups > 0 else ("lab", n))
+            name, items = "lab", n
+            if kind == "uint8" and self.lab_groups > 0:
+                name, items = "lab_words", -(-n // (4 * self.lab_groups))
+            elif kind == "uint8" and n * channels % 4 == 0:
+                name = "lab_word1"  # one pixel a work-item, its bytes from whole words
             if name == "lab_words" and self.lab_groups == 1 and n % 4 == 0:
                 defines.append("LAB_WHOLE")  # whole groups, one a work-item: no loop
             self._run(self.kernel("stages", name, *defines), (items,), image.data,
