@@ -255,6 +255,11 @@ def test_device_ratios() -> None:
     assert ratio_lines(ratios) == ["  device time b vs a: x 1.50×, y –"]
     assert device_ratios(rows[:2]) == {}
     assert ratio_lines({"b vs a": {"x": None}}) == []
+    # back to back: the later backends' span where they have one, the first's device time
+    rows[0]["device_span_ms"] = 100.0  # the first backend's span is never used
+    rows[2]["device_span_ms"] = 2.5
+    assert device_ratios(rows, span=True) == {"b vs a": {"x": 1.25, "y": None}}
+    assert device_ratios(rows) == ratios
 
 
 @needs_pocl
@@ -480,8 +485,16 @@ def test_quick_table_device_time(tmp_path: Path) -> None:
     assert kernels["frame_cold"] > kernels["frame_kept"]
     ratios = data["device_ratio"][f"opencl:pocl vs {names[0]}"]
     assert set(ratios) == stages and all(v is None for v in ratios.values())
+    # back to back behind a held queue: every stage but the cold frame (which uploads)
+    for stage in stages - {"frame_cold"}:
+        r = by[("opencl:pocl", stage)]
+        assert r["device_span_calls"] == 10 and r["device_span_held"] > 0, stage
+        assert math.isfinite(r["device_span_ms"]) and r["device_span_ms"] > 0, stage
+    assert "device_span_ms" not in by[("opencl:pocl", "frame_cold")]
+    assert f"opencl:pocl vs {names[0]}" in data["device_span_ratio"]
     header = (tmp_path / "table.csv").read_text().splitlines()[0].split(",")
-    assert {"median_ms", "device_ms", "device_clock", "device_note"} <= set(header)
+    assert {"median_ms", "device_ms", "device_clock", "device_span_ms",
+            "device_note"} <= set(header)
 
 
 def test_quick_error(tmp_path: Path) -> None:

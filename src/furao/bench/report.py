@@ -66,6 +66,8 @@ def table_md(result: dict[str, Any]) -> str:
             ratio = "" if "ratio_vs_paper" not in r else f" (×{_ms(r['ratio_vs_paper'])})"
             runs = f" [{r['repeats']}]" if r["repeats"] < 20 else ""
             device = "" if r.get("device_ms") is None else f"; device {_ms(r['device_ms'])}"
+            if r.get("device_span_ms") is not None:
+                device += f", back to back {_ms(r['device_span_ms'])}"
             cells.append(f"{_ms(r['median_ms'])}{ratio}{device}{runs}")
         paper = next((by[(n, s)].get("paper_ms") for n in names if (n, s) in by), None)
         cells.append(_ms(paper) if paper else "")
@@ -76,6 +78,9 @@ def table_md(result: dict[str, Any]) -> str:
     out = [_md(header, body)]
     ratios = {pair: per for pair, per in (result.get("device_ratio") or {}).items()
               if any(v is not None for v in per.values())}
+    for pair, per in (result.get("device_span_ratio") or {}).items():
+        if ratios.get(pair) not in (None, per):
+            ratios[f"{pair}, back to back"] = per
     if ratios:
         rrows = [[what[s]] + [("–" if per.get(s) is None else f"{per[s]:.2f}×")
                               for per in ratios.values()] for s in stages]
