@@ -184,6 +184,7 @@ def main() -> int:
     want_l = ref.lstar(images_host[0])
     for variant, vec in (("lstar_plain", False), ("lstar_vec4_lut", 4), ("lstar_vec16_lut", 16),
                          ("lstar_words1_lut", 1)):
+        lstar_out[0].fill_(float("nan"))  # a pixel left unwritten fails the check
         impl.lstar_into(images[0], lstar_out[0], linear=False, vectorised=vec)
         checks[variant] = check(variant, lstar_out[0].numpy(), want_l, atol=1e-3)
         record(variant, time_graph(dev, lambda i, v=vec: impl.lstar_into(
@@ -257,14 +258,17 @@ def main() -> int:
     for name, f in (("lab", lab), ("height", height), ("blur", blur), ("albedo", albedo),
                     ("texture_surface", surface)):
         record(name, time_graph(dev, f, SETS, args.reps, args.replays))
-    # L*a*b* one pixel a thread (the kernel before the 4-pixel one)
-    b0["lstar"].zero_()
-    impl.lab_into(b0["image"], b0["lstar"], b0["ab"], linear=False, vectorised=False)
-    checks["lab_plain_L"] = check("lab plain L*", b0["lstar"].numpy(), want_l, atol=1e-3)
-    checks["lab_plain_ab"] = check("lab plain a*b*", b0["ab"].numpy(), want_ab, atol=1e-3)
-    record("lab_plain", time_graph(dev, lambda i: impl.lab_into(
-        bufs[i]["image"], bufs[i]["lstar"], bufs[i]["ab"], linear=False, vectorised=False),
-        SETS, args.reps, args.replays))
+    # L*a*b* one pixel a thread: of byte loads (the kernel before the 4-pixel one), and from
+    # the words that hold the pixel's bytes
+    for variant, vec in (("lab_plain", False), ("lab_words1", 1)):
+        b0["lstar"].fill_(float("nan"))
+        b0["ab"].fill_(float("nan"))
+        impl.lab_into(b0["image"], b0["lstar"], b0["ab"], linear=False, vectorised=vec)
+        checks[f"{variant}_L"] = check(f"{variant} L*", b0["lstar"].numpy(), want_l, atol=1e-3)
+        checks[f"{variant}_ab"] = check(f"{variant} a*b*", b0["ab"].numpy(), want_ab, atol=1e-3)
+        record(variant, time_graph(dev, lambda i, v=vec: impl.lab_into(
+            bufs[i]["image"], bufs[i]["lstar"], bufs[i]["ab"], linear=False, vectorised=v),
+            SETS, args.reps, args.replays))
     # the blur with its tap loop at run time (the kernels before fixed tap counts)
     impl.blur_static_taps = 0
     blur(0)

@@ -229,8 +229,8 @@ def test_vectorised_lstar(wb: backends.Backend, ref: backends.Backend,
 @pytest.mark.parametrize("linear", [False, True])
 def test_vectorised_lab(wb: backends.Backend, rng: np.random.Generator, channels: int,
                         linear: bool) -> None:
-    """The 4-pixels-a-thread uint8 L*a*b* kernel and the one-pixel kernel, against
-    colour-science in float64."""
+    """The 4-pixels-a-thread uint8 L*a*b* kernel and the one-pixel kernels (from words, from
+    bytes), against colour-science in float64."""
     cs = pytest.importorskip("colour")
     image = rng.integers(0, 256, (76, 60, channels), dtype=np.uint8)
     rgb = image[..., [0, 0, 0] if channels < 3 else [0, 1, 2]] / 255.0
@@ -241,7 +241,7 @@ def test_vectorised_lab(wb: backends.Backend, rng: np.random.Generator, channels
     want = cs.XYZ_to_Lab(xyz, cs.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"])
     impl = wb.impl
     dev = impl.to_device(image)
-    for vec in (True, False):
+    for vec in (True, 1, False):
         lstar = wp.empty((76, 60), dtype=float, device=impl.wp_device)
         ab = wp.empty((76, 60, 2), dtype=float, device=impl.wp_device)
         impl.lab_into(dev, lstar, ab, linear=linear, vectorised=vec)

@@ -275,16 +275,23 @@ class WarpBackend:
         return lstar, ab
 
     def lab_into(self, image: wp.array, lstar: wp.array, ab: wp.array, *,
-                 linear: bool, vectorised: bool = True) -> None:
+                 linear: bool, vectorised: bool | int = True) -> None:
         """L* (H, W) and a*b* (H, W, 2) of ``image`` into the given float32 arrays.
 
         uint8 images take the 4-pixels-a-thread kernel where the pixel count and the
-        buffers' alignment allow it (``vectorised=False``: the one-pixel-a-thread kernel).
+        buffers' alignment allow it (``vectorised=1``: one pixel a thread from whole words;
+        False: the one-pixel-a-thread kernel of byte loads).
         """
         h, w, c = image.shape
         n = h * w
         kind = _np_dtype(image)
         lut = kind == "uint8"
+        if (vectorised == 1 and vectorised is not True and lut and n * c % 4 == 0
+                and image.ptr % 4 == 0):
+            self._launch(K.lab_u8_words_kernel(c), (n,), [
+                self._flat(image, wp.uint32, n * c // 4), self._luts[linear],
+                self._flat(lstar, float, n), self._flat(ab, wp.vec2, n)])
+            return
         if (vectorised and lut and n % 4 == 0 and image.ptr % 4 == 0 and lstar.ptr % 16 == 0
                 and ab.ptr % 16 == 0):
             self._launch(K.lab_u8_kernel(c), (n // 4,), [

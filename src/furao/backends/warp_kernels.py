@@ -256,9 +256,24 @@ def lstar_u8_kernel(channels: int) -> Any:
     return _variant(("lstar_u8", channels), build)
 
 
+@wp.func
+def pixel_codes(words: wp.array(dtype=wp.uint32), p: int, channels: int) -> wp.vec3i:
+    """The R, G, B byte codes of pixel p of a uint8 image seen as 32-bit words, read from the
+    one or two words that hold its ``channels`` bytes (grey: the one code three times)."""
+    first = p * channels
+    low = wp.uint64(words[first >> 2])
+    pair = low | (wp.uint64(words[(first + channels - 1) >> 2]) << wp.uint64(32))
+    shift = wp.uint64(8 * (first & 3))
+    c0 = int((pair >> shift) & wp.uint64(255))
+    if channels < 3:
+        return wp.vec3i(c0, c0, c0)
+    return wp.vec3i(c0, int((pair >> (shift + wp.uint64(8))) & wp.uint64(255)),
+                    int((pair >> (shift + wp.uint64(16))) & wp.uint64(255)))
+
+
 def lstar_u8_words_kernel(channels: int) -> Any:
-    """L* of a uint8 image, 1 pixel per thread from the one or two 32-bit words that hold its
-    ``channels`` bytes: a warp's loads and its stores are each one contiguous run (the
+    """L* of a uint8 image, 1 pixel per thread from the words that hold its bytes
+    (:func:`pixel_codes`): a warp's loads and its stores are each one contiguous run (the
     4-pixel kernel's loads and stores stride 4·``channels`` and 16 bytes across a warp)."""
 
     def build() -> Any:
@@ -266,22 +281,35 @@ def lstar_u8_words_kernel(channels: int) -> Any:
         def lstar1w(words: wp.array(dtype=wp.uint32), lut: wp.array(dtype=float),
                     out: wp.array(dtype=float)):
             p = wp.tid()
-            first = p * channels
-            low = wp.uint64(words[first >> 2])
-            pair = low | (wp.uint64(words[(first + channels - 1) >> 2]) << wp.uint64(32))
-            shift = wp.uint64(8 * (first & 3))
-            c0 = int((pair >> shift) & wp.uint64(255))
+            c = pixel_codes(words, p, channels)
             if wp.static(channels < 3):
-                yv = lut[c0]
+                yv = lut[c[0]]
             else:
-                c1 = int((pair >> (shift + wp.uint64(8))) & wp.uint64(255))
-                c2 = int((pair >> (shift + wp.uint64(16))) & wp.uint64(255))
-                yv = Y_ROW[0] * lut[c0] + Y_ROW[1] * lut[c1] + Y_ROW[2] * lut[c2]
+                yv = Y_ROW[0] * lut[c[0]] + Y_ROW[1] * lut[c[1]] + Y_ROW[2] * lut[c[2]]
             out[p] = lstar_of_y(yv)
 
         return lstar1w
 
     return _variant(("lstar_u8_words", channels), build)
+
+
+def lab_u8_words_kernel(channels: int) -> Any:
+    """L* and a*b* of a uint8 image, 1 pixel per thread from the words that hold its bytes
+    (:func:`pixel_codes`); L* one float and a*b* one pair a thread."""
+
+    def build() -> Any:
+        @wp.kernel(module="unique", module_options=_OPTIONS)
+        def lab1w(words: wp.array(dtype=wp.uint32), lut: wp.array(dtype=float),
+                  lstar: wp.array(dtype=float), ab: wp.array(dtype=wp.vec2)):
+            p = wp.tid()
+            c = pixel_codes(words, p, channels)
+            lab_v = lab_of_rgb(wp.vec3(lut[c[0]], lut[c[1]], lut[c[2]]))
+            lstar[p] = lab_v[0]
+            ab[p] = wp.vec2(lab_v[1], lab_v[2])
+
+        return lab1w
+
+    return _variant(("lab_u8_words", channels), build)
 
 
 def lab_u8_kernel(channels: int) -> Any:
