@@ -6,7 +6,8 @@ buffer pool, and once in new buffers) and of its
 orthographic SSAO kernel (``ssao_tile``: "quad2", "quad", "texel", "global"), and for the
 Warp CUDA backend's default, in one run:
 
-- checked first: L* against colour-science in float64 (largest |ΔL*|), A against the Warp
+- checked first, each L* variant on an image of its own: L* against colour-science in float64
+  (largest |ΔL*|), a*b* against the NumPy backend in float64, A against the Warp
   CUDA backend's A over the whole frame (SPEC's agreement rule: largest |ΔA|, the share of
   pixels within 1e-3, mean |ΔA|), the kernels that ran named;
 - then timed on the device (:func:`furao.bench.timing.measure_stage`, medians): OpenCL as
@@ -103,8 +104,8 @@ def rotating(call: Callable[[Any], object], inputs: list[Any]) -> Callable[[], o
 def lstar_rows(ocl: Any, peer: Any, image: np.ndarray, repeats: int) -> dict[str, Any]:
     """L* and L*a*b* from uint8 RGB: each ``lab_groups`` of OpenCL, and Warp's kernel; then
     OpenCL's default and Warp's over rotating inputs."""
-    ref = lstar_reference(image)
     impl, names = ocl.impl, KernelNames(ocl.impl)
+    numpy64 = backends.get("numpy", "float64")
     dev = ocl.prepare_image(image)
     pdev = peer.prepare_image(image)
     shifted = [np.ascontiguousarray(np.roll(image, 97 * k, axis=1))
@@ -115,11 +116,19 @@ def lstar_rows(ocl: Any, peer: Any, image: np.ndarray, repeats: int) -> dict[str
     for lstar_only, label in ((True, "lstar"), (False, "lab")):
         rows: dict[str, Any] = {}
         run = partial(impl.lab, dev, linear=False, lstar_only=lstar_only)
-        for groups in LAB_GROUPS:
+        for k, groups in enumerate(LAB_GROUPS):
             impl.lab_groups = groups
-            got = impl.to_numpy(run()[0]).astype(np.float64)
-            rows[f"groups={groups}"] = {"kernels": names.of(run),
-                                        "max_abs_dlstar": float(np.max(np.abs(got - ref))),
+            # each variant checked on an image of its own: a buffer the pool hands back
+            # with another variant's output cannot pass
+            own = np.ascontiguousarray(np.roll(image, 31 * (k + 1), axis=0))
+            lstar, ab = impl.lab(ocl.prepare_image(own), linear=False, lstar_only=lstar_only)
+            check = {"max_abs_dlstar": float(np.max(np.abs(
+                impl.to_numpy(lstar).astype(np.float64) - lstar_reference(own))))}
+            if ab is not None:
+                check["max_abs_dab"] = float(np.max(np.abs(
+                    impl.to_numpy(ab).astype(np.float64)
+                    - numpy64.lab(own, linear=False)[..., 1:])))
+            rows[f"groups={groups}"] = {"kernels": names.of(run), **check,
                                         **timed(impl, run, repeats)}
         impl.lab_groups = 1
         # outputs in new buffers every call (the backend before its buffer pool)
@@ -239,8 +248,9 @@ def main(argv: list[str] | None = None) -> int:
     result["ssao"] = ssao_rows(ocl, peer, image, args.samples, args.repeats)
     for stage, rows in (*result["lab"].items(), *result["ssao"].items()):
         for variant, row in rows.items():
-            extra = "".join(f" {k}={row[k]:.3g}" for k in ("max_abs_dlstar", "max_abs_da",
-                                                           "share_within_1e-3") if k in row)
+            extra = "".join(f" {k}={row[k]:.3g}" for k in ("max_abs_dlstar", "max_abs_dab",
+                                                           "max_abs_da", "share_within_1e-3")
+                            if k in row)
             log(f"{stage:10s} {variant:20s} device {row.get('device_ms') or float('nan'):.4f}"
                 f" ms, back to back {row.get('device_span_ms') or float('nan'):.4f} ms"
                 f"{extra} {','.join(row.get('kernels', []))}")

@@ -43,7 +43,7 @@ step profile 300 ncu --profile-from-start off --clock-control none --print-units
   --section SchedulerStats --section ComputeWorkloadAnalysis --section MemoryWorkloadAnalysis \
   --section InstructionStats python3 benchmarks/profile_gpu.py
 step profile_lstar 120 ncu --profile-from-start off --clock-control none --print-units base \
-  --kernel-name regex:'lstar|lab4' --section SpeedOfLight --section MemoryWorkloadAnalysis \
+  --kernel-name regex:'lstar|lab4|lab1w' --section SpeedOfLight --section MemoryWorkloadAnalysis \
   --section MemoryWorkloadAnalysis_Tables --section WarpStateStats --section Occupancy \
   --section InstructionStats python3 benchmarks/profile_gpu.py --no-scene
 case $steps in *",profile,"*)

@@ -255,10 +255,11 @@ def test_device_ratios() -> None:
     assert ratio_lines(ratios) == ["  device time b vs a: x 1.50×, y –"]
     assert device_ratios(rows[:2]) == {}
     assert ratio_lines({"b vs a": {"x": None}}) == []
-    # back to back: the later backends' span where they have one, the first's device time
-    rows[0]["device_span_ms"] = 100.0  # the first backend's span is never used
+    # back to back: each backend's span where it has one, else its device time
     rows[2]["device_span_ms"] = 2.5
     assert device_ratios(rows, span=True) == {"b vs a": {"x": 1.25, "y": None}}
+    rows[0]["device_span_ms"] = 5.0
+    assert device_ratios(rows, span=True) == {"b vs a": {"x": 0.5, "y": None}}
     assert device_ratios(rows) == ratios
 
 
@@ -553,3 +554,29 @@ def test_queue_span_times_back_to_back_kernels_behind_a_held_queue() -> None:
     assert span.extra == {"device_span_calls": 4, "device_span_held": 1.0}
     assert min(span.samples_s) >= kernel_s * len(events) * 0.5
     assert max(span.samples_s) < 0.5
+
+
+def test_queue_span_of_work_that_waits_for_the_device_has_no_samples() -> None:
+    """Work that synchronises cannot be held behind a kernel: every replay is dropped (each
+    with a longer hold than the last), and the timing says why; the budget caps replays."""
+    from furao import backends
+    from furao.bench.timing import queue_span
+
+    try:
+        backend = backends.get("opencl:pocl")
+    except Exception as exc:  # noqa: BLE001 - no PoCL here
+        pytest.skip(f"no PoCL device ({exc})")
+    impl = backend.impl
+    image = impl.to_device(np.random.default_rng(4).integers(0, 256, (16, 16, 3), np.uint8))
+
+    def waits() -> None:
+        impl.lab(image, linear=False, lstar_only=True)
+        impl.synchronize()
+
+    waits()
+    span = queue_span(waits, impl=impl, calls=2, replays=3, call_s=1e-4)
+    assert span.samples_s == [] and span.median_ms is None
+    assert span.extra["device_span_held"] == 0.0 and "waits for the device" in span.note
+    capped = queue_span(lambda: impl.lab(image, linear=False, lstar_only=True), impl=impl,
+                        calls=10, replays=50, call_s=0.01, budget_s=0.3)
+    assert len(capped.samples_s) <= 3 and capped.extra["device_span_calls"] == 3

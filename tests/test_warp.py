@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from typing import Any
 
 import numpy as np
 import pytest
@@ -223,6 +224,37 @@ def test_vectorised_lstar(wb: backends.Backend, ref: backends.Backend,
     # an odd pixel count takes the one-pixel-a-thread kernel
     np.testing.assert_allclose(wb.lstar(image[:11, :13], linear=linear),
                                want[:11, :13], atol=1e-3, rtol=0)
+
+
+def test_vectorised_picks_the_kernel_it_names(wb: backends.Backend,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each ``vectorised`` value runs its own kernel (1 is not True, though 1 == True)."""
+    impl = wb.impl
+    ran: list[str] = []
+    real = impl._launch
+
+    def spy(kernel: Any, dim: Any, inputs: list[Any]) -> None:
+        ran.append(kernel.key)
+        real(kernel, dim, inputs)
+
+    monkeypatch.setattr(impl, "_launch", spy)
+    dev = impl.to_device(np.zeros((76, 60, 3), dtype=np.uint8) + 7)
+    lstar = wp.empty((76, 60), dtype=float, device=impl.wp_device)
+    ab = wp.empty((76, 60, 2), dtype=float, device=impl.wp_device)
+    for vec, name in ((1, "lstar1w"), (4, "lstar4"), (True, "lstar4"), (16, "lstar16"),
+                      (False, "lab")):
+        ran.clear()
+        impl.lstar_into(dev, lstar, linear=False, vectorised=vec)
+        assert [k.rsplit("_", 1)[-1] for k in ran] == [name], (vec, ran)
+    for vec, name in ((1, "lab1w"), (True, "lab4"), (4, "lab4"), (False, "lab")):
+        ran.clear()
+        impl.lab_into(dev, lstar, ab, linear=False, vectorised=vec)
+        assert [k.rsplit("_", 1)[-1] for k in ran] == [name], (vec, ran)
+    for bad in (2, 1.0, np.True_):
+        with pytest.raises(FuraoError, match="vectorised="):
+            impl.lstar_into(dev, lstar, linear=False, vectorised=bad)
+    with pytest.raises(FuraoError, match="vectorised="):
+        impl.lab_into(dev, lstar, ab, linear=False, vectorised=16)
 
 
 @pytest.mark.parametrize("channels", [1, 2, 3, 4])

@@ -148,6 +148,17 @@ def _np_dtype(array: wp.array) -> str:
     return np.dtype(wp.dtype_to_numpy(array.dtype)).name
 
 
+def _pixels_a_thread(vectorised: bool | int, allowed: tuple[int, ...]) -> int:
+    """Pixels a thread that ``vectorised`` asks of a uint8 colour kernel: True is the
+    default (4), False the one-pixel kernel of byte loads (0)."""
+    if vectorised is True or vectorised is False:
+        return 4 if vectorised else 0
+    if type(vectorised) is not int or vectorised not in allowed[1:]:
+        raise FuraoError(f"vectorised={vectorised!r}: use True, False or one of "
+                         f"{', '.join(map(str, allowed[1:]))} (pixels a thread)")
+    return vectorised
+
+
 class WarpBackend:
     """Every SPEC stage as Warp kernels on one Warp device, float32."""
 
@@ -280,20 +291,21 @@ class WarpBackend:
 
         uint8 images take the 4-pixels-a-thread kernel where the pixel count and the
         buffers' alignment allow it (``vectorised=1``: one pixel a thread from whole words;
-        False: the one-pixel-a-thread kernel of byte loads).
+        False: the one-pixel-a-thread kernel of byte loads). A kernel the image does not
+        allow falls back to the one of byte loads.
         """
         h, w, c = image.shape
         n = h * w
         kind = _np_dtype(image)
         lut = kind == "uint8"
-        if (vectorised == 1 and vectorised is not True and lut and n * c % 4 == 0
-                and image.ptr % 4 == 0):
+        per_thread = _pixels_a_thread(vectorised, (0, 1, 4))
+        if per_thread == 1 and lut and n * c % 4 == 0 and image.ptr % 4 == 0:
             self._launch(K.lab_u8_words_kernel(c), (n,), [
                 self._flat(image, wp.uint32, n * c // 4), self._luts[linear],
                 self._flat(lstar, float, n), self._flat(ab, wp.vec2, n)])
             return
-        if (vectorised and lut and n % 4 == 0 and image.ptr % 4 == 0 and lstar.ptr % 16 == 0
-                and ab.ptr % 16 == 0):
+        if (per_thread == 4 and lut and n % 4 == 0 and image.ptr % 4 == 0
+                and lstar.ptr % 16 == 0 and ab.ptr % 16 == 0):
             self._launch(K.lab_u8_kernel(c), (n // 4,), [
                 self._flat(image, wp.uint32, n * c // 4), self._luts[linear],
                 self._flat(lstar, wp.vec4, n // 4), self._flat(ab, wp.vec4, n // 2)])
@@ -309,18 +321,20 @@ class WarpBackend:
         a thread) where the pixel count and the buffers' alignment allow it. ``vectorised``
         picks the kernel for benchmarks: True or 4 (that one), 16 (16 pixels a thread), 1
         (one pixel a thread from whole words), or False (the one-pixel-a-thread kernel of
-        byte loads, the reference peer).
+        byte loads, the reference peer, also taken where the image does not allow the one
+        asked for).
         """
         h, w, c = image.shape
         n = h * w
         kind = _np_dtype(image)
+        per_thread = _pixels_a_thread(vectorised, (0, 1, 4, 16))
         width = 0
-        if vectorised is not False and kind == "uint8" and out.ptr % 16 == 0:
-            if vectorised == 16 and n % 16 == 0 and image.ptr % 16 == 0:
+        if kind == "uint8" and out.ptr % 16 == 0:
+            if per_thread == 16 and n % 16 == 0 and image.ptr % 16 == 0:
                 width = 16
-            elif vectorised in (True, 4) and n % 4 == 0 and image.ptr % 4 == 0:
+            elif per_thread == 4 and n % 4 == 0 and image.ptr % 4 == 0:
                 width = 4
-            elif vectorised == 1 and n * c % 4 == 0 and image.ptr % 4 == 0:
+            elif per_thread == 1 and n * c % 4 == 0 and image.ptr % 4 == 0:
                 width = 1
         if width == 1:
             self._launch(K.lstar_u8_words_kernel(c), (n,), [

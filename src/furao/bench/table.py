@@ -236,15 +236,14 @@ def device_ratios(rows: list[dict[str, Any]], *,
                   span: bool = False) -> dict[str, dict[str, float | None]]:
     """Per stage, each later backend's device time over the first backend's.
 
-    Keyed "<later> vs <first>"; a stage without both device times gives None. ``span``: the
-    later backends' back-to-back time (``device_span_ms``, OpenCL's counterpart of a graph
-    replay) where they have one, else their device time.
+    Keyed "<later> vs <first>"; a stage without both device times gives None. ``span``: each
+    backend's back-to-back time where it has one (``device_span_ms``: OpenCL's counterpart
+    of a graph replay), else its device time (a graph replay on Warp CUDA).
     """
     names = list(dict.fromkeys(r["backend"] for r in rows))
-    first_name = names[0] if names else ""
     by = {(r["backend"], r["stage"]):
-          (r.get("device_span_ms") or r.get("device_ms")
-           if span and r["backend"] != first_name else r.get("device_ms")) for r in rows}
+          (r.get("device_span_ms") or r.get("device_ms") if span else r.get("device_ms"))
+          for r in rows}
     stages = list(dict.fromkeys(r["stage"] for r in rows))
     out: dict[str, dict[str, float | None]] = {}
     first = names[0] if names else ""

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import statistics
 import time
+import weakref
 from collections.abc import Callable
 from contextlib import AbstractContextManager, nullcontext, suppress
 from dataclasses import dataclass, field
@@ -359,65 +360,90 @@ class _QueueHold:
         self._kernel = cl.Kernel(cl.Program(impl.context, _HOLD_SOURCE).build(), "furao_hold")
         self._buffer = cl.Buffer(impl.context, cl.mem_flags.READ_WRITE, size=4)
         cl.enqueue_fill_buffer(self._queue, self._buffer, np.float32(1.0), 0, 4).wait()
-        self._per_step_s = self._calibrate()
+        self._launch(1 << 10)[0].wait()  # first launch: untimed
+        self._per_step_s = 1e-9
+        self.measured(self._launch(1 << 14))
 
-    def _launch(self, steps: int) -> Any:
-        return self._kernel(self._queue, (1,), (1,), self._buffer, self._np.int32(steps))
+    def _launch(self, steps: int) -> tuple[Any, int]:
+        """The kernel for ``steps`` steps: its event, and the steps."""
+        return self._kernel(self._queue, (1,), (1,), self._buffer, self._np.int32(steps)), steps
 
-    def _calibrate(self) -> float:
-        steps = 1 << 14
-        self._launch(steps).wait()  # first launch: untimed
-        event = self._launch(steps)
+    def hold(self, seconds: float) -> tuple[Any, int]:
+        """Enqueue the kernel for about ``seconds`` and flush the queue."""
+        held = self._launch(int(min(max(seconds / self._per_step_s, 1), 2**30)))
+        self._queue.flush()
+        return held
+
+    def running(self, held: tuple[Any, int]) -> bool:
+        """Whether a hold is still running (the work enqueued behind it waits)."""
+        self._queue.flush()
+        return bool(held[0].command_execution_status
+                    != self._cl.command_execution_status.COMPLETE)
+
+    def measured(self, held: tuple[Any, int]) -> float:
+        """Wait for a hold and refine the time a step takes from it; its duration, s."""
+        event, steps = held
         event.wait()
-        return max((event.profile.end - event.profile.start) * 1e-9 / steps, 1e-12)
-
-    def hold(self, seconds: float) -> Any:
-        """Enqueue the kernel for about ``seconds``; its event."""
-        steps = int(min(max(seconds / self._per_step_s, 1), 2**30))
-        return self._launch(steps)
-
-    def running(self, event: Any) -> bool:
-        return bool(event.command_execution_status != self._cl.command_execution_status.COMPLETE)
+        seconds = (event.profile.end - event.profile.start) * 1e-9
+        self._per_step_s = max(seconds / steps, 1e-12)
+        return seconds
 
 
-_holds: dict[int, _QueueHold] = {}
+_holds: weakref.WeakKeyDictionary[Any, _QueueHold] = weakref.WeakKeyDictionary()
+
+#: The longest a queue is held for one replay, s.
+_LONGEST_HOLD_S = 4.0
 
 
 def queue_span(fn: Callable[[], object], *, impl: Any, calls: int, replays: int,
-               call_s: float, setup: Callable[[], object] | None = None) -> DeviceTiming:
+               call_s: float, setup: Callable[[], object] | None = None,
+               budget_s: float | None = None) -> DeviceTiming:
     """Device time per call of ``calls`` back-to-back calls of ``fn`` on an OpenCL queue.
 
-    Each replay enqueues a kernel that holds the queue for about twice the host time of the
-    calls (``call_s`` a call), enqueues the calls behind it, and times from the holding
-    kernel's end to the last recorded kernel's end. Only replays whose calls were all
-    enqueued while the queue was still held count (otherwise the span would include host
-    gaps: work that waits for the device, such as a blocking copy, cannot be timed this way);
-    ``device_span_held`` is their share, and with none the timing has no samples.
+    Each replay enqueues a kernel that holds the queue (first for twice the host time of the
+    calls, ``call_s`` a call, then for twice the enqueueing time the replays measure),
+    enqueues the calls behind it, and times from the holding kernel's end to the last
+    recorded kernel's end. Only replays whose calls were all enqueued while the queue was
+    still held count; after one that was not, the next hold is twice as long (at most
+    4 s). ``device_span_held`` is the share of replays that counted; with none the timing
+    has no samples and says why. ``budget_s`` caps the replays (never fewer than 3) and,
+    for slow work, the calls a replay.
     """
-    key = impl.queue.int_ptr
-    hold = _holds.get(key)
+    hold = _holds.get(impl)
     if hold is None:
-        hold = _holds[key] = _QueueHold(impl)
+        hold = _holds[impl] = _QueueHold(impl)
+    call_s = max(call_s, 1e-6)
+    if budget_s is not None:
+        calls = max(1, min(calls, int(budget_s / (9.0 * call_s))))
+        replays = max(3, min(replays, int(budget_s / (3.0 * calls * call_s))))
+    hold_s = max(2.0 * calls * call_s, 2e-4)
     samples: list[float] = []
     held = 0
     for _ in range(replays):
         impl.synchronize()
-        busy = hold.hold(max(2.0 * calls * call_s, 2e-4))
+        busy = hold.hold(hold_s)
+        start = time.perf_counter()
         with impl.record_events() as events:
             for _ in range(calls):
                 if setup is not None:
                     setup()
                 fn()
+        enqueue_s = time.perf_counter() - start
         was_held = hold.running(busy)
         if not events:
             return DeviceTiming([], "opencl-queue-span", note="no kernels enqueued")
         events[-1].wait()
-        busy.wait()
+        hold.measured(busy)  # also refines the time a step takes
         if was_held:
             held += 1
-            samples.append((events[-1].profile.end - busy.profile.end) * 1e-9 / calls)
-    return DeviceTiming(samples, "opencl-queue-span",
-                        note="" if samples else "the work waits for the device: no span",
+            samples.append((events[-1].profile.end - busy[0].profile.end) * 1e-9 / calls)
+            hold_s = max(hold_s, 2.0 * enqueue_s)
+        else:
+            hold_s = min(max(2.0 * hold_s, 2.0 * enqueue_s), _LONGEST_HOLD_S)
+    note = "" if samples else (
+        f"no span: the calls were never all enqueued within a hold of up to {hold_s:.3g} s "
+        "(the work waits for the device, or enqueueing it takes longer)")
+    return DeviceTiming(samples, "opencl-queue-span", note=note,
                         extra={"device_span_calls": calls, "device_span_held": held / replays})
 
 
@@ -451,7 +477,7 @@ def measure_stage(fn: Callable[[], object], *, impl: object, repeats: int = 20,
             try:
                 span = queue_span(fn if graph_fn is None else graph_fn, impl=ocl,
                                   calls=span_calls, replays=t.repeats, call_s=t.median_s,
-                                  setup=setup)
+                                  setup=setup, budget_s=budget_s)
                 extra.update({"device_span_ms": span.median_ms, **span.extra})
                 note = _join(note, span.note)
             except Exception as exc:  # noqa: BLE001 - the kernel events still stand
