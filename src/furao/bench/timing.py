@@ -394,6 +394,9 @@ _holds: weakref.WeakKeyDictionary[Any, _QueueHold] = weakref.WeakKeyDictionary()
 #: The longest a queue is held for one replay, s.
 _LONGEST_HOLD_S = 4.0
 
+#: Replays in a row not held, each with a longer hold, after which :func:`queue_span` stops.
+_MISSES = 3
+
 
 def queue_span(fn: Callable[[], object], *, impl: Any, calls: int, replays: int,
                call_s: float, setup: Callable[[], object] | None = None,
@@ -405,9 +408,10 @@ def queue_span(fn: Callable[[], object], *, impl: Any, calls: int, replays: int,
     enqueues the calls behind it, and times from the holding kernel's end to the last
     recorded kernel's end. Only replays whose calls were all enqueued while the queue was
     still held count; after one that was not, the next hold is twice as long (at most
-    4 s). ``device_span_held`` is the share of replays that counted; with none the timing
-    has no samples and says why. ``budget_s`` caps the replays (never fewer than 3) and,
-    for slow work, the calls a replay.
+    4 s), and after three in a row it stops (work that waits for the device, such as a new
+    buffer on some drivers, is never held). ``device_span_held`` is the share of the replays
+    run that counted; with none the timing has no samples and says why. ``budget_s`` caps
+    the replays (never fewer than 3) and, for slow work, the calls a replay.
     """
     hold = _holds.get(impl)
     if hold is None:
@@ -418,8 +422,11 @@ def queue_span(fn: Callable[[], object], *, impl: Any, calls: int, replays: int,
         replays = max(3, min(replays, int(budget_s / (3.0 * calls * call_s))))
     hold_s = max(2.0 * calls * call_s, 2e-4)
     samples: list[float] = []
-    held = 0
-    for _ in range(replays):
+    held = missed = 0
+    for replay in range(replays):
+        if missed >= _MISSES:  # the work waits for the device: a longer hold cannot help
+            replays = replay
+            break
         impl.synchronize()
         busy = hold.hold(hold_s)
         start = time.perf_counter()
@@ -436,15 +443,18 @@ def queue_span(fn: Callable[[], object], *, impl: Any, calls: int, replays: int,
         hold.measured(busy)  # also refines the time a step takes
         if was_held:
             held += 1
+            missed = 0
             samples.append((events[-1].profile.end - busy[0].profile.end) * 1e-9 / calls)
             hold_s = max(hold_s, 2.0 * enqueue_s)
         else:
+            missed += 1
             hold_s = min(max(2.0 * hold_s, 2.0 * enqueue_s), _LONGEST_HOLD_S)
     note = "" if samples else (
         f"no span: the calls were never all enqueued within a hold of up to {hold_s:.3g} s "
         "(the work waits for the device, or enqueueing it takes longer)")
     return DeviceTiming(samples, "opencl-queue-span", note=note,
-                        extra={"device_span_calls": calls, "device_span_held": held / replays})
+                        extra={"device_span_calls": calls,
+                               "device_span_held": held / max(replays, 1)})
 
 
 def measure_stage(fn: Callable[[], object], *, impl: object, repeats: int = 20,
