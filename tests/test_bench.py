@@ -9,6 +9,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -22,7 +23,7 @@ from furao.bench.height import pearson, spearman
 from furao.bench.report import update_doc
 from furao.bench.scaling import loglog_slope
 from furao.bench.table import device_ratios, ratio_lines
-from furao.bench.timing import measure_stage
+from furao.bench.timing import measure_stage, queue_span
 from furao.cli import main as cli_main
 from furao.reference import reference_ao, texture_surface
 from furao.sampling import gaussian_weights
@@ -528,17 +529,19 @@ def test_quick_scaling_and_height(tmp_path: Path) -> None:
     assert row["hemisphere L*/100 rmse"] > 0.0
 
 
-def test_queue_span_times_back_to_back_kernels_behind_a_held_queue() -> None:
-    """On PoCL: the calls run after the holding kernel, one after another, so a call's span
-    is at least its shortest kernel and the queue was held for every replay."""
-    from furao import backends
-    from furao.bench.timing import queue_span
-
+@pytest.fixture
+def pocl_impl() -> Any:
+    """The PoCL OpenCL backend's implementation object (skips without PoCL)."""
     try:
-        backend = backends.get("opencl:pocl")
+        return backends.get("opencl:pocl").impl
     except Exception as exc:  # noqa: BLE001 - no PoCL here
         pytest.skip(f"no PoCL device ({exc})")
-    impl = backend.impl
+
+
+def test_queue_span_times_back_to_back_kernels_behind_a_held_queue(pocl_impl: Any) -> None:
+    """On PoCL: the calls run after the holding kernel, one after another, so a call's span
+    is at least its shortest kernel and the queue was held for every replay."""
+    impl = pocl_impl
     image = impl.to_device(np.random.default_rng(3).integers(0, 256, (64, 96, 3), np.uint8))
 
     def call() -> object:
@@ -556,17 +559,10 @@ def test_queue_span_times_back_to_back_kernels_behind_a_held_queue() -> None:
     assert max(span.samples_s) < 0.5
 
 
-def test_queue_span_of_work_that_waits_for_the_device_has_no_samples() -> None:
+def test_queue_span_of_work_that_waits_for_the_device_has_no_samples(pocl_impl: Any) -> None:
     """Work that synchronises cannot be held behind a kernel: every replay is dropped (each
     with a longer hold than the last), and the timing says why; the budget caps replays."""
-    from furao import backends
-    from furao.bench.timing import queue_span
-
-    try:
-        backend = backends.get("opencl:pocl")
-    except Exception as exc:  # noqa: BLE001 - no PoCL here
-        pytest.skip(f"no PoCL device ({exc})")
-    impl = backend.impl
+    impl = pocl_impl
     image = impl.to_device(np.random.default_rng(4).integers(0, 256, (16, 16, 3), np.uint8))
 
     def waits() -> None:

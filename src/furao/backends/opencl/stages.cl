@@ -314,6 +314,26 @@ inline REAL lab_f_gpu(REAL t) {
 }
 
 #if defined(IN_T) && defined(DECODE_LUT)
+/* L* of a decoded pixel (grey: r = g = b) and, unless LSTAR_ONLY, its a* and b* into
+ * *a_star, *b_star: SPEC stage 2 for the GPU shape's uint8 kernels */
+inline REAL lab_pixel_gpu(REAL r, REAL g, REAL b, REAL *a_star, REAL *b_star) {
+#if defined(LSTAR_ONLY) && CHANNELS < 3
+    return RL(116.0) * lab_f_gpu(r / C_WHITE_Y) - RL(16.0);
+#elif defined(LSTAR_ONLY)
+    const REAL yy = r * C_RGB2XYZ_10 + g * C_RGB2XYZ_11 + b * C_RGB2XYZ_12;
+    return RL(116.0) * lab_f_gpu(yy / C_WHITE_Y) - RL(16.0);
+#else
+    const REAL xx = r * C_RGB2XYZ_00 + g * C_RGB2XYZ_01 + b * C_RGB2XYZ_02;
+    const REAL yy = r * C_RGB2XYZ_10 + g * C_RGB2XYZ_11 + b * C_RGB2XYZ_12;
+    const REAL zz = r * C_RGB2XYZ_20 + g * C_RGB2XYZ_21 + b * C_RGB2XYZ_22;
+    const REAL fx = lab_f_gpu(xx / C_WHITE_X), fy = lab_f_gpu(yy / C_WHITE_Y),
+               fz = lab_f_gpu(zz / C_WHITE_Z);
+    *a_star = RL(500.0) * (fx - fy);
+    *b_star = RL(200.0) * (fy - fz);
+    return RL(116.0) * fy - RL(16.0);
+#endif
+}
+
 #ifdef __ENDIAN_LITTLE__
 #define BYTE_SHIFT(k) (8 * (k))
 #else
@@ -371,10 +391,7 @@ __kernel void lab_words(__global const uint *words, __global const REAL *restric
         REAL dec[4 * CHANNELS];
 #pragma unroll
         for (int k = 0; k < 4 * CHANNELS; ++k) dec[k] = table[CODE(k / CHANNELS, k % CHANNELS)];
-        REAL l[4];
-    #ifndef LSTAR_ONLY
-        REAL av[4], bv[4];
-    #endif
+        REAL l[4], av[4], bv[4];  /* av, bv unused (and optimised out) for LSTAR_ONLY */
 #pragma unroll
         for (int j = 0; j < 4; ++j) {
             const REAL r = dec[j * CHANNELS];
@@ -383,21 +400,7 @@ __kernel void lab_words(__global const uint *words, __global const REAL *restric
     #else
             const REAL g = r, b = r;
     #endif
-    #if defined(LSTAR_ONLY) && CHANNELS < 3
-            l[j] = RL(116.0) * lab_f_gpu(r / C_WHITE_Y) - RL(16.0);
-    #elif defined(LSTAR_ONLY)
-            const REAL yy = r * C_RGB2XYZ_10 + g * C_RGB2XYZ_11 + b * C_RGB2XYZ_12;
-            l[j] = RL(116.0) * lab_f_gpu(yy / C_WHITE_Y) - RL(16.0);
-    #else
-            const REAL xx = r * C_RGB2XYZ_00 + g * C_RGB2XYZ_01 + b * C_RGB2XYZ_02;
-            const REAL yy = r * C_RGB2XYZ_10 + g * C_RGB2XYZ_11 + b * C_RGB2XYZ_12;
-            const REAL zz = r * C_RGB2XYZ_20 + g * C_RGB2XYZ_21 + b * C_RGB2XYZ_22;
-            const REAL fx = lab_f_gpu(xx / C_WHITE_X), fy = lab_f_gpu(yy / C_WHITE_Y),
-                       fz = lab_f_gpu(zz / C_WHITE_Z);
-            l[j] = RL(116.0) * fy - RL(16.0);
-            av[j] = RL(500.0) * (fx - fy);
-            bv[j] = RL(200.0) * (fy - fz);
-    #endif
+            l[j] = lab_pixel_gpu(r, g, b, &av[j], &bv[j]);
         }
         if (whole) {
             /* whole-vector stores through vector pointers: vstoreN promises only the scalar's
@@ -448,20 +451,11 @@ __kernel void lab_word1(__global const uint *words, __global const REAL *restric
     const REAL g = r, b = r;
 #endif
 #undef CODE1
-#if defined(LSTAR_ONLY) && CHANNELS < 3
-    out[i] = RL(116.0) * lab_f_gpu(r / C_WHITE_Y) - RL(16.0);
-#elif defined(LSTAR_ONLY)
-    out[i] = RL(116.0) * lab_f_gpu((r * C_RGB2XYZ_10 + g * C_RGB2XYZ_11 + b * C_RGB2XYZ_12)
-                                   / C_WHITE_Y) - RL(16.0);
-#else
-    const REAL xx = r * C_RGB2XYZ_00 + g * C_RGB2XYZ_01 + b * C_RGB2XYZ_02;
-    const REAL yy = r * C_RGB2XYZ_10 + g * C_RGB2XYZ_11 + b * C_RGB2XYZ_12;
-    const REAL zz = r * C_RGB2XYZ_20 + g * C_RGB2XYZ_21 + b * C_RGB2XYZ_22;
-    const REAL fx = lab_f_gpu(xx / C_WHITE_X), fy = lab_f_gpu(yy / C_WHITE_Y),
-               fz = lab_f_gpu(zz / C_WHITE_Z);
-    out[i] = RL(116.0) * fy - RL(16.0);
+    REAL a_star, b_star;
+    out[i] = lab_pixel_gpu(r, g, b, &a_star, &b_star);
+#ifndef LSTAR_ONLY
     /* `ab` is a whole buffer: the pair store is aligned */
-    ((__global real2 *)ab)[i] = (real2)(RL(500.0) * (fx - fy), RL(200.0) * (fy - fz));
+    ((__global real2 *)ab)[i] = (real2)(a_star, b_star);
 #endif
 }
 #endif
