@@ -45,6 +45,8 @@ BACKEND_VARIANT = {"fast2": "classes"}
 """The backend's ``ssao_variant`` of each benchmarked SSAO variant (others: the same name)."""
 CLASS_CONFIGS = ((256, 3, 4), (512, 2, 4), (512, 2, 2), (256, 4, 2), (256, 4, 4))
 """Classes-kernel occupancy variants timed beside the default (threads, blocks/SM, unroll)."""
+QUADCLASS_CONFIGS = (("params", 4), ("params", 3), ("params", 2), ("shared", 4))
+"""Quadclass variants timed (sample table, blocks per SM); the first is the default."""
 
 
 def hd_image(seed: int, shift: int) -> np.ndarray:
@@ -146,6 +148,8 @@ def main() -> int:
     ap.add_argument("--window", type=int, default=160, help="SSAO check window side, px")
     ap.add_argument("--edge", default="clamp", choices=["clamp", "wrap"])
     ap.add_argument("--size", default="1920x1080", help="W×H, e.g. 480x270 for a CPU run")
+    ap.add_argument("--class-configs", action="store_true",
+                    help="also time the classes kernel's occupancy variants")
     args = ap.parse_args()
     global H, W
     W, H = (int(v) for v in args.size.lower().split("x"))
@@ -289,9 +293,14 @@ def main() -> int:
         # two-pixel hemisphere kernel ("fast2"); v4 ("quad"): the tile of bilinear terms;
         # all timed beside the earlier variants
         v3 = "fast2" if method == "hemisphere" else "classes"
-        for variant in ("plain", "tiled", "fast", v3, "quad"):
+        runs = [(v, None) for v in ("plain", "tiled", "fast", v3, "quad")]
+        runs += [("quadclass", c) for c in QUADCLASS_CONFIGS]
+        for variant, qc in runs:
             impl.ssao_variant = BACKEND_VARIANT.get(variant, variant)
             name = f"ssao_{method}_{variant}"
+            if qc is not None:
+                impl.quadclass_table, impl.quadclass_blocks = qc
+                name += f"_{qc[0]}{qc[1]}"
 
             def run(i: int, p: SSAOParams = p, s: Any = samples) -> None:
                 b = bufs[i]
@@ -303,7 +312,7 @@ def main() -> int:
                                      edge, args.window)
             checks[name] = check(name, got, want, atol=1e-3, hard_step=method == "hemisphere")
             record(name, time_graph(dev, run, SETS, args.reps, args.replays), 0.10)
-            if variant == "classes":
+            if variant == "classes" and args.class_configs:
                 # occupancy variants: (threads, blocks per SM, unroll)
                 default = impl.classes_config
                 for config in CLASS_CONFIGS:
@@ -316,6 +325,7 @@ def main() -> int:
                     record(tag, time_graph(dev, run, SETS, args.reps, args.replays), 0.10)
                 impl.classes_config = default
     impl.ssao_variant = "auto"
+    impl.quadclass_table, impl.quadclass_blocks = QUADCLASS_CONFIGS[0]
 
     def denoise(i: int) -> None:
         impl.denoise_into(bufs[i]["ao"], None, params.blur, bufs[i]["ao_dn"])
@@ -348,9 +358,13 @@ def main() -> int:
     # -- the whole texture-view frame ---------------------------------------------------------
     print("frame", flush=True)
     hemi = samples_for(params)
-    for variant in ("plain", "tiled", "fast", "classes", "quad"):
-        def frame(i: int, v: str = variant) -> None:
+    frames = [(v, None) for v in ("plain", "tiled", "fast", "classes", "quad")]
+    frames += [("quadclass", c) for c in QUADCLASS_CONFIGS[:3]]
+    for variant, qc in frames:
+        def frame(i: int, v: str = variant, qc: Any = qc) -> None:
             impl.ssao_variant = BACKEND_VARIANT.get(v, v)
+            if qc is not None:
+                impl.quadclass_table, impl.quadclass_blocks = qc
             b = bufs[i]
             lab(i)
             height(i)
@@ -362,9 +376,10 @@ def main() -> int:
             denoise(i)
             composite(i)
 
-        record(f"frame_{variant}", time_graph(dev, frame, SETS, args.reps, args.replays),
-               0.25)
+        tag = variant if qc is None else f"{variant}_{qc[0]}{qc[1]}"
+        record(f"frame_{tag}", time_graph(dev, frame, SETS, args.reps, args.replays), 0.25)
     impl.ssao_variant = "auto"
+    impl.quadclass_table, impl.quadclass_blocks = QUADCLASS_CONFIGS[0]
 
     results["wall_s"] = time.time() - t_start
     results["all_checks_ok"] = all(c["ok"] for c in checks.values())

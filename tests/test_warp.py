@@ -298,7 +298,7 @@ def test_tiled_and_plain_ssao_match_reference(wb: backends.Backend, ref: backend
     want = ref.ssao(depth, normals, params, camera, mask, edge)
     impl = wb.impl
     try:
-        for variant in ("auto", "quad", "fast", "tiled", "plain"):
+        for variant in ("auto", "quad", "quadclass", "fast", "tiled", "plain"):
             impl.ssao_variant = variant
             got = wb.ssao(depth, normals, params, camera, mask, edge)
             assert_spec_agrees(got, want, method)
@@ -381,6 +381,69 @@ def test_quad_tile_reads_stay_in_the_padded_depth(apron: int) -> None:
     reach = apron - 2
     assert (K.TILE_H - 1) + apron + reach <= rows - 1
     assert (K.TILE_W - 1) + apron + reach <= stride - 1
+
+
+@pytest.mark.parametrize("method", ["hemisphere", "sao"])
+@pytest.mark.parametrize("samples", [12, 64])
+@pytest.mark.parametrize("table", ["params", "shared"])
+@pytest.mark.parametrize("scale", [14.0, 3.0])
+def test_quadclass_kernel_matches_reference(wb: backends.Backend, ref: backends.Backend,
+                                            rng: np.random.Generator, method: str,
+                                            samples: int, table: str, scale: float) -> None:
+    """One rotation class a warp, the sample table in constant memory (its loop unrolled:
+    N <= 16 on the CPU, <= 128 on CUDA) or in shared memory; a size with partial last
+    blocks; heights that need the hemisphere's range weight (14) and that do not (3)."""
+    impl = wb.impl
+    depth, normals = fur_surface(rng, 41, 75, scale=scale)
+    params = SSAOParams(method=method, radius=5.0, samples=samples, blur=0, seed=5, bias=0.05)
+    want = ref.ssao(depth, normals, params)
+    apron = impl.tiled_apron(Camera.orthographic(), params)
+    limit = K.PARAM_SAMPLES if impl.is_cuda else K.PARAM_SAMPLES_CPU
+    count = samples if table == "params" and samples <= limit else 0
+    try:
+        impl.ssao_variant = "quadclass"
+        impl.quadclass_table = table
+        got = wb.ssao(depth, normals, params)
+    finally:
+        impl.ssao_variant = "auto"
+        impl.quadclass_table = "params"
+    assert ("ssao_quadclass", method, False, apron, impl.is_cuda, count,
+            K.QUAD_BLOCKS) in K._cache
+    assert_spec_agrees(got, want, method)
+    assert np.mean(want < 1.0) > 0.05  # occlusion to get right
+
+
+@pytest.mark.parametrize("apron", [4, 14, 32])
+def test_quadclass_layout_is_one_to_one(apron: int) -> None:
+    """Every quad of the tile has its own entry, inside the tile and before the spare
+    entries; 8 lanes 4 columns apart at one offset fall in 8 different bank groups."""
+    rows, width, quarter, size = K.quadclass_layout(apron)
+    r, c = np.mgrid[0:rows, 0:width]
+    entry = r * 4 * quarter + (c & 3) * quarter + (c >> 2)
+    assert np.unique(entry).size == rows * width
+    assert entry.max() < size - K.TILE_THREADS and quarter % 8 == 0
+    for offset in range(4):
+        groups = entry[0, offset + 4 * np.arange(8)] % 8
+        assert np.unique(groups).size == 8
+
+
+def test_quadclass_settings_are_checked(wb: backends.Backend, rng: np.random.Generator) -> None:
+    impl = wb.impl
+    depth, normals = fur_surface(rng, 20, 33)
+    params = SSAOParams(radius=4.0, samples=8, blur=0)
+    try:
+        impl.ssao_variant = "quadclass"
+        impl.quadclass_table = "texture"
+        with pytest.raises(FuraoError, match="quadclass_table 'texture'"):
+            wb.ssao(depth, normals, params)
+        impl.quadclass_table = "params"
+        impl.quadclass_blocks = 0
+        with pytest.raises(FuraoError, match="quadclass_blocks 0"):
+            wb.ssao(depth, normals, params)
+    finally:
+        impl.ssao_variant = "auto"
+        impl.quadclass_table = "params"
+        impl.quadclass_blocks = K.QUAD_BLOCKS
 
 
 @pytest.mark.parametrize("method", ["hemisphere", "sao"])

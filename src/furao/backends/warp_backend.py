@@ -38,9 +38,15 @@ SSAO_ENV = "FURAO_WARP_SSAO"
 #: read clamped quad terms from global memory), "fast" (the
 #: fast tiled kernel for both), "tiled" (the first tiled kernel), "plain" (global memory, any
 #: camera), "classes" (the class-deinterleaved SAO kernel and the two-pixel hemisphere
-#: kernel), "quad" (the tile of centred bilinear terms, both estimators); each falls back to
-#: "fast", then "plain", where it does not apply.
-SSAO_VARIANTS = ("auto", "fast", "tiled", "plain", "classes", "quad")
+#: kernel), "quad" (the tile of centred bilinear terms, both estimators), "quadclass" (the
+#: quad tile with one rotation class a warp and the sample table in constant memory, both
+#: estimators); each falls back to "fast", then "plain", where it does not apply.
+SSAO_VARIANTS = ("auto", "fast", "tiled", "plain", "classes", "quad", "quadclass")
+#: Where the quadclass kernel reads its sample table: "params" (a launch argument, in
+#: constant memory, the loop unrolled; N <= PARAM_SAMPLES on CUDA, N <= PARAM_SAMPLES_CPU
+#: on the CPU, whose compiler takes minutes over 64 unrolled taps; else "shared") or
+#: "shared".
+QUADCLASS_TABLES = ("params", "shared")
 #: Rank of the CUDA and CPU devices in the registry's "fastest available" order.
 RANK_CUDA = 0
 RANK_CPU = 40
@@ -182,6 +188,12 @@ class WarpBackend:
         #: Unmasked denoise boxes of at most this size run a kernel compiled for it (0: none).
         self.denoise_static_size = K.DENOISE_STATIC_SIZE
         self._sample_arrays: dict[int, tuple[SampleSet, wp.array, wp.array]] = {}
+        self._sample_params: dict[int, tuple[SampleSet, K.SampleParams]] = {}
+        self._no_params = K.SampleParams()
+        #: Where the quadclass kernel reads its samples, one of :data:`QUADCLASS_TABLES`.
+        self.quadclass_table = "params"
+        #: Blocks per SM the quadclass kernel is compiled for (1..8; it caps its registers).
+        self.quadclass_blocks = K.QUAD_BLOCKS
         #: SSAO kernel choice, one of :data:`SSAO_VARIANTS` (default from ``FURAO_WARP_SSAO``).
         self.ssao_variant = ssao_variant_from_env()
         self._quad_scratch: dict[tuple[int, int], wp.array] = {}
@@ -271,6 +283,21 @@ class WarpBackend:
             self._sample_arrays.clear()
         self._sample_arrays[id(samples)] = (samples, *dev)
         return dev
+
+    def _params_table(self, samples: SampleSet) -> K.SampleParams:
+        """A sample set as the quadclass kernel's launch argument (N <= PARAM_SAMPLES)."""
+        hit = self._sample_params.get(id(samples))
+        if hit is not None and hit[0] is samples:
+            return hit[1]
+        offsets = np.zeros((samples.count, 4), dtype=np.float32)
+        offsets[:, :3] = samples.offsets
+        if samples.method == "sao":
+            offsets[:, 3] = samples.offsets[:, 2] ** 2
+        table = K.sample_params(offsets)
+        if len(self._sample_params) > 16:
+            self._sample_params.clear()
+        self._sample_params[id(samples)] = (samples, table)
+        return table
 
     # -- stages 1-3 ------------------------------------------------------------------------
 
@@ -482,7 +509,7 @@ class WarpBackend:
         return nbytes + 2048 <= int(self.wp_device.max_shared_memory_per_block)
 
     def _fast(self, params: SSAOParams) -> bool:
-        return (self.ssao_variant in ("auto", "fast", "classes", "quad")
+        return (self.ssao_variant in ("auto", "fast", "classes", "quad", "quadclass")
                 and params.samples <= K.SAMPLE_TILE)
 
     def _classes(self, params: SSAOParams, apron: int | None = None) -> bool:
@@ -508,6 +535,23 @@ class WarpBackend:
         device's shared memory (the fast kernel's tile is a quarter of it)."""
         return (self.ssao_variant in ("quad", "auto") and self._fast(params)
                 and (apron is None or self._shared_fits(K.quad_tile_bytes(apron))))
+
+    def _quadclass_count(self, params: SSAOParams, apron: int) -> int | None:
+        """The quadclass kernel's compiled sample count (0: table in shared memory), or None
+        where it does not apply (not asked for, or its tile exceeds the device's)."""
+        if self.quadclass_table not in QUADCLASS_TABLES:
+            raise FuraoError(f"quadclass_table {self.quadclass_table!r}: use one of "
+                             + ", ".join(QUADCLASS_TABLES))
+        if self.quadclass_blocks not in range(1, 9):
+            raise FuraoError(f"quadclass_blocks {self.quadclass_blocks!r}: use 1..8")
+        if self.ssao_variant != "quadclass" or not self._fast(params):
+            return None
+        limit = K.PARAM_SAMPLES if self.is_cuda else K.PARAM_SAMPLES_CPU
+        count = (params.samples if self.quadclass_table == "params"
+                 and params.samples <= limit else 0)
+        if not self._shared_fits(K.quadclass_tile_bytes(apron, count == 0)):
+            return None
+        return count
 
     def _quad_perspective(self, params: SSAOParams) -> bool:
         """Whether a perspective camera takes the kernel over clamped texel quads ("auto"
@@ -587,6 +631,16 @@ class WarpBackend:
                                 block_dim=threads, device=self.wp_device)
                 return
             kernel = K.ssao_fast2_kernel(mask is not None, apron, self.is_cuda)
+        elif (count := self._quadclass_count(params, apron)) is not None:
+            kernel = K.ssao_quadclass_kernel(params.method, mask is not None, apron,
+                                             self.is_cuda, count, self.quadclass_blocks)
+            table = self._params_table(samples) if count else self._no_params
+            grid = (math.ceil(h / K.TILE_H), math.ceil(w / K.TILE_W))
+            wp.launch_tiled(kernel, dim=grid,
+                            inputs=[padded, normals, self._mask(mask), offsets, table, rotation,
+                                    cam, out],
+                            block_dim=K.TILE_THREADS, device=self.wp_device)
+            return
         elif self._quad(params, apron):
             kernel = K.ssao_quad_kernel(params.method, mask is not None, apron, self.is_cuda)
         elif self._fast(params):
