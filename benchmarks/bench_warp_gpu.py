@@ -186,14 +186,19 @@ def main() -> int:
     # -- L* ----------------------------------------------------------------------------------
     print("L* stage", flush=True)
     want_l = ref.lstar(images_host[0])
-    for variant, vec in (("lstar_plain", False), ("lstar_vec4_lut", 4), ("lstar_vec16_lut", 16),
-                         ("lstar_words1_lut", 1)):
+    runs = [("lstar_plain", False, 0), ("lstar_vec4_lut", 4, 0), ("lstar_vec16_lut", 16, 0),
+            ("lstar_words1_lut", 1, 0)]
+    # the 4-pixel kernel with 1, 2 or 3 of R, G, B decoded by arithmetic (SFU, not the table)
+    runs += [(f"lstar_vec4_arith{k}", 4, k) for k in (1, 2, 3)]
+    for variant, vec, arith in runs:
+        impl.lstar_arithmetic = arith
         lstar_out[0].fill_(float("nan"))  # a pixel left unwritten fails the check
         impl.lstar_into(images[0], lstar_out[0], linear=False, vectorised=vec)
         checks[variant] = check(variant, lstar_out[0].numpy(), want_l, atol=1e-3)
         record(variant, time_graph(dev, lambda i, v=vec: impl.lstar_into(
             images[i], lstar_out[i], linear=False, vectorised=v), LSTAR_SETS, args.reps,
             args.replays), 0.008)
+    impl.lstar_arithmetic = 0
 
     # -- texture-space stages and the surface -------------------------------------------------
     print("texture stages", flush=True)
@@ -326,6 +331,27 @@ def main() -> int:
                 impl.classes_config = default
     impl.ssao_variant = "auto"
     impl.quadclass_table, impl.quadclass_blocks = QUADCLASS_CONFIGS[0]
+    # floors: the quad kernel's taps and per-pixel setup alone (its tile left zero, no fill,
+    # no range test), with (2) and without (1) the hemisphere's range weight; not SSAO, so
+    # not checked: their time is what the quad kernel would take with a free prologue
+    grid = (-(-H // K.TILE_H), -(-W // K.TILE_W))
+    for method, floors in (("hemisphere", (1, 2)), ("sao", (1,))):
+        p = SSAOParams(method=method, blur=0)
+        samples = samples_for(p)
+        offsets, rotation = impl._samples(samples)
+        cam = impl._cam(camera, p, samples.count)
+        for floor in floors:
+            kernel = K.ssao_quad_kernel(method, False, apron, True, floor)
+
+            def floor_taps(i: int, kernel: Any = kernel, offsets: Any = offsets,
+                           rotation: Any = rotation, cam: Any = cam) -> None:
+                b = bufs[i]
+                wp.launch_tiled(kernel, dim=grid, inputs=[
+                    b["padded"], b["normals"], impl._mask(None), offsets, rotation, cam,
+                    b["ao"]], block_dim=K.TILE_THREADS, device=dev)
+
+            record(f"ssao_{method}_quad_floor{floor}",
+                   time_graph(dev, floor_taps, SETS, args.reps, args.replays))
 
     def denoise(i: int) -> None:
         impl.denoise_into(bufs[i]["ao"], None, params.blur, bufs[i]["ao_dn"])

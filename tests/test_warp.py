@@ -257,6 +257,53 @@ def test_vectorised_picks_the_kernel_it_names(wb: backends.Backend,
         impl.lab_into(dev, lstar, ab, linear=False, vectorised=16)
 
 
+@pytest.mark.parametrize("channels", [1, 3, 4])
+@pytest.mark.parametrize("linear", [False, True])
+@pytest.mark.parametrize("arithmetic", [1, 2, 3])
+def test_lstar_decode_by_arithmetic(wb: backends.Backend, rng: np.random.Generator,
+                                    channels: int, linear: bool, arithmetic: int) -> None:
+    """The 4-pixel uint8 L* kernel with channels decoded by fast-math arithmetic instead of
+    its table, against colour-science in float64: every code (a grey ramp) and random
+    colours, both sides of the sRGB and CIE f breaks."""
+    cs = pytest.importorskip("colour")
+    ramp = np.repeat(np.arange(256, dtype=np.uint8), 3).reshape(1, 256, 3)
+    image = np.concatenate([np.tile(ramp, (4, 1, 1)),
+                            rng.integers(0, 256, (60, 256, 3), dtype=np.uint8)])
+    if channels == 1:
+        image = image[..., :1]
+    elif channels == 4:
+        image = np.concatenate([image, image[..., :1]], axis=2)
+    rgb = image[..., [0, 0, 0] if channels < 3 else [0, 1, 2]] / 255.0
+    if not linear:
+        rgb = cs.models.eotf_sRGB(rgb)
+    d65 = cs.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
+    want = cs.XYZ_to_Lab(cs.RGB_to_XYZ(rgb, cs.RGB_COLOURSPACES["sRGB"], illuminant=d65),
+                         d65)[..., 0]
+    impl = wb.impl
+    dev = impl.to_device(np.ascontiguousarray(image))
+    lstar = wp.empty(image.shape[:2], dtype=float, device=impl.wp_device)
+    try:
+        impl.lstar_arithmetic = arithmetic
+        impl.lstar_into(dev, lstar, linear=linear)
+    finally:
+        impl.lstar_arithmetic = 0
+    used = min(arithmetic, 3 if channels >= 3 else 1)
+    assert ("lstar_u8", channels, used, linear) in K._cache
+    np.testing.assert_allclose(lstar.numpy(), want, atol=1e-3, rtol=0)
+
+
+def test_lstar_arithmetic_is_checked(wb: backends.Backend) -> None:
+    impl = wb.impl
+    dev = impl.to_device(np.zeros((8, 8, 3), dtype=np.uint8))
+    lstar = wp.empty((8, 8), dtype=float, device=impl.wp_device)
+    try:
+        impl.lstar_arithmetic = 4
+        with pytest.raises(FuraoError, match="lstar_arithmetic 4"):
+            impl.lstar_into(dev, lstar, linear=False)
+    finally:
+        impl.lstar_arithmetic = 0
+
+
 @pytest.mark.parametrize("channels", [1, 2, 3, 4])
 @pytest.mark.parametrize("linear", [False, True])
 def test_vectorised_lab(wb: backends.Backend, rng: np.random.Generator, channels: int,

@@ -190,6 +190,9 @@ class WarpBackend:
         self._sample_arrays: dict[int, tuple[SampleSet, wp.array, wp.array]] = {}
         self._sample_params: dict[int, tuple[SampleSet, K.SampleParams]] = {}
         self._no_params = K.SampleParams()
+        #: Channels (of R, G, B) the 4-pixel uint8 L* kernel decodes by arithmetic instead of
+        #: its byte table (0..3; 0: all by the table).
+        self.lstar_arithmetic = 0
         #: Where the quadclass kernel reads its samples, one of :data:`QUADCLASS_TABLES`.
         self.quadclass_table = "params"
         #: Blocks per SM the quadclass kernel is compiled for (1..8; it caps its registers).
@@ -355,6 +358,8 @@ class WarpBackend:
         n = h * w
         kind = _np_dtype(image)
         per_thread = _pixels_a_thread(vectorised, (0, 1, 4, 16))
+        if self.lstar_arithmetic not in (0, 1, 2, 3):
+            raise FuraoError(f"lstar_arithmetic {self.lstar_arithmetic!r}: use 0..3")
         width = 0
         if kind == "uint8" and out.ptr % 16 == 0:
             if per_thread == 16 and n % 16 == 0 and image.ptr % 16 == 0:
@@ -372,7 +377,8 @@ class WarpBackend:
                 self._flat(image, wp.vec4ui, n * c // 16), self._luts[linear],
                 self._flat(out, wp.vec4, n // 4)])
         elif width == 4:
-            self._launch(K.lstar_u8_kernel(c), (n // 4,), [
+            arithmetic = min(self.lstar_arithmetic, 3 if c >= 3 else 1)
+            self._launch(K.lstar_u8_kernel(c, arithmetic, linear), (n // 4,), [
                 self._flat(image, wp.uint32, n * c // 4), self._luts[linear],
                 self._flat(out, wp.vec4, n // 4)])
         else:

@@ -222,28 +222,55 @@ def word_byte(words: wp.array(dtype=wp.uint32), k: int, base: int) -> int:
     return int((word >> wp.uint32(8 * (k % 4))) & wp.uint32(255))
 
 
-def lstar_u8_kernel(channels: int) -> Any:
+def lstar_u8_kernel(channels: int, arithmetic: int = 0, linear: bool = False) -> Any:
     """L* of a uint8 image, 4 pixels per thread: ``channels`` 32-bit words in, 4 floats out.
 
     ``lut`` maps a byte to its decoded (sRGB or linear) value, so no transfer function runs
-    per pixel.
+    per pixel. ``arithmetic`` > 0 decodes the first that many of R, G, B by arithmetic
+    instead (the sRGB power as fast-math exp2/log2: SFU work instead of table reads; ``linear``
+    says which transfer function, compiled in), and takes CIE f's cube root and branch as
+    exp2/log2 and a select.
     """
 
     def build() -> Any:
         byte = word_byte
+        inv255 = 1.0 / 255.0
+
+        @wp.func
+        def decode(code: int) -> float:
+            c = float(code) * inv255
+            if wp.static(linear):
+                return c
+            return wp.where(c <= SRGB_DECODE_BREAK, c * (1.0 / SRGB_LINEAR_SLOPE),
+                            wp.pow((c + SRGB_A) * (1.0 / SRGB_ONE_A), SRGB_GAMMA))
+
+        @wp.func
+        def channel(words: wp.array(dtype=wp.uint32), lut: wp.array(dtype=float), base: int,
+                    k: int, index: int) -> float:
+            if wp.static(arithmetic > 0):
+                if index < arithmetic:
+                    return decode(byte(words, k, base))
+            return lut[byte(words, k, base)]
 
         @wp.func
         def one(words: wp.array(dtype=wp.uint32), lut: wp.array(dtype=float), base: int,
                 p: int) -> float:
             if wp.static(channels < 3):
-                yv = lut[byte(words, p * channels, base)]
+                yv = channel(words, lut, base, p * channels, 0)
             else:
-                yv = (Y_ROW[0] * lut[byte(words, p * channels, base)]
-                      + Y_ROW[1] * lut[byte(words, p * channels + 1, base)]
-                      + Y_ROW[2] * lut[byte(words, p * channels + 2, base)])
+                yv = (Y_ROW[0] * channel(words, lut, base, p * channels, 0)
+                      + Y_ROW[1] * channel(words, lut, base, p * channels + 1, 1)
+                      + Y_ROW[2] * channel(words, lut, base, p * channels + 2, 2))
+            if wp.static(arithmetic > 0):
+                t = yv * INV_YN
+                f = wp.where(t > LAB_EPSILON, wp.pow(t, 1.0 / 3.0),
+                             t * LAB_SLOPE + LAB_OFFSET)
+                return 116.0 * f - 16.0
             return lstar_of_y(yv)
 
-        @wp.kernel(module="unique", module_options=_OPTIONS)
+        options = {**_OPTIONS, "fast_math": arithmetic > 0}
+
+        @wp.kernel(module="unique", module_options=options)
         def lstar4(words: wp.array(dtype=wp.uint32), lut: wp.array(dtype=float),
                    out: wp.array(dtype=wp.vec4)):
             t = wp.tid()
@@ -253,7 +280,8 @@ def lstar_u8_kernel(channels: int) -> Any:
 
         return lstar4
 
-    return _variant(("lstar_u8", channels), build)
+    key = ("lstar_u8", channels) + ((arithmetic, linear) if arithmetic else ())
+    return _variant(key, build)
 
 
 @wp.func
@@ -1456,7 +1484,8 @@ def quad_tile_bytes(apron: int) -> int:
     return quad_layout(apron)[2] * 16 + SAMPLE_TILE * 16
 
 
-def ssao_quad_kernel(method: str, masked: bool, apron: int, fast_math: bool) -> Any:
+def ssao_quad_kernel(method: str, masked: bool, apron: int, fast_math: bool,
+                     floor: int = 0) -> Any:
     """Orthographic SSAO over a tile of bilinear terms (launch with ``wp.launch_tiled``).
 
     Same contract, padded depth and block shape as :func:`ssao_fast_kernel`. The block
@@ -1467,6 +1496,10 @@ def ssao_quad_kernel(method: str, masked: bool, apron: int, fast_math: bool) -> 
     add each. Hemisphere: when the block's depth range is within R no sample can be
     down-weighted, and the block runs a loop without the range weight. The block size must
     divide TILE_THREADS.
+
+    ``floor`` builds a benchmark's floor, not SSAO: 1 or 2 leave the tile zero (no fill from
+    the depth, no range reduction) and run the loop without (1) or with (2) the range
+    weight, so that their time is that of the taps and the per-pixel setup alone.
     """
 
     def build() -> Any:
@@ -1524,7 +1557,10 @@ def ssao_quad_kernel(method: str, masked: bool, apron: int, fast_math: bool) -> 
             threads = wp.block_dim()
             lo = float(3.0e38)
             hi = float(-3.0e38)
-            for f in range(size // threads):
+            fills = size // threads
+            if wp.static(floor != 0):
+                fills = 0
+            for f in range(fills):
                 e = f * threads + lane
                 terms = wp.vec4(0.0)
                 if e < live:
@@ -1540,8 +1576,8 @@ def ssao_quad_kernel(method: str, masked: bool, apron: int, fast_math: bool) -> 
                 quad[e] = terms  # every thread assigns (the assignment synchronises)
             table = wp.tile_load(offsets, shape=(SAMPLE_TILE,), offset=(0,),
                                  storage="shared", bounds_check=True)
-            weighted = True
-            if wp.static(hemisphere):
+            weighted = wp.static(floor != 1)
+            if wp.static(hemisphere and floor == 0):
                 low = wp.tile_extract(wp.tile_min(wp.tile(lo)), 0)
                 high = wp.tile_extract(wp.tile_max(wp.tile(hi)), 0)
                 weighted = not (high - low <= cam.radius)
@@ -1597,7 +1633,8 @@ def ssao_quad_kernel(method: str, masked: bool, apron: int, fast_math: bool) -> 
 
         return ssao
 
-    return _variant(("ssao_quad", method, masked, apron, fast_math), build)
+    return _variant(("ssao_quad", method, masked, apron, fast_math)
+                    + ((floor,) if floor else ()), build)
 
 
 # -- v7: one rotation class a warp, the sample table in constant memory ---------------------
