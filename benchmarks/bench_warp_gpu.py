@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import re
 import statistics
 import sys
 import time
@@ -148,6 +149,8 @@ def main() -> int:
     ap.add_argument("--window", type=int, default=160, help="SSAO check window side, px")
     ap.add_argument("--edge", default="clamp", choices=["clamp", "wrap"])
     ap.add_argument("--size", default="1920x1080", help="W×H, e.g. 480x270 for a CPU run")
+    ap.add_argument("--only", default="", metavar="REGEX",
+                    help="time only the L*, SSAO and frame variants whose name matches")
     ap.add_argument("--class-configs", action="store_true",
                     help="also time the classes kernel's occupancy variants")
     args = ap.parse_args()
@@ -168,6 +171,10 @@ def main() -> int:
         "reps_per_graph": args.reps, "replays": args.replays, "stages": {}, "checks": {},
     }
     stages: dict[str, Any] = results["stages"]
+    only = re.compile(args.only)
+
+    def wanted(name: str) -> bool:
+        return only.search(name) is not None
     checks: dict[str, Any] = results["checks"]
 
     def record(name: str, timing: dict[str, float], target: float | None = None) -> None:
@@ -191,6 +198,8 @@ def main() -> int:
     # the 4-pixel kernel with 1, 2 or 3 of R, G, B decoded by arithmetic (SFU, not the table)
     runs += [(f"lstar_vec4_arith{k}", 4, k) for k in (1, 2, 3)]
     for variant, vec, arith in runs:
+        if not wanted(variant):
+            continue
         impl.lstar_arithmetic = arith
         lstar_out[0].fill_(float("nan"))  # a pixel left unwritten fails the check
         impl.lstar_into(images[0], lstar_out[0], linear=False, vectorised=vec)
@@ -306,6 +315,8 @@ def main() -> int:
             if qc is not None:
                 impl.quadclass_table, impl.quadclass_blocks = qc
                 name += f"_{qc[0]}{qc[1]}"
+            if not wanted(name):
+                continue
 
             def run(i: int, p: SSAOParams = p, s: Any = samples) -> None:
                 b = bufs[i]
@@ -341,6 +352,8 @@ def main() -> int:
         offsets, rotation = impl._samples(samples)
         cam = impl._cam(camera, p, samples.count)
         for floor in floors:
+            if not wanted(f"ssao_{method}_quad_floor{floor}"):
+                continue
             kernel = K.ssao_quad_kernel(method, False, apron, True, floor)
 
             def floor_taps(i: int, kernel: Any = kernel, offsets: Any = offsets,
@@ -387,6 +400,9 @@ def main() -> int:
     frames = [(v, None) for v in ("plain", "tiled", "fast", "classes", "quad")]
     frames += [("quadclass", c) for c in QUADCLASS_CONFIGS[:3]]
     for variant, qc in frames:
+        if not wanted(f"frame_{variant if qc is None else f'{variant}_{qc[0]}{qc[1]}'}"):
+            continue
+
         def frame(i: int, v: str = variant, qc: Any = qc) -> None:
             impl.ssao_variant = BACKEND_VARIANT.get(v, v)
             if qc is not None:

@@ -37,7 +37,7 @@ step opencl 150 python3 benchmarks/bench_opencl_gpu.py --device nvidia --peer wa
 step table 70 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nvidia \
   --out "$out" --no-progress
 step tests 180 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_colour.py \
-  tests/test_warp.py -k "(cuda or nvidia) and not test_warp.py or cuda and quadclass"
+  tests/test_warp.py -k "(cuda or nvidia) and not test_warp.py or cuda and (quadclass or arithmetic)"
 step scene 60 python3 benchmarks/bench_scene.py --gpu --out "$out"
 step profile 300 ncu --profile-from-start off --clock-control none --print-units base \
   --section SpeedOfLight --section LaunchStats --section Occupancy --section WarpStateStats \
