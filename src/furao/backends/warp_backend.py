@@ -275,10 +275,7 @@ class WarpBackend:
         hit = self._sample_arrays.get(id(samples))
         if hit is not None and hit[0] is samples:
             return hit[1], hit[2]
-        offsets = np.zeros((samples.count, 4), dtype=np.float32)
-        offsets[:, :3] = samples.offsets
-        if samples.method == "sao":
-            offsets[:, 3] = samples.offsets[:, 2] ** 2  # α², for the fast kernel's |v_xy|²
+        offsets = self._offset_rows(samples)
         rotation = samples.rotation.reshape(16, 2).astype(np.float32)
         dev = (wp.array(offsets, dtype=wp.vec4, device=self.wp_device),
                wp.array(rotation, dtype=wp.vec2, device=self.wp_device))
@@ -287,16 +284,21 @@ class WarpBackend:
         self._sample_arrays[id(samples)] = (samples, *dev)
         return dev
 
+    @staticmethod
+    def _offset_rows(samples: SampleSet) -> np.ndarray:
+        """A sample set's offsets as (N, 4) float32 rows (w = 0; SAO: α², for |v_xy|²)."""
+        offsets = np.zeros((samples.count, 4), dtype=np.float32)
+        offsets[:, :3] = samples.offsets
+        if samples.method == "sao":
+            offsets[:, 3] = samples.offsets[:, 2] ** 2
+        return offsets
+
     def _params_table(self, samples: SampleSet) -> K.SampleParams:
         """A sample set as the quadclass kernel's launch argument (N <= PARAM_SAMPLES)."""
         hit = self._sample_params.get(id(samples))
         if hit is not None and hit[0] is samples:
             return hit[1]
-        offsets = np.zeros((samples.count, 4), dtype=np.float32)
-        offsets[:, :3] = samples.offsets
-        if samples.method == "sao":
-            offsets[:, 3] = samples.offsets[:, 2] ** 2
-        table = K.sample_params(offsets)
+        table = K.sample_params(self._offset_rows(samples))
         if len(self._sample_params) > 16:
             self._sample_params.clear()
         self._sample_params[id(samples)] = (samples, table)
@@ -622,6 +624,7 @@ class WarpBackend:
         if padded is None or tuple(padded.shape) != shape:
             padded = self._empty(shape)
         self._launch(K.pad_kernel(wrap), shape, [depth, apron, padded])
+        tables: list[Any] = [offsets]  # the quadclass kernel also takes its launch table
         if self._classes(params, apron):
             if params.method == "sao":
                 cols, weights, screen, index = self._class_tables(samples, camera, params,
@@ -640,13 +643,7 @@ class WarpBackend:
         elif (count := self._quadclass_count(params, apron)) is not None:
             kernel = K.ssao_quadclass_kernel(params.method, mask is not None, apron,
                                              self.is_cuda, count, self.quadclass_blocks)
-            table = self._params_table(samples) if count else self._no_params
-            grid = (math.ceil(h / K.TILE_H), math.ceil(w / K.TILE_W))
-            wp.launch_tiled(kernel, dim=grid,
-                            inputs=[padded, normals, self._mask(mask), offsets, table, rotation,
-                                    cam, out],
-                            block_dim=K.TILE_THREADS, device=self.wp_device)
-            return
+            tables.append(self._params_table(samples) if count else self._no_params)
         elif self._quad(params, apron):
             kernel = K.ssao_quad_kernel(params.method, mask is not None, apron, self.is_cuda)
         elif self._fast(params):
@@ -654,7 +651,7 @@ class WarpBackend:
         else:
             kernel = K.ssao_tiled_kernel(params.method, mask is not None, apron)
         grid = (math.ceil(h / K.TILE_H), math.ceil(w / K.TILE_W))
-        wp.launch_tiled(kernel, dim=grid, inputs=[padded, normals, self._mask(mask), offsets,
+        wp.launch_tiled(kernel, dim=grid, inputs=[padded, normals, self._mask(mask), *tables,
                                                   rotation, cam, out],
                         block_dim=K.TILE_THREADS, device=self.wp_device)
 
