@@ -400,7 +400,8 @@ def main() -> int:
     frames = [(v, None) for v in ("plain", "tiled", "fast", "classes", "quad")]
     frames += [("quadclass", c) for c in QUADCLASS_CONFIGS[:3]]
     for variant, qc in frames:
-        if not wanted(f"frame_{variant if qc is None else f'{variant}_{qc[0]}{qc[1]}'}"):
+        tag = variant if qc is None else f"{variant}_{qc[0]}{qc[1]}"
+        if not wanted(f"frame_{tag}"):
             continue
 
         def frame(i: int, v: str = variant, qc: Any = qc) -> None:
@@ -418,7 +419,6 @@ def main() -> int:
             denoise(i)
             composite(i)
 
-        tag = variant if qc is None else f"{variant}_{qc[0]}{qc[1]}"
         record(f"frame_{tag}", time_graph(dev, frame, SETS, args.reps, args.replays), 0.25)
     impl.ssao_variant = "auto"
     impl.quadclass_table, impl.quadclass_blocks = QUADCLASS_CONFIGS[0]

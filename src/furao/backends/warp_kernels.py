@@ -1462,6 +1462,32 @@ def quad_terms(z00: float, z01: float, z10: float, z11: float) -> wp.vec4:
                    0.5 * (bottom - top), (z11 - z10) - (z01 - z00))
 
 
+@wp.func
+def hemi_tap_point(hp: HemiPixel, kx: float, ky: float, kz: float) -> wp.vec3:
+    """A hemisphere tap's tile coordinates (less ½) and its occlusion limit S_z − bias."""
+    return wp.vec3(((hp.bu + hp.su[0] * kx) + hp.su[1] * ky) + hp.su[2] * kz,
+                   ((hp.bv + hp.sv[0] * kx) + hp.sv[1] * ky) + hp.sv[2] * kz,
+                   ((hp.zb + hp.sw[0] * kx) + hp.sw[1] * ky) + hp.sw[2] * kz)
+
+
+@wp.func
+def quad_blend(q: wp.vec4, wx: float, wy: float) -> float:
+    """The bilinear value of quad terms (P, Dx, Dy, Dxy) at offsets wx, wy from the centre."""
+    return (q[0] + q[2] * wy) + wx * (q[1] + q[3] * wy)
+
+
+@wp.func
+def sao_tap_term(zs: float, k0: float, k1: float, k3: float, pzr: float, inv_r: float,
+                 coef_a: float, coef_b: float, nz: float, bias_r: float) -> float:
+    """One SAO tap of the tiled kernels from its depth zs, in the v/R form (0 outside R)."""
+    vz = zs * inv_r - pzr
+    vv = vz * vz + k3
+    num = ((k0 * coef_a - bias_r) + k1 * coef_b) + vz * nz
+    # outside R the first factor is 0 (and the second finite or NaN: max makes it 0)
+    fall = wp.max(1.0 - vv, 0.0)
+    return (fall * fall) * (fall * wp.max(num / (vv + 0.01), 0.0))
+
+
 #: Blocks per SM the quad kernel is compiled for (caps its registers at 64).
 QUAD_BLOCKS = 4
 
@@ -1511,15 +1537,14 @@ def ssao_quad_kernel(method: str, masked: bool, apron: int, fast_math: bool,
         @wp.func
         def hemi_sample(quad: wp.tile(dtype=wp.vec4, shape=(size,)), k: wp.vec4,
                         hp: HemiPixel, radius: float, weighted: bool) -> float:
-            um = ((hp.bu + hp.su[0] * k[0]) + hp.su[1] * k[1]) + hp.su[2] * k[2]
-            vm = ((hp.bv + hp.sv[0] * k[0]) + hp.sv[1] * k[1]) + hp.sv[2] * k[2]
-            limit = ((hp.zb + hp.sw[0] * k[0]) + hp.sw[1] * k[1]) + hp.sw[2] * k[2]
+            tap = hemi_tap_point(hp, k[0], k[1], k[2])
+            um = tap[0]
+            vm = tap[1]
+            limit = tap[2]
             x0 = floor_small(um)
             y0 = floor_small(vm)
-            wx = um - x0
-            wy = vm - y0
             q = wp.tile_extract(quad, int(y0 * fstride + x0))
-            zs = (q[0] + q[2] * wy) + wx * (q[1] + q[3] * wy)
+            zs = quad_blend(q, um - x0, vm - y0)
             weight = float(1.0)
             if weighted:
                 # R/max(|Δz|, R) is 1 within R, so one smoothstep covers both cases
@@ -1538,12 +1563,8 @@ def ssao_quad_kernel(method: str, masked: bool, apron: int, fast_math: bool,
             wx = um - x0
             wy = vm - y0
             q = wp.tile_extract(quad, int(y0 * fstride + x0))
-            vz = ((q[0] + q[2] * wy) + wx * (q[1] + q[3] * wy)) * inv_r - pzr
-            vv = vz * vz + k[3]
-            num = ((k[0] * coef_a - bias_r) + k[1] * coef_b) + vz * nz
-            # outside R the first factor is 0 (and the second finite or NaN: max makes it 0)
-            fall = wp.max(1.0 - vv, 0.0)
-            return (fall * fall) * (fall * wp.max(num / (vv + 0.01), 0.0))
+            return sao_tap_term(quad_blend(q, wx, wy), k[0], k[1], k[3], pzr, inv_r, coef_a,
+                                coef_b, nz, bias_r)
 
         @wp.kernel(module="unique", module_options={**_OPTIONS, "fast_math": fast_math},
                    launch_bounds=(TILE_THREADS, QUAD_BLOCKS))
@@ -1715,9 +1736,10 @@ def ssao_quadclass_kernel(method: str, masked: bool, apron: int, fast_math: bool
         def hemi_tap(quad: wp.tile(dtype=wp.vec4, shape=(size,)), kx: float, ky: float,
                      kz: float, hp: HemiPixel, radius2: float, weighted: bool) -> float:
             """4 × the occlusion weight of one tap (4 inside R: see the finish)."""
-            um = ((hp.bu + hp.su[0] * kx) + hp.su[1] * ky) + hp.su[2] * kz
-            vm = ((hp.bv + hp.sv[0] * kx) + hp.sv[1] * ky) + hp.sv[2] * kz
-            limit = ((hp.zb + hp.sw[0] * kx) + hp.sw[1] * ky) + hp.sw[2] * kz
+            tap = hemi_tap_point(hp, kx, ky, kz)
+            um = tap[0]
+            vm = tap[1]
+            limit = tap[2]
             tu = um + MAGIC
             tv = vm + MAGIC
             ix = wp.cast(tu, int) - MAGIC_BITS
@@ -1725,7 +1747,7 @@ def ssao_quadclass_kernel(method: str, masked: bool, apron: int, fast_math: bool
             wx = um - (tu - MAGIC)
             wy = vm - (tv - MAGIC)
             q = wp.tile_extract(quad, iy * row + (ix & 3) * quarter + (ix >> 2))
-            zs = (q[0] + q[2] * wy) + wx * (q[1] + q[3] * wy)
+            zs = quad_blend(q, wx, wy)
             weight = float(4.0)
             if weighted:
                 # u = 2R/max(|Δz|, R) = 2t: 4·smoothstep(t) = u²(3 − u), 4 within R
@@ -1747,11 +1769,8 @@ def ssao_quadclass_kernel(method: str, masked: bool, apron: int, fast_math: bool
             wx = um - (tu - MAGIC)
             wy = vm - (tv - MAGIC)
             q = wp.tile_extract(quad, iy * row + (ix & 3) * quarter + (ix >> 2))
-            vz = ((q[0] + q[2] * wy) + wx * (q[1] + q[3] * wy)) * inv_r - pzr
-            vv = vz * vz + k3
-            num = ((k0 * coef_a - bias_r) + k1 * coef_b) + vz * nz
-            fall = wp.max(1.0 - vv, 0.0)
-            return (fall * fall) * (fall * wp.max(num / (vv + 0.01), 0.0))
+            return sao_tap_term(quad_blend(q, wx, wy), k0, k1, k3, pzr, inv_r, coef_a,
+                                coef_b, nz, bias_r)
 
         options = {**_OPTIONS, "fast_math": fast_math, "max_unroll": max(count, 1)}
 
