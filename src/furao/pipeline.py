@@ -158,10 +158,16 @@ def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
                 f"separable Gaussian σ = {hm.blur_sigma:g} px ({taps} taps, {hm.edge})")
     texture("albedo", "albedo", "albedo" in need, "Lab(blurred L*, a*, b*) → linear RGB")
     surface_needed = bool(need & {"depth", "normals"})
-    add("surface", surface_needed,
-        f"{view.label}: depth and normals, height scale {ssao.height_scale:g}"
-        if surface_needed else f"not needed for {', '.join(wanted)}")
-    if "ao" in need:
+    if surface_needed and "surface" in kept:
+        add("surface", False, "kept from the previous frame (view and height unchanged)")
+    else:
+        add("surface", surface_needed,
+            f"{view.label}: depth and normals, height scale {ssao.height_scale:g}"
+            if surface_needed else f"not needed for {', '.join(wanted)}")
+    if "ao" in need and "ao" in kept:
+        add("ssao", False, "kept from the previous frame (AO inputs unchanged)")
+        add("denoise", False, "kept with the AO")
+    elif "ao" in need:
         add("ssao", True, f"{ssao.method}, N = {ssao.samples}, R = {ssao.radius:g}"
             + (", masked pixels skipped" if hm.mask is not None else ""))
         add("denoise", ssao.denoises,
@@ -214,12 +220,14 @@ class _Frame:
 def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite | None = None,
            outputs: Iterable[str] | str = ("ao", "composite"), backend: str | Backend | None = None,
            precision: str = "float32", view: View | None = None,
-           to_numpy: bool = True) -> RenderResult:
+           to_numpy: bool = True, screen: dict[str, Any] | None = None) -> RenderResult:
     """Run the stages ``outputs`` need on one backend; return outputs, timings and the plan.
 
     ``backend``: a name (see :func:`furao.backends.get`), a Backend, or None for
     FURAO_BACKEND / the fastest available. ``view``: the texture view (default) or a scene
     view from :mod:`furao.scene`. Outputs are NumPy arrays unless ``to_numpy=False``.
+    ``screen``: a dict that keeps this frame's "surface" and "ao" for the next call (an
+    interactive viewer's); the caller removes an entry when its inputs change.
     """
     if not isinstance(hm, HeightMap):
         raise FuraoError(f"render needs a furao.HeightMap, got {type(hm).__name__}")
@@ -232,7 +240,10 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
     be = backend if isinstance(backend, Backend) else backends.get(backend, precision)
     view = TextureView() if view is None else view
     kept = hm.cache_for(be.name, be.precision)
-    plan = make_plan(hm, outputs, ssao, phong, be.name, view, kept)
+    screen = {} if screen is None else screen
+    if "surface" not in screen:
+        screen.pop("ao", None)  # AO is of its surface
+    plan = make_plan(hm, outputs, ssao, phong, be.name, view, set(kept) | set(screen))
     clock = _Clock(be)
     frame = _Frame(kept=kept)
     impl = be.impl
@@ -265,7 +276,8 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
     if plan.runs("surface"):
         with clock.stage("surface"):
             frame.surface = view.surface(be, kept["height"], kept.get("mask"), ssao, hm.edge)
-    surface = frame.surface
+            screen["surface"] = frame.surface
+    surface = frame.surface = frame.surface or screen.get("surface")
     if plan.runs("ssao"):
         assert surface is not None
         with clock.stage("ssao"):
@@ -274,6 +286,9 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
         if plan.runs("denoise"):
             with clock.stage("denoise"):
                 frame.screen["ao"] = impl.denoise(frame.screen["ao"], surface.mask, ssao.blur)
+        screen["ao"] = frame.screen["ao"]
+    elif "ao" in plan.needs and "ao" in screen:
+        frame.screen["ao"] = screen["ao"]
     if plan.runs("composite"):
         assert surface is not None
         with clock.stage("composite"):
