@@ -21,6 +21,7 @@ from .panel import panel
 from .params import EDGES, METHODS, PRECISIONS, PhongComposite, SSAOParams
 from .pipeline import as_display, render
 from .validation import FuraoError
+from .viewer import add_parser as _add_view
 
 
 def _vector(text: str) -> tuple[float, float, float]:
@@ -171,6 +172,7 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
 
 
 COMMANDS.append(_add_bench)
+COMMANDS.append(_add_view)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,142 @@
+"""``furao view``: start the viewer on a texture (default: the built-in fur) and open it."""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import threading
+import webbrowser
+from pathlib import Path
+
+from .. import __version__, backends
+from ..heightmap import HeightMap
+from ..params import EDGES, METHODS, PRECISIONS, SSAOParams
+from ..validation import FuraoError
+from .save import Source
+from .server import ViewerConfig, create_app
+from .session import LiveSession
+
+#: Default port (0 picks a free one).
+PORT = 8765
+#: Model frame when --size is not given.
+DEFAULT_FRAME = (960, 540)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Install ``furao view``."""
+    d = SSAOParams()
+    p = sub.add_parser("view", help="interactive viewer in the browser",
+                       description="Serve an interactive viewer of IMAGE (default: the "
+                       "built-in fur) on a local web server and open it in the browser.")
+    p.add_argument("image", nargs="?", help="fur photo (PNG/JPEG, 8/16-bit, grey/RGB/RGBA)")
+    p.add_argument("--model", help="show the fur on a model: sphere, torus, plane or a mesh "
+                   "file (drag to orbit, scroll to zoom)")
+    p.add_argument("--backend", help="backend name (see 'furao backends')")
+    p.add_argument("--precision", choices=PRECISIONS, default="float32")
+    p.add_argument("-o", "--outdir", default="furao-out",
+                   help="folder that Save writes into [%(default)s]")
+    p.add_argument("--host", default=None,
+                   help="address to listen on; giving it accepts pages of any origin "
+                   "[127.0.0.1, same-origin only]")
+    p.add_argument("--port", type=int, default=PORT, help="port, 0 for any free one "
+                   "[%(default)s]")
+    p.add_argument("--no-browser", action="store_true", help="only print the URL")
+    p.add_argument("--size", default=None, help="without --model: side N (or WxH) of the "
+                   "built-in fur [512]; with --model: the frame, WxH [960x540]")
+    p.add_argument("--seed", type=int, default=d.seed,
+                   help="seed of the built-in fur and of the SSAO samples [%(default)s]")
+    p.add_argument("--sigma", type=float, default=2.0, help="initial de-shading σ, px")
+    p.add_argument("--edge", choices=EDGES, default=None,
+                   help="initial border addressing [clamp for photos, wrap for the fur]")
+    p.add_argument("--method", choices=METHODS, default=d.method, help="initial estimator")
+    p.add_argument("--samples", type=int, default=d.samples, help="initial kernel size N")
+    p.set_defaults(run=run)
+
+
+def _size(text: str | None, model: bool) -> int | tuple[int, int] | None:
+    if text is None:
+        return None
+    if text.strip().isdigit() and not model:
+        return int(text)
+    from ..scene.camera import parse_size
+
+    return parse_size(text if not text.strip().isdigit() else f"{text}x{text}")
+
+
+def build_config(args: argparse.Namespace) -> ViewerConfig:
+    """The viewer of ``args``: texture, model, backend, initial settings (all checked)."""
+    size = _size(args.size, args.model is not None)
+    if args.image is None:
+        side = 512 if size is None or args.model is not None else size
+        hm = HeightMap.from_sample(side, args.seed, blur_sigma=args.sigma,
+                                   edge=args.edge or "wrap")
+    else:
+        hm = HeightMap.from_image(args.image, blur_sigma=args.sigma, edge=args.edge or "clamp")
+    mesh = None
+    frame = DEFAULT_FRAME
+    if args.model is not None:
+        from ..scene.mesh import model
+
+        mesh = model(args.model)
+        frame = size if isinstance(size, tuple) else DEFAULT_FRAME
+    be = backends.get(args.backend, args.precision)
+    ssao = SSAOParams(method=args.method, samples=args.samples, seed=args.seed)
+
+    def new_session() -> LiveSession:
+        return LiveSession(hm, be, mesh, frame)
+
+    initial = new_session().defaults(ssao)
+    image = None if args.image is None else str(Path(args.image).resolve())
+    source = Source(image=image, seed=args.seed, size=args.size, model=args.model,
+                    backend=be.name, precision=args.precision)
+    label = hm.source or "texture"
+    if mesh is not None:
+        label += f" on {mesh.name} ({mesh.triangle_count} triangles)"
+    return ViewerConfig(new_session=new_session, initial=initial, source=source,
+                        outdir=Path(args.outdir).resolve(), any_origin=args.host is not None,
+                        default_pitch=initial.pitch, label=label)
+
+
+def listen(host: str, port: int) -> socket.socket:
+    """A bound listening socket (so --port 0 knows its port before the server starts)."""
+    if not 0 <= port <= 65535:
+        raise FuraoError(f"--port {port} is out of range: must be 0 .. 65535")
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        raise FuraoError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+    sock.listen(64)
+    return sock
+
+
+def make_server(config: ViewerConfig, sock: socket.socket) -> object:
+    """A uvicorn server of the viewer app on ``sock`` (call ``.run(sockets=[sock])``)."""
+    import uvicorn
+
+    return uvicorn.Server(uvicorn.Config(create_app(config), log_level="warning",
+                                         ws_max_size=1 << 20, lifespan="on"))
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        import starlette  # noqa: F401
+        import uvicorn  # noqa: F401
+    except ImportError as exc:
+        raise FuraoError(f"furao view needs {exc.name}: pip install 'furao[viewer]'") from None
+    config = build_config(args)
+    host = args.host or "127.0.0.1"
+    sock = listen(host, args.port)
+    port = sock.getsockname()[1]
+    shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+    url = f"http://{f'[{shown}]' if ':' in shown else shown}:{port}/"
+    print(f"furao {__version__} view: {config.label}, backend {config.source.backend}")
+    print(f"serving {url} (Ctrl+C stops); Save writes into {config.outdir}", flush=True)
+    server = make_server(config, sock)
+    if not args.no_browser:
+        threading.Timer(0.5, webbrowser.open, (url,)).start()
+    server.run(sockets=[sock])  # type: ignore[attr-defined]
+    return 0

@@ -1,0 +1,249 @@
+"""The viewer's ASGI app (Starlette) and its WebSocket protocol.
+
+Routes: ``/`` (the page), ``/static/…`` (its script and style), ``/outputs/…`` (the ``-o``
+folder, read-only) and ``/ws``. Nothing else is served, and the page never names a path.
+
+Protocol. The page sends JSON text messages: ``{"type": "set", "id": n, "params": {control:
+value}}`` and ``{"type": "save", "what": "maps" | "preset"}``. The server answers ``init``
+(controls, settings, backend) on connect, ``error`` (one line, with the id of the refused
+change; the settings stay as they were), ``saved`` (file names) and frames: binary messages
+of a 4-byte big-endian header length, the JSON header (id, stages, timings) and a JPEG.
+
+Latest wins. Changes are checked as they arrive and only the newest waits for the renderer;
+a change that arrives while a frame is rendering replaces the waiting one (which is never
+rendered: it is counted as dropped), and a rendered frame that a newer one overtakes before
+it is encoded is not sent. Rendering runs on one worker thread (the device is used by one
+thread), encoding on another, so a frame encodes while the next renders.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import struct
+import time
+from collections.abc import AsyncIterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlsplit
+
+from starlette.applications import Starlette
+from starlette.middleware import Middleware
+from starlette.middleware.trustedhost import TrustedHostMiddleware
+from starlette.requests import Request
+from starlette.responses import HTMLResponse, Response
+from starlette.routing import Mount, Route, WebSocketRoute
+from starlette.staticfiles import StaticFiles
+from starlette.websockets import WebSocket, WebSocketDisconnect
+
+from ..validation import FuraoError
+from .save import Source, save_maps, save_preset
+from .session import Frame, LiveSession, encode_jpeg
+from .settings import CONTROLS, DISPLAYS, Settings
+
+STATIC = Path(__file__).parent / "static"
+#: Host names a local server answers to (unless --host was given).
+LOCAL_HOSTS = ("127.0.0.1", "localhost")
+log = logging.getLogger("furao.viewer")
+
+_HEADERS = {
+    "Content-Security-Policy": "default-src 'self'; img-src 'self' blob: data:; "
+                               "connect-src 'self'; frame-ancestors 'none'",
+    "X-Content-Type-Options": "nosniff", "Cache-Control": "no-store",
+    "Referrer-Policy": "no-referrer",
+}
+
+
+@dataclass
+class ViewerConfig:
+    """What one viewer serves: a session factory's inputs and the output folder."""
+
+    new_session: Any
+    """Callable () -> LiveSession (one per page)."""
+    initial: Settings
+    source: Source
+    outdir: Path
+    any_origin: bool = False
+    """Accept pages and sockets of any host and origin (``--host`` given)."""
+    default_pitch: float = 0.0
+    label: str = ""
+    """The texture (and model) in words, for the page."""
+    pools: dict[str, ThreadPoolExecutor] = field(default_factory=dict)
+
+
+def _origin_ok(config: ViewerConfig, ws: WebSocket) -> bool:
+    """A browser's socket must come from this server's own page (same host and port)."""
+    if config.any_origin:
+        return True
+    origin = ws.headers.get("origin")
+    if origin is None:
+        return True  # not a browser: no page of another site can open it
+    host = ws.headers.get("host", "")
+    parts = urlsplit(origin)
+    return parts.scheme in ("http", "https") and parts.netloc == host and \
+        (parts.hostname or "") in LOCAL_HOSTS
+
+
+def pack_frame(header: dict[str, Any], jpeg: bytes) -> bytes:
+    """One binary frame message: header length, JSON header, JPEG."""
+    text = json.dumps(header).encode()
+    return struct.pack(">I", len(text)) + text + jpeg
+
+
+class Connection:
+    """One page: its session, the change waiting for the renderer, the frame to send."""
+
+    def __init__(self, config: ViewerConfig, ws: WebSocket) -> None:
+        self.config, self.ws = config, ws
+        self.session: LiveSession = config.new_session()
+        self.settings = config.initial
+        self.waiting: tuple[int, Settings] | None = (0, self.settings)
+        self.rendered: tuple[int, Frame] | None = None
+        self.render_wake, self.send_wake = asyncio.Event(), asyncio.Event()
+        self.render_wake.set()
+        self.dropped = 0
+        self.send_lock = asyncio.Lock()
+        self.loop = asyncio.get_running_loop()
+
+    async def send_json(self, message: dict[str, Any]) -> None:
+        async with self.send_lock:
+            await self.ws.send_text(json.dumps(message))
+
+    async def run(self) -> None:
+        await self.send_json({
+            "type": "init", "controls": [{"group": g, "controls": list(c)} for g, c in CONTROLS],
+            "displays": list(DISPLAYS), "settings": self.settings.values(),
+            "backend": self.session.backend.name, "model": self.config.source.model,
+            "source": self.config.label, "outdir": str(self.config.outdir)})
+        tasks = [asyncio.create_task(t) for t in (self.receive(), self.render(), self.send())]
+        try:
+            await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for t in tasks:
+                t.cancel()
+            for t in tasks:
+                with contextlib.suppress(asyncio.CancelledError, WebSocketDisconnect):
+                    await t
+
+    async def receive(self) -> None:
+        async for text in self.ws.iter_text():
+            message: Any = None
+            try:
+                message = json.loads(text)
+                kind = message.get("type") if isinstance(message, dict) else None
+                if kind == "set":
+                    self.change(message)
+                elif kind == "save":
+                    asyncio.create_task(self.save(message.get("what")))
+                else:
+                    raise FuraoError(f"unknown message type {kind!r}: use 'set' or 'save'")
+            except (ValueError, TypeError, FuraoError) as exc:
+                ident = message.get("id") if isinstance(message, dict) else None
+                await self.send_json({"type": "error", "id": ident, "message": str(exc)})
+
+    def change(self, message: dict[str, Any]) -> None:
+        ident = message.get("id", 0)
+        if not isinstance(ident, int):
+            raise FuraoError(f"id = {ident!r} must be an integer")
+        self.settings = self.settings.apply(message.get("params"))
+        if self.waiting is not None:
+            self.dropped += 1
+        self.waiting = (ident, self.settings)
+        self.render_wake.set()
+
+    async def render(self) -> None:
+        pool = self.config.pools["render"]
+        while True:
+            await self.render_wake.wait()
+            self.render_wake.clear()
+            if self.waiting is None:
+                continue
+            ident, settings = self.waiting
+            self.waiting = None
+            try:
+                frame = await self.loop.run_in_executor(pool, self.session.render, settings)
+            except (ValueError, FuraoError, MemoryError) as exc:
+                await self.send_json({"type": "error", "id": ident, "message": str(exc)})
+                continue
+            except Exception as exc:  # a backend failure: report it, keep serving
+                log.exception("frame %s failed", ident)
+                await self.send_json({"type": "error", "id": ident,
+                                      "message": f"{type(exc).__name__}: {exc}"})
+                continue
+            if self.rendered is not None:
+                self.dropped += 1
+            self.rendered = (ident, frame)
+            self.send_wake.set()
+
+    async def send(self) -> None:
+        pool = self.config.pools["encode"]
+        while True:
+            await self.send_wake.wait()
+            self.send_wake.clear()
+            if self.rendered is None:
+                continue
+            ident, frame = self.rendered
+            self.rendered = None
+            start = time.perf_counter()
+            jpeg = await self.loop.run_in_executor(pool, encode_jpeg, frame.picture)
+            header = frame.header() | {
+                "type": "frame", "id": ident, "backend": self.session.backend.name,
+                "encode_ms": round((time.perf_counter() - start) * 1e3, 3),
+                "dropped": self.dropped}
+            async with self.send_lock:
+                await self.ws.send_bytes(pack_frame(header, jpeg))
+
+    async def save(self, what: object) -> None:
+        settings, outdir = self.settings, self.config.outdir
+        try:
+            if what == "maps":
+                paths = await self.loop.run_in_executor(
+                    self.config.pools["render"], save_maps, self.session, settings, outdir)
+            elif what == "preset":
+                paths = [save_preset(self.config.source, settings, outdir,
+                                     self.config.default_pitch)]
+            else:
+                raise FuraoError(f"save what = {what!r}: use 'maps' or 'preset'")
+        except (ValueError, OSError, FuraoError) as exc:
+            await self.send_json({"type": "error", "id": None, "message": f"save: {exc}"})
+            return
+        await self.send_json({"type": "saved", "what": what, "outdir": str(outdir),
+                              "files": [p.name for p in paths]})
+
+
+def create_app(config: ViewerConfig) -> Starlette:
+    """The viewer's Starlette app (worker threads start and stop with it)."""
+    page = (STATIC / "index.html").read_text(encoding="utf-8")
+
+    async def index(request: Request) -> Response:
+        return HTMLResponse(page, headers=_HEADERS)
+
+    async def socket(ws: WebSocket) -> None:
+        if not _origin_ok(config, ws):
+            log.warning("refused a socket from origin %s", ws.headers.get("origin"))
+            await ws.close(code=1008)
+            return
+        await ws.accept()
+        with contextlib.suppress(WebSocketDisconnect):
+            await Connection(config, ws).run()
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: Starlette) -> AsyncIterator[None]:
+        config.pools["render"] = ThreadPoolExecutor(1, thread_name_prefix="furao-render")
+        config.pools["encode"] = ThreadPoolExecutor(1, thread_name_prefix="furao-encode")
+        try:
+            yield
+        finally:
+            for pool in config.pools.values():
+                pool.shutdown(wait=True, cancel_futures=True)
+
+    middleware = [] if config.any_origin else \
+        [Middleware(TrustedHostMiddleware, allowed_hosts=list(LOCAL_HOSTS))]
+    routes = [Route("/", index), WebSocketRoute("/ws", socket),
+              Mount("/static", StaticFiles(directory=STATIC)),
+              Mount("/outputs", StaticFiles(directory=config.outdir, check_dir=False))]
+    return Starlette(routes=routes, middleware=middleware, lifespan=lifespan)

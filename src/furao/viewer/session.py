@@ -1,0 +1,225 @@
+"""A live rendering session: one texture (and model), one backend, settings that change.
+
+Each :meth:`LiveSession.render` recomputes only what the change invalidates, through
+:func:`furao.render`'s own caching: the texture-space results live on the HeightMap (a change
+of σ or edge mode makes a new HeightMap and hands it the results that do not depend on it),
+and the frame's surface and AO live in the ``screen`` dict, emptied here when their inputs
+change. The plan of each frame says which stages ran:
+
+============================  ==============================================
+change                         stages that run
+============================  ==============================================
+light, ka, kd, ks, shininess   composite
+σ                              blur, albedo, composite
+AO parameters                  ssao, denoise, composite
+height scale, edge, camera     surface, ssao, denoise, composite (+ blur for edge)
+invert, normalize              height, surface, ssao, denoise, composite
+============================  ==============================================
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+from ..backends.base import Backend
+from ..heightmap import HeightMap
+from ..io import quantize
+from ..panel import panel
+from ..params import SSAOParams
+from ..pipeline import RenderResult, StagePlan, as_display, render
+from ..surface import TextureView, View
+from .settings import DISPLAYS, Settings, camera_direction, pitch_of
+
+#: Texture-space results by the HeightMap options they depend on (besides the image).
+_TEXTURE_KEYS: dict[str, tuple[str, ...]] = {
+    "image": (), "mask": (), "lstar": (), "ab": (),
+    "height": ("invert", "normalize"),
+    "lstar_blurred": ("sigma", "edge"), "albedo": ("sigma", "edge"),
+}
+#: Outputs each display needs besides the composite.
+_DISPLAY_OUTPUTS: dict[str, tuple[str, ...]] = {
+    "composite": (), "texture": (), "height": ("height",), "ao": ("ao",),
+    "albedo": ("albedo",), "normals": ("normals",), "panel": ("height", "ao"),
+}
+#: JPEG quality of the frames sent to the page.
+JPEG_QUALITY = 90
+
+
+@dataclass
+class Frame:
+    """One rendered frame: the picture the page shows and how it was made."""
+
+    picture: np.ndarray
+    """uint8 (H, W, 3) or (H, W)."""
+    display: str
+    stages: tuple[StagePlan, ...]
+    timings: dict[str, float]
+    """Seconds per stage that ran."""
+    render_seconds: float
+    """Wall time of the whole render call, download and display conversion included."""
+
+    def header(self) -> dict[str, Any]:
+        """The frame's description for the page (times in milliseconds)."""
+        return {
+            "display": self.display, "width": int(self.picture.shape[1]),
+            "height": int(self.picture.shape[0]),
+            "stages": [{"name": s.name, "runs": s.runs, "reason": s.reason,
+                        "ms": round(self.timings.get(s.name, 0.0) * 1e3, 3)}
+                       for s in self.stages],
+            "render_ms": round(self.render_seconds * 1e3, 3),
+        }
+
+
+def texture_picture(hm: HeightMap) -> np.ndarray:
+    """The source texture as a float [0, 1] RGB or grey picture (alpha dropped)."""
+    t = np.asarray(hm.image)
+    if t.dtype.kind == "u":
+        t = t.astype(np.float32) / (255.0 if t.dtype == np.uint8 else 65535.0)
+    return t[..., :3] if t.shape[2] >= 3 else t[..., 0]
+
+
+def to_uint8(result: RenderResult, name: str) -> np.ndarray:
+    """An output as uint8 for the screen (composite, AO and height without float64 copies)."""
+    if name in ("composite", "ao", "height"):
+        value = np.asarray(result.outputs[name], dtype=np.float32)
+        scaled = np.multiply(value, 255.0, dtype=np.float32)
+        np.clip(scaled, 0.0, 255.0, out=scaled)
+        scaled += 0.5
+        return scaled.astype(np.uint8)
+    return quantize(as_display(result, name), 8)
+
+
+def encode_jpeg(picture: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
+    """uint8 (H, W) or (H, W, 3) as JPEG bytes."""
+    buffer = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(picture)).save(buffer, format="JPEG", quality=quality)
+    return buffer.getvalue()
+
+
+class LiveSession:
+    """The state of one page: a texture, an optional model, a backend, the last settings.
+
+    ``model`` is None for the texture view, else a :class:`furao.scene.geometry.Mesh` seen at
+    ``frame_size`` (width, height). Not thread-safe: call it from one thread at a time.
+    """
+
+    def __init__(self, heightmap: HeightMap, backend: Backend, model: Any = None,
+                 frame_size: tuple[int, int] = (960, 540)) -> None:
+        self.base = heightmap
+        self.backend = backend
+        self.model = model
+        self.frame_size = frame_size
+        self.screen: dict[str, Any] = {}
+        self._heightmaps: dict[tuple[Any, ...], HeightMap] = {}
+        self._view: tuple[tuple[float, float, float], View] | None = None
+        self._last: Settings | None = None
+
+    def defaults(self, ssao: SSAOParams | None = None, **options: Any) -> Settings:
+        """Settings from the base texture's options (and, on a model, its default camera)."""
+        hm = self.base
+        settings = Settings(ssao=ssao or SSAOParams(), sigma=hm.blur_sigma, invert=hm.invert,
+                            normalize=hm.normalize, edge=hm.edge, **options)
+        if self.model is not None and "pitch" not in options:
+            from ..scene.view import VIEW_DIRECTIONS
+
+            direction = VIEW_DIRECTIONS.get(self.model.name, VIEW_DIRECTIONS["default"])
+            settings = replace(settings, pitch=round(pitch_of(direction), 3))
+        return settings
+
+    # -- what a change invalidates ------------------------------------------------------
+
+    def heightmap(self, s: Settings) -> HeightMap:
+        """The HeightMap of ``s``'s texture options, with every kept result still valid."""
+        key = (s.sigma, s.invert, s.normalize, s.edge)
+        hm = self._heightmaps.get(key)
+        if hm is not None:
+            return hm
+        base = self.base
+        if key == (base.blur_sigma, base.invert, base.normalize, base.edge):
+            hm = base
+        else:
+            hm = base.with_options(blur_sigma=s.sigma, invert=s.invert, normalize=s.normalize,
+                                   edge=s.edge)
+        options = dict(zip(("sigma", "invert", "normalize", "edge"), key, strict=True))
+        target = hm.cache_for(self.backend.name, self.backend.precision)
+        for other_key, other in self._heightmaps.items():
+            other_options = dict(zip(("sigma", "invert", "normalize", "edge"), other_key,
+                                     strict=True))
+            kept = other.cache_for(self.backend.name, self.backend.precision)
+            for name, depends in _TEXTURE_KEYS.items():
+                if name in kept and name not in target and \
+                        all(options[d] == other_options[d] for d in depends):
+                    target[name] = kept[name]
+        self._heightmaps = {key: hm}  # only the current one is handed on
+        return hm
+
+    def view(self, s: Settings, hm: HeightMap) -> tuple[View, SSAOParams]:
+        """The frame's view and its SSAO parameters (world units on a model)."""
+        if self.model is None:
+            if self._view is None:
+                self._view = ((0.0, 0.0, 0.0), TextureView())
+            return self._view[1], s.ssao
+        from ..scene.view import Scene
+
+        width, height = self.frame_size
+        scene = Scene.of(self.model, width=width, height=height, fill=0.85 * s.zoom,
+                         direction=camera_direction(s.yaw, s.pitch))
+        pose = (s.yaw, s.pitch, s.zoom)
+        if self._view is None or self._view[0] != pose:
+            from ..scene.gbuffer import default_caster
+
+            self._view = (pose, scene.view(default_caster(self.backend.name)))
+        return self._view[1], scene.world_params(s.ssao, hm.shape)
+
+    def _invalidate(self, s: Settings) -> None:
+        last = self._last
+        if last is None:
+            return
+        surface_inputs = ("invert", "normalize", "edge", "yaw", "pitch", "zoom")
+        if any(getattr(s, k) != getattr(last, k) for k in surface_inputs) or \
+                s.ssao.height_scale != last.ssao.height_scale:
+            self.screen.clear()
+        elif s.ssao != last.ssao:
+            self.screen.pop("ao", None)
+
+    # -- frames -------------------------------------------------------------------------
+
+    def result(self, s: Settings, outputs: tuple[str, ...]) -> tuple[RenderResult, HeightMap]:
+        """Render ``outputs`` for ``s``, recomputing only what changed since the last call."""
+        hm = self.heightmap(s)
+        view, ssao = self.view(s, hm)
+        self._invalidate(s)
+        result = render(hm, ssao=ssao, phong=s.phong, outputs=outputs, backend=self.backend,
+                        view=view, screen=self.screen)
+        self._last = s
+        return result, hm
+
+    def render(self, s: Settings) -> Frame:
+        """The frame the page shows for ``s``."""
+        start = time.perf_counter()
+        outputs = ("composite", *_DISPLAY_OUTPUTS[s.display])
+        result, hm = self.result(s, outputs)
+        picture = self.picture(s, result, hm)
+        return Frame(picture=picture, display=s.display, stages=result.plan.stages,
+                     timings=dict(result.timings),
+                     render_seconds=time.perf_counter() - start)
+
+    def picture(self, s: Settings, result: RenderResult, hm: HeightMap) -> np.ndarray:
+        """``s.display`` of ``result`` as uint8."""
+        assert s.display in DISPLAYS
+        if s.display == "texture":
+            return quantize(texture_picture(hm), 8)
+        if s.display == "panel":
+            tiles = [("texture", texture_picture(hm))]
+            if self.model is None:
+                tiles.append(("height (L*)", as_display(result, "height")))
+            tiles += [(f"AO ({s.ssao.method}, N={s.ssao.samples})", as_display(result, "ao")),
+                      ("composite", as_display(result, "composite"))]
+            return panel(tiles)
+        return to_uint8(result, s.display)

@@ -1,0 +1,323 @@
+// furao view: the page. Sends control changes over the WebSocket, draws the frames it gets.
+// Changes made in one burst go as one message; the server renders only the newest.
+"use strict";
+
+const $ = (id) => document.getElementById(id);
+
+const viewer = {
+  ws: null,
+  settings: {},
+  model: null,
+  nextId: 1,
+  pending: {},
+  flushQueued: false,
+  sentAt: new Map(),
+  waiters: [],
+  lastFrame: null,
+  lastError: null,
+  framesDrawn: 0,
+  drawChain: Promise.resolve(),
+  inputs: new Map(),
+
+  // -- sending ------------------------------------------------------------------------
+  change(params) {
+    Object.assign(this.pending, params);
+    Object.assign(this.settings, params);
+    if (!this.flushQueued) {
+      this.flushQueued = true;
+      setTimeout(() => this.flush(), 0);
+    }
+    return this.nextId;
+  },
+  flush() {
+    this.flushQueued = false;
+    if (!Object.keys(this.pending).length || !this.ws || this.ws.readyState !== 1) return;
+    const id = this.nextId++;
+    this.sentAt.set(id, performance.now());
+    this.ws.send(JSON.stringify({ type: "set", id, params: this.pending }));
+    this.pending = {};
+  },
+  // Set controls and resolve with the frame header (or the error) that answers them.
+  set(params) {
+    const id = this.change(params);
+    return new Promise((resolve) => this.waiters.push({ id, resolve }));
+  },
+  save(what) {
+    this.ws.send(JSON.stringify({ type: "save", what }));
+  },
+  settle(id, answer) {
+    this.waiters = this.waiters.filter((w) => {
+      if (w.id > id) return true;
+      w.resolve(answer);
+      return false;
+    });
+  },
+
+  // -- receiving ------------------------------------------------------------------------
+  connect() {
+    const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
+    ws.binaryType = "arraybuffer";
+    ws.onopen = () => { badge("live", "live"); };
+    ws.onclose = () => { badge("disconnected: reload the page", "down"); };
+    ws.onmessage = (event) => {
+      if (typeof event.data === "string") this.message(JSON.parse(event.data));
+      else this.frame(event.data);
+    };
+    this.ws = ws;
+  },
+  message(m) {
+    if (m.type === "init") this.init(m);
+    else if (m.type === "error") this.error(m);
+    else if (m.type === "saved") this.saved(m);
+  },
+  frame(buffer) {
+    const arrived = performance.now();
+    const view = new DataView(buffer);
+    const length = view.getUint32(0);
+    const header = JSON.parse(new TextDecoder().decode(new Uint8Array(buffer, 4, length)));
+    const blob = new Blob([new Uint8Array(buffer, 4 + length)], { type: "image/jpeg" });
+    this.drawChain = this.drawChain
+      .then(() => createImageBitmap(blob))
+      .then((bitmap) => {
+        const canvas = $("frame");
+        if (canvas.width !== bitmap.width || canvas.height !== bitmap.height) {
+          canvas.width = bitmap.width;
+          canvas.height = bitmap.height;
+        }
+        canvas.getContext("2d").drawImage(bitmap, 0, 0);
+        bitmap.close();
+        const sent = this.sentAt.get(header.id);
+        header.latency_ms = sent === undefined ? null : performance.now() - sent;
+        header.decode_ms = performance.now() - arrived;
+        for (const key of this.sentAt.keys()) if (key <= header.id) this.sentAt.delete(key);
+        this.lastFrame = header;
+        this.framesDrawn += 1;
+        if (this.lastError && header.id > this.lastError.id) this.clearError();
+        showFrame(header);
+        this.settle(header.id, header);
+      });
+  },
+  init(m) {
+    this.settings = m.settings;
+    this.model = m.model;
+    $("source").textContent = `${m.source} · backend ${m.backend}`;
+    buildDisplays(m.displays);
+    buildControls(m.controls);
+    buildLight();
+    if (this.model) setupOrbit();
+    $("hint").textContent = this.model ? "drag to orbit, scroll to zoom" : "";
+    refreshControls();
+  },
+  error(m) {
+    this.lastError = { id: m.id === null ? this.nextId - 1 : m.id, message: m.message };
+    const box = $("error");
+    box.textContent = m.message;
+    box.hidden = false;
+    if (this.lastInput) this.lastInput.classList.add("refused");
+    if (m.id !== null) this.settle(m.id, { error: m.message });
+  },
+  clearError() {
+    this.lastError = null;
+    $("error").hidden = true;
+    for (const input of document.querySelectorAll("input.refused")) input.classList.remove("refused");
+  },
+  saved(m) {
+    const box = $("saved");
+    box.textContent = `wrote into ${m.outdir}: `;
+    for (const name of m.files) {
+      const a = document.createElement("a");
+      a.href = `/outputs/${encodeURIComponent(name)}`;
+      a.textContent = name;
+      a.target = "_blank";
+      box.append(a);
+    }
+    box.dataset.files = m.files.join(",");
+    box.dataset.what = m.what;
+  },
+};
+window.furaoViewer = viewer;
+
+function badge(text, cls) {
+  const b = $("connection");
+  b.textContent = text;
+  b.className = `badge ${cls}`;
+}
+
+function showFrame(h) {
+  const ran = h.stages.filter((s) => s.runs).map((s) => s.name);
+  const table = $("stages");
+  table.dataset.ran = ran.join(",");
+  const body = table.tBodies[0];
+  body.replaceChildren();
+  for (const s of h.stages) {
+    const row = body.insertRow();
+    row.className = s.runs ? "ran" : "skipped";
+    row.title = s.reason;
+    const state = s.runs ? "ran" : (s.reason.startsWith("kept") ? "kept" : "skip");
+    for (const text of [s.name, state, s.runs ? s.ms.toFixed(2) : ""]) row.insertCell().textContent = text;
+  }
+  const latency = h.latency_ms === null ? "" : ` · change to screen ${h.latency_ms.toFixed(1)} ms`;
+  $("summary").textContent = `${h.backend} · ${h.width}×${h.height} · render ${h.render_ms.toFixed(1)} ms`
+    + ` · encode ${h.encode_ms.toFixed(1)} ms${latency} · dropped ${h.dropped}`;
+}
+
+// -- controls -----------------------------------------------------------------------------
+function buildDisplays(names) {
+  const nav = $("displays");
+  nav.replaceChildren();
+  for (const name of names) {
+    const b = document.createElement("button");
+    b.type = "button";
+    b.textContent = name;
+    b.dataset.display = name;
+    b.onclick = () => { viewer.change({ display: name }); refreshControls(); };
+    nav.append(b);
+  }
+}
+
+function numberOf(text) {
+  const trimmed = text.trim();
+  return trimmed === "" || Number.isNaN(Number(trimmed)) ? trimmed : Number(trimmed);
+}
+
+function buildControls(groups) {
+  const root = $("controls");
+  root.replaceChildren();
+  for (const g of groups) {
+    const set = document.createElement("fieldset");
+    const legend = document.createElement("legend");
+    legend.textContent = g.group;
+    set.append(legend);
+    for (const c of g.controls) set.append(buildControl(c));
+    root.append(set);
+  }
+}
+
+function buildControl(c) {
+  const row = document.createElement("div");
+  row.className = "control";
+  const label = document.createElement("label");
+  label.textContent = c.label;
+  label.htmlFor = `c-${c.name}`;
+  row.append(label);
+  const send = (value, input) => {
+    viewer.change({ [c.name]: value });
+    viewer.lastInput = input;
+    input.classList.remove("refused");
+  };
+  if (c.kind === "range") {
+    const range = document.createElement("input");
+    Object.assign(range, { type: "range", min: c.min, max: c.max, step: c.step, id: `c-${c.name}` });
+    range.name = c.name;
+    const box = document.createElement("input");
+    Object.assign(box, { type: "number", step: "any" });
+    box.name = `${c.name}-value`;
+    box.setAttribute("aria-label", c.label);
+    range.oninput = () => { box.value = range.value; send(Number(range.value), range); };
+    box.onchange = () => { range.value = box.value; send(numberOf(box.value), box); };
+    row.append(range, box);
+    viewer.inputs.set(c.name, (v) => { range.value = v; box.value = v; });
+  } else if (c.kind === "choice") {
+    const select = document.createElement("select");
+    select.id = `c-${c.name}`;
+    select.name = c.name;
+    for (const choice of c.choices) select.add(new Option(choice, choice));
+    select.onchange = () => send(select.value, select);
+    row.append(select);
+    viewer.inputs.set(c.name, (v) => { select.value = v; });
+  } else {
+    const box = document.createElement("input");
+    Object.assign(box, { type: "checkbox", id: `c-${c.name}` });
+    box.name = c.name;
+    box.onchange = () => send(box.checked, box);
+    row.append(box);
+    viewer.inputs.set(c.name, (v) => { box.checked = v; });
+  }
+  return row;
+}
+
+function refreshControls() {
+  for (const [name, setValue] of viewer.inputs) setValue(viewer.settings[name]);
+  for (const b of $("displays").children) {
+    b.setAttribute("aria-pressed", String(b.dataset.display === viewer.settings.display));
+  }
+  drawLight();
+}
+
+// -- light: drag on a small sphere (view space: x right, y down, −z toward the viewer) -----
+function buildLight() {
+  const canvas = $("light");
+  const move = (event) => {
+    const r = canvas.getBoundingClientRect();
+    let x = ((event.clientX - r.left) / r.width) * 2 - 1;
+    let y = ((event.clientY - r.top) / r.height) * 2 - 1;
+    const len = Math.hypot(x, y);
+    if (len > 1) { x /= len; y /= len; }
+    const z = -Math.sqrt(Math.max(0, 1 - x * x - y * y));
+    const light = [x, y, z].map((v) => Math.round(v * 1e4) / 1e4);
+    viewer.change({ light });
+    drawLight();
+  };
+  canvas.onpointerdown = (event) => { canvas.setPointerCapture(event.pointerId); move(event); };
+  canvas.onpointermove = (event) => { if (canvas.hasPointerCapture(event.pointerId)) move(event); };
+}
+
+function drawLight() {
+  const canvas = $("light");
+  const [lx, ly, lz] = normalised(viewer.settings.light || [0, 0, -1]);
+  const ctx = canvas.getContext("2d");
+  const size = canvas.width;
+  const image = ctx.createImageData(size, size);
+  for (let j = 0; j < size; j++) {
+    for (let i = 0; i < size; i++) {
+      const x = ((i + 0.5) / size) * 2 - 1;
+      const y = ((j + 0.5) / size) * 2 - 1;
+      const rr = x * x + y * y;
+      const k = 4 * (j * size + i);
+      if (rr > 1) { image.data[k + 3] = 0; continue; }
+      const z = -Math.sqrt(1 - rr);
+      const shade = 30 + 200 * Math.max(0, x * lx + y * ly + z * lz);
+      image.data.set([shade, shade * 0.85, shade * 0.65, 255], k);
+    }
+  }
+  ctx.putImageData(image, 0, 0);
+  if (lz <= 0) {
+    ctx.beginPath();
+    ctx.arc(((lx + 1) / 2) * size, ((ly + 1) / 2) * size, 5, 0, 2 * Math.PI);
+    ctx.strokeStyle = "#e0a050";
+    ctx.lineWidth = 2;
+    ctx.stroke();
+  }
+  $("light-value").textContent = `(${[lx, ly, lz].map((v) => v.toFixed(2)).join(", ")})`;
+}
+
+function normalised(v) {
+  const n = Math.hypot(...v) || 1;
+  return v.map((c) => c / n);
+}
+
+// -- model: drag to orbit, scroll to zoom ---------------------------------------------------
+function setupOrbit() {
+  const canvas = $("frame");
+  canvas.classList.add("orbit");
+  let last = null;
+  canvas.onpointerdown = (event) => { canvas.setPointerCapture(event.pointerId); last = [event.clientX, event.clientY]; };
+  canvas.onpointerup = () => { last = null; };
+  canvas.onpointermove = (event) => {
+    if (!last) return;
+    const s = viewer.settings;
+    const yaw = ((s.yaw - (event.clientX - last[0]) * 0.5 + 540) % 360) - 180;
+    const pitch = Math.max(-85, Math.min(85, s.pitch + (event.clientY - last[1]) * 0.5));
+    last = [event.clientX, event.clientY];
+    viewer.change({ yaw: Math.round(yaw * 100) / 100, pitch: Math.round(pitch * 100) / 100 });
+  };
+  canvas.onwheel = (event) => {
+    event.preventDefault();
+    const zoom = Math.max(0.3, Math.min(3, viewer.settings.zoom * Math.exp(-event.deltaY * 0.0015)));
+    viewer.change({ zoom: Math.round(zoom * 1000) / 1000 });
+  };
+}
+
+$("save-maps").onclick = () => viewer.save("maps");
+$("save-preset").onclick = () => viewer.save("preset");
+viewer.connect();
