@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import socket
 import threading
+import time
 import webbrowser
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 from .. import __version__, backends
 from ..heightmap import HeightMap
@@ -119,6 +123,25 @@ def make_server(config: ViewerConfig, sock: socket.socket) -> object:
 
     return uvicorn.Server(uvicorn.Config(create_app(config), log_level="warning",
                                          ws_max_size=1 << 20, lifespan="on"))
+
+
+@contextlib.contextmanager
+def background(config: ViewerConfig, host: str = "127.0.0.1", port: int = 0) -> Iterator[str]:
+    """Serve ``config`` on a thread for the duration of the block; yields the page's URL."""
+    sock = listen(host, port)
+    server: Any = make_server(config, sock)
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    try:
+        while not server.started:
+            if not thread.is_alive():
+                raise FuraoError("the viewer server did not start")
+            time.sleep(0.02)
+        yield f"http://{host}:{sock.getsockname()[1]}/"
+    finally:
+        server.should_exit = True
+        thread.join(timeout=30)
+        sock.close()
 
 
 def run(args: argparse.Namespace) -> int:

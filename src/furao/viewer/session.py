@@ -48,7 +48,7 @@ _DISPLAY_OUTPUTS: dict[str, tuple[str, ...]] = {
     "albedo": ("albedo",), "normals": ("normals",), "panel": ("height", "ao"),
 }
 #: JPEG quality of the frames sent to the page.
-JPEG_QUALITY = 90
+JPEG_QUALITY = 90  # with full-resolution colour (4:4:4): fur is all fine detail
 
 
 @dataclass
@@ -98,7 +98,8 @@ def to_uint8(result: RenderResult, name: str) -> np.ndarray:
 def encode_jpeg(picture: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
     """uint8 (H, W) or (H, W, 3) as JPEG bytes."""
     buffer = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(picture)).save(buffer, format="JPEG", quality=quality)
+    Image.fromarray(np.ascontiguousarray(picture)).save(buffer, format="JPEG", quality=quality,
+                                                        subsampling=0)
     return buffer.getvalue()
 
 

@@ -1,0 +1,338 @@
+"""furao view: settings checks, what each change recomputes (against fresh renders), saving,
+the server's origin rules and latest-wins, and the page in headless Chromium."""
+
+from __future__ import annotations
+
+import io
+import json
+import shlex
+import struct
+import tempfile
+import urllib.error
+import urllib.request
+from collections.abc import Iterator
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import furao
+from furao.cli import build_parser, main
+from furao.io import read_image
+from furao.viewer.command import background, build_config
+from furao.viewer.save import PRESET_NAME, save_maps, save_preset
+from furao.viewer.session import LiveSession, encode_jpeg, to_uint8
+from furao.viewer.settings import Settings
+
+pytest.importorskip("starlette")
+pytest.importorskip("uvicorn")
+
+CHROMIUM = Path("/usr/bin/chromium")
+SIDE = 40
+
+
+def _config(outdir: Path, *extra: str):
+    args = build_parser().parse_args(["view", "--backend", "numpy", "--size", str(SIDE),
+                                      "--samples", "8", "--no-browser", "-o", str(outdir),
+                                      *extra])
+    return build_config(args)
+
+
+def _ran(result) -> set[str]:
+    return {s.name for s in result.plan.stages if s.runs} - {"download"}
+
+
+@pytest.fixture()
+def session() -> Iterator[tuple[LiveSession, Settings, furao.HeightMap]]:
+    hm = furao.HeightMap.from_sample(SIDE, 0, edge="wrap")
+    live = LiveSession(hm, furao.backends.get("numpy"))
+    yield live, live.defaults(furao.SSAOParams(samples=8)), hm
+
+
+# -- settings --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize(("changes", "message"), [
+    ({"radius": 0}, "SSAOParams.radius = 0 is out of range"),
+    ({"samples": 2.5}, "SSAOParams.samples"),
+    ({"light": [0, 0, 0]}, "PhongComposite.light_dir"),
+    ({"sigma": -1}, "view.sigma"),
+    ({"edge": "mirror"}, "view.edge"),
+    ({"pitch": 90}, "view.pitch"),
+    ({"invert": 1}, "view.invert"),
+    ({"display": "depth"}, "view.display"),
+    ({"path": "/etc/passwd"}, "unknown control(s) 'path'"),
+])
+def test_settings_refuse_bad_values(changes, message):
+    before = Settings()
+    with pytest.raises((ValueError, furao.FuraoError), match=message.replace("(", r"\(")
+                       .replace(")", r"\)")):
+        before.apply(changes)
+    assert before == Settings()
+
+
+def test_settings_apply_builds_the_typed_objects():
+    s = Settings().apply({"radius": 5, "ka": 0.2, "light": [0, 0, -2], "sigma": 1})
+    assert s.ssao.radius == 5.0 and s.phong.ka == 0.2 and s.sigma == 1.0
+    assert s.phong.light_dir == (0.0, 0.0, -1.0)
+    assert s.values()["light"] == [0.0, 0.0, -1.0]
+
+
+# -- only what changed is recomputed, and the frame equals a fresh render -----------------------
+
+@pytest.mark.parametrize(("changes", "stages"), [
+    ({"light": [0.3, -0.2, -0.9]}, {"composite"}),
+    ({"ka": 0.9, "ks": 0.4, "shininess": 8}, {"composite"}),
+    ({"sigma": 4.0}, {"blur", "albedo", "composite"}),
+    ({"radius": 5.0}, {"ssao", "denoise", "composite"}),
+    ({"method": "sao", "samples": 6}, {"ssao", "denoise", "composite"}),
+    ({"height_scale": 10.0}, {"surface", "ssao", "denoise", "composite"}),
+    ({"edge": "clamp"}, {"blur", "albedo", "surface", "ssao", "denoise", "composite"}),
+    ({"invert": True}, {"height", "surface", "ssao", "denoise", "composite"}),
+])
+def test_a_change_reruns_only_its_stages(session, changes, stages):
+    live, s0, hm = session
+    first, _ = live.result(s0, ("composite",))
+    assert "ssao" in _ran(first)
+    s1 = s0.apply(changes)
+    result, _ = live.result(s1, ("composite",))
+    assert _ran(result) == stages
+    fresh_hm = hm.with_options(blur_sigma=s1.sigma, invert=s1.invert, normalize=s1.normalize,
+                               edge=s1.edge)
+    fresh = furao.render(fresh_hm, s1.ssao, s1.phong, outputs="composite", backend="numpy")
+    np.testing.assert_allclose(result.composite, fresh.composite, rtol=0, atol=1e-6)
+
+
+def test_going_back_reuses_nothing_stale(session):
+    live, s0, hm = session
+    live.result(s0, ("composite",))
+    live.result(s0.apply({"sigma": 0.0}), ("composite",))
+    back, _ = live.result(s0, ("composite",))
+    fresh = furao.render(hm.with_options(), s0.ssao, s0.phong, outputs="composite",
+                         backend="numpy")
+    np.testing.assert_allclose(back.composite, fresh.composite, rtol=0, atol=1e-6)
+
+
+def test_model_orbit_recasts_and_light_does_not():
+    pytest.importorskip("warp")
+    from furao.scene.mesh import model
+    from furao.scene.view import Scene
+    from furao.viewer.settings import camera_direction
+
+    hm = furao.HeightMap.from_sample(32, 0)
+    mesh = model("sphere")
+    live = LiveSession(hm, furao.backends.get("numpy"), mesh, (48, 32))
+    s0 = live.defaults(furao.SSAOParams(samples=4))
+    live.result(s0, ("composite",))
+    lit, _ = live.result(s0.apply({"light": [0.5, 0.0, -0.8]}), ("composite",))
+    assert _ran(lit) == {"composite"}
+    s2 = s0.apply({"yaw": 40.0, "zoom": 1.5})
+    turned, _ = live.result(s2, ("composite",))
+    assert _ran(turned) == {"surface", "ssao", "denoise", "composite"}
+    scene = Scene.of(mesh, width=48, height=32, fill=0.85 * 1.5,
+                     direction=camera_direction(40.0, s0.pitch))
+    fresh = furao.render(hm, scene.world_params(s2.ssao, hm.shape), s2.phong, "composite",
+                         backend="numpy", view=scene.view("warp:cpu"))
+    np.testing.assert_allclose(turned.composite, fresh.composite, rtol=0, atol=1e-6)
+
+
+# -- saving -------------------------------------------------------------------------------------
+
+def test_save_maps_and_the_preset_reproduce_the_render(tmp_path):
+    config = _config(tmp_path / "view")
+    live = config.new_session()
+    s = config.initial.apply({"radius": 7.5, "ka": 0.8, "ks": 0.3, "light": [0.2, -0.4, -0.9],
+                              "sigma": 3.0})
+    written = save_maps(live, s, config.outdir)
+    assert sorted(p.name for p in written) == ["albedo.png", "ao.png", "composite.png",
+                                               "height.png", "panel.png"]
+    assert read_image(config.outdir / "height.png").dtype == np.uint16
+    assert read_image(config.outdir / "composite.png").shape == (SIDE, SIDE, 3)
+    assert not list(config.outdir.glob(".*"))  # no temporary files left
+    preset = save_preset(config.source, s, tmp_path / "view")
+    assert preset.name == PRESET_NAME
+    command = shlex.split(preset.read_text().splitlines()[-1])
+    assert command[:2] == ["furao", "render"]
+    out = command.index("-o")
+    command[out + 1] = str(tmp_path / "cli")
+    assert main(command[1:]) == 0
+    viewer = read_image(config.outdir / "composite.png").astype(int)
+    cli = read_image(tmp_path / "cli" / "composite.png").astype(int)
+    assert np.abs(viewer - cli).max() <= 1
+    hm = furao.HeightMap.from_sample(SIDE, 0, blur_sigma=3.0, edge="wrap")
+    fresh = furao.render(hm, s.ssao, s.phong, outputs="composite", backend="numpy")
+    assert np.abs(viewer - to_uint8(fresh, "composite").astype(int)).max() <= 1
+
+
+# -- the server ---------------------------------------------------------------------------------
+
+def _frames(ws, count: int, timeout: float = 60.0) -> list[dict]:
+    """Read messages until ``count`` frames arrived; return their headers."""
+    headers = []
+    while len(headers) < count:
+        message = ws.recv(timeout=timeout)
+        if isinstance(message, bytes):
+            (length,) = struct.unpack(">I", message[:4])
+            headers.append(json.loads(message[4:4 + length]))
+    return headers
+
+
+def test_server_serves_only_its_page_and_refuses_other_origins(tmp_path):
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    with background(_config(tmp_path)) as url:
+        assert b"furao view" in urllib.request.urlopen(url).read()
+        assert urllib.request.urlopen(url + "static/viewer.js").status == 200
+        for path in ("static/../session.py", "outputs/../pyproject.toml", "etc/passwd"):
+            with pytest.raises(urllib.error.HTTPError) as err:
+                urllib.request.urlopen(url + path)
+            assert err.value.code == 404
+        forged = urllib.request.Request(url, headers={"Host": "evil.example"})
+        with pytest.raises(urllib.error.HTTPError) as err:
+            urllib.request.urlopen(forged)
+        assert err.value.code == 400
+        ws_url = url.replace("http", "ws") + "ws"
+        with pytest.raises(InvalidStatus):
+            with connect(ws_url, origin="http://evil.example"):
+                pass
+        with connect(ws_url, origin=url.rstrip("/")) as ws:
+            init = json.loads(ws.recv(timeout=30))
+            assert init["type"] == "init" and init["backend"] == "numpy"
+
+
+def test_latest_change_wins_and_errors_keep_the_server_running(tmp_path):
+    from websockets.sync.client import connect
+
+    with background(_config(tmp_path)) as url, connect(url.replace("http", "ws") + "ws") as ws:
+        assert json.loads(ws.recv(timeout=30))["type"] == "init"
+        _frames(ws, 1)
+        ws.send(json.dumps({"type": "set", "id": 1, "params": {"radius": -3}}))
+        error = json.loads(ws.recv(timeout=30))
+        assert error == {"type": "error", "id": 1,
+                         "message": "SSAOParams.radius = -3 is out of range: must be > 0"}
+        ws.send(json.dumps({"type": "set", "id": 2, "params": {"samples": 96}}))
+        for k in range(3, 13):
+            ws.send(json.dumps({"type": "set", "id": k,
+                                "params": {"light": [0.05 * k, -0.3, -0.9]}}))
+        headers = _frames(ws, 1)
+        while headers[-1]["id"] != 12:
+            headers += _frames(ws, 1)
+        assert len(headers) < 11  # changes made while a frame rendered were never rendered
+        assert len(headers) + headers[-1]["dropped"] == 11
+        ws.send("not json")
+        assert json.loads(ws.recv(timeout=30))["type"] == "error"
+
+
+# -- the page in a real browser -----------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def page():
+    if not CHROMIUM.exists():
+        pytest.skip(f"chromium is not installed at {CHROMIUM} (apt-get install chromium)")
+    sync_api = pytest.importorskip("playwright.sync_api")
+    outdir = Path(tempfile.mkdtemp(prefix="furao-view-"))
+    with background(_config(outdir)) as url, sync_api.sync_playwright() as pw, \
+            tempfile.TemporaryDirectory() as profile:
+        browser = pw.chromium.launch_persistent_context(
+            profile, executable_path=str(CHROMIUM), headless=True, bypass_csp=True,
+            args=["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                  "--no-first-run", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync"])
+        tab = browser.new_page()
+        tab.outdir = outdir
+        tab.goto(url)
+        tab.wait_for_function("window.furaoViewer && furaoViewer.framesDrawn > 0",
+                              timeout=60000)
+        yield tab
+        browser.close()
+
+
+def _pixels(tab) -> list[int]:
+    return tab.evaluate("""() => { const c = document.getElementById('frame');
+        return Array.from(c.getContext('2d').getImageData(0, 0, c.width, c.height).data); }""")
+
+
+def _next_frame(tab, action) -> dict:
+    drawn = tab.evaluate("furaoViewer.framesDrawn")
+    action()
+    tab.wait_for_function(f"furaoViewer.framesDrawn > {drawn}", timeout=60000)
+    return tab.evaluate("furaoViewer.lastFrame")
+
+
+def test_page_loads_with_its_controls(page):
+    assert page.evaluate("[document.getElementById('frame').width, "
+                         "document.getElementById('frame').height]") == [SIDE, SIDE]
+    assert "backend numpy" in page.inner_text("#source")
+    assert page.locator("#controls input[type=range]").count() >= 10
+    assert page.inner_text("#connection") == "live"
+
+
+def test_moving_a_slider_changes_the_image(page):
+    before = np.array(_pixels(page))
+    header = _next_frame(page, lambda: page.locator("#c-radius").fill("30"))
+    assert "ssao" in [s["name"] for s in header["stages"] if s["runs"]]
+    after = np.array(_pixels(page))
+    assert np.abs(after - before).max() > 10
+
+
+def test_dragging_the_light_reruns_only_the_composite(page):
+    box = page.locator("#light").bounding_box()
+    assert box is not None
+
+    def drag() -> None:
+        page.mouse.move(box["x"] + 30, box["y"] + 40)
+        page.mouse.down()
+        page.mouse.move(box["x"] + 90, box["y"] + 70, steps=4)
+        page.mouse.up()
+
+    before = np.array(_pixels(page))
+    _next_frame(page, drag)
+    page.wait_for_function("furaoViewer.waiters.length === 0 && "
+                           "furaoViewer.sentAt.size === 0", timeout=60000)
+    assert page.get_attribute("#stages", "data-ran") == "composite,download"
+    assert "composite" in page.inner_text("#stages tr.ran")
+    assert np.abs(np.array(_pixels(page)) - before).max() > 10
+
+
+def test_a_refused_value_shows_an_error_and_the_next_good_one_renders(page):
+    box = page.locator("input[name=radius-value]")
+    box.fill("0")
+    box.press("Enter")
+    page.wait_for_selector("#error:not([hidden])")
+    assert "SSAOParams.radius = 0 is out of range" in page.inner_text("#error")
+    assert "refused" in (box.get_attribute("class") or "")
+    header = _next_frame(page, lambda: (box.fill("9"), box.press("Enter")))
+    assert "R = 9" in next(s["reason"] for s in header["stages"] if s["name"] == "ssao")
+    assert page.is_hidden("#error")
+
+
+def test_save_writes_complete_files(page):
+    page.click("#save-maps")
+    page.wait_for_selector("#saved[data-what=maps]")
+    files = page.get_attribute("#saved", "data-files").split(",")
+    assert sorted(files) == ["albedo.png", "ao.png", "composite.png", "height.png",
+                             "panel.png"]
+    for name in files:
+        assert read_image(page.outdir / name).shape[:2][0] > 0
+    saved = read_image(page.outdir / "composite.png")
+    as_sent = np.asarray(Image.open(io.BytesIO(encode_jpeg(saved)))).astype(int)
+    shown = np.array(_pixels(page)).reshape(SIDE, SIDE, 4)[..., :3]
+    assert np.abs(as_sent - shown).mean() < 1  # the page shows the JPEG of the saved frame
+    page.click("#save-preset")
+    page.wait_for_selector("#saved[data-what=preset]")
+    command = (page.outdir / PRESET_NAME).read_text()
+    assert "--radius 9.0" in command and command.startswith("#!/bin/sh")
+
+
+def test_switching_the_display_shows_other_maps(page):
+    header = _next_frame(page, lambda: page.click("button[data-display=panel]"))
+    assert header["display"] == "panel" and header["width"] > SIDE * 3
+    header = _next_frame(page, lambda: page.click("button[data-display=composite]"))
+    assert header["display"] == "composite"
+
+
+def test_settings_dataclass_replace_keeps_checks():
+    with pytest.raises(ValueError, match="view.zoom"):
+        replace(Settings(), zoom=10.0)
