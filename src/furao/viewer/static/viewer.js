@@ -16,7 +16,8 @@ const viewer = {
   lastFrame: null,
   lastError: null,
   framesDrawn: 0,
-  drawChain: Promise.resolve(),
+  incoming: null,
+  drawing: false,
   inputs: new Map(),
 
   // -- sending ------------------------------------------------------------------------
@@ -70,14 +71,28 @@ const viewer = {
     else if (m.type === "error") this.error(m);
     else if (m.type === "saved") this.saved(m);
   },
+  // Frames are drawn newest first: one that arrives while another decodes replaces the
+  // waiting one, so a slow screen never queues up lag either.
   frame(buffer) {
-    const arrived = performance.now();
+    const queued = this.incoming !== null;
+    this.incoming = { buffer, arrived: performance.now() };
+    if (queued || this.drawing) return;
+    this.drawing = true;
+    this.drawNext().finally(() => { this.drawing = false; });
+  },
+  async drawNext() {
+    while (this.incoming !== null) {
+      const { buffer, arrived } = this.incoming;
+      this.incoming = null;
+      await this.draw(buffer, arrived);
+    }
+  },
+  draw(buffer, arrived) {
     const view = new DataView(buffer);
     const length = view.getUint32(0);
     const header = JSON.parse(new TextDecoder().decode(new Uint8Array(buffer, 4, length)));
     const blob = new Blob([new Uint8Array(buffer, 4 + length)], { type: "image/jpeg" });
-    this.drawChain = this.drawChain
-      .then(() => createImageBitmap(blob))
+    return createImageBitmap(blob)
       .then((bitmap) => {
         const canvas = $("frame");
         if (canvas.width !== bitmap.width || canvas.height !== bitmap.height) {
