@@ -69,6 +69,9 @@ def _record(samples: dict[str, list[float]], header: dict[str, Any], latency: fl
     samples["render_ms"].append(header["render_ms"])
     samples["encode_ms"].append(header["encode_ms"])
     samples["ran"] = [s["name"] for s in header["stages"] if s["runs"]]  # type: ignore[assignment]
+    for stage in header["stages"]:
+        if stage["runs"]:
+            samples.setdefault(f"stage_{stage['name']}_ms", []).append(stage["ms"])
 
 
 # -- the Python WebSocket client ---------------------------------------------------------------

@@ -24,6 +24,7 @@ const viewer = {
   change(params) {
     Object.assign(this.pending, params);
     Object.assign(this.settings, params);
+    if ("light" in params) drawLight();
     if (!this.flushQueued) {
       this.flushQueued = true;
       setTimeout(() => this.flush(), 0);
@@ -271,7 +272,6 @@ function buildLight() {
     const z = -Math.sqrt(Math.max(0, 1 - x * x - y * y));
     const light = [x, y, z].map((v) => Math.round(v * 1e4) / 1e4);
     viewer.change({ light });
-    drawLight();
   };
   canvas.onpointerdown = (event) => { canvas.setPointerCapture(event.pointerId); move(event); };
   canvas.onpointermove = (event) => { if (canvas.hasPointerCapture(event.pointerId)) move(event); };
