@@ -11,9 +11,10 @@ of a 4-byte big-endian header length, the JSON header (id, stages, timings) and 
 
 Latest wins. Changes are checked as they arrive and only the newest waits for the renderer;
 a change that arrives while a frame is rendering replaces the waiting one (which is never
-rendered: it is counted as dropped), and a rendered frame that a newer one overtakes before
-it is encoded is not sent. Rendering runs on one worker thread (the device is used by one
-thread), encoding on another, so a frame encodes while the next renders.
+rendered: it is counted as dropped). Rendering runs on one worker thread (the device is used
+by one thread); the display conversion and JPEG of a frame run on encoder threads while the
+next frame renders. When every encoder is busy the renderer waits (changes keep replacing
+the waiting one), and a frame that a newer one overtook on another encoder is not sent.
 """
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ import asyncio
 import contextlib
 import json
 import logging
+import os
 import struct
-import time
 from collections.abc import AsyncIterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -42,13 +43,15 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from ..validation import FuraoError
 from .save import Source, save_maps, save_preset
-from .session import Frame, LiveSession, encode_jpeg
+from .session import Frame, LiveSession
 from .settings import CONTROLS, DISPLAYS, Settings
 
 STATIC = Path(__file__).parent / "static"
 #: Host names a local server answers to (unless --host was given).
 LOCAL_HOSTS = ("127.0.0.1", "localhost")
 log = logging.getLogger("furao.viewer")
+#: Frames encoded at once (display conversion and JPEG release the GIL): half the cores, ≤ 4.
+ENCODERS = max(1, min(4, (os.cpu_count() or 2) // 2))
 
 _HEADERS = {
     "Content-Security-Policy": "default-src 'self'; img-src 'self' blob: data:; "
@@ -102,9 +105,11 @@ class Connection:
         self.session: LiveSession = config.new_session()
         self.settings = config.initial
         self.waiting: tuple[int, Settings] | None = (0, self.settings)
-        self.rendered: tuple[int, Frame] | None = None
-        self.render_wake, self.send_wake = asyncio.Event(), asyncio.Event()
+        self.render_wake = asyncio.Event()
         self.render_wake.set()
+        self.encoders = asyncio.Semaphore(ENCODERS)
+        self.deliveries: set[asyncio.Task[None]] = set()
+        self.sent = -1
         self.dropped = 0
         self.send_lock = asyncio.Lock()
         self.loop = asyncio.get_running_loop()
@@ -119,10 +124,11 @@ class Connection:
             "displays": list(DISPLAYS), "settings": self.settings.values(),
             "backend": self.session.backend.name, "model": self.config.source.model,
             "source": self.config.label, "outdir": str(self.config.outdir)})
-        tasks = [asyncio.create_task(t) for t in (self.receive(), self.render(), self.send())]
+        tasks = [asyncio.create_task(t) for t in (self.receive(), self.render())]
         try:
             await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
         finally:
+            tasks += self.deliveries
             for t in tasks:
                 t.cancel()
             for t in tasks:
@@ -174,28 +180,31 @@ class Connection:
                 await self.send_json({"type": "error", "id": ident,
                                       "message": f"{type(exc).__name__}: {exc}"})
                 continue
-            if self.rendered is not None:
-                self.dropped += 1
-            self.rendered = (ident, frame)
-            self.send_wake.set()
+            await self.encoders.acquire()  # all busy: changes wait (newest wins) meanwhile
+            task = asyncio.create_task(self.deliver(ident, frame))
+            self.deliveries.add(task)
+            task.add_done_callback(self.deliveries.discard)
 
-    async def send(self) -> None:
-        pool = self.config.pools["encode"]
-        while True:
-            await self.send_wake.wait()
-            self.send_wake.clear()
-            if self.rendered is None:
-                continue
-            ident, frame = self.rendered
-            self.rendered = None
-            start = time.perf_counter()
-            jpeg = await self.loop.run_in_executor(pool, encode_jpeg, frame.picture)
-            header = frame.header() | {
-                "type": "frame", "id": ident, "backend": self.session.backend.name,
-                "encode_ms": round((time.perf_counter() - start) * 1e3, 3),
-                "dropped": self.dropped}
-            async with self.send_lock:
-                await self.ws.send_bytes(pack_frame(header, jpeg))
+    async def deliver(self, ident: int, frame: Frame) -> None:
+        """Encode a frame on the encoder threads and send it, unless a newer one went first."""
+        try:
+            jpeg, header = await self.loop.run_in_executor(self.config.pools["encode"],
+                                                           frame.encode)
+        except Exception as exc:  # a picture that cannot be made: report it, keep serving
+            log.exception("frame %s could not be encoded", ident)
+            await self.send_json({"type": "error", "id": ident,
+                                  "message": f"{type(exc).__name__}: {exc}"})
+            return
+        finally:
+            self.encoders.release()
+        async with self.send_lock:
+            if ident <= self.sent:
+                self.dropped += 1
+                return
+            self.sent = ident
+            header |= {"type": "frame", "id": ident, "backend": self.session.backend.name,
+                       "dropped": self.dropped}
+            await self.ws.send_bytes(pack_frame(header, jpeg))
 
     async def save(self, what: object) -> None:
         settings, outdir = self.settings, self.config.outdir
@@ -234,7 +243,7 @@ def create_app(config: ViewerConfig) -> Starlette:
     @contextlib.asynccontextmanager
     async def lifespan(app: Starlette) -> AsyncIterator[None]:
         config.pools["render"] = ThreadPoolExecutor(1, thread_name_prefix="furao-render")
-        config.pools["encode"] = ThreadPoolExecutor(1, thread_name_prefix="furao-encode")
+        config.pools["encode"] = ThreadPoolExecutor(ENCODERS, thread_name_prefix="furao-encode")
         try:
             yield
         finally:

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import io
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -53,26 +55,30 @@ JPEG_QUALITY = 90  # with full-resolution colour (4:4:4): fur is all fine detail
 
 @dataclass
 class Frame:
-    """One rendered frame: the picture the page shows and how it was made."""
+    """One rendered frame (its outputs on the host) and how it was made."""
 
-    picture: np.ndarray
-    """uint8 (H, W, 3) or (H, W)."""
+    picture: Callable[[], np.ndarray]
+    """Makes the uint8 (H, W, 3) or (H, W) picture the page shows (any thread may call it)."""
     display: str
     stages: tuple[StagePlan, ...]
     timings: dict[str, float]
     """Seconds per stage that ran."""
     render_seconds: float
-    """Wall time of the whole render call, download and display conversion included."""
+    """Wall time of the render call, download included."""
 
-    def header(self) -> dict[str, Any]:
-        """The frame's description for the page (times in milliseconds)."""
-        return {
-            "display": self.display, "width": int(self.picture.shape[1]),
-            "height": int(self.picture.shape[0]),
+    def encode(self) -> tuple[bytes, dict[str, Any]]:
+        """The JPEG and the frame's description for the page (times in milliseconds)."""
+        start = time.perf_counter()
+        picture = self.picture()
+        jpeg = encode_jpeg(picture)
+        return jpeg, {
+            "display": self.display, "width": int(picture.shape[1]),
+            "height": int(picture.shape[0]),
             "stages": [{"name": s.name, "runs": s.runs, "reason": s.reason,
                         "ms": round(self.timings.get(s.name, 0.0) * 1e3, 3)}
                        for s in self.stages],
             "render_ms": round(self.render_seconds * 1e3, 3),
+            "encode_ms": round((time.perf_counter() - start) * 1e3, 3),
         }
 
 
@@ -206,13 +212,12 @@ class LiveSession:
         start = time.perf_counter()
         outputs = ("composite", *_DISPLAY_OUTPUTS[s.display])
         result, hm = self.result(s, outputs)
-        picture = self.picture(s, result, hm)
-        return Frame(picture=picture, display=s.display, stages=result.plan.stages,
-                     timings=dict(result.timings),
+        return Frame(picture=partial(self.picture, s, result, hm), display=s.display,
+                     stages=result.plan.stages, timings=dict(result.timings),
                      render_seconds=time.perf_counter() - start)
 
     def picture(self, s: Settings, result: RenderResult, hm: HeightMap) -> np.ndarray:
-        """``s.display`` of ``result`` as uint8."""
+        """``s.display`` of ``result`` as uint8 (reads only ``result`` and ``hm``)."""
         assert s.display in DISPLAYS
         if s.display == "texture":
             return quantize(texture_picture(hm), 8)
