@@ -1,6 +1,6 @@
 """Viewer benchmarks: change-to-frame latency and updates per second while dragging the light.
 
-Starts ``furao view`` on a thread (the built-in fur, texture view) and drives it from a
+Starts ``furao view`` in its own process (the built-in fur, texture view) and drives it from a
 headless client: ``--client browser`` is headless Chromium (Debian's, via Playwright) and
 times a change until its frame is drawn on the page's canvas; ``--client ws`` is a Python
 WebSocket client and times a change until its frame has arrived and its JPEG is decoded
@@ -23,12 +23,17 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import io
 import json
 import math
 import struct
+import subprocess
+import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -38,8 +43,6 @@ from PIL import Image
 from furao import backends
 from furao.bench.meta import backend_info, load_average, machine
 from furao.bench.output import log, write_json
-from furao.cli import build_parser
-from furao.viewer.command import background, build_config
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
@@ -76,17 +79,27 @@ def _record(samples: dict[str, list[float]], header: dict[str, Any], latency: fl
 
 # -- the Python WebSocket client ---------------------------------------------------------------
 
-async def _ws_frame(ws: Any) -> tuple[dict[str, Any], float]:
+def _decode(jpeg: bytes) -> float:
+    """Decode a frame's JPEG (as a page would); the time it was done."""
+    Image.open(io.BytesIO(jpeg)).load()
+    return time.perf_counter()
+
+
+async def _ws_message(ws: Any) -> tuple[dict[str, Any], bytes]:
+    """The next frame's header and JPEG (raises on an error message)."""
     while True:
         message = await ws.recv()
         if isinstance(message, bytes):
             (length,) = struct.unpack(">I", message[:4])
-            header = json.loads(message[4:4 + length])
-            Image.open(io.BytesIO(message[4 + length:])).load()  # decoded, as a page would
-            return header, time.perf_counter()
+            return json.loads(message[4:4 + length]), message[4 + length:]
         reply = json.loads(message)
         if reply["type"] == "error":
             raise RuntimeError(reply["message"])
+
+
+async def _ws_frame(ws: Any) -> tuple[dict[str, Any], float]:
+    header, jpeg = await _ws_message(ws)
+    return header, _decode(jpeg)
 
 
 async def _ws_latency(url: str, kind: str, warmup: int, repeats: int) -> dict[str, Any]:
@@ -106,10 +119,15 @@ async def _ws_latency(url: str, kind: str, warmup: int, repeats: int) -> dict[st
 
 
 async def _ws_drag(url: str, seconds: float, rate: float) -> dict[str, Any]:
+    """Move the light ``rate`` times a second; frames are decoded on 4 threads (as a
+    browser decodes off its main thread) so the client never limits the rate."""
     from websockets.asyncio.client import connect
 
     sent: dict[int, float] = {}
-    latencies, render, encode = [], [], []
+    loop = asyncio.get_running_loop()
+    decoders = ThreadPoolExecutor(4)
+    decoded: list[asyncio.Future[float]] = []
+    headers: list[dict[str, Any]] = []
     async with connect(url.replace("http", "ws") + "ws", max_size=1 << 26) as ws:
         await ws.recv()
         await _ws_frame(ws)
@@ -117,31 +135,34 @@ async def _ws_drag(url: str, seconds: float, rate: float) -> dict[str, Any]:
 
         async def drag() -> None:
             k, start = 0, time.perf_counter()
-            while time.perf_counter() - start < seconds:
+            while True:
                 k += 1
                 sent[k] = time.perf_counter()
+                if k / rate >= seconds:
+                    done.set()  # before the last change goes: its frame ends the loop
                 await ws.send(json.dumps({"type": "set", "id": k,
                                           "params": {"light": _light(k)}}))
+                if done.is_set():
+                    return
                 await asyncio.sleep(max(0.0, start + k / rate - time.perf_counter()))
-            done.set()
 
         task = asyncio.create_task(drag())
-        frames, first, last, header = 0, None, None, {"id": -1}
-        while not (done.is_set() and max(sent) <= header["id"]):
-            header, arrived = await _ws_frame(ws)
-            first = first or arrived
-            last = arrived
-            frames += 1
-            latencies.append((arrived - sent[header["id"]]) * 1e3)
-            render.append(header["render_ms"])
-            encode.append(header["encode_ms"])
+        while not (done.is_set() and headers and max(sent) <= headers[-1]["id"]):
+            header, jpeg = await asyncio.wait_for(_ws_message(ws), 120)
+            headers.append(header)
+            decoded.append(loop.run_in_executor(decoders, _decode, jpeg))
         await task
-    assert first is not None and last is not None
-    return {"frames": frames, "changes_sent": max(sent), "seconds": last - first,
-            "updates_per_second": (frames - 1) / (last - first) if last > first else None,
-            "latency_ms": _summary(latencies), "render_ms": _summary(render),
-            "encode_ms": _summary(encode), "dropped": header["dropped"],
-            "ran": [s["name"] for s in header["stages"] if s["runs"]]}
+        ends = await asyncio.gather(*decoded)
+    decoders.shutdown()
+    span = ends[-1] - ends[0]
+    latencies = [(end - sent[h["id"]]) * 1e3 for h, end in zip(headers, ends, strict=True)]
+    return {"frames": len(headers), "changes_sent": max(sent), "seconds": span,
+            "updates_per_second": (len(headers) - 1) / span if span > 0 else None,
+            "latency_ms": _summary(latencies),
+            "render_ms": _summary([h["render_ms"] for h in headers]),
+            "encode_ms": _summary([h["encode_ms"] for h in headers]),
+            "frame_bytes_last": len(jpeg), "dropped": headers[-1]["dropped"],
+            "ran": [s["name"] for s in headers[-1]["stages"] if s["runs"]]}
 
 
 # -- headless Chromium -------------------------------------------------------------------------
@@ -209,6 +230,24 @@ def _browser_drag(url: str, seconds: float) -> dict[str, Any]:
 
 # -- main -------------------------------------------------------------------------------------
 
+@contextlib.contextmanager
+def server_process(argv: list[str]) -> Iterator[str]:
+    """``furao view argv`` in its own process (as a user runs it); yields its URL."""
+    command = [sys.executable, "-m", "furao.cli", "view", *argv, "--no-browser", "--port", "0"]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if line.startswith("serving "):
+                yield line.split()[1]
+                break
+        else:
+            raise RuntimeError(f"furao view exited with status {proc.wait()}")
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("mode", choices=("latency", "drag"))
@@ -227,14 +266,13 @@ def main() -> int:
     client = args.client or ("browser" if args.mode == "latency" else "ws")
     load_start = load_average()
     with tempfile.TemporaryDirectory() as outdir:
-        config = build_config(build_parser().parse_args(
-            ["view", "--backend", args.backend, "--size", args.size, "--samples",
-             str(args.samples), "--no-browser", "-o", outdir]))
+        argv = ["--backend", args.backend, "--size", args.size, "--samples",
+                str(args.samples), "-o", outdir]
         be = backends.get(args.backend)
         result: dict[str, Any] = {"mode": args.mode, "client": client, "size": args.size,
                                   "samples": args.samples, "backend": backend_info(be),
                                   "note": args.note}
-        with background(config) as url:
+        with server_process(argv) as url:
             if args.mode == "latency":
                 for kind in ("light", "ao"):
                     log(f"{kind} change latency, {args.repeats} repeats, {client} client")
