@@ -106,7 +106,8 @@ async def _ws_latency(url: str, kind: str, warmup: int, repeats: int) -> dict[st
     from websockets.asyncio.client import connect
 
     samples: dict[str, Any] = {"latency_ms": [], "render_ms": [], "encode_ms": []}
-    async with connect(url.replace("http", "ws") + "ws", max_size=1 << 26) as ws:
+    async with connect(url.replace("http", "ws") + "ws", max_size=1 << 26,
+                       compression=None) as ws:
         await ws.recv()  # init
         await _ws_frame(ws)
         for k in range(1, warmup + repeats + 1):
@@ -128,7 +129,8 @@ async def _ws_drag(url: str, seconds: float, rate: float) -> dict[str, Any]:
     decoders = ThreadPoolExecutor(4)
     decoded: list[asyncio.Future[float]] = []
     headers: list[dict[str, Any]] = []
-    async with connect(url.replace("http", "ws") + "ws", max_size=1 << 26) as ws:
+    async with connect(url.replace("http", "ws") + "ws", max_size=1 << 26,
+                       compression=None) as ws:
         await ws.recv()
         await _ws_frame(ws)
         done = asyncio.Event()

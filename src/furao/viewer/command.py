@@ -121,8 +121,10 @@ def make_server(config: ViewerConfig, sock: socket.socket) -> object:
     """A uvicorn server of the viewer app on ``sock`` (call ``.run(sockets=[sock])``)."""
     import uvicorn
 
+    # frames are JPEG already: compressing them again would only cost time
     return uvicorn.Server(uvicorn.Config(create_app(config), log_level="warning",
-                                         ws_max_size=1 << 20, lifespan="on"))
+                                         ws_max_size=1 << 20, ws_per_message_deflate=False,
+                                         lifespan="on"))
 
 
 @contextlib.contextmanager
