@@ -200,6 +200,9 @@ def test_server_serves_only_its_page_and_refuses_other_origins(tmp_path):
         with connect(ws_url, origin=url.rstrip("/")) as ws:
             init = json.loads(ws.recv(timeout=30))
             assert init["type"] == "init" and init["backend"] == "numpy"
+    with background(_config(tmp_path, "--host", "127.0.0.1")) as url:  # --host: any origin
+        with connect(url.replace("http", "ws") + "ws", origin="http://other.example") as ws:
+            assert json.loads(ws.recv(timeout=30))["type"] == "init"
 
 
 def test_latest_change_wins_and_errors_keep_the_server_running(tmp_path):
@@ -331,6 +334,46 @@ def test_switching_the_display_shows_other_maps(page):
     assert header["display"] == "panel" and header["width"] > SIDE * 3
     header = _next_frame(page, lambda: page.click("button[data-display=composite]"))
     assert header["display"] == "composite"
+
+
+def test_orbit_and_zoom_on_a_model_in_the_browser(tmp_path):
+    if not CHROMIUM.exists():
+        pytest.skip(f"chromium is not installed at {CHROMIUM} (apt-get install chromium)")
+    pytest.importorskip("warp")
+    sync_api = pytest.importorskip("playwright.sync_api")
+    config = _config(tmp_path, "--model", "sphere", "--size", "64x48")
+    with background(config) as url, sync_api.sync_playwright() as pw, \
+            tempfile.TemporaryDirectory() as profile:
+        browser = pw.chromium.launch_persistent_context(
+            profile, executable_path=str(CHROMIUM), headless=True, bypass_csp=True,
+            args=["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                  "--no-first-run", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync"])
+        tab = browser.new_page()
+        tab.goto(url)
+        tab.wait_for_function("window.furaoViewer && furaoViewer.framesDrawn > 0",
+                              timeout=60000)
+        assert tab.evaluate("[furaoViewer.lastFrame.width, furaoViewer.lastFrame.height]") \
+            == [64, 48]
+        box = tab.locator("#frame").bounding_box()
+        assert box is not None
+        cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+
+        def orbit() -> None:
+            tab.mouse.move(cx, cy)
+            tab.mouse.down()
+            tab.mouse.move(cx - 60, cy + 20, steps=3)
+            tab.mouse.up()
+
+        header = _next_frame(tab, orbit)
+        tab.wait_for_function("furaoViewer.sentAt.size === 0", timeout=60000)
+        settings = tab.evaluate("furaoViewer.settings")
+        assert settings["yaw"] == pytest.approx(30.0, abs=0.5)
+        assert "surface" in tab.get_attribute("#stages", "data-ran")
+        header = _next_frame(tab, lambda: (tab.mouse.move(cx, cy), tab.mouse.wheel(0, -200)))
+        assert tab.evaluate("furaoViewer.settings.zoom") > 1.0
+        assert "surface" in [s["name"] for s in header["stages"] if s["runs"]]
+        browser.close()
 
 
 def test_settings_dataclass_replace_keeps_checks():

@@ -24,7 +24,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import partial
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from PIL import Image
@@ -124,7 +124,9 @@ class LiveSession:
         self.frame_size = frame_size
         self.screen: dict[str, Any] = {}
         self._heightmaps: dict[tuple[Any, ...], HeightMap] = {}
+        self._texture_view = cast(View, TextureView())  # frozen: its label is read-only
         self._view: tuple[tuple[float, float, float], View] | None = None
+        """The model's view and the (yaw, pitch, zoom) it was made for."""
         self._last: Settings | None = None
 
     def defaults(self, ssao: SSAOParams | None = None, **options: Any) -> Settings:
@@ -169,9 +171,7 @@ class LiveSession:
     def view(self, s: Settings, hm: HeightMap) -> tuple[View, SSAOParams]:
         """The frame's view and its SSAO parameters (world units on a model)."""
         if self.model is None:
-            if self._view is None:
-                self._view = ((0.0, 0.0, 0.0), TextureView())
-            return self._view[1], s.ssao
+            return self._texture_view, s.ssao
         from ..scene.view import Scene
 
         width, height = self.frame_size
