@@ -21,13 +21,14 @@ from PIL import Image
 import furao
 from furao.cli import build_parser, main
 from furao.io import read_image
-from furao.viewer.command import background, build_config
-from furao.viewer.save import PRESET_NAME, save_maps, save_preset
-from furao.viewer.session import LiveSession, encode_jpeg, to_uint8
-from furao.viewer.settings import Settings
 
-pytest.importorskip("starlette")
-pytest.importorskip("uvicorn")
+for _module in ("starlette", "uvicorn", "websockets"):
+    pytest.importorskip(_module, reason=f"the viewer needs {_module}: pip install 'furao[viewer]'")
+
+from furao.viewer.command import background, build_config  # noqa: E402
+from furao.viewer.save import PRESET_NAME, save_maps, save_preset  # noqa: E402
+from furao.viewer.session import LiveSession, encode_jpeg, to_uint8  # noqa: E402
+from furao.viewer.settings import Settings  # noqa: E402
 
 CHROMIUM = Path("/usr/bin/chromium")
 SIDE = 40
@@ -231,25 +232,36 @@ def test_latest_change_wins_and_errors_keep_the_server_running(tmp_path):
 # -- the page in a real browser -----------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def page():
+def browser():
+    """Headless Debian Chromium through Playwright (no browser download)."""
     if not CHROMIUM.exists():
         pytest.skip(f"chromium is not installed at {CHROMIUM} (apt-get install chromium)")
     sync_api = pytest.importorskip("playwright.sync_api")
-    outdir = Path(tempfile.mkdtemp(prefix="furao-view-"))
-    with background(_config(outdir)) as url, sync_api.sync_playwright() as pw, \
-            tempfile.TemporaryDirectory() as profile:
-        browser = pw.chromium.launch_persistent_context(
+    with sync_api.sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
+        context = pw.chromium.launch_persistent_context(
             profile, executable_path=str(CHROMIUM), headless=True, bypass_csp=True,
             args=["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
                   "--no-first-run", "--disable-background-networking",
                   "--disable-component-update", "--disable-sync"])
-        tab = browser.new_page()
+        yield context
+        context.close()
+
+
+def _open(browser, url: str):
+    tab = browser.new_page()
+    tab.goto(url)
+    tab.wait_for_function("window.furaoViewer && furaoViewer.framesDrawn > 0", timeout=60000)
+    return tab
+
+
+@pytest.fixture(scope="module")
+def page(browser):
+    outdir = Path(tempfile.mkdtemp(prefix="furao-view-"))
+    with background(_config(outdir)) as url:
+        tab = _open(browser, url)
         tab.outdir = outdir
-        tab.goto(url)
-        tab.wait_for_function("window.furaoViewer && furaoViewer.framesDrawn > 0",
-                              timeout=60000)
         yield tab
-        browser.close()
+        tab.close()
 
 
 def _pixels(tab) -> list[int]:
@@ -336,23 +348,11 @@ def test_switching_the_display_shows_other_maps(page):
     assert header["display"] == "composite"
 
 
-def test_orbit_and_zoom_on_a_model_in_the_browser(tmp_path):
-    if not CHROMIUM.exists():
-        pytest.skip(f"chromium is not installed at {CHROMIUM} (apt-get install chromium)")
+def test_orbit_and_zoom_on_a_model_in_the_browser(browser, tmp_path):
     pytest.importorskip("warp")
-    sync_api = pytest.importorskip("playwright.sync_api")
     config = _config(tmp_path, "--model", "sphere", "--size", "64x48")
-    with background(config) as url, sync_api.sync_playwright() as pw, \
-            tempfile.TemporaryDirectory() as profile:
-        browser = pw.chromium.launch_persistent_context(
-            profile, executable_path=str(CHROMIUM), headless=True, bypass_csp=True,
-            args=["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                  "--no-first-run", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync"])
-        tab = browser.new_page()
-        tab.goto(url)
-        tab.wait_for_function("window.furaoViewer && furaoViewer.framesDrawn > 0",
-                              timeout=60000)
+    with background(config) as url:
+        tab = _open(browser, url)
         assert tab.evaluate("[furaoViewer.lastFrame.width, furaoViewer.lastFrame.height]") \
             == [64, 48]
         box = tab.locator("#frame").bounding_box()
@@ -373,7 +373,7 @@ def test_orbit_and_zoom_on_a_model_in_the_browser(tmp_path):
         header = _next_frame(tab, lambda: (tab.mouse.move(cx, cy), tab.mouse.wheel(0, -200)))
         assert tab.evaluate("furaoViewer.settings.zoom") > 1.0
         assert "surface" in [s["name"] for s in header["stages"] if s["runs"]]
-        browser.close()
+        tab.close()
 
 
 def test_settings_dataclass_replace_keeps_checks():
