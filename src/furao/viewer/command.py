@@ -10,15 +10,17 @@ import time
 import webbrowser
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .. import __version__, backends
 from ..heightmap import HeightMap
 from ..params import EDGES, METHODS, PRECISIONS, SSAOParams
 from ..validation import FuraoError
 from .save import Source
-from .server import ViewerConfig, create_app
 from .session import LiveSession
+
+if TYPE_CHECKING:  # the server needs the viewer extra; import it only to serve
+    from .server import ViewerConfig
 
 #: Default port (0 picks a free one).
 PORT = 8765
@@ -69,6 +71,10 @@ def _size(text: str | None, model: bool) -> int | tuple[int, int] | None:
 
 def build_config(args: argparse.Namespace) -> ViewerConfig:
     """The viewer of ``args``: texture, model, backend, initial settings (all checked)."""
+    try:
+        from .server import ViewerConfig
+    except ImportError as exc:
+        raise FuraoError(f"furao view needs {exc.name}: pip install 'furao[viewer]'") from None
     size = _size(args.size, args.model is not None)
     if args.image is None:
         side = 512 if size is None or args.model is not None else size
@@ -121,6 +127,8 @@ def make_server(config: ViewerConfig, sock: socket.socket) -> object:
     """A uvicorn server of the viewer app on ``sock`` (call ``.run(sockets=[sock])``)."""
     import uvicorn
 
+    from .server import create_app
+
     # frames are JPEG already: compressing them again would only cost time
     return uvicorn.Server(uvicorn.Config(create_app(config), log_level="warning",
                                          ws_max_size=1 << 20, ws_per_message_deflate=False,
@@ -148,8 +156,8 @@ def background(config: ViewerConfig, host: str = "127.0.0.1", port: int = 0) -> 
 
 def run(args: argparse.Namespace) -> int:
     try:
-        import starlette  # noqa: F401
         import uvicorn  # noqa: F401
+        import websockets  # noqa: F401
     except ImportError as exc:
         raise FuraoError(f"furao view needs {exc.name}: pip install 'furao[viewer]'") from None
     config = build_config(args)
