@@ -115,6 +115,25 @@ def test_going_back_reuses_nothing_stale(session):
     np.testing.assert_allclose(back.composite, fresh.composite, rtol=0, atol=1e-6)
 
 
+def test_a_failed_frame_leaves_nothing_stale(session, monkeypatch):
+    live, s0, hm = session
+    live.result(s0, ("composite",))
+    s1 = s0.apply({"height_scale": 5.0})
+    impl = live.backend.impl
+    ssao = impl.ssao
+
+    def failing(*args, **kwargs):
+        raise MemoryError("out of device memory")
+
+    monkeypatch.setattr(impl, "ssao", failing)
+    with pytest.raises(MemoryError):
+        live.result(s1, ("composite",))  # its surface was made before SSAO failed
+    monkeypatch.setattr(impl, "ssao", ssao)
+    again, _ = live.result(s0, ("composite",))
+    fresh = furao.render(hm, s0.ssao, s0.phong, outputs="composite", backend="numpy")
+    np.testing.assert_allclose(again.composite, fresh.composite, rtol=0, atol=1e-6)
+
+
 def test_model_orbit_recasts_and_light_does_not():
     pytest.importorskip("warp")
     from furao.scene.mesh import model

@@ -44,6 +44,8 @@ _TEXTURE_KEYS: dict[str, tuple[str, ...]] = {
     "height": ("invert", "normalize"),
     "lstar_blurred": ("sigma", "edge"), "albedo": ("sigma", "edge"),
 }
+#: The texture options of :class:`~furao.viewer.settings.Settings`, in HeightMap-key order.
+_OPTIONS = ("sigma", "invert", "normalize", "edge")
 #: Outputs each display needs besides the composite.
 _DISPLAY_OUTPUTS: dict[str, tuple[str, ...]] = {
     "composite": (), "texture": (), "height": ("height",), "ao": ("ao",),
@@ -145,7 +147,7 @@ class LiveSession:
 
     def heightmap(self, s: Settings) -> HeightMap:
         """The HeightMap of ``s``'s texture options, with every kept result still valid."""
-        key = (s.sigma, s.invert, s.normalize, s.edge)
+        key = tuple(getattr(s, name) for name in _OPTIONS)
         hm = self._heightmaps.get(key)
         if hm is not None:
             return hm
@@ -155,11 +157,10 @@ class LiveSession:
         else:
             hm = base.with_options(blur_sigma=s.sigma, invert=s.invert, normalize=s.normalize,
                                    edge=s.edge)
-        options = dict(zip(("sigma", "invert", "normalize", "edge"), key, strict=True))
+        options = dict(zip(_OPTIONS, key, strict=True))
         target = hm.cache_for(self.backend.name, self.backend.precision)
         for other_key, other in self._heightmaps.items():
-            other_options = dict(zip(("sigma", "invert", "normalize", "edge"), other_key,
-                                     strict=True))
+            other_options = dict(zip(_OPTIONS, other_key, strict=True))
             kept = other.cache_for(self.backend.name, self.backend.precision)
             for name, depends in _TEXTURE_KEYS.items():
                 if name in kept and name not in target and \
@@ -202,8 +203,13 @@ class LiveSession:
         hm = self.heightmap(s)
         view, ssao = self.view(s, hm)
         self._invalidate(s)
-        result = render(hm, ssao=ssao, phong=s.phong, outputs=outputs, backend=self.backend,
-                        view=view, screen=self.screen)
+        try:
+            result = render(hm, ssao=ssao, phong=s.phong, outputs=outputs,
+                            backend=self.backend, view=view, screen=self.screen)
+        except BaseException:
+            self.screen.clear()  # it may hold a surface of ``s`` that the next frame lacks
+            self._last = None
+            raise
         self._last = s
         return result, hm
 
