@@ -343,6 +343,7 @@ def test_a_refused_value_shows_an_error_and_the_next_good_one_renders(page):
 
 
 def test_save_writes_complete_files(page):
+    assert "error" not in page.evaluate("(p) => furaoViewer.set(p)", {"radius": 9.5})
     page.click("#save-maps")
     page.wait_for_selector("#saved[data-what=maps]")
     files = page.get_attribute("#saved", "data-files").split(",")
@@ -350,6 +351,10 @@ def test_save_writes_complete_files(page):
                              "panel.png"]
     for name in files:
         assert read_image(page.outdir / name).shape[:2][0] > 0
+    link = page.get_attribute("#saved a", "href")
+    assert link is not None and link.startswith("/outputs/")
+    served = urllib.request.urlopen(page.url.rstrip("/") + link).read()
+    assert served == (page.outdir / link.rsplit("/", 1)[1]).read_bytes()
     saved = read_image(page.outdir / "composite.png")
     as_sent = np.asarray(Image.open(io.BytesIO(encode_jpeg(saved)))).astype(int)
     shown = np.array(_pixels(page)).reshape(SIDE, SIDE, 4)[..., :3]
@@ -357,7 +362,7 @@ def test_save_writes_complete_files(page):
     page.click("#save-preset")
     page.wait_for_selector("#saved[data-what=preset]")
     command = (page.outdir / PRESET_NAME).read_text()
-    assert "--radius 9.0" in command and command.startswith("#!/bin/sh")
+    assert "--radius 9.5" in command and command.startswith("#!/bin/sh")
 
 
 def test_switching_the_display_shows_other_maps(page):
