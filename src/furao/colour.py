@@ -93,3 +93,10 @@ def lab_to_rgb_linear(lab: np.ndarray) -> np.ndarray:
     f = np.stack([fy + lab[..., 1] / 500.0, fy, fy - lab[..., 2] / 200.0], axis=-1)
     xyz = lab_f_inverse(f) * WHITE_XYZ.astype(dtype)
     return np.maximum(xyz @ XYZ_TO_RGB.T.astype(dtype), 0.0)
+
+
+def byte_decode_table(linear: bool) -> np.ndarray:
+    """Decoded value (float64, [0, 1]) of each uint8 code 0..255: code/255, then the sRGB
+    decode unless ``linear``; the one table every backend's uint8 decode reads."""
+    c = np.arange(256, dtype=np.float64) / 255.0
+    return c if linear else srgb_decode(c)

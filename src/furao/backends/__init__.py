@@ -12,24 +12,27 @@ installed), which makes its devices unavailable with the reason, never an error 
 from __future__ import annotations
 
 import importlib
-import os
 import threading
 from dataclasses import dataclass
 from types import ModuleType
 
 from ..params import PRECISIONS, check_choice
 from ..validation import FuraoError
-from .base import Backend, ComputeBackend
+from .base import Backend, ComputeBackend, DeviceClock
+from .options import OpenCLOptions, WarpOptions, backend_from_env
 
-__all__ = ["Backend", "ComputeBackend", "DeviceInfo", "available", "describe", "get"]
+__all__ = ["Backend", "ComputeBackend", "DeviceClock", "DeviceInfo", "OpenCLOptions", "WarpOptions",
+           "available", "describe", "get"]
 
 #: Backend family → (module, the extra that installs what it needs).
 FAMILIES: dict[str, tuple[str, str]] = {
     "numpy": ("furao.backends.numpy_backend", ""),
-    "warp": ("furao.backends.warp_backend", "warp"),
-    "opencl": ("furao.backends.opencl_backend", "opencl"),
+    "warp": ("furao.backends.warp", "warp"),
+    "opencl": ("furao.backends.opencl", "opencl"),
 }
 ENV_VAR = "FURAO_BACKEND"
+#: The options class of each family that takes options.
+OPTIONS: dict[str, type] = {"warp": WarpOptions, "opencl": OpenCLOptions}
 
 
 @dataclass(frozen=True)
@@ -47,7 +50,7 @@ class DeviceInfo:
 
 
 _lock = threading.Lock()
-_instances: dict[tuple[str, str], Backend] = {}
+_instances: dict[tuple[str, str, object], Backend] = {}
 
 
 def _module(family: str) -> tuple[ModuleType | None, str]:
@@ -85,7 +88,7 @@ def available(precision: str | None = None) -> list[str]:
 def resolve(name: str | None = None, precision: str = "float32") -> str:
     """The backend name :func:`get` would use for ``name``."""
     if name is None:
-        name = os.environ.get(ENV_VAR) or None
+        name = backend_from_env()
     if name is None:
         names = available(precision)
         if not names:
@@ -94,8 +97,11 @@ def resolve(name: str | None = None, precision: str = "float32") -> str:
     return name
 
 
-def get(name: str | None = None, precision: str = "float32") -> Backend:
-    """The backend ``name`` (see module doc) at ``precision``, created once and reused."""
+def get(name: str | None = None, precision: str = "float32",
+        options: WarpOptions | OpenCLOptions | None = None) -> Backend:
+    """The backend ``name`` (see module doc) at ``precision`` with ``options`` (the family's
+    options class, None for the defaults), created once per (name, precision, options) and
+    reused."""
     check_choice("backends.get", "precision", precision, PRECISIONS)
     name = resolve(name, precision).strip()
     family = name.split(":", 1)[0]
@@ -104,15 +110,23 @@ def get(name: str | None = None, precision: str = "float32") -> Backend:
             f"unknown backend {name!r}: use one of {', '.join(FAMILIES)} "
             "(with a device, e.g. 'warp:cuda:0' or 'opencl:pocl')"
         )
-    key = (name, precision)
+    wanted = OPTIONS.get(family)
+    if options is not None and (wanted is None or not isinstance(options, wanted)):
+        kind = wanted.__name__ if wanted is not None else "None"
+        raise FuraoError(f"options for backend {name!r} must be {kind}, "
+                         f"got {type(options).__name__}")
+    if wanted is not None and options is None:
+        options = wanted()
+    key = (name, precision, options)
     with _lock:
         if key in _instances:
             return _instances[key]
         module, reason = _module(family)
         if module is None:
             raise FuraoError(f"backend {name!r} is unavailable: {reason}")
-        impl = module.create(name, precision)
+        impl = (module.create(name, precision) if wanted is None
+                else module.create(name, precision, options))
         backend = Backend(impl)
         _instances[key] = backend
-        _instances.setdefault((impl.name, precision), backend)
+        _instances.setdefault((impl.name, precision, options), backend)
         return backend

@@ -36,6 +36,26 @@ MAX_SIGMA = 1024.0
 DeviceArray = Any
 
 
+class DeviceClock(Protocol):
+    """A device clock: markers enqueued on the backend's queue around timed work.
+
+    A backend may offer one through the optional ``device_clock() -> DeviceClock | None``
+    method (None: time on the host after ``synchronize()``); :mod:`furao.bench` times
+    through it and nothing else.
+    """
+
+    clock: str
+    """Name of the clock, recorded with every result (e.g. "cuda-events")."""
+
+    def start(self) -> None:
+        """Enqueue the start marker (does not wait)."""
+        ...
+
+    def stop(self) -> float:
+        """Enqueue the stop marker, wait for it, return seconds since the start marker."""
+        ...
+
+
 @runtime_checkable
 class ComputeBackend(Protocol):
     """What a backend module implements. Inputs are checked; arrays are the backend's own."""
@@ -126,6 +146,10 @@ class ComputeBackend(Protocol):
     ) -> DeviceArray:
         """Raw ambient occlusion A in [0, 1] (stage 5, no denoise); masked pixels get 1."""
         ...
+
+    # Optional, not part of the checked Protocol: ``device_clock() -> DeviceClock | None``
+    # (see DeviceClock) and ``explain_ssao(camera, params, edge, masked, shape) -> str``
+    # (which SSAO kernel runs and why, for plan.explain()).
 
     def denoise(self, ao: DeviceArray, mask: DeviceArray | None, size: int) -> DeviceArray:
         """size×size box average of A (size >= 2), masked pixels excluded, clamp edges."""
