@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import types
 from typing import Any
 
 import numpy as np
@@ -20,9 +21,32 @@ wp = pytest.importorskip("warp")
 from tolerances import assert_spec_agrees  # noqa: E402
 
 from furao import Camera, FuraoError, PhongComposite, SSAOParams, backends  # noqa: E402
-from furao.backends import warp_backend  # noqa: E402
-from furao.backends import warp_kernels as K  # noqa: E402
+from furao.backends import WarpOptions  # noqa: E402
+from furao.backends import warp as warp_backend  # noqa: E402
+from furao.backends.warp import (  # noqa: E402
+    choice,
+    colour,
+    common,
+    screen,
+    ssao_common,
+    ssao_plain,
+    ssao_quad,
+    ssao_sao,
+    texture,
+)
 from furao.sampling import samples_for  # noqa: E402
+
+#: The names of the kernel modules in one namespace (kernel factories, layouts, the cache).
+K = types.SimpleNamespace(**{k: v for m in (common, colour, texture, screen, ssao_common,
+                                            ssao_plain, ssao_quad, ssao_sao)
+                             for k, v in vars(m).items() if not k.startswith("__")})
+BLUR_STATIC_TAPS = WarpOptions().blur_static_taps
+DENOISE_STATIC_SIZE = WarpOptions().denoise_static_size
+
+
+def with_options(wb: backends.Backend, **options: Any) -> backends.Backend:
+    """The backend of ``wb``'s device with these WarpOptions."""
+    return backends.get(wb.name, options=WarpOptions(**options))
 
 CUDA = [d.name for d in warp_backend.devices() if d.name.startswith("warp:cuda")]
 DEVICES = ["warp:cpu", *CUDA[:1]]
@@ -84,7 +108,7 @@ def test_unknown_device_is_an_error() -> None:
 def test_import_is_lazy_and_cache_dir_is_honoured(tmp_path: os.PathLike[str]) -> None:
     code = (
         "import warp._src.context as c\n"
-        "import furao.backends.warp_backend as b\n"
+        "import furao.backends.warp as b\n"
         "assert c.runtime is None, 'warp initialised at import'\n"
         "b.create('warp:cpu', 'float32')\n"
         "import warp as wp\n"
@@ -216,19 +240,18 @@ def test_vectorised_lstar(wb: backends.Backend, ref: backends.Backend,
     image = rng.integers(0, 256, (76, 60, channels), dtype=np.uint8)
     want = ref.lstar(image, linear=linear)
     impl = wb.impl
-    dev = impl.to_device(image)
-    for vec in (True, 16, 4, 1, False):
-        out = wp.empty((76, 60), dtype=float, device=impl.wp_device)
-        impl.lstar_into(dev, out, linear=linear, vectorised=vec)
-        np.testing.assert_allclose(out.numpy(), want, atol=1e-3, rtol=0)
+    out = wp.empty((76, 60), dtype=float, device=impl.wp_device)
+    impl.lstar_into(impl.to_device(image), out, linear=linear)
+    np.testing.assert_allclose(out.numpy(), want, atol=1e-3, rtol=0)
     # an odd pixel count takes the one-pixel-a-thread kernel
     np.testing.assert_allclose(wb.lstar(image[:11, :13], linear=linear),
                                want[:11, :13], atol=1e-3, rtol=0)
 
 
-def test_vectorised_picks_the_kernel_it_names(wb: backends.Backend,
-                                              monkeypatch: pytest.MonkeyPatch) -> None:
-    """Each ``vectorised`` value runs its own kernel (1 is not True, though 1 == True)."""
+def test_colour_kernels_by_pixel_count(wb: backends.Backend,
+                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """uint8 images of 4k pixels take the 4-pixels-a-thread kernels, others the one-pixel
+    kernel of byte loads."""
     impl = wb.impl
     ran: list[str] = []
     real = impl._launch
@@ -238,70 +261,16 @@ def test_vectorised_picks_the_kernel_it_names(wb: backends.Backend,
         real(kernel, dim, inputs)
 
     monkeypatch.setattr(impl, "_launch", spy)
-    dev = impl.to_device(np.zeros((76, 60, 3), dtype=np.uint8) + 7)
-    lstar = wp.empty((76, 60), dtype=float, device=impl.wp_device)
-    ab = wp.empty((76, 60, 2), dtype=float, device=impl.wp_device)
-    for vec, name in ((1, "lstar1w"), (4, "lstar4"), (True, "lstar4"), (16, "lstar16"),
-                      (False, "lab")):
+    for shape, lstar_name, lab_name in (((76, 60), "lstar4", "lab4"), ((7, 9), "lab", "lab")):
+        dev = impl.to_device(np.zeros((*shape, 3), dtype=np.uint8) + 7)
+        lstar = wp.empty(shape, dtype=float, device=impl.wp_device)
+        ab = wp.empty((*shape, 2), dtype=float, device=impl.wp_device)
         ran.clear()
-        impl.lstar_into(dev, lstar, linear=False, vectorised=vec)
-        assert [k.rsplit("_", 1)[-1] for k in ran] == [name], (vec, ran)
-    for vec, name in ((1, "lab1w"), (True, "lab4"), (4, "lab4"), (False, "lab")):
+        impl.lstar_into(dev, lstar, linear=False)
+        assert [k.rsplit("_", 1)[-1] for k in ran] == [lstar_name], ran
         ran.clear()
-        impl.lab_into(dev, lstar, ab, linear=False, vectorised=vec)
-        assert [k.rsplit("_", 1)[-1] for k in ran] == [name], (vec, ran)
-    for bad in (2, 1.0, np.True_):
-        with pytest.raises(FuraoError, match="vectorised="):
-            impl.lstar_into(dev, lstar, linear=False, vectorised=bad)
-    with pytest.raises(FuraoError, match="vectorised="):
-        impl.lab_into(dev, lstar, ab, linear=False, vectorised=16)
-
-
-@pytest.mark.parametrize("channels", [1, 3, 4])
-@pytest.mark.parametrize("linear", [False, True])
-@pytest.mark.parametrize("arithmetic", [1, 2, 3])
-def test_lstar_decode_by_arithmetic(wb: backends.Backend, rng: np.random.Generator,
-                                    channels: int, linear: bool, arithmetic: int) -> None:
-    """The 4-pixel uint8 L* kernel with channels decoded by fast-math arithmetic instead of
-    its table, against colour-science in float64: every code (a grey ramp) and random
-    colours, both sides of the sRGB and CIE f breaks."""
-    cs = pytest.importorskip("colour")
-    ramp = np.repeat(np.arange(256, dtype=np.uint8), 3).reshape(1, 256, 3)
-    image = np.concatenate([np.tile(ramp, (4, 1, 1)),
-                            rng.integers(0, 256, (60, 256, 3), dtype=np.uint8)])
-    if channels == 1:
-        image = image[..., :1]
-    elif channels == 4:
-        image = np.concatenate([image, image[..., :1]], axis=2)
-    rgb = image[..., [0, 0, 0] if channels < 3 else [0, 1, 2]] / 255.0
-    if not linear:
-        rgb = cs.models.eotf_sRGB(rgb)
-    d65 = cs.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
-    want = cs.XYZ_to_Lab(cs.RGB_to_XYZ(rgb, cs.RGB_COLOURSPACES["sRGB"], illuminant=d65),
-                         d65)[..., 0]
-    impl = wb.impl
-    dev = impl.to_device(np.ascontiguousarray(image))
-    lstar = wp.empty(image.shape[:2], dtype=float, device=impl.wp_device)
-    try:
-        impl.lstar_arithmetic = arithmetic
-        impl.lstar_into(dev, lstar, linear=linear)
-    finally:
-        impl.lstar_arithmetic = 0
-    used = min(arithmetic, 3 if channels >= 3 else 1)
-    assert ("lstar_u8", channels, used, linear) in K._cache
-    np.testing.assert_allclose(lstar.numpy(), want, atol=1e-3, rtol=0)
-
-
-def test_lstar_arithmetic_is_checked(wb: backends.Backend) -> None:
-    impl = wb.impl
-    dev = impl.to_device(np.zeros((8, 8, 3), dtype=np.uint8))
-    lstar = wp.empty((8, 8), dtype=float, device=impl.wp_device)
-    try:
-        impl.lstar_arithmetic = 4
-        with pytest.raises(FuraoError, match="lstar_arithmetic 4"):
-            impl.lstar_into(dev, lstar, linear=False)
-    finally:
-        impl.lstar_arithmetic = 0
+        impl.lab_into(dev, lstar, ab, linear=False)
+        assert [k.rsplit("_", 1)[-1] for k in ran] == [lab_name], ran
 
 
 @pytest.mark.parametrize("channels", [1, 2, 3, 4])
@@ -319,13 +288,13 @@ def test_vectorised_lab(wb: backends.Backend, rng: np.random.Generator, channels
         "CIE 1931 2 Degree Standard Observer"]["D65"])
     want = cs.XYZ_to_Lab(xyz, cs.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"])
     impl = wb.impl
-    dev = impl.to_device(image)
-    for vec in (True, 1, False):
-        lstar = wp.empty((76, 60), dtype=float, device=impl.wp_device)
-        ab = wp.empty((76, 60, 2), dtype=float, device=impl.wp_device)
-        impl.lab_into(dev, lstar, ab, linear=linear, vectorised=vec)
-        np.testing.assert_allclose(lstar.numpy(), want[..., 0], atol=1e-3, rtol=0)
-        np.testing.assert_allclose(ab.numpy(), want[..., 1:], atol=1e-3, rtol=0)
+    for rows in (76, 75):  # 4 pixels a thread; one a thread (odd pixel count)
+        dev = impl.to_device(np.ascontiguousarray(image[:rows]))
+        lstar = wp.empty((rows, 60), dtype=float, device=impl.wp_device)
+        ab = wp.empty((rows, 60, 2), dtype=float, device=impl.wp_device)
+        impl.lab_into(dev, lstar, ab, linear=linear)
+        np.testing.assert_allclose(lstar.numpy(), want[:rows, :, 0], atol=1e-3, rtol=0)
+        np.testing.assert_allclose(ab.numpy(), want[:rows, :, 1:], atol=1e-3, rtol=0)
 
 
 @pytest.mark.parametrize("method", ["hemisphere", "sao"])
@@ -343,16 +312,14 @@ def test_tiled_and_plain_ssao_match_reference(wb: backends.Backend, ref: backend
     camera = Camera.orthographic(0.8)
     assert wb.impl.tiled_apron(camera, params) is not None
     want = ref.ssao(depth, normals, params, camera, mask, edge)
-    impl = wb.impl
-    try:
-        for variant in ("auto", "quad", "quadclass", "fast", "tiled", "plain"):
-            impl.ssao_variant = variant
-            got = wb.ssao(depth, normals, params, camera, mask, edge)
-            assert_spec_agrees(got, want, method)
-            if masked:
-                assert np.all(got[mask] == 1.0)
-    finally:
-        impl.ssao_variant = "auto"
+    for kernel in ("auto", "quad", "fast", "tiled", "plain"):
+        backend = with_options(wb, ssao=kernel)
+        name = backend.impl.ssao_choice(camera, params, edge, masked, depth.shape).name
+        assert name == {"auto": "classes" if method == "sao" else "quad"}.get(kernel, kernel)
+        got = backend.ssao(depth, normals, params, camera, mask, edge)
+        assert_spec_agrees(got, want, method)
+        if masked:
+            assert np.all(got[mask] == 1.0)
 
 
 def test_large_radius_falls_back_to_plain(wb: backends.Backend, ref: backends.Backend,
@@ -382,11 +349,7 @@ def test_perspective_quad_kernel_matches_reference(wb: backends.Backend,
     params = SSAOParams(method=method, radius=radius, samples=32, blur=0, seed=7)
     want = ref.ssao(depth, normals, params, camera, mask)
     impl = wb.impl
-    try:
-        impl.ssao_variant = "quad"
-        got = wb.ssao(depth, normals, params, camera, mask)
-    finally:
-        impl.ssao_variant = "auto"
+    got = with_options(wb, ssao="quad").ssao(depth, normals, params, camera, mask)
     assert ("ssao_quad_perspective", method, True, impl.is_cuda) in K._cache
     assert_spec_agrees(got, want, method)
     assert np.all(got[mask] == 1.0) and want[~mask].min() < 0.99
@@ -407,11 +370,7 @@ def test_perspective_quad_kernel_far_apart_depths(wb: backends.Backend, ref: bac
     normals /= np.linalg.norm(normals, axis=2, keepdims=True)
     camera = Camera.perspective(40.0, 40.0, w / 2, h / 2)
     params = SSAOParams(method="sao", samples=32, radius=3.0, blur=0)
-    try:
-        wb.impl.ssao_variant = "quad"
-        got = wb.ssao(depth, normals, params, camera)
-    finally:
-        wb.impl.ssao_variant = "auto"
+    got = with_options(wb, ssao="quad").ssao(depth, normals, params, camera)
     assert np.abs(got - ref.ssao(depth, normals, params, camera)).max() <= 1e-3
 
 
@@ -431,69 +390,6 @@ def test_quad_tile_reads_stay_in_the_padded_depth(apron: int) -> None:
 
 
 @pytest.mark.parametrize("method", ["hemisphere", "sao"])
-@pytest.mark.parametrize("samples", [12, 64])
-@pytest.mark.parametrize("table", ["params", "shared"])
-@pytest.mark.parametrize("scale", [14.0, 3.0])
-def test_quadclass_kernel_matches_reference(wb: backends.Backend, ref: backends.Backend,
-                                            rng: np.random.Generator, method: str,
-                                            samples: int, table: str, scale: float) -> None:
-    """One rotation class a warp, the sample table in constant memory (its loop unrolled:
-    N <= 16 on the CPU, <= 128 on CUDA) or in shared memory; a size with partial last
-    blocks; heights that need the hemisphere's range weight (14) and that do not (3)."""
-    impl = wb.impl
-    depth, normals = fur_surface(rng, 41, 75, scale=scale)
-    params = SSAOParams(method=method, radius=5.0, samples=samples, blur=0, seed=5, bias=0.05)
-    want = ref.ssao(depth, normals, params)
-    apron = impl.tiled_apron(Camera.orthographic(), params)
-    limit = K.PARAM_SAMPLES if impl.is_cuda else K.PARAM_SAMPLES_CPU
-    count = samples if table == "params" and samples <= limit else 0
-    try:
-        impl.ssao_variant = "quadclass"
-        impl.quadclass_table = table
-        got = wb.ssao(depth, normals, params)
-    finally:
-        impl.ssao_variant = "auto"
-        impl.quadclass_table = "params"
-    assert ("ssao_quadclass", method, False, apron, impl.is_cuda, count,
-            K.QUAD_BLOCKS) in K._cache
-    assert_spec_agrees(got, want, method)
-    assert np.mean(want < 1.0) > 0.05  # occlusion to get right
-
-
-@pytest.mark.parametrize("apron", [4, 14, 32])
-def test_quadclass_layout_is_one_to_one(apron: int) -> None:
-    """Every quad of the tile has its own entry, inside the tile and before the spare
-    entries; 8 lanes 4 columns apart at one offset fall in 8 different bank groups."""
-    rows, width, quarter, size = K.quadclass_layout(apron)
-    r, c = np.mgrid[0:rows, 0:width]
-    entry = r * 4 * quarter + (c & 3) * quarter + (c >> 2)
-    assert np.unique(entry).size == rows * width
-    assert entry.max() < size - K.TILE_THREADS and quarter % 8 == 0
-    for offset in range(4):
-        groups = entry[0, offset + 4 * np.arange(8)] % 8
-        assert np.unique(groups).size == 8
-
-
-def test_quadclass_settings_are_checked(wb: backends.Backend, rng: np.random.Generator) -> None:
-    impl = wb.impl
-    depth, normals = fur_surface(rng, 20, 33)
-    params = SSAOParams(radius=4.0, samples=8, blur=0)
-    try:
-        impl.ssao_variant = "quadclass"
-        impl.quadclass_table = "texture"
-        with pytest.raises(FuraoError, match="quadclass_table 'texture'"):
-            wb.ssao(depth, normals, params)
-        impl.quadclass_table = "params"
-        impl.quadclass_blocks = 0
-        with pytest.raises(FuraoError, match="quadclass_blocks 0"):
-            wb.ssao(depth, normals, params)
-    finally:
-        impl.ssao_variant = "auto"
-        impl.quadclass_table = "params"
-        impl.quadclass_blocks = K.QUAD_BLOCKS
-
-
-@pytest.mark.parametrize("method", ["hemisphere", "sao"])
 def test_tiles_too_big_for_shared_memory_fall_back(wb: backends.Backend, ref: backends.Backend,
                                                    rng: np.random.Generator, method: str,
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
@@ -502,24 +398,29 @@ def test_tiles_too_big_for_shared_memory_fall_back(wb: backends.Backend, ref: ba
     impl = wb.impl
     depth, normals = fur_surface(rng, 21, 35)
     params = SSAOParams(method=method, radius=4.0, samples=16, blur=0, seed=2)
-    monkeypatch.setattr(impl, "_shared_fits", lambda nbytes: False)
+    monkeypatch.setattr(impl, "_caps", choice.Device(impl.is_cuda, 0))
     apron = impl.tiled_apron(Camera.orthographic(), params)
-    assert not impl._quad(params, apron) and not impl._classes(params, apron)
+    picked = impl.ssao_choice(Camera.orthographic(), params, "clamp", False, depth.shape)
+    assert picked.name == "fast" and "shared memory" in picked.why
     got = wb.ssao(depth, normals, params)
     assert ("ssao_fast", method, False, apron, impl.is_cuda) in K._cache
     assert_spec_agrees(got, ref.ssao(depth, normals, params), method)
 
 
-def test_classes_config_is_checked(wb: backends.Backend) -> None:
-    impl = wb.impl
-    before = impl.classes_config
+def test_options_are_checked_and_part_of_the_cache_key(wb: backends.Backend) -> None:
     for bad in ((256, 3, 8), (256, 3, 3), (100, 1, 4), (256, 0, 4), (1024, 1, 4)):
         with pytest.raises(FuraoError, match="classes_config"):
-            impl.classes_config = bad
-    assert impl.classes_config == before
-    impl.classes_config = (128, 2, 2)
-    assert impl.classes_config == (128, 2, 2)
-    impl.classes_config = before
+            WarpOptions(classes_config=bad)
+    for field, value in (("ssao", "quadclass"), ("blur_static_taps", -1),
+                         ("denoise_static_size", 2.0)):
+        with pytest.raises(FuraoError, match=field):
+            WarpOptions(**{field: value})
+    tuned = with_options(wb, classes_config=(128, 2, 2))
+    assert tuned is not wb and tuned.impl.options.classes_config == (128, 2, 2)
+    assert tuned is with_options(wb, classes_config=(128, 2, 2))
+    assert wb.impl.options == WarpOptions() and backends.get(wb.name) is wb
+    with pytest.raises(FuraoError, match="options for backend"):
+        backends.get(wb.name, options=backends.OpenCLOptions())
 
 
 @pytest.mark.parametrize("edge", ["clamp", "wrap"])
@@ -531,11 +432,9 @@ def test_blur_fixed_and_runtime_tap_counts(wb: backends.Backend, ref: backends.B
     55 taps, and every σ with the fixed kernels off) agree with NumPy float64."""
     x = (rng.random((40, 70)) * 100).astype(np.float32)
     want = ref.blur(x.astype(np.float64), sigma, edge)
-    impl = wb.impl
-    for static in (K.BLUR_STATIC_TAPS, 0):
-        impl.blur_static_taps = static
-        np.testing.assert_allclose(wb.blur(x, sigma, edge), want, rtol=0, atol=2e-4)
-    impl.blur_static_taps = K.BLUR_STATIC_TAPS
+    for static in (BLUR_STATIC_TAPS, 0):
+        backend = with_options(wb, blur_static_taps=static)
+        np.testing.assert_allclose(backend.blur(x, sigma, edge), want, rtol=0, atol=2e-4)
 
 
 @pytest.mark.parametrize("size", [2, 3, 4, 9])
@@ -545,12 +444,10 @@ def test_denoise_fixed_and_runtime_sizes(wb: backends.Backend, ref: backends.Bac
     the fixed kernels off) agree with NumPy float64, interior and border pixels alike."""
     ao = rng.random((23, 41)).astype(np.float32)
     want = ref.impl.denoise(ao.astype(np.float64), None, size)
-    impl = wb.impl
-    for static in (K.DENOISE_STATIC_SIZE, 0):
-        impl.denoise_static_size = static
+    for static in (DENOISE_STATIC_SIZE, 0):
+        impl = with_options(wb, denoise_static_size=static).impl
         got = impl.to_numpy(impl.denoise(impl.to_device(ao), None, size))
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
-    impl.denoise_static_size = K.DENOISE_STATIC_SIZE
 
 
 def test_samples_are_host_made(wb: backends.Backend) -> None:
@@ -594,10 +491,10 @@ def test_remaining_stages_match_reference(wb: backends.Backend, ref: backends.Ba
                                atol=1e-3)
 
 
-# -- v3 SSAO kernels ("classes": class-deinterleaved SAO, two-pixel hemisphere) -------------
+# -- the class-deinterleaved SAO kernel ---------------------------------------------------------
 
 
-@pytest.mark.parametrize("method", ["hemisphere", "sao"])
+@pytest.mark.parametrize("method", ["sao"])
 @pytest.mark.parametrize("edge", ["clamp", "wrap"])
 @pytest.mark.parametrize("masked", [False, True])
 @pytest.mark.parametrize("size", [(37, 70), (45, 29)])
@@ -615,14 +512,10 @@ def test_classes_variant_matches_reference(wb: backends.Backend, ref: backends.B
     camera = Camera.orthographic(0.8)
     impl = wb.impl
     want = ref.ssao(depth, normals, params, camera, mask, edge)
-    try:
-        impl.ssao_variant = "classes"
-        assert impl._classes(params) and impl.tiled_apron(camera, params) is not None
-        got = wb.ssao(depth, normals, params, camera, mask, edge)
-    finally:
-        impl.ssao_variant = "auto"
-    name = "ssao_classes" if method == "sao" else "ssao_fast2"
-    assert any(key[0] == name for key in K._cache)
+    picked = impl.ssao_choice(camera, params, edge, masked, depth.shape)
+    assert picked.name == "classes" and picked.apron is not None
+    got = wb.ssao(depth, normals, params, camera, mask, edge)
+    assert any(key[0] == "ssao_classes" for key in K._cache)
     assert_spec_agrees(got, want, method)
     if masked:
         assert np.all(got[mask] == 1.0)
@@ -634,30 +527,26 @@ def test_classes_variant_power_and_intensity(wb: backends.Backend, ref: backends
     params = SSAOParams(method="sao", radius=7.0, samples=64, blur=0, bias=0.2,
                         intensity=1.7, power=2.0, seed=11)
     want = ref.ssao(depth, normals, params)
-    impl = wb.impl
-    try:
-        impl.ssao_variant = "classes"
-        got = wb.ssao(depth, normals, params)
-    finally:
-        impl.ssao_variant = "auto"
+    assert wb.impl.ssao_choice(Camera.orthographic(), params, "clamp", False,
+                               depth.shape).name == "classes"
+    got = wb.ssao(depth, normals, params)
     assert np.abs(got - want).max() <= 1e-3
 
 
 def test_classes_variant_falls_back(wb: backends.Backend, ref: backends.Backend,
                                     rng: np.random.Generator) -> None:
-    """More samples than the class table holds: the fast kernel; perspective: plain."""
+    """More samples than the class table holds: the quad kernel; perspective: its own."""
     depth, normals = fur_surface(rng, 20, 26)
     params = SSAOParams(method="sao", radius=3.0, samples=K.CLASS_SAMPLES + 3, blur=0)
     impl = wb.impl
-    try:
-        impl.ssao_variant = "classes"
-        assert not impl._classes(params) and impl._fast(params)
-        got = wb.ssao(depth, normals, params)
-        camera = Camera.perspective(30.0, 30.0, 13.0, 10.0)
-        small = SSAOParams(method="sao", radius=0.5, samples=16, blur=0)
-        persp = wb.ssao(depth * 3, normals, small, camera)
-    finally:
-        impl.ssao_variant = "auto"
+    assert impl.ssao_choice(Camera.orthographic(), params, "clamp", False,
+                            depth.shape).name == "quad"
+    got = wb.ssao(depth, normals, params)
+    camera = Camera.perspective(30.0, 30.0, 13.0, 10.0)
+    small = SSAOParams(method="sao", radius=0.5, samples=16, blur=0)
+    assert impl.ssao_choice(camera, small, "clamp", False, depth.shape).name == \
+        "quad perspective"
+    persp = wb.ssao(depth * 3, normals, small, camera)
     assert np.abs(got - ref.ssao(depth, normals, params)).max() <= 1e-3
     assert np.abs(persp - ref.ssao(depth * 3, normals, small, camera)).max() <= 1e-3
 
@@ -678,13 +567,16 @@ def test_class_tables() -> None:
     np.testing.assert_array_equal(cols[(x % 4) * phase + x // 4], x)
 
 
-def test_ssao_variant_from_environment(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv(warp_backend.SSAO_ENV, "classes")
-    assert warp_backend.create("warp:cpu", "float32").ssao_variant == "classes"
-    monkeypatch.setenv(warp_backend.SSAO_ENV, "Tiled")
-    assert warp_backend.create("warp:cpu", "float32").ssao_variant == "tiled"
-    monkeypatch.delenv(warp_backend.SSAO_ENV)
-    assert warp_backend.create("warp:cpu", "float32").ssao_variant == "auto"
-    monkeypatch.setenv(warp_backend.SSAO_ENV, "fastest")
-    with pytest.raises(FuraoError, match="FURAO_WARP_SSAO"):
-        warp_backend.create("warp:cpu", "float32")
+def test_kernel_choice_says_why(wb: backends.Backend) -> None:
+    """One function picks the SSAO kernel and says why; the plan's explain() prints it."""
+    impl = wb.impl
+    ortho, persp = Camera.orthographic(), Camera.perspective(30.0, 30.0, 8.0, 8.0)
+    hemi = SSAOParams(radius=12.0, samples=16)
+    assert impl.explain_ssao(ortho, hemi, "clamp", False, (16, 16)).startswith(
+        "quad kernel (hemisphere), apron 14:")
+    assert "apron" not in impl.explain_ssao(persp, hemi, "clamp", False, (16, 16))
+    assert "wrap edges" in impl.explain_ssao(persp, hemi, "wrap", False, (16, 16))
+    big = SSAOParams(radius=60.0, samples=16)
+    assert impl.explain_ssao(ortho, big, "clamp", False, (16, 16)).startswith("plain kernel")
+    many = SSAOParams(samples=300)
+    assert impl.ssao_choice(ortho, many, "clamp", False, (16, 16)).name == "tiled"

@@ -47,7 +47,7 @@ class WarpBackend:
         self.device = f"{self.wp_device.name} ({self.wp_device.alias}, Warp {wp.__version__})"
         self.is_cuda = self.wp_device.is_cuda
         self._caps = Device(self.is_cuda, int(self.wp_device.max_shared_memory_per_block)
-                            if self.is_cuda else 0)
+                            if self.is_cuda else None)
         self._dummy_mask = wp.zeros((1, 1), dtype=wp.uint8, device=self.wp_device)
         self._dummy_plane = wp.zeros((1, 1), dtype=float, device=self.wp_device)
         self._bounds = wp.zeros(2, dtype=float, device=self.wp_device)

@@ -27,12 +27,12 @@ class Device:
     """What the choice needs of the device: CUDA or not, and a block's shared memory."""
 
     is_cuda: bool
-    shared_bytes: int
-    """Shared memory of one block, bytes (0 on the CPU: no limit)."""
+    shared_bytes: int | None
+    """Shared memory of one block, bytes (None on the CPU: no limit)."""
 
     def fits(self, nbytes: int) -> bool:
         """Whether ``nbytes`` of shared memory fit one block (2 KiB kept for Warp)."""
-        return not self.is_cuda or nbytes + 2048 <= self.shared_bytes
+        return self.shared_bytes is None or nbytes + 2048 <= self.shared_bytes
 
 
 @dataclass(frozen=True)
