@@ -48,7 +48,7 @@ def backend(request: pytest.FixtureRequest) -> backends.Backend:
     """Each available backend at float32 (the working precision everywhere)."""
     if request.param == GPU_SHAPE_ON_POCL:
         if GPU_SHAPE_ON_POCL not in _forced:
-            from furao.backends import opencl_backend
+            from furao.backends import opencl as opencl_backend
 
             impl = opencl_backend.create("opencl:pocl", "float32", kernel_shape="gpu")
             _forced[GPU_SHAPE_ON_POCL] = backends.Backend(poison_new_buffers(impl))

@@ -267,7 +267,7 @@ def test_device_ratios() -> None:
 @needs_pocl
 @pytest.mark.parametrize("shape", ["cpu", "gpu"])
 def test_opencl_record_events_collects_the_blur_kernels(shape: str) -> None:
-    from furao.backends import opencl_backend as ob
+    from furao.backends import opencl as ob
 
     impl = ob.create("opencl:pocl", "float32", kernel_shape=shape)
     plane = impl.to_device(np.random.default_rng(0).random((48, 64), dtype=np.float32))

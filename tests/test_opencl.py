@@ -18,7 +18,7 @@ from furao import Camera, FuraoError, SSAOParams
 from furao.backends import get
 
 cl = pytest.importorskip("pyopencl")
-ob = pytest.importorskip("furao.backends.opencl_backend")
+ob = pytest.importorskip("furao.backends.opencl")
 
 
 def _usable() -> list:

@@ -21,7 +21,7 @@ from furao.backends import Backend, get
 from furao.sampling import samples_for
 
 cl = pytest.importorskip("pyopencl")
-ob = pytest.importorskip("furao.backends.opencl_backend")
+ob = pytest.importorskip("furao.backends.opencl")
 
 
 def _usable() -> list:

@@ -269,7 +269,7 @@ class WarpMesh:
     def __init__(self, mesh: Mesh, device: str) -> None:
         import warp as wp
 
-        from ..backends.warp_backend import init
+        from ..backends.warp import init
 
         init()
         self.device = wp.get_device(device)
@@ -288,7 +288,7 @@ class WarpMesh:
     def of(cls, mesh: Mesh, device: str) -> WarpMesh:
         import warp as wp
 
-        from ..backends.warp_backend import init
+        from ..backends.warp import init
 
         init()
         alias = wp.get_device(device).alias

@@ -1,39 +1,11 @@
-"""The OpenCL backend: every SPEC stage as OpenCL C kernels (``opencl/*.cl``), via PyOpenCL.
-
-Devices are named ``"opencl:pocl"`` (PoCL's multi-threaded CPU device) and
-``"opencl:<slug>"`` (a short lowercase slug of any other device's name, e.g.
-``"opencl:nvidia-h100-80gb-hbm3"``); :func:`create` also accepts any case-insensitive
-substring of a device or platform name (``"opencl:nvidia"``), and plain ``"opencl"``, which
-honours ``PYOPENCL_CTX`` when it is set and otherwise takes the fastest usable device.
-
-Programs are built once per (device, option set) and cached with their ``cl.Kernel`` objects;
-options that switch work off are compile-time ``#define``\\ s, colour constants come from
-:mod:`furao.colour` as ``-D`` options, and ``-cl-fast-relaxed-math`` is used only when asked
-for (``fast_math=True`` or ``FURAO_OPENCL_FAST_MATH=1``). Device arrays are
-``pyopencl.array.Array``; data stays on the device between stages.
-
-Kernel shapes: every stage has two. The CPU shape (PoCL and other CPU devices) launches exact
-global sizes with no local size, so kernels need no bounds test and PoCL vectorises them across
-work-items; SSAO shades several adjacent pixels per work-item with explicit vector types. The
-GPU shape (``-DGPU_SHAPE``) launches explicit local sizes (256, or 32 x 8 for images) with
-global sizes rounded up and a bounds test, reads uint8 images as whole 32-bit words (4 pixels
-per work-item), writes a*b* interleaved directly, and runs the blur, the denoise and
-orthographic SSAO from tiles in local memory (falling back to the global-memory kernels where
-a tile would not fit). The shape follows the device type (GPU devices: "gpu", others: "cpu");
-``kernel_shape="cpu" | "gpu"`` (:func:`create`, :class:`OpenCLBackend`) or the environment
-variable ``FURAO_OPENCL_SHAPE=cpu|gpu`` forces one, e.g. to test the GPU shape on PoCL.
-"""
+"""The OpenCL backend class: data movement and one launcher per SPEC stage, in the CPU or
+the GPU kernel shape (see :mod:`furao.backends.opencl`)."""
 
 from __future__ import annotations
 
 import math
-import os
-import re
-import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
-from importlib import resources
 from typing import Any
 
 import numpy as np
@@ -41,28 +13,14 @@ import pyopencl as cl
 import pyopencl.array as cla
 import pyopencl.tools as cl_tools
 
-from .. import colour
-from ..params import Camera, PhongComposite, SSAOParams
-from ..sampling import SampleSet
-from ..validation import FuraoError
-from . import DeviceInfo
+from ... import colour
+from ...params import Camera, PhongComposite, SSAOParams
+from ...sampling import SampleSet
+from ...validation import FuraoError
+from ..options import OpenCLOptions, lab_groups_from_env
+from .devices import KERNEL_SHAPES, Found, default_shape, vector_width
+from .programs import _literal, _source, _state, colour_defines
 
-#: How to get an OpenCL platform (PoCL, a CPU implementation, comes with the extra).
-INSTALL_HINT = "pip install 'furao[opencl]'"
-#: Set to 1 to build every program with -cl-fast-relaxed-math.
-FAST_MATH_ENV = "FURAO_OPENCL_FAST_MATH"
-#: Registry ranks ("fastest available" order): GPUs, then PoCL's CPU device, then the rest.
-RANK_GPU, RANK_POCL, RANK_OTHER = 10, 20, 30
-#: Widest SIMD the vectorised kernels use on CPU devices (lanes of one work-item).
-MAX_VECTOR_WIDTH = 16
-#: Set to "cpu" or "gpu" to force a kernel shape (default: from the device type).
-SHAPE_ENV = "FURAO_OPENCL_SHAPE"
-#: The kernel shapes (see the module docstring).
-KERNEL_SHAPES = ("cpu", "gpu")
-#: Set to a whole number: groups of 4 pixels each work-item of the GPU shape's uint8
-#: L* / L*a*b* kernel converts (default 1; 0: the one-pixel-a-work-item kernel other inputs
-#: take; a tuning knob for benchmarks).
-LAB_GROUPS_ENV = "FURAO_OPENCL_LAB_GROUPS"
 #: GPU shape: local size of 1-D kernels and of 2-D (image) kernels, work-items.
 LOCAL_1D, LOCAL_2D = 256, (32, 8)
 #: GPU shape: pixel block (and local size) of the tiled SSAO and denoise kernels; 256
@@ -76,296 +34,24 @@ BLUR_ROWS = 4
 #: work-item ("quad2"), with one ("quad"), the texel tile ("texel"), the global kernel.
 SSAO_TILES = ("quad2", "quad", "texel", "global")
 
-_PROBE_SOURCE = """
-__kernel void probe(__global float *a) { a[get_global_id(0)] = cbrt(a[0]) + 1.0f; }
-"""
 _IN_TYPES = {"uint8": "uchar", "uint16": "ushort", "float32": "float", "float64": "double"}
-
-
-# -- device discovery ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class _Found:
-    """One OpenCL device as discovered: its registry name and whether it can build kernels."""
-
-    name: str
-    device: cl.Device
-    platform_name: str
-    platform_version: str
-    usable: bool
-    reason: str
-    rank: int
-    fp64: bool
-
-    @property
-    def description(self) -> str:
-        d = self.device
-        kind = cl.device_type.to_string(d.type).lower()
-        return (f"{d.name.strip()} ({kind}, {d.max_compute_units} compute units) on "
-                f"{self.platform_name.strip()}, {d.version.strip()}")
-
-
-_scan_lock = threading.Lock()
-_scan: list[_Found] | None = None
-_scan_error: str = ""
-
-
-def _slug(text: str) -> str:
-    """Short lowercase slug of a device name: runs of other characters become one '-'."""
-    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "device"
-
-
-def _is_pocl_cpu(device: cl.Device, platform_name: str) -> bool:
-    pocl = "portable computing language" in platform_name.lower() or "pocl" in platform_name.lower()
-    return pocl and bool(device.type & cl.device_type.CPU)
-
-
-def _probe(device: cl.Device) -> str:
-    """Build a one-line kernel on ``device``: '' if it works, else the reason it does not."""
-    try:
-        state = _state(device)
-        cl.Program(state.context, _PROBE_SOURCE).build()
-    except Exception as exc:  # noqa: BLE001 - a broken driver must not hide the other devices
-        lines = [ln.strip() for ln in str(exc).splitlines() if "error" in ln.lower()]
-        detail = next((ln for ln in lines if not ln.startswith("clBuildProgram")), "")
-        return f"the device cannot build OpenCL programs ({detail or type(exc).__name__})"
-    return ""
-
-
-def _discover() -> tuple[list[_Found], str]:
-    try:
-        platforms = cl.get_platforms()
-    except cl.Error as exc:
-        return [], f"no OpenCL platform found ({exc}); {INSTALL_HINT} installs PoCL (a CPU OpenCL)"
-    if not platforms:
-        return [], f"no OpenCL platform found; {INSTALL_HINT} installs PoCL (a CPU OpenCL)"
-    raw: list[tuple[cl.Device, str, str]] = []
-    for platform in platforms:
-        try:
-            raw.extend((d, platform.name, platform.version) for d in platform.get_devices())
-        except cl.Error:
-            continue  # a platform with no devices
-    if not raw:
-        return [], f"no OpenCL device found; {INSTALL_HINT} installs PoCL (a CPU OpenCL)"
-    found: list[_Found] = []
-    taken: set[str] = set()
-    for device, platform_name, platform_version in raw:
-        reason = _probe(device)
-        pocl = _is_pocl_cpu(device, platform_name)
-        base = "pocl" if pocl and not reason and "pocl" not in taken else _slug(device.name)
-        name, k = base, 2
-        while name in taken:
-            name, k = f"{base}-{k}", k + 1
-        taken.add(name)
-        gpu = bool(device.type & cl.device_type.GPU)
-        rank = RANK_GPU if gpu else RANK_POCL if pocl else RANK_OTHER
-        found.append(_Found(name=f"opencl:{name}", device=device, platform_name=platform_name,
-                            platform_version=platform_version.strip(), usable=not reason,
-                            reason=reason, rank=rank, fp64="cl_khr_fp64" in device.extensions))
-    return found, ""
-
-
-def _devices_found() -> tuple[list[_Found], str]:
-    global _scan, _scan_error
-    with _scan_lock:
-        if _scan is None:
-            _scan, _scan_error = _discover()
-        return _scan, _scan_error
-
-
-def refresh() -> None:
-    """Forget the discovered devices (and their contexts), so the next call scans again."""
-    global _scan, _scan_error
-    with _scan_lock:
-        _scan, _scan_error = None, ""
-    with _states_lock:
-        _states.clear()
-
-
-def devices() -> list[DeviceInfo]:
-    """One entry per OpenCL device found, or one unavailable entry saying why there is none."""
-    found, error = _devices_found()
-    if error:
-        return [DeviceInfo(name="opencl", available=False, reason=error)]
-    return [DeviceInfo(name=f.name, available=f.usable, reason=f.reason,
-                       description=f.description, rank=f.rank,
-                       precisions=("float32", "float64") if f.fp64 else ("float32",))
-            for f in found]
-
-
-def _select(name: str) -> _Found:
-    """The device that ``name`` ("opencl", "opencl:<name or substring>") stands for."""
-    found, error = _devices_found()
-    if error:
-        raise FuraoError(f"backend {name!r} is unavailable: {error}")
-    usable = sorted((f for f in found if f.usable), key=lambda f: f.rank)
-    query = name.split(":", 1)[1].strip().lower() if ":" in name else ""
-    if not query:
-        if os.environ.get("PYOPENCL_CTX"):
-            return _from_pyopencl_ctx(found)
-        if not usable:
-            raise FuraoError("no usable OpenCL device: " + "; ".join(
-                f"{f.name}: {f.reason}" for f in found))
-        return usable[0]
-    exact = [f for f in found if f.name == f"opencl:{query}"]
-    matches = exact or [f for f in found if query in f.name.lower()
-                        or query in f.device.name.lower() or query in f.platform_name.lower()
-                        or (query == "pocl" and _is_pocl_cpu(f.device, f.platform_name))]
-    if not matches:
-        names = ", ".join(f.name for f in found)
-        raise FuraoError(f"no OpenCL device matches {name!r}; found: {names}")
-    ok = sorted((f for f in matches if f.usable), key=lambda f: f.rank)
-    if not ok:
-        raise FuraoError(f"backend {name!r} is unavailable: {matches[0].reason}")
-    return ok[0]
-
-
-def _from_pyopencl_ctx(found: list[_Found]) -> _Found:
-    value = os.environ.get("PYOPENCL_CTX", "")
-    try:
-        device = cl.create_some_context(interactive=False).devices[0]
-    except Exception as exc:  # noqa: BLE001 - pyopencl raises several kinds here
-        raise FuraoError(f"PYOPENCL_CTX={value!r} selects no OpenCL device: {exc}") from None
-    for f in found:
-        if f.device.int_ptr == device.int_ptr or (
-                f.device.name == device.name and f.platform_name == device.platform.name):
-            if not f.usable:
-                raise FuraoError(f"PYOPENCL_CTX={value!r} selects {f.name}: {f.reason}")
-            return f
-    raise FuraoError(f"PYOPENCL_CTX={value!r} selects {device.name!r}, which is not listed")
-
-
-def create(name: str, precision: str, *, fast_math: bool | None = None,
-           kernel_shape: str | None = None) -> OpenCLBackend:
-    """The OpenCL backend on the device ``name`` names, at ``precision``.
-
-    ``fast_math`` (default: the ``FURAO_OPENCL_FAST_MATH`` environment variable) builds with
-    ``-cl-fast-relaxed-math``; results may then leave SPEC's tolerances. ``kernel_shape``
-    ("cpu" or "gpu"; default: ``FURAO_OPENCL_SHAPE``, else from the device type) picks the
-    kernels' shape (see the module docstring).
-    """
-    if fast_math is None:
-        fast_math = os.environ.get(FAST_MATH_ENV, "").strip() in ("1", "true", "yes", "on")
-    return OpenCLBackend(_select(name), precision, fast_math=fast_math,
-                         kernel_shape=kernel_shape)
-
-
-def default_shape(device: cl.Device) -> str:
-    """The kernel shape for ``device``: ``FURAO_OPENCL_SHAPE`` if set, else "gpu" on GPUs."""
-    forced = os.environ.get(SHAPE_ENV, "").strip().lower()
-    if forced:
-        if forced not in KERNEL_SHAPES:
-            raise FuraoError(f"{SHAPE_ENV}={forced!r} is not a kernel shape: use 'cpu' or 'gpu'")
-        return forced
-    return "gpu" if device.type & cl.device_type.GPU else "cpu"
 
 
 def _round_up(size: int, step: int) -> int:
     return -(-size // step) * step
 
 
-# -- per-device state: context, queue, program and kernel caches -------------------------------
-
-
-@dataclass
-class _DeviceState:
-    device: cl.Device
-    context: cl.Context
-    queue: cl.CommandQueue
-    pool: Any = None
-    """The device's buffer pool (``pyopencl.tools.MemoryPool``): buffers freed by the arrays
-    of every backend on this device are kept and handed out again."""
-    programs: dict[tuple[str, tuple[str, ...]], cl.Program] = field(default_factory=dict)
-    kernels: dict[tuple[str, tuple[str, ...], str], cl.Kernel] = field(default_factory=dict)
-    builds: int = 0
-    lock: threading.Lock = field(default_factory=threading.Lock)
-
-
-_states_lock = threading.Lock()
-_states: dict[int, _DeviceState] = {}
-_sources: dict[str, str] = {}
-
-
-def _state(device: cl.Device) -> _DeviceState:
-    with _states_lock:
-        state = _states.get(device.int_ptr)
-        if state is None:
-            context = cl.Context([device])
-            # profiling on, so that device events can time the stages (furao.bench)
-            queue = cl.CommandQueue(
-                context, properties=cl.command_queue_properties.PROFILING_ENABLE)
-            pool = cl_tools.MemoryPool(cl_tools.ImmediateAllocator(queue))
-            state = _DeviceState(device, context, queue, pool)
-            _states[device.int_ptr] = state
-        return state
-
-
-def _source(program: str) -> str:
-    """common.cl followed by ``<program>.cl``, read from the package once."""
-    if program not in _sources:
-        folder = resources.files("furao.backends") / "opencl"
-        common = (folder / "common.cl").read_text(encoding="utf-8")
-        _sources[program] = common + "\n" + (folder / f"{program}.cl").read_text(encoding="utf-8")
-    return _sources[program]
-
-
-def _literal(value: float, double: bool) -> str:
-    text = repr(float(value))
-    return f"({text})" if double else f"({text}f)"
-
-
-def colour_defines(double: bool) -> list[str]:
-    """The -D options carrying :mod:`furao.colour`'s constants (C_* names in common.cl)."""
-    values: dict[str, float] = {
-        "SRGB_DECODE_BREAK": colour.SRGB_DECODE_BREAK,
-        "SRGB_ENCODE_BREAK": colour.SRGB_ENCODE_BREAK,
-        "SRGB_LINEAR_SLOPE": colour.SRGB_LINEAR_SLOPE,
-        "SRGB_GAMMA": colour.SRGB_GAMMA,
-        "SRGB_A": colour.SRGB_A,
-        "LAB_DELTA": colour.LAB_DELTA,
-        "LAB_EPSILON": colour.LAB_EPSILON,
-        "LAB_SLOPE": colour.LAB_SLOPE,
-        "LAB_OFFSET": colour.LAB_OFFSET,
-    }
-    for axis, white in zip("XYZ", colour.WHITE_XYZ, strict=True):
-        values[f"WHITE_{axis}"] = white
-    for r in range(3):
-        for c in range(3):
-            values[f"RGB2XYZ_{r}{c}"] = colour.RGB_TO_XYZ[r, c]
-            values[f"XYZ2RGB_{r}{c}"] = colour.XYZ_TO_RGB[r, c]
-    return [f"-DC_{key}={_literal(v, double)}" for key, v in values.items()]
-
-
-def _vector_width(device: cl.Device, double: bool) -> int:
-    """SIMD lanes per work-item for the SSAO kernels: the CPU's preferred width, 1 on GPUs."""
-    if not device.type & cl.device_type.CPU:
-        return 1
-    preferred = (device.preferred_vector_width_double if double
-                 else device.preferred_vector_width_float)
-    width = 1
-    while width * 2 <= min(max(int(preferred), 1), MAX_VECTOR_WIDTH):
-        width *= 2
-    return width
-
-
 # -- the backend --------------------------------------------------------------------------------
-
-
-def _lab_groups_from_env() -> int:
-    text = os.environ.get(LAB_GROUPS_ENV, "").strip()
-    if not text:
-        return 1
-    if not text.isdecimal() or not text.isascii():
-        raise FuraoError(f"{LAB_GROUPS_ENV}={text!r} must be a whole number (0, 1, 2, ...)")
-    return int(text)
 
 
 class OpenCLBackend:
     """Every SPEC stage as OpenCL C kernels on one device, in ``precision``."""
 
-    def __init__(self, found: _Found, precision: str = "float32", *,
-                 fast_math: bool = False, kernel_shape: str | None = None) -> None:
+    def __init__(self, found: Found, precision: str = "float32", *,
+                 fast_math: bool = False, kernel_shape: str | None = None,
+                 options: OpenCLOptions | None = None) -> None:
+        options = OpenCLOptions() if options is None else options
+        self.options = options
         if precision == "float64" and not found.fp64:
             raise FuraoError(
                 f"{found.name} ({found.device.name.strip()}) has no cl_khr_fp64: "
@@ -391,7 +77,7 @@ class OpenCLBackend:
         """Most work-items in one work-group."""
         self.kernel_shape = default_shape(dev) if kernel_shape is None else kernel_shape
         double = precision == "float64"
-        self.vector_width = _vector_width(dev, double)
+        self.vector_width = vector_width(dev, double)
         """SIMD lanes per work-item of the SSAO kernels (1 on GPUs)."""
         self.device_cores = int(dev.max_compute_units) if dev.type & cl.device_type.CPU else 1
         """Host threads the device keeps busy (CPU devices: its compute units), else 1."""
@@ -405,8 +91,10 @@ class OpenCLBackend:
         #: converts (one group a pass, the work-items side by side; 0: one pixel a
         #: work-item, the kernel of other input types); from ``FURAO_OPENCL_LAB_GROUPS``,
         #: default 1.
-        self.lab_groups = _lab_groups_from_env()
-        self.ssao_tile = "auto"
+        self.lab_groups = lab_groups_from_env(options.lab_groups)
+        self.ssao_tile = options.ssao_tile
+        if options.local_mem is not None:
+            self.local_mem = options.local_mem
         self._recording: list[list[cl.Event]] = []
         #: The allocator of every buffer this backend makes (outputs, uploads, tables): the
         #: device's pool, so that a stage's output reuses a buffer a freed array returned
