@@ -18,6 +18,7 @@ from tolerances import assert_ao_agrees, assert_within, lab_tolerance
 
 from furao import Camera, FuraoError, PhongComposite, SSAOParams
 from furao.backends import Backend, get
+from furao.backends.ssao_setup import tap_reach
 from furao.sampling import samples_for
 
 cl = pytest.importorskip("pyopencl")
@@ -57,8 +58,10 @@ class Spy:
         impl._run = run
 
 
-def _gpu_backend(found, precision: str = "float32") -> tuple[Backend, Spy]:
-    impl = poison_new_buffers(ob.OpenCLBackend(found, precision, kernel_shape="gpu"))
+def _gpu_backend(found, precision: str = "float32", **options) -> tuple[Backend, Spy]:
+    """A fresh OpenCL backend forced to the GPU shape with these OpenCLOptions, and its spy."""
+    impl = poison_new_buffers(ob.OpenCLBackend(found, precision, kernel_shape="gpu",
+                                               options=ob.OpenCLOptions(**options)))
     return Backend(impl), Spy(impl)
 
 
@@ -103,8 +106,7 @@ def test_shape_follows_the_device_type_and_can_be_forced(monkeypatch, found) -> 
 def test_the_gpu_shape_is_a_define_of_the_same_programs(found) -> None:
     impl = ob.OpenCLBackend(found, "float32", kernel_shape="cpu")
     cpu = impl.kernel("stages", "height")
-    impl.kernel_shape = "gpu"
-    gpu = impl.kernel("stages", "height")
+    gpu = ob.OpenCLBackend(found, "float32", kernel_shape="gpu").kernel("stages", "height")
     assert gpu is not cpu
     options = [key[1] for key in impl._state.kernels if key[2] == "height"]
     assert any("-DGPU_SHAPE" in o for o in options)
@@ -118,11 +120,10 @@ def test_the_gpu_shape_is_a_define_of_the_same_programs(found) -> None:
 @pytest.mark.parametrize("shape", SIZES)
 @pytest.mark.parametrize("channels", [1, 2, 3, 4])
 @pytest.mark.parametrize("groups", [1, 3, 0])
-def test_lab_and_lstar_from_uint8_words(gpu, ref, shape, channels: int, groups: int) -> None:
-    """Groups of four pixels a work-item (1, 3) or one pixel a work-item (0: from whole words
-    where the image's bytes are whole words, else byte by byte)."""
-    backend, spy = gpu
-    backend.impl.lab_groups = groups
+def test_lab_and_lstar_from_uint8_words(found, ref, shape, channels: int, groups: int) -> None:
+    """Groups of four pixels a work-item (1, 3) or one pixel a work-item (0: the kernel of
+    the other input types)."""
+    backend, spy = _gpu_backend(found, lab_groups=groups)
     image = np.random.default_rng(channels).integers(0, 256, (*shape, channels), np.uint8)
     for linear in (False, True):
         want = ref.lab(image, linear=linear)
@@ -130,8 +131,7 @@ def test_lab_and_lstar_from_uint8_words(gpu, ref, shape, channels: int, groups: 
                       lab_tolerance(want), shape)
         assert_within("lstar", backend, backend.lstar(image, linear=linear), want[..., 0],
                       1e-3, shape)
-    one = "lab_word1" if shape[0] * shape[1] * channels % 4 == 0 else "lab"
-    assert ("lab_words" if groups else one) in spy.names and "interleave" not in spy.names
+    assert ("lab_words" if groups else "lab") in spy.names and "interleave" not in spy.names
 
 
 @pytest.mark.parametrize("dtype", [np.uint16, np.float32])
@@ -199,9 +199,9 @@ def test_blur_tiles(gpu, ref, shape, sigma: float, edge: str) -> None:
 
 
 @pytest.mark.parametrize("edge", ["clamp", "wrap"])
-def test_blur_falls_back_where_a_tile_does_not_fit(gpu, ref, edge: str) -> None:
-    backend, spy = gpu
-    backend.impl.local_mem = 4096  # (256 + 2r) and 32 (32 + 2r) texels: only small r fit
+def test_blur_falls_back_where_a_tile_does_not_fit(found, ref, edge: str) -> None:
+    # (256 + 2r) and 32 (32 + 2r) texels: only small r fit
+    backend, spy = _gpu_backend(found, local_mem=4096)
     x = 100.0 * np.random.default_rng(7).random((29, 41))
     for sigma, tiles in ((1.0, {"blur_rows_tile"}), (200.0, set())):
         spy.names.clear()
@@ -283,7 +283,7 @@ TILED = [("quad2", "ssao_quad", 2), ("quad", "ssao_quad", 1), ("texel", "ssao_ti
 
 def _tile_bytes(impl: object, camera: Camera, params: SSAOParams, kind: str) -> int:
     """Local memory the tile of ``kind`` and the sample table take, bytes (float32)."""
-    apron = int(impl._tap_reach(camera, params, samples_for(params)))
+    apron = int(tap_reach(camera, params, samples_for(params)))
     rows = ob.TILE_H * (2 if kind == "quad2" else 1) + 2 * apron
     entries = ((ob.TILE_W + 2 * apron) | 1) * rows if kind == "texel" \
         else (ob.TILE_W + 2 * apron) * rows * 4
@@ -292,10 +292,9 @@ def _tile_bytes(impl: object, camera: Camera, params: SSAOParams, kind: str) -> 
 
 @pytest.mark.parametrize("shape", [(37, 23), (1, 1), (19, 70), (40, 33)])
 @pytest.mark.parametrize("method", ["hemisphere", "sao"])
-def test_ssao_tiled_and_perspective(gpu, ref, shape, method: str) -> None:
+def test_ssao_tiled_and_perspective(found, gpu, ref, shape, method: str) -> None:
     """Every tile kind, named and picked by "auto" as local memory shrinks, against NumPy."""
-    backend, spy = gpu
-    impl = backend.impl
+    impl = gpu[0].impl
     h, w = shape
     depth, normals = ref.texture_surface(_terrain(h, w), 6.0, "clamp")
     mask = np.zeros(shape, dtype=bool)
@@ -311,7 +310,7 @@ def test_ssao_tiled_and_perspective(gpu, ref, shape, method: str) -> None:
                  for kind, kernel, rows in TILED[:3]]
         runs.append(("auto", _tile_bytes(impl, camera, params, "texel") - 4, "ssao", 1))
         for kind, local_mem, kernel, rows in runs:
-            impl.ssao_tile, impl.local_mem = kind, local_mem
+            backend, spy = _gpu_backend(found, ssao_tile=kind, local_mem=local_mem)
             spy.names.clear()
             spy.sizes.clear()
             got = backend.ssao(depth, normals, params, camera=camera, mask=m, edge=edge)
@@ -320,16 +319,15 @@ def test_ssao_tiled_and_perspective(gpu, ref, shape, method: str) -> None:
             assert kernels == (["ssao"] if camera.is_perspective else [kernel]), kind
             if kernel == "ssao_quad" and not camera.is_perspective:
                 assert spy.sizes[-1] == (w, -(-h // rows))
-    impl.ssao_tile, impl.local_mem = "auto", full
 
 
-def test_ssao_tile_names_are_checked(gpu) -> None:
+def test_ssao_tile_names_are_checked() -> None:
     with pytest.raises(FuraoError, match="ssao_tile='quad3' is not an SSAO tile"):
-        gpu[0].impl.ssao_tile = "quad3"
+        ob.OpenCLOptions(ssao_tile="quad3")
 
 
 @pytest.mark.parametrize("method", ["hemisphere", "sao"])
-def test_ssao_falls_back_where_the_tile_does_not_fit(gpu, ref, method: str) -> None:
+def test_ssao_falls_back_where_the_tile_does_not_fit(found, gpu, ref, method: str) -> None:
     """A radius far beyond local memory, and a device with little of it: the global kernel."""
     backend, spy = gpu
     depth, normals = ref.texture_surface(_terrain(29, 41), 6.0, "clamp")
@@ -337,7 +335,7 @@ def test_ssao_falls_back_where_the_tile_does_not_fit(gpu, ref, method: str) -> N
     mask[3:9, 5:20] = True
     for radius, local_mem in ((1000.0, None), (4.0, 2048)):
         if local_mem is not None:
-            backend.impl.local_mem = local_mem
+            backend, spy = _gpu_backend(found, local_mem=local_mem)
         for edge, m in (("clamp", mask), ("wrap", None)):
             params = SSAOParams(method=method, samples=16, radius=radius, blur=0)
             spy.names.clear()
@@ -378,7 +376,7 @@ def _box_reference(ao: np.ndarray, mask: np.ndarray | None, b: int) -> np.ndarra
 @pytest.mark.parametrize("shape", SIZES)
 @pytest.mark.parametrize("b", [2, 3, 4, 9])
 @pytest.mark.parametrize("masked", [False, True])
-def test_denoise_tile(gpu, shape, b: int, masked: bool) -> None:
+def test_denoise_tile(found, gpu, shape, b: int, masked: bool) -> None:
     backend, spy = gpu
     impl = backend.impl
     rng = np.random.default_rng(b)
@@ -388,7 +386,8 @@ def test_denoise_tile(gpu, shape, b: int, masked: bool) -> None:
     want = _box_reference(ao, mask, b)
     for local_mem in (None, 1024):  # the tile, then the two-pass fallback
         if local_mem is not None:
-            impl.local_mem = local_mem
+            backend, spy = _gpu_backend(found, local_mem=local_mem)
+            impl = backend.impl
         spy.names.clear()
         got = impl.to_numpy(impl.denoise(impl.to_device(ao.astype(np.float32)), m, b))
         assert_within("denoise", backend, got, want, 1e-6, (shape, b, masked))
@@ -445,17 +444,15 @@ def test_whole_frame_through_the_gpu_shape(gpu, ref, small_fur) -> None:
 @pytest.mark.parametrize("groups", [2, 3, 0])
 def test_lab_words_several_groups_a_work_item(found, ref, groups: int,
                                               monkeypatch: pytest.MonkeyPatch) -> None:
-    """FURAO_OPENCL_LAB_GROUPS: each work-item converts several groups of 4 pixels (0: one
+    """OpenCLOptions.lab_groups: each work-item converts several groups of 4 pixels (0: one
     pixel a work-item); anything but a whole number is refused in one line."""
-    monkeypatch.setenv(ob.LAB_GROUPS_ENV, str(groups))
-    backend, spy = _gpu_backend(found)
+    backend, spy = _gpu_backend(found, lab_groups=groups)
     assert backend.impl.lab_groups == groups
     image = np.random.default_rng(groups).integers(0, 256, (37, 23, 3), dtype=np.uint8)
     want = ref.lab(image, linear=False)
     assert_within("lab", backend, backend.lab(image, linear=False), want, lab_tolerance(want),
                   (37, 23))
     assert ("lab_words" if groups else "lab") in spy.names
-    for bad in ("-1", "two", "1.5"):
-        monkeypatch.setenv(ob.LAB_GROUPS_ENV, bad)
-        with pytest.raises(FuraoError, match="FURAO_OPENCL_LAB_GROUPS=.* whole number"):
-            _gpu_backend(found)
+    for bad in (-1, "two", 1.5):
+        with pytest.raises(FuraoError, match="lab_groups must be a whole number"):
+            ob.OpenCLOptions(lab_groups=bad)

@@ -8,8 +8,9 @@ sees the other's choice. Environment variables are read here only:
 - ``FURAO_BACKEND``: the backend :func:`furao.backends.get` picks when given no name;
 - ``FURAO_WARP_CACHE``: Warp's kernel cache directory (read once, before Warp starts);
 - ``FURAO_OPENCL_FAST_MATH=1``: the default of :attr:`OpenCLOptions.fast_math`;
-- ``FURAO_OPENCL_SHAPE=cpu|gpu``: the default of :attr:`OpenCLOptions.kernel_shape`;
-- ``FURAO_OPENCL_LAB_GROUPS=N``: overrides :attr:`OpenCLOptions.lab_groups`.
+- ``FURAO_OPENCL_SHAPE=cpu|gpu``: the default of :attr:`OpenCLOptions.kernel_shape`.
+
+No environment variable selects a kernel variant: that is what the options are for.
 """
 
 from __future__ import annotations
@@ -23,7 +24,6 @@ BACKEND_ENV = "FURAO_BACKEND"
 WARP_CACHE_ENV = "FURAO_WARP_CACHE"
 OPENCL_FAST_MATH_ENV = "FURAO_OPENCL_FAST_MATH"
 OPENCL_SHAPE_ENV = "FURAO_OPENCL_SHAPE"
-LAB_GROUPS_ENV = "FURAO_OPENCL_LAB_GROUPS"
 
 #: Warp SSAO kernel families :attr:`WarpOptions.ssao` may name: "auto" (the fastest
 #: measured for the estimator and camera), "quad" (tiles of bilinear terms), "fast" (the
@@ -139,12 +139,3 @@ def opencl_shape_from_env() -> str | None:
                          "use 'cpu' or 'gpu'")
     return forced
 
-
-def lab_groups_from_env(default: int) -> int:
-    """``FURAO_OPENCL_LAB_GROUPS`` as a whole number, or ``default`` when unset."""
-    text = os.environ.get(LAB_GROUPS_ENV, "").strip()
-    if not text:
-        return default
-    if not text.isdecimal() or not text.isascii():
-        raise FuraoError(f"{LAB_GROUPS_ENV}={text!r} must be a whole number (0, 1, 2, ...)")
-    return int(text)

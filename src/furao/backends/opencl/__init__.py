@@ -33,7 +33,7 @@ from __future__ import annotations
 import pyopencl as cl
 import pyopencl.array as cla
 
-from ..options import LAB_GROUPS_ENV, OpenCLOptions
+from ..options import OpenCLOptions
 from ..options import OPENCL_FAST_MATH_ENV as FAST_MATH_ENV
 from ..options import OPENCL_SHAPE_ENV as SHAPE_ENV
 from .backend import (
@@ -62,7 +62,7 @@ from .devices import (
 )
 from .programs import colour_defines
 
-__all__ = ["BLUR_ROWS", "FAST_MATH_ENV", "INSTALL_HINT", "KERNEL_SHAPES", "LAB_GROUPS_ENV",
+__all__ = ["BLUR_ROWS", "FAST_MATH_ENV", "INSTALL_HINT", "KERNEL_SHAPES",
            "LOCAL_1D", "LOCAL_2D", "MAX_VECTOR_WIDTH", "RANK_GPU", "RANK_OTHER", "RANK_POCL",
            "SHAPE_ENV", "SSAO_TILES", "TILE_H", "TILE_W", "Found", "OpenCLBackend",
            "OpenCLOptions", "_devices_found", "_select", "_slug", "cl", "cla",

@@ -3,9 +3,11 @@ the GPU kernel shape (see :mod:`furao.backends.opencl`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -15,9 +17,10 @@ import pyopencl.tools as cl_tools
 
 from ... import colour
 from ...params import Camera, PhongComposite, SSAOParams
-from ...sampling import SampleSet
+from ...sampling import SampleSet, samples_for
 from ...validation import FuraoError
-from ..options import OpenCLOptions, lab_groups_from_env
+from ..options import OPENCL_SSAO_TILES, OpenCLOptions
+from ..ssao_setup import border_margin, constants, sample_rows, tap_reach
 from .devices import KERNEL_SHAPES, Found, default_shape, vector_width
 from .programs import _literal, _source, _state, colour_defines
 
@@ -32,7 +35,7 @@ BLUR_ROWS = 4
 #: GPU shape, orthographic SSAO: the kernels ``ssao_tile`` may name, in the order "auto"
 #: tries them (each where its local memory fits): the quad-term tile with two pixel rows a
 #: work-item ("quad2"), with one ("quad"), the texel tile ("texel"), the global kernel.
-SSAO_TILES = ("quad2", "quad", "texel", "global")
+SSAO_TILES = OPENCL_SSAO_TILES
 
 _IN_TYPES = {"uint8": "uchar", "uint16": "ushort", "float32": "float", "float64": "double"}
 
@@ -42,6 +45,25 @@ def _round_up(size: int, step: int) -> int:
 
 
 # -- the backend --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SSAOChoice:
+    """The OpenCL SSAO kernel of a launch, and why: "global" (the padded global-memory
+    kernel, ``vw`` pixels a work-item) or a GPU-shape tile ("quad2", "quad", "texel")."""
+
+    name: str
+    kernel: cl.Kernel
+    why: str
+    apron: int | None = None
+    rows: int = 1
+    tile_bytes: int = 0
+    table_bytes: int = 0
+    vw: int = 1
+
+    def describe(self, method: str) -> str:
+        apron = f", apron {self.apron}" if self.apron is not None else ""
+        return f"{self.name} kernel ({method}){apron}: {self.why}"
 
 
 class OpenCLBackend:
@@ -75,7 +97,10 @@ class OpenCLBackend:
         """Largest __constant buffer, bytes (bounds the GPU shape's blur taps)."""
         self.max_group = int(dev.max_work_group_size)
         """Most work-items in one work-group."""
-        self.kernel_shape = default_shape(dev) if kernel_shape is None else kernel_shape
+        shape = default_shape(dev) if kernel_shape is None else kernel_shape
+        if shape not in KERNEL_SHAPES:
+            raise FuraoError(f"kernel_shape={shape!r} is not a kernel shape: use 'cpu' or 'gpu'")
+        self._shape = shape
         double = precision == "float64"
         self.vector_width = vector_width(dev, double)
         """SIMD lanes per work-item of the SSAO kernels (1 on GPUs)."""
@@ -91,8 +116,7 @@ class OpenCLBackend:
         #: converts (one group a pass, the work-items side by side; 0: one pixel a
         #: work-item, the kernel of other input types); from ``FURAO_OPENCL_LAB_GROUPS``,
         #: default 1.
-        self.lab_groups = lab_groups_from_env(options.lab_groups)
-        self.ssao_tile = options.ssao_tile
+        self.lab_groups = options.lab_groups
         if options.local_mem is not None:
             self.local_mem = options.local_mem
         self._recording: list[list[cl.Event]] = []
@@ -106,28 +130,15 @@ class OpenCLBackend:
 
     @property
     def kernel_shape(self) -> str:
-        """"cpu" or "gpu": which kernels the stages launch (settable; see the module doc)."""
+        """"cpu" or "gpu": which kernels the stages launch (see :mod:`furao.backends.opencl`)."""
         return self._shape
 
-    @kernel_shape.setter
-    def kernel_shape(self, shape: str) -> None:
-        if shape not in KERNEL_SHAPES:
-            raise FuraoError(f"kernel_shape={shape!r} is not a kernel shape: use 'cpu' or 'gpu'")
-        self._shape = shape
 
     @property
     def ssao_tile(self) -> str:
         """GPU shape, orthographic SSAO: "auto" (the first of :data:`SSAO_TILES` that fits
-        the device's local memory) or one of them (settable, for benchmarks and tests; a
-        tile that does not fit falls back to the global kernel)."""
-        return self._ssao_tile
-
-    @ssao_tile.setter
-    def ssao_tile(self, tile: str) -> None:
-        if tile != "auto" and tile not in SSAO_TILES:
-            raise FuraoError(f"ssao_tile={tile!r} is not an SSAO tile: use 'auto' or one of "
-                             f"{', '.join(SSAO_TILES)}")
-        self._ssao_tile = tile
+        the device's local memory) or one of them (from :class:`OpenCLOptions`)."""
+        return self.options.ssao_tile
 
     @property
     def _gpu(self) -> bool:
@@ -306,8 +317,6 @@ class OpenCLBackend:
             name, items = "lab", n
             if kind == "uint8" and self.lab_groups > 0:
                 name, items = "lab_words", -(-n // (4 * self.lab_groups))
-            elif kind == "uint8" and n * channels % 4 == 0:
-                name = "lab_word1"  # one pixel a work-item, its bytes from whole words
             if name == "lab_words" and self.lab_groups == 1 and n % 4 == 0:
                 defines.append("LAB_WHOLE")  # whole groups, one a work-item: no loop
             self._run(self.kernel("stages", name, *defines), (items,), image.data,
@@ -444,60 +453,46 @@ class OpenCLBackend:
 
     # -- stage 5 -------------------------------------------------------------------------------
 
-    def ssao(self, depth: cla.Array, normals: cla.Array, mask: cla.Array | None,
-             camera: Camera, params: SSAOParams, samples: SampleSet, edge: str) -> cla.Array:
-        depth, normals = self._real_array(depth), self._real_array(normals)
-        h, w = depth.shape
-        vw = 1 if self._gpu else self.vector_width
+    @staticmethod
+    def _ssao_defines(camera: Camera, params: SSAOParams, masked: bool, edge: str,
+                      vw: int) -> list[str]:
         defines = [f"VW={vw}"]
-        if samples.method == "sao":
+        if params.method == "sao":
             defines.append("METHOD_SAO")
             if params.power != 1.0:
                 defines.append("HAS_POWER")
         if camera.is_perspective:
             defines.append("PERSPECTIVE")
-        if mask is not None:
+        if masked:
             defines.append("HAS_MASK")
         if edge == "wrap":
             defines.append("EDGE_WRAP")
-        key = (samples.method, samples.offsets.tobytes(), samples.rotation.tobytes())
-        offsets = self._table(("offsets", *key), samples.offsets)
-        rotation = self._table(("rotation", *key), samples.rotation)
-        if self._gpu and not camera.is_perspective:
-            tiled = self._ssao_tiled(depth, normals, mask, camera, params, samples, defines)
-            if tiled is not None:
-                return tiled
-        reach = self._reach(camera, params, samples, w, h)
-        padded = self._empty((h + 3, w + 3))
-        self._run(self.kernel("ssao", "pad", *defines), (w + 3, h + 3), depth.data, self._i(w),
-                  self._i(h), padded.data)
-        out = self._empty((h, w))
-        r = self._r
-        self._run(self.kernel("ssao", "ssao", *defines), ((w + vw - 1) // vw, h), depth.data,
-                  padded.data, normals.data, None if mask is None else mask.data, offsets.data,
-                  rotation.data, self._i(w), self._i(h), self._i(samples.count),
-                  r(params.radius), r(params.bias), r(params.intensity), r(params.power),
-                  r(1.0 / params.radius), r(params.bias / params.radius),
-                  r(camera.fx), r(camera.fy), r(camera.cx), r(camera.cy), r(camera.near),
-                  r(camera.pixel_size), self._i(reach), out.data)
-        return out
+        return defines
 
-    def _ssao_tiled(self, depth: cla.Array, normals: cla.Array, mask: cla.Array | None,
-                    camera: Camera, params: SSAOParams, samples: SampleSet,
-                    defines: list[str]) -> cla.Array | None:
-        """GPU shape, orthographic camera: A from the tiled kernel, or None where its depth
-        tile (the block plus the taps' reach) and sample table do not fit in local memory."""
-        h, w = depth.shape
-        reach = self._tap_reach(camera, params, samples)
+    def ssao_choice(self, camera: Camera, params: SSAOParams, samples: SampleSet, edge: str,
+                    masked: bool, shape: tuple[int, int]) -> SSAOChoice:
+        """The SSAO kernel a launch with these inputs runs, and why: the GPU shape's
+        orthographic tiles in the order of :data:`SSAO_TILES` (or the one asked for), each
+        where its depth tile (the block plus the taps' reach) and sample table fit in local
+        memory; otherwise the global-memory kernel."""
+        h, w = shape
+        vw = 1 if self._gpu else self.vector_width
+        defines = self._ssao_defines(camera, params, masked, edge, vw)
+        plain = SSAOChoice("global", self.kernel("ssao", "ssao", *defines), "", vw=vw)
+        if not self._gpu:
+            return dataclasses.replace(plain, why=f"CPU shape, {vw} pixels a work-item")
+        if camera.is_perspective:
+            return dataclasses.replace(plain, why="perspective camera")
+        reach = tap_reach(camera, params, samples)
         if reach > 4 * (w + h + TILE_W + TILE_H):  # taps far outside the image: no tile
-            return None
+            return dataclasses.replace(plain, why="taps reach far outside the image")
         apron = int(reach)
         size = self.dtype.itemsize
         table = samples.count * 4 * size
-        wanted = SSAO_TILES if self._ssao_tile == "auto" else (self._ssao_tile,)
+        wanted = SSAO_TILES if self.ssao_tile == "auto" else (self.ssao_tile,)
         for kind in wanted:
             if kind == "global":
-                return None
+                return dataclasses.replace(plain, why="asked for")
             rows = 2 if kind == "quad2" else 1
             th = rows * TILE_H + 2 * apron
             if kind == "texel":  # four reads a tap, an odd row stride
@@ -508,52 +503,52 @@ class OpenCLBackend:
                 knl = self.kernel("ssao", "ssao_quad", *defines, "QUAD_TILE",
                                   f"SSAO_ROWS={rows}")
             if self._fits(knl, (TILE_W, TILE_H), tile + table):
-                break
-        else:
-            return None
+                why = ("the first tile that fits local memory" if self.ssao_tile == "auto"
+                       else "asked for")
+                return SSAOChoice(kind, knl, why, apron=apron, rows=rows, tile_bytes=tile,
+                                  table_bytes=table)
+        return dataclasses.replace(plain, why="no tile fits local memory")
+
+    def explain_ssao(self, camera: Camera, params: SSAOParams, edge: str, masked: bool,
+                     shape: tuple[int, int]) -> str:
+        """One line naming the SSAO kernel and why, e.g. for ``plan.explain()``."""
+        return self.ssao_choice(camera, params, samples_for(params), edge, masked,
+                                shape).describe(params.method)
+
+    def ssao(self, depth: cla.Array, normals: cla.Array, mask: cla.Array | None,
+             camera: Camera, params: SSAOParams, samples: SampleSet, edge: str) -> cla.Array:
+        depth, normals = self._real_array(depth), self._real_array(normals)
+        h, w = depth.shape
+        choice = self.ssao_choice(camera, params, samples, edge, mask is not None, (h, w))
         key = (samples.method, samples.offsets.tobytes(), samples.rotation.tobytes())
         rotation = self._table(("rotation", *key), samples.rotation)
-        offsets = self._table(("offsets4", *key), lambda: self._offsets4(samples))
-        out = self._empty((h, w))
+        c = constants(params, samples.count, self.dtype)
         r = self._r
-        self._run(knl, (w, -(-h // rows)), depth.data, normals.data,
-                  None if mask is None else mask.data,
-                  offsets.data, rotation.data, self._i(w), self._i(h), self._i(samples.count),
-                  r(params.radius), r(params.bias), r(params.intensity), r(params.power),
-                  r(1.0 / params.radius), r(params.bias / params.radius), r(camera.pixel_size),
-                  self._i(apron), cl.LocalMemory(tile), cl.LocalMemory(table), out.data,
-                  local=(TILE_W, TILE_H))
+        out = self._empty((h, w))
+        m = None if mask is None else mask.data
+        if choice.name != "global":
+            offsets = self._table(("offsets4", *key),
+                                  lambda: sample_rows(samples, "xy_sq_z", np.float64))
+            self._run(choice.kernel, (w, -(-h // choice.rows)), depth.data, normals.data, m,
+                      offsets.data, rotation.data, self._i(w), self._i(h),
+                      self._i(samples.count), r(c.radius), r(c.bias), r(c.intensity),
+                      r(c.power), r(c.inv_r), r(c.bias_r), r(camera.pixel_size),
+                      self._i(int(choice.apron or 0)), cl.LocalMemory(choice.tile_bytes),
+                      cl.LocalMemory(choice.table_bytes), out.data, local=(TILE_W, TILE_H))
+            return out
+        offsets = self._table(("offsets", *key), samples.offsets)
+        reach = border_margin(camera, params, samples, (h, w))
+        padded = self._empty((h + 3, w + 3))
+        defines = self._ssao_defines(camera, params, mask is not None, edge, choice.vw)
+        self._run(self.kernel("ssao", "pad", *defines), (w + 3, h + 3), depth.data, self._i(w),
+                  self._i(h), padded.data)
+        self._run(choice.kernel, ((w + choice.vw - 1) // choice.vw, h), depth.data,
+                  padded.data, normals.data, m, offsets.data,
+                  rotation.data, self._i(w), self._i(h), self._i(samples.count),
+                  r(c.radius), r(c.bias), r(c.intensity), r(c.power), r(c.inv_r), r(c.bias_r),
+                  r(camera.fx), r(camera.fy), r(camera.cx), r(camera.cy), r(camera.near),
+                  r(camera.pixel_size), self._i(reach), out.data)
         return out
-
-    @staticmethod
-    def _offsets4(samples: SampleSet) -> np.ndarray:
-        """The GPU shape's (N, 4) sample table: hemisphere kx, ky, kz, 0; SAO ax, ay,
-        ax² + ay², 0 (float64, cast on upload)."""
-        table = np.zeros((samples.count, 4), dtype=np.float64)
-        table[:, :3] = samples.offsets
-        if samples.method == "sao":
-            table[:, 2] = np.sum(samples.offsets[:, :2] ** 2, axis=1)
-        return table
-
-    @staticmethod
-    def _tap_reach(camera: Camera, params: SSAOParams, samples: SampleSet) -> float:
-        """Pixels that bound how far any tap lands from its pixel (orthographic cameras), with
-        a margin of 2 for the bilinear footprint, rounded up."""
-        if samples.method == "sao":
-            longest = float(np.max(samples.offsets[:, 2]))  # α ≤ 1
-        else:
-            longest = float(np.max(np.linalg.norm(samples.offsets, axis=1)))
-        reach = params.radius * longest / camera.pixel_size * (1.0 + 1e-6)
-        return float(math.ceil(reach) + 2) if math.isfinite(reach) else math.inf
-
-    @classmethod
-    def _reach(cls, camera: Camera, params: SSAOParams, samples: SampleSet, w: int,
-               h: int) -> int:
-        """Pixels that bound how far any tap lands from its pixel (orthographic cameras), with
-        a margin for the bilinear footprint; w + h (never interior) for perspective."""
-        if camera.is_perspective:
-            return w + h
-        return int(min(cls._tap_reach(camera, params, samples), w + h))
 
     def denoise(self, ao: cla.Array, mask: cla.Array | None, size: int) -> cla.Array:
         ao = self._real_array(ao)

@@ -425,39 +425,6 @@ __kernel void lab_words(__global const uint *words, __global const REAL *restric
         }
     }
 }
-
-/* uint8 (n, CHANNELS) image -> L* (n) and, unless LSTAR_ONLY, the (n, 2) a*b*, one pixel a
- * work-item: its CHANNELS bytes come from the one or two 32-bit words that hold them, so a
- * work-group's loads are one contiguous run, and so are its stores (n * CHANNELS must be a
- * multiple of 4: the words never reach past the image). Decode through the same table. */
-__kernel void lab_word1(__global const uint *words, __global const REAL *restrict table,
-                        const int n, __global REAL *out, __global REAL *ab) {
-    const int i = get_global_id(0);
-    IN_RANGE(i < n);
-    const int first = i * CHANNELS;
-#ifdef __ENDIAN_LITTLE__
-    const ulong pair = (ulong)words[first >> 2]
-                       | ((ulong)words[(first + CHANNELS - 1) >> 2] << 32);
-    const uint shift = 8u * (uint)(first & 3);
-#define CODE1(ch) ((uint)(pair >> (shift + 8u * (ch))) & 0xffu)
-#else
-    __global const uchar *bytes = (__global const uchar *)words;
-#define CODE1(ch) ((uint)bytes[first + (ch)])
-#endif
-    const REAL r = table[CODE1(0)];
-#if CHANNELS >= 3
-    const REAL g = table[CODE1(1)], b = table[CODE1(2)];
-#else
-    const REAL g = r, b = r;
-#endif
-#undef CODE1
-    REAL a_star, b_star;
-    out[i] = lab_pixel_gpu(r, g, b, &a_star, &b_star);
-#ifndef LSTAR_ONLY
-    /* `ab` is a whole buffer: the pair store is aligned */
-    ((__global real2 *)ab)[i] = (real2)(a_star, b_star);
-#endif
-}
 #endif
 
 /* min and max of one work-group's values in local memory (tree reduction; the local size is
