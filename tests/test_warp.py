@@ -20,6 +20,7 @@ wp = pytest.importorskip("warp")
 
 from tolerances import assert_spec_agrees  # noqa: E402
 
+import furao  # noqa: E402
 from furao import Camera, FuraoError, PhongComposite, SSAOParams, backends  # noqa: E402
 from furao.backends import WarpOptions  # noqa: E402
 from furao.backends import warp as warp_backend  # noqa: E402
@@ -580,3 +581,11 @@ def test_kernel_choice_says_why(wb: backends.Backend) -> None:
     assert impl.explain_ssao(ortho, big, "clamp", False, (16, 16)).startswith("plain kernel")
     many = SSAOParams(samples=300)
     assert impl.ssao_choice(ortho, many, "clamp", False, (16, 16)).name == "tiled"
+
+
+def test_plan_names_the_kernel_that_ran() -> None:
+    hm = furao.HeightMap.from_sample(32)
+    result = furao.render(hm, SSAOParams(radius=4.0, samples=8), outputs=("ao",),
+                          backend="warp:cpu")
+    line = next(ln for ln in result.plan.explain().splitlines() if " ssao " in ln)
+    assert "warp:cpu, quad kernel (hemisphere), apron 6:" in line

@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -59,6 +59,12 @@ class Plan:
     def runs(self, name: str) -> bool:
         """Whether stage ``name`` runs."""
         return any(s.name == name and s.runs for s in self.stages)
+
+    def noting(self, name: str, note: str) -> Plan:
+        """This plan with ``note`` added to the reason of stage ``name``."""
+        stages = tuple(replace(s, reason=f"{s.reason}; {note}") if s.name == name else s
+                       for s in self.stages)
+        return replace(self, stages=stages)
 
     def explain(self) -> str:
         """A readable table: each stage run or skipped, and why."""
@@ -271,6 +277,11 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
         with clock.stage("ssao"):
             frame.screen["ao"] = impl.ssao(surface.depth, surface.normals, surface.mask,
                                            surface.camera, ssao, samples_for(ssao), surface.edge)
+        explain = getattr(impl, "explain_ssao", None)  # the backend's kernel choice, if any
+        if explain is not None:
+            plan = plan.noting("ssao", f"{be.name}, " + explain(
+                surface.camera, ssao, surface.edge, surface.mask is not None,
+                tuple(surface.depth.shape[:2])))
         if plan.runs("denoise"):
             with clock.stage("denoise"):
                 frame.screen["ao"] = impl.denoise(frame.screen["ao"], surface.mask, ssao.blur)
