@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import importlib
 import os
@@ -120,12 +121,14 @@ def backend_info(backend: Any) -> dict[str, Any]:
     impl = backend.impl
     info: dict[str, Any] = {"name": backend.name, "precision": backend.precision,
                             "device": backend.device}
-    # the kernel choices a result depends on (Warp's SSAO variant and classes configuration,
-    # OpenCL's kernel shape and L* groups per work-item)
-    for key in ("ssao_variant", "classes_config", "kernel_shape", "lab_groups"):
-        value = getattr(impl, key, None)
-        if value is not None:
-            info[key] = list(value) if isinstance(value, tuple) else value
+    # the options a result depends on (WarpOptions, OpenCLOptions), and the OpenCL shape
+    options = getattr(impl, "options", None)
+    if dataclasses.is_dataclass(options) and not isinstance(options, type):
+        info["options"] = {k: list(v) if isinstance(v, tuple) else v
+                           for k, v in dataclasses.asdict(options).items()}
+    shape = getattr(impl, "kernel_shape", None)
+    if shape is not None:
+        info["kernel_shape"] = shape
     return info
 
 

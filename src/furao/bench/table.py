@@ -92,7 +92,7 @@ def _colour_science_lstar(cs: Any, image: np.ndarray) -> np.ndarray:
 
 
 class _TorchCuda:
-    """synchronize / time_events for the PyTorch CUDA peer (the same clock as the backends)."""
+    """synchronize / device_clock for the PyTorch CUDA peer (the same clock as the backends)."""
 
     def __init__(self, torch: Any) -> None:
         self.torch = torch
@@ -100,7 +100,7 @@ class _TorchCuda:
     def synchronize(self) -> None:
         self.torch.cuda.synchronize()
 
-    def time_events(self) -> Any:
+    def device_clock(self) -> Any:
         torch = self.torch
 
         class _Timer:

@@ -1,14 +1,9 @@
 """Timing: warm-up, then the median of repeated runs, on the clock the backend offers.
 
-Clocks, in order of preference:
-
-1. the backend's own hook: an ``impl.time_events()`` method returning an :class:`EventTimer`
-   (or None when the device has no event clock);
-2. Warp CUDA devices (``impl.wp_device.is_cuda``): ``wp.Event(enable_timing=True)`` recorded on
-   the device's stream, read with ``wp.get_event_elapsed_time``;
-3. OpenCL queues created with profiling enabled (``impl.queue``): markers enqueued before and
-   after the work, read from their profiling counters;
-4. otherwise ``impl.synchronize()`` then ``time.perf_counter`` around the work ("host").
+Clocks: the backend's own, from the optional ``device_clock()`` method of the backend
+Protocol (:class:`furao.backends.base.DeviceClock`: CUDA events on Warp CUDA devices, queue
+markers on OpenCL queues with profiling on), else ``impl.synchronize()`` then
+``time.perf_counter`` around the work ("host"). Nothing else of a backend is probed.
 
 Every result says which clock it came from. These clocks time one call of the work between
 two markers, so they include the host's launch gaps (Python, argument packing, allocations)
@@ -17,9 +12,10 @@ whenever the device waits for the host: the *call time*.
 :func:`measure_stage` adds the *device time*, the device's execution of the work's kernels
 alone:
 
-- Warp on CUDA ("cuda-graph"): the work captured once in a CUDA graph (``graph_calls`` calls),
-  replayed, each replay timed with CUDA events; a sample is one replay's time / ``graph_calls``;
-- OpenCL backends offering ``record_events()`` ("opencl-kernel-events"): the events of the
+- clocks with a ``graph_device`` (Warp on CUDA, "cuda-graph"): the work captured once in a
+  CUDA graph (``graph_calls`` calls), replayed, each replay timed with CUDA events; a sample
+  is one replay's time / ``graph_calls``;
+- clocks offering ``record_events()`` (OpenCL, "opencl-kernel-events"): the events of the
   kernels each timed call enqueues, summed over (profile.end − profile.start); copies are not
   kernels and are not counted. Beside it, the OpenCL counterpart of a graph replay
   (``device_span_ms``, :func:`queue_span`): ``graph_calls`` calls enqueued back to back while
@@ -58,7 +54,8 @@ __kernel void furao_hold(__global float *x, const int n) {
 class EventTimer(Protocol):
     """A device clock: markers enqueued on the backend's queue around the timed work.
 
-    A backend may offer one through an optional ``time_events() -> EventTimer | None`` method.
+    A backend offers one through its optional ``device_clock() -> EventTimer | None`` method
+    (the backend Protocol's :class:`~furao.backends.base.DeviceClock`).
     """
 
     clock: str
@@ -73,68 +70,15 @@ class EventTimer(Protocol):
         ...
 
 
-class _WarpCudaTimer:
-    clock = "cuda-events"
-
-    def __init__(self, device: Any) -> None:
-        import warp as wp
-
-        self._wp = wp
-        self._device = device
-        self._begin = wp.Event(device=device, enable_timing=True)
-        self._end = wp.Event(device=device, enable_timing=True)
-
-    def start(self) -> None:
-        self._wp.get_stream(self._device).record_event(self._begin)
-
-    def stop(self) -> float:
-        self._wp.get_stream(self._device).record_event(self._end)
-        return float(self._wp.get_event_elapsed_time(self._begin, self._end)) * 1e-3
-
-
-class _OpenCLTimer:
-    clock = "opencl-profiling"
-
-    def __init__(self, queue: Any) -> None:
-        import pyopencl as cl
-
-        self._cl = cl
-        self._queue = queue
-        self._begin: Any = None
-
-    def start(self) -> None:
-        self._begin = self._cl.enqueue_marker(self._queue)
-
-    def stop(self) -> float:
-        end = self._cl.enqueue_marker(self._queue)
-        end.wait()
-        self._begin.wait()
-        return (end.profile.end - self._begin.profile.end) * 1e-9
-
-
 def device_timer(impl: object) -> EventTimer | None:
-    """The device clock of a backend implementation object, or None (host clock)."""
-    hook = getattr(impl, "time_events", None)
-    if callable(hook):
-        timer = hook()
-        if timer is not None:
-            return timer  # type: ignore[no-any-return]
-    device = getattr(impl, "wp_device", None)
-    if device is not None and getattr(device, "is_cuda", False):
-        try:
-            return _WarpCudaTimer(device)
-        except Exception:  # noqa: BLE001 - fall back to the host clock
-            return None
-    queue = getattr(impl, "queue", None)
-    if queue is not None:
-        try:
-            import pyopencl as cl
-
-            if queue.properties & cl.command_queue_properties.PROFILING_ENABLE:
-                return _OpenCLTimer(queue)
-        except Exception:  # noqa: BLE001 - fall back to the host clock
-            return None
-    return None
+    """The device clock ``impl.device_clock()`` offers, or None (host clock)."""
+    hook = getattr(impl, "device_clock", None)
+    if not callable(hook):
+        return None
+    try:
+        return hook()  # type: ignore[no-any-return]
+    except Exception:  # noqa: BLE001 - fall back to the host clock
+        return None
 
 
 def _noop() -> None:
@@ -303,20 +247,6 @@ def _kernel_seconds(events: list[Any]) -> float:
     return total * 1e-9
 
 
-def _records_events(impl: object) -> bool:
-    """Whether ``impl`` offers ``record_events()`` on a queue with profiling on."""
-    if not callable(getattr(impl, "record_events", None)):
-        return False
-    queue = getattr(impl, "queue", None)
-    try:
-        import pyopencl as cl
-
-        return bool(queue is not None
-                    and queue.properties & cl.command_queue_properties.PROFILING_ENABLE)
-    except Exception:  # noqa: BLE001 - no PyOpenCL, or not an OpenCL queue
-        return False
-
-
 def _graph_times(fn: Callable[[], object], device: Any, replays: int,
                  calls: int) -> DeviceTiming:
     """Capture ``calls`` calls of ``fn`` in one CUDA graph; time ``replays`` replays."""
@@ -475,17 +405,17 @@ def measure_stage(fn: Callable[[], object], *, impl: object, repeats: int = 20,
     """
     kw: dict[str, Any] = {"impl": impl, "repeats": repeats, "warmup": warmup, "setup": setup,
                           "budget_s": budget_s, "min_repeats": min_repeats}
-    if _records_events(impl):
-        ocl: Any = impl
-        t = measure(fn, record_events=ocl.record_events, **kw)
+    clock: Any = device_timer(impl)
+    if clock is not None and callable(getattr(clock, "record_events", None)):
+        t = measure(fn, record_events=clock.record_events, **kw)
         note = device_note
         if not all(t.events):
             return t, DeviceTiming([], "opencl-kernel-events",
                                    note=_join("no kernels enqueued", note))
         extra: dict[str, Any] = {"device_kernels": max(len(ev) for ev in t.events)}
-        if span_calls > 0 and getattr(impl, "context", None) is not None:
+        if span_calls > 0 and getattr(clock, "context", None) is not None:
             try:
-                span = queue_span(fn if graph_fn is None else graph_fn, impl=ocl,
+                span = queue_span(fn if graph_fn is None else graph_fn, impl=clock,
                                   calls=span_calls, replays=t.repeats, call_s=t.median_s,
                                   setup=setup, budget_s=budget_s)
                 extra.update({"device_span_ms": span.median_ms, **span.extra})
@@ -495,12 +425,9 @@ def measure_stage(fn: Callable[[], object], *, impl: object, repeats: int = 20,
         return t, DeviceTiming([_kernel_seconds(ev) for ev in t.events],
                                "opencl-kernel-events", note=note, extra=extra)
     t = measure(fn, **kw)
-    device = getattr(impl, "wp_device", None)
-    if device is None or not getattr(device, "is_cuda", False):
-        why = ("an OpenCL queue without profiling: no kernel times"
-               if getattr(impl, "queue", None) is not None
-               else "host-only backend: no device clock")
-        return t, DeviceTiming([], "none", note=why)
+    device = getattr(clock, "graph_device", None)
+    if device is None:
+        return t, DeviceTiming([], "none", note="no device clock on this backend (host only)")
     if graph_skip:
         return t, DeviceTiming([], "cuda-graph", note=graph_skip)
     calls = max(1, graph_calls)

@@ -33,9 +33,9 @@ from __future__ import annotations
 import pyopencl as cl
 import pyopencl.array as cla
 
-from ..options import OpenCLOptions
 from ..options import OPENCL_FAST_MATH_ENV as FAST_MATH_ENV
 from ..options import OPENCL_SHAPE_ENV as SHAPE_ENV
+from ..options import OpenCLOptions
 from .backend import (
     BLUR_ROWS,
     LOCAL_1D,

@@ -66,6 +66,28 @@ class SSAOChoice:
         return f"{self.name} kernel ({method}){apron}: {self.why}"
 
 
+class OpenCLClock:
+    """The device clock of an OpenCL backend: markers on its queue, and its kernel events."""
+
+    clock = "opencl-profiling"
+
+    def __init__(self, backend: OpenCLBackend) -> None:
+        self.queue = backend.queue
+        self.context = backend.context
+        self.record_events = backend.record_events
+        self.synchronize = backend.synchronize
+        self._begin: Any = None
+
+    def start(self) -> None:
+        self._begin = cl.enqueue_marker(self.queue)
+
+    def stop(self) -> float:
+        end = cl.enqueue_marker(self.queue)
+        end.wait()
+        self._begin.wait()
+        return float(end.profile.end - self._begin.profile.end) * 1e-9
+
+
 class OpenCLBackend:
     """Every SPEC stage as OpenCL C kernels on one device, in ``precision``."""
 
@@ -120,6 +142,7 @@ class OpenCLBackend:
         if options.local_mem is not None:
             self.local_mem = options.local_mem
         self._recording: list[list[cl.Event]] = []
+        self._clock: OpenCLClock | None = None
         #: The allocator of every buffer this backend makes (outputs, uploads, tables): the
         #: device's pool, so that a stage's output reuses a buffer a freed array returned
         #: (a fresh buffer costs a driver allocation on the host, and NVIDIA's OpenCL maps
@@ -172,6 +195,16 @@ class OpenCLBackend:
                 state.builds += 1
             knl = state.kernels.setdefault(key, cl.Kernel(prg, name))
         return knl
+
+    def device_clock(self) -> OpenCLClock | None:
+        """Queue markers read from their profiling counters (see
+        :class:`furao.backends.base.DeviceClock`), with this backend's kernel events
+        (``record_events``); None where the queue has no profiling (host clock)."""
+        if not self.queue.properties & cl.command_queue_properties.PROFILING_ENABLE:
+            return None
+        if self._clock is None:
+            self._clock = OpenCLClock(self)
+        return self._clock
 
     @contextmanager
     def record_events(self) -> Iterator[list[cl.Event]]:

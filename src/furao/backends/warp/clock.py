@@ -14,6 +14,8 @@ class CudaClock:
 
     def __init__(self, device: Any) -> None:
         self.device = device
+        self.graph_device = device
+        """The device whose work may be captured in a CUDA graph (device time)."""
         self._begin = wp.Event(device=device, enable_timing=True)
         self._end = wp.Event(device=device, enable_timing=True)
 
