@@ -453,7 +453,7 @@ def test_denoise_fixed_and_runtime_sizes(wb: backends.Backend, ref: backends.Bac
 
 def test_samples_are_host_made(wb: backends.Backend) -> None:
     params = SSAOParams(samples=12, seed=5)
-    offsets, rotation = wb.impl._samples(samples_for(params))
+    offsets, rotation = wb.impl.sample_arrays(samples_for(params))
     np.testing.assert_allclose(offsets.numpy()[:, :3], samples_for(params).offsets, atol=1e-7)
     np.testing.assert_allclose(rotation.numpy(), samples_for(params).rotation.reshape(16, 2),
                                atol=1e-7)

@@ -51,7 +51,8 @@ class WarpBackend:
         self._dummy_mask = wp.zeros((1, 1), dtype=wp.uint8, device=self.wp_device)
         self._dummy_plane = wp.zeros((1, 1), dtype=float, device=self.wp_device)
         self._bounds = wp.zeros(2, dtype=float, device=self.wp_device)
-        self._luts = {lin: wp.array(byte_decode_table(lin).astype(np.float32), dtype=float,
+        #: The uint8 decode table (byte → value, float32) of each transfer function.
+        self.byte_tables = {lin: wp.array(byte_decode_table(lin).astype(np.float32), dtype=float,
                                     device=self.wp_device)
                       for lin in (False, True)}
         self._taps: dict[bytes, wp.array] = {}
@@ -116,11 +117,12 @@ class WarpBackend:
     def _launch(self, kernel: Any, dim: tuple[int, ...], inputs: list[Any]) -> None:
         wp.launch(kernel, dim=dim, inputs=inputs, device=self.wp_device)
 
-    def _flat(self, array: wp.array, dtype: Any, count: int) -> wp.array:
+    def flat_view(self, array: wp.array, dtype: Any, count: int) -> wp.array:
         """A 1-D view of ``count`` ``dtype`` items over a contiguous array's memory."""
         return wp.array(ptr=array.ptr, dtype=dtype, shape=(count,), device=self.wp_device)
 
-    def _mask(self, mask: wp.array | None) -> wp.array:
+    def mask_or_dummy(self, mask: wp.array | None) -> wp.array:
+        """``mask``, or the 1×1 placeholder the kernels take where no pixel is masked."""
         return self._dummy_mask if mask is None else mask
 
     def _tap_array(self, weights: np.ndarray) -> wp.array:
@@ -134,7 +136,7 @@ class WarpBackend:
             self._taps[key] = taps
         return taps
 
-    def _samples(self, samples: SampleSet) -> tuple[wp.array, wp.array]:
+    def sample_arrays(self, samples: SampleSet) -> tuple[wp.array, wp.array]:
         """Device copies of a sample set: offsets as vec4 (SAO: w = α²), rotations as vec2."""
         hit = self._sample_arrays.get(id(samples))
         if hit is not None and hit[0] is samples:
@@ -177,12 +179,12 @@ class WarpBackend:
         kind = _np_dtype(image)
         if self._four_pixels(image, lstar, ab):
             self._launch(kc.lab_u8_kernel(c), (n // 4,), [
-                self._flat(image, wp.uint32, n * c // 4), self._luts[linear],
-                self._flat(lstar, wp.vec4, n // 4), self._flat(ab, wp.vec4, n // 2)])
+                self.flat_view(image, wp.uint32, n * c // 4), self.byte_tables[linear],
+                self.flat_view(lstar, wp.vec4, n // 4), self.flat_view(ab, wp.vec4, n // 2)])
             return
         kernel = kc.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, False,
                                kind == "uint8")
-        self._launch(kernel, (h, w), [image, self._luts[linear], lstar, ab])
+        self._launch(kernel, (h, w), [image, self.byte_tables[linear], lstar, ab])
 
     def lstar_into(self, image: wp.array, out: wp.array, *, linear: bool) -> None:
         """L* of ``image`` into the (H, W) float32 ``out``: uint8 images 4 pixels a thread
@@ -193,11 +195,11 @@ class WarpBackend:
         kind = _np_dtype(image)
         if self._four_pixels(image, out):
             self._launch(kc.lstar_u8_kernel(c), (n // 4,), [
-                self._flat(image, wp.uint32, n * c // 4), self._luts[linear],
-                self._flat(out, wp.vec4, n // 4)])
+                self.flat_view(image, wp.uint32, n * c // 4), self.byte_tables[linear],
+                self.flat_view(out, wp.vec4, n // 4)])
             return
         kernel = kc.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, True)
-        self._launch(kernel, (h, w), [image, self._luts[linear], out,
+        self._launch(kernel, (h, w), [image, self.byte_tables[linear], out,
                                       self._dummy_plane.reshape((1, 1, 1))])
 
     def height(self, lstar: wp.array, *, invert: bool, normalize: bool) -> wp.array:
@@ -270,7 +272,7 @@ class WarpBackend:
         h, w = uv.shape[:2]
         out = self._empty((h, w, texture.shape[2]))
         self._launch(ks.sample_uv_kernel(mask is not None), (h, w),
-                     [texture, uv, self._mask(mask), float(uv_scale), out])
+                     [texture, uv, self.mask_or_dummy(mask), float(uv_scale), out])
         return out
 
     def displace(self, depth: wp.array, normals: wp.array, height: wp.array,
@@ -278,13 +280,14 @@ class WarpBackend:
         h, w = depth.shape
         out = self._empty((h, w))
         self._launch(ks.displace_kernel(mask is not None), (h, w),
-                     [depth, normals, height, self._mask(mask), float(height_scale), out])
+                     [depth, normals, height, self.mask_or_dummy(mask), float(height_scale), out])
         return out
 
     # -- stage 5 ---------------------------------------------------------------------------
 
     @staticmethod
-    def _cam(camera: Camera, params: SSAOParams, count: int) -> Cam:
+    def ssao_struct(camera: Camera, params: SSAOParams, count: int) -> Cam:
+        """The Cam launch struct of an SSAO launch (the shared host setup, float32)."""
         cam = Cam()
         cam.fx, cam.fy, cam.cx, cam.cy = camera.fx, camera.fy, camera.cx, camera.cy
         cam.near = camera.near
@@ -340,9 +343,9 @@ class WarpBackend:
         (shape from :meth:`padded_shape`), allocated here when not given."""
         h, w = depth.shape
         choice = self.ssao_choice(camera, params, edge, mask is not None, (h, w))
-        offsets, rotation = self._samples(samples)
-        cam = self._cam(camera, params, samples.count)
-        m = self._mask(mask)
+        offsets, rotation = self.sample_arrays(samples)
+        cam = self.ssao_struct(camera, params, samples.count)
+        m = self.mask_or_dummy(mask)
         if choice.launch == "perspective":
             quads = self._quad_scratch.get((h, w))
             if quads is None:  # kept per size: 16 bytes a texel, rewritten by every call
@@ -395,7 +398,7 @@ class WarpBackend:
         """size×size masked box average of ``ao`` into ``out``."""
         fixed = size if mask is None and size <= self.options.denoise_static_size else 0
         self._launch(ks.denoise_kernel(mask is not None, fixed), tuple(ao.shape),
-                     [ao, self._mask(mask), int(size), out])
+                     [ao, self.mask_or_dummy(mask), int(size), out])
 
     # -- stage 6 ---------------------------------------------------------------------------
 
@@ -421,4 +424,4 @@ class WarpBackend:
         kernel = ks.composite_kernel(ao is not None, phong.ks > 0.0, camera.is_perspective,
                                     mask is not None)
         self._launch(kernel, (h, w), [albedo, self._dummy_plane if ao is None else ao,
-                                      normals, depth, self._mask(mask), ph, out])
+                                      normals, depth, self.mask_or_dummy(mask), ph, out])

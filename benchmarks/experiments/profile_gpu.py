@@ -23,6 +23,7 @@ from typing import Any
 import warp as wp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # bench_scene
 
 import bench_scene  # noqa: E402
 import bench_warp_gpu  # noqa: E402

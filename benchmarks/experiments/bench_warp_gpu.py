@@ -28,12 +28,14 @@ from typing import Any
 import numpy as np
 import warp as wp
 
+sys.path.insert(0, str(Path(__file__).parent))
+import launch  # noqa: E402  (the variants of this folder)
+
 import furao
 from furao import Camera, PhongComposite, SSAOParams
-from furao.backends import get
-from furao.backends import warp_kernels as K
+from furao.backends import WarpOptions, get
 from furao.backends.base import z0_for
-from furao.backends.warp_backend import WarpBackend
+from furao.backends.warp import WarpBackend
 from furao.samples import fur
 from furao.sampling import gaussian_weights, samples_for
 
@@ -42,8 +44,9 @@ SETS = 3
 """Input sets the timed graph rotates through (each SSAO set is 33 MB, so 3 exceed L2)."""
 LSTAR_SETS = 8
 """Input sets for the L* stage (14.5 MB a set)."""
-BACKEND_VARIANT = {"fast2": "classes"}
-"""The backend's ``ssao_variant`` of each benchmarked SSAO variant (others: the same name)."""
+PRODUCT_SSAO = ("plain", "tiled", "fast", "quad")
+"""SSAO kernel families the product offers as ``WarpOptions.ssao`` (timed beside "classes",
+SAO's default, and this folder's "fast2" and "quadclass")."""
 CLASS_CONFIGS = ((256, 3, 4), (512, 2, 4), (512, 2, 2), (256, 4, 2), (256, 4, 4))
 """Classes-kernel occupancy variants timed beside the default (threads, blocks/SM, unroll)."""
 QUADCLASS_CONFIGS = (("params", 4), ("params", 3), ("params", 2), ("shared", 4))
@@ -104,6 +107,32 @@ def time_graph(device: Any, launch: Callable[[int], None], sets: int, reps: int,
             "p90_ms": times[int(0.9 * (len(times) - 1))],
             "single_launch_median_ms": statistics.median(singles),
             "launches": reps * replays}
+
+
+def ssao_runner(device: str, impl: WarpBackend, variant: str, qc: Any, params: SSAOParams,
+                samples: Any, camera: Camera, edge: str,
+                bufs: list[dict[str, Any]]) -> Callable[[int], None]:
+    """``run(set_index)`` of one SSAO variant: a product kernel family (``WarpOptions``),
+    "classes" (SAO's default), or this folder's "fast2" / "quadclass" (``qc``: its sample
+    table and blocks per SM)."""
+    if variant == "fast2":
+        return lambda i: launch.ssao_fast2(impl, bufs[i]["depth"], bufs[i]["normals"], camera,
+                                           params, samples, edge, bufs[i]["ao"],
+                                           bufs[i]["padded"])
+    if variant == "quadclass":
+        table, blocks = qc
+        return lambda i: launch.ssao_quadclass(
+            impl, bufs[i]["depth"], bufs[i]["normals"], camera, params, samples, edge,
+            bufs[i]["ao"], bufs[i]["padded"], table=table, blocks=blocks)
+    chosen = impl if variant == "classes" else get(
+        device, options=WarpOptions(ssao=variant)).impl
+
+    def run(i: int) -> None:
+        b = bufs[i]
+        chosen.ssao_into(b["depth"], b["normals"], None, camera, params, samples, edge, b["ao"],
+                         b["padded"])
+
+    return run
 
 
 def check(name: str, got: np.ndarray, want: np.ndarray, *, atol: float,
@@ -193,21 +222,22 @@ def main() -> int:
     # -- L* ----------------------------------------------------------------------------------
     print("L* stage", flush=True)
     want_l = ref.lstar(images_host[0])
-    runs = [("lstar_plain", False, 0), ("lstar_vec4_lut", 4, 0), ("lstar_vec16_lut", 16, 0),
-            ("lstar_words1_lut", 1, 0)]
-    # the 4-pixel kernel with 1, 2 or 3 of R, G, B decoded by arithmetic (SFU, not the table)
-    runs += [(f"lstar_vec4_arith{k}", 4, k) for k in (1, 2, 3)]
-    for variant, vec, arith in runs:
+    # the product's 4-pixel kernel, and this folder's 16-pixel and word-reading kernels
+    runs: list[tuple[str, Callable[..., None]]] = [
+        ("lstar_vec4_lut", impl.lstar_into),
+        ("lstar_vec16_lut", lambda im, out, linear: launch.lstar_x16(impl, im, out,
+                                                                     linear=linear)),
+        ("lstar_words1_lut", lambda im, out, linear: launch.lstar_words(impl, im, out,
+                                                                        linear=linear))]
+    for variant, lstar_run in runs:
         if not wanted(variant):
             continue
-        impl.lstar_arithmetic = arith
         lstar_out[0].fill_(float("nan"))  # a pixel left unwritten fails the check
-        impl.lstar_into(images[0], lstar_out[0], linear=False, vectorised=vec)
+        lstar_run(images[0], lstar_out[0], linear=False)
         checks[variant] = check(variant, lstar_out[0].numpy(), want_l, atol=1e-3)
-        record(variant, time_graph(dev, lambda i, v=vec: impl.lstar_into(
-            images[i], lstar_out[i], linear=False, vectorised=v), LSTAR_SETS, args.reps,
+        record(variant, time_graph(dev, lambda i, f=lstar_run: f(
+            images[i], lstar_out[i], linear=False), LSTAR_SETS, args.reps,
             args.replays), 0.008)
-    impl.lstar_arithmetic = 0
 
     # -- texture-space stages and the surface -------------------------------------------------
     print("texture stages", flush=True)
@@ -276,24 +306,28 @@ def main() -> int:
     for name, f in (("lab", lab), ("height", height), ("blur", blur), ("albedo", albedo),
                     ("texture_surface", surface)):
         record(name, time_graph(dev, f, SETS, args.reps, args.replays))
-    # L*a*b* one pixel a thread: of byte loads (the kernel before the 4-pixel one), and from
-    # the words that hold the pixel's bytes
-    for variant, vec in (("lab_plain", False), ("lab_words1", 1)):
-        b0["lstar"].fill_(float("nan"))
-        b0["ab"].fill_(float("nan"))
-        impl.lab_into(b0["image"], b0["lstar"], b0["ab"], linear=False, vectorised=vec)
-        checks[f"{variant}_L"] = check(f"{variant} L*", b0["lstar"].numpy(), want_l, atol=1e-3)
-        checks[f"{variant}_ab"] = check(f"{variant} a*b*", b0["ab"].numpy(), want_ab, atol=1e-3)
-        record(variant, time_graph(dev, lambda i, v=vec: impl.lab_into(
-            bufs[i]["image"], bufs[i]["lstar"], bufs[i]["ab"], linear=False, vectorised=v),
-            SETS, args.reps, args.replays))
+    # L*a*b* one pixel a thread, from the words that hold the pixel's bytes (this folder)
+    variant = "lab_words1"
+    b0["lstar"].fill_(float("nan"))
+    b0["ab"].fill_(float("nan"))
+    launch.lab_words(impl, b0["image"], b0["lstar"], b0["ab"], linear=False)
+    checks[f"{variant}_L"] = check(f"{variant} L*", b0["lstar"].numpy(), want_l, atol=1e-3)
+    checks[f"{variant}_ab"] = check(f"{variant} a*b*", b0["ab"].numpy(), want_ab, atol=1e-3)
+    record(variant, time_graph(dev, lambda i: launch.lab_words(
+        impl, bufs[i]["image"], bufs[i]["lstar"], bufs[i]["ab"], linear=False),
+        SETS, args.reps, args.replays))
     # the blur with its tap loop at run time (the kernels before fixed tap counts)
-    impl.blur_static_taps = 0
-    blur(0)
+    looped = get(args.device, options=WarpOptions(blur_static_taps=0)).impl
+
+    def blur_loop(i: int) -> None:
+        b = bufs[i]
+        looped.blur_into(b["lstar"], taps, edge, b["rows"], b["blurred"])
+
+    lab(0)
+    blur_loop(0)
     checks["blur_runtime_loop"] = check("blur, runtime loop", b0["blurred"].numpy(), want_blur,
                                         atol=1e-3)
-    record("blur_runtime_loop", time_graph(dev, blur, SETS, args.reps, args.replays))
-    impl.blur_static_taps = K.BLUR_STATIC_TAPS
+    record("blur_runtime_loop", time_graph(dev, blur_loop, SETS, args.reps, args.replays))
     lab(0)
 
     # -- SSAO ----------------------------------------------------------------------------------
@@ -310,18 +344,12 @@ def main() -> int:
         runs = [(v, None) for v in ("plain", "tiled", "fast", v3, "quad")]
         runs += [("quadclass", c) for c in QUADCLASS_CONFIGS]
         for variant, qc in runs:
-            impl.ssao_variant = BACKEND_VARIANT.get(variant, variant)
             name = f"ssao_{method}_{variant}"
             if qc is not None:
-                impl.quadclass_table, impl.quadclass_blocks = qc
                 name += f"_{qc[0]}{qc[1]}"
             if not wanted(name):
                 continue
-
-            def run(i: int, p: SSAOParams = p, s: Any = samples) -> None:
-                b = bufs[i]
-                impl.ssao_into(b["depth"], b["normals"], None, camera, p, s, edge, b["ao"],
-                               b["padded"])
+            run = ssao_runner(args.device, impl, variant, qc, p, samples, camera, edge, bufs)
 
             run(0)
             got, want = ssao_windows(ref, depth_host, normals_host, b0["ao"].numpy(), p,
@@ -330,41 +358,16 @@ def main() -> int:
             record(name, time_graph(dev, run, SETS, args.reps, args.replays), 0.10)
             if variant == "classes" and args.class_configs:
                 # occupancy variants: (threads, blocks per SM, unroll)
-                default = impl.classes_config
                 for config in CLASS_CONFIGS:
-                    impl.classes_config = config
+                    tuned = get(args.device, options=WarpOptions(classes_config=config)).impl
+                    run = ssao_runner(args.device, tuned, variant, None, p, samples, camera,
+                                      edge, bufs)
                     tag = f"{name}_{config[0]}x{config[1]}u{config[2]}"
                     run(0)
                     got, want = ssao_windows(ref, depth_host, normals_host, b0["ao"].numpy(),
                                              p, edge, args.window)
                     checks[tag] = check(tag, got, want, atol=1e-3)
                     record(tag, time_graph(dev, run, SETS, args.reps, args.replays), 0.10)
-                impl.classes_config = default
-    impl.ssao_variant = "auto"
-    impl.quadclass_table, impl.quadclass_blocks = QUADCLASS_CONFIGS[0]
-    # floors: the quad kernel's taps and per-pixel setup alone (its tile left zero, no fill,
-    # no range test), with (2) and without (1) the hemisphere's range weight; not SSAO, so
-    # not checked: their time is what the quad kernel would take with a free prologue
-    grid = (-(-H // K.TILE_H), -(-W // K.TILE_W))
-    for method, floors in (("hemisphere", (1, 2)), ("sao", (1,))):
-        p = SSAOParams(method=method, blur=0)
-        samples = samples_for(p)
-        offsets, rotation = impl._samples(samples)
-        cam = impl._cam(camera, p, samples.count)
-        for floor in floors:
-            if not wanted(f"ssao_{method}_quad_floor{floor}"):
-                continue
-            kernel = K.ssao_quad_kernel(method, False, apron, True, floor)
-
-            def floor_taps(i: int, kernel: Any = kernel, offsets: Any = offsets,
-                           rotation: Any = rotation, cam: Any = cam) -> None:
-                b = bufs[i]
-                wp.launch_tiled(kernel, dim=grid, inputs=[
-                    b["padded"], b["normals"], impl._mask(None), offsets, rotation, cam,
-                    b["ao"]], block_dim=K.TILE_THREADS, device=dev)
-
-            record(f"ssao_{method}_quad_floor{floor}",
-                   time_graph(dev, floor_taps, SETS, args.reps, args.replays))
 
     def denoise(i: int) -> None:
         impl.denoise_into(bufs[i]["ao"], None, params.blur, bufs[i]["ao_dn"])
@@ -386,12 +389,16 @@ def main() -> int:
     record("denoise", time_graph(dev, denoise, SETS, args.reps, args.replays))
     record("composite", time_graph(dev, composite, SETS, args.reps, args.replays))
     # the denoise with its box loops at run time (the kernel before fixed box sizes)
-    impl.denoise_static_size = 0
-    denoise(0)
+    boxes = get(args.device, options=WarpOptions(denoise_static_size=0)).impl
+
+    def denoise_loop(i: int) -> None:
+        boxes.denoise_into(bufs[i]["ao"], None, params.blur, bufs[i]["ao_dn"])
+
+    denoise_loop(0)
     checks["denoise_runtime_loop"] = check("denoise, runtime loops", b0["ao_dn"].numpy(),
                                            want_dn, atol=1e-5)
-    record("denoise_runtime_loop", time_graph(dev, denoise, SETS, args.reps, args.replays))
-    impl.denoise_static_size = K.DENOISE_STATIC_SIZE
+    record("denoise_runtime_loop", time_graph(dev, denoise_loop, SETS, args.reps,
+                                              args.replays))
     denoise(0)
 
     # -- the whole texture-view frame ---------------------------------------------------------
@@ -404,25 +411,20 @@ def main() -> int:
         if not wanted(f"frame_{tag}"):
             continue
 
-        def frame(i: int, v: str = variant, qc: Any = qc) -> None:
-            impl.ssao_variant = BACKEND_VARIANT.get(v, v)
-            if qc is not None:
-                impl.quadclass_table, impl.quadclass_blocks = qc
-            b = bufs[i]
+        ssao_run = ssao_runner(args.device, impl, "quad" if variant == "classes" else variant,
+                               qc, params, hemi, camera, edge, bufs)
+
+        def frame(i: int, ssao_run: Callable[[int], None] = ssao_run) -> None:
             lab(i)
             height(i)
             blur(i)
             albedo(i)
             surface(i)
-            impl.ssao_into(b["depth"], b["normals"], None, camera, params, hemi, edge, b["ao"],
-                           b["padded"])
+            ssao_run(i)
             denoise(i)
             composite(i)
 
         record(f"frame_{tag}", time_graph(dev, frame, SETS, args.reps, args.replays), 0.25)
-    impl.ssao_variant = "auto"
-    impl.quadclass_table, impl.quadclass_blocks = QUADCLASS_CONFIGS[0]
-
     results["wall_s"] = time.time() - t_start
     results["all_checks_ok"] = all(c["ok"] for c in checks.values())
     card = "cpu" if not dev.is_cuda else impl.wp_device.name.replace(" ", "_").replace("/", "_")

@@ -27,6 +27,7 @@ Writes ``opencl_gpu_<device>.json`` into ``--out`` and prints a table.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import statistics
 import sys
@@ -101,6 +102,13 @@ def rotating(call: Callable[[Any], object], inputs: list[Any]) -> Callable[[], o
     return lambda: call(next(cycle))
 
 
+def with_options(ocl: Any, **changes: Any) -> Any:
+    """The OpenCL backend of ``ocl``'s device with its options changed (a backend of its own,
+    sharing the device's context, queue and buffer pool)."""
+    return backends.get(ocl.name, ocl.precision,
+                        options=dataclasses.replace(ocl.impl.options, **changes))
+
+
 def lstar_rows(ocl: Any, peer: Any, image: np.ndarray, repeats: int) -> dict[str, Any]:
     """L* and L*a*b* from uint8 RGB: each ``lab_groups`` of OpenCL, and Warp's kernel; then
     OpenCL's default and Warp's over rotating inputs."""
@@ -116,8 +124,11 @@ def lstar_rows(ocl: Any, peer: Any, image: np.ndarray, repeats: int) -> dict[str
     for lstar_only, label in ((True, "lstar"), (False, "lab")):
         rows: dict[str, Any] = {}
         run = partial(impl.lab, dev, linear=False, lstar_only=lstar_only)
+        default_impl, default_names = impl, names
         for k, groups in enumerate(LAB_GROUPS):
-            impl.lab_groups = groups
+            impl = with_options(ocl, lab_groups=groups).impl
+            names = KernelNames(impl)
+            run = partial(impl.lab, impl.to_device(image), linear=False, lstar_only=lstar_only)
             # each variant checked on an image of its own: a buffer the pool hands back
             # with another variant's output cannot pass
             own = np.ascontiguousarray(np.roll(image, 31 * (k + 1), axis=0))
@@ -130,7 +141,8 @@ def lstar_rows(ocl: Any, peer: Any, image: np.ndarray, repeats: int) -> dict[str
                     - numpy64.lab(own, linear=False)[..., 1:])))
             rows[f"groups={groups}"] = {"kernels": names.of(run), **check,
                                         **timed(impl, run, repeats)}
-        impl.lab_groups = 1
+        impl, names = default_impl, default_names
+        run = partial(impl.lab, dev, linear=False, lstar_only=lstar_only)
         # outputs in new buffers every call (the backend before its buffer pool)
         pool, impl.allocator = impl.allocator, None
         rows["groups=1 new buffers"] = {"kernels": names.of(run), **timed(impl, run, repeats)}
@@ -190,7 +202,7 @@ def dump_ptx(ocl: Any, out: Path) -> list[str]:
 def ssao_rows(ocl: Any, peer: Any, image: np.ndarray, samples: int,
               repeats: int) -> dict[str, Any]:
     """Both estimators: each ``ssao_tile`` of OpenCL against Warp's default kernel."""
-    impl, names = ocl.impl, KernelNames(ocl.impl)
+    impl = ocl.impl
     out: dict[str, Any] = {}
     cam = Camera.orthographic()
     for method in ("hemisphere", "sao"):
@@ -199,15 +211,16 @@ def ssao_rows(ocl: Any, peer: Any, image: np.ndarray, samples: int,
         ps = device_scene(peer, image, params)
         peer_run = partial(peer.impl.ssao, ps.depth, ps.normals, None, cam, params, sset, EDGE)
         want = peer.impl.to_numpy(peer_run())
-        rows: dict[str, Any] = {"warp": {"ssao_variant": getattr(peer.impl, "ssao_variant", ""),
+        rows: dict[str, Any] = {"warp": {"ssao_kernel": peer.impl.explain_ssao(
+                                             cam, params, EDGE, False, tuple(ps.depth.shape)),
                                          **timed(peer.impl, peer_run, repeats)}}
         os_ = device_scene(ocl, image, params)
         run = partial(impl.ssao, os_.depth, os_.normals, None, cam, params, sset, EDGE)
         for tile in SSAO_TILES:
-            impl.ssao_tile = tile
-            rows[tile] = {"kernels": names.of(run), **agreement(impl.to_numpy(run()), want),
-                          **timed(impl, run, repeats)}
-        impl.ssao_tile = "auto"
+            tiled = with_options(ocl, ssao_tile=tile).impl
+            run = partial(tiled.ssao, os_.depth, os_.normals, None, cam, params, sset, EDGE)
+            rows[tile] = {"kernels": KernelNames(tiled).of(run),
+                          **agreement(tiled.to_numpy(run()), want), **timed(tiled, run, repeats)}
         out[method] = rows
     return out
 

@@ -7,7 +7,7 @@
 #
 # STEPS: a comma-separated subset of warp,opencl,table,tests,scene,profile,profile_lstar,
 # profile_ssao (default: all but the profiles), run in that order (the tests reuse the kernels
-# the benchmarks compiled). "profile" runs benchmarks/profile_gpu.py under Nsight Compute (ncu)
+# the benchmarks compiled). "profile" runs benchmarks/experiments/profile_gpu.py under Nsight Compute (ncu)
 # and lists the compiled kernels' registers, shared memory and spills (cuobjdump);
 # "profile_lstar" profiles only the Warp L* and L*a*b* kernels, "profile_ssao" only the quad
 # and quadclass SSAO kernels (with the shared-memory tables: wavefronts, bank conflicts).
@@ -31,27 +31,27 @@ step() {
   echo "== $name: rc=$rc in $(( $(date +%s) - start )) s"
   tail -n "${TAIL:-12}" "$out/$name.log"
 }
-step warp 240 python3 benchmarks/bench_warp_gpu.py --device warp:cuda:0 --out "$out"
-step opencl 150 python3 benchmarks/bench_opencl_gpu.py --device nvidia --peer warp:cuda:0 \
+step warp 240 python3 benchmarks/experiments/bench_warp_gpu.py --device warp:cuda:0 --out "$out"
+step opencl 150 python3 benchmarks/experiments/bench_opencl_gpu.py --device nvidia --peer warp:cuda:0 \
   --out "$out"
 step table 70 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nvidia \
   --out "$out" --no-progress
 step tests 180 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_colour.py \
-  tests/test_warp.py -k "(cuda or nvidia) and not test_warp.py or cuda and (quadclass or arithmetic)"
+  tests/test_warp.py benchmarks/experiments -k "(cuda or nvidia) and not test_warp.py or cuda"
 step scene 60 python3 benchmarks/bench_scene.py --gpu --out "$out"
 step profile 300 ncu --profile-from-start off --clock-control none --print-units base \
   --section SpeedOfLight --section LaunchStats --section Occupancy --section WarpStateStats \
   --section SchedulerStats --section ComputeWorkloadAnalysis --section MemoryWorkloadAnalysis \
-  --section InstructionStats python3 benchmarks/profile_gpu.py
+  --section InstructionStats python3 benchmarks/experiments/profile_gpu.py
 step profile_lstar 120 ncu --profile-from-start off --clock-control none --print-units base \
   --kernel-name regex:'lstar|lab4|lab1w' --section SpeedOfLight --section MemoryWorkloadAnalysis \
   --section MemoryWorkloadAnalysis_Tables --section WarpStateStats --section Occupancy \
-  --section InstructionStats python3 benchmarks/profile_gpu.py --no-scene
+  --section InstructionStats python3 benchmarks/experiments/profile_gpu.py --no-scene
 step profile_ssao 300 ncu --profile-from-start off --clock-control none --print-units base \
   --kernel-name regex:'ssao_quad' --section SpeedOfLight --section Occupancy \
   --section WarpStateStats --section SchedulerStats --section ComputeWorkloadAnalysis \
   --section MemoryWorkloadAnalysis --section MemoryWorkloadAnalysis_Tables \
-  --section InstructionStats python3 benchmarks/profile_gpu.py --no-scene
+  --section InstructionStats python3 benchmarks/experiments/profile_gpu.py --no-scene
 case $steps in *",profile,"*)
   find "$FURAO_WARP_CACHE" -name '*.cubin' -exec cuobjdump -res-usage {} \; \
     > "$out/resources.txt" 2>&1 ;;
