@@ -36,7 +36,7 @@ def panel(tiles: Sequence[tuple[str, np.ndarray]], *, tile_width: int | None = N
         raise ValueError("panel needs at least one tile")
     pictures = [_to_rgb8(img) for _, img in tiles]
     width = tile_width or min(pictures[0].width, 512)
-    scaled = [p.resize((width, max(1, round(p.height * width / p.width))), Image.LANCZOS)
+    scaled = [p.resize((width, max(1, round(p.height * width / p.width))), Image.Resampling.LANCZOS)
               for p in pictures]
     height = max(p.height for p in scaled)
     out = Image.new("RGB", (len(scaled) * width + (len(scaled) + 1) * GAP,

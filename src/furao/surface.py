@@ -35,7 +35,10 @@ class Surface:
 class View(Protocol):
     """Makes the screen-space surface of a frame from the texture-space height."""
 
-    label: str
+    @property
+    def label(self) -> str:
+        """What the plan prints for the view (read-only: views are frozen dataclasses)."""
+        ...
 
     def surface(self, backend: Backend, height: DeviceArray, texture_mask: DeviceArray | None,
                 params: SSAOParams, edge: str) -> Surface:

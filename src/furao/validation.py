@@ -140,7 +140,7 @@ def as_normals(name: str, normals: object, shape: tuple[int, int], dtype: np.dty
 
     Normals are renormalised in float64 before the cast, so slightly off-unit input is fine.
     """
-    n = as_field(name, normals, (*shape, 3), np.float64)
+    n = as_field(name, normals, (*shape, 3), np.dtype(np.float64))
     # the length scaled by the largest component, so that it never overflows (a finite
     # 1e200 normal is still a direction) or underflows
     big = np.abs(n).max(axis=-1, keepdims=True)

@@ -217,9 +217,9 @@ class Backend:
     def _plane(self, name: str, array: object) -> tuple[DeviceArray, tuple[int, int]]:
         native = self._native(array)
         if native is not None:
-            return native, tuple(native.shape[:2])  # type: ignore[return-value]
+            return native, tuple(native.shape[:2])
         host = as_plane(name, array, self.dtype)
-        return self.impl.to_device(host), host.shape  # type: ignore[return-value]
+        return self.impl.to_device(host), host.shape
 
     def _field(self, name: str, array: object, shape: tuple[int, ...]) -> DeviceArray:
         native = self._native(array)
@@ -299,7 +299,7 @@ class Backend:
             shape = tuple(native.shape[:2])
             mask_dev = self._native(mask)
             if mask_dev is None:
-                mask_dev = self._put(as_mask(mask, shape))  # type: ignore[arg-type]
+                mask_dev = self._put(as_mask(mask, shape))
             return native, self._field("normals", normals, (*shape, 3)), mask_dev, camera
         depth_host = as_plane("depth", depth, self.dtype)
         shape = depth_host.shape
@@ -359,7 +359,7 @@ class Backend:
         if phong.needs_ao:
             if ao is None:
                 raise FuraoError("composite needs ao when phong.ka > 0")
-            ao_dev = self._field("ao", ao, shape)  # type: ignore[arg-type]
+            ao_dev = self._field("ao", ao, shape)
         return self._out(self.impl.composite(alb, ao_dev, n, d, m, cam, phong), to_numpy)
 
     def sample_uv(self, texture: object, uv: object, mask: object = None, *,

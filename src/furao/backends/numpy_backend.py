@@ -6,6 +6,8 @@ stay in cache), never over pixels.
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
 from .. import colour
@@ -169,7 +171,7 @@ class NumpyBackend:
     def blur(self, plane: np.ndarray, weights: np.ndarray, edge: str) -> np.ndarray:
         r = weights.size // 2
         taps = weights.astype(self.dtype)
-        mode = "edge" if edge == "clamp" else "wrap"
+        mode: Literal["edge", "wrap"] = "edge" if edge == "clamp" else "wrap"
         h, w = plane.shape
         rows = _shift_sum(np.pad(plane, ((0, 0), (r, r)), mode=mode), taps, axis=1, n=w)
         return _shift_sum(np.pad(rows, ((r, r), (0, 0)), mode=mode), taps, axis=0, n=h)

@@ -12,7 +12,7 @@ import numpy as np
 
 from .. import backends
 from ..backends.base import Backend, z0_for
-from ..params import Camera, SSAOParams
+from ..params import Camera, Edge, SSAOParams
 from ..samples import fur
 from ..sampling import samples_for
 from ..validation import FuraoError
@@ -25,7 +25,7 @@ FULL_HD = (1920, 1080)
 #: Kernel sizes of the error-against-time sweep.
 SAMPLE_COUNTS = (4, 8, 16, 32, 64, 128, 256)
 #: Edge addressing of the built-in (tileable) fur.
-EDGE = "wrap"
+EDGE: Edge = "wrap"
 
 
 def quiet_colour() -> Any:
@@ -82,7 +82,7 @@ class DeviceScene:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return tuple(self.depth.shape[:2])  # type: ignore[return-value]
+        return tuple(self.depth.shape[:2])
 
 
 def device_scene(backend: Backend, image: np.ndarray, params: SSAOParams,

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from .. import backends
-from ..params import SSAOParams
+from ..params import Method, SSAOParams
 from ..reference import reference_ao
 from .common import (
     EDGE,
@@ -32,7 +32,7 @@ from .meta import backend_info, load_average, machine, registry
 from .output import have_matplotlib, log, progress, save_figure, write_csv, write_json
 from .timing import measure
 
-METHODS = ("hemisphere", "sao")
+METHODS: tuple[Method, ...] = ("hemisphere", "sao")
 
 
 @dataclass(frozen=True)
@@ -173,7 +173,8 @@ def run_error(out: Path, *, quick: bool = False, backend_names: list[str] | None
         presets = [(m, n, b) for m in METHODS for n in cfg.samples for b in cfg.blurs]
         for method, n, blur in progress(presets, desc=f"error {backend.name}", enabled=show):
             p = replace(base, method=method, samples=n, blur=blur)
-            t = measure(lambda p=p, scene=scene: run_ao(scene, p), impl=impl, repeats=cfg.repeats,
+            t = measure(lambda p=p, scene=scene: run_ao(scene, p),  # type: ignore[misc]
+                        impl=impl, repeats=cfg.repeats,
                         warmup=cfg.warmup, budget_s=cfg.budget_s, min_repeats=3)
             ao = np.asarray(impl.to_numpy(run_ao(scene, p)), dtype=np.float64)
             a = error_stats(ao, converged[(method, blur)])

@@ -119,6 +119,7 @@ def run_height(out: Path, *, quick: bool = False, backend_names: list[str] | Non
         if seed == cfg.seeds[0]:
             lo_c = (cfg.size - cfg.crop) // 2
             region = (lo_c, lo_c + cfg.crop, lo_c, lo_c + cfg.crop)
+            kw: dict[str, Any]
             kw = {"height_scale": base.height_scale, "radius": base.radius, "bias": base.bias,
                   "rays": cfg.rays, "step": cfg.step, "edge": EDGE, "region": region,
                   "seed": base.seed}

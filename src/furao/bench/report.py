@@ -243,7 +243,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             path = folder / f"{name}.json"
             if path.is_file():
                 result = json.loads(path.read_text())
-                print(f"### {name} ({path})\n\n{machine_line(result)}\n\n{fn(result)}\n")  # type: ignore[operator]
+                print(f"### {name} ({path})\n\n{machine_line(result)}\n\n{fn(result)}\n")
     return 0
 
 

@@ -99,7 +99,7 @@ def run_scaling(out: Path, *, quick: bool = False, backend_names: list[str] | No
     cfg = ScalingConfig.quick() if quick else ScalingConfig()
     chosen = select_backends(backend_names)
     base = SSAOParams()
-    kw = {"repeats": cfg.repeats, "warmup": cfg.warmup, "budget_s": cfg.budget_s,
+    kw: dict[str, Any] = {"repeats": cfg.repeats, "warmup": cfg.warmup, "budget_s": cfg.budget_s,
           "min_repeats": cfg.min_repeats}
     log(f"scaling: {cfg.megapixels} MP at N = {base.samples}; N in {cfg.samples} at "
         f"{cfg.n_megapixels} MP; backends " + ", ".join(b.name for b in chosen))

@@ -139,7 +139,7 @@ def _torch_lstar(torch: Any, device: str) -> Any:
 def peer_rows(image: np.ndarray, ref: np.ndarray, cfg: TableConfig) -> list[dict[str, Any]]:
     """Time the L* stage of each installed peer library; error = max |ΔL*| vs colour-science."""
     rows: list[dict[str, Any]] = []
-    kw = {"repeats": cfg.repeats, "warmup": cfg.warmup, "budget_s": cfg.budget_s,
+    kw: dict[str, Any] = {"repeats": cfg.repeats, "warmup": cfg.warmup, "budget_s": cfg.budget_s,
           "min_repeats": cfg.min_repeats}
 
     def add(name: str, device: str, timing: Timing | None, out: np.ndarray | None,
@@ -167,7 +167,7 @@ def peer_rows(image: np.ndarray, ref: np.ndarray, cfg: TableConfig) -> list[dict
             note="COLOR_RGB2Lab on uint8 RGB; L stored as L*·255/100 (rescaled for the error)")
         f32 = image.astype(np.float32) / 255.0
         t = measure(lambda: cv2.cvtColor(f32, cv2.COLOR_RGB2Lab), **kw)
-        out = cv2.cvtColor(f32, cv2.COLOR_RGB2Lab)[..., 0]
+        out = cv2.cvtColor(f32, cv2.COLOR_RGB2Lab)[..., 0]  # type: ignore[assignment]
         add(f"OpenCV {cv2.__version__} cvtColor float32", f"host CPU ({threads} threads)", t,
             out, note="COLOR_RGB2Lab on float32 sRGB in [0, 1] (conversion untimed)")
     try:
@@ -177,7 +177,8 @@ def peer_rows(image: np.ndarray, ref: np.ndarray, cfg: TableConfig) -> list[dict
         add("scikit-image rgb2lab", "host CPU", None, None, skipped=f"not installed ({exc.name})")
     else:
         t = measure(lambda: rgb2lab(image), **kw)
-        add(f"scikit-image {skimage.__version__} rgb2lab", "host CPU", t,
+        version = getattr(skimage, "__version__", "?")
+        add(f"scikit-image {version} rgb2lab", "host CPU", t,
             rgb2lab(image)[..., 0], note="rgb2lab on uint8 RGB (float64 inside, D65 2°)")
     try:
         cs = quiet_colour()
@@ -198,7 +199,8 @@ def peer_rows(image: np.ndarray, ref: np.ndarray, cfg: TableConfig) -> list[dict
             tensor = torch.from_numpy(np.array(image)).to(dev)
             impl = _TorchCuda(torch) if dev == "cuda" else None
             with torch.no_grad():
-                t = measure(lambda fn=fn, tensor=tensor: fn(tensor), impl=impl, **kw)
+                t = measure(lambda fn=fn, tensor=tensor: fn(tensor),  # type: ignore[misc]
+                            impl=impl, **kw)
                 out = fn(tensor).cpu().numpy()
             name = torch.cuda.get_device_name() if dev == "cuda" else \
                 f"host CPU ({torch.get_num_threads()} threads)"

@@ -76,7 +76,7 @@ def device_timer(impl: object) -> EventTimer | None:
     if not callable(hook):
         return None
     try:
-        return hook()  # type: ignore[no-any-return]
+        return hook()
     except Exception:  # noqa: BLE001 - fall back to the host clock
         return None
 

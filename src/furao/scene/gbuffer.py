@@ -116,7 +116,7 @@ class GBuffer:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return tuple(self.depth.shape[:2])  # type: ignore[return-value]
+        return tuple(self.depth.shape[:2])
 
     @property
     def coverage(self) -> float:
@@ -237,7 +237,8 @@ def raycast_numpy(mesh: Mesh, frame: RayFrame, tile: int = 8) -> GBuffer:
             best_f[y0:y0 + th, x0:x0 + tw] = np.where(f >= 0, cand[np.maximum(f, 0)],
                                                       -1).reshape(th, tw)
             best_b[y0:y0 + th, x0:x0 + tw] = b.reshape(th, tw, 2)
-    best_t, best_f, best_b = best_t.ravel(), best_f.ravel(), best_b.reshape(-1, 2)
+    best_t, best_f, best_b = (best_t.ravel(), best_f.ravel(),  # type: ignore[assignment]
+                              best_b.reshape(-1, 2))  # type: ignore[assignment]
     d = d_all.reshape(-1, 3)
     depth_all = best_t / length.ravel()
     live = (best_f >= 0) & (depth_all <= frame.far)

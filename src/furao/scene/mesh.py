@@ -38,7 +38,7 @@ def _parts(loaded: object) -> list[object]:
                 geom = geom.copy()
                 geom.apply_transform(transform)
                 parts.append(geom)
-        return parts
+        return parts  # type: ignore[return-value]
     return [loaded] if isinstance(loaded, trimesh.Trimesh) else []
 
 
@@ -91,7 +91,8 @@ def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical") -
         raise FuraoError(f"cannot read mesh {p}: every triangle is degenerate")
     normals = smooth_normals(vertices, tri)
     if all(u is not None for u in uvs):
-        return Mesh(vertices, tri, normals, np.concatenate(uvs), "vertex", name=p.name)
+        return Mesh(vertices, tri, normals, np.concatenate(uvs),  # type: ignore[arg-type]
+                    "vertex", name=p.name)
     return Mesh(vertices, tri, normals, None, uv_fallback, name=p.name)  # type: ignore[arg-type]
 
 

@@ -221,7 +221,7 @@ class OpenCLBackend:
         finally:
             self._recording = [r for r in self._recording if r is not events]
 
-    def _run(self, knl: cl.Kernel, size: tuple[int, ...], *args: object,
+    def _run(self, knl: cl.Kernel, size: tuple[int, ...], *args: Any,
              local: tuple[int, ...] | None = None) -> None:
         """Launch ``knl`` over ``size`` work-items: exactly (CPU shape), or rounded up to
         whole work-groups of ``local`` (GPU shape; default 256 or 32 x 8)."""

@@ -46,7 +46,7 @@ class Found:
     @property
     def description(self) -> str:
         d = self.device
-        kind = cl.device_type.to_string(d.type).lower()
+        kind = cl.device_type.to_string(d.type).lower()  # type: ignore[operator]
         return (f"{d.name.strip()} ({kind}, {d.max_compute_units} compute units) on "
                 f"{self.platform_name.strip()}, {d.version.strip()}")
 

@@ -58,7 +58,7 @@ class WarpBackend:
         self._taps: dict[bytes, wp.array] = {}
         self._sample_arrays: dict[int, tuple[SampleSet, wp.array, wp.array]] = {}
         self._quad_scratch: dict[tuple[int, int], wp.array] = {}
-        self._class_arrays: dict[tuple[Any, ...], tuple[wp.array, ...]] = {}
+        self._class_arrays: dict[tuple[Any, ...], tuple[Any, ...]] = {}
 
     def device_clock(self) -> Any:
         """CUDA events on the device's stream (see :class:`furao.backends.base.DeviceClock`),

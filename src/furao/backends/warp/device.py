@@ -63,7 +63,7 @@ def init() -> None:
         if hasattr(wp, "LOG_ERROR"):
             wp.config.log_level = wp.LOG_ERROR
         else:
-            wp.config.quiet = True
+            wp.config.quiet = True  # type: ignore[attr-defined]
         cache = warp_cache_from_env()
         if cache:
             wp.config.kernel_cache_dir = cache
