@@ -1,4 +1,4 @@
-"""Command line: ``furao render | backends``.
+"""Command line: ``furao render | backends | bench``.
 
 Errors in the input print one line (``furao: error: …``) and exit with status 2; ``--debug``
 shows the traceback instead. Every file is written atomically, after all computing is done.

@@ -136,8 +136,7 @@ class OpenCLBackend:
         self._tables: dict[tuple[object, ...], cla.Array] = {}
         #: GPU shape: groups of 4 pixels each work-item of the uint8 L* / L*a*b* kernel
         #: converts (one group a pass, the work-items side by side; 0: one pixel a
-        #: work-item, the kernel of other input types); from ``FURAO_OPENCL_LAB_GROUPS``,
-        #: default 1.
+        #: work-item, the kernel of other input types); ``OpenCLOptions.lab_groups``.
         self.lab_groups = options.lab_groups
         if options.local_mem is not None:
             self.local_mem = options.local_mem
