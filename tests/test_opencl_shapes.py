@@ -456,3 +456,25 @@ def test_lab_words_several_groups_a_work_item(found, ref, groups: int,
     for bad in (-1, "two", 1.5):
         with pytest.raises(FuraoError, match="lab_groups must be a whole number"):
             ob.OpenCLOptions(lab_groups=bad)
+
+
+def test_ssao_choice_says_why(found) -> None:
+    """One function picks the SSAO kernel and says why: the CPU shape's global kernel, the
+    GPU shape's first tile that fits, a named tile, perspective cameras, far taps."""
+    params = SSAOParams(radius=12.0, samples=16)
+    ortho = Camera.orthographic()
+    cpu = ob.OpenCLBackend(found, "float32", kernel_shape="cpu")
+    assert cpu.explain_ssao(ortho, params, "clamp", False, (64, 64)).startswith(
+        "global kernel (hemisphere): CPU shape")
+    gpu = _gpu_backend(found)[0].impl
+    reach = int(tap_reach(ortho, params, samples_for(params)))  # the samples' own reach
+    assert gpu.explain_ssao(ortho, params, "clamp", False, (64, 64)) == (
+        f"quad2 kernel (hemisphere), apron {reach}: the first tile that fits local memory")
+    texel = _gpu_backend(found, ssao_tile="texel")[0].impl
+    assert texel.ssao_choice(ortho, params, samples_for(params), "clamp", False,
+                             (64, 64)).why == "asked for"
+    persp = Camera.perspective(30.0, 30.0, 8.0, 8.0)
+    assert "perspective camera" in gpu.explain_ssao(persp, params, "clamp", False, (16, 16))
+    far = SSAOParams(radius=1000.0, samples=16, method="sao")
+    assert gpu.explain_ssao(ortho, far, "clamp", False, (16, 16)).endswith(
+        "taps reach far outside the image")

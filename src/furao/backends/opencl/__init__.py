@@ -40,9 +40,6 @@ from .backend import (
     BLUR_ROWS,
     LOCAL_1D,
     LOCAL_2D,
-    SSAO_TILES,
-    TILE_H,
-    TILE_W,
     OpenCLBackend,
 )
 from .devices import (
@@ -61,6 +58,7 @@ from .devices import (
     refresh,
 )
 from .programs import colour_defines
+from .ssao import SSAO_TILES, TILE_H, TILE_W
 
 __all__ = ["BLUR_ROWS", "FAST_MATH_ENV", "INSTALL_HINT", "KERNEL_SHAPES",
            "LOCAL_1D", "LOCAL_2D", "MAX_VECTOR_WIDTH", "RANK_GPU", "RANK_OTHER", "RANK_POCL",
