@@ -306,7 +306,7 @@ class OpenCLBackend(SSAOLaunchers):
             defines.append("LSTAR_ONLY")
         if kind == "uint8":
             defines.append("DECODE_LUT")
-            lut = self._table(("decode", linear), lambda: self._decode_table(linear))
+            lut = self._table(("decode", linear), lambda: colour.byte_decode_table(linear))
         else:
             lut = None
             if kind == "uint16":
@@ -335,12 +335,6 @@ class OpenCLBackend(SSAOLaunchers):
         self._run(self.kernel("stages", "interleave"), ((n + 7) // 8,), planes.data,
                   self._i(n), ab.data)
         return lstar, ab
-
-    @staticmethod
-    def _decode_table(linear: bool) -> np.ndarray:
-        """uint8 code → linear value, in float64 (SPEC stage 1)."""
-        c = np.arange(256, dtype=np.float64) / 255.0
-        return c if linear else colour.srgb_decode(c)
 
     def height(self, lstar: cla.Array, *, invert: bool, normalize: bool) -> cla.Array:
         lstar = self._real_array(lstar)
