@@ -103,6 +103,13 @@ class HeightMap:
         """Forget every kept texture-space result."""
         self._cache.clear()
 
+    def make_tileable(self, feather: float = 0.5) -> HeightMap:
+        """A copy whose image tiles without visible seams (:func:`furao.tiling.make_tileable`),
+        addressed with ``edge = "wrap"``."""
+        from .tiling import make_tileable
+
+        return self.with_options(image=make_tileable(self.image, feather), edge="wrap")
+
     def with_options(self, **changes: Any) -> HeightMap:
         """A copy with other options (and an empty cache)."""
         fields = {k: getattr(self, k) for k in

@@ -11,7 +11,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -112,3 +112,99 @@ def write_bytes(path: str | os.PathLike[str], payload: bytes) -> Path:
     with atomic_path(target) as tmp:
         tmp.write_bytes(payload)
     return target
+
+
+# -- map files: 8/16-bit PNG, 32-bit float EXR and TIFF --------------------------------------
+
+#: File formats a map can be written in, by file extension.
+MAP_FORMATS: dict[str, str] = {".png": "png", ".exr": "exr", ".tif": "tiff", ".tiff": "tiff"}
+
+
+def map_format(path: str | os.PathLike[str]) -> str:
+    """"png", "exr" or "tiff" from a file name's extension; raises for any other."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in MAP_FORMATS:
+        raise FuraoError(f"cannot write {Path(path).name}: use a .png, .exr, .tif or .tiff name")
+    return MAP_FORMATS[suffix]
+
+
+def _float_planes(image: np.ndarray) -> np.ndarray:
+    data = np.asarray(image, dtype=np.float32)
+    if data.ndim == 3 and data.shape[2] == 1:
+        data = data[..., 0]
+    if data.ndim not in (2, 3) or (data.ndim == 3 and data.shape[2] not in (3, 4)):
+        raise FuraoError(f"cannot write an image of shape {data.shape} as a float map")
+    return np.ascontiguousarray(data)
+
+
+def write_exr(path: str | os.PathLike[str], image: np.ndarray) -> Path:
+    """Write (H, W), (H, W, 3) or (H, W, 4) values as a 32-bit float OpenEXR file (Y, RGB or
+    RGBA channels, ZIP compression), atomically."""
+    try:
+        import OpenEXR
+    except ImportError:
+        raise FuraoError("EXR output needs the OpenEXR package: pip install 'furao[exr]'") \
+            from None
+    data = _float_planes(image)
+    name = "Y" if data.ndim == 2 else ("RGB" if data.shape[2] == 3 else "RGBA")
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    target = Path(path)
+    with atomic_path(target) as tmp, OpenEXR.File(header, {name: data}) as exr:
+        exr.write(str(tmp))
+    return target
+
+
+def write_tiff(path: str | os.PathLike[str], image: np.ndarray) -> Path:
+    """Write (H, W), (H, W, 3) or (H, W, 4) values as a 32-bit float TIFF (zlib), atomically."""
+    import tifffile
+
+    data = _float_planes(image)
+    photometric = "minisblack" if data.ndim == 2 else "rgb"
+    extra = {"extrasamples": ["unassalpha"]} if data.ndim == 3 and data.shape[2] == 4 else {}
+    target = Path(path)
+    with atomic_path(target) as tmp:
+        tifffile.imwrite(tmp, data, photometric=photometric, compression="zlib", **extra)
+    return target
+
+
+def write_map(path: str | os.PathLike[str], image: np.ndarray, bits: int = 8,
+              fmt: str | None = None) -> Path:
+    """Write a float [0, 1] map as PNG with ``bits`` (8 or 16) per channel, or EXR or TIFF as
+    32-bit float (``bits`` ignored), atomically; ``fmt`` defaults to the extension's format."""
+    fmt = map_format(path) if fmt is None else fmt
+    if fmt == "png":
+        return write_png(path, image, bits=bits)
+    return write_exr(path, image) if fmt == "exr" else write_tiff(path, image)
+
+
+def read_float_map(path: str | os.PathLike[str]) -> np.ndarray:
+    """Read a float EXR or TIFF map back as float32 (H, W) or (H, W, C)."""
+    p = Path(path)
+    if map_format(p) == "tiff":
+        import tifffile
+
+        return np.asarray(tifffile.imread(p), dtype=np.float32)
+    import OpenEXR
+
+    with OpenEXR.File(str(p)) as exr:
+        channels = exr.channels()
+        name = next(iter(channels))
+        return np.asarray(channels[name].pixels, dtype=np.float32)
+
+
+def write_output_set(outdir: str | os.PathLike[str],
+                     files: Mapping[str, Callable[[Path], None]]) -> list[Path]:
+    """Write every file of one output set under ``outdir``: each callable writes its file to
+    the temporary path it is given, which is renamed into place on success.
+
+    Keys are file names relative to ``outdir`` (they may name sub-folders, "stem/ao.png").
+    Returns the written paths, in the order of ``files``.
+    """
+    root = Path(outdir)
+    written = []
+    for name, write in files.items():
+        target = root / name
+        with atomic_path(target) as tmp:
+            write(tmp)
+        written.append(target)
+    return written

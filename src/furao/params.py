@@ -142,6 +142,14 @@ class SSAOParams:
         _set(self, "blur", check_int(o, "blur", self.blur, lo=0, hi=MAX_BLUR))
         _set(self, "seed", check_int(o, "seed", self.seed, lo=0, hi=2**63 - 1))
 
+    @classmethod
+    def preset(cls, name: str, **overrides: object) -> SSAOParams:
+        """The named settings "draft", "default" or "quality" (:mod:`furao.presets`), with
+        any field overridden."""
+        from .presets import preset_fields
+
+        return cls(**{**preset_fields(name), **overrides})  # type: ignore[arg-type]
+
     @property
     def denoises(self) -> bool:
         """Whether the box-denoise pass runs (``blur >= 2``)."""

@@ -1,0 +1,165 @@
+"""Engine-ready maps from a render: tangent-space normal, cavity, and channel packing.
+
+Every map is a float array in [0, 1] (H, W) or (H, W, C), ready to be written as 8/16-bit
+PNG or 32-bit float EXR/TIFF (:func:`furao.io.write_map`). Conventions (docs/maps.md):
+
+- ``height``: h = L*/100 (as the height stage makes it), 0 low, 1 high.
+- ``ao``: ambient visibility, 1 open, 0 fully occluded.
+- ``albedo``: the de-shaded colour, sRGB-encoded; ``composite``: the Phong image, sRGB.
+- ``normal``: tangent space, RGB = n·0.5 + 0.5 with +X right, +Y up (OpenGL) or down
+  (DirectX), +Z out of the surface; a flat surface is (0.5, 0.5, 1.0).
+- ``cavity``: 0.5 + 0.5·tanh(s·(h − G_σ∗h)/σ): 0.5 on planes, above 0.5 on ridges and
+  bumps, below 0.5 in pits and gaps; for a sphere of radius R px it is 0.5 + 0.5·tanh(σ/R).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from .validation import FuraoError
+
+#: Every map a bake can write, in the default order.
+MAP_NAMES: tuple[str, ...] = ("height", "ao", "albedo", "composite", "normal", "cavity", "panel")
+#: The :func:`furao.render` outputs each map is made from.
+MAP_NEEDS: dict[str, tuple[str, ...]] = {
+    "height": ("height",), "ao": ("ao",), "albedo": ("albedo",), "composite": ("composite",),
+    "normal": ("normals",), "cavity": ("height",), "panel": ("height", "ao", "composite"),
+}
+#: PNG bits per channel when none is asked for: heights and normals need 16.
+DEFAULT_BITS: dict[str, int] = {"height": 16, "normal": 16}
+NORMAL_Y: tuple[str, ...] = ("opengl", "directx")
+#: Default cavity scale σ, pixels.
+CAVITY_SCALE = 4.0
+CHANNELS = "RGBA"
+
+
+def normal_map(view_normals: np.ndarray, y: str = "opengl") -> np.ndarray:
+    """Encode the texture view's normals (view space: x right, y down, z into the screen,
+    facing the camera) as a tangent-space normal map in [0, 1].
+
+    Tangent space has +X right, +Z out of the surface and +Y up the image ("opengl") or down
+    it ("directx", the green channel flipped).
+    """
+    if y not in NORMAL_Y:
+        raise FuraoError(f"normal convention {y!r} is unknown: use opengl or directx")
+    n = np.asarray(view_normals, dtype=np.float64)
+    if n.ndim != 3 or n.shape[2] != 3:
+        raise FuraoError(f"normals must be (H, W, 3), got shape {n.shape}")
+    green = -n[..., 1] if y == "opengl" else n[..., 1]
+    tangent = np.stack([n[..., 0], green, -n[..., 2]], axis=-1)
+    return np.clip(tangent * 0.5 + 0.5, 0.0, 1.0)
+
+
+def decode_normal_map(encoded: np.ndarray, y: str = "opengl") -> np.ndarray:
+    """The unit tangent-space normals (OpenGL axes) of an encoded normal map in [0, 1]."""
+    n = np.asarray(encoded, dtype=np.float64)[..., :3] * 2.0 - 1.0
+    if y == "directx":
+        n[..., 1] = -n[..., 1]
+    return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def cavity_map(height: np.ndarray, height_scale: float, scale: float = CAVITY_SCALE,
+               edge: str = "clamp") -> np.ndarray:
+    """Local convexity of the relief at scale σ = ``scale`` px, in (0, 1), 0.5 where flat.
+
+    0.5 + 0.5·tanh(s·(h − G_σ∗h)/σ): the relief s·h (px) above the Gaussian mean of its
+    neighbourhood, per pixel of that neighbourhood's size; planes (of any tilt) give 0.5.
+    """
+    from . import backends
+
+    if not np.isfinite(scale) or scale <= 0:
+        raise FuraoError(f"cavity scale = {scale!r} is out of range: must be > 0 px")
+    h = np.asarray(height, dtype=np.float64)
+    mean = backends.get("numpy", "float64").blur(h, float(scale), edge)
+    return 0.5 + 0.5 * np.tanh(height_scale * (h - mean) / scale)
+
+
+@dataclass(frozen=True)
+class Pack:
+    """One packed file: which map (or constant) fills each channel."""
+
+    filename: str
+    channels: tuple[tuple[str, str], ...]
+    """(channel letter, source) pairs, e.g. ("R", "ao"), ("G", "normal.g"), ("A", "1")."""
+
+    @property
+    def maps(self) -> tuple[str, ...]:
+        """The maps this pack reads."""
+        names = (src.split(".")[0] for _, src in self.channels if not _is_number(src))
+        return tuple(dict.fromkeys(names))
+
+
+def _is_number(text: str) -> bool:
+    return re.fullmatch(r"[0-9]*\.?[0-9]+", text) is not None
+
+
+def parse_pack(spec: str) -> Pack:
+    """Parse ``FILE=R:ao,G:cavity,B:height`` (sources: a map, ``map.r|g|b|a`` for one
+    channel of a colour map, or a constant in [0, 1]); channels R, G, B, A in any subset."""
+    name, sep, body = spec.partition("=")
+    if not sep or not name.strip() or not body.strip():
+        raise FuraoError(f"--pack {spec!r}: expected FILE=R:map,G:map,…")
+    pairs: dict[str, str] = {}
+    for item in body.split(","):
+        letter, colon, source = (part.strip() for part in item.partition(":"))
+        letter = letter.upper()
+        if not colon or letter not in CHANNELS or not source:
+            raise FuraoError(f"--pack {spec!r}: bad channel {item!r} (use R:, G:, B: or A:)")
+        if letter in pairs:
+            raise FuraoError(f"--pack {spec!r}: channel {letter} is given twice")
+        base, _, part = source.partition(".")
+        if _is_number(source):
+            if float(source) > 1.0:
+                raise FuraoError(f"--pack {spec!r}: constant {source} must be in [0, 1]")
+        elif base not in MAP_NAMES or base == "panel" or (part and part not in "rgba") or \
+                len(part) > 1:
+            raise FuraoError(f"--pack {spec!r}: unknown source {source!r} (use one of "
+                             + ", ".join(m for m in MAP_NAMES if m != "panel")
+                             + ", map.r|g|b|a or a number)")
+        pairs[letter] = source
+    from .io import map_format
+
+    map_format(name.strip())
+    return Pack(filename=name.strip(), channels=tuple(sorted(pairs.items(),
+                                                              key=lambda p: CHANNELS.index(p[0]))))
+
+
+def _channel(maps: Mapping[str, np.ndarray], source: str, shape: tuple[int, int]) -> np.ndarray:
+    if _is_number(source):
+        return np.full(shape, float(source))
+    base, _, part = source.partition(".")
+    data = np.asarray(maps[base], dtype=np.float64)
+    if data.ndim == 3 and data.shape[2] == 1:
+        data = data[..., 0]
+    if data.ndim == 2:
+        if part:
+            raise FuraoError(f"pack source {source!r}: {base} has one channel, use {base!r}")
+        return data
+    if not part:
+        raise FuraoError(f"pack source {source!r}: {base} has {data.shape[2]} channels, name "
+                         f"one ({base}.r, {base}.g, …)")
+    index = "rgba".index(part)
+    if index >= data.shape[2]:
+        raise FuraoError(f"pack source {source!r}: {base} has no channel {part}")
+    return data[..., index]
+
+
+def pack_channels(pack: Pack, maps: Mapping[str, np.ndarray]) -> np.ndarray:
+    """The (H, W, 3) or (H, W, 4) float image of ``pack`` from the maps it reads.
+
+    Channels not named are 0; the result has alpha only when A is named.
+    """
+    first = np.asarray(maps[pack.maps[0]]) if pack.maps else None
+    if first is None:
+        raise FuraoError(f"pack {pack.filename}: every channel is a constant; name a map")
+    shape = (int(first.shape[0]), int(first.shape[1]))
+    planes = {letter: _channel(maps, src, shape) for letter, src in pack.channels}
+    count = 4 if "A" in planes else 3
+    out = np.zeros((*shape, count))
+    for letter, plane in planes.items():
+        out[..., CHANNELS.index(letter)] = plane
+    return out
