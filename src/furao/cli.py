@@ -7,19 +7,14 @@ shows the traceback instead. Every file is written atomically, after all computi
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import traceback
 from collections.abc import Callable, Sequence
-from pathlib import Path
-
-import numpy as np
 
 from . import __version__, backends
 from .heightmap import HeightMap
-from .io import write_png
-from .panel import panel
 from .params import EDGES, METHODS, PRECISIONS, PhongComposite, SSAOParams
-from .pipeline import as_display, render
 from .validation import FuraoError
 
 
@@ -50,7 +45,9 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     d_ssao, d_phong = SSAOParams(), PhongComposite()
     p = sub.add_parser("render", help="height, AO, albedo and composite maps of a fur image",
                        description="Render the maps of IMAGE (default: the built-in fur).")
-    p.add_argument("image", nargs="?", help="fur photo (PNG/JPEG, 8/16-bit, grey/RGB/RGBA)")
+    p.add_argument("inputs", nargs="*", metavar="IMAGE",
+                   help="fur photos (PNG/JPEG, 8/16-bit, grey/RGB/RGBA), folders of them or "
+                   "glob patterns; none: the built-in fur")
     p.add_argument("-o", "--outdir", default="furao-out", help="output folder [%(default)s]")
     p.add_argument("--backend", help="backend name (see 'furao backends'); default: "
                    "FURAO_BACKEND or the fastest available")
@@ -89,7 +86,102 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--shininess", type=float, default=d_phong.shininess)
     g.add_argument("--light", type=_vector, default=d_phong.light_dir,
                    help="direction to the light, view space x,y,z (y down, -z toward viewer)")
-    p.set_defaults(run=_render)
+    _add_batch_options(p)
+    p.set_defaults(run=_render, reparse=functools.partial(_reparse, p))
+
+
+def _maps(text: str) -> tuple[str, ...]:
+    from .maps import MAP_NAMES
+
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    unknown = [n for n in names if n not in MAP_NAMES]
+    if unknown:
+        raise argparse.ArgumentTypeError(f"unknown map(s) {', '.join(unknown)}: use "
+                                         + ", ".join(MAP_NAMES))
+    return names
+
+
+def _add_batch_options(p: argparse.ArgumentParser) -> None:
+    from .batch import FORMATS
+    from .maps import CAVITY_SCALE, MAP_NAMES, NORMAL_Y
+    from .presets import PRESET_NAMES
+
+    g = p.add_argument_group("maps, batch and config (docs/maps.md)")
+    g.add_argument("--outputs", type=_maps, default=MAP_NAMES, metavar="MAP,…",
+                   help=f"maps to write [{','.join(MAP_NAMES)}]")
+    g.add_argument("--name", help="file name template with {stem}, {map}, {ext} "
+                   "[{map}.{ext} for one image, {stem}/{map}.{ext} for a batch]")
+    g.add_argument("--format", choices=tuple(FORMATS), default="png",
+                   help="png, or 32-bit float exr / tiff [%(default)s]")
+    g.add_argument("--bit-depth", type=int, choices=(8, 16), default=None,
+                   help="PNG bits per channel [16 for height and normal, and for albedo and "
+                   "composite of a 16-bit input; 8 otherwise]")
+    g.add_argument("--normal-y", choices=NORMAL_Y, default="opengl",
+                   help="normal map green: +Y up (opengl) or down (directx) [%(default)s]")
+    g.add_argument("--cavity-scale", type=float, default=CAVITY_SCALE,
+                   help="cavity map scale σ, px [%(default)s]")
+    g.add_argument("--pack", action="append", metavar="FILE=R:map,G:map,…",
+                   help="pack maps into the channels of one file (repeatable), e.g. "
+                   "orm.png=R:ao,G:cavity,B:height")
+    g.add_argument("--make-tileable", action="store_true",
+                   help="blend the photo's borders so it tiles seamlessly (implies wrap)")
+    g.add_argument("--jobs", type=int, default=1, help="local worker processes [1]")
+    g.add_argument("--cluster", metavar="ADDRESS",
+                   help="bake on a Dask scheduler (tcp://host:8786), or local:N worker "
+                   "processes")
+    g.add_argument("--force", action="store_true",
+                   help="redo images whose outputs are complete and newer than the input")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g.add_argument("--preset", choices=PRESET_NAMES,
+                   help="named AO settings; explicit AO flags override it")
+    g.add_argument("--config", metavar="FILE.toml", help="read options from a TOML file; "
+                   "explicit flags override it")
+    g.add_argument("--save-config", metavar="FILE.toml",
+                   help="write this run's effective options as TOML")
+
+
+def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongComposite) -> int:
+    from .batch import BATCH_NAME, SINGLE_NAME, BakeSettings, find_images, is_batch, run_batch
+    from .maps import parse_pack
+
+    batch = is_batch(args.inputs)
+    sources: list[str | None] = [str(p) for p in find_images(args.inputs)] or [None]
+    settings = BakeSettings(
+        ssao=ssao, phong=phong, blur_sigma=args.sigma, invert=args.invert,
+        normalize=args.normalize, edge=args.edge, make_tileable=args.make_tileable,
+        backend=args.backend, precision=args.precision, maps=args.outputs,
+        packs=tuple(parse_pack(spec) for spec in args.pack or ()),
+        name=args.name or (BATCH_NAME if batch else SINGLE_NAME), format=args.format,
+        bits=args.bit_depth, normal_y=args.normal_y, cavity_scale=args.cavity_scale,
+        sample_size=512 if args.size is None else args.size, sample_seed=args.seed)
+    if args.save_config:
+        from .config import effective_options, save_config
+
+        save_config(args.save_config, effective_options(args.command_parser, args))
+    report = run_batch(sources, settings, args.outdir, jobs=args.jobs, cluster=args.cluster,
+                       force=args.force, progress=batch and not args.no_progress,
+                       catch=batch or args.jobs > 1 or args.cluster is not None)
+    if not batch and report.done:
+        print(report.done[0].report)
+        print("wrote " + ", ".join(report.done[0].files))
+        return 0
+    if not batch and report.failed:
+        raise FuraoError(report.failed[0].error or "failed")
+    print(f"rendered {len(report.done)}, skipped {len(report.skipped)} (outputs complete and "
+          f"newer than the input; --force redoes them), failed {len(report.failed)}; "
+          f"{report.seconds:.1f} s")
+    for outcome in report.failed:
+        print(f"  failed: {outcome.source}: {outcome.error}")
+    return 1 if report.failed else 0
+
+
+def _reparse(command: argparse.ArgumentParser, parser: argparse.ArgumentParser,
+             argv: Sequence[str] | None, args: argparse.Namespace) -> argparse.Namespace:
+    from .config import reparse
+
+    args = reparse(parser, command, argv, args)
+    args.command_parser = command
+    return args
 
 
 def _render(args: argparse.Namespace) -> int:
@@ -100,6 +192,11 @@ def _render(args: argparse.Namespace) -> int:
                            light_dir=args.light)
     if args.model is None and args.turntable:
         raise FuraoError("--turntable needs --model")
+    if args.model is None:
+        return _render_batch(args, ssao, phong)
+    if len(args.inputs) > 1:
+        raise FuraoError("--model renders one image: give one IMAGE")
+    args.image = args.inputs[0] if args.inputs else None
     if args.image is None:
         side = 512 if args.size is None or args.model is not None else args.size
         hm = HeightMap.from_sample(side, args.seed, blur_sigma=args.sigma,
@@ -108,36 +205,9 @@ def _render(args: argparse.Namespace) -> int:
     else:
         hm = HeightMap.from_image(args.image, blur_sigma=args.sigma, invert=args.invert,
                                   normalize=args.normalize, edge=args.edge or "clamp")
-    if args.model is not None:
-        from .scene.command import render_model
+    from .scene.command import render_model
 
-        return render_model(args, hm, ssao, phong)
-    result = render(hm, ssao=ssao, phong=phong, backend=args.backend, precision=args.precision,
-                    outputs=("height", "albedo", "ao", "composite"))
-    texture = np.asarray(hm.image)
-    texture = texture.astype(np.float64) / (255.0 if texture.dtype == np.uint8 else 65535.0) \
-        if texture.dtype.kind == "u" else texture
-    picture = panel([("texture", texture[..., :3] if texture.shape[2] >= 3 else texture),
-                     ("height (L*)", as_display(result, "height")),
-                     (f"AO ({ssao.method}, N={ssao.samples})", as_display(result, "ao")),
-                     ("composite", as_display(result, "composite"))])
-    out = Path(args.outdir)
-    written = [
-        write_png(out / "height.png", as_display(result, "height"), bits=16),
-        write_png(out / "ao.png", as_display(result, "ao")),
-        write_png(out / "albedo.png", as_display(result, "albedo")),
-        write_png(out / "composite.png", as_display(result, "composite")),
-        write_png(out / "panel.png", picture),
-    ]
-    h, w = hm.shape
-    print(f"furao {__version__}: {hm.source}")
-    print(f"backend {result.backend}, {w}×{h} px, {args.precision}")
-    print("timings (ms): " + ", ".join(f"{k} {v * 1e3:.2f}" for k, v in result.timings.items())
-          + f"; total {result.total_seconds * 1e3:.1f} (a backend's first frame includes "
-          "building its kernels; see 'furao bench' for steady-state times)")
-    print(result.plan.explain())
-    print("wrote " + ", ".join(str(p) for p in written))
-    return 0
+    return render_model(args, hm, ssao, phong)
 
 
 def _add_backends(sub: argparse._SubParsersAction) -> None:
@@ -187,6 +257,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if hasattr(args, "reparse"):  # --config / --preset layers (furao.config)
+            args = args.reparse(parser, argv, args)
         return int(args.run(args))
     except (FuraoError, ValueError, OSError) as exc:
         if args.debug:

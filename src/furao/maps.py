@@ -17,10 +17,14 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .validation import FuraoError
+
+if TYPE_CHECKING:
+    from .pipeline import RenderResult
 
 #: Every map a bake can write, in the default order.
 MAP_NAMES: tuple[str, ...] = ("height", "ao", "albedo", "composite", "normal", "cavity", "panel")
@@ -163,3 +167,39 @@ def pack_channels(pack: Pack, maps: Mapping[str, np.ndarray]) -> np.ndarray:
     for letter, plane in planes.items():
         out[..., CHANNELS.index(letter)] = plane
     return out
+
+
+def texture_display(image: np.ndarray) -> np.ndarray:
+    """A checked source image as float [0, 1] RGB or grey, for the panel."""
+    texture = np.asarray(image)
+    if texture.dtype.kind == "u":
+        texture = texture.astype(np.float64) / (255.0 if texture.dtype == np.uint8 else 65535.0)
+    return texture[..., :3] if texture.shape[2] >= 3 else texture[..., :1]
+
+
+def make_maps(result: RenderResult, names: tuple[str, ...], *, image: np.ndarray,
+              height_scale: float, edge: str, normal_y: str = "opengl",
+              cavity_scale: float = CAVITY_SCALE, ao_label: str = "AO") -> dict[str, np.ndarray]:
+    """Every map in ``names`` as float [0, 1] from a render that produced their
+    :data:`MAP_NEEDS`; ``image`` is the source texture (for the panel)."""
+    from .panel import panel
+    from .pipeline import as_display
+
+    unknown = [n for n in names if n not in MAP_NAMES]
+    if unknown:
+        raise FuraoError(f"unknown map(s) {', '.join(map(repr, unknown))}: use "
+                         + ", ".join(MAP_NAMES))
+    maps: dict[str, np.ndarray] = {}
+    for name in names:
+        if name in ("height", "ao", "albedo", "composite"):
+            maps[name] = as_display(result, name)
+        elif name == "normal":
+            maps[name] = normal_map(result.outputs["normals"], normal_y)
+        elif name == "cavity":
+            maps[name] = cavity_map(result.outputs["height"], height_scale, cavity_scale, edge)
+        else:
+            maps[name] = panel([("texture", texture_display(image)),
+                                ("height (L*)", as_display(result, "height")),
+                                (ao_label, as_display(result, "ao")),
+                                ("composite", as_display(result, "composite"))]) / 255.0
+    return maps

@@ -1,0 +1,400 @@
+"""Batch baking: many images, serial, in local processes, or on a Dask cluster.
+
+One image is one task (:func:`bake_one`): it reads its input, renders the maps the bake asks
+for and writes its whole output set through :func:`furao.io.write_output_set`, so a task
+never leaves a partial set. A failing image is reported, never raised: the others go on, and
+the batch lists every failure at the end. A rerun skips images whose outputs are complete and
+newer than their input (:func:`outputs_complete`); ``force`` redoes them.
+
+Runners: serial (``jobs = 1``), ``jobs = N`` local worker processes
+(:class:`concurrent.futures.ProcessPoolExecutor`, spawned), or a Dask distributed scheduler
+(``cluster = "tcp://host:8786"``, or ``"local:N"`` for a :class:`distributed.LocalCluster` of
+N worker processes on 127.0.0.1). Every runner reports progress with a tqdm bar.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import glob
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .heightmap import HeightMap
+from .io import map_format, write_map, write_output_set
+from .maps import CAVITY_SCALE, DEFAULT_BITS, MAP_NAMES, MAP_NEEDS, NORMAL_Y, Pack, make_maps
+from .params import PhongComposite, SSAOParams
+from .validation import FuraoError
+
+#: File extensions a folder argument is searched for.
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
+#: Map file formats and their extension.
+FORMATS: dict[str, str] = {"png": "png", "exr": "exr", "tiff": "tif"}
+#: Default name template of a batch; a single image writes ``{map}.{ext}`` into the folder.
+BATCH_NAME = "{stem}/{map}.{ext}"
+SINGLE_NAME = "{map}.{ext}"
+#: The built-in fur's stem in file names.
+BUILTIN_STEM = "fur"
+
+
+@dataclass(frozen=True)
+class BakeSettings:
+    """Everything one image's bake needs besides its input (picklable, sent to workers)."""
+
+    ssao: SSAOParams = field(default_factory=SSAOParams)
+    phong: PhongComposite = field(default_factory=PhongComposite)
+    blur_sigma: float = 2.0
+    invert: bool = False
+    normalize: bool = False
+    edge: str | None = None
+    """Border addressing; None: clamp for photos, wrap for the built-in fur."""
+    make_tileable: bool = False
+    backend: str | None = None
+    """None: each worker's FURAO_BACKEND or its fastest backend."""
+    precision: str = "float32"
+    maps: tuple[str, ...] = MAP_NAMES
+    packs: tuple[Pack, ...] = ()
+    name: str = BATCH_NAME
+    """File name template: {stem} (input name without suffix), {map}, {ext}."""
+    format: str = "png"
+    bits: int | None = None
+    """PNG bits per channel, 8 or 16; None: 16 for height and normal (and for albedo and
+    composite of a 16-bit input), 8 otherwise."""
+    normal_y: str = "opengl"
+    cavity_scale: float = CAVITY_SCALE
+    sample_size: int | tuple[int, int] = 512
+    sample_seed: int = 0
+
+    def __post_init__(self) -> None:
+        unknown = [m for m in self.maps if m not in MAP_NAMES]
+        if unknown:
+            raise FuraoError(f"unknown map(s) {', '.join(map(repr, unknown))} in outputs: "
+                             "use " + ", ".join(MAP_NAMES))
+        if not self.maps and not self.packs:
+            raise FuraoError("no outputs: name at least one map or --pack")
+        if self.format not in FORMATS:
+            raise FuraoError(f"format {self.format!r} is unknown: use png, exr or tiff")
+        if self.bits not in (None, 8, 16):
+            raise FuraoError(f"bit depth {self.bits!r} is out of range: must be 8 or 16")
+        if self.normal_y not in NORMAL_Y:
+            raise FuraoError(f"normal convention {self.normal_y!r} is unknown: use "
+                             "opengl or directx")
+        if not np.isfinite(self.cavity_scale) or self.cavity_scale <= 0:
+            raise FuraoError(f"cavity scale = {self.cavity_scale!r} is out of range: "
+                             "must be > 0 px")
+        try:
+            self.name.format(stem="x", map="y", ext="z")
+        except (KeyError, IndexError, ValueError) as exc:
+            raise FuraoError(f"--name {self.name!r} is not a valid template ({exc}): use "
+                             "{stem}, {map} and {ext}") from None
+
+    @property
+    def render_outputs(self) -> tuple[str, ...]:
+        """The :func:`furao.render` outputs the maps and packs need."""
+        names = [*self.maps, *(m for p in self.packs for m in p.maps)]
+        return tuple(dict.fromkeys(o for n in names for o in MAP_NEEDS[n]))
+
+
+@dataclass
+class BakeOutcome:
+    """What one image's task did."""
+
+    source: str | None
+    """The input path, or None for the built-in fur."""
+    files: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+    error: str | None = None
+    report: str = ""
+    """Backend, size, per-stage timings and the plan, for a one-image run."""
+
+
+@dataclass
+class BatchReport:
+    """The outcome of a batch."""
+
+    done: list[BakeOutcome] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    failed: list[BakeOutcome] = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+
+def _has_magic(pattern: str) -> bool:
+    return any(c in pattern for c in "*?[")
+
+
+def find_images(patterns: Sequence[str]) -> list[Path]:
+    """The images named by files, folders (their image files, sorted) and glob patterns, in
+    order, each once; raises naming a missing file or a pattern that matches nothing."""
+    found: list[Path] = []
+    for pattern in patterns:
+        if _has_magic(pattern):
+            matches = [Path(m) for m in sorted(glob.glob(pattern, recursive=True))
+                       if Path(m).is_file()]
+            if not matches:
+                raise FuraoError(f"no image file matches {pattern!r}")
+            found.extend(matches)
+        elif Path(pattern).is_dir():
+            matches = sorted(p for p in Path(pattern).iterdir()
+                             if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+            if not matches:
+                raise FuraoError(f"no image file ({', '.join(IMAGE_SUFFIXES)}) in folder "
+                                 f"{pattern}")
+            found.extend(matches)
+        elif Path(pattern).is_file():
+            found.append(Path(pattern))
+        else:
+            raise FuraoError(f"image file not found: {pattern}")
+    return list(dict.fromkeys(found))
+
+
+def is_batch(patterns: Sequence[str]) -> bool:
+    """Whether the arguments name a batch (several, a folder or a glob), not one image."""
+    return len(patterns) > 1 or any(_has_magic(p) or Path(p).is_dir() for p in patterns)
+
+
+def output_names(settings: BakeSettings, stem: str) -> dict[str, str]:
+    """Each map's and pack's file name, relative to the output folder."""
+    ext = FORMATS[settings.format]
+    names = {m: settings.name.format(stem=stem, map=m, ext=ext) for m in settings.maps}
+    for pack in settings.packs:
+        p = Path(pack.filename)
+        names[pack.filename] = (pack.filename.format(stem=stem) if "{" in pack.filename else
+                                settings.name.format(stem=stem, map=p.stem, ext=p.suffix[1:]))
+    return names
+
+
+def _stem(source: str | None) -> str:
+    return BUILTIN_STEM if source is None else Path(source).stem
+
+
+def outputs_complete(source: str | None, targets: Iterable[str | os.PathLike[str]]) -> bool:
+    """Whether every target exists and is at least as new as the input (never for the
+    built-in fur, which has no input file)."""
+    if source is None:
+        return False
+    src = os.stat(source).st_mtime_ns
+    for target in targets:
+        try:
+            if os.stat(target).st_mtime_ns < src:
+                return False
+        except FileNotFoundError:
+            return False
+    return True
+
+
+def _load(source: str | None, settings: BakeSettings) -> HeightMap:
+    common = {"blur_sigma": settings.blur_sigma}
+    if source is None:
+        hm = HeightMap.from_sample(settings.sample_size, settings.sample_seed,
+                                   edge=settings.edge or "wrap", **common)
+        hm = hm.with_options(invert=settings.invert, normalize=settings.normalize)
+    else:
+        hm = HeightMap.from_image(source, invert=settings.invert, normalize=settings.normalize,
+                                  edge=settings.edge or "clamp", **common)
+    return hm.make_tileable() if settings.make_tileable else hm
+
+
+def _bits(settings: BakeSettings, name: str, sixteen_bit_input: bool) -> int:
+    if settings.bits is not None:
+        return settings.bits
+    if sixteen_bit_input and name in ("albedo", "composite"):
+        return 16
+    return DEFAULT_BITS.get(name, 8)
+
+
+def _writer(image: np.ndarray, bits: int, fmt: str) -> Callable[[Path], None]:
+    def write(tmp: Path) -> None:
+        write_map(tmp, image, bits=bits, fmt=fmt)
+
+    return write
+
+
+def _summary(hm: HeightMap, result: object, settings: BakeSettings) -> str:
+    from . import __version__
+
+    h, w = hm.shape
+    timings = result.timings  # type: ignore[attr-defined]
+    total = result.total_seconds  # type: ignore[attr-defined]
+    return "\n".join([
+        f"furao {__version__}: {hm.source}",
+        f"backend {result.backend}, {w}×{h} px, {settings.precision}",  # type: ignore[attr-defined]
+        "timings (ms): " + ", ".join(f"{k} {v * 1e3:.2f}" for k, v in timings.items())
+        + f"; total {total * 1e3:.1f} (a backend's first frame includes building its "
+        "kernels; see 'furao bench' for steady-state times)",
+        result.plan.explain(),  # type: ignore[attr-defined]
+    ])
+
+
+def bake_one(source: str | None, settings: BakeSettings, outdir: str,
+             catch: bool = True) -> BakeOutcome:
+    """Render and write one image's output set; with ``catch`` an error is returned in the
+    outcome instead of raised."""
+    from .pipeline import render
+
+    start = time.perf_counter()
+    outcome = BakeOutcome(source=source)
+    try:
+        hm = _load(source, settings)
+        result = render(hm, ssao=settings.ssao, phong=settings.phong, backend=settings.backend,
+                        precision=settings.precision, outputs=settings.render_outputs)
+        wanted = tuple(dict.fromkeys([*settings.maps,
+                                      *(m for p in settings.packs for m in p.maps)]))
+        maps = make_maps(result, wanted, image=hm.image, height_scale=settings.ssao.height_scale,
+                         edge=hm.edge, normal_y=settings.normal_y,
+                         cavity_scale=settings.cavity_scale,
+                         ao_label=f"AO ({settings.ssao.method}, N={settings.ssao.samples})")
+        deep = hm.image.dtype == np.uint16
+        names = output_names(settings, _stem(source))
+        files = {names[m]: _writer(maps[m], _bits(settings, m, deep), settings.format)
+                 for m in settings.maps}
+        for pack in settings.packs:
+            from .maps import pack_channels
+
+            bits = settings.bits or max(_bits(settings, m, deep) for m in pack.maps)
+            files[names[pack.filename]] = _writer(pack_channels(pack, maps), bits,
+                                                  map_format(pack.filename))
+        written = write_output_set(outdir, files)
+        outcome.files = [str(p) for p in written]
+        outcome.report = _summary(hm, result, settings)
+    except Exception as exc:  # noqa: BLE001 - one image's failure is data for the batch
+        if not catch:
+            raise
+        outcome.error = str(exc) or type(exc).__name__
+        if not isinstance(exc, (FuraoError, ValueError, OSError)):
+            outcome.error = f"{type(exc).__name__}: {outcome.error}"
+    outcome.seconds = time.perf_counter() - start
+    return outcome
+
+
+def plan_batch(sources: Sequence[str | None], settings: BakeSettings, outdir: str,
+               force: bool = False) -> tuple[list[str | None], list[str]]:
+    """(to render, skipped as complete); raises when two images would write the same file."""
+    owner: dict[str, str | None] = {}
+    todo: list[str | None] = []
+    skipped: list[str] = []
+    for source in sources:
+        targets = []
+        for rel in output_names(settings, _stem(source)).values():
+            if rel in owner:
+                raise FuraoError(f"{owner[rel] or 'the built-in fur'} and "
+                                 f"{source or 'the built-in fur'} would both write {rel}: "
+                                 "give --name a template that tells them apart")
+            owner[rel] = source
+            targets.append(Path(outdir) / rel)
+        if not force and source is not None and outputs_complete(source, targets):
+            skipped.append(source)
+        else:
+            todo.append(source)
+    return todo, skipped
+
+
+Runner = Callable[[list[str | None], BakeSettings, str], Iterator[BakeOutcome]]
+
+
+def _serial(todo: list[str | None], settings: BakeSettings, outdir: str,
+            catch: bool = True) -> Iterator[BakeOutcome]:
+    for source in todo:
+        yield bake_one(source, settings, outdir, catch)
+
+
+def _processes(jobs: int) -> Runner:
+    def run(todo: list[str | None], settings: BakeSettings,
+            outdir: str) -> Iterator[BakeOutcome]:
+        context = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=context) as pool:
+            futures = {pool.submit(bake_one, s, settings, outdir): s for s in todo}
+            for future in concurrent.futures.as_completed(futures):
+                yield _collect(futures[future], future.result)
+
+    return run
+
+
+def _collect(source: str | None, result: Callable[[], BakeOutcome]) -> BakeOutcome:
+    """A task's outcome, or a failed one when the task itself died (a lost worker)."""
+    try:
+        return result()
+    except Exception as exc:  # noqa: BLE001 - a lost task fails alone
+        return BakeOutcome(source=source, error=f"task failed: {type(exc).__name__}: {exc}")
+
+
+def _dask(address: str) -> Runner:
+    def run(todo: list[str | None], settings: BakeSettings,
+            outdir: str) -> Iterator[BakeOutcome]:
+        try:
+            from distributed import Client, LocalCluster, as_completed
+        except ImportError:
+            raise FuraoError("--cluster needs dask.distributed: pip install 'furao[cluster]'") \
+                from None
+        if address.startswith("local:"):
+            count = address.partition(":")[2]
+            if not count.isdigit() or int(count) < 1:
+                raise FuraoError(f"--cluster {address!r}: expected local:N with N >= 1")
+            cluster = LocalCluster(n_workers=int(count), threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address=None)
+            client = Client(cluster)
+        else:
+            cluster = None
+            try:
+                client = Client(address, timeout="30s")
+            except OSError as exc:
+                raise FuraoError(f"cannot reach the Dask scheduler at {address}: {exc}") \
+                    from None
+        try:
+            futures = {client.submit(bake_one, s, settings, outdir, pure=False,
+                                     key=f"furao-bake-{i}-{_stem(s)}"): s
+                       for i, s in enumerate(todo)}
+            for future in as_completed(futures):
+                yield _collect(futures[future], future.result)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+    return run
+
+
+def run_batch(sources: Sequence[str | None], settings: BakeSettings, outdir: str | os.PathLike[str],
+              *, jobs: int = 1, cluster: str | None = None, force: bool = False,
+              progress: bool = True, catch: bool = True) -> BatchReport:
+    """Bake every source (a path, or None for the built-in fur) into ``outdir``.
+
+    ``jobs`` local processes, or ``cluster`` (a scheduler address or "local:N"); ``catch =
+    False`` (serial only) lets the first error propagate, as a one-image run does.
+    """
+    from tqdm import tqdm
+
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise FuraoError(f"jobs = {jobs!r} is out of range: must be an integer >= 1")
+    out = str(Path(outdir).absolute())
+    todo, skipped = plan_batch(sources, settings, out, force)
+    report = BatchReport(skipped=skipped)
+    start = time.perf_counter()
+    if cluster is not None:
+        runner: Runner = _dask(cluster)
+    elif jobs > 1 and len(todo) > 1:
+        runner = _processes(min(jobs, len(todo)))
+    else:
+        def runner(t: list[str | None], s: BakeSettings, o: str) -> Iterator[BakeOutcome]:
+            return _serial(t, s, o, catch)
+    bar = tqdm(total=len(todo), unit="image", disable=not progress or not todo,
+               file=sys.stderr, dynamic_ncols=True)
+    with bar:
+        for outcome in runner(todo, settings, out):
+            (report.failed if outcome.error else report.done).append(outcome)
+            bar.set_postfix(failed=len(report.failed), refresh=False)
+            bar.update()
+    report.seconds = time.perf_counter() - start
+    order = {s: i for i, s in enumerate(todo)}
+    report.done.sort(key=lambda o: order[o.source])
+    report.failed.sort(key=lambda o: order[o.source])
+    return report

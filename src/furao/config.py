@@ -1,0 +1,160 @@
+"""Config files for ``furao render``: TOML in, TOML out, checked against the command's options.
+
+A config file holds any of the command's long options as top-level keys, spelled as on the
+command line without the dashes (``height-scale = 24.0``; ``height_scale`` is accepted
+too), plus ``inputs`` for the images. Values are checked the way the flags are: an unknown
+key or a bad value is a one-line error naming the file and the key. The layers, each
+overriding the one before: built-in defaults, the config's ``preset``, the config's other
+keys, a ``--preset`` flag, then every explicit flag. ``--save-config`` writes the effective
+options of a run, which read back give the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from .io import write_bytes
+from .presets import preset_fields
+from .validation import FuraoError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+#: Options never read from or written to a config file.
+NOT_SAVED = frozenset({"help", "config", "save_config"})
+
+
+def _actions(parser: argparse.ArgumentParser) -> dict[str, argparse.Action]:
+    return {a.dest: a for a in parser._actions if a.dest not in NOT_SAVED
+            and a.dest != argparse.SUPPRESS}
+
+
+def read_config(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The top-level table of a TOML file; one-line errors for a missing or invalid file."""
+    p = Path(path)
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise FuraoError(f"config file not found: {p}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise FuraoError(f"config file {p} is not valid TOML: {exc}") from None
+
+
+def _scalar(action: argparse.Action, value: Any) -> Any:
+    """One value converted like its flag would be; raises ValueError with the reason."""
+    kind = action.type
+    if isinstance(value, (dict, list)) or isinstance(value, bool) and kind is not None:
+        raise ValueError(f"expected a single {getattr(kind, '__name__', 'value')}, "
+                         f"got {value!r}")
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"expected an integer, got {value!r}")
+    elif kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"expected a number, got {value!r}")
+        value = float(value)
+    elif kind is not None:
+        try:
+            value = kind(str(value))
+        except (argparse.ArgumentTypeError, ValueError) as exc:
+            raise ValueError(str(exc)) from None
+    elif not isinstance(value, str):
+        raise ValueError(f"expected a string, got {value!r}")
+    if action.choices is not None and value not in action.choices:
+        raise ValueError(f"{value!r} is not one of " + ", ".join(map(str, action.choices)))
+    return value
+
+
+def _convert(action: argparse.Action, value: Any) -> Any:
+    if action.nargs == 0:  # store_true / store_false
+        if not isinstance(value, bool):
+            raise ValueError(f"expected true or false, got {value!r}")
+        return value
+    if action.nargs in ("*", "+") or isinstance(action, argparse._AppendAction):
+        items = value if isinstance(value, list) else [value]
+        return [_scalar(action, v) for v in items]
+    if isinstance(value, list) and action.type is not None and action.type not in (int, float):
+        value = ",".join(str(v) for v in value)  # a vector or size written as an array
+    return _scalar(action, value)
+
+
+def check_config(parser: argparse.ArgumentParser, values: Mapping[str, Any],
+                 source: str) -> dict[str, Any]:
+    """Config keys as the parser's destinations with checked, converted values."""
+    actions = _actions(parser)
+    out: dict[str, Any] = {}
+    for key, value in values.items():
+        dest = key.replace("-", "_")
+        if dest not in actions:
+            raise FuraoError(f"{source}: unknown key {key!r} (keys are the long options of "
+                             "'furao render' without the dashes)")
+        try:
+            out[dest] = _convert(actions[dest], value)
+        except ValueError as exc:
+            raise FuraoError(f"{source}: bad value for key {key!r}: {exc}") from None
+    return out
+
+
+def _preset_defaults(parser: argparse.ArgumentParser, name: str) -> dict[str, Any]:
+    actions = _actions(parser)
+    fields = preset_fields(name)
+    missing = [f for f in fields if f not in actions]
+    if missing:
+        raise FuraoError(f"preset {name!r} sets {', '.join(missing)}, which have no option")
+    return fields
+
+
+def layered_defaults(parser: argparse.ArgumentParser, config: str | None,
+                     preset: str | None) -> dict[str, Any]:
+    """The defaults a run starts from: the config file's preset, then its keys, then the
+    ``--preset`` flag (explicit flags still override all of them)."""
+    layer: dict[str, Any] = {}
+    if config is not None:
+        values = check_config(parser, read_config(config), str(config))
+        if values.get("preset") is not None:
+            layer.update(_preset_defaults(parser, values["preset"]))
+        layer.update(values)
+    if preset is not None:
+        layer.update(_preset_defaults(parser, preset))
+        layer["preset"] = preset
+    return layer
+
+
+def reparse(parser: argparse.ArgumentParser, command: argparse.ArgumentParser,
+            argv: Sequence[str] | None, args: argparse.Namespace) -> argparse.Namespace:
+    """Parse ``argv`` again with the config and preset layers as ``command``'s defaults."""
+    if getattr(args, "config", None) is None and getattr(args, "preset", None) is None:
+        return args
+    command.set_defaults(**layered_defaults(command, args.config, args.preset))
+    return parser.parse_args(argv)
+
+
+def effective_options(command: argparse.ArgumentParser,
+                      args: argparse.Namespace) -> dict[str, Any]:
+    """Every option of a parsed run as TOML-ready values (None left out), keyed as in a
+    config file."""
+    options: dict[str, Any] = {}
+    for dest in _actions(command):
+        value = getattr(args, dest, None)
+        if value is None:
+            continue
+        if isinstance(value, tuple):
+            value = list(value)
+        options[dest.replace("_", "-")] = value
+    return options
+
+
+def save_config(path: str | os.PathLike[str], options: Mapping[str, Any]) -> Path:
+    """Write ``options`` as a TOML file, atomically."""
+    try:
+        import tomli_w
+    except ImportError:
+        raise FuraoError("--save-config needs the tomli-w package") from None
+    return write_bytes(path, tomli_w.dumps(dict(options)).encode("utf-8"))
