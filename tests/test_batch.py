@@ -1,0 +1,132 @@
+"""Batch baking: inputs, naming, failures, skipping complete outputs, local processes."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from furao.batch import BakeSettings, find_images, outputs_complete, run_batch
+from furao.cli import main
+from furao.io import read_image, write_png
+from furao.params import SSAOParams
+from furao.validation import FuraoError
+
+FAST = ["--backend", "numpy", "--samples", "4", "--no-progress"]
+
+
+def _images(folder: Path, count: int, size: int = 20) -> list[Path]:
+    rng = np.random.default_rng(7)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for i in range(count):
+        paths.append(folder / f"img{i:02d}.png")
+        write_png(paths[-1], rng.integers(0, 256, (size, size + i, 3), dtype=np.uint8))
+    return paths
+
+
+def test_find_images_takes_files_folders_and_globs(tmp_path: Path) -> None:
+    a = _images(tmp_path / "a", 3)
+    b = _images(tmp_path / "b", 2)
+    (tmp_path / "a" / "notes.txt").write_text("not an image")
+    found = find_images([str(b[1]), str(tmp_path / "a"), str(tmp_path / "b" / "*.png")])
+    assert found == [b[1], *a, b[0]]  # in order, each once
+    with pytest.raises(FuraoError, match="image file not found"):
+        find_images([str(tmp_path / "missing.png")])
+    with pytest.raises(FuraoError, match="no image file matches"):
+        find_images([str(tmp_path / "*.jpg")])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FuraoError, match="no image file"):
+        find_images([str(tmp_path / "empty")])
+
+
+def test_batch_renders_every_image_and_lists_the_failure(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    images = _images(tmp_path / "in", 3)
+    (tmp_path / "in" / "broken.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+    out = tmp_path / "out"
+    assert main(["render", str(tmp_path / "in"), "-o", str(out), *FAST]) == 1
+    text = capsys.readouterr().out
+    assert "rendered 3" in text and "failed 1" in text and "broken.png: cannot read image" in text
+    for image in images:
+        assert sorted(p.name for p in (out / image.stem).iterdir()) == sorted(
+            f"{m}.png" for m in ("height", "ao", "albedo", "composite", "normal", "cavity",
+                                 "panel"))
+        assert read_image(out / image.stem / "ao.png").shape == read_image(image).shape[:2]
+    assert not (out / "broken").exists()
+
+
+def test_name_template_and_outputs_selection(tmp_path: Path) -> None:
+    _images(tmp_path / "in", 2)
+    out = tmp_path / "out"
+    assert main(["render", str(tmp_path / "in" / "*.png"), "-o", str(out), *FAST,
+                 "--name", "{stem}_{map}.{ext}", "--outputs", "ao,normal",
+                 "--pack", "{stem}-orm.png=R:ao,G:normal.g"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == [
+        "img00-orm.png", "img00_ao.png", "img00_normal.png",
+        "img01-orm.png", "img01_ao.png", "img01_normal.png"]
+
+
+def test_same_stems_in_two_folders_are_an_error_not_an_overwrite(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _images(tmp_path / "a", 1)
+    _images(tmp_path / "b", 1)
+    assert main(["render", str(tmp_path / "a"), str(tmp_path / "b"), "-o",
+                 str(tmp_path / "o"), *FAST]) == 2
+    assert "would both write img00/height.png" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_rerun_skips_complete_outputs_until_input_is_newer_or_forced(tmp_path: Path) -> None:
+    images = _images(tmp_path / "in", 2)
+    settings = BakeSettings(ssao=SSAOParams(samples=4), backend="numpy", maps=("ao", "height"))
+    out = tmp_path / "out"
+    first = run_batch([str(p) for p in images], settings, out, progress=False)
+    assert len(first.done) == 2 and not first.skipped
+    ao = out / "img00" / "ao.png"
+    assert outputs_complete(str(images[0]), [ao, out / "img00" / "height.png"])
+    stamp = ao.stat().st_mtime_ns
+    again = run_batch([str(p) for p in images], settings, out, progress=False)
+    assert not again.done and again.skipped == [str(p) for p in images]
+    assert ao.stat().st_mtime_ns == stamp
+    (out / "img01" / "height.png").unlink()  # incomplete set
+    future = stamp + 10**9
+    os.utime(images[0], ns=(future, future))  # input newer than its outputs
+    third = run_batch([str(p) for p in images], settings, out, progress=False)
+    assert sorted(o.source for o in third.done) == sorted(str(p) for p in images)
+    forced = run_batch([str(p) for p in images], settings, out, progress=False, force=True)
+    assert len(forced.done) == 2
+
+
+def test_local_processes_match_serial_bit_for_bit(tmp_path: Path) -> None:
+    images = [str(p) for p in _images(tmp_path / "in", 4)]
+    settings = BakeSettings(ssao=SSAOParams(samples=4), backend="numpy",
+                            maps=("ao", "composite", "normal"))
+    serial = run_batch(images, settings, tmp_path / "serial", progress=False)
+    jobs = run_batch(images, settings, tmp_path / "jobs", jobs=2, progress=False)
+    assert len(serial.done) == len(jobs.done) == 4
+    for path in sorted((tmp_path / "serial").rglob("*.png")):
+        twin = tmp_path / "jobs" / path.relative_to(tmp_path / "serial")
+        assert path.read_bytes() == twin.read_bytes()
+
+
+def test_bad_batch_settings_are_one_line_errors() -> None:
+    with pytest.raises(FuraoError, match="unknown map"):
+        BakeSettings(maps=("bump",))
+    with pytest.raises(FuraoError, match="bit depth"):
+        BakeSettings(bits=12)
+    with pytest.raises(FuraoError, match="not a valid template"):
+        BakeSettings(name="{stem}/{mapp}.{ext}")
+    with pytest.raises(FuraoError, match="jobs"):
+        run_batch([None], BakeSettings(), "unused", jobs=0)
+
+
+def test_single_corrupt_image_keeps_the_one_line_error(tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "bad.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+    assert main(["render", str(tmp_path / "bad.png"), "-o", str(tmp_path / "o"), *FAST,
+                 "--jobs", "2"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("furao: error: cannot read image") and err.count("\n") == 1

@@ -1,0 +1,105 @@
+"""Presets and TOML config files for `furao render`."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+from furao import SSAOParams
+from furao.cli import main
+from furao.presets import PRESETS, preset_fields, table_markdown
+from furao.validation import FuraoError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+FAST = ["--backend", "numpy", "--size", "16", "--no-progress", "--outputs", "ao"]
+
+
+def _saved(path: Path) -> dict[str, object]:
+    return tomllib.loads(path.read_text())
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_api_presets_are_the_table(name: str) -> None:
+    params = SSAOParams.preset(name)
+    for key, value in PRESETS[name].fields.items():
+        assert getattr(params, key) == value
+    assert SSAOParams.preset(name, radius=5.0).radius == 5.0
+
+
+def test_unknown_preset_is_an_error() -> None:
+    with pytest.raises(FuraoError, match="unknown preset 'best'"):
+        SSAOParams.preset("best")
+    assert preset_fields("default")["samples"] == SSAOParams().samples
+
+
+def test_cli_preset_then_explicit_flags(tmp_path: Path) -> None:
+    saved = tmp_path / "run.toml"
+    assert main(["render", "-o", str(tmp_path / "o"), *FAST, "--preset", "draft",
+                 "--save-config", str(saved)]) == 0
+    options = _saved(saved)
+    assert (options["preset"], options["method"], options["samples"], options["blur"]) == (
+        "draft", "sao", 8, 0)
+    assert main(["render", "-o", str(tmp_path / "o"), *FAST, "--preset", "draft",
+                 "--samples", "16", "--save-config", str(saved)]) == 0
+    assert _saved(saved)["samples"] == 16 and _saved(saved)["method"] == "sao"
+
+
+def test_config_is_read_flags_override_it_and_a_saved_run_replays(tmp_path: Path) -> None:
+    config = tmp_path / "bake.toml"
+    config.write_text('preset = "quality"\nsamples = 12\nheight-scale = 10.0\n'
+                      'outputs = ["ao", "height"]\nlight = [0.1, -0.2, -1.0]\n')
+    saved = tmp_path / "effective.toml"
+    assert main(["render", "-o", str(tmp_path / "a"), "--backend", "numpy", "--size", "16",
+                 "--no-progress", "--config", str(config), "--radius", "6",
+                 "--save-config", str(saved)]) == 0
+    options = _saved(saved)
+    assert options["method"] == "hemisphere" and options["blur"] == 0  # from the preset
+    assert options["samples"] == 12 and options["height-scale"] == 10.0  # the file's keys
+    assert options["radius"] == 6.0  # the flag
+    assert options["outputs"] == ["ao", "height"]
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["ao.png", "height.png"]
+    # the saved file alone (with another output folder) gives the same files
+    assert main(["render", "--config", str(saved), "-o", str(tmp_path / "b")]) == 0
+    for name in ("ao.png", "height.png"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("samplez = 3", "unknown key 'samplez'"),
+    ('samples = "many"', "bad value for key 'samples': expected an integer"),
+    ("radius = true", "bad value for key 'radius'"),
+    ('method = "foo"', "bad value for key 'method'"),
+    ("make-tileable = 1", "bad value for key 'make-tileable': expected true or false"),
+    ("light = [1, 2]", "bad value for key 'light'"),
+    ('preset = "best"', "bad value for key 'preset'"),
+    ("samples = ", "is not valid TOML"),
+])
+def test_bad_config_is_a_one_line_error_naming_the_key(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str, message: str) -> None:
+    config = tmp_path / "bad.toml"
+    config.write_text(text + "\n")
+    assert main(["render", "--config", str(config), "-o", str(tmp_path / "o"), *FAST]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("furao: error: ") and message in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_missing_config_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["render", "--config", str(tmp_path / "none.toml")]) == 2
+    assert "config file not found" in capsys.readouterr().err
+
+
+def test_preset_table_reads_bench_error_rows() -> None:
+    rows = [{"backend": "numpy", "method": f["method"], "samples": f["samples"],
+             "blur": f["blur"], "reference_rmse": 0.25 + i, "reference_corr": 0.5,
+             "time_ms": 2.0} for i, f in enumerate(p.fields for p in PRESETS.values())]
+    table = table_markdown({"rows": rows[1:], "config": {"size": 64}}, "numpy")
+    lines = table.splitlines()
+    assert "ms at 64²" in lines[0] and len(lines) == 2 + len(PRESETS)
+    assert "not measured" in lines[2] and "| 1.2500 |" in lines[3]
