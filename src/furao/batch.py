@@ -23,14 +23,27 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .heightmap import HeightMap
 from .io import map_format, write_map, write_output_set
-from .maps import CAVITY_SCALE, DEFAULT_BITS, MAP_NAMES, MAP_NEEDS, NORMAL_Y, Pack, make_maps
+from .maps import (
+    CAVITY_SCALE,
+    DEFAULT_BITS,
+    MAP_NAMES,
+    MAP_NEEDS,
+    NORMAL_Y,
+    Pack,
+    make_maps,
+    pack_channels,
+)
 from .params import PhongComposite, SSAOParams
 from .validation import FuraoError
+
+if TYPE_CHECKING:
+    from .pipeline import RenderResult
 
 #: File extensions a folder argument is searched for.
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
@@ -219,19 +232,17 @@ def _writer(image: np.ndarray, bits: int, fmt: str) -> Callable[[Path], None]:
     return write
 
 
-def _summary(hm: HeightMap, result: object, settings: BakeSettings) -> str:
+def _summary(hm: HeightMap, result: RenderResult, settings: BakeSettings) -> str:
     from . import __version__
 
     h, w = hm.shape
-    timings = result.timings  # type: ignore[attr-defined]
-    total = result.total_seconds  # type: ignore[attr-defined]
     return "\n".join([
         f"furao {__version__}: {hm.source}",
-        f"backend {result.backend}, {w}×{h} px, {settings.precision}",  # type: ignore[attr-defined]
-        "timings (ms): " + ", ".join(f"{k} {v * 1e3:.2f}" for k, v in timings.items())
-        + f"; total {total * 1e3:.1f} (a backend's first frame includes building its "
-        "kernels; see 'furao bench' for steady-state times)",
-        result.plan.explain(),  # type: ignore[attr-defined]
+        f"backend {result.backend}, {w}×{h} px, {settings.precision}",
+        "timings (ms): " + ", ".join(f"{k} {v * 1e3:.2f}" for k, v in result.timings.items())
+        + f"; total {result.total_seconds * 1e3:.1f} (a backend's first frame includes "
+        "building its kernels; see 'furao bench' for steady-state times)",
+        result.plan.explain(),
     ])
 
 
@@ -258,8 +269,6 @@ def bake_one(source: str | None, settings: BakeSettings, outdir: str,
         files = {names[m]: _writer(maps[m], _bits(settings, m, deep), settings.format)
                  for m in settings.maps}
         for pack in settings.packs:
-            from .maps import pack_channels
-
             bits = settings.bits or max(_bits(settings, m, deep) for m in pack.maps)
             files[names[pack.filename]] = _writer(pack_channels(pack, maps), bits,
                                                   map_format(pack.filename))
@@ -350,11 +359,15 @@ def _dask(address: str) -> Runner:
                 raise FuraoError(f"cannot reach the Dask scheduler at {address}: {exc}") \
                     from None
         try:
-            futures = {client.submit(bake_one, s, settings, outdir, pure=False,
+            # workers elsewhere need absolute paths (on storage they share with the client)
+            futures = {client.submit(bake_one, None if s is None else str(Path(s).absolute()),
+                                     settings, outdir, pure=False,
                                      key=f"furao-bake-{i}-{_stem(s)}"): s
                        for i, s in enumerate(todo)}
             for future in as_completed(futures):
-                yield _collect(futures[future], future.result)
+                outcome = _collect(futures[future], future.result)
+                outcome.source = futures[future]
+                yield outcome
         finally:
             client.close()
             if cluster is not None:

@@ -376,7 +376,7 @@ def raycast(mesh: Mesh, frame: RayFrame, caster: str = "warp:cpu") -> GBuffer:
             return raycast_warp(mesh, frame, device)
         except ImportError:
             raise FuraoError("the Warp ray caster needs warp-lang: pip install "
-                             "'furao[mesh]'") from None
+                             "'furao[warp]'") from None
         except (ValueError, RuntimeError) as exc:
             raise FuraoError(f"ray caster {caster!r}: {exc}") from None
     raise FuraoError(f"unknown ray caster {caster!r}: use 'numpy', 'warp:cpu' or 'warp:cuda:N'")
