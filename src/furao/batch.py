@@ -39,7 +39,7 @@ from .maps import (
     make_maps,
     pack_channels,
 )
-from .params import PhongComposite, SSAOParams
+from .params import Edge, PhongComposite, SSAOParams
 from .validation import FuraoError
 
 if TYPE_CHECKING:
@@ -65,7 +65,7 @@ class BakeSettings:
     blur_sigma: float = 2.0
     invert: bool = False
     normalize: bool = False
-    edge: str | None = None
+    edge: Edge | None = None
     """Border addressing; None: clamp for photos, wrap for the built-in fur."""
     make_tileable: bool = False
     backend: str | None = None

@@ -60,7 +60,7 @@ def _scalar(action: argparse.Action, value: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f"expected a number, got {value!r}")
         value = float(value)
-    elif kind is not None:
+    elif callable(kind):
         try:
             value = kind(str(value))
         except (argparse.ArgumentTypeError, ValueError) as exc:

@@ -78,7 +78,7 @@ def cavity_map(height: np.ndarray, height_scale: float, scale: float = CAVITY_SC
     if not np.isfinite(scale) or scale <= 0:
         raise FuraoError(f"cavity scale = {scale!r} is out of range: must be > 0 px")
     h = np.asarray(height, dtype=np.float64)
-    mean = backends.get("numpy", "float64").blur(h, float(scale), edge)
+    mean = backends.get("numpy", "float64").blur(h, float(scale), edge)  # type: ignore[arg-type]
     return 0.5 + 0.5 * np.tanh(height_scale * (h - mean) / scale)
 
 
