@@ -103,3 +103,16 @@ def test_preset_table_reads_bench_error_rows() -> None:
     lines = table.splitlines()
     assert "ms at 64²" in lines[0] and len(lines) == 2 + len(PRESETS)
     assert "not measured" in lines[2] and "| 1.2500 |" in lines[3]
+
+
+def test_preset_table_is_rewritten_between_its_markers(tmp_path: Path) -> None:
+    from furao.presets import update_doc
+
+    doc = tmp_path / "maps.md"
+    doc.write_text("intro\n<!-- presets:table -->\nold\n<!-- /presets:table -->\nafter\n")
+    update_doc(doc, "| new |")
+    assert doc.read_text() == ("intro\n<!-- presets:table -->\n| new |\n"
+                               "<!-- /presets:table -->\nafter\n")
+    doc.write_text("no markers\n")
+    with pytest.raises(FuraoError, match="markers"):
+        update_doc(doc, "| new |")

@@ -4,8 +4,8 @@ The table is data: :data:`PRESETS` maps a name to the :class:`~furao.SSAOParams`
 sets (every other field keeps its default). ``SSAOParams.preset(name)`` and ``furao render
 --preset NAME`` read it. Each preset's error against the ray-marched reference AO and its
 time come from ``furao bench error`` (benchmarks/results/error.json);
-``python -m furao.presets [error.json] [--backend NAME]`` prints them as the table in
-docs/maps.md.
+``python -m furao.presets [error.json] [--backend NAME] [--doc docs/maps.md]`` prints
+them as the table in docs/maps.md (or rewrites it there).
 """
 
 from __future__ import annotations
@@ -77,12 +77,28 @@ def table_markdown(result: Mapping[str, Any], backend: str = "opencl:pocl") -> s
     return "\n".join(lines)
 
 
+def update_doc(doc: Path, table: str) -> None:
+    """Replace the text between ``<!-- presets:table -->`` and ``<!-- /presets:table -->``."""
+    text = doc.read_text(encoding="utf-8")
+    start, end = "<!-- presets:table -->", "<!-- /presets:table -->"
+    if start not in text or end not in text:
+        raise FuraoError(f"{doc} has no {start} … {end} markers")
+    head, rest = text.split(start, 1)
+    doc.write_text(head + start + "\n" + table + "\n" + end + rest.split(end, 1)[1],
+                   encoding="utf-8")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="print the preset table from bench error")
     parser.add_argument("result", nargs="?", default="benchmarks/results/error.json")
     parser.add_argument("--backend", default="opencl:pocl")
+    parser.add_argument("--doc", type=Path, help="rewrite the table in this Markdown file")
     args = parser.parse_args(argv)
-    print(table_markdown(json.loads(Path(args.result).read_text()), args.backend))
+    table = table_markdown(json.loads(Path(args.result).read_text()), args.backend)
+    if args.doc is not None:
+        update_doc(args.doc, table)
+    else:
+        print(table)
     return 0
 
 
