@@ -140,6 +140,14 @@ class BatchReport:
     def ok(self) -> bool:
         return not self.failed
 
+    def summary(self) -> str:
+        """Counts, time, and one line per failed image with its error."""
+        lines = [f"rendered {len(self.done)}, skipped {len(self.skipped)} (outputs complete "
+                 f"and newer than the input; --force redoes them), failed {len(self.failed)};"
+                 f" {self.seconds:.1f} s"]
+        lines += [f"  failed: {o.source or 'the built-in fur'}: {o.error}" for o in self.failed]
+        return "\n".join(lines)
+
 
 def _has_magic(pattern: str) -> bool:
     return any(c in pattern for c in "*?[")

@@ -154,10 +154,6 @@ def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongCompos
         name=args.name or (BATCH_NAME if batch else SINGLE_NAME), format=args.format,
         bits=args.bit_depth, normal_y=args.normal_y, cavity_scale=args.cavity_scale,
         sample_size=512 if args.size is None else args.size, sample_seed=args.seed)
-    if args.save_config:
-        from .config import effective_options, save_config
-
-        save_config(args.save_config, effective_options(args.command_parser, args))
     report = run_batch(sources, settings, args.outdir, jobs=args.jobs, cluster=args.cluster,
                        force=args.force, progress=batch and not args.no_progress,
                        catch=batch or args.jobs > 1 or args.cluster is not None)
@@ -167,11 +163,7 @@ def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongCompos
         return 0
     if not batch and report.failed:
         raise FuraoError(report.failed[0].error or "failed")
-    print(f"rendered {len(report.done)}, skipped {len(report.skipped)} (outputs complete and "
-          f"newer than the input; --force redoes them), failed {len(report.failed)}; "
-          f"{report.seconds:.1f} s")
-    for outcome in report.failed:
-        print(f"  failed: {outcome.source}: {outcome.error}")
+    print(report.summary())
     return 1 if report.failed else 0
 
 
@@ -192,6 +184,10 @@ def _render(args: argparse.Namespace) -> int:
                            light_dir=args.light)
     if args.model is None and args.turntable:
         raise FuraoError("--turntable needs --model")
+    if args.save_config:
+        from .config import effective_options, save_config
+
+        save_config(args.save_config, effective_options(args.command_parser, args))
     if args.model is None:
         return _render_batch(args, ssao, phong)
     if len(args.inputs) > 1:
@@ -205,6 +201,8 @@ def _render(args: argparse.Namespace) -> int:
     else:
         hm = HeightMap.from_image(args.image, blur_sigma=args.sigma, invert=args.invert,
                                   normalize=args.normalize, edge=args.edge or "clamp")
+    if args.make_tileable:
+        hm = hm.make_tileable()
     from .scene.command import render_model
 
     return render_model(args, hm, ssao, phong)
