@@ -116,3 +116,16 @@ def test_preset_table_is_rewritten_between_its_markers(tmp_path: Path) -> None:
     doc.write_text("no markers\n")
     with pytest.raises(FuraoError, match="markers"):
         update_doc(doc, "| new |")
+
+
+def test_saved_frame_size_and_light_read_back(tmp_path: Path) -> None:
+    import argparse
+
+    from furao.cli import build_parser
+    from furao.config import check_config
+
+    parser = build_parser()
+    render = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    command = render.choices["render"]
+    values = check_config(command, {"size": [96, 64], "light": [0, 0, -1]}, "t.toml")
+    assert values == {"size": (96, 64), "light": (0.0, 0.0, -1.0)}

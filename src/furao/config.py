@@ -81,7 +81,14 @@ def _convert(action: argparse.Action, value: Any) -> Any:
         items = value if isinstance(value, list) else [value]
         return [_scalar(action, v) for v in items]
     if isinstance(value, list) and action.type is not None and action.type not in (int, float):
-        value = ",".join(str(v) for v in value)  # a vector or size written as an array
+        # a vector (x,y,z) or a frame size (WxH) written as an array
+        errors = []
+        for separator in (",", "x"):
+            try:
+                return _scalar(action, separator.join(str(v) for v in value))
+            except ValueError as exc:
+                errors.append(exc)
+        raise errors[0]
     return _scalar(action, value)
 
 
