@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -90,3 +91,18 @@ def test_heightmap_make_tileable_wraps() -> None:
     assert hm.edge == "wrap"
     after = seam_difference(hm.image)
     assert after["seam_x"] < 2 * after["interior_x"]
+
+
+def test_cli_make_tileable_bakes_a_tileable_height(tmp_path: Path) -> None:
+    from furao.cli import main
+    from furao.io import read_image, write_png
+
+    write_png(tmp_path / "photo.png", _photo(4))
+    for flag, name in (([], "plain"), (["--make-tileable"], "tiled")):
+        assert main(["render", str(tmp_path / "photo.png"), "-o", str(tmp_path / name),
+                     "--backend", "numpy", "--outputs", "height", *flag]) == 0
+    plain = seam_difference(read_image(tmp_path / "plain" / "height.png"))
+    tiled = seam_difference(read_image(tmp_path / "tiled" / "height.png"))
+    assert plain["seam_x"] > 2 * plain["interior_x"]
+    assert tiled["seam_x"] < 1.5 * tiled["interior_x"]
+    assert tiled["seam_y"] < 1.5 * tiled["interior_y"]
