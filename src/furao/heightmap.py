@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 
 from .backends.base import MAX_SIGMA
+from .deshade import DESHADES
+from .direction import DirectionOptions
 from .io import read_image
 from .params import EDGES, Edge, check_choice, check_real
 from .validation import FuraoError, alpha_mask, as_image
@@ -41,6 +43,13 @@ class HeightMap:
     """Float input is linear light (may exceed 1) instead of sRGB-encoded."""
     source: str | None = None
     """Where the image came from (a path), for reports."""
+    direction_options: DirectionOptions = field(default_factory=DirectionOptions)
+    """How the fur direction is estimated and edited (:mod:`furao.direction`)."""
+    deshade: str = "blur"
+    """De-shading: "blur" (albedo from the blurred L*) or "retinex" (the illumination divided
+    out of albedo and height; :mod:`furao.deshade`)."""
+    illumination_sigma: float = 12.0
+    """Retinex illumination scale: Gaussian σ of log Y, pixels, > 0 .. 1024."""
     _cache: dict[tuple[str, str], dict[str, Any]] = field(
         default_factory=dict, repr=False, compare=False
     )
@@ -50,6 +59,13 @@ class HeightMap:
         object.__setattr__(self, "blur_sigma",
                            check_real(o, "blur_sigma", self.blur_sigma, lo=0.0, hi=MAX_SIGMA))
         check_choice(o, "edge", self.edge, EDGES)
+        check_choice(o, "deshade", self.deshade, DESHADES)
+        object.__setattr__(self, "illumination_sigma",
+                           check_real(o, "illumination_sigma", self.illumination_sigma,
+                                      lo=0.0, lo_open=True, hi=MAX_SIGMA))
+        if not isinstance(self.direction_options, DirectionOptions):
+            raise FuraoError(f"{o}.direction_options must be furao.DirectionOptions, got "
+                             f"{type(self.direction_options).__name__}")
         for flag in ("invert", "normalize", "linear"):
             if not isinstance(getattr(self, flag), (bool, np.bool_)):
                 raise ValueError(f"{o}.{flag} = {getattr(self, flag)!r} is out of range: "
@@ -95,6 +111,13 @@ class HeightMap:
         """uint8 (H, W), 1 where alpha is 0 (no fur), or None when fully covered."""
         return alpha_mask(self.image)
 
+    @property
+    def direction(self) -> np.ndarray:
+        """The (edited) fur direction field (H, W, 2): angle θ in [0, π), confidence; NumPy."""
+        from .pipeline import render
+
+        return render(self, outputs="direction", backend="numpy").outputs["direction"]
+
     def cache_for(self, backend: str, precision: str) -> dict[str, Any]:
         """The kept texture-space results of one backend (the pipeline fills it)."""
         return self._cache.setdefault((backend, precision), {})
@@ -106,7 +129,8 @@ class HeightMap:
     def with_options(self, **changes: Any) -> HeightMap:
         """A copy with other options (and an empty cache)."""
         fields = {k: getattr(self, k) for k in
-                  ("image", "blur_sigma", "invert", "normalize", "edge", "linear", "source")}
+                  ("image", "blur_sigma", "invert", "normalize", "edge", "linear", "source",
+                   "direction_options", "deshade", "illumination_sigma")}
         unknown = set(changes) - set(fields)
         if unknown:
             raise FuraoError(f"HeightMap has no option(s) {', '.join(sorted(unknown))}")

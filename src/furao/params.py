@@ -16,10 +16,12 @@ import numpy as np
 Edge = Literal["clamp", "wrap"]
 Method = Literal["hemisphere", "sao"]
 Precision = Literal["float32", "float64"]
+Specular = Literal["phong", "kajiya-kay"]
 
 EDGES: tuple[str, ...] = ("clamp", "wrap")
 METHODS: tuple[str, ...] = ("hemisphere", "sao")
 PRECISIONS: tuple[str, ...] = ("float32", "float64")
+SPECULARS: tuple[str, ...] = ("phong", "kajiya-kay")
 
 #: Largest kernel any estimator accepts (the converged references use 4096).
 MAX_SAMPLES = 65536
@@ -170,9 +172,12 @@ class PhongComposite:
     """Linear RGB light colour, each >= 0."""
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """sRGB colour of masked pixels, each in [0, 1]."""
+    specular: Specular = "phong"
+    """"phong", or "kajiya-kay": the highlight along the strand tangent (furao.direction)."""
 
     def __post_init__(self) -> None:
         o = "PhongComposite"
+        check_choice(o, "specular", self.specular, SPECULARS)
         for name in ("ka", "kd", "ks"):
             _set(self, name, check_real(o, name, getattr(self, name), lo=0.0))
         _set(self, "shininess", check_real(o, "shininess", self.shininess, lo=0.0, lo_open=True))
@@ -182,6 +187,11 @@ class PhongComposite:
         if max(bg) > 1.0:
             raise _fail(o, "background", self.background, "3 numbers in [0, 1]")
         _set(self, "background", bg)
+
+    @property
+    def strands(self) -> bool:
+        """Whether the Kajiya–Kay strand highlight runs (needs the direction field)."""
+        return self.specular == "kajiya-kay" and self.ks > 0.0
 
     @property
     def needs_ao(self) -> bool:

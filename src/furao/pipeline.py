@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from . import backends
+from . import backends, deshade, direction
 from .backends.base import Backend
 from .heightmap import HeightMap
 from .params import PhongComposite, SSAOParams
@@ -27,13 +27,14 @@ from .validation import FuraoError
 #: Every output :func:`render` can return.
 OUTPUTS: tuple[str, ...] = (
     "lstar", "height", "lstar_blurred", "albedo", "depth", "normals", "ao", "composite",
+    "direction",
 )
 #: Stages in execution order; the first four are texture space (kept across frames).
 STAGES: tuple[str, ...] = (
-    "upload", "lab", "height", "blur", "albedo", "surface", "ssao", "denoise", "composite",
-    "download",
+    "upload", "lab", "deshade", "height", "blur", "albedo", "direction", "surface", "ssao",
+    "denoise", "composite", "download",
 )
-TEXTURE_STAGES = ("upload", "lab", "height", "blur", "albedo")
+TEXTURE_STAGES = ("upload", "lab", "deshade", "height", "blur", "albedo", "direction")
 
 
 @dataclass(frozen=True)
@@ -112,13 +113,18 @@ def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
         need |= {"albedo", "normals"}
         if phong.needs_ao:
             need.add("ao")
+        if phong.strands:
+            need.add("direction")
     if "ao" in need:
         need.add("normals")
     if need & {"depth", "normals"}:
         need.add("height")
+    retinex = hm.deshade == "retinex"
     if "albedo" in need:
-        need |= {"lstar_blurred", "ab"}
-    if need & {"height", "lstar_blurred"}:
+        need |= {"ab"} | ({"lstar_deshaded"} if retinex else {"lstar_blurred"})
+    if retinex and "height" in need:
+        need.add("lstar_deshaded")
+    if need & {"height", "lstar_blurred", "lstar_deshaded", "direction"}:
         need.add("lstar")
 
     stages: list[StagePlan] = []
@@ -147,8 +153,12 @@ def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
     else:
         add("lab", True, "decode + L*, a*, b* (albedo needs a*, b*)" if "ab" in need
             else "decode + L* only (no output needs a*, b*: only Y is computed)")
+    texture("deshade", "lstar_deshaded", "lstar_deshaded" in need,
+            f"Retinex: illumination exp(Gaussian σ = {hm.illumination_sigma:g} px of log Y)"
+            " divided out of " + " and ".join(k for k in ("albedo", "height") if k in need))
     texture("height", "height", "height" in need,
-            "h = L*/100" + (", inverted" if hm.invert else "")
+            ("h = de-shaded L*/100" if retinex else "h = L*/100")
+            + (", inverted" if hm.invert else "")
             + (", min-max normalised" if hm.normalize else ""))
     if "lstar_blurred" in need and hm.blur_sigma == 0.0:
         add("blur", False, "σ = 0 is the identity: blurred L* is L*")
@@ -156,7 +166,13 @@ def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
         taps = gaussian_weights(hm.blur_sigma).size
         texture("blur", "lstar_blurred", "lstar_blurred" in need,
                 f"separable Gaussian σ = {hm.blur_sigma:g} px ({taps} taps, {hm.edge})")
-    texture("albedo", "albedo", "albedo" in need, "Lab(blurred L*, a*, b*) → linear RGB")
+    texture("albedo", "albedo", "albedo" in need,
+            "photo RGB / illumination (Retinex)" if retinex else
+            "Lab(blurred L*, a*, b*) → linear RGB")
+    opts = hm.direction_options
+    texture("direction", "direction", "direction" in need,
+            f"structure tensor of L* (σ = {opts.derivative_sigma:g}, {opts.sigma:g} px)"
+            + (", edited on the host" if opts.edits else ""))
     surface_needed = bool(need & {"depth", "normals"})
     add("surface", surface_needed,
         f"{view.label}: depth and normals, height scale {ssao.height_scale:g}"
@@ -176,7 +192,8 @@ def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
     if "composite" in need:
         terms = ["ambient (AO)" if phong.needs_ao else None,
                  "diffuse" if phong.kd > 0 else None,
-                 "specular" if phong.ks > 0 else None]
+                 ("Kajiya–Kay strand specular" if phong.strands else "specular")
+                 if phong.ks > 0 else None]
         add("composite", True, "Phong: " + (" + ".join(t for t in terms if t) or "black")
             + ("" if phong.ks > 0 else " (ks = 0: no specular code)"))
     else:
@@ -231,6 +248,9 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
         raise FuraoError(f"phong must be furao.PhongComposite, got {type(phong).__name__}")
     be = backend if isinstance(backend, Backend) else backends.get(backend, precision)
     view = TextureView() if view is None else view
+    if phong.strands and not isinstance(view, TextureView):
+        raise FuraoError("specular='kajiya-kay' needs the texture view: the direction field is "
+                         "in texture space and has no mapping to a model's screen yet")
     kept = hm.cache_for(be.name, be.precision)
     plan = make_plan(hm, outputs, ssao, phong, be.name, view, kept)
     clock = _Clock(be)
@@ -249,10 +269,14 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
             kept["lstar"] = lstar
             if ab is not None:
                 kept["ab"] = ab
+    if plan.runs("deshade"):
+        with clock.stage("deshade"):
+            kept["illumination"], kept["lstar_deshaded"] = deshade.retinex_on(
+                be, kept["lstar"], hm.illumination_sigma, hm.edge)
     if plan.runs("height"):
         with clock.stage("height"):
-            kept["height"] = impl.height(kept["lstar"], invert=hm.invert,
-                                         normalize=hm.normalize)
+            source = kept["lstar_deshaded"] if hm.deshade == "retinex" else kept["lstar"]
+            kept["height"] = impl.height(source, invert=hm.invert, normalize=hm.normalize)
     if plan.runs("blur"):
         with clock.stage("blur"):
             kept["lstar_blurred"] = impl.blur(kept["lstar"], gaussian_weights(hm.blur_sigma),
@@ -261,7 +285,13 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
         kept.setdefault("lstar_blurred", kept["lstar"])
     if plan.runs("albedo"):
         with clock.stage("albedo"):
-            kept["albedo"] = impl.albedo(kept["lstar_blurred"], kept["ab"])
+            kept["albedo"] = (
+                deshade.retinex_albedo_on(be, kept["lstar"], kept["ab"], kept["illumination"])
+                if hm.deshade == "retinex" else impl.albedo(kept["lstar_blurred"], kept["ab"]))
+    if plan.runs("direction"):
+        with clock.stage("direction"):
+            kept["direction"] = direction.field_on(be, kept["lstar"], hm.direction_options,
+                                                   hm.edge)
     if plan.runs("surface"):
         with clock.stage("surface"):
             frame.surface = view.surface(be, kept["height"], kept.get("mask"), ssao, hm.edge)
@@ -280,9 +310,10 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
             albedo = kept["albedo"]
             if surface.to_screen is not None:
                 albedo = surface.to_screen(albedo)
-            frame.screen["composite"] = impl.composite(
-                albedo, frame.screen.get("ao"), surface.normals, surface.depth, surface.mask,
-                surface.camera, phong)
+            args = (albedo, frame.screen.get("ao"), surface.normals, surface.depth,
+                    surface.mask, surface.camera, phong)
+            frame.screen["composite"] = (impl.strand_composite(*args, kept["direction"])
+                                         if phong.strands else impl.composite(*args))
 
     results: dict[str, Any] = {}
     with clock.stage("download"):

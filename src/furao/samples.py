@@ -38,6 +38,9 @@ class FurSample:
     """True height of the coat, float32 (H, W) in [0, 1] (1 = top of the fur)."""
     albedo: np.ndarray
     """Unshaded strand colour, linear float32 (H, W, 3)."""
+    direction: np.ndarray
+    """True strand angle of the top strand, float32 (H, W) radians in [0, π), counter-
+    clockwise on screen (the :mod:`furao.direction` convention); NaN on the undercoat."""
 
 
 def _segment_distance(px: np.ndarray, py: np.ndarray, a: np.ndarray,
@@ -83,6 +86,7 @@ def fur(size: int | tuple[int, int] = 512, seed: int = 0, *,
         np.sin(2 * math.pi * yy / height * 5)
     top[:] = under
     albedo[:] = PALETTE[4] * 0.8
+    strand_angle = np.full((height, width), np.nan)
 
     roots = rng.random((count, 2)) * (width, height)
     layers = rng.random(count)
@@ -130,6 +134,11 @@ def fur(size: int | tuple[int, int] = 512, seed: int = 0, *,
         top[ty, tx] = z[sel]
         band = 1.0 + 0.55 * np.clip((along[sel] - 0.65) / 0.35, 0.0, 1.0)  # agouti tip
         albedo[ty, tx] = np.clip(PALETTE[shade[i]] * tint[i] * band[:, None], 0.0, 1.0)
+        # the curve's tangent at the painted point (rows point down: y up is −row)
+        slope = 4.0 * (1.0 - 2.0 * along[sel]) * bends[i]
+        tan_x = direction[0] + normal[0] * slope
+        tan_y = direction[1] + normal[1] * slope
+        strand_angle[ty, tx] = np.mod(np.arctan2(-tan_y, tan_x), math.pi)
 
     h = (top - top.min()) / max(top.max() - top.min(), 1e-12)
     # the 'photo': deep fur is darker (occlusion), plus a soft key light from the height slope
@@ -139,4 +148,5 @@ def fur(size: int | tuple[int, int] = 512, seed: int = 0, *,
     lit = albedo * ((0.04 + 0.96 * h ** 1.6) * lambert)[..., None] * 1.5
     image = np.rint(np.clip(colour.srgb_encode(np.clip(lit, 0.0, 1.0)), 0.0, 1.0) * 255)
     return FurSample(image=image.astype(np.uint8), height=h.astype(np.float32),
-                     albedo=albedo.astype(np.float32))
+                     albedo=albedo.astype(np.float32),
+                     direction=strand_angle.astype(np.float32))

@@ -144,6 +144,31 @@ class ComputeBackend(Protocol):
         """Phong (stage 6) → sRGB-encoded (H, W, 3) in [0, 1]; ``ao`` is None when ka = 0."""
         ...
 
+    # -- fur direction and strand shading (furao.direction) --------------------------------
+
+    def structure_products(self, plane: DeviceArray,
+                           edge: str) -> tuple[DeviceArray, DeviceArray, DeviceArray]:
+        """(gx², gx·gy, gy²) by central differences, y up (:mod:`furao.direction`)."""
+        ...
+
+    def orientation(self, jxx: DeviceArray, jxy: DeviceArray, jyy: DeviceArray) -> DeviceArray:
+        """Smoothed structure tensor → (H, W, 2) of (strand angle θ, coherence)."""
+        ...
+
+    def strand_composite(
+        self,
+        albedo: DeviceArray,
+        ao: DeviceArray | None,
+        normals: DeviceArray,
+        depth: DeviceArray,
+        mask: DeviceArray | None,
+        camera: Camera,
+        phong: PhongComposite,
+        direction: DeviceArray,
+    ) -> DeviceArray:
+        """The composite with a Kajiya–Kay highlight along the strands (ks > 0 only)."""
+        ...
+
 
 def z0_for(height_scale: float) -> float:
     """Depth of the texture plane's base (h = 0): the relief spans [1, 1 + s]."""
@@ -309,11 +334,13 @@ class Backend:
 
     def composite(self, albedo: object, ao: object, normals: object,
                   phong: PhongComposite | None = None, camera: Camera | None = None,
-                  depth: object = None, mask: object = None, *, to_numpy: bool = True) -> Any:
+                  depth: object = None, mask: object = None, *, direction: object = None,
+                  to_numpy: bool = True) -> Any:
         """Phong composite → sRGB (H, W, 3) float in [0, 1].
 
         ``depth`` is needed only for a perspective camera (the view direction); ``ao`` may be
-        None when ``phong.ka == 0``.
+        None when ``phong.ka == 0``; ``direction`` (H, W, 2) (see :mod:`furao.direction`) only
+        for ``phong.specular == "kajiya-kay"`` with ``ks > 0``.
         """
         phong = PhongComposite() if phong is None else phong
         if not isinstance(phong, PhongComposite):
@@ -336,6 +363,12 @@ class Backend:
             if ao is None:
                 raise FuraoError("composite needs ao when phong.ka > 0")
             ao_dev = self._field("ao", ao, shape)  # type: ignore[arg-type]
+        if phong.strands:
+            if direction is None:
+                raise FuraoError("composite with specular='kajiya-kay' needs direction")
+            dir_dev = self._field("direction", direction, (*shape, 2))  # type: ignore[arg-type]
+            return self._out(self.impl.strand_composite(alb, ao_dev, n, d, m, cam, phong,
+                                                        dir_dev), to_numpy)
         return self._out(self.impl.composite(alb, ao_dev, n, d, m, cam, phong), to_numpy)
 
     def sample_uv(self, texture: object, uv: object, mask: object = None, *,

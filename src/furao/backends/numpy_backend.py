@@ -373,3 +373,69 @@ class NumpyBackend:
         if mask is not None:
             out[mask != 0] = np.asarray(phong.background, dtype=dt)
         return out.astype(dt, copy=False)
+
+    def strand_composite(self, albedo: np.ndarray, ao: np.ndarray | None, normals: np.ndarray,
+                         depth: np.ndarray, mask: np.ndarray | None, camera: Camera,
+                         phong: PhongComposite, direction: np.ndarray) -> np.ndarray:
+        """Composite with the Kajiya–Kay highlight along the strand tangent (``ks > 0``)."""
+        dt = self.dtype
+        light = np.asarray(phong.light_dir, dtype=dt)
+        light_colour = np.asarray(phong.light_color, dtype=dt)
+        n_dot_l = normals @ light
+        shade = dt.type(phong.kd) * np.maximum(n_dot_l, dt.type(0.0))
+        if ao is not None:
+            shade = shade + dt.type(phong.ka) * ao
+        view = self._view(depth, normals, camera)
+        tangent = strand_tangent(direction[..., 0], normals)
+        spec = kajiya_kay(tangent, light, view, dt.type(phong.shininess))
+        spec = np.where(n_dot_l > 0, dt.type(phong.ks) * spec, dt.type(0.0))
+        linear = albedo * shade[..., None] * light_colour + spec[..., None] * light_colour
+        out = np.clip(colour.srgb_encode(linear), 0.0, 1.0)
+        if mask is not None:
+            out[mask != 0] = np.asarray(phong.background, dtype=dt)
+        return out.astype(dt, copy=False)
+
+    def _view(self, depth: np.ndarray, normals: np.ndarray, camera: Camera) -> np.ndarray:
+        """Unit directions to the viewer (H, W, 3)."""
+        dt = self.dtype
+        if camera.is_perspective:
+            h, w = depth.shape
+            ys, xs = np.mgrid[0:h, 0:w].astype(dt)
+            p = self._positions(xs + dt.type(0.5), ys + dt.type(0.5), depth, camera)
+            return _normalize(-np.stack(p, axis=-1))[0]
+        return np.broadcast_to(np.array([0.0, 0.0, -1.0], dtype=dt), normals.shape)
+
+    # -- the direction estimate (its math is furao.direction's) ------------------------------
+
+    def structure_products(self, plane: np.ndarray,
+                           edge: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        from ..direction import structure_products
+
+        jxx, jxy, jyy = structure_products(plane, edge)
+        return jxx, jxy, jyy
+
+    def orientation(self, jxx: np.ndarray, jxy: np.ndarray, jyy: np.ndarray) -> np.ndarray:
+        from ..direction import orientation
+
+        return orientation(jxx, jxy, jyy)
+
+
+def strand_tangent(theta: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """View-space strand tangents (H, W, 3): the screen direction (cos θ, −sin θ, 0) (y down)
+    made tangent to the surface, T = normalize(d − N(d·N)); d itself where that vanishes."""
+    dt = normals.dtype
+    d = np.stack([np.cos(theta), -np.sin(theta), np.zeros_like(theta)], axis=-1).astype(dt)
+    t, length = _normalize(d - normals * np.sum(d * normals, axis=-1, keepdims=True))
+    return np.where((length >= 1e-6)[..., None], t, d)
+
+
+def kajiya_kay(tangent: np.ndarray, light: np.ndarray, view: np.ndarray,
+               exponent: np.floating) -> np.ndarray:
+    """Kajiya–Kay highlight max(0, sin(T,L)·sin(T,V) − (T·L)(T·V))^exponent, (H, W)."""
+    dt = tangent.dtype.type
+    t_dot_l = tangent @ light
+    t_dot_v = np.sum(tangent * view, axis=-1)
+    sin_l = np.sqrt(np.maximum(dt(1.0) - t_dot_l * t_dot_l, dt(0.0)))
+    sin_v = np.sqrt(np.maximum(dt(1.0) - t_dot_v * t_dot_v, dt(0.0)))
+    cosine = np.maximum(sin_l * sin_v - t_dot_l * t_dot_v, dt(0.0))
+    return cosine ** exponent

@@ -1,0 +1,316 @@
+"""Fur direction: estimate it from the photo, edit it, encode it as a flow map.
+
+The direction field is an (H, W, 2) float array: channel 0 the strand angle θ in radians,
+[0, π) (a strand has no sign: θ and θ + π are the same strand), measured counter-clockwise
+on screen from the +x axis (to the right), so the strand's on-screen unit vector is
+(cos θ, sin θ) with y up, i.e. (cos θ, −sin θ) in pixel rows (y down). Channel 1 is the
+confidence in [0, 1].
+
+**Estimate** (every backend): the structure tensor of L*. L* is smoothed by a Gaussian of
+``derivative_sigma`` px, differentiated by central differences (gx = ∂L*/∂x, gy = −∂L*/∂row,
+y up), and the products J = (gx², gx·gy, gy²) are smoothed by a Gaussian of ``sigma`` px
+(both through the backend's separable blur). The strand runs along the eigenvector of least
+change: θ = ½·atan2(2·Jxy, Jxx − Jyy) + π/2 (mod π), and the confidence is the coherence
+(λ1 − λ2)/(λ1 + λ2) = √((Jxx − Jyy)² + 4·Jxy²)/(Jxx + Jyy), 0 where the trace is below
+:data:`FLAT_TRACE` (a flat patch has no direction).
+
+**Edit** (host, float64, in this order): a global ``rotation`` (degrees, counter-clockwise),
+a user flow map blended in with weight ``flow_weight`` where it gives a direction, then the
+comb strokes. Blending happens on the doubled angle (cos 2θ, sin 2θ), where θ and θ + π
+coincide, so a blend of two nearly opposite-signed vectors is still the right strand.
+
+**Flow map** (PNG): the tangent-space convention of engines' hair and fur flow maps, a 2-D
+direction in red and green remapped from [−1, 1] to [0, 1], x to the right and y up
+(OpenGL / tangent space; flip green for a y-down, DirectX-style map): R = ½ + ½·cos θ,
+G = ½ + ½·sin θ; blue holds the confidence. Since θ ∈ [0, π), G >= ½ (the vector points up
+the image); a flow map that points down reads as the same strand.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .params import check_real
+from .sampling import gaussian_weights
+from .validation import FuraoError
+
+if TYPE_CHECKING:
+    from .backends.base import Backend, DeviceArray
+
+#: Smallest structure-tensor trace (L*² per px²) that has a direction; below it θ = π/2 and
+#: the confidence is 0.
+FLAT_TRACE = 1e-6
+#: Largest smoothing σ of the estimate, pixels.
+MAX_DIRECTION_SIGMA = 256.0
+#: A flow-map pixel gives a direction where its (R, G) vector is at least this long.
+FLOW_MIN_LENGTH = 0.05
+
+
+@dataclass(frozen=True)
+class Comb:
+    """One comb stroke: the fur along ``points`` is laid along the stroke (or ``angle``).
+
+    ``points`` are pixel coordinates (x right, y down, pixel centres at +0.5), at least one.
+    Within ``radius`` px of the polyline the direction is blended toward the stroke's with
+    weight ``strength``·(1 − (d/radius)²)² (smooth, 0 at the radius).
+    """
+
+    points: tuple[tuple[float, float], ...]
+    radius: float = 24.0
+    """Reach of the stroke, pixels, > 0."""
+    angle: float | None = None
+    """Direction in degrees (counter-clockwise on screen); None: along each stroke segment."""
+    strength: float = 1.0
+    """Blend weight at the stroke itself, 0 .. 1."""
+
+    def __post_init__(self) -> None:
+        o = "Comb"
+        try:
+            pts = np.asarray(self.points, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise FuraoError(f"{o}.points = {self.points!r} must be a sequence of (x, y) "
+                             "pairs") from None
+        if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 1 or \
+                not np.all(np.isfinite(pts)):
+            raise FuraoError(f"{o}.points = {self.points!r} must be one or more finite "
+                             "(x, y) pairs")
+        if pts.shape[0] == 1 and self.angle is None:
+            raise FuraoError(f"{o}: a single-point stroke needs an angle")
+        object.__setattr__(self, "points", tuple((float(x), float(y)) for x, y in pts))
+        object.__setattr__(self, "radius", check_real(o, "radius", self.radius, lo=0.0,
+                                                      lo_open=True))
+        if self.angle is not None:
+            object.__setattr__(self, "angle", check_real(o, "angle", self.angle))
+        object.__setattr__(self, "strength", check_real(o, "strength", self.strength,
+                                                        lo=0.0, hi=1.0))
+
+
+@dataclass(frozen=True)
+class DirectionOptions:
+    """How the direction field is estimated and edited (see the module docstring)."""
+
+    sigma: float = 2.0
+    """Integration scale: Gaussian σ of the tensor smoothing, pixels, 0 .. 256 (about the
+    strand width; scale both with the image)."""
+    derivative_sigma: float = 0.5
+    """Gaussian σ of L* before differentiation, pixels, 0 .. 256."""
+    rotation: float = 0.0
+    """Global rotation, degrees, counter-clockwise on screen."""
+    flow_map: np.ndarray | str | None = None
+    """A user flow map: an (H, W, 3|4) image (uint8, uint16 or float in [0, 1]) or a path;
+    alpha, where present, scales its weight."""
+    flow_weight: float = 1.0
+    """Blend weight of the flow map where it gives a direction, 0 .. 1 (1 replaces)."""
+    combs: tuple[Comb, ...] = ()
+    """Comb strokes, applied in order after the flow map."""
+
+    def __post_init__(self) -> None:
+        o = "DirectionOptions"
+        for name in ("sigma", "derivative_sigma"):
+            object.__setattr__(self, name, check_real(o, name, getattr(self, name), lo=0.0,
+                                                      hi=MAX_DIRECTION_SIGMA))
+        object.__setattr__(self, "rotation", check_real(o, "rotation", self.rotation))
+        object.__setattr__(self, "flow_weight", check_real(o, "flow_weight", self.flow_weight,
+                                                           lo=0.0, hi=1.0))
+        combs = tuple(self.combs)
+        if not all(isinstance(c, Comb) for c in combs):
+            raise FuraoError(f"{o}.combs must hold furao.direction.Comb strokes")
+        object.__setattr__(self, "combs", combs)
+        if isinstance(self.flow_map, (str, os.PathLike)):
+            from .io import read_image
+
+            object.__setattr__(self, "flow_map", read_image(self.flow_map))
+
+    @property
+    def edits(self) -> bool:
+        """Whether any edit applies (else the estimate is used as it is)."""
+        return bool(self.rotation % 180.0 or self.combs
+                    or (self.flow_map is not None and self.flow_weight > 0.0))
+
+
+# -- the NumPy reference of the two estimate kernels ---------------------------------------
+
+
+def structure_products(plane: np.ndarray, edge: str) -> tuple[np.ndarray, ...]:
+    """(gx², gx·gy, gy²) of an (H, W) plane by central differences, y up."""
+    h, w = plane.shape
+    xs, ys = np.arange(w), np.arange(h)
+    if edge == "clamp":
+        xp, xm = np.minimum(xs + 1, w - 1), np.maximum(xs - 1, 0)
+        yp, ym = np.minimum(ys + 1, h - 1), np.maximum(ys - 1, 0)
+    else:
+        xp, xm, yp, ym = (xs + 1) % w, (xs - 1) % w, (ys + 1) % h, (ys - 1) % h
+    half = plane.dtype.type(0.5)
+    gx = (plane[:, xp] - plane[:, xm]) * half
+    gy = (plane[ym, :] - plane[yp, :]) * half
+    return gx * gx, gx * gy, gy * gy
+
+
+def orientation(jxx: np.ndarray, jxy: np.ndarray, jyy: np.ndarray) -> np.ndarray:
+    """Smoothed tensor → (H, W, 2) of (θ in [0, π), coherence in [0, 1])."""
+    dt = jxx.dtype.type
+    diff = jxx - jyy
+    trace = jxx + jyy
+    root = np.sqrt(diff * diff + dt(4.0) * jxy * jxy)
+    theta = dt(0.5) * np.arctan2(dt(2.0) * jxy, diff) + dt(math.pi / 2)
+    theta = np.where(theta >= dt(math.pi), theta - dt(math.pi), theta)
+    flat = trace <= dt(FLAT_TRACE)
+    coherence = np.where(flat, dt(0.0), np.clip(root / np.where(flat, dt(1.0), trace), 0, 1))
+    theta = np.where(flat, dt(math.pi / 2), theta)
+    return np.stack([theta, coherence], axis=-1).astype(jxx.dtype, copy=False)
+
+
+# -- estimate on a backend, edit on the host -------------------------------------------------
+
+
+def estimate_on(be: Backend, lstar: DeviceArray, options: DirectionOptions,
+                edge: str) -> DeviceArray:
+    """The unedited field (H, W, 2) of a device L* plane, on ``be``'s device."""
+    impl = be.impl
+    if options.derivative_sigma > 0.0:
+        lstar = impl.blur(lstar, gaussian_weights(options.derivative_sigma), edge)
+    products = impl.structure_products(lstar, edge)
+    if options.sigma > 0.0:
+        taps = gaussian_weights(options.sigma)
+        products = tuple(impl.blur(p, taps, edge) for p in products)
+    return impl.orientation(*products)
+
+
+def field_on(be: Backend, lstar: DeviceArray, options: DirectionOptions,
+             edge: str) -> DeviceArray:
+    """The edited field on ``be``'s device (edits run on the host, see :func:`edit`)."""
+    raw = estimate_on(be, lstar, options, edge)
+    if not options.edits:
+        return raw
+    edited = edit(be.impl.to_numpy(raw), options)
+    return be.impl.to_device(edited.astype(be.dtype))
+
+
+def estimate(image: object, options: DirectionOptions | None = None, *,
+             backend: str | Backend | None = "numpy", precision: str = "float32",
+             edge: str = "clamp", linear: bool = False) -> np.ndarray:
+    """The (edited) direction field (H, W, 2) of an image, on ``backend``."""
+    from . import backends
+    from .backends.base import Backend as _Backend
+
+    options = DirectionOptions() if options is None else options
+    if not isinstance(options, DirectionOptions):
+        raise FuraoError(f"options must be furao.DirectionOptions, got "
+                         f"{type(options).__name__}")
+    be = backend if isinstance(backend, _Backend) else backends.get(backend, precision)
+    lstar = be.lstar(image, linear=linear, to_numpy=False)
+    return be.impl.to_numpy(field_on(be, lstar, options, edge))
+
+
+def _doubled(theta: np.ndarray) -> np.ndarray:
+    return np.stack([np.cos(2.0 * theta), np.sin(2.0 * theta)], axis=-1)
+
+
+def _blend(field: np.ndarray, theta: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Blend the field toward angle ``theta`` with per-pixel ``weight`` in [0, 1]."""
+    w = weight[..., None]
+    vec = (1.0 - w) * _doubled(field[..., 0]) + w * _doubled(theta)
+    out = field.copy()
+    blended = 0.5 * np.arctan2(vec[..., 1], vec[..., 0])
+    out[..., 0] = np.where(weight > 0.0, np.mod(blended, math.pi), field[..., 0])
+    out[..., 1] = (1.0 - weight) * field[..., 1] + weight
+    return out
+
+
+def flow_to_field(flow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A flow map (H, W, C >= 2) → (θ, weight): weight 0 where it gives no direction."""
+    img = np.asarray(flow)
+    if img.ndim != 3 or img.shape[2] < 2:
+        raise FuraoError(f"a flow map must be H×W×C with C >= 2 (R, G), got {img.shape}")
+    scale = {"uint8": 255.0, "uint16": 65535.0}.get(img.dtype.name, 1.0)
+    rgba = img.astype(np.float64) / scale
+    if not np.all(np.isfinite(rgba)):
+        raise FuraoError("the flow map has NaN or infinite values")
+    x, y = 2.0 * rgba[..., 0] - 1.0, 2.0 * rgba[..., 1] - 1.0
+    theta = np.mod(np.arctan2(y, x), math.pi)
+    weight = (np.hypot(x, y) >= FLOW_MIN_LENGTH).astype(np.float64)
+    if rgba.shape[2] in (2, 4):
+        weight *= np.clip(rgba[..., -1], 0.0, 1.0)
+    return theta, weight
+
+
+def field_to_flow(field: np.ndarray) -> np.ndarray:
+    """Direction field (H, W, 2) → flow map (H, W, 3) float in [0, 1] (R, G: direction,
+    B: confidence; see the module docstring)."""
+    theta = np.asarray(field[..., 0], dtype=np.float64)
+    return np.clip(np.stack([0.5 + 0.5 * np.cos(theta), 0.5 + 0.5 * np.sin(theta),
+                             np.asarray(field[..., 1], dtype=np.float64)], axis=-1), 0.0, 1.0)
+
+
+def _stroke(comb: Comb, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """(θ, weight) of one comb stroke over an (H, W) grid."""
+    h, w = shape
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    xs += 0.5
+    ys += 0.5
+    pts = np.asarray(comb.points, dtype=np.float64)
+    best = np.full(shape, np.inf)
+    theta = np.zeros(shape)
+    segments = list(zip(pts[:-1], pts[1:], strict=True)) or [(pts[0], pts[0])]
+    for a, b in segments:
+        d = b - a
+        length2 = float(d @ d)
+        t = np.clip(((xs - a[0]) * d[0] + (ys - a[1]) * d[1]) / max(length2, 1e-12), 0, 1)
+        dist = np.hypot(xs - (a[0] + t * d[0]), ys - (a[1] + t * d[1]))
+        closer = dist < best
+        best = np.where(closer, dist, best)
+        # screen angle counter-clockwise: y up is −(row direction)
+        seg = math.atan2(-d[1], d[0]) if length2 > 0 else 0.0
+        theta = np.where(closer, seg, theta)
+    if comb.angle is not None:
+        theta = np.full(shape, math.radians(comb.angle))
+    falloff = np.clip(1.0 - (best / comb.radius) ** 2, 0.0, 1.0) ** 2
+    return np.mod(theta, math.pi), comb.strength * falloff
+
+
+def edit(field: np.ndarray, options: DirectionOptions) -> np.ndarray:
+    """Apply rotation, flow map and comb strokes to a field (H, W, 2) → float64 (H, W, 2)."""
+    out = np.array(field, dtype=np.float64)
+    if out.ndim != 3 or out.shape[2] != 2:
+        raise FuraoError(f"a direction field must be H×W×2, got shape {out.shape}")
+    if options.rotation % 180.0:
+        out[..., 0] = np.mod(out[..., 0] + math.radians(options.rotation), math.pi)
+    if options.flow_map is not None and options.flow_weight > 0.0:
+        flow = np.asarray(options.flow_map)
+        if flow.shape[:2] != out.shape[:2]:
+            raise FuraoError(f"the flow map is {flow.shape[1]}×{flow.shape[0]} but the "
+                             f"texture is {out.shape[1]}×{out.shape[0]}")
+        theta, weight = flow_to_field(flow)
+        out = _blend(out, theta, options.flow_weight * weight)
+    for comb in options.combs:
+        theta, weight = _stroke(comb, out.shape[:2])
+        out = _blend(out, theta, weight)
+    return out
+
+
+def angular_error(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per-pixel angle between two axial directions (radians), in [0, π/2]."""
+    d = np.mod(np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64), math.pi)
+    return np.minimum(d, math.pi - d)
+
+
+def combs_from(strokes: Sequence[Any]) -> tuple[Comb, ...]:
+    """Comb strokes from dicts (``{"points": [[x, y], …], "radius": r, …}``) or Combs."""
+    out = []
+    for s in strokes:
+        if isinstance(s, Comb):
+            out.append(s)
+        elif isinstance(s, dict):
+            try:
+                out.append(Comb(**s))
+            except TypeError as exc:
+                raise FuraoError(f"bad comb stroke {s!r}: {exc}") from None
+        else:
+            raise FuraoError(f"a comb stroke must be a dict or a Comb, got {type(s).__name__}")
+    return tuple(out)
