@@ -45,7 +45,7 @@ from .. import colour
 from ..params import Camera, PhongComposite, SSAOParams
 from ..sampling import SampleSet
 from ..validation import FuraoError
-from . import DeviceInfo
+from . import DeviceInfo, opencl_strand
 
 #: How to get an OpenCL platform (PoCL, a CPU implementation, comes with the extra).
 INSTALL_HINT = "pip install 'furao[opencl]'"
@@ -917,3 +917,18 @@ class OpenCLBackend:
                   None if mask is None else mask.data, prm.data, self._i(w), self._i(h),
                   out.data)
         return out
+
+    # -- fur direction and strand shading (kernels in opencl/strand.cl) --------------------
+
+    def structure_products(self, plane: cla.Array,
+                           edge: str) -> tuple[cla.Array, cla.Array, cla.Array]:
+        return opencl_strand.structure_products(self, plane, edge)
+
+    def orientation(self, jxx: cla.Array, jxy: cla.Array, jyy: cla.Array) -> cla.Array:
+        return opencl_strand.orientation(self, jxx, jxy, jyy)
+
+    def strand_composite(self, albedo: cla.Array, ao: cla.Array | None, normals: cla.Array,
+                         depth: cla.Array, mask: cla.Array | None, camera: Camera,
+                         phong: PhongComposite, direction: cla.Array) -> cla.Array:
+        return opencl_strand.strand_composite(self, albedo, ao, normals, depth, mask, camera,
+                                              phong, direction)

@@ -26,7 +26,7 @@ import warp as wp
 from ..params import Camera, PhongComposite, SSAOParams
 from ..sampling import SampleSet
 from ..validation import FuraoError
-from . import DeviceInfo
+from . import DeviceInfo, warp_strand
 from . import warp_kernels as K
 
 #: Environment variable naming Warp's kernel cache directory.
@@ -700,3 +700,18 @@ class WarpBackend:
                                     mask is not None)
         self._launch(kernel, (h, w), [albedo, self._dummy_plane if ao is None else ao,
                                       normals, depth, self._mask(mask), ph, out])
+
+    # -- fur direction and strand shading (kernels in warp_strand.py) ---------------------
+
+    def structure_products(self, plane: wp.array,
+                           edge: str) -> tuple[wp.array, wp.array, wp.array]:
+        return warp_strand.structure_products(self, plane, edge)
+
+    def orientation(self, jxx: wp.array, jxy: wp.array, jyy: wp.array) -> wp.array:
+        return warp_strand.orientation(self, jxx, jxy, jyy)
+
+    def strand_composite(self, albedo: wp.array, ao: wp.array | None, normals: wp.array,
+                         depth: wp.array, mask: wp.array | None, camera: Camera,
+                         phong: PhongComposite, direction: wp.array) -> wp.array:
+        return warp_strand.strand_composite(self, albedo, ao, normals, depth, mask, camera,
+                                            phong, direction)

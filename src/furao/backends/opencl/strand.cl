@@ -1,0 +1,95 @@
+/* Fur direction estimate and the strand composite (furao.direction; SPEC stage 6 with the
+ * Kajiya-Kay highlight). Defines as in common.cl, plus HAS_AO, HAS_MASK, PERSPECTIVE. */
+
+#define PI_R RL(3.141592653589793)
+
+/* (gx^2, gx gy, gy^2) by central differences, y up (gy = -d/drow) */
+__kernel void structure_products(__global const REAL *plane, const int w, const int h,
+                                 __global REAL *jxx, __global REAL *jxy, __global REAL *jyy) {
+    const int x = get_global_id(0), y = get_global_id(1);
+    IN_RANGE(x < w && y < h);
+    const int row = y * w, i = row + x;
+    const REAL gx = (plane[row + address(x + 1, w)] - plane[row + address(x - 1, w)]) * RL(0.5);
+    const REAL gy =
+        (plane[address(y - 1, h) * w + x] - plane[address(y + 1, h) * w + x]) * RL(0.5);
+    jxx[i] = gx * gx;
+    jxy[i] = gx * gy;
+    jyy[i] = gy * gy;
+}
+
+/* smoothed tensor -> (theta in [0, pi), coherence in [0, 1]); flat (trace <= FLAT_TRACE):
+ * (pi/2, 0) */
+__kernel void orientation(__global const REAL *jxx, __global const REAL *jxy,
+                          __global const REAL *jyy, const int n, const REAL flat,
+                          __global REAL *out) {
+    const int i = get_global_id(0);
+    IN_RANGE(i < n);
+    const REAL a = jxx[i], b = jxy[i], c = jyy[i];
+    const REAL diff = a - c, trace = a + c;
+    REAL theta = RL(0.5) * atan2(RL(2.0) * b, diff) + RL(0.5) * PI_R;
+    theta = theta >= PI_R ? theta - PI_R : theta;
+    const int is_flat = !(trace > flat);
+    const REAL coherence =
+        is_flat ? RL(0.0) : clamp(sqrt(diff * diff + RL(4.0) * b * b) / trace, RL(0.0), RL(1.0));
+    out[2 * i] = is_flat ? RL(0.5) * PI_R : theta;
+    out[2 * i + 1] = coherence;
+}
+
+/* params as the Phong composite's: ka, kd, ks, shininess, light (3), light colour (3),
+ * background (3), camera fx, fy, cx, cy */
+__kernel void strand_composite(__global const REAL *albedo, __global const REAL *ao,
+                               __global const REAL *normals, __global const REAL *depth,
+                               __global const uchar *mask, __global const REAL *direction,
+                               __constant REAL *prm, const int w, const int h,
+                               __global REAL *out) {
+    const int x = get_global_id(0), y = get_global_id(1);
+    IN_RANGE(x < w && y < h);
+    const int i = y * w + x;
+#ifdef HAS_MASK
+    if (mask[i]) {
+        out[3 * i] = prm[10];
+        out[3 * i + 1] = prm[11];
+        out[3 * i + 2] = prm[12];
+        return;
+    }
+#endif
+    const REAL nx = normals[3 * i], ny = normals[3 * i + 1], nz = normals[3 * i + 2];
+    const REAL lx = prm[4], ly = prm[5], lz = prm[6];
+    const REAL n_dot_l = nx * lx + ny * ly + nz * lz;
+    REAL shade = prm[1] * fmax(n_dot_l, RL(0.0));
+#ifdef HAS_AO
+    shade = shade + prm[0] * ao[i];
+#endif
+#ifdef PERSPECTIVE
+    const REAL z = depth[i];
+    const REAL vx0 = -(((REAL)x + RL(0.5) - prm[15]) * z / prm[13]);
+    const REAL vy0 = -(((REAL)y + RL(0.5) - prm[16]) * z / prm[14]);
+    const REAL vz0 = -z;
+    const REAL vlen = fmax(sqrt(vx0 * vx0 + vy0 * vy0 + vz0 * vz0), RL(1e-30));
+    const REAL vx = vx0 / vlen, vy = vy0 / vlen, vz = vz0 / vlen;
+#else
+    const REAL vx = RL(0.0), vy = RL(0.0), vz = RL(-1.0);
+#endif
+    /* the screen direction (cos, -sin, 0) (rows go down) made tangent to the surface */
+    const REAL theta = direction[2 * i];
+    const REAL dx = cos(theta), dy = -sin(theta);
+    const REAL d_dot_n = dx * nx + dy * ny;
+    REAL tx = dx - nx * d_dot_n, ty = dy - ny * d_dot_n, tz = -nz * d_dot_n;
+    const REAL tlen = sqrt(tx * tx + ty * ty + tz * tz);
+    const int degenerate = !(tlen >= RL(1e-6));
+    tx = degenerate ? dx : tx / tlen;
+    ty = degenerate ? dy : ty / tlen;
+    tz = degenerate ? RL(0.0) : tz / tlen;
+    const REAL t_dot_l = tx * lx + ty * ly + tz * lz;
+    const REAL t_dot_v = tx * vx + ty * vy + tz * vz;
+    const REAL sin_l = sqrt(fmax(RL(1.0) - t_dot_l * t_dot_l, RL(0.0)));
+    const REAL sin_v = sqrt(fmax(RL(1.0) - t_dot_v * t_dot_v, RL(0.0)));
+    const REAL cosine = fmax(sin_l * sin_v - t_dot_l * t_dot_v, RL(0.0));
+    const REAL spec = n_dot_l > RL(0.0) ? prm[2] * pow_positive(cosine, prm[3]) : RL(0.0);
+    out[3 * i] = clamp(srgb_encode(albedo[3 * i] * shade * prm[7] + spec * prm[7]), RL(0.0),
+                       RL(1.0));
+    out[3 * i + 1] = clamp(srgb_encode(albedo[3 * i + 1] * shade * prm[8] + spec * prm[8]),
+                           RL(0.0), RL(1.0));
+    out[3 * i + 2] = clamp(srgb_encode(albedo[3 * i + 2] * shade * prm[9] + spec * prm[9]),
+                           RL(0.0), RL(1.0));
+}
