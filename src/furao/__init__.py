@@ -6,7 +6,8 @@ Phong-shaded image, on a flat texture or a 3D model, on NumPy, Warp or OpenCL.
 
 from __future__ import annotations
 
-from . import backends, samples
+from . import backends, deshade, direction, samples
+from .direction import Comb, DirectionOptions
 from .heightmap import HeightMap
 from .params import Camera, PhongComposite, SSAOParams
 from .pipeline import Plan, RenderResult, render
@@ -16,6 +17,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Camera",
+    "Comb",
+    "DirectionOptions",
     "FuraoError",
     "HeightMap",
     "InputRangeWarning",
@@ -25,6 +28,8 @@ __all__ = [
     "SSAOParams",
     "__version__",
     "backends",
+    "deshade",
+    "direction",
     "render",
     "samples",
 ]

@@ -1,0 +1,163 @@
+"""Fur direction: the structure-tensor estimate (analytic stripes, every backend against the
+NumPy reference, the built-in fur's true strands) and the edits (rotation, flow map, combs)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import furao
+from furao import direction as D
+from furao.backends import Backend
+from furao.validation import FuraoError
+
+
+def stripes(shape: tuple[int, int], strand_deg: float, period: float = 12.0) -> np.ndarray:
+    """Grey sRGB stripes whose strands run at ``strand_deg`` (counter-clockwise on screen)."""
+    rows, cols = np.mgrid[0:shape[0], 0:shape[1]].astype(np.float64) + 0.5
+    phi = math.radians(strand_deg + 90.0)  # the gradient is across the strands
+    along_gradient = cols * math.cos(phi) - rows * math.sin(phi)  # y up is −row
+    return 0.5 + 0.35 * np.sin(2.0 * math.pi * along_gradient / period)
+
+
+@pytest.mark.parametrize("strand_deg", [0.0, 30.0, 90.0, 135.0])
+def test_stripes_give_their_direction(backend: Backend, strand_deg: float) -> None:
+    field = D.estimate(stripes((40, 48), strand_deg), backend=backend)
+    inner = field[8:-8, 8:-8]
+    err = np.degrees(D.angular_error(inner[..., 0], math.radians(strand_deg)))
+    assert err.max() < 1.0
+    assert inner[..., 1].min() > 0.95
+    assert np.all((field[..., 0] >= 0.0) & (field[..., 0] < math.pi))
+
+
+def test_flat_image_has_no_direction(backend: Backend) -> None:
+    field = D.estimate(np.full((9, 11), 0.4), backend=backend)
+    np.testing.assert_array_equal(field[..., 1], 0.0)
+    np.testing.assert_allclose(field[..., 0], math.pi / 2, atol=1e-6)
+
+
+@pytest.mark.parametrize("edge", ["clamp", "wrap"])
+def test_backends_agree_with_reference(backend: Backend, reference: Backend,
+                                       edge: str) -> None:
+    image = furao.samples.fur(72, seed=5).image
+    opts = D.DirectionOptions(sigma=1.5, derivative_sigma=0.7)
+    ref = D.estimate(image, opts, backend=reference, edge=edge)
+    got = D.estimate(image, opts, backend=backend, edge=edge)
+    confident = ref[..., 1] > 0.05
+    assert np.degrees(D.angular_error(got[..., 0], ref[..., 0])[confident]).max() < 0.05
+    np.testing.assert_allclose(got[..., 1], ref[..., 1], atol=1e-4)
+
+
+def test_built_in_fur_direction_score() -> None:
+    sample = furao.samples.fur(256, seed=1)
+    field = D.estimate(sample.image, D.DirectionOptions(sigma=2.0, derivative_sigma=0.5),
+                       edge="wrap")
+    strands = np.isfinite(sample.direction)
+    assert strands.mean() > 0.7
+    err = np.degrees(D.angular_error(field[..., 0], sample.direction))
+    confident = strands & (field[..., 1] >= 0.5)
+    # the estimate is far better than chance (45° median) on the confident pixels
+    assert confident.mean() > 0.3
+    assert np.median(err[confident]) < 15.0
+
+
+def _constant(theta: float, shape: tuple[int, int] = (20, 30), conf: float = 0.3) -> np.ndarray:
+    field = np.zeros((*shape, 2))
+    field[..., 0] = theta
+    field[..., 1] = conf
+    return field
+
+
+def test_rotation_is_counter_clockwise_modulo_pi() -> None:
+    out = D.edit(_constant(math.radians(150.0)), D.DirectionOptions(rotation=45.0))
+    np.testing.assert_allclose(np.degrees(out[..., 0]), 15.0, atol=1e-9)
+    np.testing.assert_allclose(out[..., 1], 0.3)
+
+
+def test_flow_map_replaces_and_blends() -> None:
+    shape = (6, 8)
+    field = _constant(0.0, shape)
+    flow = D.field_to_flow(_constant(math.radians(60.0), shape, conf=1.0))
+    replaced = D.edit(field, D.DirectionOptions(flow_map=flow))
+    np.testing.assert_allclose(np.degrees(replaced[..., 0]), 60.0, atol=1e-9)
+    np.testing.assert_allclose(replaced[..., 1], 1.0)
+    # half way on the doubled angle: 0° and 60° meet at 30°
+    half = D.edit(field, D.DirectionOptions(flow_map=flow, flow_weight=0.5))
+    np.testing.assert_allclose(np.degrees(half[..., 0]), 30.0, atol=1e-9)
+    # a zero vector (R = G = 0.5) or alpha 0 gives no direction: the estimate stays
+    flow4 = np.concatenate([flow, np.ones((*shape, 1))], axis=-1)
+    flow4[0, :, :2] = 0.5
+    flow4[1, :, 3] = 0.0
+    kept = D.edit(field, D.DirectionOptions(flow_map=flow4))
+    np.testing.assert_allclose(kept[:2, :, 0], 0.0)
+    np.testing.assert_allclose(np.degrees(kept[2:, :, 0]), 60.0, atol=1e-9)
+
+
+def test_flow_map_png_round_trip(tmp_path) -> None:
+    import imageio.v3 as iio
+
+    field = _constant(math.radians(25.0), conf=0.8)
+    iio.imwrite(tmp_path / "flow.png", np.rint(D.field_to_flow(field) * 255).astype(np.uint8))
+    out = D.edit(_constant(1.0), D.DirectionOptions(flow_map=str(tmp_path / "flow.png")))
+    assert np.degrees(D.angular_error(out[..., 0], math.radians(25.0))).max() < 0.5
+
+
+def test_flow_map_encoding_is_y_up() -> None:
+    flow = D.field_to_flow(_constant(math.radians(90.0), (1, 1), conf=1.0))[0, 0]
+    np.testing.assert_allclose(flow, [0.5, 1.0, 1.0], atol=1e-12)  # straight up: G = 1
+    # a map pointing down (G < 0.5) is the same strand (axial)
+    theta, weight = D.flow_to_field(np.array([[[0.5, 0.0, 1.0]]]))
+    assert abs(theta[0, 0] - math.pi / 2) < 1e-12 and weight[0, 0] == 1.0
+
+
+def test_comb_lays_fur_along_the_stroke() -> None:
+    field = _constant(0.0, (40, 60))
+    comb = D.Comb(points=((10.0, 30.0), (50.0, 10.0)), radius=8.0)
+    out = D.edit(field, D.DirectionOptions(combs=(comb,)))
+    stroke_deg = math.degrees(math.atan2(20.0, 40.0))  # up and to the right on screen
+    # on the stroke (its midpoint, pixel (30, 20)) the fur follows it
+    assert abs(math.degrees(out[19, 29, 0]) - stroke_deg) < 2.0
+    assert out[19, 29, 1] > 0.95
+    # beyond the radius nothing changes; the blend is smooth in between
+    np.testing.assert_array_equal(out[39, 0], field[39, 0])
+    profile = np.degrees(out[19:10:-1, 29, 0])
+    assert np.all(np.diff(profile) >= -1e-9) or np.all(np.diff(profile) <= 1e-9)
+
+
+def test_comb_with_an_angle_and_strength() -> None:
+    out = D.edit(_constant(0.0, (21, 21)), D.DirectionOptions(
+        combs=(D.Comb(points=((10.5, 10.5),), radius=5.0, angle=90.0, strength=0.5),)))
+    # w = 0.5 at the point: the confidence moves half way to 1
+    assert out[10, 10, 1] == pytest.approx(0.65)
+    np.testing.assert_array_equal(out[0, 0], [0.0, 0.3])
+
+
+@pytest.mark.parametrize("bad, match", [
+    (lambda: D.Comb(points=()), "points"),
+    (lambda: D.Comb(points=((1.0, 2.0),)), "angle"),
+    (lambda: D.Comb(points=((0, 0), (1, 1)), radius=0.0), "radius"),
+    (lambda: D.Comb(points=((0, 0), (1, np.nan))), "points"),
+    (lambda: D.DirectionOptions(sigma=-1.0), "sigma"),
+    (lambda: D.DirectionOptions(flow_weight=2.0), "flow_weight"),
+    (lambda: D.DirectionOptions(combs=("x",)), "combs"),
+])
+def test_bad_options_raise(bad, match: str) -> None:
+    with pytest.raises((FuraoError, ValueError), match=match):
+        bad()
+
+
+def test_flow_map_of_another_size_raises() -> None:
+    with pytest.raises(FuraoError, match="flow map is 4×3"):
+        D.edit(_constant(0.0, (5, 5)), D.DirectionOptions(flow_map=np.zeros((3, 4, 3))))
+
+
+def test_render_direction_output_and_heightmap_property(backend: Backend) -> None:
+    comb = D.Comb(points=((2.0, 2.0), (30.0, 30.0)), radius=6.0)
+    hm = furao.HeightMap.from_sample(32, seed=2).with_options(
+        direction_options=D.DirectionOptions(rotation=30.0, combs=(comb,)))
+    result = furao.render(hm, outputs="direction", backend=backend)
+    assert result.plan.runs("direction") and not result.plan.runs("ssao")
+    assert "edited on the host" in result.plan.explain()
+    np.testing.assert_allclose(result.direction, hm.direction, atol=2e-4)
