@@ -4,12 +4,12 @@ Two methods (``HeightMap.deshade``):
 
 * ``"blur"`` (the paper's): albedo = Lab(Gaussian(L*, σ = ``blur_sigma``), a*, b*). It keeps
   the photo's illumination and removes the strands' own colour detail with the shading.
-* ``"retinex"``: single-scale Retinex in the log domain (Land & McCann 1971; Jobson, Rahman
-  & Woodell 1997). The illumination is the low-frequency part of the photo's luminance,
-  I = exp(G_σ ∗ log Y − mean(G_σ ∗ log Y)) with σ = ``illumination_sigma`` px (well above
-  the strand width, below the scale of the lighting), normalised to geometric mean 1 so the
-  exposure is kept; the albedo is the photo's linear RGB divided by I (strand-scale detail
-  is kept, the gradient and soft shadows go), and the height is L*(min(Y/I, 1))/100.
+* ``"retinex"``: multi-scale Retinex in the log domain (Land & McCann 1971; Jobson, Rahman
+  & Woodell 1997, equal weights). The illumination is the low-frequency part of the photo's
+  luminance, log I = mean over σ in (s/4, s, 4s) of G_σ ∗ log Y, with s =
+  ``illumination_sigma`` px, less its mean (I has geometric mean 1, so the exposure is
+  kept); the albedo is the photo's linear RGB divided by I (strand-scale detail is kept,
+  gradients and soft shadows go), and the height is L*(min(Y/I, 1))/100.
 
 The Gaussian runs on the render's backend (its separable blur); the log, exp and division
 are float64 on the host, so every backend gets the same numbers up to the blur's precision.
@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import colour
+from .backends.base import MAX_SIGMA
 from .sampling import gaussian_weights
 
 if TYPE_CHECKING:
@@ -32,6 +33,8 @@ if TYPE_CHECKING:
 DESHADES: tuple[str, ...] = ("blur", "retinex")
 #: Smallest luminance Y taken into the log (about L* 0.9).
 Y_FLOOR = 1e-3
+#: The multi-scale Retinex scales, as multiples of ``illumination_sigma``.
+SCALES = (0.25, 1.0, 4.0)
 
 
 def luminance(lstar: np.ndarray) -> np.ndarray:
@@ -41,7 +44,7 @@ def luminance(lstar: np.ndarray) -> np.ndarray:
 
 def illumination(lstar: np.ndarray, sigma: float, edge: str,
                  be: Backend | None = None) -> np.ndarray:
-    """The Retinex illumination I (H, W) float64 of an L* plane, geometric mean 1.
+    """The multi-scale Retinex illumination I (H, W) float64 of an L* plane, geometric mean 1.
 
     ``be``: the backend whose blur smooths log Y (default NumPy float64).
     """
@@ -49,11 +52,13 @@ def illumination(lstar: np.ndarray, sigma: float, edge: str,
 
     be = backends.get("numpy", "float64") if be is None else be
     log_y = np.log(np.maximum(luminance(lstar), Y_FLOOR))
-    if sigma > 0.0:
-        dev = be.impl.to_device(log_y.astype(be.dtype))
-        log_y = np.asarray(be.impl.to_numpy(be.impl.blur(dev, gaussian_weights(sigma), edge)),
-                           dtype=np.float64)
-    return np.exp(log_y - log_y.mean())
+    dev = be.impl.to_device(log_y.astype(be.dtype))
+    smooth = np.zeros_like(log_y)
+    for scale in SCALES:
+        blurred = be.impl.blur(dev, gaussian_weights(min(sigma * scale, MAX_SIGMA)), edge)
+        smooth += np.asarray(be.impl.to_numpy(blurred), dtype=np.float64)
+    smooth /= len(SCALES)
+    return np.exp(smooth - smooth.mean())
 
 
 def deshaded_lstar(lstar: np.ndarray, illum: np.ndarray) -> np.ndarray:

@@ -48,8 +48,8 @@ class HeightMap:
     deshade: str = "blur"
     """De-shading: "blur" (albedo from the blurred L*) or "retinex" (the illumination divided
     out of albedo and height; :mod:`furao.deshade`)."""
-    illumination_sigma: float = 12.0
-    """Retinex illumination scale: Gaussian σ of log Y, pixels, > 0 .. 1024."""
+    illumination_sigma: float = 8.0
+    """Retinex illumination scale s, pixels, > 0 .. 1024 (log Y is smoothed at s/4, s, 4s)."""
     _cache: dict[tuple[str, str], dict[str, Any]] = field(
         default_factory=dict, repr=False, compare=False
     )

@@ -154,7 +154,8 @@ def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
         add("lab", True, "decode + L*, a*, b* (albedo needs a*, b*)" if "ab" in need
             else "decode + L* only (no output needs a*, b*: only Y is computed)")
     texture("deshade", "lstar_deshaded", "lstar_deshaded" in need,
-            f"Retinex: illumination exp(Gaussian σ = {hm.illumination_sigma:g} px of log Y)"
+            f"multi-scale Retinex: illumination from log Y at σ = {hm.illumination_sigma:g} px"
+            " (×¼, ×1, ×4)"
             " divided out of " + " and ".join(k for k in ("albedo", "height") if k in need))
     texture("height", "height", "height" in need,
             ("h = de-shaded L*/100" if retinex else "h = L*/100")

@@ -150,3 +150,32 @@ def fur(size: int | tuple[int, int] = 512, seed: int = 0, *,
     return FurSample(image=image.astype(np.uint8), height=h.astype(np.float32),
                      albedo=albedo.astype(np.float32),
                      direction=strand_angle.astype(np.float32))
+
+
+@dataclass(frozen=True)
+class LitFur:
+    """The built-in fur photographed under a known, uneven illumination (de-shading tests)."""
+
+    image: np.ndarray
+    """sRGB uint8 (H, W, 3): the fur's photo times ``illumination``."""
+    illumination: np.ndarray
+    """The illumination baked in, float64 (H, W): a left-to-right gradient times a soft
+    shadow."""
+    fur: FurSample
+    """The fur without it (its ``albedo`` is the truth a de-shading recovers)."""
+
+
+def lit_fur(size: int | tuple[int, int] = 512, seed: int = 0, *, gradient: float = 0.9,
+            shadow: float = 0.6) -> LitFur:
+    """:func:`fur` under illumination (0.55 + ``gradient``·x/W) · (1 − ``shadow``·g) with g a
+    Gaussian blob (σ = 0.15 of the height) at (0.35 W, 0.6 H): the linear photo is multiplied
+    by it and encoded to 8 bits again."""
+    sample = fur(size, seed)
+    h, w = sample.height.shape
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    u, v = (xs + 0.5) / w, (ys + 0.5) / h
+    blob = np.exp(-((u - 0.35) ** 2 * (w / h) ** 2 + (v - 0.6) ** 2) / (2 * 0.15**2))
+    illum = (0.55 + gradient * u) * (1.0 - shadow * blob)
+    linear = colour.srgb_decode(sample.image.astype(np.float64) / 255.0) * illum[..., None]
+    image = np.rint(np.clip(colour.srgb_encode(np.clip(linear, 0.0, 1.0)), 0.0, 1.0) * 255)
+    return LitFur(image=image.astype(np.uint8), illumination=illum, fur=sample)

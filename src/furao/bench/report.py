@@ -138,16 +138,6 @@ def scaling_md(result: dict[str, Any]) -> str:
     return "\n\n".join(out)
 
 
-def height_md(result: dict[str, Any]) -> str:
-    rows = result["rows"]
-    body = [[str(r["seed"]), f"{r['pearson']:.4f}", f"{r['spearman']:.4f}",
-             f"{r['hemisphere L*/100 rmse']:.4f}", f"{r['hemisphere L* normalised rmse']:.4f}",
-             f"{r['sao L*/100 rmse']:.4f}", f"{r['sao L* normalised rmse']:.4f}"] for r in rows]
-    return _md(["seed", "Pearson r", "Spearman ρ", "hemisphere RMSE (L*/100)",
-                "hemisphere RMSE (normalised)", "sao RMSE (L*/100)", "sao RMSE (normalised)"],
-               body)
-
-
 def error_summary_md(result: dict[str, Any]) -> str:
     """Which presets are on the Pareto front of each backend, and converged vs ray-marched."""
     lines = []
@@ -169,19 +159,9 @@ def error_summary_md(result: dict[str, Any]) -> str:
 
 
 def height_summary_md(result: dict[str, Any]) -> str:
-    s = result["summary"]
-    ref = result.get("reference_ao_error", {})
-    lines = [height_md(result), "",
-             f"Mean over seeds: Pearson r = {s['pearson_mean']:.3f}, Spearman ρ = "
-             f"{s['spearman_mean']:.3f}."]
-    body = [[k, f"{v['rmse']:.4f}", f"{v['mean']:+.4f}", f"{v['p99_abs']:.4f}"]
-            for k, v in ref.items() if isinstance(v, dict)]
-    if body:
-        region = ref.get("region_y0_y1_x0_x1")
-        lines += ["", f"Ray-marched reference AO (M = {ref.get('rays')}, crop rows/cols "
-                  f"{region}) of the L*-height against that of the true height:", "",
-                  _md(["height used", "RMSE", "mean", "p99"], body)]
-    return "\n".join(lines)
+    from .height import summary_md  # the height study writes its own tables
+
+    return summary_md(result)
 
 
 def sections(folder: Path, gpu: Path | None = None) -> dict[str, str]:
@@ -239,7 +219,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     folders = [Path(a) for a in args] or [Path("benchmarks/results")]
     for folder in folders:
         for name, fn in (("table", table_md), ("error", error_md), ("scaling", scaling_md),
-                         ("height", height_md)):
+                         ("height", height_summary_md)):
             path = folder / f"{name}.json"
             if path.is_file():
                 result = json.loads(path.read_text())
