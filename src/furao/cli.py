@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, backends
+from . import __version__, backends, direction
 from .heightmap import HeightMap
 from .io import write_png
 from .panel import panel
@@ -89,6 +89,10 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--shininess", type=float, default=d_phong.shininess)
     g.add_argument("--light", type=_vector, default=d_phong.light_dir,
                    help="direction to the light, view space x,y,z (y down, -z toward viewer)")
+    g.add_argument("--outputs", nargs="+", default=["height", "albedo", "ao", "composite"],
+                   choices=("height", "albedo", "ao", "composite", "direction"),
+                   help="maps to write (direction: direction.png flow map + direction.tiff)")
+    direction.add_arguments(p)
     p.set_defaults(run=_render)
 
 
@@ -97,7 +101,7 @@ def _render(args: argparse.Namespace) -> int:
                       height_scale=args.height_scale, bias=args.bias, intensity=args.intensity,
                       power=args.power, blur=args.blur, seed=args.seed)
     phong = PhongComposite(ka=args.ka, kd=args.kd, ks=args.ks, shininess=args.shininess,
-                           light_dir=args.light)
+                           light_dir=args.light, specular=args.specular)
     if args.model is None and args.turntable:
         raise FuraoError("--turntable needs --model")
     if args.image is None:
@@ -108,12 +112,14 @@ def _render(args: argparse.Namespace) -> int:
     else:
         hm = HeightMap.from_image(args.image, blur_sigma=args.sigma, invert=args.invert,
                                   normalize=args.normalize, edge=args.edge or "clamp")
+    hm = hm.with_options(direction_options=direction.options_from(args), deshade=args.deshade,
+                         illumination_sigma=args.illumination_sigma)
     if args.model is not None:
         from .scene.command import render_model
 
         return render_model(args, hm, ssao, phong)
     result = render(hm, ssao=ssao, phong=phong, backend=args.backend, precision=args.precision,
-                    outputs=("height", "albedo", "ao", "composite"))
+                    outputs=("height", "albedo", "ao", "composite", *args.outputs))
     texture = np.asarray(hm.image)
     texture = texture.astype(np.float64) / (255.0 if texture.dtype == np.uint8 else 65535.0) \
         if texture.dtype.kind == "u" else texture
@@ -122,13 +128,12 @@ def _render(args: argparse.Namespace) -> int:
                      (f"AO ({ssao.method}, N={ssao.samples})", as_display(result, "ao")),
                      ("composite", as_display(result, "composite"))])
     out = Path(args.outdir)
-    written = [
-        write_png(out / "height.png", as_display(result, "height"), bits=16),
-        write_png(out / "ao.png", as_display(result, "ao")),
-        write_png(out / "albedo.png", as_display(result, "albedo")),
-        write_png(out / "composite.png", as_display(result, "composite")),
-        write_png(out / "panel.png", picture),
-    ]
+    written = [write_png(out / f"{name}.png", as_display(result, name),
+                         bits=16 if name == "height" else 8)
+               for name in args.outputs if name != "direction"]
+    written.append(write_png(out / "panel.png", picture))
+    if "direction" in args.outputs:
+        written += direction.write_direction(out, result.outputs["direction"])
     h, w = hm.shape
     print(f"furao {__version__}: {hm.source}")
     print(f"backend {result.backend}, {w}×{h} px, {args.precision}")

@@ -314,3 +314,77 @@ def combs_from(strokes: Sequence[Any]) -> tuple[Comb, ...]:
         else:
             raise FuraoError(f"a comb stroke must be a dict or a Comb, got {type(s).__name__}")
     return tuple(out)
+
+
+def parse_comb(text: str) -> Comb:
+    """A comb stroke from the command line: ``"X,Y X,Y … r=RADIUS [a=DEG] [s=STRENGTH]"``."""
+    points: list[tuple[float, float]] = []
+    keys: dict[str, float] = {}
+    names = {"r": "radius", "a": "angle", "s": "strength"}
+    try:
+        for token in text.replace(";", " ").split():
+            if "=" in token:
+                key, value = token.split("=", 1)
+                if key not in names:
+                    raise ValueError(f"unknown key {key!r} (use r=, a=, s=)")
+                keys[names[key]] = float(value)
+            else:
+                x, y = token.split(",")
+                points.append((float(x), float(y)))
+    except ValueError as exc:
+        raise FuraoError(f"bad comb stroke {text!r}: {exc}; write 'X,Y X,Y … r=R [a=DEG] "
+                         "[s=S]'") from None
+    return Comb(points=tuple(points), **keys)  # type: ignore[arg-type]
+
+
+def write_direction(folder: str | os.PathLike[str], field: np.ndarray) -> list[os.PathLike[str]]:
+    """direction.png (the 8-bit flow map) and direction.tiff (float32 θ, confidence)."""
+    from pathlib import Path
+
+    from .io import atomic_path, write_png
+
+    out = Path(folder)
+    written: list[os.PathLike[str]] = [write_png(out / "direction.png", field_to_flow(field))]
+    try:
+        import tifffile
+    except ImportError:
+        raise FuraoError("writing direction.tiff needs tifffile (pip install tifffile)") from None
+    with atomic_path(out / "direction.tiff") as tmp:
+        tifffile.imwrite(tmp, np.asarray(field, dtype=np.float32), photometric="minisblack",
+                         planarconfig="contig")
+    written.append(out / "direction.tiff")
+    return written
+
+
+def add_arguments(parser: Any) -> None:
+    """The render command's "direction and strands" options."""
+    d = DirectionOptions()
+    g = parser.add_argument_group("fur direction, strand shading, de-shading")
+    g.add_argument("--deshade", choices=("blur", "retinex"), default="blur",
+                   help="albedo de-shading: the paper's blur or multi-scale Retinex "
+                   "[%(default)s]")
+    g.add_argument("--illumination-sigma", type=float, default=8.0,
+                   help="Retinex illumination scale, px [%(default)s]")
+    g.add_argument("--specular", choices=("phong", "kajiya-kay"), default="phong",
+                   help="highlight model; kajiya-kay follows the fur direction [%(default)s]")
+    g.add_argument("--direction-sigma", type=float, default=d.sigma,
+                   help="structure-tensor integration σ, px [%(default)s]")
+    g.add_argument("--direction-derivative-sigma", type=float, default=d.derivative_sigma,
+                   help="L* smoothing before the gradient, px [%(default)s]")
+    g.add_argument("--rotate", type=float, default=0.0, metavar="DEG",
+                   help="rotate the fur direction counter-clockwise [%(default)s]")
+    g.add_argument("--flow-map", metavar="PNG", help="a flow map (R, G = direction, y up) "
+                   "that replaces the estimate where it gives one")
+    g.add_argument("--flow-weight", type=float, default=1.0,
+                   help="blend weight of --flow-map, 0..1 [%(default)s]")
+    g.add_argument("--comb", action="append", default=[], metavar="STROKE",
+                   help="comb stroke 'X,Y X,Y … r=RADIUS [a=DEG] [s=STRENGTH]' (repeatable)")
+
+
+def options_from(args: Any) -> DirectionOptions:
+    """DirectionOptions from the parsed render options."""
+    return DirectionOptions(sigma=args.direction_sigma,
+                            derivative_sigma=args.direction_derivative_sigma,
+                            rotation=args.rotate, flow_map=args.flow_map,
+                            flow_weight=args.flow_weight,
+                            combs=tuple(parse_comb(c) for c in args.comb))

@@ -172,7 +172,8 @@ def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
             "Lab(blurred L*, a*, b*) → linear RGB")
     opts = hm.direction_options
     texture("direction", "direction", "direction" in need,
-            f"structure tensor of L* (σ = {opts.derivative_sigma:g}, {opts.sigma:g} px)"
+            f"structure tensor of L* (derivative σ {opts.derivative_sigma:g} px, "
+            f"integration σ {opts.sigma:g} px)"
             + (", edited on the host" if opts.edits else ""))
     surface_needed = bool(need & {"depth", "normals"})
     add("surface", surface_needed,
