@@ -161,3 +161,34 @@ def test_render_direction_output_and_heightmap_property(backend: Backend) -> Non
     assert result.plan.runs("direction") and not result.plan.runs("ssao")
     assert "edited on the host" in result.plan.explain()
     np.testing.assert_allclose(result.direction, hm.direction, atol=2e-4)
+
+
+def test_cli_writes_the_direction_maps(tmp_path) -> None:
+    import imageio.v3 as iio
+    import tifffile
+
+    from furao.cli import main
+
+    out = tmp_path / "out"
+    assert main(["render", "--size", "40", "--backend", "numpy", "-o", str(out), "--samples",
+                 "4", "--outputs", "direction", "composite", "--specular", "kajiya-kay",
+                 "--ks", "0.3", "--deshade", "retinex", "--rotate", "90",
+                 "--comb", "2,2 30,30 r=6"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["composite.png", "direction.png",
+                                                     "direction.tiff", "panel.png"]
+    field = tifffile.imread(out / "direction.tiff")
+    assert field.shape == (40, 40, 2) and field.dtype == np.float32
+    flow = iio.imread(out / "direction.png")
+    np.testing.assert_allclose(flow / 255.0, D.field_to_flow(field), atol=1 / 255 + 1e-6)
+    hm = furao.HeightMap.from_sample(40).with_options(direction_options=D.DirectionOptions(
+        rotation=90.0, combs=(D.Comb(points=((2, 2), (30, 30)), radius=6),)))
+    np.testing.assert_allclose(field, hm.direction, atol=1e-5)
+
+
+def test_cli_rejects_a_bad_comb(tmp_path, capsys) -> None:
+    from furao.cli import main
+
+    assert main(["render", "--size", "16", "--backend", "numpy", "-o", str(tmp_path),
+                 "--comb", "1,2 3 r=4"]) == 2
+    assert "bad comb stroke" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
