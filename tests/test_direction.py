@@ -165,9 +165,10 @@ def test_render_direction_output_and_heightmap_property(backend: Backend) -> Non
 
 def test_cli_writes_the_direction_maps(tmp_path) -> None:
     import imageio.v3 as iio
-    import tifffile
 
     from furao.cli import main
+
+    tifffile = pytest.importorskip("tifffile")
 
     out = tmp_path / "out"
     assert main(["render", "--size", "40", "--backend", "numpy", "-o", str(out), "--samples",

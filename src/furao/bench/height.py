@@ -177,11 +177,17 @@ def ao_scores(photos: dict[str, np.ndarray], true: np.ndarray, be: Backend, base
     maps: dict[str, np.ndarray] = {"reference AO (true height)": ref}
     for method in METHODS:
         p = replace(base, method=method)
-        for label, h in heights.items():
-            ao = _crop(run_ao(device_scene(be, photos["fur"], base, height=h), p), region)
-            scores[f"{method} {label}"] = error_stats(ao, ref)
+        full = {label: np.asarray(run_ao(device_scene(be, photos["fur"], base, height=h), p),
+                                  dtype=np.float64) for label, h in heights.items()}
+        same = full["true height"]
+        scores[f"{method} constant AO vs SSAO of the true height"] = error_stats(
+            np.full_like(same, same.mean()), same)
+        for label, ao in full.items():
+            scores[f"{method} {label}"] = error_stats(_crop(ao, region), ref)
+            if label != "true height":
+                scores[f"{method} {label} vs SSAO of the true height"] = error_stats(ao, same)
             if method == "hemisphere":
-                maps[label] = ao
+                maps[label] = _crop(ao, region)
     scores["region_y0_y1_x0_x1"] = list(region)
     return scores, maps
 
@@ -251,6 +257,17 @@ def summary_md(result: dict[str, Any]) -> str:
     for label, key in _AO_ROWS:
         cells = [f"{_mean(rows, key.format(m=m) + ' rmse'):.4f}" for m in METHODS]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    lines += ["", "The same heights against the *same estimator* on the true height (whole "
+              "image; only the height differs, so this isolates the error L* as height "
+              "causes):", "", "| height used | hemisphere | sao |", "|---|---|---|"]
+    for label, key in _AO_ROWS:
+        if "true height" in key:
+            continue
+        stem = key.replace("constant AO", "{m} constant AO")
+        cells = [f"{_mean(rows, stem.format(m=m) + ' vs SSAO of the true height rmse'):.4f}"
+                 for m in METHODS]
+        lines.append(f"| {label.replace(' (reference mean)', '')} | " + " | ".join(cells)
+                     + " |")
     lines += ["", "De-shading of the lit fur (CIE ΔE 2000 to the true albedo; height: the "
               "affine-fit RMSE and Pearson r against the true height):", "",
               "| method | ΔE mean | ΔE median | ΔE scale-invariant | height RMSE | height r |",
