@@ -73,7 +73,8 @@ def test_scale_invariant_delta_e_finds_the_gain() -> None:
 
 def test_retinex_on_every_backend_agrees(backend: Backend, reference: Backend) -> None:
     hm = furao.HeightMap.from_array(furao.samples.lit_fur(48, seed=1).image,
-                                    edge="wrap").with_options(deshade="retinex")
+                                    edge="wrap").with_options(deshade="retinex",
+                                                              deshade_height=True)
     ref = furao.render(hm, outputs=("albedo", "height"), backend=reference)
     got = furao.render(hm, outputs=("albedo", "height"), backend=backend)
     np.testing.assert_allclose(got.albedo, ref.albedo, atol=2e-4)

@@ -113,6 +113,7 @@ def _render(args: argparse.Namespace) -> int:
         hm = HeightMap.from_image(args.image, blur_sigma=args.sigma, invert=args.invert,
                                   normalize=args.normalize, edge=args.edge or "clamp")
     hm = hm.with_options(direction_options=direction.options_from(args), deshade=args.deshade,
+                         deshade_height=args.deshade_height,
                          illumination_sigma=args.illumination_sigma)
     if args.model is not None:
         from .scene.command import render_model

@@ -19,11 +19,11 @@ a user flow map blended in with weight ``flow_weight`` where it gives a directio
 comb strokes. Blending happens on the doubled angle (cos 2θ, sin 2θ), where θ and θ + π
 coincide, so a blend of two nearly opposite-signed vectors is still the right strand.
 
-**Flow map** (PNG): the tangent-space convention of engines' hair and fur flow maps, a 2-D
-direction in red and green remapped from [−1, 1] to [0, 1], x to the right and y up
-(OpenGL / tangent space; flip green for a y-down, DirectX-style map): R = ½ + ½·cos θ,
-G = ½ + ½·sin θ; blue holds the confidence. Since θ ∈ [0, π), G >= ½ (the vector points up
-the image); a flow map that points down reads as the same strand.
+**Flow map** (PNG): the usual 2-D flow-map encoding of hair, fur and flow shaders, the
+tangent-space direction in red and green remapped from [−1, 1] to [0, 1], x to the right and
+y up (OpenGL / tangent space; invert green for a tool that expects y down):
+R = ½ + ½·cos θ, G = ½ + ½·sin θ; blue holds the confidence. Since θ ∈ [0, π), G >= ½ (the
+vector points up the image); a flow map that points down reads as the same strand.
 """
 
 from __future__ import annotations
@@ -91,9 +91,11 @@ class Comb:
                                                         lo=0.0, hi=1.0))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class DirectionOptions:
-    """How the direction field is estimated and edited (see the module docstring)."""
+    """How the direction field is estimated and edited (see the module docstring).
+
+    Compared by identity (a flow map is an array)."""
 
     sigma: float = 2.0
     """Integration scale: Gaussian σ of the tensor smoothing, pixels, 0 .. 256 (about the
@@ -363,6 +365,8 @@ def add_arguments(parser: Any) -> None:
     g.add_argument("--deshade", choices=("blur", "retinex"), default="blur",
                    help="albedo de-shading: the paper's blur or multi-scale Retinex "
                    "[%(default)s]")
+    g.add_argument("--deshade-height", action="store_true",
+                   help="with --deshade retinex, take the height from the de-shaded L* too")
     g.add_argument("--illumination-sigma", type=float, default=8.0,
                    help="Retinex illumination scale, px [%(default)s]")
     g.add_argument("--specular", choices=("phong", "kajiya-kay"), default="phong",

@@ -47,7 +47,9 @@ class HeightMap:
     """How the fur direction is estimated and edited (:mod:`furao.direction`)."""
     deshade: str = "blur"
     """De-shading: "blur" (albedo from the blurred L*) or "retinex" (the illumination divided
-    out of albedo and height; :mod:`furao.deshade`)."""
+    out of the albedo; :mod:`furao.deshade`)."""
+    deshade_height: bool = False
+    """With "retinex", take the height from the de-shaded L* too."""
     illumination_sigma: float = 8.0
     """Retinex illumination scale s, pixels, > 0 .. 1024 (log Y is smoothed at s/4, s, 4s)."""
     _cache: dict[tuple[str, str], dict[str, Any]] = field(
@@ -66,7 +68,7 @@ class HeightMap:
         if not isinstance(self.direction_options, DirectionOptions):
             raise FuraoError(f"{o}.direction_options must be furao.DirectionOptions, got "
                              f"{type(self.direction_options).__name__}")
-        for flag in ("invert", "normalize", "linear"):
+        for flag in ("invert", "normalize", "linear", "deshade_height"):
             if not isinstance(getattr(self, flag), (bool, np.bool_)):
                 raise ValueError(f"{o}.{flag} = {getattr(self, flag)!r} is out of range: "
                                  "must be True or False")
@@ -130,7 +132,7 @@ class HeightMap:
         """A copy with other options (and an empty cache)."""
         fields = {k: getattr(self, k) for k in
                   ("image", "blur_sigma", "invert", "normalize", "edge", "linear", "source",
-                   "direction_options", "deshade", "illumination_sigma")}
+                   "direction_options", "deshade", "deshade_height", "illumination_sigma")}
         unknown = set(changes) - set(fields)
         if unknown:
             raise FuraoError(f"HeightMap has no option(s) {', '.join(sorted(unknown))}")

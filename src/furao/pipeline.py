@@ -122,7 +122,8 @@ def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
     retinex = hm.deshade == "retinex"
     if "albedo" in need:
         need |= {"ab"} | ({"lstar_deshaded"} if retinex else {"lstar_blurred"})
-    if retinex and "height" in need:
+    deshaded_height = retinex and hm.deshade_height
+    if deshaded_height and "height" in need:
         need.add("lstar_deshaded")
     if need & {"height", "lstar_blurred", "lstar_deshaded", "direction"}:
         need.add("lstar")
@@ -156,9 +157,11 @@ def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
     texture("deshade", "lstar_deshaded", "lstar_deshaded" in need,
             f"multi-scale Retinex: illumination from log Y at σ = {hm.illumination_sigma:g} px"
             " (×¼, ×1, ×4)"
-            " divided out of " + " and ".join(k for k in ("albedo", "height") if k in need))
+            " divided out of " + " and ".join(
+                k for k, on in (("albedo", "albedo" in need),
+                                ("height", deshaded_height and "height" in need)) if on))
     texture("height", "height", "height" in need,
-            ("h = de-shaded L*/100" if retinex else "h = L*/100")
+            ("h = de-shaded L*/100" if deshaded_height else "h = L*/100")
             + (", inverted" if hm.invert else "")
             + (", min-max normalised" if hm.normalize else ""))
     if "lstar_blurred" in need and hm.blur_sigma == 0.0:
@@ -277,7 +280,8 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
                 be, kept["lstar"], hm.illumination_sigma, hm.edge)
     if plan.runs("height"):
         with clock.stage("height"):
-            source = kept["lstar_deshaded"] if hm.deshade == "retinex" else kept["lstar"]
+            source = (kept["lstar_deshaded"] if hm.deshade == "retinex" and hm.deshade_height
+                      else kept["lstar"])
             kept["height"] = impl.height(source, invert=hm.invert, normalize=hm.normalize)
     if plan.runs("blur"):
         with clock.stage("blur"):

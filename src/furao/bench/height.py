@@ -118,8 +118,8 @@ def albedo_scores(lit: LitFur, be: Backend) -> dict[str, Any]:
     true_h = lit.fur.height.astype(np.float64)
     hm = HeightMap.from_array(lit.image, edge=EDGE)
     photo = fcolour.srgb_decode(lit.image.astype(np.float64) / 255.0)
-    albedos = {m: render(hm.with_options(deshade=m), outputs=("albedo", "height"),
-                         backend=be) for m in deshade.DESHADES}
+    albedos = {m: render(hm.with_options(deshade=m, deshade_height=True),
+                         outputs=("albedo", "height"), backend=be) for m in deshade.DESHADES}
     recovered = {m: np.asarray(r.albedo, np.float64) for m, r in albedos.items()}
     recovered["known illumination divided out"] = photo / lit.illumination[..., None]
     out: dict[str, Any] = {}
@@ -169,7 +169,8 @@ def ao_scores(photos: dict[str, np.ndarray], true: np.ndarray, be: Backend, base
         prefix = "" if photo == "fur" else f"{photo} "
         lh = np.asarray(be.lstar(image), np.float64) / 100.0
         hm = HeightMap.from_array(image, edge=EDGE)
-        deshaded = np.asarray(render(hm.with_options(deshade="retinex"), outputs="height",
+        deshaded = np.asarray(render(hm.with_options(deshade="retinex", deshade_height=True),
+                                     outputs="height",
                                      backend=be).height, np.float64)
         heights.update({f"{prefix}L*/100": lh, f"{prefix}de-shaded L*/100": deshaded,
                         f"{prefix}affine fit of L*": affine_fit(lh, true)})
