@@ -50,7 +50,7 @@ def direction_figure() -> None:
     true = np.stack([np.nan_to_num(sample.direction, nan=0.0),
                      np.isfinite(sample.direction).astype(np.float64)], axis=-1)
     cat = furao.HeightMap.from_array(_cat())
-    write_png(HERE / "direction.png", panel([
+    write_png(HERE / "direction.png", panel(tile_width=280, tiles=[
         ("built-in fur", sample.image / 255.0),
         ("estimated direction", _flow(est)),
         ("true strand direction", _flow(true)),
@@ -81,7 +81,7 @@ def combing_figure() -> None:
 
 def _grid(tiles: list[tuple[str, np.ndarray]], rows_of: int) -> np.ndarray:
     """Panels of ``rows_of`` tiles each, stacked."""
-    rows = [panel(tiles[i:i + rows_of]) for i in range(0, len(tiles), rows_of)]
+    rows = [panel(tiles[i:i + rows_of], tile_width=300) for i in range(0, len(tiles), rows_of)]
     width = max(r.shape[1] for r in rows)
     rows = [np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0)), constant_values=24)
             for r in rows]
