@@ -27,11 +27,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .direction import DirectionOptions
 from .heightmap import HeightMap
 from .io import map_format, write_map, write_output_set
 from .maps import (
     CAVITY_SCALE,
     DEFAULT_BITS,
+    DEFAULT_MAPS,
     MAP_NAMES,
     MAP_NEEDS,
     NORMAL_Y,
@@ -71,7 +73,7 @@ class BakeSettings:
     backend: str | None = None
     """None: each worker's FURAO_BACKEND or its fastest backend."""
     precision: str = "float32"
-    maps: tuple[str, ...] = MAP_NAMES
+    maps: tuple[str, ...] = DEFAULT_MAPS
     packs: tuple[Pack, ...] = ()
     name: str = BATCH_NAME
     """File name template: {stem} (input name without suffix), {map}, {ext}."""
@@ -83,6 +85,12 @@ class BakeSettings:
     cavity_scale: float = CAVITY_SCALE
     sample_size: int | tuple[int, int] = 512
     sample_seed: int = 0
+    direction: DirectionOptions = field(default_factory=DirectionOptions)
+    """Fur direction estimate and edits (the direction map, Kajiya–Kay highlights)."""
+    deshade: str = "blur"
+    """Albedo de-shading: "blur" or "retinex" (:mod:`furao.deshade`)."""
+    deshade_height: bool = False
+    illumination_sigma: float = 8.0
 
     def __post_init__(self) -> None:
         unknown = [m for m in self.maps if m not in MAP_NAMES]
@@ -222,6 +230,9 @@ def _load(source: str | None, settings: BakeSettings) -> HeightMap:
     else:
         hm = HeightMap.from_image(source, invert=settings.invert, normalize=settings.normalize,
                                   edge=settings.edge or "clamp", **common)
+    hm = hm.with_options(direction_options=settings.direction, deshade=settings.deshade,
+                         deshade_height=settings.deshade_height,
+                         illumination_sigma=settings.illumination_sigma)
     return hm.make_tileable() if settings.make_tileable else hm
 
 

@@ -12,7 +12,7 @@ import sys
 import traceback
 from collections.abc import Callable, Sequence
 
-from . import __version__, backends
+from . import __version__, backends, direction
 from .heightmap import HeightMap
 from .params import EDGES, METHODS, PRECISIONS, PhongComposite, SSAOParams
 from .validation import FuraoError
@@ -86,6 +86,7 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--shininess", type=float, default=d_phong.shininess)
     g.add_argument("--light", type=_vector, default=d_phong.light_dir,
                    help="direction to the light, view space x,y,z (y down, -z toward viewer)")
+    direction.add_arguments(p)
     _add_batch_options(p)
     p.set_defaults(run=_render, reparse=functools.partial(_reparse, p))
 
@@ -103,12 +104,12 @@ def _maps(text: str) -> tuple[str, ...]:
 
 def _add_batch_options(p: argparse.ArgumentParser) -> None:
     from .batch import FORMATS
-    from .maps import CAVITY_SCALE, MAP_NAMES, NORMAL_Y
+    from .maps import CAVITY_SCALE, DEFAULT_MAPS, MAP_NAMES, NORMAL_Y
     from .presets import PRESET_NAMES
 
     g = p.add_argument_group("maps, batch and config (docs/maps.md)")
-    g.add_argument("--outputs", type=_maps, default=MAP_NAMES, metavar="MAP,…",
-                   help=f"maps to write [{','.join(MAP_NAMES)}]")
+    g.add_argument("--outputs", type=_maps, default=DEFAULT_MAPS, metavar="MAP,…",
+                   help=f"maps to write, of {','.join(MAP_NAMES)} [{','.join(DEFAULT_MAPS)}]")
     g.add_argument("--name", help="file name template with {stem}, {map}, {ext} "
                    "[{map}.{ext} for one image, {stem}/{map}.{ext} for a batch]")
     g.add_argument("--format", choices=tuple(FORMATS), default="png",
@@ -153,7 +154,9 @@ def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongCompos
         packs=tuple(parse_pack(spec) for spec in args.pack or ()),
         name=args.name or (BATCH_NAME if batch else SINGLE_NAME), format=args.format,
         bits=args.bit_depth, normal_y=args.normal_y, cavity_scale=args.cavity_scale,
-        sample_size=512 if args.size is None else args.size, sample_seed=args.seed)
+        sample_size=512 if args.size is None else args.size, sample_seed=args.seed,
+        direction=direction.options_from(args), deshade=args.deshade,
+        deshade_height=args.deshade_height, illumination_sigma=args.illumination_sigma)
     report = run_batch(sources, settings, args.outdir, jobs=args.jobs, cluster=args.cluster,
                        force=args.force, progress=batch and not args.no_progress,
                        catch=batch or args.jobs > 1 or args.cluster is not None)
@@ -181,7 +184,7 @@ def _render(args: argparse.Namespace) -> int:
                       height_scale=args.height_scale, bias=args.bias, intensity=args.intensity,
                       power=args.power, blur=args.blur, seed=args.seed)
     phong = PhongComposite(ka=args.ka, kd=args.kd, ks=args.ks, shininess=args.shininess,
-                           light_dir=args.light)
+                           light_dir=args.light, specular=args.specular)
     if args.model is None and args.turntable:
         raise FuraoError("--turntable needs --model")
     if args.save_config:
@@ -201,6 +204,9 @@ def _render(args: argparse.Namespace) -> int:
     else:
         hm = HeightMap.from_image(args.image, blur_sigma=args.sigma, invert=args.invert,
                                   normalize=args.normalize, edge=args.edge or "clamp")
+    hm = hm.with_options(direction_options=direction.options_from(args), deshade=args.deshade,
+                         deshade_height=args.deshade_height,
+                         illumination_sigma=args.illumination_sigma)
     if args.make_tileable:
         hm = hm.make_tileable()
     from .scene.command import render_model

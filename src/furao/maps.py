@@ -27,11 +27,15 @@ if TYPE_CHECKING:
     from .pipeline import RenderResult
 
 #: Every map a bake can write, in the default order.
-MAP_NAMES: tuple[str, ...] = ("height", "ao", "albedo", "composite", "normal", "cavity", "panel")
+MAP_NAMES: tuple[str, ...] = ("height", "ao", "albedo", "composite", "normal", "cavity", "panel",
+                              "direction")
+#: The maps a bake writes when none are named (the direction map is asked for by name).
+DEFAULT_MAPS: tuple[str, ...] = MAP_NAMES[:-1]
 #: The :func:`furao.render` outputs each map is made from.
 MAP_NEEDS: dict[str, tuple[str, ...]] = {
     "height": ("height",), "ao": ("ao",), "albedo": ("albedo",), "composite": ("composite",),
     "normal": ("normals",), "cavity": ("height",), "panel": ("height", "ao", "composite"),
+    "direction": ("direction",),
 }
 #: PNG bits per channel when none is asked for: heights and normals need 16.
 DEFAULT_BITS: dict[str, int] = {"height": 16, "normal": 16}
@@ -197,6 +201,10 @@ def make_maps(result: RenderResult, names: tuple[str, ...], *, image: np.ndarray
             maps[name] = normal_map(result.outputs["normals"], normal_y)
         elif name == "cavity":
             maps[name] = cavity_map(result.outputs["height"], height_scale, cavity_scale, edge)
+        elif name == "direction":
+            from .direction import field_to_flow
+
+            maps[name] = field_to_flow(result.outputs["direction"])
         else:
             maps[name] = panel([("texture", texture_display(image)),
                                 ("height (L*)", as_display(result, "height")),

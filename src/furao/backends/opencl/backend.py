@@ -19,6 +19,7 @@ from ...validation import FuraoError
 from ..options import OpenCLOptions
 from .devices import KERNEL_SHAPES, Found, default_shape, vector_width
 from .programs import _literal, _source, _state, colour_defines
+from . import strand
 from .ssao import TILE_H, TILE_W, SSAOLaunchers
 
 #: GPU shape: local size of 1-D kernels and of 2-D (image) kernels, work-items.
@@ -474,3 +475,18 @@ class OpenCLBackend(SSAOLaunchers):
                   None if mask is None else mask.data, prm.data, self._i(w), self._i(h),
                   out.data)
         return out
+
+    # -- fur direction and strand shading (kernels in kernels/strand.cl) -----------------------
+
+    def structure_products(self, plane: cla.Array,
+                           edge: str) -> tuple[cla.Array, cla.Array, cla.Array]:
+        return strand.structure_products(self, plane, edge)
+
+    def orientation(self, jxx: cla.Array, jxy: cla.Array, jyy: cla.Array) -> cla.Array:
+        return strand.orientation(self, jxx, jxy, jyy)
+
+    def strand_composite(self, albedo: cla.Array, ao: cla.Array | None, normals: cla.Array,
+                         depth: cla.Array, mask: cla.Array | None, camera: Camera,
+                         phong: PhongComposite, direction: cla.Array) -> cla.Array:
+        return strand.strand_composite(self, albedo, ao, normals, depth, mask, camera,
+                                       phong, direction)

@@ -20,6 +20,7 @@ from ..options import WarpOptions
 from ..ssao_setup import constants, sample_rows
 from . import colour as kc
 from . import screen as ks
+from . import strand
 from . import texture as kt
 from .choice import Device, Request, SSAOChoice, choose_ssao, tiled_apron
 from .ssao_common import TILE_H, TILE_THREADS, TILE_W, Cam, pad_kernel
@@ -425,3 +426,18 @@ class WarpBackend:
                                     mask is not None)
         self._launch(kernel, (h, w), [albedo, self._dummy_plane if ao is None else ao,
                                       normals, depth, self.mask_or_dummy(mask), ph, out])
+
+    # -- fur direction and strand shading (kernels in strand.py) -------------------------------
+
+    def structure_products(self, plane: wp.array,
+                           edge: str) -> tuple[wp.array, wp.array, wp.array]:
+        return strand.structure_products(self, plane, edge)
+
+    def orientation(self, jxx: wp.array, jxy: wp.array, jyy: wp.array) -> wp.array:
+        return strand.orientation(self, jxx, jxy, jyy)
+
+    def strand_composite(self, albedo: wp.array, ao: wp.array | None, normals: wp.array,
+                         depth: wp.array, mask: wp.array | None, camera: Camera,
+                         phong: PhongComposite, direction: wp.array) -> wp.array:
+        return strand.strand_composite(self, albedo, ao, normals, depth, mask, camera,
+                                       phong, direction)
