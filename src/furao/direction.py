@@ -336,7 +336,7 @@ def parse_comb(text: str) -> Comb:
     except ValueError as exc:
         raise FuraoError(f"bad comb stroke {text!r}: {exc}; write 'X,Y X,Y … r=R [a=DEG] "
                          "[s=S]'") from None
-    return Comb(points=tuple(points), **keys)  # type: ignore[arg-type]
+    return Comb(points=tuple(points), **keys)
 
 
 def add_arguments(parser: Any) -> None:

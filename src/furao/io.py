@@ -13,6 +13,7 @@ import os
 import tempfile
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import png
@@ -160,7 +161,8 @@ def write_tiff(path: str | os.PathLike[str], image: np.ndarray) -> Path:
 
     data = _float_planes(image)
     photometric = "minisblack" if data.ndim == 2 else "rgb"
-    extra = {"extrasamples": ["unassalpha"]} if data.ndim == 3 and data.shape[2] == 4 else {}
+    alpha = data.ndim == 3 and data.shape[2] == 4
+    extra: dict[str, Any] = {"extrasamples": ["unassalpha"]} if alpha else {}
     target = Path(path)
     with atomic_path(target) as tmp:
         tifffile.imwrite(tmp, data, photometric=photometric, compression="zlib", **extra)

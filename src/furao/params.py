@@ -150,7 +150,7 @@ class SSAOParams:
         any field overridden."""
         from .presets import preset_fields
 
-        return cls(**{**preset_fields(name), **overrides})  # type: ignore[arg-type]
+        return cls(**{**preset_fields(name), **overrides})
 
     @property
     def denoises(self) -> bool:

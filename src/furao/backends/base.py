@@ -390,7 +390,7 @@ class Backend:
         if phong.strands:
             if direction is None:
                 raise FuraoError("composite with specular='kajiya-kay' needs direction")
-            dir_dev = self._field("direction", direction, (*shape, 2))  # type: ignore[arg-type]
+            dir_dev = self._field("direction", direction, (*shape, 2))
             return self._out(self.impl.strand_composite(alb, ao_dev, n, d, m, cam, phong,
                                                         dir_dev), to_numpy)
         return self._out(self.impl.composite(alb, ao_dev, n, d, m, cam, phong), to_numpy)

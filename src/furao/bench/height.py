@@ -31,7 +31,7 @@ from .. import backends, deshade, direction
 from .. import colour as fcolour
 from ..backends.base import Backend
 from ..heightmap import HeightMap
-from ..params import SSAOParams
+from ..params import Method, SSAOParams
 from ..pipeline import render
 from ..reference import reference_ao
 from ..samples import FurSample, LitFur, fur, lit_fur
@@ -41,7 +41,7 @@ from .output import have_matplotlib, log, progress, save_figure, write_csv, writ
 
 #: The heights whose AO is scored, per photo.
 HEIGHTS = ("L*/100", "de-shaded L*/100", "affine fit of L*")
-METHODS = ("hemisphere", "sao")
+METHODS: tuple[Method, ...] = ("hemisphere", "sao")
 
 
 @dataclass(frozen=True)

@@ -17,9 +17,9 @@ from ... import colour
 from ...params import Camera, PhongComposite
 from ...validation import FuraoError
 from ..options import OpenCLOptions
+from . import strand
 from .devices import KERNEL_SHAPES, Found, default_shape, vector_width
 from .programs import _literal, _source, _state, colour_defines
-from . import strand
 from .ssao import TILE_H, TILE_W, SSAOLaunchers
 
 #: GPU shape: local size of 1-D kernels and of 2-D (image) kernels, work-items.
