@@ -36,6 +36,26 @@ MAX_SIGMA = 1024.0
 DeviceArray = Any
 
 
+class DeviceClock(Protocol):
+    """A device clock: markers enqueued on the backend's queue around timed work.
+
+    A backend may offer one through the optional ``device_clock() -> DeviceClock | None``
+    method (None: time on the host after ``synchronize()``); :mod:`furao.bench` times
+    through it and nothing else.
+    """
+
+    clock: str
+    """Name of the clock, recorded with every result (e.g. "cuda-events")."""
+
+    def start(self) -> None:
+        """Enqueue the start marker (does not wait)."""
+        ...
+
+    def stop(self) -> float:
+        """Enqueue the stop marker, wait for it, return seconds since the start marker."""
+        ...
+
+
 @runtime_checkable
 class ComputeBackend(Protocol):
     """What a backend module implements. Inputs are checked; arrays are the backend's own."""
@@ -127,6 +147,10 @@ class ComputeBackend(Protocol):
         """Raw ambient occlusion A in [0, 1] (stage 5, no denoise); masked pixels get 1."""
         ...
 
+    # Optional, not part of the checked Protocol: ``device_clock() -> DeviceClock | None``
+    # (see DeviceClock) and ``explain_ssao(camera, params, edge, masked, shape) -> str``
+    # (which SSAO kernel runs and why, for plan.explain()).
+
     def denoise(self, ao: DeviceArray, mask: DeviceArray | None, size: int) -> DeviceArray:
         """size×size box average of A (size >= 2), masked pixels excluded, clamp edges."""
         ...
@@ -142,6 +166,31 @@ class ComputeBackend(Protocol):
         phong: PhongComposite,
     ) -> DeviceArray:
         """Phong (stage 6) → sRGB-encoded (H, W, 3) in [0, 1]; ``ao`` is None when ka = 0."""
+        ...
+
+    # -- fur direction and strand shading (furao.direction) --------------------------------
+
+    def structure_products(self, plane: DeviceArray,
+                           edge: str) -> tuple[DeviceArray, DeviceArray, DeviceArray]:
+        """(gx², gx·gy, gy²) by central differences, y up (:mod:`furao.direction`)."""
+        ...
+
+    def orientation(self, jxx: DeviceArray, jxy: DeviceArray, jyy: DeviceArray) -> DeviceArray:
+        """Smoothed structure tensor → (H, W, 2) of (strand angle θ, coherence)."""
+        ...
+
+    def strand_composite(
+        self,
+        albedo: DeviceArray,
+        ao: DeviceArray | None,
+        normals: DeviceArray,
+        depth: DeviceArray,
+        mask: DeviceArray | None,
+        camera: Camera,
+        phong: PhongComposite,
+        direction: DeviceArray,
+    ) -> DeviceArray:
+        """The composite with a Kajiya–Kay highlight along the strands (ks > 0 only)."""
         ...
 
 
@@ -193,9 +242,9 @@ class Backend:
     def _plane(self, name: str, array: object) -> tuple[DeviceArray, tuple[int, int]]:
         native = self._native(array)
         if native is not None:
-            return native, tuple(native.shape[:2])  # type: ignore[return-value]
+            return native, tuple(native.shape[:2])
         host = as_plane(name, array, self.dtype)
-        return self.impl.to_device(host), host.shape  # type: ignore[return-value]
+        return self.impl.to_device(host), host.shape
 
     def _field(self, name: str, array: object, shape: tuple[int, ...]) -> DeviceArray:
         native = self._native(array)
@@ -275,7 +324,7 @@ class Backend:
             shape = tuple(native.shape[:2])
             mask_dev = self._native(mask)
             if mask_dev is None:
-                mask_dev = self._put(as_mask(mask, shape))  # type: ignore[arg-type]
+                mask_dev = self._put(as_mask(mask, shape))
             return native, self._field("normals", normals, (*shape, 3)), mask_dev, camera
         depth_host = as_plane("depth", depth, self.dtype)
         shape = depth_host.shape
@@ -309,11 +358,13 @@ class Backend:
 
     def composite(self, albedo: object, ao: object, normals: object,
                   phong: PhongComposite | None = None, camera: Camera | None = None,
-                  depth: object = None, mask: object = None, *, to_numpy: bool = True) -> Any:
+                  depth: object = None, mask: object = None, *, direction: object = None,
+                  to_numpy: bool = True) -> Any:
         """Phong composite → sRGB (H, W, 3) float in [0, 1].
 
         ``depth`` is needed only for a perspective camera (the view direction); ``ao`` may be
-        None when ``phong.ka == 0``.
+        None when ``phong.ka == 0``; ``direction`` (H, W, 2) (see :mod:`furao.direction`) only
+        for ``phong.specular == "kajiya-kay"`` with ``ks > 0``.
         """
         phong = PhongComposite() if phong is None else phong
         if not isinstance(phong, PhongComposite):
@@ -335,7 +386,13 @@ class Backend:
         if phong.needs_ao:
             if ao is None:
                 raise FuraoError("composite needs ao when phong.ka > 0")
-            ao_dev = self._field("ao", ao, shape)  # type: ignore[arg-type]
+            ao_dev = self._field("ao", ao, shape)
+        if phong.strands:
+            if direction is None:
+                raise FuraoError("composite with specular='kajiya-kay' needs direction")
+            dir_dev = self._field("direction", direction, (*shape, 2))
+            return self._out(self.impl.strand_composite(alb, ao_dev, n, d, m, cam, phong,
+                                                        dir_dev), to_numpy)
         return self._out(self.impl.composite(alb, ao_dev, n, d, m, cam, phong), to_numpy)
 
     def sample_uv(self, texture: object, uv: object, mask: object = None, *,
