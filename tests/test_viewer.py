@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import io
 import json
-import shlex
 import struct
 import tempfile
 import urllib.error
@@ -32,6 +31,9 @@ from furao.viewer.settings import Settings  # noqa: E402
 
 CHROMIUM = Path("/usr/bin/chromium")
 SIDE = 40
+#: The files ``furao render`` writes for one image.
+RENDER_FILES = ["albedo.png", "ao.png", "cavity.png", "composite.png", "height.png",
+                "normal.png", "panel.png"]
 
 
 def _config(outdir: Path, *extra: str):
@@ -163,26 +165,31 @@ def test_save_maps_and_the_preset_reproduce_the_render(tmp_path):
     config = _config(tmp_path / "view")
     live = config.new_session()
     s = config.initial.apply({"radius": 7.5, "ka": 0.8, "ks": 0.3, "light": [0.2, -0.4, -0.9],
-                              "sigma": 3.0})
-    written = save_maps(live, s, config.outdir)
-    assert sorted(p.name for p in written) == ["albedo.png", "ao.png", "composite.png",
-                                               "height.png", "panel.png"]
+                              "sigma": 3.0, "specular": "kajiya-kay"})
+    live.result(s, ("composite",))
+    written = save_maps(live, s, config.source, config.outdir)
+    assert sorted(p.name for p in written) == RENDER_FILES
     assert read_image(config.outdir / "height.png").dtype == np.uint16
     assert read_image(config.outdir / "composite.png").shape == (SIDE, SIDE, 3)
     assert not list(config.outdir.glob(".*"))  # no temporary files left
-    preset = save_preset(config.source, s, tmp_path / "view")
+    preset = save_preset(config.source, s, config.outdir)
     assert preset.name == PRESET_NAME
-    command = shlex.split(preset.read_text().splitlines()[-1])
-    assert command[:2] == ["furao", "render"]
-    out = command.index("-o")
-    command[out + 1] = str(tmp_path / "cli")
-    assert main(command[1:]) == 0
-    viewer = read_image(config.outdir / "composite.png").astype(int)
-    cli = read_image(tmp_path / "cli" / "composite.png").astype(int)
-    assert np.abs(viewer - cli).max() <= 1
+    assert main(["render", "--config", str(preset), "-o", str(tmp_path / "cli")]) == 0
+    assert sorted(p.name for p in (tmp_path / "cli").iterdir()) == RENDER_FILES
+    for name in RENDER_FILES:
+        viewer = read_image(config.outdir / name).astype(int)
+        cli = read_image(tmp_path / "cli" / name).astype(int)
+        assert np.abs(viewer - cli).max() <= 1, name
     hm = furao.HeightMap.from_sample(SIDE, 0, blur_sigma=3.0, edge="wrap")
     fresh = furao.render(hm, s.ssao, s.phong, outputs="composite", backend="numpy")
+    viewer = read_image(config.outdir / "composite.png").astype(int)
     assert np.abs(viewer - to_uint8(fresh, "composite").astype(int)).max() <= 1
+
+
+def test_render_writes_the_files_save_maps_writes(tmp_path):
+    assert main(["render", "--backend", "numpy", "--size", "24", "--samples", "4",
+                 "-o", str(tmp_path)]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == RENDER_FILES
 
 
 # -- the server ---------------------------------------------------------------------------------
@@ -347,8 +354,7 @@ def test_save_writes_complete_files(page):
     page.click("#save-maps")
     page.wait_for_selector("#saved[data-what=maps]")
     files = page.get_attribute("#saved", "data-files").split(",")
-    assert sorted(files) == ["albedo.png", "ao.png", "composite.png", "height.png",
-                             "panel.png"]
+    assert sorted(files) == RENDER_FILES
     for name in files:
         assert read_image(page.outdir / name).shape[:2][0] > 0
     link = page.get_attribute("#saved a", "href")
@@ -361,8 +367,8 @@ def test_save_writes_complete_files(page):
     assert np.abs(as_sent - shown).mean() < 1  # the page shows the JPEG of the saved frame
     page.click("#save-preset")
     page.wait_for_selector("#saved[data-what=preset]")
-    command = (page.outdir / PRESET_NAME).read_text()
-    assert "--radius 9.5" in command and command.startswith("#!/bin/sh")
+    preset = (page.outdir / PRESET_NAME).read_text()
+    assert "radius = 9.5" in preset and "specular = " in preset
 
 
 def test_switching_the_display_shows_other_maps(page):

@@ -104,7 +104,7 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
         label += f" on {mesh.name} ({mesh.triangle_count} triangles)"
     return ViewerConfig(new_session=new_session, initial=initial, source=source,
                         outdir=Path(args.outdir).resolve(), any_origin=args.host is not None,
-                        default_pitch=initial.pitch, label=label)
+                        label=label)
 
 
 def listen(host: str, port: int) -> socket.socket:

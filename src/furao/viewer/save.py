@@ -1,28 +1,29 @@
 """Save maps and presets from the viewer, into the one folder given with ``-o``.
 
-Maps are the files ``furao render`` writes (texture view: height.png (16-bit), ao.png,
-albedo.png, composite.png, panel.png; on a model: composite.png, ao.png, normals.png,
-panel.png), each computed first and then written atomically. A preset is the equivalent
-``furao render`` command line, which reproduces the composite.
+Maps are the files ``furao render`` writes for the same settings (texture view: the batch
+baker's single-image set, :func:`furao.batch.bake_one`; on a model: composite.png, ao.png,
+normals.png, panel.png), each written atomically by :func:`furao.io.write_output_set`. A
+preset is a ``furao render --config`` file (TOML, :mod:`furao.config`) of the same settings,
+which reproduces the same maps.
 """
 
 from __future__ import annotations
 
-import shlex
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from ..io import write_bytes, write_png
+from ..io import write_output_set, write_png
 from ..panel import panel
 from ..pipeline import as_display
 from .session import LiveSession, texture_picture
 from .settings import Settings
 
-#: The preset's file name in the output folder.
-PRESET_NAME = "preset.sh"
+#: The preset's file name in the output folder (``furao render --config preset.toml``).
+PRESET_NAME = "preset.toml"
 
 
 @dataclass(frozen=True)
@@ -39,16 +40,6 @@ class Source:
     precision: str
 
 
-def write_output_set(outdir: Path, files: Mapping[str, Callable[[Path], None]]) -> list[Path]:
-    """Write each ``name: writer`` into ``outdir`` (every writer writes atomically)."""
-    written = []
-    for name, writer in files.items():
-        target = outdir / name
-        writer(target)
-        written.append(target)
-    return written
-
-
 def _png(image: np.ndarray, bits: int = 8) -> Callable[[Path], None]:
     def write(path: Path) -> None:
         write_png(path, image, bits=bits)
@@ -56,27 +47,27 @@ def _png(image: np.ndarray, bits: int = 8) -> Callable[[Path], None]:
     return write
 
 
-def save_maps(session: LiveSession, settings: Settings, outdir: Path) -> list[Path]:
-    """Render the maps of ``settings`` (kept stages are reused) and write them."""
+def save_maps(session: LiveSession, settings: Settings, source: Source,
+              outdir: Path) -> list[Path]:
+    """Write the maps ``furao render`` writes for ``settings``."""
     s = settings
-    method = f"AO ({s.ssao.method}, N={s.ssao.samples})"
     if session.model is None:
-        result, hm = session.result(s, ("height", "albedo", "ao", "composite"))
-        height, ao = as_display(result, "height"), as_display(result, "ao")
-        composite = as_display(result, "composite")
-        picture = panel([("texture", texture_picture(hm)), ("height (L*)", height),
-                         (method, ao), ("composite", composite)])
-        files = {"height.png": _png(height, 16), "ao.png": _png(ao),
-                 "albedo.png": _png(as_display(result, "albedo")),
-                 "composite.png": _png(composite), "panel.png": _png(picture)}
-    else:
-        result, hm = session.result(s, ("ao", "normals", "composite"))
-        composite, ao = as_display(result, "composite"), as_display(result, "ao")
-        picture = panel([("texture", texture_picture(hm)), (method, ao),
-                         ("composite", composite)])
-        files = {"composite.png": _png(composite), "ao.png": _png(ao),
-                 "normals.png": _png(as_display(result, "normals")),
-                 "panel.png": _png(picture)}
+        from ..batch import SINGLE_NAME, BakeSettings, bake_one
+
+        bake = BakeSettings(ssao=s.ssao, phong=s.phong, blur_sigma=s.sigma, invert=s.invert,
+                            normalize=s.normalize, edge=s.edge, backend=session.backend.name,
+                            precision=session.backend.precision, name=SINGLE_NAME,
+                            sample_size=session.base.shape[::-1] if source.image is None
+                            else 512, sample_seed=source.seed)
+        outcome = bake_one(source.image, bake, str(outdir), catch=False)
+        return [Path(f) for f in outcome.files]
+    result, hm = session.result(s, ("ao", "normals", "composite"))
+    composite, ao = as_display(result, "composite"), as_display(result, "ao")
+    picture = panel([("texture", texture_picture(hm)),
+                     (f"AO ({s.ssao.method}, N={s.ssao.samples})", ao),
+                     ("composite", composite)])
+    files = {"composite.png": _png(composite), "ao.png": _png(ao),
+             "normals.png": _png(as_display(result, "normals")), "panel.png": _png(picture)}
     return write_output_set(outdir, files)
 
 
@@ -96,18 +87,20 @@ def render_command(source: Source, settings: Settings, outdir: Path) -> list[str
              "--height-scale", repr(a.height_scale), "--bias", repr(a.bias),
              "--intensity", repr(a.intensity), "--power", repr(a.power), "--blur", str(a.blur),
              "--ka", repr(p.ka), "--kd", repr(p.kd), "--ks", repr(p.ks),
-             "--shininess", repr(p.shininess), "--light", ",".join(map(repr, p.light_dir)),
+             "--shininess", repr(p.shininess), "--specular", p.specular,
+             "--light", ",".join(map(repr, p.light_dir)),
              "-o", str(outdir)]
     return args
 
 
-def save_preset(source: Source, settings: Settings, outdir: Path,
-                default_pitch: float = 0.0) -> Path:
-    """Write the equivalent ``furao render`` command line as ``outdir/preset.sh``."""
-    lines = ["#!/bin/sh", "# furao view preset: this command renders the same composite"]
-    if source.model and (settings.yaw, settings.pitch, settings.zoom) != \
-            (0.0, default_pitch, 1.0):
-        lines.append(f"# camera orbit yaw {settings.yaw:g}°, pitch {settings.pitch:g}°, zoom "
-                     f"{settings.zoom:g}: furao render shows the model's default view")
-    lines.append(shlex.join(render_command(source, settings, outdir)))
-    return write_bytes(outdir / PRESET_NAME, ("\n".join(lines) + "\n").encode())
+def save_preset(source: Source, settings: Settings, outdir: Path) -> Path:
+    """Write ``outdir/preset.toml``: ``furao render --config`` it to render the same maps
+    (a model at its default view: ``furao render`` has no camera options)."""
+    from ..cli import build_parser
+    from ..config import effective_options, save_config
+
+    argv = render_command(source, settings, outdir)[1:]
+    parser = build_parser()
+    args: Any = parser.parse_args(argv)
+    args = args.reparse(parser, argv, args)
+    return save_config(outdir / PRESET_NAME, effective_options(args.command_parser, args))

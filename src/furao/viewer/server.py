@@ -72,7 +72,6 @@ class ViewerConfig:
     outdir: Path
     any_origin: bool = False
     """Accept pages and sockets of any host and origin (``--host`` given)."""
-    default_pitch: float = 0.0
     label: str = ""
     """The texture (and model) in words, for the page."""
     pools: dict[str, ThreadPoolExecutor] = field(default_factory=dict)
@@ -211,17 +210,17 @@ class Connection:
         try:
             if what == "maps":
                 paths = await self.loop.run_in_executor(
-                    self.config.pools["render"], save_maps, self.session, settings, outdir)
+                    self.config.pools["render"], save_maps, self.session, settings,
+                    self.config.source, outdir)
             elif what == "preset":
-                paths = [save_preset(self.config.source, settings, outdir,
-                                     self.config.default_pitch)]
+                paths = [save_preset(self.config.source, settings, outdir)]
             else:
                 raise FuraoError(f"save what = {what!r}: use 'maps' or 'preset'")
         except (ValueError, OSError, FuraoError) as exc:
             await self.send_json({"type": "error", "id": None, "message": f"save: {exc}"})
             return
         await self.send_json({"type": "saved", "what": what, "outdir": str(outdir),
-                              "files": [p.name for p in paths]})
+                              "files": [p.relative_to(outdir).as_posix() for p in paths]})
 
 
 def create_app(config: ViewerConfig) -> Starlette:

@@ -14,7 +14,15 @@ from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 from ..backends.base import MAX_SIGMA
-from ..params import EDGES, METHODS, PhongComposite, SSAOParams, check_choice, check_real
+from ..params import (
+    EDGES,
+    METHODS,
+    SPECULARS,
+    PhongComposite,
+    SSAOParams,
+    check_choice,
+    check_real,
+)
 from ..validation import FuraoError
 
 #: What the page can show.
@@ -26,7 +34,7 @@ ZOOM_RANGE = (0.3, 3.0)
 
 _SSAO_FIELDS = ("method", "samples", "radius", "height_scale", "bias", "intensity", "power",
                 "blur")
-_PHONG_FIELDS = ("ka", "kd", "ks", "shininess", "light")
+_PHONG_FIELDS = ("ka", "kd", "ks", "shininess", "specular", "light")
 _TEXTURE_FIELDS = ("sigma", "invert", "normalize", "edge")
 _CAMERA_FIELDS = ("yaw", "pitch", "zoom")
 
@@ -68,6 +76,7 @@ CONTROLS: tuple[tuple[str, tuple[dict[str, Any], ...]], ...] = (
         _range("kd", "kd (diffuse)", 0.0, 2.0, 0.01),
         _range("ks", "ks (specular)", 0.0, 2.0, 0.01),
         _range("shininess", "shininess", 1.0, 256.0, 1.0),
+        _choice("specular", "specular model", SPECULARS),
     )),
 )
 
