@@ -18,6 +18,7 @@ from ..params import (
     EDGES,
     METHODS,
     SPECULARS,
+    Edge,
     PhongComposite,
     SSAOParams,
     check_choice,
@@ -98,7 +99,7 @@ class Settings:
     sigma: float = 2.0
     invert: bool = False
     normalize: bool = False
-    edge: str = "clamp"
+    edge: Edge = "clamp"
     yaw: float = 0.0
     """Model camera: degrees about the world up axis."""
     pitch: float = 0.0
