@@ -8,23 +8,37 @@ field, the value and the allowed range, e.g.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
 
 Edge = Literal["clamp", "wrap"]
-Method = Literal["hemisphere", "sao"]
+Method = Literal["hemisphere", "sao", "horizon"]
 Precision = Literal["float32", "float64"]
 
 EDGES: tuple[str, ...] = ("clamp", "wrap")
-METHODS: tuple[str, ...] = ("hemisphere", "sao")
+METHODS: tuple[str, ...] = ("hemisphere", "sao", "horizon")
 PRECISIONS: tuple[str, ...] = ("float32", "float64")
 
 #: Largest kernel any estimator accepts (the converged references use 4096).
 MAX_SAMPLES = 65536
 #: Largest box-denoise footprint, pixels.
 MAX_BLUR = 64
+#: Largest horizon slices S and steps per side M.
+MAX_SLICES = 256
+MAX_STEPS = 1024
+#: Largest radius and height scale (pixels or scene units): float32 tops out at 3.4e38, so
+#: 1e30 leaves a factor of 3e8 of headroom for every product of a length with a focal
+#: length, a pixel count or a sample count, and every intermediate stays finite.
+MAX_LENGTH = 1e30
+#: Largest relative length, percent of the texture's shorter side.
+MAX_PERCENT = 1000.0
+LengthUnit = Literal["%"]
+#: Default radius and height scale, percent of the texture's shorter side (chosen from the
+#: measurements in docs/benchmarks.md: at 256 px they are 12 px and 24 px).
+DEFAULT_RADIUS_PERCENT = 4.6875
+DEFAULT_HEIGHT_SCALE_PERCENT = 9.375
 
 
 def _fail(owner: str, name: str, value: object, allowed: str) -> ValueError:
@@ -103,49 +117,142 @@ def _set(obj: object, name: str, value: object) -> None:
 
 
 @dataclass(frozen=True)
+class Length:
+    """A length relative to the texture: ``value`` percent of its shorter side.
+
+    ``Length.parse`` reads ``"12px"`` / ``"12"`` (pixels, returned as a float) and ``"2.3%"``
+    (a :class:`Length`). A Length is resolved to pixels by :meth:`pixels`;
+    :meth:`SSAOParams.in_pixels` resolves every relative field at once.
+    """
+
+    value: float
+    """Percent of the texture's shorter side, >= 0 and <= 1000."""
+    unit: LengthUnit = "%"
+
+    def __post_init__(self) -> None:
+        check_choice("Length", "unit", self.unit, ("%",))
+        _set(self, "value", check_real("Length", "value", self.value, lo=0.0, hi=MAX_PERCENT))
+
+    @staticmethod
+    def parse(text: str) -> float | Length:
+        """``"12px"`` or ``"12"`` → 12.0 (pixels); ``"2.3%"`` → Length(2.3); else ValueError."""
+        raw = str(text).strip().lower()
+        number, relative = raw, False
+        if raw.endswith("%"):
+            number, relative = raw[:-1], True
+        elif raw.endswith("px"):
+            number = raw[:-2]
+        try:
+            value = float(number)
+        except ValueError:
+            raise ValueError(f"length {text!r}: use pixels ('12px' or '12') or a percentage "
+                             "of the texture's shorter side ('2.3%')") from None
+        return Length(value) if relative else value
+
+    def pixels(self, width: int, height: int) -> float:
+        """This length in pixels of a ``width`` × ``height`` texture."""
+        return self.value / 100.0 * min(int(width), int(height))
+
+    def __str__(self) -> str:
+        return f"{self.value:g}%"
+
+    def __float__(self) -> float:
+        raise ValueError(f"{self} is relative to the texture: resolve it with "
+                         "SSAOParams.in_pixels(width, height) before use")
+
+
+def _length(owner: str, name: str, value: object, *, lo_open: bool) -> float | Length:
+    """A length field: a number (pixels / scene units), a string ('12px', '2.3%') or a Length."""
+    if isinstance(value, str):
+        try:
+            value = Length.parse(value)
+        except ValueError:
+            raise _fail(owner, name, value, "a number, 'Npx' or 'N%'") from None
+    if isinstance(value, Length):
+        if lo_open and value.value == 0.0:
+            raise _fail(owner, name, str(value), "> 0%")
+        return value
+    return check_real(owner, name, value, lo=0.0, lo_open=lo_open, hi=MAX_LENGTH)
+
+
+@dataclass(frozen=True)
 class SSAOParams:
     """Screen-space ambient occlusion (SPEC stage 5).
 
-    Lengths (``radius``, ``height_scale``, ``bias``) are in view-space units: pixels in the
-    texture view, scene units on a model.
+    Lengths (``radius``, ``height_scale``, ``bias``) are numbers in view-space units (pixels
+    in the texture view, scene units on a model), or, for ``radius`` and ``height_scale``,
+    relative to the texture: a :class:`Length` or a string such as ``"2.3%"`` (percent of the
+    texture's shorter side) or ``"12px"``. The defaults are relative, so that the same photo
+    at two resolutions gets the same AO; :meth:`in_pixels` resolves them (the pipeline does
+    this for you). The defaults were chosen from measurement (docs/benchmarks.md).
     """
 
     samples: int = 64
-    """Kernel size N, 1 .. 65536."""
-    radius: float = 12.0
-    """World radius R of the sampled neighbourhood, > 0."""
-    method: Method = "hemisphere"
-    """"hemisphere" (the paper's SSAO) or "sao" (Scalable Ambient Obscurance)."""
-    height_scale: float = 24.0
-    """Height scale s: the height map's 0..1 becomes 0..s of relief, >= 0."""
+    """Kernel size N of "hemisphere" and "sao", 1 .. 65536 ("horizon" uses slices × steps)."""
+    radius: float | Length = field(default_factory=lambda: Length(DEFAULT_RADIUS_PERCENT))
+    """World radius R of the sampled neighbourhood, > 0 and <= 1e30; or a Length (> 0 %)."""
+    method: Method = "horizon"
+    """"horizon" (horizon-based, converges to the ray-traced AO), "hemisphere" (the paper's
+    SSAO) or "sao" (Scalable Ambient Obscurance)."""
+    height_scale: float | Length = field(
+        default_factory=lambda: Length(DEFAULT_HEIGHT_SCALE_PERCENT))
+    """Height scale s: the height map's 0..1 becomes 0..s of relief, >= 0 and <= 1e30; or a
+    Length."""
     bias: float = 0.25
-    """Depth bias (hemisphere) / normal bias (sao), >= 0."""
+    """Depth bias (hemisphere) / normal bias (sao), >= 0 (the horizon estimator has none)."""
     intensity: float = 4.0
-    """SAO intensity, >= 0 (the hemisphere estimator ignores it). SAO's sum scales as 1/R,
+    """SAO intensity, >= 0 (the other estimators ignore it). SAO's sum scales as 1/R,
     so a larger radius wants a proportionally larger intensity for the same darkness."""
     power: float = 1.0
-    """SAO contrast exponent, > 0 (the hemisphere estimator ignores it)."""
-    blur: int = 4
+    """SAO contrast exponent, > 0 (the other estimators ignore it)."""
+    blur: int = 0
     """Box-denoise footprint b in pixels, 0 .. 64; 0 and 1 skip the pass."""
     seed: int = 0
-    """Seed of the host-made sample kernel and rotation tile, >= 0."""
+    """Seed of the host-made samples and per-pixel rotations / jitter, >= 0."""
+    slices: int = 4
+    """Horizon: slices S (screen directions over a half turn), 1 .. 256."""
+    steps: int = 8
+    """Horizon: depth taps M per side of each slice, 1 .. 1024 (N = 2·S·M taps a pixel)."""
 
     def __post_init__(self) -> None:
         o = "SSAOParams"
         _set(self, "samples", check_int(o, "samples", self.samples, lo=1, hi=MAX_SAMPLES))
-        _set(self, "radius", check_real(o, "radius", self.radius, lo=0.0, lo_open=True))
+        _set(self, "radius", _length(o, "radius", self.radius, lo_open=True))
         _set(self, "method", check_choice(o, "method", self.method, METHODS))
-        _set(self, "height_scale", check_real(o, "height_scale", self.height_scale, lo=0.0))
-        _set(self, "bias", check_real(o, "bias", self.bias, lo=0.0))
+        _set(self, "height_scale", _length(o, "height_scale", self.height_scale,
+                                           lo_open=False))
+        _set(self, "bias", check_real(o, "bias", self.bias, lo=0.0, hi=MAX_LENGTH))
         _set(self, "intensity", check_real(o, "intensity", self.intensity, lo=0.0))
         _set(self, "power", check_real(o, "power", self.power, lo=0.0, lo_open=True))
         _set(self, "blur", check_int(o, "blur", self.blur, lo=0, hi=MAX_BLUR))
         _set(self, "seed", check_int(o, "seed", self.seed, lo=0, hi=2**63 - 1))
+        _set(self, "slices", check_int(o, "slices", self.slices, lo=1, hi=MAX_SLICES))
+        _set(self, "steps", check_int(o, "steps", self.steps, lo=1, hi=MAX_STEPS))
 
     @property
     def denoises(self) -> bool:
         """Whether the box-denoise pass runs (``blur >= 2``)."""
         return self.blur >= 2
+
+    @property
+    def is_relative(self) -> bool:
+        """Whether ``radius`` or ``height_scale`` is relative to the texture's size."""
+        return isinstance(self.radius, Length) or isinstance(self.height_scale, Length)
+
+    @property
+    def taps(self) -> int:
+        """Depth taps a pixel: 2·S·M for "horizon", N otherwise."""
+        return 2 * self.slices * self.steps if self.method == "horizon" else self.samples
+
+    def in_pixels(self, width: int, height: int) -> SSAOParams:
+        """These parameters with relative lengths resolved against a ``width`` × ``height``
+        texture (percent of its shorter side); absolute ones are kept, so this is the
+        identity where nothing is relative."""
+        if not self.is_relative:
+            return self
+        changes = {name: value.pixels(width, height) for name in ("radius", "height_scale")
+                   if isinstance(value := getattr(self, name), Length)}
+        return replace(self, **changes)
 
 
 @dataclass(frozen=True)

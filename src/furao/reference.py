@@ -2,10 +2,11 @@
 
 The displaced surface of the texture view (orthographic, 1 px per unit: depth
 Z = z0 − s·h, normals from central differences, as SPEC stage 4) is the ground truth that
-SSAO approximates. From each pixel's surface point, raised by ``bias`` along its normal N,
-M cosine-weighted rays over the hemisphere of N are marched through the height field up to
-distance R; a ray is blocked when a point of it lies behind the surface (its z is larger than
-the bilinear depth below it). A_ref = 1 − blocked / M.
+SSAO approximates. From each pixel's surface point (raised by ``bias`` along its normal N;
+SPEC: bias 0, the rays start on the surface), M cosine-weighted rays over the hemisphere of N
+are marched through the height field in steps of at most ``step`` (SPEC: <= 0.1 px), with a
+last, exact test at distance R; a ray is blocked when a point of it lies behind the surface
+(its z is larger than the bilinear depth below it). A_ref = 1 − blocked / M.
 
 The rays of a pixel are a stratified set (a jittered √M × √M grid when M is a square, a Latin
 hypercube otherwise) with a per-pixel random shift (Cranley–Patterson rotation), and each ray
@@ -71,14 +72,15 @@ def _frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def reference_ao(height: np.ndarray, *, height_scale: float, radius: float, bias: float = 0.0,
-                 rays: int = 1024, step: float = 0.5, edge: str = "clamp",
+                 rays: int = 1024, step: float = 0.1, edge: str = "clamp",
                  region: tuple[int, int, int, int] | None = None, seed: int = 0,
                  chunk: int = 1 << 20,
                  progress: Callable[[int], None] | None = None) -> np.ndarray:
     """Ray-marched obscurance A_ref in [0, 1] of the texture view of ``height`` (H, W).
 
     Lengths are pixels: ``height_scale`` s (relief of h = 1), ``radius`` R (march length),
-    ``bias`` (start offset along N), ``step`` (march step). ``region`` = (y0, y1, x0, x1)
+    ``bias`` (start offset along N), ``step`` (march step; the last point is at R exactly).
+    ``region`` = (y0, y1, x0, x1)
     evaluates only that crop (the rays still see the whole height field under ``edge``).
     ``chunk`` bounds pixels × rays per vectorised batch; ``progress(n)`` is called with the
     number of pixels finished after each batch. Returns (y1 − y0, x1 − x0) float64.
@@ -101,7 +103,7 @@ def reference_ao(height: np.ndarray, *, height_scale: float, radius: float, bias
     ys, xs = ys.ravel(), xs.ravel()
     count = ys.size
     shifts = rng.random((count, 3))                      # per pixel: (u, v) shift, t jitter
-    steps = max(1, math.ceil(r / step))
+    steps = max(1, math.ceil(r / step)) + 1  # the last one is clamped to R: the exact test
     flat = depth.ravel()
     out = np.empty(count)
     per_batch = max(1, chunk // m)
@@ -130,13 +132,9 @@ def reference_ao(height: np.ndarray, *, height_scale: float, radius: float, bias
         alive = np.arange(jit.size)
         blocked = np.zeros(jit.size, dtype=bool)
         for k in range(steps):
-            t = (k + jit) * step
-            live = t <= r
-            if not live.all():
-                alive, t = alive[live], t[live]
-                ox, oy, oz, dx, dy, dz, jit = (a[live] for a in (ox, oy, oz, dx, dy, dz, jit))
             if alive.size == 0:
                 break
+            t = np.minimum((k + jit) * step, r)
             qx, qy, qz = ox + t * dx, oy + t * dy, oz + t * dz
             fx, fy = qx - 0.5, qy - 0.5
             ix, iy = np.floor(fx), np.floor(fy)
@@ -147,9 +145,9 @@ def reference_ao(height: np.ndarray, *, height_scale: float, radius: float, bias
             top = flat[ya + xa] * (1.0 - wx) + flat[ya + xb] * wx
             bottom = flat[yb + xa] * (1.0 - wx) + flat[yb + xb] * wx
             hit = qz > top * (1.0 - wy) + bottom * wy
-            if hit.any():
-                blocked[alive[hit]] = True
-                keep = ~hit
+            blocked[alive[hit]] = True
+            keep = ~hit & (t < r)  # a ray that reached R unblocked is open
+            if not keep.all():
                 alive = alive[keep]
                 ox, oy, oz, dx, dy, dz, jit = (a[keep] for a in (ox, oy, oz, dx, dy, dz, jit))
         out[sl] = 1.0 - blocked.reshape(-1, m).sum(axis=1) / m

@@ -1,9 +1,10 @@
 """Host-made sample kernels and per-pixel rotation tiles (SPEC stage 5).
 
 Every backend receives the same arrays, drawn from ``numpy.random.default_rng(seed)`` in the
-draw order SPEC.md fixes, so no backend ever uses an RNG of its own. Both estimators are
-expressed as a table of per-sample offsets plus a 4×4 tile of per-pixel rotations given as
-(cos, sin), so that no kernel evaluates a trigonometric function per sample.
+draw order SPEC.md fixes, so no backend ever uses an RNG of its own. Every estimator is
+expressed as a table of per-sample (or per-slice) directions plus a 4×4 tile of per-pixel
+rotations given as (cos, sin), so that no kernel evaluates a trigonometric function per
+sample; the horizon estimator adds a 4×4 tile of per-pixel step offsets.
 """
 
 from __future__ import annotations
@@ -28,12 +29,17 @@ class SampleSet:
 
     ``offsets``: (N, 3). Hemisphere: the kernel k_i in tangent space (z along the normal, unit
     radius). SAO: (α cos θ_k, α sin θ_k, α) with α = (k + 0.5)/N, θ_k = k·π(3−√5).
-    ``rotation``: (4, 4, 2), the (cos, sin) of each tile entry's angle.
+    Horizon: one row per slice k = 0..S−1, (cos πk/S, sin πk/S, 0).
+    ``rotation``: (4, 4, 2), the (cos, sin) of each tile entry's angle (horizon: πr/S, so that
+    slice k's direction is φ = π(k + r)/S).
+    ``step_offset``: horizon only, (4, 4): o(p) ∈ (0, 1], tap j of a side sits at (j + o)/M
+    of the screen radius; None for the other estimators.
     """
 
     method: str
     offsets: np.ndarray
     rotation: np.ndarray
+    step_offset: np.ndarray | None = None
 
     @property
     def count(self) -> int:
@@ -68,23 +74,42 @@ def sao_samples(count: int, seed: int) -> SampleSet:
     return _frozen("sao", offsets, rotation)
 
 
-def _frozen(method: str, offsets: np.ndarray, rotation: np.ndarray) -> SampleSet:
-    offsets = np.ascontiguousarray(offsets, dtype=np.float64)
-    rotation = np.ascontiguousarray(rotation, dtype=np.float64)
-    offsets.setflags(write=False)
-    rotation.setflags(write=False)
-    return SampleSet(method, offsets, rotation)
+def horizon_samples(slices: int, seed: int) -> SampleSet:
+    """The horizon estimator's slice directions, per-pixel slice rotation and step offsets.
+
+    SPEC draw order: ``u = rng.random((4, 4, 2))``; r(p) = u[..., 0] turns every slice by
+    π·r/S, o(p) = 1 − u[..., 1] ∈ (0, 1] shifts the taps along the slice.
+    """
+    rng = np.random.default_rng(seed)
+    u = rng.random((TILE, TILE, 2))
+    base = np.pi * np.arange(slices, dtype=np.float64) / slices
+    offsets = np.stack([np.cos(base), np.sin(base), np.zeros(slices)], axis=1)
+    turn = np.pi * u[..., 0] / slices
+    rotation = np.stack([np.cos(turn), np.sin(turn)], axis=-1)
+    return _frozen("horizon", offsets, rotation, 1.0 - u[..., 1])
+
+
+def _frozen(method: str, offsets: np.ndarray, rotation: np.ndarray,
+            step_offset: np.ndarray | None = None) -> SampleSet:
+    arrays = [np.ascontiguousarray(a, dtype=np.float64)
+              for a in (offsets, rotation, step_offset) if a is not None]
+    for a in arrays:
+        a.setflags(write=False)
+    return SampleSet(method, *arrays)
 
 
 @lru_cache(maxsize=64)
 def _cached(method: str, count: int, seed: int) -> SampleSet:
-    make = hemisphere_samples if method == "hemisphere" else sao_samples
+    make = {"hemisphere": hemisphere_samples, "sao": sao_samples,
+            "horizon": horizon_samples}[method]
     return make(count, seed)
 
 
 def samples_for(params: SSAOParams) -> SampleSet:
-    """The (cached) sample set of ``params``: depends only on method, samples and seed."""
-    return _cached(params.method, params.samples, params.seed)
+    """The (cached) sample set of ``params``: depends only on method, samples (horizon:
+    slices) and seed."""
+    count = params.slices if params.method == "horizon" else params.samples
+    return _cached(params.method, count, params.seed)
 
 
 def gaussian_weights(sigma: float) -> np.ndarray:

@@ -107,6 +107,79 @@ def tangent_frame(normals: np.ndarray, rot: np.ndarray) -> tuple[np.ndarray, np.
     return tangent, np.cross(normals, tangent)
 
 
+def _scaled_norm(x: np.ndarray, y: np.ndarray, z: np.ndarray,
+                 dtype: np.dtype) -> tuple[np.ndarray, ...]:
+    """(x, y, z)/m, the length of that, and m = max |component| (no square overflows)."""
+    m = np.maximum(np.maximum(np.abs(x), np.abs(y)), np.abs(z))
+    ok = (m > 0) & (m <= np.finfo(dtype).max)
+    inv = np.where(ok, dtype.type(1.0) / np.where(ok, m, dtype.type(1.0)), dtype.type(0.0))
+    sx, sy, sz = x * inv, y * inv, z * inv
+    return sx, sy, sz, np.sqrt(sx * sx + sy * sy + sz * sz), m, ok
+
+
+def horizon_view(p: tuple[np.ndarray, ...], camera: Camera) -> tuple[np.ndarray, ...]:
+    """V, the unit vector from P toward the camera: (0, 0, −1), or normalize(−P)."""
+    px, py, pz = p
+    if not camera.is_perspective:
+        zero = np.zeros_like(pz)
+        return zero, zero, zero - 1
+    sx, sy, sz, length, _, _ = _scaled_norm(-px, -py, -pz, pz.dtype)
+    return sx / length, sy / length, sz / length
+
+
+def horizon_tap(w: tuple[np.ndarray, ...], view: tuple[np.ndarray, ...], radius: np.floating,
+                dtype: np.dtype) -> np.ndarray:
+    """cos of the angle between V and a tap's offset w where 0 < |w| <= R, else −1."""
+    sx, sy, sz, length, m, ok = _scaled_norm(*w, dtype)
+    ok &= m * length <= radius
+    c = (sx * view[0] + sy * view[1] + sz * view[2]) / np.where(ok, length, dtype.type(1.0))
+    return np.where(ok, c, dtype.type(-1.0))
+
+
+def horizon_slice(cos_plus: np.ndarray, cos_minus: np.ndarray, n: tuple[np.ndarray, ...],
+                  view: tuple[np.ndarray, ...], dx: np.ndarray, dy: np.ndarray,
+                  dtype: np.dtype) -> tuple[np.ndarray, np.ndarray]:
+    """One slice's ℓ·v_k and ℓ·u_k (SPEC), from the two horizon cosines.
+
+    u_k is computed as the sum of the two sides' unoccluded arcs, and a side whose horizon
+    is clamped to the normal's hemisphere contributes exactly that arc, so an unoccluded
+    pixel gets A = 1 bit for bit.
+    """
+    dt = dtype.type
+    vx, vy, vz = view
+    nx, ny, nz = n
+    dv = dx * vx + dy * vy
+    ex, ey, ez, elen, _, _ = _scaled_norm(dx - dv * vx, dy - dv * vy, -dv * vz, dtype)
+    ax, ay, az, alen, _, _ = _scaled_norm(dy * vz, -dx * vz, dx * vy - dy * vx, dtype)
+    ax, ay, az = ax / alen, ay / alen, az / alen
+    na = nx * ax + ny * ay + nz * az
+    qx, qy, qz = nx - na * ax, ny - na * ay, nz - na * az
+    ell = np.sqrt(qx * qx + qy * qy + qz * qz)
+    live = ell > 0
+    safe = np.where(live, ell, dt(1.0))
+    cos_g = np.clip((qx * vx + qy * vy + qz * vz) / safe, dt(-1.0), dt(1.0))
+    sign = np.where(qx * ex + qy * ey + qz * ez >= 0, dt(1.0), dt(-1.0))
+    gamma = sign * np.arccos(cos_g)
+    sin_g = sign * np.sqrt(np.maximum(dt(1.0) - cos_g * cos_g, dt(0.0)))
+    half_pi = dt(np.pi / 2)
+    h_plus = np.arccos(np.clip(cos_plus, dt(-1.0), dt(1.0)))
+    h_minus = -np.arccos(np.clip(cos_minus, dt(-1.0), dt(1.0)))
+    half_open = dt(0.5) * (cos_g + gamma * sin_g)
+    quarter = dt(np.pi / 4) * sin_g
+    open_plus, open_minus = half_open + quarter, half_open - quarter
+
+    def arc(h: np.ndarray) -> np.ndarray:
+        return dt(0.25) * (-np.cos(dt(2.0) * h - gamma) + cos_g + dt(2.0) * h * sin_g)
+
+    v_plus = np.where(h_plus - gamma >= half_pi, open_plus, arc(np.minimum(h_plus,
+                                                                            gamma + half_pi)))
+    v_minus = np.where(h_minus - gamma <= -half_pi, open_minus,
+                       arc(np.maximum(h_minus, gamma - half_pi)))
+    zero = dt(0.0)
+    return (np.where(live, ell * (v_plus + v_minus), zero),
+            np.where(live, ell * (open_plus + open_minus), zero))
+
+
 class NumpyBackend:
     """Every SPEC stage as vectorised NumPy, in ``precision``."""
 
@@ -235,7 +308,8 @@ class NumpyBackend:
         h, w = depth.shape
         ao = np.ones(h * w, dtype=self.dtype)
         live = np.arange(h * w) if mask is None else np.flatnonzero(mask.ravel() == 0)
-        estimator = self._hemisphere if params.method == "hemisphere" else self._sao
+        estimator = {"hemisphere": self._hemisphere, "sao": self._sao,
+                     "horizon": self._horizon}[params.method]
         offsets = samples.offsets.astype(self.dtype)
         rotation = samples.rotation.astype(self.dtype)
         flat_depth = depth.ravel()
@@ -247,6 +321,9 @@ class NumpyBackend:
             centre_y = ys.astype(self.dtype) + self.dtype.type(0.5)
             p = self._positions(centre_x, centre_y, flat_depth[idx], camera)
             rot = rotation[ys % TILE, xs % TILE]
+            if samples.step_offset is not None:  # horizon: (cos, sin, o) per pixel
+                step = samples.step_offset.astype(self.dtype)[ys % TILE, xs % TILE]
+                rot = np.concatenate([rot, step[:, None]], axis=1)
             ao[idx] = estimator(depth, p, flat_normals[idx], rot, centre_x, centre_y,
                                 camera, params, offsets, edge)
         return ao.reshape(h, w)
@@ -324,6 +401,47 @@ class NumpyBackend:
             occlusion = np.where(total > 0, scale * total, dt(0.0))
         a = np.clip(dt(1.0) - occlusion, dt(0.0), dt(1.0))
         return a if params.power == 1.0 else a ** dt(params.power)
+
+    def _horizon(self, depth: np.ndarray, p: tuple[np.ndarray, ...], n: np.ndarray,
+                 rot: np.ndarray, centre_x: np.ndarray, centre_y: np.ndarray, camera: Camera,
+                 params: SSAOParams, slices: np.ndarray, edge: str) -> np.ndarray:
+        """SPEC's "horizon": per slice, the highest tap on each side within R, then the
+        cosine-weighted visible arc between the two horizons, over the unoccluded arc."""
+        dt = self.dtype.type
+        radius = dt(params.radius)
+        px, py, pz = p
+        nx, ny, nz = (np.ascontiguousarray(n[:, c]) for c in range(3))
+        view = horizon_view(p, camera)
+        screen_r = (radius * dt(camera.fx) / pz if camera.is_perspective else
+                    np.full(pz.shape[0], radius / dt(camera.pixel_size), dtype=self.dtype))
+        steps = params.steps
+        num = np.zeros(pz.shape[0], dtype=self.dtype)
+        den = np.zeros(pz.shape[0], dtype=self.dtype)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            for ck, sk, _ in slices:
+                dx = ck * rot[:, 0] - sk * rot[:, 1]
+                dy = sk * rot[:, 0] + ck * rot[:, 1]
+                cos_h = []
+                for side in (dt(1.0), dt(-1.0)):
+                    best = np.full(pz.shape[0], dt(-1.0), dtype=self.dtype)
+                    for j in range(steps):
+                        t = side * screen_r * ((dt(j) + rot[:, 2]) / dt(steps))
+                        u, v = centre_x + t * dx, centre_y + t * dy
+                        zq = bilinear(depth, u, v, edge)
+                        if camera.is_perspective:
+                            qx, qy, _ = self._positions(u, v, zq, camera)
+                            w = (qx - px, qy - py, zq - pz)
+                        else:
+                            w = (t * dx * dt(camera.pixel_size),
+                                 t * dy * dt(camera.pixel_size), zq - pz)
+                        best = np.maximum(best, horizon_tap(w, view, radius, self.dtype))
+                    cos_h.append(best)
+                contrib, open_arc = horizon_slice(cos_h[0], cos_h[1], (nx, ny, nz), view,
+                                                  dx, dy, self.dtype)
+                num += contrib
+                den += open_arc
+            a = np.where(den > 0, np.clip(num / den, dt(0.0), dt(1.0)), dt(1.0))
+        return a.astype(self.dtype, copy=False)
 
     def denoise(self, ao: np.ndarray, mask: np.ndarray | None, size: int) -> np.ndarray:
         lo, hi = size // 2, (size + 1) // 2 - 1
