@@ -759,6 +759,10 @@ class OpenCLBackend:
     def ssao(self, depth: cla.Array, normals: cla.Array, mask: cla.Array | None,
              camera: Camera, params: SSAOParams, samples: SampleSet, edge: str) -> cla.Array:
         depth, normals = self._real_array(depth), self._real_array(normals)
+        if params.method == "horizon":  # horizon AO: its own kernel, in opencl_horizon.py
+            from .opencl_horizon import ssao_horizon
+
+            return ssao_horizon(self, depth, normals, mask, camera, params, samples, edge)
         h, w = depth.shape
         vw = 1 if self._gpu else self.vector_width
         defines = [f"VW={vw}"]

@@ -595,6 +595,12 @@ class WarpBackend:
                   out: wp.array, padded: wp.array | None = None) -> None:
         """Raw A into ``out``; ``padded`` is an optional scratch buffer for the tiled kernel
         (shape from :meth:`padded_shape`), allocated here when not given."""
+        if params.method == "horizon":  # horizon AO: its own kernel, in warp_horizon.py
+            from . import warp_horizon
+
+            warp_horizon.ssao_horizon(self, depth, normals, mask, camera, params, samples,
+                                      edge, out)
+            return
         h, w = depth.shape
         offsets, rotation = self._samples(samples)
         cam = self._cam(camera, params, samples.count)

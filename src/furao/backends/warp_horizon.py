@@ -1,0 +1,221 @@
+# ruff: noqa: UP018 - Warp needs typed constructors (float(0.0)) for loop-carried variables
+"""The horizon AO estimator (SPEC stage 5, "horizon") as a Warp kernel, and its launcher.
+
+One thread per pixel, bilinear depth reads from global memory, any camera; the same kernel
+runs on the CPU and on CUDA. Per slice the thread walks M taps on each side, keeps the
+highest horizon within R, and integrates the cosine-weighted visible arc between the two
+horizons in closed form, exactly as the NumPy backend's ``_horizon``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from ..params import Camera, SSAOParams
+from ..sampling import SampleSet
+from . import warp_kernels as K
+
+#: Largest finite float32: a tap whose offset is not finite below this is skipped.
+FLT_MAX = wp.constant(float(np.finfo(np.float32).max))
+HALF_PI = wp.constant(float(np.float32(np.pi / 2)))
+QUARTER_PI = wp.constant(float(np.float32(np.pi / 4)))
+
+
+@wp.struct
+class HorizonCam:
+    """Camera and estimator constants of one horizon launch (pixels / view-space units)."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    pixel: float
+    radius: float
+    steps: int
+
+
+@wp.func
+def scaled(v: wp.vec3) -> wp.vec4:
+    """(v/m, m) with m = max |component|: no square of v overflows (m = 0: v unchanged)."""
+    m = wp.max(wp.max(wp.abs(v[0]), wp.abs(v[1])), wp.abs(v[2]))
+    inv = float(0.0)
+    if m > 0.0 and m <= FLT_MAX:
+        inv = 1.0 / m
+    return wp.vec4(v[0] * inv, v[1] * inv, v[2] * inv, m)
+
+
+@wp.func
+def tap_cosine(w: wp.vec3, view: wp.vec3, radius: float) -> float:
+    """cos of the angle between V and the tap offset w where 0 < |w| <= R, else −1."""
+    s = scaled(w)
+    m = s[3]
+    if m > 0.0 and m <= FLT_MAX:
+        u = wp.vec3(s[0], s[1], s[2])
+        length = wp.length(u)
+        if m * length <= radius:
+            return wp.dot(u, view) / length
+    return -1.0
+
+
+@wp.func
+def side_arc(h: float, gamma: float, cos_g: float, sin_g: float) -> float:
+    """¼(−cos(2h − γ) + cos γ + 2h sin γ): one side's cosine-weighted visible arc."""
+    return 0.25 * (-wp.cos(2.0 * h - gamma) + cos_g + 2.0 * h * sin_g)
+
+
+@wp.func
+def slice_terms(cos_plus: float, cos_minus: float, n: wp.vec3, view: wp.vec3,
+                d: wp.vec3) -> wp.vec2:
+    """One slice's (ℓ·v_k, ℓ·u_k); a side clamped to the hemisphere adds its open arc exactly."""
+    e = scaled(d - view * wp.dot(d, view))
+    a4 = scaled(wp.cross(d, view))
+    a = wp.normalize(wp.vec3(a4[0], a4[1], a4[2]))
+    q = n - a * wp.dot(n, a)
+    ell = wp.length(q)
+    if not (ell > 0.0):
+        return wp.vec2(0.0, 0.0)
+    cos_g = wp.clamp(wp.dot(q, view) / ell, -1.0, 1.0)
+    sign = float(1.0)
+    if wp.dot(q, wp.vec3(e[0], e[1], e[2])) < 0.0:
+        sign = -1.0
+    gamma = sign * wp.acos(cos_g)
+    sin_g = sign * wp.sqrt(wp.max(1.0 - cos_g * cos_g, 0.0))
+    half_open = 0.5 * (cos_g + gamma * sin_g)
+    quarter = QUARTER_PI * sin_g
+    open_plus = half_open + quarter
+    open_minus = half_open - quarter
+    h_plus = wp.acos(wp.clamp(cos_plus, -1.0, 1.0))
+    h_minus = -wp.acos(wp.clamp(cos_minus, -1.0, 1.0))
+    v_plus = open_plus
+    if h_plus - gamma < HALF_PI:
+        v_plus = side_arc(wp.min(h_plus, gamma + HALF_PI), gamma, cos_g, sin_g)
+    v_minus = open_minus
+    if h_minus - gamma > -HALF_PI:
+        v_minus = side_arc(wp.max(h_minus, gamma - HALF_PI), gamma, cos_g, sin_g)
+    return wp.vec2(ell * (v_plus + v_minus), ell * (open_plus + open_minus))
+
+
+_cache: dict[tuple[bool, bool, bool], Any] = {}
+
+
+def horizon_kernel(perspective: bool, masked: bool, wrap: bool) -> Any:
+    """The horizon kernel specialised on the camera kind, the mask and the edge mode."""
+    key = (perspective, masked, wrap)
+    kernel = _cache.get(key)
+    if kernel is not None:
+        return kernel
+    bilinear = K._bilinear(wrap)
+
+    @wp.func
+    def position(u: float, v: float, z: float, cam: HorizonCam) -> wp.vec3:
+        if wp.static(perspective):
+            return wp.vec3((u - cam.cx) * z / cam.fx, (v - cam.cy) * z / cam.fy, z)
+        return wp.vec3(u * cam.pixel, v * cam.pixel, z)
+
+    @wp.kernel(module="unique", module_options={"enable_backward": False})
+    def horizon(depth: wp.array2d(dtype=float), normals: wp.array3d(dtype=float),
+                mask: wp.array2d(dtype=wp.uint8), slices: wp.array(dtype=wp.vec2),
+                rotation: wp.array(dtype=wp.vec2), step_offset: wp.array(dtype=float),
+                cam: HorizonCam, out: wp.array2d(dtype=float)):
+        y, x = wp.tid()
+        if wp.static(masked):
+            if mask[y, x] != wp.uint8(0):
+                out[y, x] = 1.0
+                return
+        n = wp.vec3(normals[y, x, 0], normals[y, x, 1], normals[y, x, 2])
+        tile = (y % 4) * 4 + x % 4
+        rot = rotation[tile]
+        o = step_offset[tile]
+        cu = float(x) + 0.5
+        cv = float(y) + 0.5
+        p = position(cu, cv, depth[y, x], cam)
+        view = wp.vec3(0.0, 0.0, -1.0)
+        screen_r = cam.radius / cam.pixel
+        if wp.static(perspective):
+            vs = scaled(-p)
+            view = wp.normalize(wp.vec3(vs[0], vs[1], vs[2]))
+            screen_r = cam.radius * cam.fx / p[2]
+        inv_steps = 1.0 / float(cam.steps)
+        num = float(0.0)
+        den = float(0.0)
+        for k in range(slices.shape[0]):
+            base = slices[k]
+            dx = base[0] * rot[0] - base[1] * rot[1]
+            dy = base[1] * rot[0] + base[0] * rot[1]
+            best_plus = float(-1.0)
+            best_minus = float(-1.0)
+            for j in range(cam.steps):
+                reach = screen_r * ((float(j) + o) * inv_steps)
+                for side in range(2):
+                    t = reach
+                    if side == 1:
+                        t = -reach
+                    u = cu + t * dx
+                    v = cv + t * dy
+                    zq = bilinear(depth, u, v)
+                    if wp.static(perspective):
+                        w = position(u, v, zq, cam) - p
+                    else:
+                        w = wp.vec3(t * dx * cam.pixel, t * dy * cam.pixel, zq - p[2])
+                    c = tap_cosine(w, view, cam.radius)
+                    if side == 0:
+                        best_plus = wp.max(best_plus, c)
+                    else:
+                        best_minus = wp.max(best_minus, c)
+            terms = slice_terms(best_plus, best_minus, n, view, wp.vec3(dx, dy, 0.0))
+            num += terms[0]
+            den += terms[1]
+        a = float(1.0)
+        if den > 0.0:
+            a = wp.clamp(num / den, 0.0, 1.0)
+        out[y, x] = a
+
+    _cache[key] = horizon
+    return horizon
+
+
+def cam_for(camera: Camera, params: SSAOParams) -> HorizonCam:
+    """The launch constants of one camera and parameter set."""
+    cam = HorizonCam()
+    cam.fx, cam.fy, cam.cx, cam.cy = camera.fx, camera.fy, camera.cx, camera.cy
+    cam.pixel = camera.pixel_size
+    cam.radius = float(params.radius)
+    cam.steps = params.steps
+    return cam
+
+
+def ssao_horizon(backend: Any, depth: wp.array, normals: wp.array, mask: wp.array | None,
+                 camera: Camera, params: SSAOParams, samples: SampleSet, edge: str,
+                 out: wp.array) -> None:
+    """Launch the horizon kernel of ``backend`` (a WarpBackend) into ``out``."""
+    h, w = depth.shape
+    tables = horizon_tables(samples, backend.wp_device)
+    kernel = horizon_kernel(camera.is_perspective, mask is not None, edge == "wrap")
+    wp.launch(kernel, dim=(h, w), inputs=[depth, normals, backend._mask(mask), *tables,
+                                          cam_for(camera, params), out],
+              device=backend.wp_device)
+
+
+_tables: dict[tuple[int, str], tuple[SampleSet, wp.array, wp.array, wp.array]] = {}
+
+
+def horizon_tables(samples: SampleSet, device: Any) -> tuple[wp.array, wp.array, wp.array]:
+    """Device copies of a horizon sample set (slice directions, rotations, step offsets),
+    cached per sample set and device."""
+    key = (id(samples), str(device))
+    hit = _tables.get(key)
+    if hit is not None and hit[0] is samples:
+        return hit[1], hit[2], hit[3]
+    assert samples.step_offset is not None, "not a horizon sample set"
+    dev = (wp.array(samples.offsets[:, :2].astype(np.float32), dtype=wp.vec2, device=device),
+           wp.array(samples.rotation.reshape(16, 2).astype(np.float32), dtype=wp.vec2,
+                    device=device),
+           wp.array(samples.step_offset.reshape(16).astype(np.float32), dtype=float,
+                    device=device))
+    if len(_tables) > 16:
+        _tables.clear()
+    _tables[key] = (samples, *dev)
+    return dev
