@@ -26,7 +26,7 @@ def test_texture_results_are_kept_across_frames() -> None:
     hm = HeightMap.from_sample(32)
     first = render(hm, outputs=("composite",), backend="numpy")
     assert {"lab", "blur", "albedo"} <= runs(first)
-    second = render(hm, SSAOParams(radius=5.0), outputs=("composite",), backend="numpy")
+    second = render(hm, SSAOParams(radius=5.0, blur=4), outputs=("composite",), backend="numpy")
     assert runs(second) == {"surface", "ssao", "denoise", "composite", "download"}
     assert "kept from an earlier frame" in second.plan.explain()
     assert "lab" not in second.timings

@@ -18,7 +18,7 @@ from . import __version__, backends
 from .heightmap import HeightMap
 from .io import write_png
 from .panel import panel
-from .params import EDGES, METHODS, PRECISIONS, PhongComposite, SSAOParams
+from .params import EDGES, METHODS, PRECISIONS, Length, PhongComposite, SSAOParams
 from .pipeline import as_display, render
 from .validation import FuraoError
 
@@ -32,6 +32,14 @@ def _vector(text: str) -> tuple[float, float, float]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected numbers, got {text!r}") from None
     return (x, y, z)
+
+
+def _length(text: str) -> float | Length:
+    """--radius / --height-scale: '12px', '12' (pixels) or '2.3%' (of the shorter side)."""
+    try:
+        return Length.parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _size(text: str) -> int | tuple[int, int]:
@@ -74,14 +82,22 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
                    help="border addressing [clamp for photos, wrap for the built-in fur]")
     g = p.add_argument_group("ambient occlusion")
     g.add_argument("--method", choices=METHODS, default=d_ssao.method)
-    g.add_argument("--samples", type=int, default=d_ssao.samples)
-    g.add_argument("--radius", type=float, default=d_ssao.radius, help="px [%(default)s]")
-    g.add_argument("--height-scale", type=float, default=d_ssao.height_scale,
-                   help="relief of height 1, px [%(default)s]")
-    g.add_argument("--bias", type=float, default=d_ssao.bias)
+    g.add_argument("--slices", type=int, default=d_ssao.slices,
+                   help="horizon: slices S [%(default)s]")
+    g.add_argument("--steps", type=int, default=d_ssao.steps,
+                   help="horizon: taps M per side of a slice [%(default)s]")
+    g.add_argument("--samples", type=int, default=d_ssao.samples,
+                   help="hemisphere / sao: kernel size N [%(default)s]")
+    g.add_argument("--radius", type=_length, default=d_ssao.radius,
+                   help="'12px' (or 12) or '2.3%%' of the texture's shorter side "
+                   "[%(default)s]")
+    g.add_argument("--height-scale", type=_length, default=d_ssao.height_scale,
+                   help="relief of height 1, '24px' or '9.4%%' [%(default)s]")
+    g.add_argument("--bias", type=float, default=d_ssao.bias, help="hemisphere / sao")
     g.add_argument("--intensity", type=float, default=d_ssao.intensity, help="sao only")
     g.add_argument("--power", type=float, default=d_ssao.power, help="sao only")
-    g.add_argument("--blur", type=int, default=d_ssao.blur, help="AO box denoise, px")
+    g.add_argument("--blur", type=int, default=d_ssao.blur,
+                   help="AO box denoise, px (0: off) [%(default)s]")
     g = p.add_argument_group("shading")
     g.add_argument("--ka", type=float, default=d_phong.ka)
     g.add_argument("--kd", type=float, default=d_phong.kd)
@@ -95,7 +111,8 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
 def _render(args: argparse.Namespace) -> int:
     ssao = SSAOParams(samples=args.samples, radius=args.radius, method=args.method,
                       height_scale=args.height_scale, bias=args.bias, intensity=args.intensity,
-                      power=args.power, blur=args.blur, seed=args.seed)
+                      power=args.power, blur=args.blur, seed=args.seed, slices=args.slices,
+                      steps=args.steps)
     phong = PhongComposite(ka=args.ka, kd=args.kd, ks=args.ks, shininess=args.shininess,
                            light_dir=args.light)
     if args.model is None and args.turntable:
@@ -119,7 +136,7 @@ def _render(args: argparse.Namespace) -> int:
         if texture.dtype.kind == "u" else texture
     picture = panel([("texture", texture[..., :3] if texture.shape[2] >= 3 else texture),
                      ("height (L*)", as_display(result, "height")),
-                     (f"AO ({ssao.method}, N={ssao.samples})", as_display(result, "ao")),
+                     (f"AO ({ssao.label})", as_display(result, "ao")),
                      ("composite", as_display(result, "composite"))])
     out = Path(args.outdir)
     written = [

@@ -156,6 +156,9 @@ class Length:
     def __str__(self) -> str:
         return f"{self.value:g}%"
 
+    def __format__(self, spec: str) -> str:
+        return f"{self.value:{spec or 'g'}}%"
+
     def __float__(self) -> float:
         raise ValueError(f"{self} is relative to the texture: resolve it with "
                          "SSAOParams.in_pixels(width, height) before use")
@@ -167,7 +170,7 @@ def _length(owner: str, name: str, value: object, *, lo_open: bool) -> float | L
         try:
             value = Length.parse(value)
         except ValueError:
-            raise _fail(owner, name, value, "a number, 'Npx' or 'N%'") from None
+            raise _fail(owner, name, value, "a real number, 'Npx' or 'N%'") from None
     if isinstance(value, Length):
         if lo_open and value.value == 0.0:
             raise _fail(owner, name, str(value), "> 0%")
@@ -244,12 +247,23 @@ class SSAOParams:
         """Depth taps a pixel: 2·S·M for "horizon", N otherwise."""
         return 2 * self.slices * self.steps if self.method == "horizon" else self.samples
 
-    def in_pixels(self, width: int, height: int) -> SSAOParams:
+    @property
+    def label(self) -> str:
+        """The estimator and its size, e.g. "horizon, S = 4, M = 8" or "sao, N = 64"."""
+        if self.method == "horizon":
+            return f"horizon, S = {self.slices}, M = {self.steps}"
+        return f"{self.method}, N = {self.samples}"
+
+    def in_pixels(self, width: int, height: int, *, perspective: bool = False) -> SSAOParams:
         """These parameters with relative lengths resolved against a ``width`` × ``height``
         texture (percent of its shorter side); absolute ones are kept, so this is the
-        identity where nothing is relative."""
+        identity where nothing is relative. ``perspective``: the radius is for a perspective
+        view, which takes scene units only (a relative radius raises ValueError)."""
         if not self.is_relative:
             return self
+        if perspective and isinstance(self.radius, Length):
+            raise ValueError(f"SSAOParams.radius = {self.radius}: a perspective view takes "
+                             "its radius in scene units, not relative to the texture")
         changes = {name: value.pixels(width, height) for name in ("radius", "height_scale")
                    if isinstance(value := getattr(self, name), Length)}
         return replace(self, **changes)

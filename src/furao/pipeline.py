@@ -162,7 +162,7 @@ def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
         f"{view.label}: depth and normals, height scale {ssao.height_scale:g}"
         if surface_needed else f"not needed for {', '.join(wanted)}")
     if "ao" in need:
-        add("ssao", True, f"{ssao.method}, N = {ssao.samples}, R = {ssao.radius:g}"
+        add("ssao", True, f"{ssao.label}, R = {ssao.radius:g}"
             + (", masked pixels skipped" if hm.mask is not None else ""))
         add("denoise", ssao.denoises,
             f"{ssao.blur}×{ssao.blur} box" if ssao.denoises else
@@ -229,6 +229,7 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
         raise FuraoError(f"ssao must be furao.SSAOParams, got {type(ssao).__name__}")
     if not isinstance(phong, PhongComposite):
         raise FuraoError(f"phong must be furao.PhongComposite, got {type(phong).__name__}")
+    ssao = ssao.in_pixels(hm.shape[1], hm.shape[0])  # relative lengths → texture pixels
     be = backend if isinstance(backend, Backend) else backends.get(backend, precision)
     view = TextureView() if view is None else view
     kept = hm.cache_for(be.name, be.precision)

@@ -299,6 +299,7 @@ class Backend:
             raise FuraoError(f"params must be furao.SSAOParams, got {type(params).__name__}")
         check_choice("ssao", "edge", edge, _EDGES)
         d, n, m, cam = self._surface(depth, normals, mask, camera)
+        params = params.in_pixels(d.shape[1], d.shape[0], perspective=cam.is_perspective)
         return self._out(self.run_ssao(d, n, m, cam, params, edge), to_numpy)
 
     def run_ssao(self, depth: DeviceArray, normals: DeviceArray, mask: DeviceArray | None,

@@ -95,7 +95,7 @@ def device_scene(backend: Backend, image: np.ndarray, params: SSAOParams,
         h = impl.height(lstar, invert=False, normalize=False)
     else:
         h = impl.to_device(np.ascontiguousarray(height, dtype=backend.dtype))
-    s = params.height_scale
+    s = params.in_pixels(image.shape[1], image.shape[0]).height_scale  # relative → pixels
     depth, normals = impl.texture_surface(h, height_scale=s, z0=z0_for(s), edge=EDGE)
     impl.synchronize()
     return DeviceScene(backend, dev_image, lstar, h, depth, normals, s)
@@ -104,6 +104,7 @@ def device_scene(backend: Backend, image: np.ndarray, params: SSAOParams,
 def run_ao(scene: DeviceScene, params: SSAOParams, denoise: bool = True) -> Any:
     """SSAO (and the box denoise when ``params.blur >= 2`` and ``denoise``) on device arrays."""
     impl = scene.backend.impl
+    params = params.in_pixels(scene.shape[1], scene.shape[0])  # relative → pixels
     ao = impl.ssao(scene.depth, scene.normals, None, Camera.orthographic(), params,
                    samples_for(params), EDGE)
     if denoise and params.denoises:

@@ -210,6 +210,7 @@ class Scene:
     def world_params(self, params: SSAOParams, texture_shape: tuple[int, int]) -> SSAOParams:
         """SSAO parameters in texels → world units (see the module doc)."""
         t = self.texel_size(texture_shape)
+        params = params.in_pixels(texture_shape[1], texture_shape[0])  # relative → texels
         return replace(params, radius=params.radius * t, height_scale=params.height_scale * t,
                        bias=params.bias * t, intensity=params.intensity * t)
 
