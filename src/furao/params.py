@@ -351,3 +351,10 @@ class Camera:
     @property
     def is_perspective(self) -> bool:
         return self.kind == "perspective"
+
+
+#: The paper's SSAO as furao ran it by default before the horizon estimator: hemisphere,
+#: N = 64, R = 12 px, height scale 24 px, 4×4 box denoise. The fixed-preset benchmarks
+#: (stage table, scaling, height) keep timing it, so their results stay comparable.
+PAPER_PRESET = SSAOParams(method="hemisphere", samples=64, radius=12.0, height_scale=24.0,
+                          blur=4)

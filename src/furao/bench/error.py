@@ -1,14 +1,20 @@
-"""Error against run time: both estimators, N = 4 … 256, each backend, two references.
+"""Error against run time: the three estimators on each backend, against the ray-traced AO.
 
-(a) the same estimator converged: N = 4096 on the NumPy backend in float64 (same preset
-otherwise, same denoise), scored on the whole texture; (b) the ray-marched reference AO of
-:mod:`furao.reference` (M rays per pixel), scored on a central crop. Each preset is run with
-and without the default 4×4 denoise. The SSAO input is the paper's: height = L*/100 of the
-built-in fur; the reference marches the same height field.
+The scene is the built-in fur (256², height = L*/100, height scale 24 px, wrap edges). The
+reference is :func:`furao.reference.reference_ao` (M = 1024 rays, steps of 0.1 px, an exact
+test at R) on a central 64² crop, at each radius R ∈ {6, 12, 24} px. Each preset — horizon
+S ∈ {1, 2, 4, 8, 16} × M ∈ {2, 4, 8, 16, 32}, hemisphere and sao N ∈ {4 … 256}, each raw
+and with the 4×4 box denoise — runs with 8 kernel seeds; its error against the reference is
+reported as the mean ± standard deviation over the seeds (RMSE, mean signed error, p99 of
+|ΔA|, Pearson correlation). Only the crop is shaded: SSAO runs on the crop plus an apron
+wider than any tap reaches (masked), so a run costs what those pixels cost, and times are
+given per megapixel of shaded pixels. A preset is on the front only where no other preset
+is as fast and better by more than both spreads (mean + std < mean − std).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -16,23 +22,21 @@ from typing import Any
 import numpy as np
 
 from .. import backends
-from ..params import SSAOParams
+from ..params import Camera, SSAOParams
 from ..reference import reference_ao
-from .common import (
-    EDGE,
-    SAMPLE_COUNTS,
-    device_scene,
-    error_stats,
-    fur_image,
-    preset_label,
-    run_ao,
-    select_backends,
-)
+from ..sampling import samples_for
+from .common import EDGE, SAMPLE_COUNTS, device_scene, error_stats, fur_image, select_backends
 from .meta import backend_info, load_average, machine, registry
 from .output import have_matplotlib, log, progress, save_figure, write_csv, write_json
 from .timing import measure
 
-METHODS = ("hemisphere", "sao")
+METHODS = ("horizon", "hemisphere", "sao")
+#: The horizon grid: slices S × steps per side M.
+HORIZON_SLICES = (1, 2, 4, 8, 16)
+HORIZON_STEPS = (2, 4, 8, 16, 32)
+#: Pixels around the crop that the shaded window keeps (more than any tap reaches at R = 24).
+APRON = 32
+STATS = ("rmse", "mean", "p99_abs", "corr")
 
 
 @dataclass(frozen=True)
@@ -41,222 +45,274 @@ class ErrorConfig:
 
     size: int = 256
     """Side of the (tileable) fur texture, pixels."""
-    crop: int = 128
-    """Side of the central crop scored against the ray-marched reference."""
+    crop: int = 64
+    """Side of the central crop that is shaded and scored."""
+    radii: tuple[float, ...] = (6.0, 12.0, 24.0)
+    height_scale: float = 24.0
     rays: int = 1024
-    step: float = 0.5
-    converged: int = 4096
+    step: float = 0.1
+    seeds: int = 8
     samples: tuple[int, ...] = SAMPLE_COUNTS
+    slices: tuple[int, ...] = HORIZON_SLICES
+    steps: tuple[int, ...] = HORIZON_STEPS
     blurs: tuple[int, ...] = (0, 4)
-    repeats: int = 20
-    warmup: int = 2
-    budget_s: float = 5.0
+    converged: tuple[int, int] = (32, 64)
+    """Horizon (S, M) of the convergence check on NumPy float64."""
+    repeats: int = 5
+    warmup: int = 1
+    budget_s: float = 2.0
 
     @classmethod
     def quick(cls) -> ErrorConfig:
-        return cls(size=64, crop=24, rays=256, converged=512, samples=(4, 16, 64), repeats=3,
-                   warmup=1, budget_s=1.0)
+        return cls(size=64, crop=16, radii=(6.0,), rays=256, seeds=2, samples=(4, 16),
+                   slices=(1, 4), steps=(2, 8), converged=(8, 16), repeats=2)
 
 
-def pareto_front(points: list[tuple[float, float]]) -> list[int]:
-    """Indices of the points (time, error) that no other point beats on both (≤, one <)."""
+def presets(cfg: ErrorConfig, radius: float) -> list[SSAOParams]:
+    """Every raw preset of the sweep at ``radius`` (seed 0, no denoise)."""
+    base = SSAOParams(radius=radius, height_scale=cfg.height_scale, blur=0, seed=0)
+    out = [replace(base, method="horizon", slices=s, steps=m)
+           for s in cfg.slices for m in cfg.steps]
+    out += [replace(base, method=method, samples=n) for method in ("hemisphere", "sao")
+            for n in cfg.samples]
+    return out
+
+
+def label(p: SSAOParams, blur: int) -> str:
+    size = f"S={p.slices} M={p.steps}" if p.method == "horizon" else f"N={p.samples}"
+    return f"{p.method} {size}" + (f", blur {blur}" if blur >= 2 else "")
+
+
+def significant_front(points: list[tuple[float, float, float]]) -> list[int]:
+    """Indices of the points (time, error mean, error spread) that no other point beats: j
+    beats i where t_j <= t_i and mean_j + spread_j < mean_i − spread_i."""
     front = []
-    for i, (t, e) in enumerate(points):
-        dominated = any((t2 <= t and e2 <= e) and (t2 < t or e2 < e)
-                        for j, (t2, e2) in enumerate(points) if j != i)
-        if not dominated:
+    for i, (t, e, s) in enumerate(points):
+        if not any(t2 <= t and e2 + s2 < e - s
+                   for j, (t2, e2, s2) in enumerate(points) if j != i):
             front.append(i)
     return front
 
 
-def _plot(rows: list[dict[str, Any]], key: str, title: str, path: Path) -> Path | None:
+@dataclass
+class _Window:
+    """The shaded window of one backend: crop plus apron, as device arrays."""
+
+    depth: Any
+    normals: Any
+    mask: Any
+    crop: tuple[slice, slice]
+
+
+def _window(backend: Any, image: np.ndarray, cfg: ErrorConfig) -> _Window:
+    """The backend's own texture surface, cut to the crop plus apron; the apron is masked."""
+    impl = backend.impl
+    scene = device_scene(backend, image, SSAOParams(height_scale=cfg.height_scale))
+    lo = (cfg.size - cfg.crop) // 2
+    a = min(APRON, lo)
+    win = (slice(lo - a, lo + cfg.crop + a), slice(lo - a, lo + cfg.crop + a))
+    depth = np.ascontiguousarray(impl.to_numpy(scene.depth)[win])
+    normals = np.ascontiguousarray(impl.to_numpy(scene.normals)[win])
+    mask = np.ones(depth.shape, dtype=np.uint8)
+    crop = (slice(a, a + cfg.crop), slice(a, a + cfg.crop))
+    mask[crop] = 0
+    return _Window(impl.to_device(depth), impl.to_device(normals), impl.to_device(mask), crop)
+
+
+def _summary(per_seed: list[dict[str, float]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key in STATS:
+        values = np.array([s[key] for s in per_seed], dtype=np.float64)
+        out[f"{key}_mean"] = float(np.mean(values))
+        out[f"{key}_std"] = float(np.std(values, ddof=1)) if values.size > 1 else 0.0
+        out[f"{key}_min"] = float(np.min(values))
+        out[f"{key}_max"] = float(np.max(values))
+    out["rmse_seeds"] = [s["rmse"] for s in per_seed]
+    return out
+
+
+def _sweep_backend(backend: Any, image: np.ndarray, refs: dict[float, np.ndarray],
+                   cfg: ErrorConfig, show: bool) -> list[dict[str, Any]]:
+    """Every preset × seed × radius on one backend: rows with timing and error summaries."""
+    impl = backend.impl
+    win = _window(backend, image, cfg)
+    cam = Camera.orthographic()
+    pixels = cfg.crop * cfg.crop
+
+    def ssao(p: SSAOParams) -> Any:
+        return impl.ssao(win.depth, win.normals, win.mask, cam, p, samples_for(p), "clamp")
+
+    first = ssao(presets(cfg, cfg.radii[0])[0])
+    denoise_t = measure(lambda: impl.denoise(first, win.mask, 4), impl=impl,
+                        repeats=cfg.repeats, warmup=cfg.warmup, budget_s=cfg.budget_s)
+    jobs = [(r, p) for r in cfg.radii for p in presets(cfg, r)]
+    rows: list[dict[str, Any]] = []
+    for radius, p in progress(jobs, desc=f"error {backend.name}", enabled=show):
+        t = measure(lambda p=p: ssao(p), impl=impl, repeats=cfg.repeats, warmup=cfg.warmup,
+                    budget_s=cfg.budget_s, min_repeats=2)
+        per_blur: dict[int, list[dict[str, float]]] = {b: [] for b in cfg.blurs}
+        for seed in range(cfg.seeds):
+            raw = ssao(replace(p, seed=seed))
+            for blur in cfg.blurs:
+                ao = raw if blur < 2 else impl.denoise(raw, win.mask, blur)
+                a = np.asarray(impl.to_numpy(ao), dtype=np.float64)[win.crop]
+                per_blur[blur].append(error_stats(a, refs[radius]))
+        for blur in cfg.blurs:
+            ms = t.median_ms + (denoise_t.median_ms if blur >= 2 else 0.0)
+            rows.append({
+                "backend": backend.name, "device": backend.device, "radius": radius,
+                "method": p.method, "slices": p.slices if p.method == "horizon" else None,
+                "steps": p.steps if p.method == "horizon" else None,
+                "samples": p.samples if p.method != "horizon" else None, "taps": p.taps,
+                "blur": blur, "preset": label(p, blur), "pixels": pixels, "time_ms": ms,
+                "ms_per_mp": ms / (pixels / 1e6), "repeats": t.repeats, "clock": t.clock,
+                **_summary(per_blur[blur]),
+            })
+    return rows
+
+
+def _mark_fronts(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Set each row's ``front`` flag; return the front (fastest first) per backend and R."""
+    fronts: dict[str, Any] = {}
+    for name in dict.fromkeys(r["backend"] for r in rows):
+        fronts[name] = {}
+        for radius in dict.fromkeys(r["radius"] for r in rows):
+            mine = [r for r in rows if r["backend"] == name and r["radius"] == radius]
+            idx = significant_front([(r["time_ms"], r["rmse_mean"], r["rmse_std"])
+                                     for r in mine])
+            for i, r in enumerate(mine):
+                r["front"] = i in idx
+            fronts[name][f"R={radius:g}"] = [
+                mine[i]["preset"] for i in sorted(idx, key=lambda i: mine[i]["time_ms"])]
+    return fronts
+
+
+STYLE = {"horizon": ("tab:green", "o"), "hemisphere": ("tab:blue", "s"),
+         "sao": ("tab:orange", "^")}
+
+
+def _plot_backend(rows: list[dict[str, Any]], name: str, path: Path) -> Path | None:
     if not have_matplotlib():
         return None
     import matplotlib.pyplot as plt
 
-    names = list(dict.fromkeys(r["backend"] for r in rows))
-    fig, axes = plt.subplots(1, len(names), figsize=(5.6 * len(names), 4.6), squeeze=False,
+    mine = [r for r in rows if r["backend"] == name]
+    radii = list(dict.fromkeys(r["radius"] for r in mine))
+    fig, axes = plt.subplots(1, len(radii), figsize=(5.4 * len(radii), 4.6), squeeze=False,
                              constrained_layout=True)
-    styles = {("hemisphere", 0): ("tab:blue", "o", "--"), ("hemisphere", 4): ("tab:blue", "s", "-"),
-              ("sao", 0): ("tab:orange", "o", "--"), ("sao", 4): ("tab:orange", "s", "-")}
-    for ax, name in zip(axes[0], names, strict=True):
-        mine = [r for r in rows if r["backend"] == name]
-        for (method, blur), (colour, marker, line) in styles.items():
-            pts = sorted((r["time_ms"], r[f"{key}_rmse"], r["samples"]) for r in mine
-                         if r["method"] == method and r["blur"] == blur)
-            if not pts:
-                continue
-            xs, ys, ns = zip(*pts, strict=True)
-            ax.plot(xs, ys, line, color=colour, marker=marker, ms=4,
-                    label=f"{method}, blur {blur}")
-            for x, y, n in pts:
-                ax.annotate(str(n), (x, y), textcoords="offset points", xytext=(3, 3),
-                            fontsize=6, color=colour)
-        front = sorted((r["time_ms"], r[f"{key}_rmse"]) for r in mine if r[f"{key}_pareto"])
+    for ax, radius in zip(axes[0], radii, strict=True):
+        here = [r for r in mine if r["radius"] == radius]
+        for method, (colour, marker) in STYLE.items():
+            for blur, fill in ((0, colour), (4, "none")):
+                pts = sorted((r["ms_per_mp"], r["rmse_mean"], r["rmse_std"]) for r in here
+                             if r["method"] == method and r["blur"] == blur)
+                if not pts:
+                    continue
+                xs, ys, es = zip(*pts, strict=True)
+                ax.errorbar(xs, ys, yerr=es, fmt=marker, ms=4, color=colour, mfc=fill,
+                            elinewidth=0.8, capsize=1.5, ls="none",
+                            label=f"{method}" + (", 4×4 box" if blur else ""))
+        front = sorted((r["ms_per_mp"], r["rmse_mean"]) for r in here if r["front"])
         if front:
             fx, fy = zip(*front, strict=True)
-            ax.step(fx, fy, where="post", color="k", lw=0.8, alpha=0.6)
-            ax.scatter(fx, fy, s=60, facecolors="none", edgecolors="k", label="Pareto front")
+            ax.step(fx, fy, where="post", color="k", lw=0.8, alpha=0.6, label="front")
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xlabel(f"SSAO time, ms ({mine[0]['pixels']} px)")
-        ax.set_ylabel("RMSE of A")
-        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("SSAO time, ms per megapixel")
+        ax.set_ylabel("RMSE vs ray-traced AO (mean ± std, 8 seeds)")
+        ax.set_title(f"R = {radius:g} px", fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(f"{name}: error against run time, built-in fur, height scale 24 px",
+                 fontsize=10)
     return save_figure(path, fig)
 
 
-def _plot_maps(maps: list[tuple[str, np.ndarray]], path: Path) -> Path | None:
-    if not have_matplotlib():
-        return None
-    import matplotlib.pyplot as plt
+def _reference(height: np.ndarray, cfg: ErrorConfig, radius: float, region: tuple[int, ...],
+               seed: int, show: bool) -> np.ndarray:
+    bar = None
+    if show:
+        try:
+            from tqdm import tqdm
 
-    fig, axes = plt.subplots(1, len(maps), figsize=(3.2 * len(maps), 3.4))
-    for ax, (title, img) in zip(axes, maps, strict=True):
-        ax.imshow(img, cmap="gray", vmin=0.0, vmax=1.0, interpolation="nearest")
-        ax.set_title(f"{title}\nmean {float(np.mean(img)):.3f}", fontsize=8)
-        ax.axis("off")
-    return save_figure(path, fig)
+            bar = tqdm(total=cfg.crop * cfg.crop, desc=f"reference AO, R = {radius:g}",
+                       leave=False, unit="px")
+        except ImportError:
+            bar = None
+    ref = reference_ao(height, height_scale=cfg.height_scale, radius=radius, rays=cfg.rays,
+                       step=cfg.step, edge=EDGE, region=region, seed=seed,  # type: ignore[arg-type]
+                       progress=bar.update if bar is not None else None)
+    if bar is not None:
+        bar.close()
+    return ref
+
+
+def _checks(height: np.ndarray, refs: dict[float, np.ndarray], cfg: ErrorConfig,
+            region: tuple[int, ...], show: bool) -> dict[str, Any]:
+    """The reference's own noise (two ray seeds) and converged horizon vs the reference, at
+    the middle radius, NumPy float64."""
+    radius = cfg.radii[len(cfg.radii) // 2]
+    other = _reference(height, cfg, radius, region, 1, show)
+    noise = float(np.sqrt(np.mean((other - refs[radius]) ** 2)) / math.sqrt(2.0))
+    b64 = backends.get("numpy", "float64")
+    image, _ = fur_image(cfg.size, cfg.size)
+    win = _window(b64, image, cfg)
+    s, m = cfg.converged
+    p = SSAOParams(method="horizon", slices=s, steps=m, radius=radius,
+                   height_scale=cfg.height_scale, blur=0)
+    ao = b64.impl.ssao(win.depth, win.normals, win.mask, Camera.orthographic(), p,
+                       samples_for(p), "clamp")
+    conv = error_stats(np.asarray(ao)[win.crop], refs[radius])
+    return {"radius": radius, "reference_noise_rmse": noise,
+            "horizon_converged": {"slices": s, "steps": m, **conv}}
 
 
 def run_error(out: Path, *, quick: bool = False, backend_names: list[str] | None = None,
               show: bool = True) -> dict[str, Any]:
-    """Run the sweep; write error.json, error.csv and one Pareto PNG per reference."""
+    """Run the sweep; write error.json, error.csv and one PNG per backend."""
     load0 = load_average()
     cfg = ErrorConfig.quick() if quick else ErrorConfig()
     chosen = select_backends(backend_names)
     image, _ = fur_image(cfg.size, cfg.size)
     lo = (cfg.size - cfg.crop) // 2
     region = (lo, lo + cfg.crop, lo, lo + cfg.crop)
-    crop = (slice(lo, lo + cfg.crop), slice(lo, lo + cfg.crop))
-    base = SSAOParams()
-    log(f"error: {cfg.size}² fur, N in {cfg.samples}, backends "
-        + ", ".join(b.name for b in chosen))
-
-    # (b) the ray-marched reference on the L*-height, central crop
-    ref64 = backends.get("numpy", "float64")
-    scene64 = device_scene(ref64, image, base)
-    height = np.asarray(scene64.height, dtype=np.float64)
-    pixels = cfg.crop * cfg.crop
-    bar = None
-    if show:
-        try:
-            from tqdm import tqdm
-
-            bar = tqdm(total=pixels, desc=f"reference AO, M = {cfg.rays}", leave=False,
-                       unit="px")
-        except ImportError:
-            bar = None
-    a_ref = reference_ao(height, height_scale=base.height_scale, radius=base.radius,
-                         bias=base.bias, rays=cfg.rays, step=cfg.step, edge=EDGE, region=region,
-                         seed=base.seed, progress=bar.update if bar is not None else None)
-    if bar is not None:
-        bar.close()
-
-    # (a) each estimator converged (float64 NumPy), with and without the denoise
-    converged: dict[tuple[str, int], np.ndarray] = {}
-    for method in progress(METHODS, desc=f"converged N = {cfg.converged}", enabled=show):
-        p = replace(base, method=method, samples=cfg.converged, blur=0)
-        raw = run_ao(scene64, p, denoise=False)
-        for blur in cfg.blurs:
-            converged[(method, blur)] = raw if blur < 2 else \
-                ref64.impl.denoise(raw, None, blur)
-    conv_vs_ref = {f"{m}, blur {b}": error_stats(a[crop], a_ref)
-                   for (m, b), a in converged.items()}
-
+    log(f"error: {cfg.size}² fur, crop {cfg.crop}², R in {cfg.radii}, {cfg.seeds} seeds, "
+        "backends " + ", ".join(b.name for b in chosen))
+    b64 = backends.get("numpy", "float64")
+    height = np.asarray(device_scene(b64, image, SSAOParams()).height, dtype=np.float64)
+    refs = {r: _reference(height, cfg, r, region, 0, show) for r in cfg.radii}
+    checks = _checks(height, refs, cfg, region, show)
     rows: list[dict[str, Any]] = []
     for backend in chosen:
-        scene = device_scene(backend, image, base)
-        impl = backend.impl
-        presets = [(m, n, b) for m in METHODS for n in cfg.samples for b in cfg.blurs]
-        for method, n, blur in progress(presets, desc=f"error {backend.name}", enabled=show):
-            p = replace(base, method=method, samples=n, blur=blur)
-            t = measure(lambda p=p, scene=scene: run_ao(scene, p), impl=impl, repeats=cfg.repeats,
-                        warmup=cfg.warmup, budget_s=cfg.budget_s, min_repeats=3)
-            ao = np.asarray(impl.to_numpy(run_ao(scene, p)), dtype=np.float64)
-            a = error_stats(ao, converged[(method, blur)])
-            b = error_stats(ao[crop], a_ref)
-            rows.append({
-                "backend": backend.name, "device": backend.device, "method": method,
-                "samples": n, "blur": blur, "preset": preset_label(method, n)
-                + (f", blur {blur}" if blur else ", no denoise"),
-                "pixels": cfg.size * cfg.size, "time_ms": t.median_ms,
-                "ms_per_mp": t.median_ms / (cfg.size * cfg.size / 1e6),
-                "repeats": t.repeats, "clock": t.clock,
-                **{f"converged_{k}": v for k, v in a.items()},
-                **{f"reference_{k}": v for k, v in b.items()},
-            })
-    summary: dict[str, Any] = {}
-    for key in ("converged", "reference"):
-        summary[key] = {}
-        for name in dict.fromkeys(r["backend"] for r in rows):
-            mine = [r for r in rows if r["backend"] == name]
-            front = pareto_front([(r["time_ms"], r[f"{key}_rmse"]) for r in mine])
-            for i, r in enumerate(mine):
-                r[f"{key}_pareto"] = i in front
-            entry: dict[str, Any] = {
-                "all": [mine[i]["preset"] for i in sorted(front, key=lambda i: mine[i]["time_ms"])]
-            }
-            for method in METHODS:
-                idx = [i for i, r in enumerate(mine) if r["method"] == method]
-                sub = pareto_front([(mine[i]["time_ms"], mine[i][f"{key}_rmse"]) for i in idx])
-                entry[method] = [mine[idx[j]]["preset"]
-                                 for j in sorted(sub, key=lambda j: mine[idx[j]]["time_ms"])]
-            default = [r for r in mine if r["method"] == base.method
-                       and r["samples"] == base.samples and r["blur"] == base.blur]
-            if default:
-                entry["default_preset"] = default[0]["preset"]
-                entry["default_on_front"] = bool(default[0][f"{key}_pareto"])
-            summary[key][name] = entry
-    figures = []
-    default_rows = {}
-    for method in METHODS:
-        p = replace(base, method=method)
-        default_rows[method] = np.asarray(run_ao(scene64, p))[crop]
-    maps = [("height = L*/100", height[crop]),
-            (f"ray-marched, M = {cfg.rays}", a_ref),
-            (f"hemisphere converged (N = {cfg.converged}, blur {base.blur})",
-             converged[("hemisphere", base.blur)][crop] if ("hemisphere", base.blur) in
-             converged else converged[("hemisphere", 0)][crop]),
-            (f"hemisphere N = {base.samples}, blur {base.blur}", default_rows["hemisphere"]),
-            (f"sao N = {base.samples}, blur {base.blur}", default_rows["sao"])]
-    path = _plot_maps(maps, out / "error_maps.png")
-    if path is not None:
-        figures.append(path.name)
-    for key, title in (("converged", f"RMSE vs the same estimator converged "
-                        f"(N = {cfg.converged}, float64), {cfg.size}² fur"),
-                       ("reference", f"RMSE vs the ray-marched reference AO "
-                        f"(M = {cfg.rays}), central {cfg.crop}² crop")):
-        path = _plot(rows, key, title, out / f"error_pareto_{key}.png")
-        if path is not None:
-            figures.append(path.name)
+        rows += _sweep_backend(backend, image, refs, cfg, show)
+    fronts = _mark_fronts(rows)
+    figures = [p.name for name in fronts
+               if (p := _plot_backend(rows, name, out / f"error_{_slug(name)}.png"))]
     result = {
-        "benchmark": "error",
-        "quick": quick,
+        "benchmark": "error", "quick": quick,
         "config": {**{k: (list(v) if isinstance(v, tuple) else v)
                       for k, v in cfg.__dict__.items()},
                    "texture": f"built-in fur {cfg.size}×{cfg.size} (seed 0), height = L*/100",
                    "edge": EDGE, "crop_region_y0_y1_x0_x1": list(region),
-                   "base_params": base.__dict__,
-                   "reference": f"ray-marched AO, M = {cfg.rays} cosine-weighted rays, step "
-                                f"{cfg.step} px, R = {base.radius:g}, bias {base.bias:g} "
-                                f"along N, on the central {cfg.crop}×{cfg.crop} crop",
-                   "converged": f"same estimator, N = {cfg.converged}, NumPy float64, whole "
-                                f"texture; blur-4 presets compare with the blurred converged"},
+                   "reference": f"ray-marched AO, M = {cfg.rays} cosine-weighted rays from the "
+                                f"surface (bias 0), steps {cfg.step} px, exact test at R",
+                   "spread": "standard deviation over the kernel seeds 0..seeds-1",
+                   "front": "no other preset is as fast and better by more than both spreads",
+                   "timing": "median SSAO time of the crop (other pixels masked), per MP"},
         "machine": machine(load0),
         "backends": [backend_info(b) for b in chosen],
         "registry": registry(),
-        "converged_vs_reference": conv_vs_ref,
-        "reference_ao_mean": float(np.mean(a_ref)),
-        "pareto_front": summary,
-        "rows": rows,
-        "figures": figures,
+        "reference_ao_mean": {f"R={r:g}": float(np.mean(a)) for r, a in refs.items()},
+        "checks": checks, "fronts": fronts, "rows": rows, "figures": figures,
     }
     write_json(out / "error.json", result)
-    write_csv(out / "error.csv", rows)
-    for key in ("converged", "reference"):
-        for name, entry in summary[key].items():
-            log(f"  Pareto front vs {key} on {name}: " + "; ".join(entry["all"]))
+    write_csv(out / "error.csv", [{k: v for k, v in r.items() if k != "rmse_seeds"}
+                                  for r in rows])
+    for name, per_r in fronts.items():
+        for key, front in per_r.items():
+            log(f"  front on {name}, {key}: " + "; ".join(front))
     return result
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in name)

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from .. import backends
-from ..params import SSAOParams
+from ..params import PAPER_PRESET
 from ..reference import reference_ao
 from .common import EDGE, device_scene, error_stats, fur_image, run_ao
 from .meta import load_average, machine, registry
@@ -84,7 +84,7 @@ def run_height(out: Path, *, quick: bool = False, backend_names: list[str] | Non
     load0 = load_average()
     cfg = HeightConfig.quick() if quick else HeightConfig()
     be = backends.get("numpy", "float64")
-    base = SSAOParams()
+    base = PAPER_PRESET
     rows: list[dict[str, Any]] = []
     reference: dict[str, Any] = {}
     figure = None

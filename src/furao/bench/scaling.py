@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ..params import SSAOParams
+from ..params import PAPER_PRESET
 from .common import (
     SAMPLE_COUNTS,
     device_scene,
@@ -98,7 +98,7 @@ def run_scaling(out: Path, *, quick: bool = False, backend_names: list[str] | No
     load0 = load_average()
     cfg = ScalingConfig.quick() if quick else ScalingConfig()
     chosen = select_backends(backend_names)
-    base = SSAOParams()
+    base = PAPER_PRESET
     kw = {"repeats": cfg.repeats, "warmup": cfg.warmup, "budget_s": cfg.budget_s,
           "min_repeats": cfg.min_repeats}
     log(f"scaling: {cfg.megapixels} MP at N = {base.samples}; N in {cfg.samples} at "

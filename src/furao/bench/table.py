@@ -24,7 +24,7 @@ import numpy as np
 from .. import colour as fcolour
 from ..backends.base import Backend
 from ..heightmap import HeightMap
-from ..params import Camera, PhongComposite, SSAOParams
+from ..params import PAPER_PRESET, Camera, PhongComposite
 from ..pipeline import render
 from ..sampling import gaussian_weights, samples_for
 from .common import (
@@ -267,7 +267,7 @@ def backend_rows(backend: Any, image: np.ndarray, ref: np.ndarray,
                  cfg: TableConfig, show: bool) -> list[dict[str, Any]]:
     """Every stage and the frame on one backend."""
     impl = backend.impl
-    base = SSAOParams(samples=cfg.samples)
+    base = replace(PAPER_PRESET, samples=cfg.samples)
     phong = PhongComposite()
     scene = device_scene(backend, image, base)
     cam = Camera.orthographic()
@@ -382,7 +382,7 @@ def run_table(out: Path, *, quick: bool = False, backend_names: list[str] | None
         "benchmark": "table",
         "quick": quick,
         "config": {**cfg.__dict__, "texture": "built-in fur (seed 0)", "edge": EDGE,
-                   "ssao": SSAOParams(samples=cfg.samples).__dict__,
+                   "ssao": replace(PAPER_PRESET, samples=cfg.samples).__dict__,
                    "input": "sRGB uint8 RGB, already on the device (no transfers timed)"},
         "paper": {"device": PAPER_DEVICE, "size": "1920×1080", "samples": 64,
                   "lstar_ms": PAPER_MS["lstar"], "ssao_ms": PAPER_MS["ssao"],
