@@ -432,8 +432,10 @@ class NumpyBackend:
                             qx, qy, _ = self._positions(u, v, zq, camera)
                             w = (qx - px, qy - py, zq - pz)
                         else:
-                            w = (t * dx * dt(camera.pixel_size),
-                                 t * dy * dt(camera.pixel_size), zq - pz)
+                            # from the rounded screen point, so that a tap that
+                            # lands on the pixel's own centre is w = 0 (skipped)
+                            w = ((u - centre_x) * dt(camera.pixel_size),
+                                 (v - centre_y) * dt(camera.pixel_size), zq - pz)
                         best = np.maximum(best, horizon_tap(w, view, radius, self.dtype))
                     cos_h.append(best)
                 contrib, open_arc = horizon_slice(cos_h[0], cos_h[1], (nx, ny, nz), view,

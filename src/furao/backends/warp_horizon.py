@@ -159,7 +159,7 @@ def horizon_kernel(perspective: bool, masked: bool, wrap: bool) -> Any:
                     if wp.static(perspective):
                         w = position(u, v, zq, cam) - p
                     else:
-                        w = wp.vec3(t * dx * cam.pixel, t * dy * cam.pixel, zq - p[2])
+                        w = wp.vec3((u - cu) * cam.pixel, (v - cv) * cam.pixel, zq - p[2])
                     c = tap_cosine(w, view, cam.radius)
                     if side == 0:
                         best_plus = wp.max(best_plus, c)

@@ -125,7 +125,8 @@ __kernel void horizon(__global const REAL *depth, __global const REAL *padded,
                 const REAL wx = (u - cam_cx) * zq / cam_fx - px;
                 const REAL wy = (v - cam_cy) * zq / cam_fy - py;
 #else
-                const REAL wx = t * dx * cam_px, wy = t * dy * cam_px;
+                /* from the rounded screen point: a tap on the pixel's own centre is w = 0 */
+                const REAL wx = (u - cu) * cam_px, wy = (v - cv) * cam_px;
 #endif
                 const REAL c = tap_cosine(wx, wy, zq - pz, vx, vy, vz, radius);
                 if (side == 0) {
