@@ -24,7 +24,7 @@ CHANNELS = {1: "grey", 2: "grey+alpha", 3: "RGB", 4: "RGBA"}
 LAYOUTS = ("contiguous", "strided", "transposed", "fortran", "reversed")
 PATTERNS = ("random", "constant", "gradient", "specials", "steps", "checker")
 EDGES = ("clamp", "wrap")
-METHODS = ("hemisphere", "sao")
+METHODS = ("hemisphere", "sao", "horizon")
 
 #: Encoded (sRGB) values that sit on a transfer or CIE breakpoint, plus the ends.
 _SRGB_SPECIAL = np.array([0.0, 1.0, colour.SRGB_DECODE_BREAK, 0.5, 1.0 / 255.0, 254.0 / 255.0])
@@ -217,6 +217,8 @@ def ssao_params(max_samples: int = 48, radius: st.SearchStrategy[float] | None =
         power=log_floats(0.1, 8.0),
         blur=st.one_of(st.sampled_from([0, 1, 2, 3, 4]), st.integers(0, MAX_BLUR)),
         seed=st.integers(0, 2**63 - 1),
+        slices=st.one_of(st.sampled_from([1, 2, 4]), st.integers(1, 8)),
+        steps=st.one_of(st.sampled_from([1, 2, 8]), st.integers(1, 12)),
     )
 
 

@@ -228,6 +228,9 @@ def assert_ao_agrees(backend: Backend, reference: Backend, got: np.ndarray,
     if params.method == "sao":
         assert_within("ssao.sao", backend, got, ref, sao_tolerance(depth, camera, params), case)
         return
+    if params.method == "horizon":
+        assert_horizon_agrees(backend, got, ref, case)
+        return
     slack = hemisphere_slack(depth, camera, params, normals)
     # the perspective near-plane cut (S_z > near) is a second hard threshold, monotone the
     # same way: bracket it by ±δ too
@@ -254,6 +257,22 @@ def assert_ao_agrees(backend: Backend, reference: Backend, got: np.ndarray,
         diff = np.abs(got.astype(np.float64) - ref)
         assert np.mean(diff <= 1e-3) >= 0.995, "SPEC: |ΔA| <= 1e-3 on 99.5 % of pixels"
         assert diff.mean() <= 1e-4, "SPEC: mean |ΔA| <= 1e-4"
+
+
+def assert_horizon_agrees(backend: Backend, got: np.ndarray, ref: np.ndarray,
+                          case: object) -> None:
+    """SPEC's "horizon" tolerance: its |w| <= R cut is a hard step, so |ΔA| <= 1e-3 on at
+    least 99.5 % of pixels (on a small image: all but one pixel) and mean |ΔA| <= 1e-4 (on a
+    small image, plus what the one pixel may carry)."""
+    diff = np.abs(got.astype(np.float64) - ref)
+    record("ssao.horizon.any", backend, float(diff.max()), 1e-3, case)
+    allowed = max(1, int(0.005 * diff.size))
+    beyond = int(np.sum(diff > 1e-3))
+    assert beyond <= allowed, (
+        f"horizon A on {backend.name}: {beyond} of {diff.size} pixels beyond 1e-3 "
+        f"(max {diff.max():.3g}), {allowed} allowed; case {case}")
+    assert diff.mean() <= 1e-4 + (1.0 / diff.size if diff.size < 400 else 0.0), (
+        f"horizon A on {backend.name}: mean |ΔA| {diff.mean():.3g}; case {case}")
 
 
 def assert_spec_agrees(got: np.ndarray, want: np.ndarray, method: str) -> None:

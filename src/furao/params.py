@@ -32,6 +32,9 @@ MAX_STEPS = 1024
 #: 1e30 leaves a factor of 3e8 of headroom for every product of a length with a focal
 #: length, a pixel count or a sample count, and every intermediate stays finite.
 MAX_LENGTH = 1e30
+#: Largest height scale: the texture view's base depth z0 − s = 1 is computed from
+#: z0 = 1 + s, exact in float64 only while s < 2^53, so 1e15 keeps every depth >= 1.
+MAX_HEIGHT_SCALE = 1e15
 #: Largest relative length, percent of the texture's shorter side.
 MAX_PERCENT = 1000.0
 LengthUnit = Literal["%"]
@@ -39,6 +42,9 @@ LengthUnit = Literal["%"]
 #: measurements in docs/benchmarks.md: at 256 px they are 12 px and 24 px).
 DEFAULT_RADIUS_PERCENT = 4.6875
 DEFAULT_HEIGHT_SCALE_PERCENT = 9.375
+#: With a relative radius, ``bias`` and ``intensity`` are those of a texture whose shorter
+#: side is this many pixels, and scale with the texture (SAO's sum scales as 1/R).
+REFERENCE_SIDE = 256
 
 
 def _fail(owner: str, name: str, value: object, allowed: str) -> ValueError:
@@ -164,18 +170,20 @@ class Length:
                          "SSAOParams.in_pixels(width, height) before use")
 
 
-def _length(owner: str, name: str, value: object, *, lo_open: bool) -> float | Length:
+def _length(owner: str, name: str, value: object, *, lo_open: bool,
+            hi: float = MAX_LENGTH) -> float | Length:
     """A length field: a number (pixels / scene units), a string ('12px', '2.3%') or a Length."""
     if isinstance(value, str):
         try:
             value = Length.parse(value)
         except ValueError:
-            raise _fail(owner, name, value, "a real number, 'Npx' or 'N%'") from None
+            raise _fail(owner, name, value, "a real number, 'Npx' or 'N%' "
+                        f"(N in 0 .. {MAX_PERCENT:g})") from None
     if isinstance(value, Length):
         if lo_open and value.value == 0.0:
             raise _fail(owner, name, str(value), "> 0%")
         return value
-    return check_real(owner, name, value, lo=0.0, lo_open=lo_open, hi=MAX_LENGTH)
+    return check_real(owner, name, value, lo=0.0, lo_open=lo_open, hi=hi)
 
 
 @dataclass(frozen=True)
@@ -199,7 +207,7 @@ class SSAOParams:
     SSAO) or "sao" (Scalable Ambient Obscurance)."""
     height_scale: float | Length = field(
         default_factory=lambda: Length(DEFAULT_HEIGHT_SCALE_PERCENT))
-    """Height scale s: the height map's 0..1 becomes 0..s of relief, >= 0 and <= 1e30; or a
+    """Height scale s: the height map's 0..1 becomes 0..s of relief, >= 0 and <= 1e15; or a
     Length."""
     bias: float = 0.25
     """Depth bias (hemisphere) / normal bias (sao), >= 0 (the horizon estimator has none)."""
@@ -223,7 +231,7 @@ class SSAOParams:
         _set(self, "radius", _length(o, "radius", self.radius, lo_open=True))
         _set(self, "method", check_choice(o, "method", self.method, METHODS))
         _set(self, "height_scale", _length(o, "height_scale", self.height_scale,
-                                           lo_open=False))
+                                           lo_open=False, hi=MAX_HEIGHT_SCALE))
         _set(self, "bias", check_real(o, "bias", self.bias, lo=0.0, hi=MAX_LENGTH))
         _set(self, "intensity", check_real(o, "intensity", self.intensity, lo=0.0))
         _set(self, "power", check_real(o, "power", self.power, lo=0.0, lo_open=True))
@@ -257,15 +265,21 @@ class SSAOParams:
     def in_pixels(self, width: int, height: int, *, perspective: bool = False) -> SSAOParams:
         """These parameters with relative lengths resolved against a ``width`` × ``height``
         texture (percent of its shorter side); absolute ones are kept, so this is the
-        identity where nothing is relative. ``perspective``: the radius is for a perspective
+        identity where nothing is relative. With a relative radius, ``bias`` and
+        ``intensity`` are read as those of a 256-px texture and scale with its shorter side
+        (so that SAO, whose sum scales as 1/R, keeps its darkness). ``perspective``: the radius is for a perspective
         view, which takes scene units only (a relative radius raises ValueError)."""
         if not self.is_relative:
             return self
         if perspective and isinstance(self.radius, Length):
             raise ValueError(f"SSAOParams.radius = {self.radius}: a perspective view takes "
                              "its radius in scene units, not relative to the texture")
-        changes = {name: value.pixels(width, height) for name in ("radius", "height_scale")
-                   if isinstance(value := getattr(self, name), Length)}
+        changes: dict[str, float] = {
+            name: value.pixels(width, height) for name in ("radius", "height_scale")
+            if isinstance(value := getattr(self, name), Length)}
+        if isinstance(self.radius, Length):  # bias and intensity follow the radius
+            k = min(int(width), int(height)) / REFERENCE_SIDE
+            changes.update(bias=self.bias * k, intensity=self.intensity * k)
         return replace(self, **changes)
 
 
