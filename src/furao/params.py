@@ -267,8 +267,9 @@ class SSAOParams:
         texture (percent of its shorter side); absolute ones are kept, so this is the
         identity where nothing is relative. With a relative radius, ``bias`` and
         ``intensity`` are read as those of a 256-px texture and scale with its shorter side
-        (so that SAO, whose sum scales as 1/R, keeps its darkness). ``perspective``: the radius is for a perspective
-        view, which takes scene units only (a relative radius raises ValueError)."""
+        (so that SAO, whose sum scales as 1/R, keeps its darkness). ``perspective``: the
+        radius is for a perspective view, which takes scene units only (a relative radius
+        raises ValueError)."""
         if not self.is_relative:
             return self
         if perspective and isinstance(self.radius, Length):

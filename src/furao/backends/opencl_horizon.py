@@ -1,8 +1,10 @@
 """The horizon AO estimator (SPEC stage 5, "horizon") on OpenCL: the launcher of
 ``opencl/horizon.cl``.
 
-One work-item per pixel in both kernel shapes (CPU: exact global size; GPU: rounded up to
-work-groups, with the bounds test of common.cl's IN_RANGE). The depth is first copied to its
+VW horizontally adjacent pixels per work-item on the CPU shape (the device's preferred
+vector width, explicit vector types: PoCL does not vectorise a kernel with a tap loop
+itself), one on the GPU shape (global size rounded up to work-groups, with the bounds test
+of common.cl's IN_RANGE). The depth is first copied to its
 padded form (common.cl's ``pad``), so that every bilinear tap needs no addressing.
 """
 
@@ -19,7 +21,8 @@ def ssao_horizon(backend: Any, depth: Any, normals: Any, mask: Any | None, camer
     """Raw horizon A (H, W) on ``backend`` (an OpenCLBackend); masked pixels get 1."""
     assert samples.step_offset is not None, "not a horizon sample set"
     h, w = depth.shape
-    defines = ["VW=1"]
+    vw = 1 if backend._gpu else backend.vector_width
+    defines = [f"VW={vw}"]
     if camera.is_perspective:
         defines.append("PERSPECTIVE")
     if mask is not None:
@@ -36,7 +39,8 @@ def ssao_horizon(backend: Any, depth: Any, normals: Any, mask: Any | None, camer
                  backend._i(w), backend._i(h), padded.data)
     out = backend._empty((h, w))
     r, i = backend._r, backend._i
-    backend._run(backend.kernel("horizon", "horizon", *defines), (w, h), depth.data,
+    backend._run(backend.kernel("horizon", "horizon", *defines), ((w + vw - 1) // vw, h),
+                 depth.data,
                  padded.data, normals.data, None if mask is None else mask.data, slices.data,
                  rotation.data, step_offset.data, i(w), i(h), i(samples.count),
                  i(params.steps), r(params.radius), r(camera.fx), r(camera.fy),
