@@ -5,8 +5,8 @@
 #
 #   bash benchmarks/run_gpu.sh OUTDIR [STEPS]     (warp-lang and pyopencl importable)
 #
-# STEPS: a comma-separated subset of warp,opencl,table,tests,scene,profile,profile_lstar,
-# profile_ssao (default: all but the profiles), run in that order (the tests reuse the kernels
+# STEPS: a comma-separated subset of warp,opencl,table,tests,scene,horizon,profile,
+# profile_lstar,profile_ssao (default: all but the profiles), run in that order (the tests reuse the kernels
 # the benchmarks compiled). "profile" runs benchmarks/profile_gpu.py under Nsight Compute (ncu)
 # and lists the compiled kernels' registers, shared memory and spills (cuobjdump);
 # "profile_lstar" profiles only the Warp L* and L*a*b* kernels, "profile_ssao" only the quad
@@ -16,7 +16,7 @@
 # logs and JSON results land in OUTDIR, packed into OUTDIR.tar.gz at the end.
 set -u
 out=${1:-gpu-results}
-steps=",${2:-warp,opencl,table,tests,scene},"
+steps=",${2:-warp,opencl,table,tests,scene,horizon},"
 mkdir -p "$out"
 export FURAO_WARP_CACHE=${FURAO_WARP_CACHE:-${TMPDIR:-/tmp}/furao-warp-cache}
 nvidia-smi --query-gpu=name,driver_version,clocks.max.sm,memory.total --format=csv \
@@ -39,6 +39,8 @@ step table 70 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nvi
 step tests 180 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_colour.py \
   tests/test_warp.py -k "(cuda or nvidia) and not test_warp.py or cuda and (quadclass or arithmetic)"
 step scene 60 python3 benchmarks/bench_scene.py --gpu --out "$out"
+step horizon 240 python3 benchmarks/bench_horizon_gpu.py --warp warp:cuda:0 --opencl nvidia \
+  --out "$out"
 step profile 300 ncu --profile-from-start off --clock-control none --print-units base \
   --section SpeedOfLight --section LaunchStats --section Occupancy --section WarpStateStats \
   --section SchedulerStats --section ComputeWorkloadAnalysis --section MemoryWorkloadAnalysis \

@@ -1,0 +1,200 @@
+"""Horizon AO (S = 4, M = 8) beside the hemisphere SSAO (N = 64) at Full HD on one GPU.
+
+Times the raw SSAO kernel of each preset on Warp (CUDA: a CUDA graph of ``--reps`` launches
+replayed ``--replays`` times, timed with CUDA events; median per launch) and on OpenCL
+(kernel profiling events, median of ``--repeats`` calls after warm-up), on the same texture
+view of the built-in fur (tiled to the frame), and checks each result against the NumPy
+float64 reference on a central crop computed in the same run (same float32 inputs). Presets:
+the library defaults (radius and height scale relative to the frame: 4.6875 % and 9.375 % of
+its shorter side) and the fixed R = 12 px, height scale 24 px of the paper's comparison.
+
+    python benchmarks/bench_horizon_gpu.py --out DIR                       (GPU machine)
+    python benchmarks/bench_horizon_gpu.py --warp warp:cpu --opencl pocl \\
+        --width 320 --height 180 --out DIR                                 (a CPU smoke run)
+
+Writes ``horizon_gpu_<device>.json`` (machine, devices, versions, medians, checks) to --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from furao import backends
+from furao.backends.base import z0_for
+from furao.bench.common import FULL_HD, PAPER_MS, tiled_fur
+from furao.bench.meta import backend_info, load_average, machine
+from furao.bench.output import log, write_json
+from furao.bench.timing import measure
+from furao.params import Camera, SSAOParams
+from furao.sampling import samples_for
+
+EDGE = "wrap"
+CROP = 192
+
+
+def presets(width: int, height: int) -> dict[str, SSAOParams]:
+    default = SSAOParams().in_pixels(width, height)
+    fixed = dict(radius=12.0, height_scale=24.0)
+    return {
+        "horizon S=4 M=8 (default)": default,
+        "hemisphere N=64 (default lengths)": replace(default, method="hemisphere", samples=64),
+        "horizon S=4 M=8, R=12 px": replace(default, **fixed),
+        "hemisphere N=64, R=12 px": replace(default, method="hemisphere", samples=64,
+                                            **fixed),
+    }
+
+
+def surface(backend: Any, image: np.ndarray, scale: float) -> tuple[Any, Any]:
+    impl = backend.impl
+    dev = backend.prepare_image(image)
+    lstar, _ = impl.lab(dev, linear=False, lstar_only=True)
+    h = impl.height(lstar, invert=False, normalize=False)
+    depth, normals = impl.texture_surface(h, height_scale=scale, z0=z0_for(scale), edge=EDGE)
+    impl.synchronize()
+    return depth, normals
+
+
+def warp_graph_ms(backend: Any, run: Any, reps: int, replays: int) -> dict[str, Any]:
+    """Median device ms per launch of ``run()`` from CUDA-graph replays (CUDA), or the
+    median wall time of synchronised single calls (Warp on the CPU)."""
+    import warp as wp
+
+    impl = backend.impl
+    device = impl.wp_device
+    for _ in range(3):
+        run()
+    impl.synchronize()
+    if not device.is_cuda:
+        walls = []
+        for _ in range(replays):
+            t0 = time.perf_counter()
+            run()
+            impl.synchronize()
+            walls.append((time.perf_counter() - t0) * 1e3)
+        return {"device_ms": None, "call_ms": statistics.median(walls),
+                "clock": "host wall time (no CUDA)", "launches": replays}
+    with wp.ScopedCapture(device=device) as capture:
+        for _ in range(reps):
+            run()
+    start = wp.Event(device, enable_timing=True)
+    stop = wp.Event(device, enable_timing=True)
+    for _ in range(3):
+        wp.capture_launch(capture.graph)
+    times = []
+    for _ in range(replays):
+        wp.record_event(start)
+        wp.capture_launch(capture.graph)
+        wp.record_event(stop)
+        wp.synchronize_event(stop)
+        times.append(wp.get_event_elapsed_time(start, stop) / reps)
+    walls = []
+    for _ in range(replays):
+        t0 = time.perf_counter()
+        run()
+        impl.synchronize()
+        walls.append((time.perf_counter() - t0) * 1e3)
+    return {"device_ms": statistics.median(times), "min_device_ms": min(times),
+            "call_ms": statistics.median(walls), "clock": "CUDA graph replay, CUDA events",
+            "launches": reps * replays}
+
+
+def opencl_ms(backend: Any, run: Any, repeats: int) -> dict[str, Any]:
+    t = measure(run, impl=backend.impl, repeats=repeats, warmup=3)
+    return {"device_ms": t.median_ms if t.clock != "host" else None,
+            "call_ms": t.median_ms, "clock": t.clock, "launches": t.repeats}
+
+
+def check(backend: Any, depth: Any, normals: Any, params: SSAOParams, got: np.ndarray,
+          reference: Any) -> dict[str, Any]:
+    """``got`` against NumPy float64 on the same float32 inputs, on a central crop."""
+    d = np.asarray(backend.impl.to_numpy(depth), dtype=np.float64)
+    n = np.asarray(backend.impl.to_numpy(normals), dtype=np.float64)
+    h, w = d.shape
+    y0, x0 = max(0, (h - CROP) // 2), max(0, (w - CROP) // 2)
+    crop = (slice(y0, y0 + min(CROP, h)), slice(x0, x0 + min(CROP, w)))
+    mask = np.ones((h, w), dtype=np.uint8)
+    mask[crop] = 0
+    want = reference.ssao(d, n, params, camera=Camera.orthographic(), mask=mask, edge=EDGE)
+    diff = np.abs(got[crop].astype(np.float64) - want[crop])
+    return {"pixels": int(diff.size), "share_within_1e-3": float(np.mean(diff <= 1e-3)),
+            "mean_abs_da": float(diff.mean()), "max_abs_da": float(diff.max()),
+            "spec_ok": bool(np.mean(diff <= 1e-3) >= 0.995 and diff.mean() <= 1e-4)}
+
+
+def run_backend(name: str, image: np.ndarray, args: argparse.Namespace,
+                reference: Any) -> dict[str, Any]:
+    backend = backends.get(name, "float32")
+    impl = backend.impl
+    h, w = image.shape[:2]
+    cam = Camera.orthographic()
+    rows: dict[str, Any] = {}
+    for label, params in presets(w, h).items():
+        depth, normals = surface(backend, image, float(params.height_scale))
+        samples = samples_for(params)
+        if name.startswith("warp"):
+            out = impl._empty((h, w))
+
+            def run(p: SSAOParams = params, s: Any = samples, o: Any = out,
+                    d: Any = depth, n: Any = normals) -> None:
+                impl.ssao_into(d, n, None, cam, p, s, EDGE, o)
+
+            timing = warp_graph_ms(backend, run, args.reps, args.replays)
+            got = impl.to_numpy(out)
+        else:
+            def run(p: SSAOParams = params, s: Any = samples, d: Any = depth,
+                    n: Any = normals) -> Any:
+                return impl.ssao(d, n, None, cam, p, s, EDGE)
+
+            timing = opencl_ms(backend, run, args.repeats)
+            got = impl.to_numpy(run())
+        rows[label] = {**timing, "radius_px": float(params.radius),
+                       "height_scale_px": float(params.height_scale), "taps": params.taps,
+                       "check_vs_numpy_float64": check(backend, depth, normals, params, got,
+                                                       reference)}
+        dev = rows[label]["device_ms"]
+        log(f"{name:14s} {label:36s} device {dev if dev is not None else float('nan'):.4f} ms"
+            f"  call {timing['call_ms']:.4f} ms  within 1e-3: "
+            f"{rows[label]['check_vs_numpy_float64']['share_within_1e-3']:.4f}")
+    return {"backend": backend_info(backend), "presets": rows}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--warp", default="warp:cuda:0", help="Warp backend ('none' to skip)")
+    p.add_argument("--opencl", default="nvidia",
+                   help="OpenCL device name or substring ('none' to skip)")
+    p.add_argument("--width", type=int, default=FULL_HD[0])
+    p.add_argument("--height", type=int, default=FULL_HD[1])
+    p.add_argument("--reps", type=int, default=20, help="launches per CUDA graph")
+    p.add_argument("--replays", type=int, default=30)
+    p.add_argument("--repeats", type=int, default=30, help="OpenCL timed calls")
+    p.add_argument("--out", type=Path, required=True)
+    args = p.parse_args(argv)
+    load0 = load_average()
+    image = tiled_fur(args.width, args.height)
+    reference = backends.get("numpy", "float64")
+    names = [n for n in (args.warp, None if args.opencl == "none" else
+                         (args.opencl if args.opencl.startswith("opencl")
+                          else f"opencl:{args.opencl}")) if n and n != "none"]
+    result: dict[str, Any] = {
+        "benchmark": "horizon_gpu", "machine": machine(load0), "size": [args.width, args.height],
+        "paper_ssao_ms": PAPER_MS["ssao"], "edge": EDGE,
+        "goal": "horizon S=4 M=8 <= 0.10 ms device time (Warp, H100); OpenCL within 1.5x",
+        "runs": {name: run_backend(name, image, args, reference) for name in names},
+    }
+    device = "_".join(r["backend"].get("device", n) for n, r in result["runs"].items())
+    slug = "".join(c if c.isalnum() else "_" for c in device)[:80]
+    path = write_json(args.out / f"horizon_gpu_{slug}.json", result)
+    log(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
