@@ -504,15 +504,29 @@ def test_quick_error(tmp_path: Path) -> None:
                      "--no-progress"]) == 0
     data = _load(tmp_path / "error.json")
     rows = data["rows"]
-    assert len(rows) == 2 * 3 * 2
+    # horizon 2 × 2, hemisphere and sao 2 each; raw and with the box, one radius
+    assert len(rows) == (4 + 2 + 2) * 2
+    assert {r["method"] for r in rows} == {"horizon", "hemisphere", "sao"}
     for r in rows:
-        assert 0.0 <= r["converged_rmse"] <= 1.0 and 0.0 <= r["reference_rmse"] <= 1.0
-        assert r["converged_p99_abs"] <= r["converged_max_abs"] + 1e-12
-    # more samples: closer to the converged estimator (hemisphere, no denoise)
-    hemi = {r["samples"]: r["converged_rmse"] for r in rows
-            if r["method"] == "hemisphere" and r["blur"] == 0}
-    assert hemi[64] < hemi[4]
-    assert data["pareto_front"]["reference"]["numpy"]["all"]
+        assert 0.0 <= r["rmse_mean"] <= 1.0 and r["rmse_std"] >= 0.0
+        assert len(r["rmse_seeds"]) == 2
+        assert r["rmse_min"] <= r["rmse_mean"] <= r["rmse_max"]
+    # more slices and steps: closer to the ray-traced reference (raw horizon)
+    horizon = {(r["slices"], r["steps"]): r["rmse_mean"] for r in rows
+               if r["method"] == "horizon" and r["blur"] == 0}
+    assert horizon[(4, 8)] < horizon[(1, 2)]
+    assert data["fronts"]["numpy"]["R=6"]
+    assert data["checks"]["horizon_converged"]["rmse"] < horizon[(1, 2)]
+
+
+def test_significant_front_needs_more_than_the_spread() -> None:
+    from furao.bench.error import significant_front
+
+    # (time, error mean, spread): b is faster than c but not better beyond the spreads
+    points = [(1.0, 0.30, 0.01), (2.0, 0.10, 0.02), (3.0, 0.11, 0.02), (4.0, 0.05, 0.001)]
+    assert significant_front(points) == [0, 1, 2, 3]
+    points[2] = (3.0, 0.20, 0.01)  # now b beats c by more than both spreads
+    assert significant_front(points) == [0, 1, 3]
 
 
 def test_quick_scaling_and_height(tmp_path: Path) -> None:

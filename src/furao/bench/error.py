@@ -83,6 +83,13 @@ def label(p: SSAOParams, blur: int) -> str:
     return f"{p.method} {size}" + (f", blur {blur}" if blur >= 2 else "")
 
 
+def pareto_front(points: list[tuple[float, float]]) -> list[int]:
+    """Indices of the points (time, error) that no other point beats on both (≤, one <)."""
+    return [i for i, (t, e) in enumerate(points)
+            if not any(t2 <= t and e2 <= e and (t2 < t or e2 < e)
+                       for j, (t2, e2) in enumerate(points) if j != i)]
+
+
 def significant_front(points: list[tuple[float, float, float]]) -> list[int]:
     """Indices of the points (time, error mean, error spread) that no other point beats: j
     beats i where t_j <= t_i and mean_j + spread_j < mean_i − spread_i."""
