@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 import pytest
-from tolerances import check_ao
+from tolerances import assert_ao_agrees, check_ao
 
 import furao
 from furao import Camera, SSAOParams
@@ -203,9 +203,9 @@ def test_horizon_huge_lengths_stay_finite(backend: Backend, reference: Backend, 
     for edge in ("clamp", "wrap"):
         got = backend.ssao(depth, normals, params, edge=edge)
         check_ao(got, None)
-        # float32 depths of ~1e8 carry ulps of 8: only a loose agreement is possible there
-        want = reference.ssao(depth, normals, params, edge=edge)
-        assert float(np.mean(np.abs(got - want))) <= 0.01
+        # float32 depths of ~1e8 carry ulps of 8: the tolerance follows the conditioning
+        assert_ao_agrees(backend, reference, got, depth, normals, params,
+                         Camera.orthographic(), None, edge)
 
 
 def test_lengths_beyond_float32_are_rejected() -> None:
@@ -269,14 +269,14 @@ def _upscaled(image: np.ndarray, factor: int) -> np.ndarray:
 
 @pytest.mark.parametrize("method", ["horizon", "hemisphere", "sao"])
 def test_defaults_give_the_same_ao_at_two_resolutions(method: str) -> None:
-    # the same photo at 64 px and upscaled 4× to 256 px: with the default (relative) radius
-    # and height scale, the AO brought back to 64 px differs by mean |ΔA| <= 0.02
-    image = fur(64, 5).image
+    # a real fur photo (a crop of scikit-image's cat) at 2× and at 8×: with the default
+    # (relative) radius, height scale, bias and intensity, the AO of the larger one box-
+    # averaged to the smaller differs by mean |ΔA| <= 0.02 (docs/benchmarks.md: 512 vs 4096)
+    data = pytest.importorskip("skimage.data")
+    photo = np.ascontiguousarray(data.chelsea()[100:200, 100:250])
+    be = "warp:cpu" if "warp:cpu" in furao.backends.available() else "numpy"
     params = SSAOParams(method=method)
-    small = furao.render(furao.HeightMap.from_array(image, edge="wrap"), params,
-                         outputs=("ao",), backend="numpy").ao
-    big_image = _upscaled(image, 4)
-    big = furao.render(furao.HeightMap.from_array(big_image, edge="wrap"), params,
-                       outputs=("ao",), backend="numpy").ao
-    back = big.reshape(64, 4, 64, 4).mean(axis=(1, 3))
+    small, big = (furao.render(furao.HeightMap.from_array(_upscaled(photo, f)), params,
+                               outputs=("ao",), backend=be).ao for f in (2, 8))
+    back = big.reshape(small.shape[0], 4, small.shape[1], 4).mean(axis=(1, 3))
     assert float(np.mean(np.abs(back - small))) <= 0.02
