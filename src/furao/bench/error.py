@@ -321,5 +321,57 @@ def run_error(out: Path, *, quick: bool = False, backend_names: list[str] | None
     return result
 
 
+def _shown(r: dict[str, Any]) -> bool:
+    """The rows of the doc tables: every raw preset, the box only for a few."""
+    if r["blur"] < 2:
+        return True
+    if r["method"] == "horizon":
+        return (r["slices"], r["steps"]) in ((4, 8), (16, 32))
+    return r["samples"] in (16, 64)
+
+
+def error_md(result: dict[str, Any], backend: str | None = None) -> str:
+    """Markdown tables, one per radius: each preset's error (mean ± std over the seeds, from
+    ``backend``, default the first) and its time on every backend (★: on that backend's
+    front). The errors of the backends agree to about 1e-4 in RMSE."""
+    rows = result["rows"]
+    names = list(dict.fromkeys(r["backend"] for r in rows))
+    backend = backend or names[0]
+    by = {(r["backend"], r["radius"], r["preset"]): r for r in rows}
+    out = []
+    for radius in dict.fromkeys(r["radius"] for r in rows):
+        head = ["preset", "taps", "RMSE (mean ± std)", "mean error", "p99 \\|ΔA\\|", "corr."]
+        head += [f"{n} ms/MP" for n in names]
+        lines = ["| " + " | ".join(head) + " |",
+                 "| --- |" + " ---: |" * (len(head) - 1)]
+        for r in rows:
+            if r["backend"] != backend or r["radius"] != radius or not _shown(r):
+                continue
+            times = []
+            for n in names:
+                other = by.get((n, radius, r["preset"]))
+                times.append("–" if other is None else
+                             f"{other['ms_per_mp']:.0f}{' ★' if other['front'] else ''}")
+            lines.append("| " + " | ".join([
+                r["preset"], str(r["taps"]), f"{r['rmse_mean']:.4f} ± {r['rmse_std']:.4f}",
+                f"{r['mean_mean']:+.4f}", f"{r['p99_abs_mean']:.3f}", f"{r['corr_mean']:.3f}",
+                *times]) + " |")
+        out.append(f"R = {radius:g} px (errors from {backend}):\n\n" + "\n".join(lines))
+    return "\n\n".join(out)
+
+
+def error_summary_md(result: dict[str, Any]) -> str:
+    """The front of each backend at each radius, and the checks of the reference."""
+    lines = [f"- {name}, {key}: {'; '.join(front)}"
+             for name, per in result["fronts"].items() for key, front in per.items()]
+    c = result["checks"]
+    conv = c["horizon_converged"]
+    lines += ["", f"Reference noise (two ray seeds, R = {c['radius']:g} px): RMSE "
+              f"{c['reference_noise_rmse']:.4f}. Horizon S = {conv['slices']}, M = "
+              f"{conv['steps']} (NumPy float64) against the reference: RMSE {conv['rmse']:.4f}, "
+              f"mean {conv['mean']:+.4f}, p99 {conv['p99_abs']:.4f}."]
+    return "\n".join(lines)
+
+
 def _slug(name: str) -> str:
     return "".join(c if c.isalnum() else "_" for c in name)

@@ -17,6 +17,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from .error import error_md, error_summary_md  # the error report renders itself
+
 
 def _ms(v: float | None) -> str:
     if v is None:
@@ -100,28 +102,6 @@ def table_md(result: dict[str, Any]) -> str:
     return "\n\n".join(out) + failed
 
 
-def error_md(result: dict[str, Any], backend: str | None = None) -> str:
-    """RMSE / mean / p99 against both references for one backend (default: the first)."""
-    rows = result["rows"]
-    backend = backend or rows[0]["backend"]
-    body = []
-    for r in rows:
-        if r["backend"] != backend:
-            continue
-        star = {k: " ★" if r[f"{k}_pareto"] else "" for k in ("converged", "reference")}
-        body.append([r["preset"], _ms(r["time_ms"]),
-                     f"{r['converged_rmse']:.4f}{star['converged']}",
-                     f"{r['converged_mean']:+.4f}", f"{r['converged_p99_abs']:.4f}",
-                     f"{r['reference_rmse']:.4f}{star['reference']}",
-                     f"{r['reference_mean']:+.4f}", f"{r['reference_p99_abs']:.4f}",
-                     "–" if r.get("reference_corr") is None else f"{r['reference_corr']:.3f}"])
-    header = ["preset", f"ms ({rows[0]['pixels']} px)", "RMSE vs conv.", "mean vs conv.",
-              "p99 vs conv.", "RMSE vs ray-marched", "mean vs ray-marched",
-              "p99 vs ray-marched", "corr. with ray-marched"]
-    return f"Backend {backend} (★ = on the Pareto front of that backend):\n\n" + \
-        _md(header, body)
-
-
 def scaling_md(result: dict[str, Any]) -> str:
     """Log-log slopes per backend and stage."""
     body = [[name, k, f"{v:.3f}"] for name, d in result["slopes"].items() for k, v in d.items()]
@@ -146,26 +126,6 @@ def height_md(result: dict[str, Any]) -> str:
     return _md(["seed", "Pearson r", "Spearman ρ", "hemisphere RMSE (L*/100)",
                 "hemisphere RMSE (normalised)", "sao RMSE (L*/100)", "sao RMSE (normalised)"],
                body)
-
-
-def error_summary_md(result: dict[str, Any]) -> str:
-    """Which presets are on the Pareto front of each backend, and converged vs ray-marched."""
-    lines = []
-    for key, label in (("converged", "the same estimator converged"),
-                       ("reference", "the ray-marched reference")):
-        for name, entry in result["pareto_front"][key].items():
-            on = "is" if entry.get("default_on_front") else "is not"
-            lines.append(f"- vs {label}, {name}: front = {'; '.join(entry['all'])}. "
-                         f"The default preset ({entry.get('default_preset', '–')}) {on} on it.")
-    conv = result.get("converged_vs_reference", {})
-    if conv:
-        lines.append("")
-        lines.append(_md(["converged estimator vs ray-marched", "RMSE", "mean", "p99",
-                          "corr."],
-                         [[k, f"{v['rmse']:.4f}", f"{v['mean']:+.4f}", f"{v['p99_abs']:.4f}",
-                           "–" if v.get("corr") is None else f"{v['corr']:.3f}"]
-                          for k, v in conv.items()]))
-    return "\n".join(lines)
 
 
 def height_summary_md(result: dict[str, Any]) -> str:
