@@ -32,7 +32,7 @@ from furao.backends import Backend
 from furao.params import MAX_SAMPLES
 from furao.sampling import gaussian_weights
 
-METHODS = ("hemisphere", "sao")
+METHODS = ("hemisphere", "sao", "horizon")
 WHITE = np.array(colour.WHITE_XY)
 
 
