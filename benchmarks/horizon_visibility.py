@@ -4,8 +4,7 @@ Renders, with the default SSAOParams and PhongComposite, the built-in fur at 512
 and the real fur photographs found in installed packages (scikit-image's cat ``chelsea``,
 whole and over the fur region of that render), once with the default estimator and once
 with the paper's hemisphere estimator (same defaults otherwise), and compares each composite
-with the
-composite of the same maps with A = 1. Writes horizon_visibility.json to --out and, with
+with the composite of the same maps with A = 1. Writes horizon_visibility.json to --out and, with
 --figure, the picture texture | height | AO | composite (horizon beside hemisphere).
 
     PYTHONPATH=src python benchmarks/horizon_visibility.py --out DIR [--figure PNG]
