@@ -32,14 +32,14 @@ CHELSEA_FUR = (slice(150, 270), slice(60, 260))
 
 def images() -> list[tuple[str, furao.HeightMap, Region]]:
     found: list[tuple[str, furao.HeightMap, Region]] = [
-        (f"built-in fur {n}²", furao.HeightMap.from_sample(n, 0, edge="wrap"), None)
+        (f"built-in fur {n} px", furao.HeightMap.from_sample(n, 0, edge="wrap"), None)
         for n in (512, 2048)]
     try:
         from skimage import data
 
         cat = furao.HeightMap.from_array(data.chelsea())
-        found.append(("chelsea (cat photo, 451×300)", cat, None))
-        found.append(("chelsea, its fur region (200×120)", cat, CHELSEA_FUR))
+        found.append(("chelsea (cat photo, 451 x 300)", cat, None))
+        found.append(("chelsea, its fur region (200 x 120)", cat, CHELSEA_FUR))
     except ImportError:
         pass
     return found

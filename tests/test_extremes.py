@@ -217,7 +217,9 @@ def test_constant_images(backend: Backend) -> None:
             ao = backend.ssao(depth, normals, SSAOParams(method=method))
             np.testing.assert_array_equal(ao, 1.0)
             # with no bias a flat plane is still open, up to float32 rounding of v·n = 0
-            ao = backend.ssao(depth, normals, SSAOParams(method=method, bias=0.0))
+            # (at R = 12 px: SAO's rounding grows as 1/R, and the default radius of a 7-px
+            # image is 0.33 px)
+            ao = backend.ssao(depth, normals, SSAOParams(method=method, bias=0.0, radius=12.0))
             assert ao.min() >= 1.0 - 1e-5
 
 

@@ -18,6 +18,7 @@ from tolerances import assert_ao_agrees, assert_within, lab_tolerance
 
 from furao import Camera, FuraoError, PhongComposite, SSAOParams
 from furao.backends import Backend, get
+from furao.params import PAPER_PRESET
 from furao.sampling import samples_for
 
 cl = pytest.importorskip("pyopencl")
@@ -349,11 +350,11 @@ def test_ssao_falls_back_where_the_tile_does_not_fit(gpu, ref, method: str) -> N
 
 @pytest.mark.parametrize("method", ["hemisphere", "sao"])
 def test_ssao_default_parameters_on_fur(gpu, ref, small_fur, method: str) -> None:
-    """The library's defaults (radius 12, N = 64, blur 4) through the tiled kernels."""
+    """The paper's preset (radius 12, N = 64, blur 4) through the tiled kernels."""
     backend, spy = gpu
     lstar = ref.lstar(small_fur.image)
     depth, normals = ref.texture_surface(ref.height(lstar), 24.0, "wrap")
-    params = SSAOParams(method=method)
+    params = dataclasses.replace(PAPER_PRESET, method=method)
     got = backend.ssao(depth, normals, params, edge="wrap")
     assert_ao_agrees(backend, ref, got, depth, normals, params, Camera.orthographic(), None,
                      "wrap")

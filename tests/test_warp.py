@@ -477,7 +477,7 @@ def test_quadclass_layout_is_one_to_one(apron: int) -> None:
 def test_quadclass_settings_are_checked(wb: backends.Backend, rng: np.random.Generator) -> None:
     impl = wb.impl
     depth, normals = fur_surface(rng, 20, 33)
-    params = SSAOParams(radius=4.0, samples=8, blur=0)
+    params = SSAOParams(radius=4.0, samples=8, blur=0, method="hemisphere")
     try:
         impl.ssao_variant = "quadclass"
         impl.quadclass_table = "texture"

@@ -222,6 +222,10 @@ def assert_ao_agrees(backend: Backend, reference: Backend, got: np.ndarray,
     def ref_at(p: SSAOParams) -> np.ndarray:
         return reference.ssao(depth, normals, p, camera=camera, mask=mask, edge=edge)
 
+    # relative lengths, as the backend resolved them
+    params = params.in_pixels(depth.shape[1], depth.shape[0],
+                              perspective=camera.is_perspective)  # type: ignore[attr-defined]
+
     check_ao(got, mask)
     ref = ref_at(params)
     case = (depth.shape, params, camera, edge) if case is None else case

@@ -299,12 +299,13 @@ class Backend:
             raise FuraoError(f"params must be furao.SSAOParams, got {type(params).__name__}")
         check_choice("ssao", "edge", edge, _EDGES)
         d, n, m, cam = self._surface(depth, normals, mask, camera)
-        params = params.in_pixels(d.shape[1], d.shape[0], perspective=cam.is_perspective)
         return self._out(self.run_ssao(d, n, m, cam, params, edge), to_numpy)
 
     def run_ssao(self, depth: DeviceArray, normals: DeviceArray, mask: DeviceArray | None,
                  camera: Camera, params: SSAOParams, edge: str) -> DeviceArray:
         """SSAO then the denoise, on device arrays already checked (the pipeline's entry)."""
+        params = params.in_pixels(depth.shape[1], depth.shape[0],  # relative → pixels
+                                  perspective=camera.is_perspective)
         ao = self.impl.ssao(depth, normals, mask, camera, params, samples_for(params), edge)
         return self.impl.denoise(ao, mask, params.blur) if params.denoises else ao
 
