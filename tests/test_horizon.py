@@ -242,8 +242,9 @@ def test_lengths_parse_and_resolve() -> None:
     assert p.is_relative and p.height_scale == 10.0
     q = p.in_pixels(400, 200)
     assert q.radius == pytest.approx(5.0) and q.height_scale == 10.0 and not q.is_relative
-    # intensity is that of a 256-px texture and scales with it; bias only grows
-    assert q.bias == 0.25 and q.intensity == pytest.approx(4 * 200 / 256)
+    # bias and intensity are those of a 256-px texture and scale with it
+    assert q.bias == pytest.approx(0.25 * 200 / 256)
+    assert q.intensity == pytest.approx(4 * 200 / 256)
     big = p.in_pixels(1024, 512)
     assert big.bias == pytest.approx(0.5) and big.intensity == pytest.approx(8.0)
     assert q.in_pixels(1, 1) is q

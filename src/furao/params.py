@@ -266,10 +266,9 @@ class SSAOParams:
     def in_pixels(self, width: int, height: int, *, perspective: bool = False) -> SSAOParams:
         """These parameters with relative lengths resolved against a ``width`` × ``height``
         texture (percent of its shorter side); absolute ones are kept, so this is the
-        identity where nothing is relative. With a relative radius, ``intensity`` is read as
-        that of a 256-px texture and scales with its shorter side (SAO's sum scales as 1/R,
-        so it keeps its darkness), and so does ``bias`` above 256 px (below, it keeps its
-        value: it also guards against depth rounding). ``perspective``: the
+        identity where nothing is relative. With a relative radius, ``bias`` and
+        ``intensity`` are read as those of a 256-px texture and scale with its shorter side
+        (so that SAO, whose sum scales as 1/R, keeps its darkness). ``perspective``: the
         radius is for a perspective view, which takes scene units only (a relative radius
         raises ValueError)."""
         if not self.is_relative:
@@ -282,8 +281,7 @@ class SSAOParams:
             if isinstance(value := getattr(self, name), Length)}
         if isinstance(self.radius, Length):  # bias and intensity follow the radius
             k = min(int(width), int(height)) / REFERENCE_SIDE
-            # the bias also guards against depth rounding: it never shrinks below its value
-            changes.update(bias=self.bias * max(k, 1.0), intensity=self.intensity * k)
+            changes.update(bias=self.bias * k, intensity=self.intensity * k)
         # every field is already valid (a resolved length is at most 10x the texture side):
         # copy without validating again, which keeps values a caller set on purpose
         out = copy.copy(self)

@@ -42,7 +42,7 @@ def _runner(name: str) -> Callable[..., dict[str, Any]]:
 COMMANDS: dict[str, str] = {
     "table": "every stage and the frame at 1920×1080, N = 64, vs the paper's GTX 1080; "
              "L* peers (OpenCV, scikit-image, colour-science, PyTorch)",
-    "error": "time vs error of both estimators, N = 4..256, vs converged and ray-marched AO",
+    "error": "time vs error of the three estimators (8 seeds, R = 6, 12, 24) vs ray-traced AO",
     "scaling": "time vs pixels (0.25-8 MP) and vs N, with log-log slopes",
     "height": "L*-height vs the true height of the built-in fur, and the AO error it causes",
 }
