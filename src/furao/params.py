@@ -201,12 +201,14 @@ class SSAOParams:
 
     samples: int = 64
     """Kernel size N of "hemisphere" and "sao", 1 .. 65536 ("horizon" uses slices × steps)."""
-    radius: float | Length = field(default_factory=lambda: Length(DEFAULT_RADIUS_PERCENT))
+    # typed as the resolved value every stage reads; a Length (or "2.3%") until in_pixels
+    radius: float = field(  # type: ignore[assignment]
+        default_factory=lambda: Length(DEFAULT_RADIUS_PERCENT))
     """World radius R of the sampled neighbourhood, > 0 and <= 1e30; or a Length (> 0 %)."""
     method: Method = "horizon"
     """"horizon" (horizon-based, converges to the ray-traced AO), "hemisphere" (the paper's
     SSAO) or "sao" (Scalable Ambient Obscurance)."""
-    height_scale: float | Length = field(
+    height_scale: float = field(  # type: ignore[assignment]
         default_factory=lambda: Length(DEFAULT_HEIGHT_SCALE_PERCENT))
     """Height scale s: the height map's 0..1 becomes 0..s of relief, >= 0 and <= 1e15; or a
     Length."""

@@ -130,7 +130,7 @@ def horizon_view(p: tuple[np.ndarray, ...], camera: Camera) -> tuple[np.ndarray,
 def horizon_tap(w: tuple[np.ndarray, ...], view: tuple[np.ndarray, ...], radius: np.floating,
                 dtype: np.dtype) -> np.ndarray:
     """cos of the angle between V and a tap's offset w where 0 < |w| <= R, else −1."""
-    sx, sy, sz, length, m, ok = _scaled_norm(*w, dtype)
+    sx, sy, sz, length, m, ok = _scaled_norm(w[0], w[1], w[2], dtype)
     ok &= m * length <= radius
     c = (sx * view[0] + sy * view[1] + sz * view[2]) / np.where(ok, length, dtype.type(1.0))
     return np.where(ok, c, dtype.type(-1.0))

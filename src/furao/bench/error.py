@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -155,7 +156,7 @@ def _sweep_backend(backend: Any, image: np.ndarray, refs: dict[float, np.ndarray
     jobs = [(r, p) for r in cfg.radii for p in presets(cfg, r)]
     rows: list[dict[str, Any]] = []
     for radius, p in progress(jobs, desc=f"error {backend.name}", enabled=show):
-        t = measure(lambda p=p: ssao(p), impl=impl, repeats=cfg.repeats, warmup=cfg.warmup,
+        t = measure(partial(ssao, p), impl=impl, repeats=cfg.repeats, warmup=cfg.warmup,
                     budget_s=cfg.budget_s, min_repeats=2)
         per_blur: dict[int, list[dict[str, float]]] = {b: [] for b in cfg.blurs}
         for seed in range(cfg.seeds):
