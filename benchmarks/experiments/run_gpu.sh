@@ -16,7 +16,7 @@
 # logs and JSON results land in OUTDIR, packed into OUTDIR.tar.gz at the end.
 set -u
 out=${1:-gpu-results}
-steps=",${2:-warp,opencl,table,tests,scene},"
+steps=",${2:-warp,opencl,table,tests,scene,horizon},"
 mkdir -p "$out"
 export FURAO_WARP_CACHE=${FURAO_WARP_CACHE:-${TMPDIR:-/tmp}/furao-warp-cache}
 nvidia-smi --query-gpu=name,driver_version,clocks.max.sm,memory.total --format=csv \
@@ -39,6 +39,8 @@ step table 70 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nvi
 step tests 180 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_colour.py \
   tests/test_warp.py benchmarks/experiments -k "(cuda or nvidia) and not test_warp.py or cuda"
 step scene 60 python3 benchmarks/bench_scene.py --gpu --out "$out"
+step horizon 240 python3 benchmarks/bench_horizon_gpu.py --warp warp:cuda:0 --opencl nvidia \
+  --out "$out"
 step profile 300 ncu --profile-from-start off --clock-control none --print-units base \
   --section SpeedOfLight --section LaunchStats --section Occupancy --section WarpStateStats \
   --section SchedulerStats --section ComputeWorkloadAnalysis --section MemoryWorkloadAnalysis \

@@ -279,10 +279,11 @@ def bake_one(source: str | None, settings: BakeSettings, outdir: str,
                         precision=settings.precision, outputs=settings.render_outputs)
         wanted = tuple(dict.fromkeys([*settings.maps,
                                       *(m for p in settings.packs for m in p.maps)]))
-        maps = make_maps(result, wanted, image=hm.image, height_scale=settings.ssao.height_scale,
+        height_scale = settings.ssao.in_pixels(hm.shape[1], hm.shape[0]).height_scale
+        maps = make_maps(result, wanted, image=hm.image, height_scale=height_scale,
                          edge=hm.edge, normal_y=settings.normal_y,
                          cavity_scale=settings.cavity_scale,
-                         ao_label=f"AO ({settings.ssao.method}, N={settings.ssao.samples})")
+                         ao_label=f"AO ({settings.ssao.label})")
         deep = hm.image.dtype == np.uint16
         names = output_names(settings, _stem(source))
         files = {names[m]: _writer(maps[m], _bits(settings, m, deep), settings.format)

@@ -353,6 +353,8 @@ class Backend:
     def run_ssao(self, depth: DeviceArray, normals: DeviceArray, mask: DeviceArray | None,
                  camera: Camera, params: SSAOParams, edge: str) -> DeviceArray:
         """SSAO then the denoise, on device arrays already checked (the pipeline's entry)."""
+        params = params.in_pixels(depth.shape[1], depth.shape[0],  # relative → pixels
+                                  perspective=camera.is_perspective)
         ao = self.impl.ssao(depth, normals, mask, camera, params, samples_for(params), edge)
         return self.impl.denoise(ao, mask, params.blur) if params.denoises else ao
 

@@ -31,7 +31,7 @@ from .. import backends, deshade, direction
 from .. import colour as fcolour
 from ..backends.base import Backend
 from ..heightmap import HeightMap
-from ..params import Method, SSAOParams
+from ..params import PAPER_PRESET, Method, SSAOParams
 from ..pipeline import render
 from ..reference import reference_ao
 from ..samples import FurSample, LitFur, fur, lit_fur
@@ -295,7 +295,7 @@ def run_height(out: Path, *, quick: bool = False, backend_names: list[str] | Non
     load0 = load_average()
     cfg = HeightConfig.quick() if quick else HeightConfig()
     be = backends.get("numpy", "float64")
-    base = SSAOParams()
+    base = PAPER_PRESET
     rows: list[dict[str, Any]] = []
     details: dict[str, Any] = {}
     figure = None

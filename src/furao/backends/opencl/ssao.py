@@ -20,6 +20,7 @@ from ...params import Camera, SSAOParams
 from ...sampling import SampleSet, samples_for
 from ..options import OPENCL_SSAO_TILES
 from ..ssao_setup import border_margin, constants, sample_rows, tap_reach
+from .horizon import ssao_horizon
 
 #: GPU shape: pixel block (and local size) of the tiled SSAO and denoise kernels; 256
 #: work-items, which NVIDIA's OpenCL allows for them (it reports 256 as their largest
@@ -99,6 +100,9 @@ class SSAOLaunchers:
         h, w = shape
         vw = 1 if self._gpu else self.vector_width
         defines = self._ssao_defines(camera, params, masked, edge, vw)
+        if params.method == "horizon":  # its own kernel, one for every camera and shape
+            return SSAOChoice("horizon", self.kernel("horizon", "horizon", *defines),
+                              f"padded global-memory depth, {vw} pixel(s) a work-item", vw=vw)
         plain = SSAOChoice("global", self.kernel("ssao", "ssao", *defines), "", vw=vw)
         if not self._gpu:
             return dataclasses.replace(plain, why=f"CPU shape, {vw} pixels a work-item")
@@ -141,6 +145,9 @@ class SSAOLaunchers:
         depth, normals = self._real_array(depth), self._real_array(normals)
         h, w = depth.shape
         choice = self.ssao_choice(camera, params, samples, edge, mask is not None, (h, w))
+        if choice.name == "horizon":
+            return ssao_horizon(self, choice, depth, normals, mask, camera, params, samples,
+                                edge)
         key = (samples.method, samples.offsets.tobytes(), samples.rotation.tobytes())
         rotation = self._table(("rotation", *key), samples.rotation)
         c = constants(params, samples.count, self.dtype)

@@ -1,6 +1,7 @@
 """Which Warp SSAO kernel runs, and why: one function, :func:`choose_ssao`.
 
-Perspective cameras take the quad kernel over clamped texel quads (clamp edges, images up to
+The horizon estimator has one kernel for every camera (:mod:`.ssao_horizon`). For the
+others, perspective cameras take the quad kernel over clamped texel quads (clamp edges, images up to
 :data:`QUAD_PERSPECTIVE_LIMIT` quads) or the plain kernel. Orthographic cameras whose screen
 radius fits an apron take a tiled kernel: the first candidate of the estimator's entry in
 :data:`ESTIMATOR_KERNELS` that applies; others the plain kernel. A new estimator is one entry
@@ -16,7 +17,7 @@ from typing import Any
 from ...params import Camera, SSAOParams
 from ..options import WarpOptions
 from ..ssao_setup import screen_radius_reach
-from . import ssao_plain, ssao_quad, ssao_sao
+from . import ssao_horizon, ssao_plain, ssao_quad, ssao_sao
 from .ssao_common import APRONS, SAMPLE_TILE, quad_tile_bytes
 from .ssao_quad import QUAD_PERSPECTIVE_LIMIT
 from .ssao_sao import CLASS_SAMPLES, class_tile_bytes
@@ -54,7 +55,8 @@ class SSAOChoice:
     """Kernel family: "plain", "tiled", "fast", "quad", "classes", "quad perspective"."""
     launch: str
     """Launcher: "plain" (one thread a pixel), "tiled" (padded depth, tiles), "classes" (the
-    class-deinterleaved tables), "perspective" (the clamped quad plane)."""
+    class-deinterleaved tables), "perspective" (the clamped quad plane), "horizon" (the
+    horizon estimator's own tables)."""
     kernel: Any
     why: str
     apron: int | None = None
@@ -139,6 +141,11 @@ def tiled_apron(options: WarpOptions, camera: Camera, params: SSAOParams) -> int
 def choose_ssao(device: Device, options: WarpOptions, req: Request) -> SSAOChoice:
     """The kernel of one SSAO launch, and why (see the module doc)."""
     h, w = req.shape
+    if req.params.method == "horizon":  # one kernel for every camera (ssao_horizon.py)
+        kernel = ssao_horizon.horizon_kernel(req.camera.is_perspective, req.masked,
+                                             req.edge == "wrap")
+        return SSAOChoice("horizon", "horizon", kernel,
+                          "one pixel a thread, bilinear depth from global memory")
     if req.camera.is_perspective:
         if options.ssao not in ("auto", "quad"):
             return _plain(req, "asked for")
