@@ -1,22 +1,26 @@
 """Command line: ``furao render | backends``.
 
 Errors in the input print one line (``furao: error: …``) and exit with status 2; ``--debug``
-shows the traceback instead. Every file is written atomically, after all computing is done.
+shows the traceback instead. The output folder is checked before any computing; the files
+are written as one set (:func:`furao.io.write_output_set`) after all computing is done.
+SIGTERM ends a run like Ctrl-C (status 143), cleaning up its temporary files.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from types import FrameType
 
 import numpy as np
 
 from . import __version__, backends
 from .heightmap import HeightMap
-from .io import write_png
+from .io import check_outdir, write_output_set, write_png
 from .panel import panel
 from .params import EDGES, METHODS, PRECISIONS, PhongComposite, SSAOParams
 from .pipeline import as_display, render
@@ -60,6 +64,9 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
                    "--model: the frame, WxH (or N for N×N) [960x540]")
     p.add_argument("--seed", type=int, default=d_ssao.seed,
                    help="seed of the built-in fur and of the SSAO samples [%(default)s]")
+    p.add_argument("--max-pixels", type=int, default=None, metavar="N",
+                   help="refuse images above N pixels, checked before decoding [8192×8192; "
+                   "FURAO_MAX_PIXELS]")
     g = p.add_argument_group("3D scene")
     g.add_argument("--model", help="render on a model: sphere, torus, plane or a mesh file "
                    "(OBJ, PLY, STL, glTF/GLB; no UVs → spherical projection)")
@@ -100,20 +107,25 @@ def _render(args: argparse.Namespace) -> int:
                            light_dir=args.light)
     if args.model is None and args.turntable:
         raise FuraoError("--turntable needs --model")
+    check_outdir(args.outdir)
     if args.image is None:
         side = 512 if args.size is None or args.model is not None else args.size
         hm = HeightMap.from_sample(side, args.seed, blur_sigma=args.sigma,
-                                   edge=args.edge or "wrap")
+                                   edge=args.edge or "wrap", max_pixels=args.max_pixels)
         hm = hm.with_options(invert=args.invert, normalize=args.normalize)
     else:
         hm = HeightMap.from_image(args.image, blur_sigma=args.sigma, invert=args.invert,
-                                  normalize=args.normalize, edge=args.edge or "clamp")
+                                  normalize=args.normalize, edge=args.edge or "clamp",
+                                  max_pixels=args.max_pixels)
+        if args.size is not None and args.model is None:
+            raise FuraoError("--size sets the built-in fur's size (or, with --model, the "
+                             "frame); an image is rendered at its own size: resize it first")
     if args.model is not None:
         from .scene.command import render_model
 
         return render_model(args, hm, ssao, phong)
     result = render(hm, ssao=ssao, phong=phong, backend=args.backend, precision=args.precision,
-                    outputs=("height", "albedo", "ao", "composite"))
+                    outputs=("height", "albedo", "ao", "composite"), max_pixels=args.max_pixels)
     texture = np.asarray(hm.image)
     texture = texture.astype(np.float64) / (255.0 if texture.dtype == np.uint8 else 65535.0) \
         if texture.dtype.kind == "u" else texture
@@ -121,14 +133,17 @@ def _render(args: argparse.Namespace) -> int:
                      ("height (L*)", as_display(result, "height")),
                      (f"AO ({ssao.method}, N={ssao.samples})", as_display(result, "ao")),
                      ("composite", as_display(result, "composite"))])
-    out = Path(args.outdir)
-    written = [
-        write_png(out / "height.png", as_display(result, "height"), bits=16),
-        write_png(out / "ao.png", as_display(result, "ao")),
-        write_png(out / "albedo.png", as_display(result, "albedo")),
-        write_png(out / "composite.png", as_display(result, "composite")),
-        write_png(out / "panel.png", picture),
-    ]
+    maps = {name: as_display(result, name) for name in ("height", "ao", "albedo", "composite")}
+
+    def png_of(image: np.ndarray, bits: int = 8) -> Callable[[Path], None]:
+        def write(path: Path) -> None:
+            write_png(path, image, bits=bits)
+        return write
+
+    written = write_output_set(args.outdir, {
+        "height.png": png_of(maps["height"], 16), "ao.png": png_of(maps["ao"]),
+        "albedo.png": png_of(maps["albedo"]), "composite.png": png_of(maps["composite"]),
+        "panel.png": png_of(picture)})
     h, w = hm.shape
     print(f"furao {__version__}: {hm.source}")
     print(f"backend {result.backend}, {w}×{h} px, {args.precision}")
@@ -183,20 +198,41 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that every ``finally`` (temporary files) runs."""
+
+
+def _terminate(signum: int, frame: FrameType | None) -> None:
+    raise Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = signal.getsignal(signal.SIGTERM)
+    try:
+        signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread: leave SIGTERM as it is
+        previous = None
     try:
         return int(args.run(args))
-    except (FuraoError, ValueError, OSError) as exc:
+    except (FuraoError, ValueError, OSError, MemoryError) as exc:
         if args.debug:
             traceback.print_exc()
         else:
-            print(f"furao: error: {exc}", file=sys.stderr)
+            text = str(exc) if not isinstance(exc, MemoryError) else \
+                "out of memory: lower the image size or ask for fewer outputs"
+            print(f"furao: error: {text}", file=sys.stderr)
         return 2
+    except Terminated:
+        print("furao: terminated", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("furao: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -16,8 +16,23 @@ import numpy as np
 
 from .backends.base import MAX_SIGMA
 from .io import read_image
-from .params import EDGES, Edge, check_choice, check_real
+from .params import EDGES, Edge, check_choice, check_int, check_real
+from .resources import check_pixels
 from .validation import FuraoError, alpha_mask, as_image
+
+#: Smallest non-zero de-shading σ, pixels. Below 0.1 px the blur is already the identity to
+#: float64 precision (the neighbour taps are < 1e-21); below about 1e-154 σ² underflows and
+#: the Gaussian is undefined (0/0), so σ is 0 or at least this.
+MIN_SIGMA = 1e-3
+
+
+def check_sigma(owner: str, value: object) -> float:
+    """A de-shading σ in pixels: 0 (no blur) or MIN_SIGMA .. MAX_SIGMA."""
+    sigma = check_real(owner, "blur_sigma", value, lo=0.0, hi=MAX_SIGMA)
+    if 0.0 < sigma < MIN_SIGMA:
+        raise FuraoError(f"{owner}.blur_sigma = {value!r} is out of range: must be 0 or "
+                         f">= {MIN_SIGMA:g} (and <= {MAX_SIGMA:g})")
+    return sigma
 
 
 @dataclass(frozen=True, eq=False)
@@ -30,7 +45,7 @@ class HeightMap:
     image: np.ndarray
     """The checked source, (H, W, C) uint8 / uint16 / float, read-only."""
     blur_sigma: float = 2.0
-    """De-shading Gaussian σ in pixels, 0 .. 1024; 0 keeps L* as it is."""
+    """De-shading Gaussian σ in pixels: 0 (keeps L* as it is) or 0.001 .. 1024."""
     invert: bool = False
     """Use 1 − L*/100 as height (dark fur high)."""
     normalize: bool = False
@@ -47,12 +62,11 @@ class HeightMap:
 
     def __post_init__(self) -> None:
         o = "HeightMap"
-        object.__setattr__(self, "blur_sigma",
-                           check_real(o, "blur_sigma", self.blur_sigma, lo=0.0, hi=MAX_SIGMA))
+        object.__setattr__(self, "blur_sigma", check_sigma(o, self.blur_sigma))
         check_choice(o, "edge", self.edge, EDGES)
         for flag in ("invert", "normalize", "linear"):
             if not isinstance(getattr(self, flag), (bool, np.bool_)):
-                raise ValueError(f"{o}.{flag} = {getattr(self, flag)!r} is out of range: "
+                raise FuraoError(f"{o}.{flag} = {getattr(self, flag)!r} is out of range: "
                                  "must be True or False")
         image = as_image(self.image, linear=self.linear)
         if image is self.image:
@@ -70,18 +84,44 @@ class HeightMap:
 
     @classmethod
     def from_image(cls, path: str | os.PathLike[str], *, blur_sigma: float = 2.0,
-                   invert: bool = False, normalize: bool = False,
-                   edge: Edge = "clamp") -> HeightMap:
-        """From an image file (8/16-bit PNG, JPEG, …; grey, RGB or with alpha)."""
-        return cls.from_array(read_image(path), blur_sigma=blur_sigma, invert=invert,
-                              normalize=normalize, edge=edge, source=str(Path(path)))
+                   invert: bool = False, normalize: bool = False, edge: Edge = "clamp",
+                   linear: bool | None = None, max_pixels: int | None = None) -> HeightMap:
+        """From an image file (8/16-bit PNG, JPEG, TIFF, float TIFF / EXR; grey, RGB, alpha).
+
+        ``linear`` None applies the rule: float files (32-bit TIFF, EXR) are scene-linear
+        light, 8/16-bit files are sRGB-encoded. ``max_pixels`` caps the decoded size (default
+        :data:`furao.resources.DEFAULT_MAX_PIXELS`), checked before decoding.
+        """
+        # options first: a bad option must not cost a decode
+        check_sigma("HeightMap", blur_sigma)
+        check_choice("HeightMap", "edge", edge, EDGES)
+        image = read_image(path, max_pixels=max_pixels)
+        if linear is None:
+            linear = image.dtype.kind == "f"
+        return cls.from_array(image, blur_sigma=blur_sigma, invert=invert,
+                              normalize=normalize, edge=edge, linear=linear,
+                              source=str(Path(path)))
 
     @classmethod
     def from_sample(cls, size: int | tuple[int, int] = 512, seed: int = 0, *,
-                    blur_sigma: float = 2.0, edge: Edge = "wrap") -> HeightMap:
-        """The built-in procedural fur (:func:`furao.samples.fur`), tileable."""
+                    blur_sigma: float = 2.0, edge: Edge = "wrap",
+                    max_pixels: int | None = None) -> HeightMap:
+        """The built-in procedural fur (:func:`furao.samples.fur`), tileable.
+
+        ``size``: N (N × N) or (width, height), each 8 .. 16384; ``seed`` an integer >= 0.
+        """
         from .samples import fur
 
+        if isinstance(size, (tuple, list)) and len(size) == 2:
+            width = check_int("HeightMap.from_sample", "width", size[0], lo=8, hi=16384)
+            height = check_int("HeightMap.from_sample", "height", size[1], lo=8, hi=16384)
+            size = (width, height)
+        else:
+            width = height = check_int("HeightMap.from_sample", "size", size, lo=8, hi=16384)
+            size = width
+        check_int("HeightMap.from_sample", "seed", seed, lo=0, hi=2**63 - 1)
+        check_sigma("HeightMap", blur_sigma)
+        check_pixels("the built-in fur", height, width, max_pixels)
         return cls.from_array(fur(size, seed).image, blur_sigma=blur_sigma, edge=edge,
                               source=f"built-in fur (size={size}, seed={seed})")
 

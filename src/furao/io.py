@@ -1,64 +1,186 @@
-"""Image files: reading 8/16-bit PNG, JPEG and other Pillow formats; atomic PNG writing.
+"""Image files: reading 8/16-bit and float images; writing whole output sets atomically.
 
-Pillow reads and writes everything except 16-bit colour PNGs, which it truncates to 8 bits;
-those go through pypng (pure Python), so a 16-bit RGB(A) photo keeps its precision.
-Every write goes to a temporary file in the target folder and is renamed into place, so a
-failed run never leaves a partial file.
+Pillow reads PNG, JPEG and the other common formats (EXIF orientation applied); 16-bit
+colour PNGs go through pypng (Pillow truncates them to 8 bits), TIFFs through tifffile (any
+bit depth, float included) and OpenEXR files through OpenEXR. Every reader checks the pixel
+count in the header against :func:`furao.resources.max_pixels` before decoding anything.
+
+Float files (32-bit TIFF, EXR) are returned as float32 and are scene-linear light by the rule
+:meth:`furao.HeightMap.from_image` applies; 8/16-bit files are sRGB-encoded.
+
+Writing: :func:`write_output_set` writes a whole set of files (one render's outputs) so that
+the folder holds either the previous set or the new one, never a mix (see its docstring);
+:func:`atomic_path` makes single files atomic.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
+import fcntl
+import json
 import os
+import shutil
+import signal
+import struct
 import tempfile
-from collections.abc import Iterator
+import warnings
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
 import png
-from PIL import Image, UnidentifiedImageError
+from PIL import Image, ImageOps, UnidentifiedImageError
 
+from .resources import check_pixels
 from .validation import FuraoError
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+TIFF_SIGNATURES = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
+EXR_SIGNATURE = b"\x76\x2f\x31\x01"
 #: PNG colour types with more than one sample per pixel (grey+alpha, RGB, RGBA).
 _PNG_MULTI = {2: 3, 4: 2, 6: 4}
+#: What every reader raises on a broken file.
+_READ_ERRORS = (UnidentifiedImageError, OSError, png.Error, ValueError, SyntaxError,
+                EOFError, KeyError, IndexError, TypeError, RuntimeError, struct.error)
 
 
-def _png_header(path: Path) -> tuple[int, int] | None:
-    """(bit depth, colour type) of a PNG file, or None if it is not a PNG."""
-    with open(path, "rb") as f:
-        head = f.read(33)
+def _png_header(head: bytes) -> tuple[int, int] | None:
+    """(bit depth, colour type) of a PNG file's first 33 bytes, or None if not a PNG."""
     if len(head) < 33 or not head.startswith(PNG_SIGNATURE):
         return None
     return head[24], head[25]
 
 
-def read_image(path: str | os.PathLike[str]) -> np.ndarray:
-    """Read an image file as uint8 or uint16 (H, W) or (H, W, C); C = 2 or 4 carry alpha.
+def _as_path(path: object, what: str = "image path") -> Path:
+    if not isinstance(path, (str, os.PathLike)):
+        raise FuraoError(f"{what} must be a str or os.PathLike, got {type(path).__name__}")
+    if str(path) == "":
+        raise FuraoError(f"{what} is an empty name")
+    return Path(path)
 
-    Palette and other modes are converted to RGB(A); raises :class:`FuraoError` for missing,
-    unreadable or corrupt files.
+
+def _float_or_int(data: np.ndarray, p: Path) -> np.ndarray:
+    """Keep uint8 / uint16; floats become float32 (float64 kept); refuse other sample types."""
+    if data.dtype in (np.uint8, np.uint16):
+        return np.ascontiguousarray(data)
+    if data.dtype.kind == "f":
+        return np.ascontiguousarray(data, dtype=np.float64 if data.dtype == np.float64
+                                    else np.float32)
+    raise FuraoError(f"cannot read image {p}: sample type {data.dtype} is not supported "
+                     "(use 8/16-bit integer or float)")
+
+
+#: EXIF orientation → (quarter turns counter-clockwise after an optional left-right flip).
+_ORIENT = {1: (False, 0), 2: (True, 0), 3: (False, 2), 4: (True, 2), 5: (True, 1),
+           6: (False, 3), 7: (True, 3), 8: (False, 1)}
+
+
+def _orient(data: np.ndarray, orientation: int) -> np.ndarray:
+    """Apply an EXIF/TIFF orientation tag to (H, W[, C]) pixels."""
+    flip, turns = _ORIENT.get(int(orientation), (False, 0))
+    if flip:
+        data = data[:, ::-1]
+    return np.ascontiguousarray(np.rot90(data, turns)) if turns or flip else data
+
+
+def _read_tiff(p: Path, limit: int | None) -> np.ndarray:
+    import tifffile
+
+    with tifffile.TiffFile(p) as tif:
+        page = tif.pages.first
+        axes = page.axes
+        shape = dict(zip(axes, page.shape, strict=True))
+        check_pixels(f"image {p}", shape.get("Y", 1), shape.get("X", 1), limit)
+        data = page.asarray()
+        orientation = page.tags.get(274)
+    if axes.startswith("S") and data.ndim == 3:
+        data = np.moveaxis(data, 0, -1)
+    data = np.squeeze(data) if data.ndim > 3 else data
+    if orientation is not None:
+        data = _orient(data, orientation.value)
+    return _float_or_int(data, p)
+
+
+def _read_exr(p: Path, limit: int | None) -> np.ndarray:
+    import OpenEXR
+
+    with OpenEXR.File(str(p), header_only=True) as f:
+        (x0, y0), (x1, y1) = f.header()["dataWindow"]
+    check_pixels(f"image {p}", int(y1 - y0 + 1), int(x1 - x0 + 1), limit)
+    with OpenEXR.File(str(p)) as f:
+        channels = {k: np.asarray(v.pixels) for k, v in f.channels().items()}
+    for key in ("RGBA", "RGB"):
+        if key in channels:
+            return _float_or_int(channels[key].astype(np.float32), p)
+    picked = [channels[k] for k in ("R", "G", "B", "A") if k in channels]
+    if len(picked) not in (3, 4):
+        picked = [channels["Y"]] + ([channels["A"]] if "A" in channels else []) \
+            if "Y" in channels else []
+    if not picked:
+        raise FuraoError(f"cannot read image {p}: no R, G, B or Y channels "
+                         f"(found {', '.join(channels) or 'none'})")
+    return _float_or_int(np.stack(picked, axis=-1).astype(np.float32), p)
+
+
+def _read_png16(p: Path, limit: int | None) -> np.ndarray:
+    reader = png.Reader(filename=str(p))
+    reader.preamble()
+    check_pixels(f"image {p}", reader.height, reader.width, limit)
+    width, height, rows, info = reader.asDirect()
+    data = np.vstack([np.asarray(r, dtype=np.uint16) for r in rows])
+    return data.reshape(height, width, info["planes"])
+
+
+def _read_pillow(p: Path, limit: int | None) -> np.ndarray:
+    im: Image.Image
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+        try:
+            im = Image.open(p)
+        except Image.DecompressionBombError as exc:
+            raise FuraoError(f"image {p} is too large to decode: {exc}") from None
+    with im as opened:
+        check_pixels(f"image {p}", opened.height, opened.width, limit)
+        opened.load()
+        im = ImageOps.exif_transpose(opened)
+        if im.mode in ("I;16", "I;16B", "I;16L", "I"):
+            return np.asarray(im, dtype=np.uint16) if im.mode != "I" else \
+                np.clip(np.asarray(im), 0, 65535).astype(np.uint16)
+        if im.mode == "F":
+            return np.asarray(im, dtype=np.float32)
+        if im.mode not in ("L", "LA", "RGB", "RGBA"):
+            im = im.convert("RGBA" if "A" in im.getbands() or "transparency" in im.info
+                            else "RGB")
+        return np.asarray(im, dtype=np.uint8)
+
+
+def read_image(path: str | os.PathLike[str], *, max_pixels: int | None = None) -> np.ndarray:
+    """Read an image file as (H, W) or (H, W, C) uint8, uint16 or float32; C = 2 or 4 carry alpha.
+
+    Palette and other modes are converted to RGB(A); EXIF orientation is applied. Raises
+    :class:`FuraoError` for missing, unreadable, corrupt or too large (``max_pixels``,
+    default :data:`furao.resources.DEFAULT_MAX_PIXELS`) files, before decoding the pixels.
     """
-    p = Path(path)
+    p = _as_path(path)
     if not p.is_file():
         raise FuraoError(f"image file not found: {p}")
     try:
-        header = _png_header(p)
+        with open(p, "rb") as f:
+            head = f.read(33)
+        header = _png_header(head)
         if header is not None and header[0] == 16 and header[1] in _PNG_MULTI:
-            width, height, rows, info = png.Reader(filename=str(p)).asDirect()
-            data = np.vstack([np.asarray(r, dtype=np.uint16) for r in rows])
-            return data.reshape(height, width, info["planes"])
-        with Image.open(p) as im:
-            im.load()
-            if im.mode in ("I;16", "I;16B", "I;16L", "I"):
-                return np.asarray(im, dtype=np.uint16) if im.mode != "I" else \
-                    np.clip(np.asarray(im), 0, 65535).astype(np.uint16)
-            if im.mode not in ("L", "LA", "RGB", "RGBA"):
-                im = im.convert("RGBA" if "A" in im.getbands() or "transparency" in im.info
-                                else "RGB")
-            return np.asarray(im, dtype=np.uint8)
-    except (UnidentifiedImageError, OSError, png.Error, ValueError, SyntaxError) as exc:
+            return _read_png16(p, max_pixels)
+        if head.startswith(TIFF_SIGNATURES):
+            return _read_tiff(p, max_pixels)
+        if head.startswith(EXR_SIGNATURE):
+            return _read_exr(p, max_pixels)
+        return _read_pillow(p, max_pixels)
+    except FuraoError:
+        raise
+    except MemoryError:
+        raise FuraoError(f"cannot read image {p}: out of memory while decoding") from None
+    except _READ_ERRORS as exc:
         raise FuraoError(f"cannot read image {p}: {exc}") from None
 
 
@@ -73,17 +195,50 @@ def quantize(image: np.ndarray, bits: int) -> np.ndarray:
     return scaled.astype(np.uint8 if bits == 8 else np.uint16)
 
 
+def _umask() -> int:
+    """This process's umask, read without changing it where /proc allows."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _file_mode() -> int:
+    """The mode a plainly created file gets: 0666 less the umask."""
+    return 0o666 & ~_umask()
+
+
+def _try_lock(fd: int) -> bool:
+    """Take an exclusive lock on ``fd`` without waiting; False if another process holds it."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    return True
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it onto ``path`` only on success."""
+    """Yield a temporary path beside ``path``; rename it onto ``path`` only on success.
+
+    The file gets the umask's permissions; while it is written its owner holds a lock on it,
+    so :func:`clean_stale` removes it only once that process has died.
+    """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
-    os.close(fd)
     try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
         yield Path(tmp)
+        os.chmod(tmp, _file_mode())
         os.replace(tmp, target)
     finally:
+        os.close(fd)
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
 
@@ -112,3 +267,211 @@ def write_bytes(path: str | os.PathLike[str], payload: bytes) -> Path:
     with atomic_path(target) as tmp:
         tmp.write_bytes(payload)
     return target
+
+
+# -- whole output sets --------------------------------------------------------------------
+
+#: Temporary set folders inside the output folder: ``.furao-set-XXXXXXXX``.
+SET_PREFIX = ".furao-set-"
+#: The lock serialising commits into one output folder.
+LOCK_NAME = ".furao.lock"
+#: Inside a set folder: held locked by its writer while it lives; the commit journal.
+OWNER_NAME, JOURNAL_NAME = ".owner", ".commit.json"
+#: Test hook: ``POINT:DIR`` pauses the writer at POINT (``before-write``, ``written:KEY``,
+#: ``before-commit``, ``renamed:KEY``) until DIR/go is opened; it first opens DIR/reached.
+PAUSE_ENV = "FURAO_TEST_PAUSE_WRITE"
+
+
+def check_outdir(outdir: object) -> Path:
+    """Check an output folder before any computing: a non-empty name, a folder (or creatable
+    as one) that this process can write. Returns it as a Path; creates nothing."""
+    root = _as_path(outdir, "output folder")
+    if root.exists() and not root.is_dir():
+        raise FuraoError(f"output folder {root} exists and is not a folder")
+    probe = root
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise FuraoError(f"output folder {root} cannot be made: {probe} is not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise FuraoError(f"output folder {root} is not writable ({probe}: permission denied)")
+    return root
+
+
+def _check_keys(files: Mapping[str, object]) -> list[str]:
+    if not isinstance(files, Mapping) or not files:
+        raise FuraoError("files must be a non-empty mapping of file name → writer")
+    keys = []
+    for key, writer in files.items():
+        parts = Path(key).parts if isinstance(key, str) else ()
+        if (not parts or len(parts) > 2 or Path(key).is_absolute()
+                or any(part in ("..", ".") or part.startswith(".furao") for part in parts)):
+            raise FuraoError(f"output file name {key!r} must be a relative name with at most "
+                             "one sub-folder")
+        if not callable(writer):
+            raise FuraoError(f"the writer of {key!r} is not callable")
+        keys.append(key)
+    return keys
+
+
+def _pause(point: str) -> None:
+    """The test hook (see :data:`PAUSE_ENV`): block at ``point`` until released."""
+    spec = os.environ.get(PAUSE_ENV)
+    if not spec or spec.rsplit(":", 1)[0] != point:
+        return
+    folder = Path(spec.rsplit(":", 1)[1])
+    with open(folder / "reached", "w") as f:
+        f.write(point)
+    with open(folder / "go") as f:
+        f.read()
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _roll_forward(root: Path, folder: Path) -> None:
+    """Finish an interrupted commit: move every file its journal names that is still here."""
+    keys = json.loads((folder / JOURNAL_NAME).read_text())["files"]
+    for key in keys:
+        src = folder / key
+        if src.exists():
+            (root / key).parent.mkdir(parents=True, exist_ok=True)
+            os.replace(src, root / key)
+
+
+def clean_stale(root: Path) -> None:
+    """Under the folder lock: finish or remove what runs that died left in ``root``.
+
+    A set folder whose writer is gone is rolled forward if its journal is complete (it died
+    while moving files into place) and removed otherwise; ``.NAME.XXXX.part`` files whose
+    writer is gone are removed. Live writers hold their locks, so they are never touched.
+    """
+    for entry in list(root.iterdir()):
+        if entry.name.startswith(SET_PREFIX) and entry.is_dir():
+            owner = entry / OWNER_NAME
+            try:
+                fd = os.open(owner, os.O_RDWR)
+            except FileNotFoundError:
+                fd = None  # died between creating the folder and its lock: never committed
+            try:
+                if fd is not None and not _try_lock(fd):
+                    continue
+                if (entry / JOURNAL_NAME).exists():
+                    _roll_forward(root, entry)
+                shutil.rmtree(entry, ignore_errors=True)
+            finally:
+                if fd is not None:
+                    os.close(fd)
+        elif entry.name.startswith(".") and entry.name.endswith(".part") and entry.is_file():
+            try:
+                fd = os.open(entry, os.O_RDWR)
+            except FileNotFoundError:
+                continue
+            try:
+                if _try_lock(fd):
+                    entry.unlink(missing_ok=True)
+            finally:
+                os.close(fd)
+
+
+@contextlib.contextmanager
+def _folder_lock(root: Path) -> Iterator[None]:
+    fd = os.open(root / LOCK_NAME, os.O_RDWR | os.O_CREAT, _file_mode())
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
+_DEFERRED = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+
+
+def _commit(root: Path, folder: Path, keys: list[str]) -> list[Path]:
+    """Journal the set, then move every file into place with termination signals held."""
+    for key in keys:
+        if (root / key).is_dir():
+            raise FuraoError(f"cannot write {key} in {root}: a folder of that name is there")
+    journal = folder / JOURNAL_NAME
+    with open(journal.with_suffix(".tmp"), "w") as f:
+        json.dump({"files": keys}, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(journal.with_suffix(".tmp"), journal)
+    _fsync(folder)
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _DEFERRED)
+    try:
+        for key in keys:
+            (root / key).parent.mkdir(parents=True, exist_ok=True)
+            os.replace(folder / key, root / key)
+            _pause(f"renamed:{key}")
+        _fsync(root)
+        journal.unlink()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+    return [root / key for key in keys]
+
+
+def write_output_set(outdir: str | os.PathLike[str],
+                     files: Mapping[str, Callable[[Path], None]]) -> list[Path]:
+    """Write a whole set of files into ``outdir``: all of them, or none.
+
+    ``files`` maps names relative to ``outdir`` (at most one sub-folder, e.g. ``"fur/ao.png"``)
+    to callables that write their file to the temporary path they are given. Every file is
+    first written into a private set folder inside ``outdir`` (``.furao-set-*``, same file
+    system); then, holding ``outdir/.furao.lock``, a journal naming the set is written and
+    the files are renamed into place, with SIGTERM/SIGINT/SIGHUP held until the last rename.
+
+    So: a failed write (full disk, a writer's error) raises :class:`FuraoError` naming the
+    file and leaves the folder as it was; commits into one folder never interleave, so
+    concurrent runs end with one run's complete set (the last to commit); a run killed
+    before its commit leaves the previous set, one killed (SIGKILL) during the renames leaves
+    a journal that the next write into the folder (or :func:`clean_stale`) completes before
+    anything else. Files get the umask's permissions. Other files in the folder (other
+    sets, e.g. ``{stem}_{map}.png`` of a batch) are never touched. Returns the final paths.
+    """
+    keys = _check_keys(files)
+    root = check_outdir(outdir)
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        with _folder_lock(root):
+            clean_stale(root)
+            folder = Path(tempfile.mkdtemp(prefix=SET_PREFIX, dir=root))
+            owner = os.open(folder / OWNER_NAME, os.O_RDWR | os.O_CREAT, 0o600)
+            fcntl.flock(owner, fcntl.LOCK_EX)
+    except OSError as exc:
+        raise FuraoError(f"cannot write into output folder {root}: "
+                         f"{exc.strerror or exc}") from None
+    try:
+        _pause("before-write")
+        for key in keys:
+            tmp = folder / key
+            tmp.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                files[key](tmp)
+                if not tmp.is_file():
+                    raise FuraoError(f"the writer of {key} wrote no file")
+                _fsync(tmp)
+            except OSError as exc:
+                reason = exc.strerror or str(exc)
+                if exc.errno == errno.ENOSPC:
+                    reason = "no space left on the device"
+                raise FuraoError(f"cannot write {key} in {root}: {reason}; the folder was "
+                                 "left as it was") from None
+            _pause(f"written:{key}")
+        _pause("before-commit")
+        with _folder_lock(root):
+            return _commit(root, folder, keys)
+    finally:
+        if (folder / JOURNAL_NAME).exists():  # a rename failed part-way: finish the set
+            with contextlib.suppress(OSError):
+                _roll_forward(root, folder)
+        shutil.rmtree(folder, ignore_errors=True)
+        os.close(owner)

@@ -1,7 +1,7 @@
 """Typed, frozen, validated value objects: the parameters of every stage.
 
-Each class checks its fields on construction; a bad value raises ``ValueError`` naming the
-field, the value and the allowed range, e.g.
+Each class checks its fields on construction; a bad value raises :class:`furao.FuraoError`
+(a ``ValueError``) naming the field, the value and the allowed range, e.g.
 ``SSAOParams.radius = -1.0 is out of range: must be > 0``.
 """
 
@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+
+from .validation import FuraoError
 
 Edge = Literal["clamp", "wrap"]
 Method = Literal["hemisphere", "sao"]
@@ -25,10 +27,18 @@ PRECISIONS: tuple[str, ...] = ("float32", "float64")
 MAX_SAMPLES = 65536
 #: Largest box-denoise footprint, pixels.
 MAX_BLUR = 64
+#: Largest Phong weight (ka, kd, ks) and light colour component: with linear albedo up to
+#: 10⁸ (validation.MAX_LINEAR) every composite intermediate stays finite in float32.
+MAX_PHONG = 1000.0
+#: Phong exponent range: below 1e-3 a float32 r^s is 1 for every r > 0.
+MIN_SHININESS, MAX_SHININESS = 1e-3, 1e4
+#: Camera scale range (pixel size, focal lengths in pixels) and principal point bound, so that
+#: projected positions stay finite in float32.
+MIN_CAMERA_SCALE, MAX_CAMERA_SCALE, MAX_PRINCIPAL = 1e-6, 1e9, 1e9
 
 
-def _fail(owner: str, name: str, value: object, allowed: str) -> ValueError:
-    return ValueError(f"{owner}.{name} = {value!r} is out of range: must be {allowed}")
+def _fail(owner: str, name: str, value: object, allowed: str) -> FuraoError:
+    return FuraoError(f"{owner}.{name} = {value!r} is out of range: must be {allowed}")
 
 
 def check_real(
@@ -79,9 +89,16 @@ def check_choice(owner: str, name: str, value: object, choices: tuple[str, ...])
 
 
 def check_vector(
-    owner: str, name: str, value: object, *, nonneg: bool = False, unit: bool = False
+    owner: str, name: str, value: object, *, nonneg: bool = False, unit: bool = False,
+    hi: float | None = None,
 ) -> tuple[float, float, float]:
-    """Return a 3-vector of finite floats (normalised if ``unit``), else raise."""
+    """Return a 3-vector of finite floats (normalised if ``unit``; each <= ``hi``), else raise.
+
+    A direction is normalised after scaling by its largest component, so neither 1e200 nor
+    1e-200 components overflow or underflow; it must be non-zero relative to that scale.
+    """
+    if isinstance(value, (str, bytes)):
+        raise _fail(owner, name, value, "a sequence of 3 real numbers")
     try:
         vec = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
@@ -90,11 +107,14 @@ def check_vector(
         raise _fail(owner, name, value, "a sequence of 3 finite real numbers")
     if nonneg and np.any(vec < 0):
         raise _fail(owner, name, value, "3 numbers >= 0")
+    if hi is not None and np.any(vec > hi):
+        raise _fail(owner, name, value, f"3 numbers <= {hi:g}")
     if unit:
-        length = float(np.linalg.norm(vec))
-        if length < 1e-12:
+        big = float(np.abs(vec).max())
+        if big == 0.0:
             raise _fail(owner, name, value, "a non-zero direction")
-        vec = vec / length
+        vec = vec / big
+        vec = vec / float(np.sqrt(np.dot(vec, vec)))
     return (float(vec[0]), float(vec[1]), float(vec[2]))
 
 
@@ -174,10 +194,12 @@ class PhongComposite:
     def __post_init__(self) -> None:
         o = "PhongComposite"
         for name in ("ka", "kd", "ks"):
-            _set(self, name, check_real(o, name, getattr(self, name), lo=0.0))
-        _set(self, "shininess", check_real(o, "shininess", self.shininess, lo=0.0, lo_open=True))
+            _set(self, name, check_real(o, name, getattr(self, name), lo=0.0, hi=MAX_PHONG))
+        _set(self, "shininess", check_real(o, "shininess", self.shininess, lo=MIN_SHININESS,
+                                           hi=MAX_SHININESS))
         _set(self, "light_dir", check_vector(o, "light_dir", self.light_dir, unit=True))
-        _set(self, "light_color", check_vector(o, "light_color", self.light_color, nonneg=True))
+        _set(self, "light_color", check_vector(o, "light_color", self.light_color, nonneg=True,
+                                               hi=MAX_PHONG))
         bg = check_vector(o, "background", self.background, nonneg=True)
         if max(bg) > 1.0:
             raise _fail(o, "background", self.background, "3 numbers in [0, 1]")
@@ -210,12 +232,13 @@ class Camera:
     def __post_init__(self) -> None:
         o = "Camera"
         check_choice(o, "kind", self.kind, ("orthographic", "perspective"))
-        _set(self, "pixel_size", check_real(o, "pixel_size", self.pixel_size, lo=0.0, lo_open=True))
-        for name in ("fx", "fy"):
-            _set(self, name, check_real(o, name, getattr(self, name), lo=0.0, lo_open=True))
+        for name in ("pixel_size", "fx", "fy"):
+            _set(self, name, check_real(o, name, getattr(self, name), lo=MIN_CAMERA_SCALE,
+                                        hi=MAX_CAMERA_SCALE))
         for name in ("cx", "cy"):
-            _set(self, name, check_real(o, name, getattr(self, name)))
-        _set(self, "near", check_real(o, "near", self.near, lo=0.0, lo_open=True))
+            _set(self, name, check_real(o, name, getattr(self, name), lo=-MAX_PRINCIPAL,
+                                        hi=MAX_PRINCIPAL))
+        _set(self, "near", check_real(o, "near", self.near, lo=0.0, lo_open=True, hi=1e30))
 
     @classmethod
     def orthographic(cls, pixel_size: float = 1.0) -> Camera:

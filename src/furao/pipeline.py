@@ -16,13 +16,17 @@ from typing import Any
 
 import numpy as np
 
-from . import backends
+from . import backends, holes, resources
 from .backends.base import Backend
 from .heightmap import HeightMap
-from .params import PhongComposite, SSAOParams
+from .params import PRECISIONS, PhongComposite, SSAOParams, check_choice
 from .sampling import gaussian_weights, samples_for
 from .surface import Surface, TextureView, View
 from .validation import FuraoError
+
+#: Largest relief s·h (plus the SSAO radius) in view units: beyond it float32 depth
+#: differences, squared in the normals and in SSAO, would overflow (FLT_MAX ≈ 3.4e38 > 1e30).
+MAX_RELIEF = 1e15
 
 #: Every output :func:`render` can return.
 OUTPUTS: tuple[str, ...] = (
@@ -90,14 +94,21 @@ class RenderResult:
 
 
 def _check_outputs(outputs: Iterable[str] | str) -> tuple[str, ...]:
-    wanted = (outputs,) if isinstance(outputs, str) else tuple(outputs)
+    if isinstance(outputs, str):
+        wanted: tuple[object, ...] = (outputs,)
+    else:
+        try:
+            wanted = tuple(outputs)
+        except TypeError:
+            raise FuraoError(f"outputs must be a name or a sequence of names from "
+                             f"{', '.join(OUTPUTS)}, got {type(outputs).__name__}") from None
     if not wanted:
         raise FuraoError("outputs is empty: ask for at least one of " + ", ".join(OUTPUTS))
     unknown = [o for o in wanted if o not in OUTPUTS]
     if unknown:
         raise FuraoError(f"unknown output(s) {', '.join(map(repr, unknown))}: use "
                          + ", ".join(OUTPUTS))
-    return tuple(dict.fromkeys(wanted))
+    return tuple(dict.fromkeys(wanted))  # type: ignore[arg-type]
 
 
 def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
@@ -195,10 +206,18 @@ class _Clock:
 
     @contextmanager
     def stage(self, name: str) -> Iterator[None]:
-        self.backend.impl.synchronize()
-        start = time.perf_counter()
-        yield
-        self.backend.impl.synchronize()
+        try:
+            self.backend.impl.synchronize()
+            start = time.perf_counter()
+            yield
+            self.backend.impl.synchronize()
+        except FuraoError:
+            raise
+        except Exception as exc:
+            if resources.is_out_of_memory(exc):
+                raise FuraoError(f"out of memory on {self.backend.name} in the {name} stage: "
+                                 "lower the image size or ask for fewer outputs") from None
+            raise
         self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
 
 
@@ -211,15 +230,68 @@ class _Frame:
     screen: dict[str, Any] = field(default_factory=dict)
 
 
+def _backend_for(backend: object, precision: object) -> Backend:
+    check_choice("render", "precision", precision, PRECISIONS)
+    if isinstance(backend, Backend):
+        return backend
+    if backend is not None and not isinstance(backend, str):
+        raise FuraoError(f"backend must be a name (see furao.backends.available()), a "
+                         f"furao.backends.Backend or None, got {type(backend).__name__}")
+    return backends.get(backend, str(precision))
+
+
+def _check_view(view: object) -> View:
+    if view is None:
+        return TextureView()
+    if not callable(getattr(view, "surface", None)) or not isinstance(
+            getattr(view, "label", None), str):
+        raise FuraoError(f"view must be a furao view (TextureView or a furao.scene view), "
+                         f"got {type(view).__name__}")
+    return view  # type: ignore[return-value]
+
+
+def _largest_height(hm: HeightMap) -> float:
+    """An upper bound on |h| from the image alone: 1 for encoded input, L*(max)/100 if linear."""
+    if not hm.linear or hm.image.dtype.kind != "f" or hm.normalize:
+        return 1.0
+    top = max(float(np.max(hm.image[..., : min(3, hm.image.shape[2])])), 0.0)
+    return max(1.0, (116.0 * top ** (1.0 / 3.0) - 16.0) / 100.0)
+
+
+def _check_range(hm: HeightMap, plan: Plan, ssao: SSAOParams) -> None:
+    """Refuse plans whose float32 depth, normals or SSAO would overflow (before computing)."""
+    if "height" not in plan.needs or not plan.needs & {"depth", "normals", "ao"}:
+        return
+    relief = ssao.height_scale * _largest_height(hm)
+    reach = relief + (ssao.radius if "ao" in plan.needs else 0.0)
+    if reach > MAX_RELIEF:
+        raise FuraoError(f"height_scale {ssao.height_scale:g} × the largest height "
+                         f"{_largest_height(hm):g} (+ radius) = {reach:g} is above "
+                         f"{MAX_RELIEF:g}, where float32 depth and normals overflow: lower "
+                         "height_scale (or radius)")
+
+
+def _check_memory(hm: HeightMap, plan: Plan, be: Backend, kept: dict[str, Any],
+                  max_pixels: int | None) -> None:
+    h, w = hm.shape
+    resources.check_pixels("the image", h, w, max_pixels)
+    need = resources.estimate(plan.needs - set(kept), h, w, hm.image.shape[2],
+                              hm.image.dtype.itemsize, be.dtype.itemsize, be.impl)
+    resources.check_memory(need, be.impl, f"rendering {w}×{h} px on {be.name}")
+
+
 def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite | None = None,
            outputs: Iterable[str] | str = ("ao", "composite"), backend: str | Backend | None = None,
            precision: str = "float32", view: View | None = None,
-           to_numpy: bool = True) -> RenderResult:
+           to_numpy: bool = True, max_pixels: int | None = None) -> RenderResult:
     """Run the stages ``outputs`` need on one backend; return outputs, timings and the plan.
 
     ``backend``: a name (see :func:`furao.backends.get`), a Backend, or None for
     FURAO_BACKEND / the fastest available. ``view``: the texture view (default) or a scene
     view from :mod:`furao.scene`. Outputs are NumPy arrays unless ``to_numpy=False``.
+    Before computing, the image is checked against ``max_pixels`` (see
+    :mod:`furao.resources`), the plan's peak memory against what is available, and the
+    relief against float32's range; each refusal is a one-line :class:`FuraoError`.
     """
     if not isinstance(hm, HeightMap):
         raise FuraoError(f"render needs a furao.HeightMap, got {type(hm).__name__}")
@@ -229,23 +301,50 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
         raise FuraoError(f"ssao must be furao.SSAOParams, got {type(ssao).__name__}")
     if not isinstance(phong, PhongComposite):
         raise FuraoError(f"phong must be furao.PhongComposite, got {type(phong).__name__}")
-    be = backend if isinstance(backend, Backend) else backends.get(backend, precision)
-    view = TextureView() if view is None else view
+    if not isinstance(to_numpy, (bool, np.bool_)):
+        raise FuraoError(f"to_numpy must be True or False, got {to_numpy!r}")
+    view = _check_view(view)
+    be = _backend_for(backend, precision)
     kept = hm.cache_for(be.name, be.precision)
     plan = make_plan(hm, outputs, ssao, phong, be.name, view, kept)
+    _check_range(hm, plan, ssao)
+    _check_memory(hm, plan, be, kept, max_pixels)
     clock = _Clock(be)
     frame = _Frame(kept=kept)
-    impl = be.impl
+    _texture_stages(hm, plan, be, clock, kept)
+    _screen_stages(hm, plan, be, clock, frame, view, ssao, phong)
+    surface = frame.surface
+    results: dict[str, Any] = {}
+    with clock.stage("download"):
+        for name in plan.outputs:
+            if name in ("depth", "normals"):
+                assert surface is not None
+                value = surface.depth if name == "depth" else surface.normals
+            elif name in frame.screen:
+                value = frame.screen[name]
+            else:
+                value = kept[name]
+            results[name] = be.impl.to_numpy(value) if to_numpy else value
+    if not to_numpy:
+        clock.seconds.pop("download", None)
+    return RenderResult(outputs=results, timings=clock.seconds, plan=plan, backend=be.name)
 
+
+def _texture_stages(hm: HeightMap, plan: Plan, be: Backend, clock: _Clock,
+                    kept: dict[str, Any]) -> None:
+    """Upload, L*a*b*, height, blur, albedo: the results kept across frames."""
+    impl = be.impl
+    mask = hm.mask
     if plan.runs("upload"):
         with clock.stage("upload"):
             kept["image"] = be.prepare_image(hm.image, linear=hm.linear)
-            mask = hm.mask
             kept["mask"] = None if mask is None else impl.to_device(mask)
     if plan.runs("lab"):
         with clock.stage("lab"):
             lstar, ab = impl.lab(kept["image"], linear=hm.linear,
                                  lstar_only="ab" not in plan.needs)
+            if mask is not None:  # holes: the fur's continuation, not the hidden RGB
+                lstar = holes.fill_holes(impl, lstar, mask, hm.edge)
             kept["lstar"] = lstar
             if ab is not None:
                 kept["ab"] = ab
@@ -255,16 +354,29 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
                                          normalize=hm.normalize)
     if plan.runs("blur"):
         with clock.stage("blur"):
-            kept["lstar_blurred"] = impl.blur(kept["lstar"], gaussian_weights(hm.blur_sigma),
-                                              hm.edge)
+            weights = gaussian_weights(hm.blur_sigma)
+            kept["lstar_blurred"] = (
+                impl.blur(kept["lstar"], weights, hm.edge) if mask is None
+                else holes.masked_blur(impl, kept["lstar"], mask, weights, hm.edge))
     if hm.blur_sigma == 0.0 and "lstar" in kept:
         kept.setdefault("lstar_blurred", kept["lstar"])
     if plan.runs("albedo"):
         with clock.stage("albedo"):
             kept["albedo"] = impl.albedo(kept["lstar_blurred"], kept["ab"])
+
+
+def _screen_stages(hm: HeightMap, plan: Plan, be: Backend, clock: _Clock, frame: _Frame,
+                   view: View, ssao: SSAOParams, phong: PhongComposite) -> None:
+    """Surface, SSAO, denoise, composite: the per-frame work."""
+    impl, kept = be.impl, frame.kept
     if plan.runs("surface"):
         with clock.stage("surface"):
             frame.surface = view.surface(be, kept["height"], kept.get("mask"), ssao, hm.edge)
+            mask = hm.mask
+            if mask is not None and isinstance(view, TextureView):
+                frame.surface.depth = holes.open_holes(
+                    impl, frame.surface.depth, mask,
+                    holes.hole_depth(ssao.height_scale, ssao.radius))
     surface = frame.surface
     if plan.runs("ssao"):
         assert surface is not None
@@ -283,21 +395,6 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
             frame.screen["composite"] = impl.composite(
                 albedo, frame.screen.get("ao"), surface.normals, surface.depth, surface.mask,
                 surface.camera, phong)
-
-    results: dict[str, Any] = {}
-    with clock.stage("download"):
-        for name in plan.outputs:
-            if name in ("depth", "normals"):
-                assert surface is not None
-                value = surface.depth if name == "depth" else surface.normals
-            elif name in frame.screen:
-                value = frame.screen[name]
-            else:
-                value = kept[name]
-            results[name] = impl.to_numpy(value) if to_numpy else value
-    if not to_numpy:
-        clock.seconds.pop("download", None)
-    return RenderResult(outputs=results, timings=clock.seconds, plan=plan, backend=be.name)
 
 
 def as_display(result: RenderResult, name: str) -> np.ndarray:

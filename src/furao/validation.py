@@ -9,6 +9,9 @@ import numpy as np
 #: Input dtypes an image may have, and the divisor that maps them to [0, 1].
 IMAGE_SCALES: dict[str, float] = {"uint8": 255.0, "uint16": 65535.0}
 FLOAT_DTYPES = ("float16", "float32", "float64")
+#: Largest linear-light value an image may hold (10⁸ × white). L* of 10⁸ is about 5.4e4, so
+#: height, depth, normals and every SSAO intermediate stay far inside float32's range.
+MAX_LINEAR = 1e8
 
 
 class FuraoError(ValueError):
@@ -49,6 +52,8 @@ def as_image(image: object, *, name: str = "image", linear: bool = False) -> np.
         except Exception as exc:  # noqa: BLE001 - any conversion failure is a bad input
             raise FuraoError(f"{name} is not an array: {exc}") from None
     a: np.ndarray = image
+    if not a.dtype.isnative:
+        a = a.astype(a.dtype.newbyteorder("="))  # big-endian data: every backend wants native
     if a.dtype.name not in IMAGE_SCALES and a.dtype.name not in FLOAT_DTYPES:
         raise FuraoError(
             f"{name} has unsupported dtype {a.dtype}: use uint8, uint16, float32 or float64"
@@ -71,6 +76,14 @@ def as_image(image: object, *, name: str = "image", linear: bool = False) -> np.
         colour = a[..., : 3 if a.shape[2] >= 3 else 1]
         low = colour < 0.0 if linear else (colour < 0.0) | (colour > 1.0)
         count = int(low.sum())
+        if linear:
+            high = colour > MAX_LINEAR
+            if high.any():
+                raise FuraoError(
+                    f"{name} (linear) has {int(high.sum())} value(s) above {MAX_LINEAR:g} "
+                    f"(float32 intermediates would overflow); the first is at index "
+                    f"{_first_bad(high)}"
+                )
         if count:
             if linear:
                 raise FuraoError(
@@ -108,9 +121,15 @@ def as_field(name: str, array: object, shape: tuple[int, ...], dtype: np.dtype) 
         raise FuraoError(f"{name} must have shape {shape}, got {a.shape}")
     if a.size == 0:
         raise FuraoError(f"{name} is empty: shape {a.shape}")
-    a = np.ascontiguousarray(a, dtype=dtype)
     check_finite(name, a)
-    return a
+    with np.errstate(over="ignore"):
+        cast = np.ascontiguousarray(a, dtype=dtype)
+    if cast.dtype != a.dtype and cast.dtype.kind == "f":
+        bad = ~np.isfinite(cast)
+        if bad.any():
+            raise FuraoError(f"{name} has {int(bad.sum())} value(s) beyond the {cast.dtype} "
+                             f"range; the first is at index {_first_bad(bad)}")
+    return cast
 
 
 def as_plane(name: str, array: object, dtype: np.dtype) -> np.ndarray:
