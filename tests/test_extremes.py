@@ -522,3 +522,106 @@ def test_invalid_surface_and_params_are_clear_errors(backend: Backend) -> None:
     with pytest.raises(ValueError) as exc:
         backend.blur(depth, float("nan"))
     assert "sigma" in one_line(exc)
+
+
+# -- float32 range at the boundary (every backend) -------------------------------------------
+
+
+def _render(backend: Backend, hm: object, **kw: object) -> dict[str, np.ndarray]:
+    from furao import render
+
+    outputs = kw.pop("outputs", ("height", "normals", "ao", "composite"))
+    return render(hm, backend=backend, outputs=outputs, **kw).outputs  # type: ignore[arg-type]
+
+
+def test_overflowing_parameters_are_refused_before_computing(backend: Backend) -> None:
+    from furao import HeightMap
+
+    hm = HeightMap.from_sample(16, 1)
+    for params in (SSAOParams(samples=4, height_scale=1e39), SSAOParams(samples=4, radius=1e20),
+                   SSAOParams(samples=4, height_scale=2e15, method="sao")):
+        with pytest.raises(FuraoError) as exc:
+            _render(backend, hm, ssao=params)
+        assert "float32" in one_line(exc) and "height_scale" in str(exc.value)
+    # the largest relief allowed stays finite on every backend, A in [0, 1]
+    out = _render(backend, hm, ssao=SSAOParams(samples=4, height_scale=1e14, radius=1e14))
+    for name, value in out.items():
+        assert np.all(np.isfinite(value)), name
+    assert 0.0 <= out["ao"].min() and out["ao"].max() <= 1.0
+    # HDR input raises the height above 1: the bound follows it
+    hdr = HeightMap.from_array(np.full((8, 8, 3), 1e8), linear=True)
+    with pytest.raises(FuraoError, match="largest height"):
+        _render(backend, hdr, ssao=SSAOParams(samples=4, height_scale=1e13))
+    for value in (1e39, 3e38, 1.0001e8):
+        with pytest.raises(FuraoError) as exc:
+            HeightMap.from_array(np.full((8, 8, 3), value), linear=True)
+        assert "1e+08" in one_line(exc) or "non-finite" in str(exc.value)
+
+
+def test_sigma_light_and_phong_bounds(backend: Backend) -> None:
+    from furao import HeightMap
+
+    for sigma in (1e-200, 1e-4, 5e-4):
+        with pytest.raises(FuraoError) as exc:
+            HeightMap.from_sample(16, blur_sigma=sigma)
+        assert "blur_sigma" in one_line(exc)
+    # σ at the lower bound is the identity (neighbour taps exp(-5e5) = 0)
+    hm = HeightMap.from_sample(16, 1, blur_sigma=1e-3)
+    out = _render(backend, hm, outputs=("lstar", "lstar_blurred"))
+    np.testing.assert_array_equal(out["lstar"], out["lstar_blurred"])
+    # a light of huge or tiny components is the same direction, exactly normalised
+    for scale in (1e200, 1e-200, 1.0):
+        light = PhongComposite(light_dir=(3 * scale, 0.0, -4 * scale)).light_dir
+        assert light == pytest.approx((0.6, 0.0, -0.8), rel=1e-15)
+    for kw in ({"kd": 3.5e38}, {"ka": 1e4}, {"ks": 1001.0}, {"shininess": 1e-4},
+               {"shininess": 1e5}, {"light_color": (1e39, 1.0, 1.0)},
+               {"light_color": (2000.0, 0.0, 0.0)}, {"light_dir": (0.0, 0.0, 0.0)}):
+        with pytest.raises(FuraoError) as exc:
+            PhongComposite(**kw)  # type: ignore[arg-type]
+        assert next(iter(kw)) in one_line(exc)
+    # the largest Phong weights with the brightest HDR input stay finite
+    hdr = HeightMap.from_array(np.full((8, 8, 3), 1e8, np.float32), linear=True, normalize=True)
+    phong = PhongComposite(ka=1000.0, kd=1000.0, ks=1000.0, shininess=1e-3,
+                           light_color=(1000.0, 1000.0, 1000.0))
+    out = _render(backend, hdr, phong=phong, ssao=SSAOParams(samples=4))
+    assert np.all(np.isfinite(out["composite"])) and out["composite"].max() <= 1.0
+    for name, value in (("pixel_size", 1e-300), ("pixel_size", 1e300)):
+        with pytest.raises(FuraoError, match=name):
+            Camera.orthographic(value)
+
+
+def test_big_endian_images_match_native(backend: Backend) -> None:
+    from furao import HeightMap
+
+    rng = np.random.default_rng(5)
+    native = rng.integers(0, 65536, (9, 11, 3), dtype=np.uint16)
+    swapped = native.astype(">u2")
+    got = _render(backend, HeightMap.from_array(swapped), outputs=("lstar", "height"))
+    ref = _render(backend, HeightMap.from_array(native), outputs=("lstar", "height"))
+    np.testing.assert_array_equal(got["lstar"], ref["lstar"])
+    lab = backend.lstar((native / 65535.0).astype(">f8"))
+    np.testing.assert_allclose(lab, backend.lstar(native / 65535.0), atol=1e-4)
+
+
+def test_api_misuse_names_the_argument() -> None:
+    from furao import HeightMap, render
+
+    hm = HeightMap.from_sample(16, 1)
+    cases = {
+        "view": lambda: render(hm, view="foo"),  # type: ignore[arg-type]
+        "backend": lambda: render(hm, backend=123),  # type: ignore[arg-type]
+        "outputs": lambda: render(hm, outputs=None),  # type: ignore[arg-type]
+        "precision": lambda: render(hm, precision="float16"),
+        "to_numpy": lambda: render(hm, to_numpy="yes"),  # type: ignore[arg-type]
+        "image path": lambda: HeightMap.from_image(None),  # type: ignore[arg-type]
+        "seed": lambda: HeightMap.from_sample(16, seed=1.5),  # type: ignore[arg-type]
+        "size": lambda: HeightMap.from_sample("big"),  # type: ignore[arg-type]
+        "max_pixels": lambda: render(hm, max_pixels=0),
+        "light_dir": lambda: PhongComposite(light_dir="up"),  # type: ignore[arg-type]
+        "invert": lambda: HeightMap.from_sample(16).with_options(invert="yes"),
+        "ssao": lambda: render(hm, ssao={"samples": 4}),  # type: ignore[arg-type]
+    }
+    for name, call in cases.items():
+        with pytest.raises(FuraoError) as exc:
+            call()
+        assert name in one_line(exc), (name, str(exc.value))
