@@ -381,6 +381,18 @@ def clean_stale(root: Path) -> None:
                 os.close(fd)
 
 
+def recover(outdir: str | os.PathLike[str]) -> None:
+    """Finish or remove, under the folder lock, what killed runs left in ``outdir``.
+
+    :func:`write_output_set` does this first on every call; readers that must not see an
+    interrupted commit call it before reading.
+    """
+    root = _as_path(outdir, "output folder")
+    if root.is_dir():
+        with _folder_lock(root):
+            clean_stale(root)
+
+
 @contextlib.contextmanager
 def _folder_lock(root: Path) -> Iterator[None]:
     fd = os.open(root / LOCK_NAME, os.O_RDWR | os.O_CREAT, _file_mode())

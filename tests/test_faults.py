@@ -1,0 +1,428 @@
+"""Faults: the hostile-input corpus, the pixel and memory guards, and whole output sets.
+
+The write-phase tests kill or pause real ``furao render`` processes at named points of the
+writer (the FURAO_TEST_PAUSE_WRITE hook: the writer opens a FIFO ``reached``, then blocks
+opening ``go``), so every interleaving is reached deterministically, without sleeps.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import os
+import select
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import colour as cs
+import numpy as np
+import pytest
+import tifffile
+from PIL import Image
+
+import furao
+from furao import FuraoError, HeightMap, SSAOParams, colour, io, render, resources
+from furao.backends import Backend
+from furao.cli import main
+
+CORPUS = Path(__file__).resolve().parent / "data" / "corpus"
+SRC = Path(furao.__file__).resolve().parents[1]
+OUTPUTS = ("height.png", "ao.png", "albedo.png", "composite.png", "panel.png")
+
+#: Corpus files that must be refused, and a fragment of the one-line error.
+REFUSED = {
+    "truncated.png": "truncated", "truncated.jpg": "cannot read image",
+    "empty.png": "cannot read image", "text.png": "cannot read image",
+    "bomb_rgb8.png": "too large", "bomb_rgb16.png": "above the limit",
+    "bomb_grey16.png": "too large", "bomb_palette.png": "too large",
+    "bomb.tif": "above the limit", "float32_nan.tif": "non-finite",
+    "float32_inf.tif": "non-finite", "float64_overflow.tif": "above 1e+08",
+    "uint32.tif": "sample type uint32",
+}
+#: Corpus files that must render: (height, width, channels) as read, linear or not.
+ACCEPTED = {
+    "fur.png": ((24, 32, 3), False), "fur.jpg": ((24, 32, 3), False),
+    "exif6.png": ((32, 24, 3), False), "exif6.jpg": ((32, 24, 3), False),
+    "mode_1bit.png": ((24, 32, 3), False), "mode_cmyk.jpg": ((24, 32, 3), False),
+    "mode_palette_transparent.png": ((24, 32, 4), False), "mode_la.png": ((24, 32, 2), False),
+    "grey16.png": ((24, 32, 1), False), "la16.png": ((24, 32, 2), False),
+    "float32_rgb.tif": ((24, 32, 3), True), "float32_grey.tif": ((24, 32, 1), True),
+    "float32_hdr.tif": ((24, 32, 3), True), "float_rgb.exr": ((24, 32, 3), True),
+    "alpha_hole_white.png": ((24, 32, 4), False), "alpha_hole_black.png": ((24, 32, 4), False),
+}
+
+
+def one_line(exc: pytest.ExceptionInfo[BaseException]) -> str:
+    msg = str(exc.value)
+    assert msg and "\n" not in msg, f"error message is not one line: {msg!r}"
+    return msg
+
+
+# -- the corpus ------------------------------------------------------------------------------
+
+
+def test_corpus_is_complete_and_small() -> None:
+    names = {p.name for p in CORPUS.iterdir()}
+    assert names == set(REFUSED) | set(ACCEPTED)
+    assert sum(p.stat().st_size for p in CORPUS.iterdir()) < 256 * 1024
+
+
+@pytest.mark.parametrize("name", sorted(REFUSED))
+def test_corpus_refusals_are_one_line(name: str) -> None:
+    with pytest.raises(FuraoError) as exc:
+        HeightMap.from_image(CORPUS / name)
+    assert REFUSED[name] in one_line(exc)
+
+
+def test_corpus_renders_on_every_backend(backend: Backend) -> None:
+    for name, (shape, linear) in ACCEPTED.items():
+        hm = HeightMap.from_image(CORPUS / name)
+        assert hm.image.shape == shape and hm.linear == linear, name
+        out = render(hm, SSAOParams(samples=8), outputs=("height", "ao", "composite"),
+                     backend=backend).outputs
+        for key, value in out.items():
+            assert np.all(np.isfinite(value)), (name, key)
+        assert 0.0 <= out["ao"].min() and out["ao"].max() <= 1.0, name
+        assert 0.0 <= out["composite"].min() and out["composite"].max() <= 1.0, name
+
+
+def test_float_tiff_and_exr_are_linear_light(backend: Backend) -> None:
+    linear = tifffile.imread(CORPUS / "float32_rgb.tif").astype(np.float64)
+    xyz = np.einsum("ij,...j->...i", colour.RGB_TO_XYZ, linear)
+    expected = cs.XYZ_to_Lab(xyz, illuminant=np.array(colour.WHITE_XY))[..., 0]
+    for name in ("float32_rgb.tif", "float_rgb.exr"):
+        got = render(HeightMap.from_image(CORPUS / name), outputs="lstar",
+                     backend=backend).outputs["lstar"]
+        np.testing.assert_allclose(got, expected, atol=2e-3, err_msg=name)
+        assert got.max() > 90.0  # not the all-black of a misread float file
+
+
+def test_exif_orientation_is_applied() -> None:
+    stored = np.asarray(Image.open(CORPUS / "fur.png"))
+    upright = np.rot90(stored, -1)  # orientation 6: turn 90° clockwise to display
+    np.testing.assert_array_equal(io.read_image(CORPUS / "exif6.png"), upright)
+    jpeg = io.read_image(CORPUS / "exif6.jpg").astype(int)
+    assert jpeg.shape == upright.shape and np.abs(jpeg - upright).mean() < 8
+    assert tuple(jpeg[1, -2]) > (200, -1, -1) and jpeg[1, -2, 1] < 60  # red corner, top right
+
+
+def _direct_masked_blur(values: np.ndarray, cover: np.ndarray, sigma: float) -> np.ndarray:
+    """Σ w·c·x / Σ w·c by direct 2-D convolution (clamp edges), the independent reference."""
+    r = int(np.ceil(3 * sigma))
+    h, w = values.shape
+    num = np.zeros((h, w))
+    den = np.zeros((h, w))
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            wt = np.exp(-(dx * dx + dy * dy) / (2 * sigma * sigma))
+            ys = np.clip(np.arange(h) + dy, 0, h - 1)
+            xs = np.clip(np.arange(w) + dx, 0, w - 1)
+            num += wt * (values * cover)[np.ix_(ys, xs)]
+            den += wt * cover[np.ix_(ys, xs)]
+    return num / den
+
+
+def test_alpha_holes_do_not_touch_their_neighbours(backend: Backend) -> None:
+    outs = ("lstar", "lstar_blurred", "height", "normals", "ao", "composite")
+    got = {}
+    for hidden in ("white", "black"):
+        hm = HeightMap.from_image(CORPUS / f"alpha_hole_{hidden}.png", normalize=True)
+        got[hidden] = render(hm, SSAOParams(samples=16, blur=4), outputs=outs,
+                             backend=backend).outputs
+    fur = np.asarray(Image.open(CORPUS / "alpha_hole_white.png"))[..., 3] > 0
+    for key in outs:
+        diff = np.abs(got["white"][key] - got["black"][key])
+        assert diff[fur].max() <= 1e-5, (key, float(diff[fur].max()))
+    # the de-shading blur averages fur pixels only: a direct masked convolution
+    lstar = got["white"]["lstar"].astype(np.float64)
+    ref = _direct_masked_blur(lstar, fur.astype(np.float64), 2.0)
+    np.testing.assert_allclose(got["white"]["lstar_blurred"][fur], ref[fur], atol=2e-3)
+    # holes are open: A = 1, and the composite is the background (black)
+    assert np.all(got["white"]["ao"][~fur] == 1.0)
+    assert np.all(got["white"]["composite"][~fur] == 0.0)
+    # the fill is a weighted mean of fur: normalize's min-max is the fur's own
+    height = got["white"]["height"]
+    assert height[fur].min() == pytest.approx(0.0, abs=1e-6)
+    assert height[fur].max() == pytest.approx(1.0, abs=1e-6)
+
+
+# -- pixel limit and memory guard ------------------------------------------------------------
+
+
+def test_pixel_limit_guards_every_decode_path(tmp_path: Path) -> None:
+    for name in ("grey16.png", "la16.png", "fur.png", "fur.jpg", "float32_rgb.tif",
+                 "float_rgb.exr", "mode_palette_transparent.png"):
+        with pytest.raises(FuraoError) as exc:
+            io.read_image(CORPUS / name, max_pixels=100)
+        assert "above the limit of 100" in one_line(exc), name
+        assert io.read_image(CORPUS / name, max_pixels=24 * 32).shape[:2] in ((24, 32),)
+    with pytest.raises(FuraoError, match="above the limit"):
+        HeightMap.from_sample(64, max_pixels=1000)
+    with pytest.raises(FuraoError, match="above the limit"):
+        render(HeightMap.from_sample(32), outputs="height", backend="numpy", max_pixels=1000)
+
+
+def test_memory_guard_refuses_before_computing(backend: Backend,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    hm = HeightMap.from_sample(64, 2)
+    monkeypatch.setenv(resources.MEMORY_LIMIT_ENV, str(64 * 2**20))
+    with pytest.raises(FuraoError) as exc:
+        render(hm, SSAOParams(samples=4), backend=backend)
+    msg = one_line(exc)
+    assert "needs about" in msg and "0.06 GiB" in msg and "lower the image size" in msg
+    assert hm.cache_for(backend.name, backend.precision) == {}  # nothing was computed
+    monkeypatch.setenv(resources.MEMORY_LIMIT_ENV, str(2**40))
+    assert render(hm, SSAOParams(samples=4), backend=backend).outputs["ao"].shape == (64, 64)
+
+
+def test_memory_estimate_bounds_the_measured_numpy_peak() -> None:
+    import tracemalloc
+
+    be = furao.backends.get("numpy")
+    hm = HeightMap.from_sample(128, 4)
+    plan_needs = {"lstar", "ab", "height", "lstar_blurred", "albedo", "depth", "normals",
+                  "ao", "composite"}
+    need = resources.estimate(plan_needs, 128, 128, 3, 1, 4, be.impl)
+    tracemalloc.start()
+    render(hm, SSAOParams(samples=8), outputs=("height", "albedo", "ao", "composite"),
+           backend=be)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak <= need.host_total - resources.BASE_BYTES + 12 * 2**20
+
+
+def test_out_of_memory_inside_a_backend_is_a_clear_error(
+        backend: Backend, monkeypatch: pytest.MonkeyPatch) -> None:
+    def fail(*args: object, **kwargs: object) -> None:
+        raise MemoryError("Unable to allocate 12.0 GiB for an array")
+
+    monkeypatch.setattr(backend.impl, "ssao", fail)
+    with pytest.raises(FuraoError) as exc:
+        render(HeightMap.from_sample(16, 1), SSAOParams(samples=4), backend=backend)
+    assert f"out of memory on {backend.name} in the ssao stage" in one_line(exc)
+    assert resources.is_out_of_memory(RuntimeError("clEnqueue: MEM_OBJECT_ALLOCATION_FAILURE"))
+    assert not resources.is_out_of_memory(RuntimeError("kernel build failed"))
+
+
+# -- output folder checks --------------------------------------------------------------------
+
+
+def test_output_folder_problems_are_found_before_computing(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    def no_render(*args: object, **kwargs: object) -> None:
+        raise AssertionError("rendered before checking the output folder")
+
+    monkeypatch.setattr("furao.cli.render", no_render)
+    (tmp_path / "file").write_text("x")
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o500)
+    cases = [("", "output folder is an empty name"),
+             (str(tmp_path / "file"), "exists and is not a folder"),
+             (str(tmp_path / "file" / "sub"), "is not a folder")]
+    if os.geteuid() != 0:  # root writes anywhere
+        cases.append((str(locked / "out"), "is not writable"))
+    for outdir, message in cases:
+        assert main(["render", "--size", "16", "--backend", "numpy", "-o", outdir]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+    assert main(["render", str(CORPUS / "fur.png"), "--size", "64", "-o",
+                 str(tmp_path / "o")]) == 2
+    assert "--size" in capsys.readouterr().err
+
+
+# -- whole output sets: in process -----------------------------------------------------------
+
+
+def _writers(tag: str, names: tuple[str, ...] = ("a.txt", "b.txt", "sub/c.txt")
+             ) -> dict[str, object]:
+    return {n: (lambda p, n=n: p.write_text(f"{tag}:{n}")) for n in names}
+
+
+def _contents(folder: Path) -> dict[str, str]:
+    return {str(p.relative_to(folder)): p.read_text() for p in sorted(folder.rglob("*"))
+            if p.is_file() and not p.name.startswith(".")}
+
+
+def test_output_set_failure_names_the_file_and_keeps_the_previous_set(tmp_path: Path) -> None:
+    io.write_output_set(tmp_path, _writers("old"))
+    before = _contents(tmp_path)
+    files = _writers("new")
+
+    def full_disk(path: Path) -> None:
+        path.write_text("partial")
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+    files["b.txt"] = full_disk
+    with pytest.raises(FuraoError) as exc:
+        io.write_output_set(tmp_path, files)  # type: ignore[arg-type]
+    msg = one_line(exc)
+    assert "b.txt" in msg and "no space left" in msg and "left as it was" in msg
+    assert _contents(tmp_path) == before
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(io.SET_PREFIX)] == []
+
+
+def test_output_set_permissions_follow_the_umask(tmp_path: Path) -> None:
+    for umask, mode in ((0o022, 0o644), (0o027, 0o640), (0o002, 0o664)):
+        old = os.umask(umask)
+        try:
+            paths = io.write_output_set(tmp_path / f"u{umask:o}", {
+                "x.png": lambda p: io.write_png(p, np.zeros((2, 2))),
+                "d/y.txt": lambda p: p.write_text("y")})
+        finally:
+            os.umask(old)
+        for p in paths:
+            assert p.stat().st_mode & 0o777 == mode, (p, oct(p.stat().st_mode))
+    current = os.umask(0o022)
+    os.umask(current)
+    single = io.write_png(tmp_path / "z.png", np.zeros((2, 2)))  # a single atomic file too
+    assert single.stat().st_mode & 0o777 == 0o666 & ~current
+
+
+def test_stale_temporaries_are_cleaned_but_live_ones_kept(tmp_path: Path) -> None:
+    io.write_output_set(tmp_path, _writers("one"))
+    dead = tmp_path / f"{io.SET_PREFIX}dead"
+    dead.mkdir()
+    (dead / io.OWNER_NAME).write_text("")
+    (dead / "a.txt").write_text("junk")
+    (tmp_path / ".a.txt.x1y2.part").write_text("junk")
+    live = tmp_path / f"{io.SET_PREFIX}live"
+    live.mkdir()
+    fd = os.open(live / io.OWNER_NAME, os.O_RDWR | os.O_CREAT)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    try:
+        io.write_output_set(tmp_path, _writers("two"))
+        assert not dead.exists() and not (tmp_path / ".a.txt.x1y2.part").exists()
+        assert live.exists()
+    finally:
+        os.close(fd)
+    assert _contents(tmp_path) == {k: f"two:{k}" for k in ("a.txt", "b.txt", "sub/c.txt")}
+
+
+def test_output_set_keys_are_checked(tmp_path: Path) -> None:
+    for files in ({}, {"../x": lambda p: None}, {"/abs": lambda p: None},
+                  {"a/b/c.png": lambda p: None}, {"x.png": "not callable"},
+                  {".furao.lock": lambda p: None}):
+        with pytest.raises(FuraoError):
+            io.write_output_set(tmp_path, files)  # type: ignore[arg-type]
+    with pytest.raises(FuraoError, match="wrote no file"):
+        io.write_output_set(tmp_path, {"x.png": lambda p: None})
+
+
+# -- whole output sets: real processes killed or paused in the write phase -------------------
+
+
+def _env(pause: str | None = None) -> dict[str, str]:
+    env = dict(os.environ, PYTHONPATH=str(SRC), FURAO_BACKEND="numpy")
+    if pause:
+        env[io.PAUSE_ENV] = pause
+    return env
+
+
+def _cli(seed: int, outdir: Path) -> list[str]:
+    return [sys.executable, "-m", "furao.cli", "render", "--size", "24", "--samples", "4",
+            "--seed", str(seed), "-o", str(outdir)]
+
+
+@contextmanager
+def paused(seed: int, outdir: Path, point: str, hook: Path) -> Iterator[subprocess.Popen[str]]:
+    """A render paused at ``point`` of its writer (the hook's FIFOs live in ``hook``)."""
+    hook.mkdir()
+    os.mkfifo(hook / "reached")
+    os.mkfifo(hook / "go")
+    reached = os.open(hook / "reached", os.O_RDONLY | os.O_NONBLOCK)
+    proc = subprocess.Popen(_cli(seed, outdir), env=_env(f"{point}:{hook}"), text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        data = b""
+        while not data:
+            ready, _, _ = select.select([reached], [], [], 1.0)
+            if ready:
+                data = os.read(reached, 100)
+            elif proc.poll() is not None:
+                raise AssertionError(f"render ended before {point}: {proc.communicate()}")
+        assert data.decode() == point
+        yield proc
+    finally:
+        os.close(reached)
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate()
+
+
+def release(hook: Path) -> None:
+    with open(hook / "go", "w"):
+        pass
+
+
+@pytest.fixture(scope="module")
+def reference_sets(tmp_path_factory: pytest.TempPathFactory) -> dict[int, dict[str, bytes]]:
+    """The complete sets of seeds 1 and 2, rendered in process."""
+    sets = {}
+    for seed in (1, 2):
+        out = tmp_path_factory.mktemp(f"ref{seed}")
+        assert main(["render", "--size", "24", "--samples", "4", "--seed", str(seed),
+                     "--backend", "numpy", "-o", str(out)]) == 0
+        sets[seed] = {n: (out / n).read_bytes() for n in OUTPUTS}
+    assert sets[1] != sets[2]
+    return sets
+
+
+def which_set(folder: Path, sets: dict[int, dict[str, bytes]]) -> int:
+    """The seed whose complete set ``folder`` holds; fails on a mixed or partial set."""
+    found = {n: (folder / n).read_bytes() for n in OUTPUTS if (folder / n).exists()}
+    for seed, files in sets.items():
+        if found == files:
+            return seed
+    raise AssertionError(f"mixed or partial set: {sorted(found)}")
+
+
+def _leftovers(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir()
+                  if p.name.startswith(io.SET_PREFIX) or p.name.endswith(".part"))
+
+
+@pytest.mark.parametrize("point", ["before-write", "written:ao.png", "before-commit",
+                                   "renamed:ao.png"])
+@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGTERM])
+def test_killed_render_never_leaves_a_mixed_set(tmp_path: Path, point: str, signum: int,
+                                                reference_sets: dict[int, dict[str, bytes]]
+                                                ) -> None:
+    out = tmp_path / "out"
+    assert main(["render", "--size", "24", "--samples", "4", "--seed", "1", "--backend",
+                 "numpy", "-o", str(out)]) == 0
+    committing = point.startswith("renamed:")
+    with paused(2, out, point, tmp_path / "hook") as proc:
+        proc.send_signal(signum)
+        if signum == signal.SIGTERM and committing:
+            release(tmp_path / "hook")  # SIGTERM waits for the last rename
+        rc = proc.wait(timeout=120)
+    assert rc == (-9 if signum == signal.SIGKILL else 143)
+    if signum == signal.SIGTERM:
+        # the handler ran every cleanup: no temporaries, one whole set
+        assert _leftovers(out) == []
+        assert which_set(out, reference_sets) == (2 if committing else 1)
+        return
+    if not committing:
+        assert which_set(out, reference_sets) == 1
+    # the next write into the folder first finishes or removes what the killed run left
+    io.recover(out)
+    assert _leftovers(out) == []
+    assert which_set(out, reference_sets) == (2 if committing else 1)
+
+
+def test_concurrent_renders_end_with_one_complete_set(
+        tmp_path: Path, reference_sets: dict[int, dict[str, bytes]]) -> None:
+    out = tmp_path / "out"
+    with paused(1, out, "before-commit", tmp_path / "h1") as first, \
+            paused(2, out, "before-commit", tmp_path / "h2") as second:
+        # both have computed and written their whole sets; now both commit at once
+        with open(tmp_path / "h1" / "go", "w"), open(tmp_path / "h2" / "go", "w"):
+            pass
+        assert first.wait(timeout=120) == 0 and second.wait(timeout=120) == 0
+    assert which_set(out, reference_sets) in (1, 2)
+    assert _leftovers(out) == []
