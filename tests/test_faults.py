@@ -37,8 +37,8 @@ OUTPUTS = ("height.png", "ao.png", "albedo.png", "composite.png", "panel.png")
 REFUSED = {
     "truncated.png": "truncated", "truncated.jpg": "cannot read image",
     "empty.png": "cannot read image", "text.png": "cannot read image",
-    "bomb_rgb8.png": "too large", "bomb_rgb16.png": "above the limit",
-    "bomb_grey16.png": "too large", "bomb_palette.png": "too large",
+    "bomb_rgb8.png": "above the limit", "bomb_rgb16.png": "above the limit",
+    "bomb_grey16.png": "above the limit", "bomb_palette.png": "above the limit",
     "bomb.tif": "above the limit", "float32_nan.tif": "non-finite",
     "float32_inf.tif": "non-finite", "float64_overflow.tif": "above 1e+08",
     "uint32.tif": "sample type uint32",
@@ -169,11 +169,12 @@ def test_pixel_limit_guards_every_decode_path(tmp_path: Path) -> None:
 def test_memory_guard_refuses_before_computing(backend: Backend,
                                                monkeypatch: pytest.MonkeyPatch) -> None:
     hm = HeightMap.from_sample(64, 2)
-    monkeypatch.setenv(resources.MEMORY_LIMIT_ENV, str(64 * 2**20))
+    monkeypatch.setenv(resources.MEMORY_LIMIT_ENV, str(16 * 2**20))
     with pytest.raises(FuraoError) as exc:
         render(hm, SSAOParams(samples=4), backend=backend)
     msg = one_line(exc)
-    assert "needs about" in msg and "0.06 GiB" in msg and "lower the image size" in msg
+    assert "needs about 3" in msg and "16.0 MiB is available" in msg
+    assert "lower the image size" in msg
     assert hm.cache_for(backend.name, backend.precision) == {}  # nothing was computed
     monkeypatch.setenv(resources.MEMORY_LIMIT_ENV, str(2**40))
     assert render(hm, SSAOParams(samples=4), backend=backend).outputs["ao"].shape == (64, 64)

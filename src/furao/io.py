@@ -169,6 +169,9 @@ def read_image(path: str | os.PathLike[str], *, max_pixels: int | None = None) -
         with open(p, "rb") as f:
             head = f.read(33)
         header = _png_header(head)
+        if header is not None:  # the IHDR size, before Pillow's own (larger) bomb limit
+            width, height = struct.unpack(">II", head[16:24])
+            check_pixels(f"image {p}", height, width, max_pixels)
         if header is not None and header[0] == 16 and header[1] in _PNG_MULTI:
             return _read_png16(p, max_pixels)
         if head.startswith(TIFF_SIGNATURES):

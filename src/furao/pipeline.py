@@ -262,13 +262,13 @@ def _check_range(hm: HeightMap, plan: Plan, ssao: SSAOParams) -> None:
     """Refuse plans whose float32 depth, normals or SSAO would overflow (before computing)."""
     if "height" not in plan.needs or not plan.needs & {"depth", "normals", "ao"}:
         return
-    relief = ssao.height_scale * _largest_height(hm)
-    reach = relief + (ssao.radius if "ao" in plan.needs else 0.0)
+    top = _largest_height(hm)
+    reach = ssao.height_scale * top + (ssao.radius if "ao" in plan.needs else 0.0)
     if reach > MAX_RELIEF:
-        raise FuraoError(f"height_scale {ssao.height_scale:g} × the largest height "
-                         f"{_largest_height(hm):g} (+ radius) = {reach:g} is above "
-                         f"{MAX_RELIEF:g}, where float32 depth and normals overflow: lower "
-                         "height_scale (or radius)")
+        raise FuraoError(f"height_scale × the largest height ({ssao.height_scale:g} × {top:g})"
+                         + (f" + radius {ssao.radius:g}" if "ao" in plan.needs else "")
+                         + f" = {reach:g} is above {MAX_RELIEF:g}, where float32 depth and "
+                         "normals overflow: lower height_scale or radius")
 
 
 def _check_memory(hm: HeightMap, plan: Plan, be: Backend, kept: dict[str, Any],

@@ -37,8 +37,8 @@ PLANES: dict[str, int] = {
 NUMPY_FACTOR, NUMPY_EXTRA_BYTES = 2.0, 48
 #: Device allocators round and pool buffers.
 DEVICE_FACTOR = 1.25
-#: Fixed overhead of a process (interpreter, libraries, kernels), bytes.
-BASE_BYTES = 256 * 2**20
+#: What a render adds beyond its buffers (kernel builds, small tables), bytes.
+BASE_BYTES = 32 * 2**20
 
 
 def max_pixels(value: int | None = None) -> int:
@@ -176,7 +176,7 @@ def estimate(needs: Iterable[str], height: int, width: int, channels: int, image
 
 
 def _gb(n: float) -> str:
-    return f"{n / 2**30:.2f} GiB"
+    return f"{n / 2**30:.2f} GiB" if n >= 2**30 else f"{n / 2**20:.1f} MiB"
 
 
 def check_memory(need: MemoryEstimate, impl: Any, what: str) -> None:
