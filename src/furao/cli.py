@@ -13,14 +13,13 @@ import signal
 import sys
 import traceback
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from types import FrameType
 
 import numpy as np
 
 from . import __version__, backends
 from .heightmap import HeightMap
-from .io import check_outdir, write_output_set, write_png
+from .io import check_outdir, png_writer, write_output_set
 from .panel import panel
 from .params import EDGES, METHODS, PRECISIONS, PhongComposite, SSAOParams
 from .pipeline import as_display, render
@@ -135,15 +134,10 @@ def _render(args: argparse.Namespace) -> int:
                      ("composite", as_display(result, "composite"))])
     maps = {name: as_display(result, name) for name in ("height", "ao", "albedo", "composite")}
 
-    def png_of(image: np.ndarray, bits: int = 8) -> Callable[[Path], None]:
-        def write(path: Path) -> None:
-            write_png(path, image, bits=bits)
-        return write
-
     written = write_output_set(args.outdir, {
-        "height.png": png_of(maps["height"], 16), "ao.png": png_of(maps["ao"]),
-        "albedo.png": png_of(maps["albedo"]), "composite.png": png_of(maps["composite"]),
-        "panel.png": png_of(picture)})
+        "height.png": png_writer(maps["height"], 16), "ao.png": png_writer(maps["ao"]),
+        "albedo.png": png_writer(maps["albedo"]),
+        "composite.png": png_writer(maps["composite"]), "panel.png": png_writer(picture)})
     h, w = hm.shape
     print(f"furao {__version__}: {hm.source}")
     print(f"backend {result.backend}, {w}×{h} px, {args.precision}")

@@ -264,6 +264,13 @@ def write_png(path: str | os.PathLike[str], image: np.ndarray, bits: int = 8) ->
     return target
 
 
+def png_writer(image: np.ndarray, bits: int = 8) -> Callable[[Path], None]:
+    """A writer for :func:`write_output_set`: ``image`` as an 8- or 16-bit PNG."""
+    def write(path: Path) -> None:
+        write_png(path, image, bits=bits)
+    return write
+
+
 def write_bytes(path: str | os.PathLike[str], payload: bytes) -> Path:
     """Write ``payload`` to ``path`` atomically."""
     target = Path(path)

@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import __version__, backends
 from ..heightmap import HeightMap
-from ..io import atomic_path, quantize, write_png
+from ..io import atomic_path, png_writer, quantize, write_output_set
 from ..panel import panel
 from ..params import PhongComposite, SSAOParams
 from ..pipeline import TEXTURE_STAGES, RenderResult, as_display
@@ -125,10 +125,10 @@ def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
         picture = panel([("texture", _texture_picture(hm)),
                          (f"AO ({ssao.method}, N={ssao.samples})", as_display(result, "ao")),
                          ("composite", composite)])
-        written = [write_png(out / "composite.png", composite),
-                   write_png(out / "ao.png", as_display(result, "ao")),
-                   write_png(out / "normals.png", as_display(result, "normals")),
-                   write_png(out / "panel.png", picture)]
+        written = write_output_set(out, {
+            "composite.png": png_writer(composite), "ao.png": png_writer(as_display(result, "ao")),
+            "normals.png": png_writer(as_display(result, "normals")),
+            "panel.png": png_writer(picture)})
         print(f"timings (ms): {_timings(result)}; total {result.total_seconds * 1e3:.1f}")
         print(result.plan.explain())
         print("wrote " + ", ".join(str(p) for p in written))
@@ -140,11 +140,14 @@ def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
     finally:
         close()
     pictures = [quantize(as_display(r, "composite"), 8) for r in results]
-    written = [write_png(out / "frames" / f"frame_{k:03d}.png", p)
-               for k, p in enumerate(pictures)]
-    animations = [write_gif(out / "turntable.gif", pictures)]
+    files: dict[str, Callable[[Path], object]] = {
+        f"frames/frame_{k:03d}.png": png_writer(p) for k, p in enumerate(pictures)}
+    files["turntable.gif"] = lambda path: write_gif(path, pictures)
     if have_mp4():
-        animations.append(write_mp4(out / "turntable.mp4", pictures))
+        files["turntable.mp4"] = lambda path: write_mp4(path, pictures)
+    paths = write_output_set(out, files)  # type: ignore[arg-type]
+    written = paths[:frames]
+    animations = paths[frames:]
     tex_ms = [sum(v for k, v in r.timings.items() if k in TEXTURE_STAGES) * 1e3
               for r in results]
     frame_ms = [r.total_seconds * 1e3 - t for r, t in zip(results, tex_ms, strict=True)]
