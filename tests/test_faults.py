@@ -43,6 +43,10 @@ REFUSED = {
     "float32_inf.tif": "non-finite", "float64_overflow.tif": "above 1e+08",
     "uint32.tif": "sample type uint32",
 }
+try:
+    import OpenEXR  # noqa: F401
+except ImportError:  # without the package, an EXR file is a clear error instead
+    REFUSED["float_rgb.exr"] = "needs the OpenEXR package"
 #: Corpus files that must render: (height, width, channels) as read, linear or not.
 ACCEPTED = {
     "fur.png": ((24, 32, 3), False), "fur.jpg": ((24, 32, 3), False),
@@ -51,9 +55,12 @@ ACCEPTED = {
     "mode_palette_transparent.png": ((24, 32, 4), False), "mode_la.png": ((24, 32, 2), False),
     "grey16.png": ((24, 32, 1), False), "la16.png": ((24, 32, 2), False),
     "float32_rgb.tif": ((24, 32, 3), True), "float32_grey.tif": ((24, 32, 1), True),
-    "float32_hdr.tif": ((24, 32, 3), True), "float_rgb.exr": ((24, 32, 3), True),
+    "float32_hdr.tif": ((24, 32, 3), True),
     "alpha_hole_white.png": ((24, 32, 4), False), "alpha_hole_black.png": ((24, 32, 4), False),
 }
+if "float_rgb.exr" not in REFUSED:
+    ACCEPTED["float_rgb.exr"] = ((24, 32, 3), True)
+EXR = [] if "float_rgb.exr" in REFUSED else ["float_rgb.exr"]
 
 
 def one_line(exc: pytest.ExceptionInfo[BaseException]) -> str:
@@ -94,7 +101,7 @@ def test_float_tiff_and_exr_are_linear_light(backend: Backend) -> None:
     linear = tifffile.imread(CORPUS / "float32_rgb.tif").astype(np.float64)
     xyz = np.einsum("ij,...j->...i", colour.RGB_TO_XYZ, linear)
     expected = cs.XYZ_to_Lab(xyz, illuminant=np.array(colour.WHITE_XY))[..., 0]
-    for name in ("float32_rgb.tif", "float_rgb.exr"):
+    for name in ["float32_rgb.tif", *EXR]:
         got = render(HeightMap.from_image(CORPUS / name), outputs="lstar",
                      backend=backend).outputs["lstar"]
         np.testing.assert_allclose(got, expected, atol=2e-3, err_msg=name)
@@ -154,8 +161,8 @@ def test_alpha_holes_do_not_touch_their_neighbours(backend: Backend) -> None:
 
 
 def test_pixel_limit_guards_every_decode_path(tmp_path: Path) -> None:
-    for name in ("grey16.png", "la16.png", "fur.png", "fur.jpg", "float32_rgb.tif",
-                 "float_rgb.exr", "mode_palette_transparent.png"):
+    for name in ["grey16.png", "la16.png", "fur.png", "fur.jpg", "float32_rgb.tif", *EXR,
+                 "mode_palette_transparent.png"]:
         with pytest.raises(FuraoError) as exc:
             io.read_image(CORPUS / name, max_pixels=100)
         assert "above the limit of 100" in one_line(exc), name
@@ -355,9 +362,18 @@ def paused(seed: int, outdir: Path, point: str, hook: Path) -> Iterator[subproce
         proc.communicate()
 
 
-def release(hook: Path) -> None:
-    with open(hook / "go", "w"):
-        pass
+def release(hook: Path, proc: subprocess.Popen[str]) -> None:
+    """Let a paused render go on (fails, instead of hanging, if it has ended)."""
+    while True:
+        try:
+            os.close(os.open(hook / "go", os.O_WRONLY | os.O_NONBLOCK))
+            return
+        except OSError as exc:  # ENXIO: the render is not (yet) waiting on the FIFO
+            if exc.errno != errno.ENXIO:
+                raise
+        if proc.poll() is not None:
+            raise AssertionError(f"render ended while paused: {proc.communicate()}")
+        select.select([], [], [], 0.05)
 
 
 @pytest.fixture(scope="module")
@@ -400,7 +416,7 @@ def test_killed_render_never_leaves_a_mixed_set(tmp_path: Path, point: str, sign
     with paused(2, out, point, tmp_path / "hook") as proc:
         proc.send_signal(signum)
         if signum == signal.SIGTERM and committing:
-            release(tmp_path / "hook")  # SIGTERM waits for the last rename
+            release(tmp_path / "hook", proc)  # SIGTERM waits for the last rename
         rc = proc.wait(timeout=120)
     assert rc == (-9 if signum == signal.SIGKILL else 143)
     if signum == signal.SIGTERM:
@@ -422,8 +438,8 @@ def test_concurrent_renders_end_with_one_complete_set(
     with paused(1, out, "before-commit", tmp_path / "h1") as first, \
             paused(2, out, "before-commit", tmp_path / "h2") as second:
         # both have computed and written their whole sets; now both commit at once
-        with open(tmp_path / "h1" / "go", "w"), open(tmp_path / "h2" / "go", "w"):
-            pass
+        release(tmp_path / "h1", first)
+        release(tmp_path / "h2", second)
         assert first.wait(timeout=120) == 0 and second.wait(timeout=120) == 0
     assert which_set(out, reference_sets) in (1, 2)
     assert _leftovers(out) == []

@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import fcntl
 import json
 import os
 import shutil
 import signal
 import struct
 import tempfile
+import threading
 import warnings
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
@@ -34,6 +34,11 @@ from PIL import Image, ImageOps, UnidentifiedImageError
 
 from .resources import check_pixels
 from .validation import FuraoError
+
+try:  # POSIX advisory locks; without them (Windows) sets are still written whole, but
+    import fcntl  # concurrent runs and stale-file cleanup are not coordinated
+except ImportError:  # pragma: no cover - not POSIX
+    fcntl = None  # type: ignore[assignment]
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 TIFF_SIGNATURES = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
@@ -103,7 +108,11 @@ def _read_tiff(p: Path, limit: int | None) -> np.ndarray:
 
 
 def _read_exr(p: Path, limit: int | None) -> np.ndarray:
-    import OpenEXR
+    try:
+        import OpenEXR
+    except ImportError:
+        raise FuraoError(f"cannot read image {p}: reading OpenEXR files needs the OpenEXR "
+                         "package (pip install OpenEXR)") from None
 
     with OpenEXR.File(str(p), header_only=True) as f:
         (x0, y0), (x1, y1) = f.header()["dataWindow"]
@@ -216,8 +225,16 @@ def _file_mode() -> int:
     return 0o666 & ~_umask()
 
 
+def _lock(fd: int) -> None:
+    """Wait for an exclusive lock on ``fd`` (released when the process dies)."""
+    if fcntl is not None:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+
+
 def _try_lock(fd: int) -> bool:
     """Take an exclusive lock on ``fd`` without waiting; False if another process holds it."""
+    if fcntl is None:  # pragma: no cover - not POSIX: never treat a temporary as stale
+        return False
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -236,7 +253,7 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        _lock(fd)
         yield Path(tmp)
         os.chmod(tmp, _file_mode())
         os.replace(tmp, target)
@@ -339,11 +356,18 @@ def _pause(point: str) -> None:
 
 
 def _fsync(path: Path) -> None:
+    """Flush a file to disk (its errors are write errors)."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def _fsync_folder(path: Path) -> None:
+    """Flush a folder's entries where the platform and file system can (best effort)."""
+    with contextlib.suppress(OSError):
+        _fsync(path)
 
 
 def _roll_forward(root: Path, folder: Path) -> None:
@@ -407,13 +431,40 @@ def recover(outdir: str | os.PathLike[str]) -> None:
 def _folder_lock(root: Path) -> Iterator[None]:
     fd = os.open(root / LOCK_NAME, os.O_RDWR | os.O_CREAT, _file_mode())
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        _lock(fd)
         yield
     finally:
         os.close(fd)
 
 
-_DEFERRED = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+_DEFERRED = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGINT", "SIGHUP")
+                  if hasattr(signal, name))
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """Hold back SIGTERM/SIGINT/SIGHUP until the block ends, then deliver them.
+
+    In the main thread the handlers are swapped for one that records the signal (a process
+    signal may land on any thread, so masking one thread would not hold it back); elsewhere
+    Python cannot handle signals at all and nothing is held.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+
+    def record(signum: int, frame: object) -> None:
+        caught.append(signum)
+
+    previous = {sig: signal.signal(sig, record) for sig in _DEFERRED}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
+        for sig in dict.fromkeys(caught):
+            signal.raise_signal(sig)
 
 
 def _commit(root: Path, folder: Path, keys: list[str]) -> list[Path]:
@@ -427,17 +478,14 @@ def _commit(root: Path, folder: Path, keys: list[str]) -> list[Path]:
         f.flush()
         os.fsync(f.fileno())
     os.replace(journal.with_suffix(".tmp"), journal)
-    _fsync(folder)
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, _DEFERRED)
-    try:
+    _fsync_folder(folder)
+    with _signals_held():
         for key in keys:
             (root / key).parent.mkdir(parents=True, exist_ok=True)
             os.replace(folder / key, root / key)
             _pause(f"renamed:{key}")
-        _fsync(root)
+        _fsync_folder(root)
         journal.unlink()
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
     return [root / key for key in keys]
 
 
@@ -449,7 +497,8 @@ def write_output_set(outdir: str | os.PathLike[str],
     to callables that write their file to the temporary path they are given. Every file is
     first written into a private set folder inside ``outdir`` (``.furao-set-*``, same file
     system); then, holding ``outdir/.furao.lock``, a journal naming the set is written and
-    the files are renamed into place, with SIGTERM/SIGINT/SIGHUP held until the last rename.
+    the files are renamed into place, with SIGTERM/SIGINT/SIGHUP held until the last rename
+    (main thread).
 
     So: a failed write (full disk, a writer's error) raises :class:`FuraoError` naming the
     file and leaves the folder as it was; commits into one folder never interleave, so
@@ -467,7 +516,7 @@ def write_output_set(outdir: str | os.PathLike[str],
             clean_stale(root)
             folder = Path(tempfile.mkdtemp(prefix=SET_PREFIX, dir=root))
             owner = os.open(folder / OWNER_NAME, os.O_RDWR | os.O_CREAT, 0o600)
-            fcntl.flock(owner, fcntl.LOCK_EX)
+            _lock(owner)
     except OSError as exc:
         raise FuraoError(f"cannot write into output folder {root}: "
                          f"{exc.strerror or exc}") from None
