@@ -565,6 +565,9 @@ def test_sigma_light_and_phong_bounds(backend: Backend) -> None:
         with pytest.raises(FuraoError) as exc:
             HeightMap.from_sample(16, blur_sigma=sigma)
         assert "blur_sigma" in one_line(exc)
+    with pytest.raises(FuraoError) as exc:
+        backend.blur(np.ones((4, 4), np.float32), 1e-200)
+    assert "sigma" in one_line(exc)
     # σ at the lower bound is the identity (neighbour taps exp(-5e5) = 0)
     hm = HeightMap.from_sample(16, 1, blur_sigma=1e-3)
     out = _render(backend, hm, outputs=("lstar", "lstar_blurred"))

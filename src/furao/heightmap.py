@@ -14,16 +14,11 @@ from typing import Any
 
 import numpy as np
 
-from .backends.base import MAX_SIGMA
+from .backends.base import MAX_SIGMA, MIN_SIGMA
 from .io import read_image
 from .params import EDGES, Edge, check_choice, check_int, check_real
 from .resources import check_pixels
 from .validation import FuraoError, alpha_mask, as_image
-
-#: Smallest non-zero de-shading σ, pixels. Below 0.1 px the blur is already the identity to
-#: float64 precision (the neighbour taps are < 1e-21); below about 1e-154 σ² underflows and
-#: the Gaussian is undefined (0/0), so σ is 0 or at least this.
-MIN_SIGMA = 1e-3
 
 
 def check_sigma(owner: str, value: object) -> float:

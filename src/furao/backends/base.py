@@ -32,6 +32,9 @@ from ..validation import (
 
 #: Largest de-shading σ, pixels (the blur is O(σ) per pixel).
 MAX_SIGMA = 1024.0
+#: Smallest non-zero σ, pixels: below 0.1 px the blur is the identity to float64 precision
+#: anyway, and below about 1e-154 σ² underflows and the Gaussian is undefined (0/0).
+MIN_SIGMA = 1e-3
 
 DeviceArray = Any
 
@@ -244,6 +247,9 @@ class Backend:
              to_numpy: bool = True) -> Any:
         """Separable Gaussian of σ pixels (radius ceil(3σ)); σ = 0 returns the input."""
         sigma = check_real("blur", "sigma", sigma, lo=0.0, hi=MAX_SIGMA)
+        if 0.0 < sigma < MIN_SIGMA:
+            raise FuraoError(f"blur.sigma = {sigma!r} is out of range: must be 0 or "
+                             f">= {MIN_SIGMA:g}")
         check_choice("blur", "edge", edge, _EDGES)
         plane, _ = self._plane("x", x)
         out = plane if sigma == 0.0 else self.impl.blur(plane, gaussian_weights(sigma), edge)
