@@ -58,7 +58,9 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path,
                                                   args: list[str], message: str) -> None:
     (tmp_path / "corrupt.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
     outdir = tmp_path / "out"
-    argv = [a.replace("{tmp}", str(tmp_path)) for a in args] + ["-o", str(outdir), "--size", "16"]
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in args] + ["-o", str(outdir)]
+    if not any(a.startswith("{tmp}") for a in args):  # --size is the built-in fur's
+        argv += ["--size", "16"]
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("furao: error: ") and message in err

@@ -225,7 +225,7 @@ def test_output_folder_problems_are_found_before_computing(
     def no_render(*args: object, **kwargs: object) -> None:
         raise AssertionError("rendered before checking the output folder")
 
-    monkeypatch.setattr("furao.cli.render", no_render)
+    monkeypatch.setattr("furao.pipeline.render", no_render)
     (tmp_path / "file").write_text("x")
     locked = tmp_path / "locked"
     locked.mkdir(mode=0o500)

@@ -1,4 +1,4 @@
-"""Command line: ``furao render | backends``.
+"""Command line: ``furao render | backends | bench``.
 
 Errors in the input print one line (``furao: error: …``) and exit with status 2; ``--debug``
 shows the traceback instead. The output folder is checked before any computing; the files
@@ -9,21 +9,21 @@ SIGTERM ends a run like Ctrl-C (status 143), cleaning up its temporary files.
 from __future__ import annotations
 
 import argparse
+import functools
+import os
 import signal
 import sys
 import traceback
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from types import FrameType
 
-import numpy as np
-
-from . import __version__, backends
+from . import __version__, backends, direction
 from .heightmap import HeightMap
-from .io import check_outdir, png_writer, write_output_set
-from .panel import panel
+from .io import check_outdir
 from .params import EDGES, METHODS, PRECISIONS, PhongComposite, SSAOParams
-from .pipeline import as_display, render
 from .validation import FuraoError
+from .viewer import add_parser as _add_view
 
 
 def _vector(text: str) -> tuple[float, float, float]:
@@ -53,7 +53,9 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     d_ssao, d_phong = SSAOParams(), PhongComposite()
     p = sub.add_parser("render", help="height, AO, albedo and composite maps of a fur image",
                        description="Render the maps of IMAGE (default: the built-in fur).")
-    p.add_argument("image", nargs="?", help="fur photo (PNG/JPEG, 8/16-bit, grey/RGB/RGBA)")
+    p.add_argument("inputs", nargs="*", metavar="IMAGE",
+                   help="fur photos (PNG/JPEG, 8/16-bit, grey/RGB/RGBA), folders of them or "
+                   "glob patterns; none: the built-in fur")
     p.add_argument("-o", "--outdir", default="furao-out", help="output folder [%(default)s]")
     p.add_argument("--backend", help="backend name (see 'furao backends'); default: "
                    "FURAO_BACKEND or the fastest available")
@@ -95,7 +97,111 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--shininess", type=float, default=d_phong.shininess)
     g.add_argument("--light", type=_vector, default=d_phong.light_dir,
                    help="direction to the light, view space x,y,z (y down, -z toward viewer)")
-    p.set_defaults(run=_render)
+    direction.add_arguments(p)
+    _add_batch_options(p)
+    p.set_defaults(run=_render, reparse=functools.partial(_reparse, p))
+
+
+def _maps(text: str) -> tuple[str, ...]:
+    from .maps import MAP_NAMES
+
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    unknown = [n for n in names if n not in MAP_NAMES]
+    if unknown:
+        raise argparse.ArgumentTypeError(f"unknown map(s) {', '.join(unknown)}: use "
+                                         + ", ".join(MAP_NAMES))
+    return names
+
+
+def _add_batch_options(p: argparse.ArgumentParser) -> None:
+    from .batch import FORMATS
+    from .maps import CAVITY_SCALE, DEFAULT_MAPS, MAP_NAMES, NORMAL_Y
+    from .presets import PRESET_NAMES
+
+    g = p.add_argument_group("maps, batch and config (docs/maps.md)")
+    g.add_argument("--outputs", type=_maps, default=DEFAULT_MAPS, metavar="MAP,…",
+                   help=f"maps to write, of {','.join(MAP_NAMES)} [{','.join(DEFAULT_MAPS)}]")
+    g.add_argument("--name", help="file name template with {stem}, {map}, {ext} "
+                   "[{map}.{ext} for one image, {stem}/{map}.{ext} for a batch]")
+    g.add_argument("--format", choices=tuple(FORMATS), default="png",
+                   help="png, or 32-bit float exr / tiff [%(default)s]")
+    g.add_argument("--bit-depth", type=int, choices=(8, 16), default=None,
+                   help="PNG bits per channel [16 for height and normal, and for albedo and "
+                   "composite of a 16-bit input; 8 otherwise]")
+    g.add_argument("--normal-y", choices=NORMAL_Y, default="opengl",
+                   help="normal map green: +Y up (opengl) or down (directx) [%(default)s]")
+    g.add_argument("--cavity-scale", type=float, default=CAVITY_SCALE,
+                   help="cavity map scale σ, px [%(default)s]")
+    g.add_argument("--pack", action="append", metavar="FILE=R:map,G:map,…",
+                   help="pack maps into the channels of one file (repeatable), e.g. "
+                   "orm.png=R:ao,G:cavity,B:height")
+    g.add_argument("--make-tileable", action="store_true",
+                   help="blend the photo's borders so it tiles seamlessly (implies wrap)")
+    g.add_argument("--jobs", type=int, default=1, help="local worker processes [1]")
+    g.add_argument("--cluster", metavar="ADDRESS",
+                   help="bake on a Dask scheduler (tcp://host:8786), or local:N worker "
+                   "processes")
+    g.add_argument("--force", action="store_true",
+                   help="redo images whose outputs are complete and newer than the input")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g.add_argument("--preset", choices=PRESET_NAMES,
+                   help="named AO settings; explicit AO flags override it")
+    g.add_argument("--config", metavar="FILE.toml", help="read options from a TOML file; "
+                   "explicit flags override it")
+    g.add_argument("--save-config", metavar="FILE.toml",
+                   help="write this run's effective options as TOML")
+
+
+def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongComposite) -> int:
+    from .batch import BATCH_NAME, SINGLE_NAME, BakeSettings, find_images, is_batch, run_batch
+    from .maps import parse_pack
+
+    batch = is_batch(args.inputs)
+    sources: list[str | None] = [str(p) for p in find_images(args.inputs)] or [None]
+    settings = BakeSettings(
+        ssao=ssao, phong=phong, blur_sigma=args.sigma, invert=args.invert,
+        normalize=args.normalize, edge=args.edge, make_tileable=args.make_tileable,
+        backend=args.backend, precision=args.precision, maps=args.outputs,
+        packs=tuple(parse_pack(spec) for spec in args.pack or ()),
+        name=args.name or (BATCH_NAME if batch else SINGLE_NAME), format=args.format,
+        bits=args.bit_depth, normal_y=args.normal_y, cavity_scale=args.cavity_scale,
+        sample_size=512 if args.size is None else args.size, sample_seed=args.seed,
+        direction=direction.options_from(args), deshade=args.deshade,
+        deshade_height=args.deshade_height, illumination_sigma=args.illumination_sigma)
+    report = run_batch(sources, settings, args.outdir, jobs=args.jobs, cluster=args.cluster,
+                       force=args.force, progress=batch and not args.no_progress,
+                       catch=batch or args.jobs > 1 or args.cluster is not None)
+    if not batch and report.done:
+        print(report.done[0].report)
+        print("wrote " + ", ".join(report.done[0].files))
+        return 0
+    if not batch and report.failed:
+        raise FuraoError(report.failed[0].error or "failed")
+    print(report.summary())
+    return 1 if report.failed else 0
+
+
+def _reparse(command: argparse.ArgumentParser, parser: argparse.ArgumentParser,
+             argv: Sequence[str] | None, args: argparse.Namespace) -> argparse.Namespace:
+    from .config import reparse
+
+    args = reparse(parser, command, argv, args)
+    args.command_parser = command
+    return args
+
+
+def _check_before_computing(args: argparse.Namespace) -> None:
+    """The output folder, --max-pixels (for every reader, worker and render of this run) and
+    --size with an image, before anything is computed."""
+    from .resources import MAX_PIXELS_ENV, max_pixels
+
+    check_outdir(args.outdir)
+    if args.max_pixels is not None:
+        os.environ[MAX_PIXELS_ENV] = str(max_pixels(args.max_pixels))
+    images = [i for i in args.inputs or () if Path(i).exists()]
+    if args.size is not None and args.model is None and images:
+        raise FuraoError("--size sets the built-in fur's size (or, with --model, the "
+                         "frame); an image is rendered at its own size: resize it first")
 
 
 def _render(args: argparse.Namespace) -> int:
@@ -103,50 +209,35 @@ def _render(args: argparse.Namespace) -> int:
                       height_scale=args.height_scale, bias=args.bias, intensity=args.intensity,
                       power=args.power, blur=args.blur, seed=args.seed)
     phong = PhongComposite(ka=args.ka, kd=args.kd, ks=args.ks, shininess=args.shininess,
-                           light_dir=args.light)
+                           light_dir=args.light, specular=args.specular)
     if args.model is None and args.turntable:
         raise FuraoError("--turntable needs --model")
-    check_outdir(args.outdir)
+    _check_before_computing(args)
+    if args.save_config:
+        from .config import effective_options, save_config
+
+        save_config(args.save_config, effective_options(args.command_parser, args))
+    if args.model is None:
+        return _render_batch(args, ssao, phong)
+    if len(args.inputs) > 1:
+        raise FuraoError("--model renders one image: give one IMAGE")
+    args.image = args.inputs[0] if args.inputs else None
     if args.image is None:
         side = 512 if args.size is None or args.model is not None else args.size
         hm = HeightMap.from_sample(side, args.seed, blur_sigma=args.sigma,
-                                   edge=args.edge or "wrap", max_pixels=args.max_pixels)
+                                   edge=args.edge or "wrap")
         hm = hm.with_options(invert=args.invert, normalize=args.normalize)
     else:
         hm = HeightMap.from_image(args.image, blur_sigma=args.sigma, invert=args.invert,
-                                  normalize=args.normalize, edge=args.edge or "clamp",
-                                  max_pixels=args.max_pixels)
-        if args.size is not None and args.model is None:
-            raise FuraoError("--size sets the built-in fur's size (or, with --model, the "
-                             "frame); an image is rendered at its own size: resize it first")
-    if args.model is not None:
-        from .scene.command import render_model
+                                  normalize=args.normalize, edge=args.edge or "clamp")
+    hm = hm.with_options(direction_options=direction.options_from(args), deshade=args.deshade,
+                         deshade_height=args.deshade_height,
+                         illumination_sigma=args.illumination_sigma)
+    if args.make_tileable:
+        hm = hm.make_tileable()
+    from .scene.command import render_model
 
-        return render_model(args, hm, ssao, phong)
-    result = render(hm, ssao=ssao, phong=phong, backend=args.backend, precision=args.precision,
-                    outputs=("height", "albedo", "ao", "composite"), max_pixels=args.max_pixels)
-    texture = np.asarray(hm.image)
-    texture = texture.astype(np.float64) / (255.0 if texture.dtype == np.uint8 else 65535.0) \
-        if texture.dtype.kind == "u" else texture
-    picture = panel([("texture", texture[..., :3] if texture.shape[2] >= 3 else texture),
-                     ("height (L*)", as_display(result, "height")),
-                     (f"AO ({ssao.method}, N={ssao.samples})", as_display(result, "ao")),
-                     ("composite", as_display(result, "composite"))])
-    maps = {name: as_display(result, name) for name in ("height", "ao", "albedo", "composite")}
-
-    written = write_output_set(args.outdir, {
-        "height.png": png_writer(maps["height"], 16), "ao.png": png_writer(maps["ao"]),
-        "albedo.png": png_writer(maps["albedo"]),
-        "composite.png": png_writer(maps["composite"]), "panel.png": png_writer(picture)})
-    h, w = hm.shape
-    print(f"furao {__version__}: {hm.source}")
-    print(f"backend {result.backend}, {w}×{h} px, {args.precision}")
-    print("timings (ms): " + ", ".join(f"{k} {v * 1e3:.2f}" for k, v in result.timings.items())
-          + f"; total {result.total_seconds * 1e3:.1f} (a backend's first frame includes "
-          "building its kernels; see 'furao bench' for steady-state times)")
-    print(result.plan.explain())
-    print("wrote " + ", ".join(str(p) for p in written))
-    return 0
+    return render_model(args, hm, ssao, phong)
 
 
 def _add_backends(sub: argparse._SubParsersAction) -> None:
@@ -180,6 +271,7 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
 
 
 COMMANDS.append(_add_bench)
+COMMANDS.append(_add_view)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -209,6 +301,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError:  # not the main thread: leave SIGTERM as it is
         previous = None
     try:
+        if hasattr(args, "reparse"):  # --config / --preset layers (furao.config)
+            args = args.reparse(parser, argv, args)
         return int(args.run(args))
     except (FuraoError, ValueError, OSError, MemoryError) as exc:
         if args.debug:

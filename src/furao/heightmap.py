@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 
 from .backends.base import MAX_SIGMA, MIN_SIGMA
+from .deshade import DESHADES
+from .direction import DirectionOptions
 from .io import read_image
 from .params import EDGES, Edge, check_choice, check_int, check_real
 from .resources import check_pixels
@@ -51,6 +53,15 @@ class HeightMap:
     """Float input is linear light (may exceed 1) instead of sRGB-encoded."""
     source: str | None = None
     """Where the image came from (a path), for reports."""
+    direction_options: DirectionOptions = field(default_factory=DirectionOptions)
+    """How the fur direction is estimated and edited (:mod:`furao.direction`)."""
+    deshade: str = "blur"
+    """De-shading: "blur" (albedo from the blurred L*) or "retinex" (the illumination divided
+    out of the albedo; :mod:`furao.deshade`)."""
+    deshade_height: bool = False
+    """With "retinex", take the height from the de-shaded L* too."""
+    illumination_sigma: float = 8.0
+    """Retinex illumination scale s, pixels, > 0 .. 1024 (log Y is smoothed at s/4, s, 4s)."""
     _cache: dict[tuple[str, str], dict[str, Any]] = field(
         default_factory=dict, repr=False, compare=False
     )
@@ -59,7 +70,14 @@ class HeightMap:
         o = "HeightMap"
         object.__setattr__(self, "blur_sigma", check_sigma(o, self.blur_sigma))
         check_choice(o, "edge", self.edge, EDGES)
-        for flag in ("invert", "normalize", "linear"):
+        check_choice(o, "deshade", self.deshade, DESHADES)
+        object.__setattr__(self, "illumination_sigma",
+                           check_real(o, "illumination_sigma", self.illumination_sigma,
+                                      lo=0.0, lo_open=True, hi=MAX_SIGMA))
+        if not isinstance(self.direction_options, DirectionOptions):
+            raise FuraoError(f"{o}.direction_options must be furao.DirectionOptions, got "
+                             f"{type(self.direction_options).__name__}")
+        for flag in ("invert", "normalize", "linear", "deshade_height"):
             if not isinstance(getattr(self, flag), (bool, np.bool_)):
                 raise FuraoError(f"{o}.{flag} = {getattr(self, flag)!r} is out of range: "
                                  "must be True or False")
@@ -130,6 +148,13 @@ class HeightMap:
         """uint8 (H, W), 1 where alpha is 0 (no fur), or None when fully covered."""
         return alpha_mask(self.image)
 
+    @property
+    def direction(self) -> np.ndarray:
+        """The (edited) fur direction field (H, W, 2): angle θ in [0, π), confidence; NumPy."""
+        from .pipeline import render
+
+        return render(self, outputs="direction", backend="numpy").outputs["direction"]
+
     def cache_for(self, backend: str, precision: str) -> dict[str, Any]:
         """The kept texture-space results of one backend (the pipeline fills it)."""
         return self._cache.setdefault((backend, precision), {})
@@ -138,10 +163,18 @@ class HeightMap:
         """Forget every kept texture-space result."""
         self._cache.clear()
 
+    def make_tileable(self, feather: float = 0.5) -> HeightMap:
+        """A copy whose image tiles without visible seams (:func:`furao.tiling.make_tileable`),
+        addressed with ``edge = "wrap"``."""
+        from .tiling import make_tileable
+
+        return self.with_options(image=make_tileable(self.image, feather), edge="wrap")
+
     def with_options(self, **changes: Any) -> HeightMap:
         """A copy with other options (and an empty cache)."""
         fields = {k: getattr(self, k) for k in
-                  ("image", "blur_sigma", "invert", "normalize", "edge", "linear", "source")}
+                  ("image", "blur_sigma", "invert", "normalize", "edge", "linear", "source",
+                   "direction_options", "deshade", "deshade_height", "illumination_sigma")}
         unknown = set(changes) - set(fields)
         if unknown:
             raise FuraoError(f"HeightMap has no option(s) {', '.join(sorted(unknown))}")

@@ -18,10 +18,12 @@ from .validation import FuraoError
 Edge = Literal["clamp", "wrap"]
 Method = Literal["hemisphere", "sao"]
 Precision = Literal["float32", "float64"]
+Specular = Literal["phong", "kajiya-kay"]
 
 EDGES: tuple[str, ...] = ("clamp", "wrap")
 METHODS: tuple[str, ...] = ("hemisphere", "sao")
 PRECISIONS: tuple[str, ...] = ("float32", "float64")
+SPECULARS: tuple[str, ...] = ("phong", "kajiya-kay")
 
 #: Largest kernel any estimator accepts (the converged references use 4096).
 MAX_SAMPLES = 65536
@@ -162,6 +164,14 @@ class SSAOParams:
         _set(self, "blur", check_int(o, "blur", self.blur, lo=0, hi=MAX_BLUR))
         _set(self, "seed", check_int(o, "seed", self.seed, lo=0, hi=2**63 - 1))
 
+    @classmethod
+    def preset(cls, name: str, **overrides: object) -> SSAOParams:
+        """The named settings "draft", "default" or "quality" (:mod:`furao.presets`), with
+        any field overridden."""
+        from .presets import preset_fields
+
+        return cls(**{**preset_fields(name), **overrides})
+
     @property
     def denoises(self) -> bool:
         """Whether the box-denoise pass runs (``blur >= 2``)."""
@@ -190,9 +200,12 @@ class PhongComposite:
     """Linear RGB light colour, each >= 0."""
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """sRGB colour of masked pixels, each in [0, 1]."""
+    specular: Specular = "phong"
+    """"phong", or "kajiya-kay": the highlight along the strand tangent (furao.direction)."""
 
     def __post_init__(self) -> None:
         o = "PhongComposite"
+        check_choice(o, "specular", self.specular, SPECULARS)
         for name in ("ka", "kd", "ks"):
             _set(self, name, check_real(o, name, getattr(self, name), lo=0.0, hi=MAX_PHONG))
         _set(self, "shininess", check_real(o, "shininess", self.shininess, lo=MIN_SHININESS,
@@ -204,6 +217,11 @@ class PhongComposite:
         if max(bg) > 1.0:
             raise _fail(o, "background", self.background, "3 numbers in [0, 1]")
         _set(self, "background", bg)
+
+    @property
+    def strands(self) -> bool:
+        """Whether the Kajiya–Kay strand highlight runs (needs the direction field)."""
+        return self.specular == "kajiya-kay" and self.ks > 0.0
 
     @property
     def needs_ao(self) -> bool:

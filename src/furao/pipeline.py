@@ -11,12 +11,12 @@ from __future__ import annotations
 import time
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from . import backends, holes, resources
+from . import backends, deshade, direction, holes, resources
 from .backends.base import Backend
 from .heightmap import HeightMap
 from .params import PRECISIONS, PhongComposite, SSAOParams, check_choice
@@ -31,13 +31,14 @@ MAX_RELIEF = 1e15
 #: Every output :func:`render` can return.
 OUTPUTS: tuple[str, ...] = (
     "lstar", "height", "lstar_blurred", "albedo", "depth", "normals", "ao", "composite",
+    "direction",
 )
 #: Stages in execution order; the first four are texture space (kept across frames).
 STAGES: tuple[str, ...] = (
-    "upload", "lab", "height", "blur", "albedo", "surface", "ssao", "denoise", "composite",
-    "download",
+    "upload", "lab", "deshade", "height", "blur", "albedo", "direction", "surface", "ssao",
+    "denoise", "composite", "download",
 )
-TEXTURE_STAGES = ("upload", "lab", "height", "blur", "albedo")
+TEXTURE_STAGES = ("upload", "lab", "deshade", "height", "blur", "albedo", "direction")
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,12 @@ class Plan:
     def runs(self, name: str) -> bool:
         """Whether stage ``name`` runs."""
         return any(s.name == name and s.runs for s in self.stages)
+
+    def noting(self, name: str, note: str) -> Plan:
+        """This plan with ``note`` added to the reason of stage ``name``."""
+        stages = tuple(replace(s, reason=f"{s.reason}; {note}") if s.name == name else s
+                       for s in self.stages)
+        return replace(self, stages=stages)
 
     def explain(self) -> str:
         """A readable table: each stage run or skipped, and why."""
@@ -123,13 +130,19 @@ def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
         need |= {"albedo", "normals"}
         if phong.needs_ao:
             need.add("ao")
+        if phong.strands:
+            need.add("direction")
     if "ao" in need:
         need.add("normals")
     if need & {"depth", "normals"}:
         need.add("height")
+    retinex = hm.deshade == "retinex"
     if "albedo" in need:
-        need |= {"lstar_blurred", "ab"}
-    if need & {"height", "lstar_blurred"}:
+        need |= {"ab"} | ({"lstar_deshaded"} if retinex else {"lstar_blurred"})
+    deshaded_height = retinex and hm.deshade_height
+    if deshaded_height and "height" in need:
+        need.add("lstar_deshaded")
+    if need & {"height", "lstar_blurred", "lstar_deshaded", "direction"}:
         need.add("lstar")
 
     stages: list[StagePlan] = []
@@ -158,8 +171,15 @@ def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
     else:
         add("lab", True, "decode + L*, a*, b* (albedo needs a*, b*)" if "ab" in need
             else "decode + L* only (no output needs a*, b*: only Y is computed)")
+    texture("deshade", "lstar_deshaded", "lstar_deshaded" in need,
+            f"multi-scale Retinex: illumination from log Y at σ = {hm.illumination_sigma:g} px"
+            " (×¼, ×1, ×4)"
+            " divided out of " + " and ".join(
+                k for k, on in (("albedo", "albedo" in need),
+                                ("height", deshaded_height and "height" in need)) if on))
     texture("height", "height", "height" in need,
-            "h = L*/100" + (", inverted" if hm.invert else "")
+            ("h = de-shaded L*/100" if deshaded_height else "h = L*/100")
+            + (", inverted" if hm.invert else "")
             + (", min-max normalised" if hm.normalize else ""))
     if "lstar_blurred" in need and hm.blur_sigma == 0.0:
         add("blur", False, "σ = 0 is the identity: blurred L* is L*")
@@ -167,12 +187,25 @@ def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
         taps = gaussian_weights(hm.blur_sigma).size
         texture("blur", "lstar_blurred", "lstar_blurred" in need,
                 f"separable Gaussian σ = {hm.blur_sigma:g} px ({taps} taps, {hm.edge})")
-    texture("albedo", "albedo", "albedo" in need, "Lab(blurred L*, a*, b*) → linear RGB")
+    texture("albedo", "albedo", "albedo" in need,
+            "photo RGB / illumination (Retinex)" if retinex else
+            "Lab(blurred L*, a*, b*) → linear RGB")
+    opts = hm.direction_options
+    texture("direction", "direction", "direction" in need,
+            f"structure tensor of L* (derivative σ {opts.derivative_sigma:g} px, "
+            f"integration σ {opts.sigma:g} px)"
+            + (", edited on the host" if opts.edits else ""))
     surface_needed = bool(need & {"depth", "normals"})
-    add("surface", surface_needed,
-        f"{view.label}: depth and normals, height scale {ssao.height_scale:g}"
-        if surface_needed else f"not needed for {', '.join(wanted)}")
-    if "ao" in need:
+    if surface_needed and "surface" in kept:
+        add("surface", False, "kept from the previous frame (view and height unchanged)")
+    else:
+        add("surface", surface_needed,
+            f"{view.label}: depth and normals, height scale {ssao.height_scale:g}"
+            if surface_needed else f"not needed for {', '.join(wanted)}")
+    if "ao" in need and "ao" in kept:
+        add("ssao", False, "kept from the previous frame (AO inputs unchanged)")
+        add("denoise", False, "kept with the AO")
+    elif "ao" in need:
         add("ssao", True, f"{ssao.method}, N = {ssao.samples}, R = {ssao.radius:g}"
             + (", masked pixels skipped" if hm.mask is not None else ""))
         add("denoise", ssao.denoises,
@@ -187,7 +220,8 @@ def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
     if "composite" in need:
         terms = ["ambient (AO)" if phong.needs_ao else None,
                  "diffuse" if phong.kd > 0 else None,
-                 "specular" if phong.ks > 0 else None]
+                 ("Kajiya–Kay strand specular" if phong.strands else "specular")
+                 if phong.ks > 0 else None]
         add("composite", True, "Phong: " + (" + ".join(t for t in terms if t) or "black")
             + ("" if phong.ks > 0 else " (ks = 0: no specular code)"))
     else:
@@ -271,7 +305,7 @@ def _check_range(hm: HeightMap, plan: Plan, ssao: SSAOParams) -> None:
                          "normals overflow: lower height_scale or radius")
 
 
-def _check_memory(hm: HeightMap, plan: Plan, be: Backend, kept: dict[str, Any],
+def _check_memory(hm: HeightMap, plan: Plan, be: Backend, kept: Iterable[str],
                   max_pixels: int | None) -> None:
     h, w = hm.shape
     resources.check_pixels("the image", h, w, max_pixels)
@@ -283,12 +317,15 @@ def _check_memory(hm: HeightMap, plan: Plan, be: Backend, kept: dict[str, Any],
 def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite | None = None,
            outputs: Iterable[str] | str = ("ao", "composite"), backend: str | Backend | None = None,
            precision: str = "float32", view: View | None = None,
-           to_numpy: bool = True, max_pixels: int | None = None) -> RenderResult:
+           to_numpy: bool = True, screen: dict[str, Any] | None = None,
+           max_pixels: int | None = None) -> RenderResult:
     """Run the stages ``outputs`` need on one backend; return outputs, timings and the plan.
 
     ``backend``: a name (see :func:`furao.backends.get`), a Backend, or None for
     FURAO_BACKEND / the fastest available. ``view``: the texture view (default) or a scene
     view from :mod:`furao.scene`. Outputs are NumPy arrays unless ``to_numpy=False``.
+    ``screen``: a dict that keeps this frame's "surface" and "ao" for the next call (an
+    interactive viewer's); the caller removes an entry when its inputs change.
     Before computing, the image is checked against ``max_pixels`` (see
     :mod:`furao.resources`), the plan's peak memory against what is available, and the
     relief against float32's range; each refusal is a one-line :class:`FuraoError`.
@@ -305,36 +342,21 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
         raise FuraoError(f"to_numpy must be True or False, got {to_numpy!r}")
     view = _check_view(view)
     be = _backend_for(backend, precision)
+    if phong.strands and not isinstance(view, TextureView):
+        raise FuraoError("specular='kajiya-kay' needs the texture view: the direction field is "
+                         "in texture space and has no mapping to a model's screen yet")
     kept = hm.cache_for(be.name, be.precision)
-    plan = make_plan(hm, outputs, ssao, phong, be.name, view, kept)
+    screen = {} if screen is None else screen
+    if "surface" not in screen:
+        screen.pop("ao", None)  # AO is of its surface
+    plan = make_plan(hm, outputs, ssao, phong, be.name, view, set(kept) | set(screen))
     _check_range(hm, plan, ssao)
-    _check_memory(hm, plan, be, kept, max_pixels)
+    _check_memory(hm, plan, be, set(kept) | set(screen), max_pixels)
     clock = _Clock(be)
     frame = _Frame(kept=kept)
-    _texture_stages(hm, plan, be, clock, kept)
-    _screen_stages(hm, plan, be, clock, frame, view, ssao, phong)
-    surface = frame.surface
-    results: dict[str, Any] = {}
-    with clock.stage("download"):
-        for name in plan.outputs:
-            if name in ("depth", "normals"):
-                assert surface is not None
-                value = surface.depth if name == "depth" else surface.normals
-            elif name in frame.screen:
-                value = frame.screen[name]
-            else:
-                value = kept[name]
-            results[name] = be.impl.to_numpy(value) if to_numpy else value
-    if not to_numpy:
-        clock.seconds.pop("download", None)
-    return RenderResult(outputs=results, timings=clock.seconds, plan=plan, backend=be.name)
-
-
-def _texture_stages(hm: HeightMap, plan: Plan, be: Backend, clock: _Clock,
-                    kept: dict[str, Any]) -> None:
-    """Upload, L*a*b*, height, blur, albedo: the results kept across frames."""
     impl = be.impl
     mask = hm.mask
+
     if plan.runs("upload"):
         with clock.stage("upload"):
             kept["image"] = be.prepare_image(hm.image, linear=hm.linear)
@@ -348,10 +370,15 @@ def _texture_stages(hm: HeightMap, plan: Plan, be: Backend, clock: _Clock,
             kept["lstar"] = lstar
             if ab is not None:
                 kept["ab"] = ab
+    if plan.runs("deshade"):
+        with clock.stage("deshade"):
+            kept["illumination"], kept["lstar_deshaded"] = deshade.retinex_on(
+                be, kept["lstar"], hm.illumination_sigma, hm.edge)
     if plan.runs("height"):
         with clock.stage("height"):
-            kept["height"] = impl.height(kept["lstar"], invert=hm.invert,
-                                         normalize=hm.normalize)
+            source = (kept["lstar_deshaded"] if hm.deshade == "retinex" and hm.deshade_height
+                      else kept["lstar"])
+            kept["height"] = impl.height(source, invert=hm.invert, normalize=hm.normalize)
     if plan.runs("blur"):
         with clock.stage("blur"):
             weights = gaussian_weights(hm.blur_sigma)
@@ -362,39 +389,63 @@ def _texture_stages(hm: HeightMap, plan: Plan, be: Backend, clock: _Clock,
         kept.setdefault("lstar_blurred", kept["lstar"])
     if plan.runs("albedo"):
         with clock.stage("albedo"):
-            kept["albedo"] = impl.albedo(kept["lstar_blurred"], kept["ab"])
-
-
-def _screen_stages(hm: HeightMap, plan: Plan, be: Backend, clock: _Clock, frame: _Frame,
-                   view: View, ssao: SSAOParams, phong: PhongComposite) -> None:
-    """Surface, SSAO, denoise, composite: the per-frame work."""
-    impl, kept = be.impl, frame.kept
+            kept["albedo"] = (
+                deshade.retinex_albedo_on(be, kept["lstar"], kept["ab"], kept["illumination"])
+                if hm.deshade == "retinex" else impl.albedo(kept["lstar_blurred"], kept["ab"]))
+    if plan.runs("direction"):
+        with clock.stage("direction"):
+            kept["direction"] = direction.field_on(be, kept["lstar"], hm.direction_options,
+                                                   hm.edge)
     if plan.runs("surface"):
         with clock.stage("surface"):
             frame.surface = view.surface(be, kept["height"], kept.get("mask"), ssao, hm.edge)
-            mask = hm.mask
-            if mask is not None and isinstance(view, TextureView):
+            if mask is not None and isinstance(view, TextureView):  # holes never occlude
                 frame.surface.depth = holes.open_holes(
                     impl, frame.surface.depth, mask,
                     holes.hole_depth(ssao.height_scale, ssao.radius))
-    surface = frame.surface
+            screen["surface"] = frame.surface
+    surface = frame.surface = frame.surface or screen.get("surface")
     if plan.runs("ssao"):
         assert surface is not None
         with clock.stage("ssao"):
             frame.screen["ao"] = impl.ssao(surface.depth, surface.normals, surface.mask,
                                            surface.camera, ssao, samples_for(ssao), surface.edge)
+        explain = getattr(impl, "explain_ssao", None)  # the backend's kernel choice, if any
+        if explain is not None:
+            plan = plan.noting("ssao", f"{be.name}, " + explain(
+                surface.camera, ssao, surface.edge, surface.mask is not None,
+                tuple(surface.depth.shape[:2])))
         if plan.runs("denoise"):
             with clock.stage("denoise"):
                 frame.screen["ao"] = impl.denoise(frame.screen["ao"], surface.mask, ssao.blur)
+        screen["ao"] = frame.screen["ao"]
+    elif "ao" in plan.needs and "ao" in screen:
+        frame.screen["ao"] = screen["ao"]
     if plan.runs("composite"):
         assert surface is not None
         with clock.stage("composite"):
             albedo = kept["albedo"]
             if surface.to_screen is not None:
                 albedo = surface.to_screen(albedo)
-            frame.screen["composite"] = impl.composite(
-                albedo, frame.screen.get("ao"), surface.normals, surface.depth, surface.mask,
-                surface.camera, phong)
+            args = (albedo, frame.screen.get("ao"), surface.normals, surface.depth,
+                    surface.mask, surface.camera, phong)
+            frame.screen["composite"] = (impl.strand_composite(*args, kept["direction"])
+                                         if phong.strands else impl.composite(*args))
+
+    results: dict[str, Any] = {}
+    with clock.stage("download"):
+        for name in plan.outputs:
+            if name in ("depth", "normals"):
+                assert surface is not None
+                value = surface.depth if name == "depth" else surface.normals
+            elif name in frame.screen:
+                value = frame.screen[name]
+            else:
+                value = kept[name]
+            results[name] = impl.to_numpy(value) if to_numpy else value
+    if not to_numpy:
+        clock.seconds.pop("download", None)
+    return RenderResult(outputs=results, timings=clock.seconds, plan=plan, backend=be.name)
 
 
 def as_display(result: RenderResult, name: str) -> np.ndarray:

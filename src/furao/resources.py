@@ -31,7 +31,8 @@ MEMORY_LIMIT_ENV = "FURAO_MEMORY_LIMIT"
 #: Planes (in working floats) each intermediate holds per pixel.
 PLANES: dict[str, int] = {
     "lstar": 1, "ab": 2, "height": 1, "lstar_blurred": 2, "albedo": 3, "depth": 1,
-    "normals": 3, "ao": 2, "composite": 3,
+    "normals": 3, "ao": 2, "composite": 3, "illumination": 2, "lstar_deshaded": 1,
+    "direction": 3,
 }
 #: NumPy keeps temporaries of about the size of its buffers, plus the colour conversion's.
 NUMPY_FACTOR, NUMPY_EXTRA_BYTES = 2.0, 48

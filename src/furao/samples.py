@@ -38,6 +38,9 @@ class FurSample:
     """True height of the coat, float32 (H, W) in [0, 1] (1 = top of the fur)."""
     albedo: np.ndarray
     """Unshaded strand colour, linear float32 (H, W, 3)."""
+    direction: np.ndarray
+    """True strand angle of the top strand, float32 (H, W) radians in [0, π), counter-
+    clockwise on screen (the :mod:`furao.direction` convention); NaN on the undercoat."""
 
 
 def _segment_distance(px: np.ndarray, py: np.ndarray, a: np.ndarray,
@@ -83,6 +86,7 @@ def fur(size: int | tuple[int, int] = 512, seed: int = 0, *,
         np.sin(2 * math.pi * yy / height * 5)
     top[:] = under
     albedo[:] = PALETTE[4] * 0.8
+    strand_angle = np.full((height, width), np.nan)
 
     roots = rng.random((count, 2)) * (width, height)
     layers = rng.random(count)
@@ -130,6 +134,11 @@ def fur(size: int | tuple[int, int] = 512, seed: int = 0, *,
         top[ty, tx] = z[sel]
         band = 1.0 + 0.55 * np.clip((along[sel] - 0.65) / 0.35, 0.0, 1.0)  # agouti tip
         albedo[ty, tx] = np.clip(PALETTE[shade[i]] * tint[i] * band[:, None], 0.0, 1.0)
+        # the curve's tangent at the painted point (rows point down: y up is −row)
+        slope = 4.0 * (1.0 - 2.0 * along[sel]) * bends[i]
+        tan_x = direction[0] + normal[0] * slope
+        tan_y = direction[1] + normal[1] * slope
+        strand_angle[ty, tx] = np.mod(np.arctan2(-tan_y, tan_x), math.pi)
 
     h = (top - top.min()) / max(top.max() - top.min(), 1e-12)
     # the 'photo': deep fur is darker (occlusion), plus a soft key light from the height slope
@@ -139,4 +148,34 @@ def fur(size: int | tuple[int, int] = 512, seed: int = 0, *,
     lit = albedo * ((0.04 + 0.96 * h ** 1.6) * lambert)[..., None] * 1.5
     image = np.rint(np.clip(colour.srgb_encode(np.clip(lit, 0.0, 1.0)), 0.0, 1.0) * 255)
     return FurSample(image=image.astype(np.uint8), height=h.astype(np.float32),
-                     albedo=albedo.astype(np.float32))
+                     albedo=albedo.astype(np.float32),
+                     direction=strand_angle.astype(np.float32))
+
+
+@dataclass(frozen=True)
+class LitFur:
+    """The built-in fur photographed under a known, uneven illumination (de-shading tests)."""
+
+    image: np.ndarray
+    """sRGB uint8 (H, W, 3): the fur's photo times ``illumination``."""
+    illumination: np.ndarray
+    """The illumination baked in, float64 (H, W): a left-to-right gradient times a soft
+    shadow."""
+    fur: FurSample
+    """The fur without it (its ``albedo`` is the truth a de-shading recovers)."""
+
+
+def lit_fur(size: int | tuple[int, int] = 512, seed: int = 0, *, gradient: float = 0.9,
+            shadow: float = 0.6) -> LitFur:
+    """:func:`fur` under illumination (0.55 + ``gradient``·x/W) · (1 − ``shadow``·g) with g a
+    Gaussian blob (σ = 0.15 of the height) at (0.35 W, 0.6 H): the linear photo is multiplied
+    by it and encoded to 8 bits again."""
+    sample = fur(size, seed)
+    h, w = sample.height.shape
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    u, v = (xs + 0.5) / w, (ys + 0.5) / h
+    blob = np.exp(-((u - 0.35) ** 2 * (w / h) ** 2 + (v - 0.6) ** 2) / (2 * 0.15**2))
+    illum = (0.55 + gradient * u) * (1.0 - shadow * blob)
+    linear = colour.srgb_decode(sample.image.astype(np.float64) / 255.0) * illum[..., None]
+    image = np.rint(np.clip(colour.srgb_encode(np.clip(linear, 0.0, 1.0)), 0.0, 1.0) * 255)
+    return LitFur(image=image.astype(np.uint8), illumination=illum, fur=sample)

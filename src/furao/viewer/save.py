@@ -1,0 +1,106 @@
+"""Save maps and presets from the viewer, into the one folder given with ``-o``.
+
+Maps are the files ``furao render`` writes for the same settings (texture view: the batch
+baker's single-image set, :func:`furao.batch.bake_one`; on a model: composite.png, ao.png,
+normals.png, panel.png), each written atomically by :func:`furao.io.write_output_set`. A
+preset is a ``furao render --config`` file (TOML, :mod:`furao.config`) of the same settings,
+which reproduces the same maps.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..io import write_output_set, write_png
+from ..panel import panel
+from ..pipeline import as_display
+from .session import LiveSession, texture_picture
+from .settings import Settings
+
+#: The preset's file name in the output folder (``furao render --config preset.toml``).
+PRESET_NAME = "preset.toml"
+
+
+@dataclass(frozen=True)
+class Source:
+    """What the viewer was started on, as ``furao render`` options (never from the page)."""
+
+    image: str | None
+    """Absolute path of the texture, or None for the built-in fur."""
+    seed: int
+    size: str | None
+    """--size as given (fur side or model frame), or None."""
+    model: str | None
+    backend: str
+    precision: str
+
+
+def _png(image: np.ndarray, bits: int = 8) -> Callable[[Path], None]:
+    def write(path: Path) -> None:
+        write_png(path, image, bits=bits)
+
+    return write
+
+
+def save_maps(session: LiveSession, settings: Settings, source: Source,
+              outdir: Path) -> list[Path]:
+    """Write the maps ``furao render`` writes for ``settings``."""
+    s = settings
+    if session.model is None:
+        from ..batch import SINGLE_NAME, BakeSettings, bake_one
+
+        bake = BakeSettings(ssao=s.ssao, phong=s.phong, blur_sigma=s.sigma, invert=s.invert,
+                            normalize=s.normalize, edge=s.edge, backend=session.backend.name,
+                            precision=session.backend.precision, name=SINGLE_NAME,
+                            sample_size=session.base.shape[::-1] if source.image is None
+                            else 512, sample_seed=source.seed)
+        outcome = bake_one(source.image, bake, str(outdir), catch=False)
+        return [Path(f) for f in outcome.files]
+    result, hm = session.result(s, ("ao", "normals", "composite"))
+    composite, ao = as_display(result, "composite"), as_display(result, "ao")
+    picture = panel([("texture", texture_picture(hm)),
+                     (f"AO ({s.ssao.method}, N={s.ssao.samples})", ao),
+                     ("composite", composite)])
+    files = {"composite.png": _png(composite), "ao.png": _png(ao),
+             "normals.png": _png(as_display(result, "normals")), "panel.png": _png(picture)}
+    return write_output_set(outdir, files)
+
+
+def render_command(source: Source, settings: Settings, outdir: Path) -> list[str]:
+    """The ``furao render`` arguments that reproduce ``settings``' composite."""
+    s, a, p = settings, settings.ssao, settings.phong
+    args = ["furao", "render"] + ([source.image] if source.image else [])
+    if source.model:
+        args += ["--model", source.model]
+    if source.size:
+        args += ["--size", source.size]
+    args += ["--seed", str(source.seed), "--backend", source.backend,
+             "--precision", source.precision, "--sigma", repr(s.sigma), "--edge", s.edge]
+    args += ["--invert"] if s.invert else []
+    args += ["--normalize"] if s.normalize else []
+    args += ["--method", a.method, "--samples", str(a.samples), "--radius", repr(a.radius),
+             "--height-scale", repr(a.height_scale), "--bias", repr(a.bias),
+             "--intensity", repr(a.intensity), "--power", repr(a.power), "--blur", str(a.blur),
+             "--ka", repr(p.ka), "--kd", repr(p.kd), "--ks", repr(p.ks),
+             "--shininess", repr(p.shininess), "--specular", p.specular,
+             "--light", ",".join(map(repr, p.light_dir)),
+             "-o", str(outdir)]
+    return args
+
+
+def save_preset(source: Source, settings: Settings, outdir: Path) -> Path:
+    """Write ``outdir/preset.toml``: ``furao render --config`` it to render the same maps
+    (a model at its default view: ``furao render`` has no camera options)."""
+    from ..cli import build_parser
+    from ..config import effective_options, save_config
+
+    argv = render_command(source, settings, outdir)[1:]
+    parser = build_parser()
+    args: Any = parser.parse_args(argv)
+    args = args.reparse(parser, argv, args)
+    return save_config(outdir / PRESET_NAME, effective_options(args.command_parser, args))
