@@ -309,12 +309,15 @@ def test_stale_temporaries_are_cleaned_but_live_ones_kept(tmp_path: Path) -> Non
     finally:
         os.close(fd)
     assert _contents(tmp_path) == {k: f"two:{k}" for k in ("a.txt", "b.txt", "sub/c.txt")}
+    # nothing of the mechanism stays in the folder but the set (and the live writer's)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"{io.SET_PREFIX}live", "a.txt",
+                                                          "b.txt", "sub"]
 
 
 def test_output_set_keys_are_checked(tmp_path: Path) -> None:
     for files in ({}, {"../x": lambda p: None}, {"/abs": lambda p: None},
                   {"a/b/c.png": lambda p: None}, {"x.png": "not callable"},
-                  {".furao.lock": lambda p: None}):
+                  {".furao-set-x/a.png": lambda p: None}):
         with pytest.raises(FuraoError):
             io.write_output_set(tmp_path, files)  # type: ignore[arg-type]
     with pytest.raises(FuraoError, match="wrote no file"):

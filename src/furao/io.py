@@ -380,8 +380,6 @@ def read_float_map(path: str | os.PathLike[str]) -> np.ndarray:
 
 #: Temporary set folders inside the output folder: ``.furao-set-XXXXXXXX``.
 SET_PREFIX = ".furao-set-"
-#: The lock serialising commits into one output folder.
-LOCK_NAME = ".furao.lock"
 #: Inside a set folder: held locked by its writer while it lives; the commit journal.
 OWNER_NAME, JOURNAL_NAME = ".owner", ".commit.json"
 #: Test hook: ``POINT:DIR`` pauses the writer at POINT (``before-write``, ``written:KEY``,
@@ -509,7 +507,9 @@ def recover(outdir: str | os.PathLike[str]) -> None:
 
 @contextlib.contextmanager
 def _folder_lock(root: Path) -> Iterator[None]:
-    fd = os.open(root / LOCK_NAME, os.O_RDWR | os.O_CREAT, _file_mode())
+    # the lock is on the folder itself: no file to leave behind, and no window in which two
+    # runs could lock two different lock files
+    fd = os.open(root, os.O_RDONLY)
     try:
         _lock(fd)
         yield
@@ -576,7 +576,7 @@ def write_output_set(outdir: str | os.PathLike[str],
     ``files`` maps names relative to ``outdir`` (at most one sub-folder, e.g. ``"fur/ao.png"``)
     to callables that write their file to the temporary path they are given. Every file is
     first written into a private set folder inside ``outdir`` (``.furao-set-*``, same file
-    system); then, holding ``outdir/.furao.lock``, a journal naming the set is written and
+    system); then, holding a lock on ``outdir`` itself, a journal naming the set is written and
     the files are renamed into place, with SIGTERM/SIGINT/SIGHUP held until the last rename
     (main thread).
 
