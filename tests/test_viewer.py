@@ -128,7 +128,7 @@ def test_a_failed_frame_leaves_nothing_stale(session, monkeypatch):
         raise MemoryError("out of device memory")
 
     monkeypatch.setattr(impl, "ssao", failing)
-    with pytest.raises(MemoryError):
+    with pytest.raises(furao.FuraoError, match="out of memory"):  # made one line by render
         live.result(s1, ("composite",))  # its surface was made before SSAO failed
     monkeypatch.setattr(impl, "ssao", ssao)
     again, _ = live.result(s0, ("composite",))
