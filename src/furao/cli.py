@@ -1,19 +1,26 @@
 """Command line: ``furao render | backends | bench``.
 
 Errors in the input print one line (``furao: error: …``) and exit with status 2; ``--debug``
-shows the traceback instead. Every file is written atomically, after all computing is done.
+shows the traceback instead. The output folder is checked before any computing; the files
+are written as one set (:func:`furao.io.write_output_set`) after all computing is done.
+SIGTERM ends a run like Ctrl-C (status 143), cleaning up its temporary files.
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import os
+import signal
 import sys
 import traceback
 from collections.abc import Callable, Sequence
+from pathlib import Path
+from types import FrameType
 
 from . import __version__, backends, direction
 from .heightmap import HeightMap
+from .io import check_outdir
 from .params import EDGES, METHODS, PRECISIONS, Length, PhongComposite, SSAOParams
 from .validation import FuraoError
 from .viewer import add_parser as _add_view
@@ -66,6 +73,9 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
                    "--model: the frame, WxH (or N for N×N) [960x540]")
     p.add_argument("--seed", type=int, default=d_ssao.seed,
                    help="seed of the built-in fur and of the SSAO samples [%(default)s]")
+    p.add_argument("--max-pixels", type=int, default=None, metavar="N",
+                   help="refuse images above N pixels, checked before decoding [8192×8192; "
+                   "FURAO_MAX_PIXELS]")
     g = p.add_argument_group("3D scene")
     g.add_argument("--model", help="render on a model: sphere, torus, plane or a mesh file "
                    "(OBJ, PLY, STL, glTF/GLB; no UVs → spherical projection)")
@@ -196,6 +206,20 @@ def _reparse(command: argparse.ArgumentParser, parser: argparse.ArgumentParser,
     return args
 
 
+def _check_before_computing(args: argparse.Namespace) -> None:
+    """The output folder, --max-pixels (for every reader, worker and render of this run) and
+    --size with an image, before anything is computed."""
+    from .resources import MAX_PIXELS_ENV, max_pixels
+
+    check_outdir(args.outdir)
+    if args.max_pixels is not None:
+        os.environ[MAX_PIXELS_ENV] = str(max_pixels(args.max_pixels))
+    images = [i for i in args.inputs or () if Path(i).exists()]
+    if args.size is not None and args.model is None and images:
+        raise FuraoError("--size sets the built-in fur's size (or, with --model, the "
+                         "frame); an image is rendered at its own size: resize it first")
+
+
 def _render(args: argparse.Namespace) -> int:
     ssao = SSAOParams(samples=args.samples, radius=args.radius, method=args.method,
                       height_scale=args.height_scale, bias=args.bias, intensity=args.intensity,
@@ -205,6 +229,7 @@ def _render(args: argparse.Namespace) -> int:
                            light_dir=args.light, specular=args.specular)
     if args.model is None and args.turntable:
         raise FuraoError("--turntable needs --model")
+    _check_before_computing(args)
     if args.save_config:
         from .config import effective_options, save_config
 
@@ -276,22 +301,43 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that every ``finally`` (temporary files) runs."""
+
+
+def _terminate(signum: int, frame: FrameType | None) -> None:
+    raise Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = signal.getsignal(signal.SIGTERM)
+    try:
+        signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread: leave SIGTERM as it is
+        previous = None
     try:
         if hasattr(args, "reparse"):  # --config / --preset layers (furao.config)
             args = args.reparse(parser, argv, args)
         return int(args.run(args))
-    except (FuraoError, ValueError, OSError) as exc:
+    except (FuraoError, ValueError, OSError, MemoryError) as exc:
         if args.debug:
             traceback.print_exc()
         else:
-            print(f"furao: error: {exc}", file=sys.stderr)
+            text = str(exc) if not isinstance(exc, MemoryError) else \
+                "out of memory: lower the image size or ask for fewer outputs"
+            print(f"furao: error: {text}", file=sys.stderr)
         return 2
+    except Terminated:
+        print("furao: terminated", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("furao: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

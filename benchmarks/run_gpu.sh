@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# The product's GPU figures in one sitting: the CUDA / NVIDIA-OpenCL test subset, the horizon
+# estimator beside the hemisphere (Warp CUDA and OpenCL on the same GPU, Full HD), the stage
+# table, the mesh frame and the viewer's light drag.
+#
+#   bash benchmarks/run_gpu.sh OUTDIR [STEPS]     (warp-lang and pyopencl importable)
+#
+# STEPS: a comma-separated subset of tests,horizon,table,scene,viewer (default: all), run in
+# that order. Each step has its own time limit so that one slow step cannot take the others
+# with it; logs and JSON results land in OUTDIR. GPU variant studies (kernel experiments,
+# profiles) are benchmarks/experiments/run_gpu.sh.
+set -u
+out=${1:-gpu-results}
+steps=",${2:-tests,horizon,table,scene,viewer},"
+mkdir -p "$out"
+export FURAO_WARP_CACHE=${FURAO_WARP_CACHE:-${TMPDIR:-/tmp}/furao-warp-cache}
+nvidia-smi --query-gpu=name,driver_version,clocks.max.sm,memory.total --format=csv \
+  > "$out/nvidia-smi.csv" 2>&1
+step() {
+  local name=$1 limit=$2 start rc
+  shift 2
+  case $steps in *",$name,"*) ;; *) return 0 ;; esac
+  start=$(date +%s)
+  timeout "$limit" "$@" > "$out/$name.log" 2>&1
+  rc=$?
+  echo "== $name: rc=$rc in $(( $(date +%s) - start )) s"
+  tail -n "${TAIL:-12}" "$out/$name.log"
+}
+step tests 240 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_horizon.py \
+  tests/test_strand.py tests/test_direction.py tests/test_warp.py tests/test_pipeline.py \
+  -k "cuda or nvidia"
+step horizon 240 python3 benchmarks/bench_horizon_gpu.py --warp warp:cuda:0 --opencl nvidia \
+  --out "$out"
+step table 120 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nvidia \
+  --out "$out" --no-progress
+step scene 90 python3 benchmarks/bench_scene.py --gpu --methods horizon,hemisphere --out "$out"
+step viewer 90 python3 benchmarks/bench_viewer.py drag --backend warp:cuda:0 --size 1920x1080 \
+  --client ws --seconds 10 --out "$out"
