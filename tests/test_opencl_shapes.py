@@ -461,8 +461,9 @@ def test_lab_words_several_groups_a_work_item(found, ref, groups: int,
 
 def test_ssao_choice_says_why(found) -> None:
     """One function picks the SSAO kernel and says why: the CPU shape's global kernel, the
-    GPU shape's first tile that fits, a named tile, perspective cameras, far taps."""
-    params = SSAOParams(radius=12.0, samples=16)
+    GPU shape's first tile that fits, a named tile, perspective cameras, far taps, and the
+    horizon estimator's own kernel."""
+    params = SSAOParams(radius=12.0, samples=16, method="hemisphere")
     ortho = Camera.orthographic()
     cpu = ob.OpenCLBackend(found, "float32", kernel_shape="cpu")
     assert cpu.explain_ssao(ortho, params, "clamp", False, (64, 64)).startswith(
@@ -479,3 +480,8 @@ def test_ssao_choice_says_why(found) -> None:
     far = SSAOParams(radius=1000.0, samples=16, method="sao")
     assert gpu.explain_ssao(ortho, far, "clamp", False, (16, 16)).endswith(
         "taps reach far outside the image")
+    horizon = SSAOParams(radius=12.0)
+    assert gpu.explain_ssao(ortho, horizon, "clamp", False, (64, 64)).startswith(
+        "horizon kernel (horizon): padded global-memory depth, 1 pixel(s) a work-item")
+    assert cpu.explain_ssao(persp, horizon, "clamp", False, (64, 64)).startswith(
+        f"horizon kernel (horizon): padded global-memory depth, {cpu.vector_width} pixel(s)")

@@ -88,11 +88,13 @@ def test_settings_apply_builds_the_typed_objects():
     ({"light": [0.3, -0.2, -0.9]}, {"composite"}),
     ({"ka": 0.9, "ks": 0.4, "shininess": 8}, {"composite"}),
     ({"sigma": 4.0}, {"blur", "albedo", "composite"}),
-    ({"radius": 5.0}, {"ssao", "denoise", "composite"}),
-    ({"method": "sao", "samples": 6}, {"ssao", "denoise", "composite"}),
-    ({"height_scale": 10.0}, {"surface", "ssao", "denoise", "composite"}),
-    ({"edge": "clamp"}, {"blur", "albedo", "surface", "ssao", "denoise", "composite"}),
-    ({"invert": True}, {"height", "surface", "ssao", "denoise", "composite"}),
+    ({"radius": 5.0}, {"ssao", "composite"}),
+    ({"slices": 2, "steps": 4}, {"ssao", "composite"}),
+    ({"method": "sao", "samples": 6}, {"ssao", "composite"}),
+    ({"blur": 4}, {"ssao", "denoise", "composite"}),
+    ({"height_scale": 10.0}, {"surface", "ssao", "composite"}),
+    ({"edge": "clamp"}, {"blur", "albedo", "surface", "ssao", "composite"}),
+    ({"invert": True}, {"height", "surface", "ssao", "composite"}),
 ])
 def test_a_change_reruns_only_its_stages(session, changes, stages):
     live, s0, hm = session
@@ -151,7 +153,7 @@ def test_model_orbit_recasts_and_light_does_not():
     assert _ran(lit) == {"composite"}
     s2 = s0.apply({"yaw": 40.0, "zoom": 1.5})
     turned, _ = live.result(s2, ("composite",))
-    assert _ran(turned) == {"surface", "ssao", "denoise", "composite"}
+    assert _ran(turned) == {"surface", "ssao", "composite"}
     scene = Scene.of(mesh, width=48, height=32, fill=0.85 * 1.5,
                      direction=camera_direction(40.0, s0.pitch))
     fresh = furao.render(hm, scene.world_params(s2.ssao, hm.shape), s2.phong, "composite",
@@ -241,7 +243,7 @@ def test_latest_change_wins_and_errors_keep_the_server_running(tmp_path):
         ws.send(json.dumps({"type": "set", "id": 1, "params": {"radius": -3}}))
         error = json.loads(ws.recv(timeout=30))
         assert error == {"type": "error", "id": 1,
-                         "message": "SSAOParams.radius = -3 is out of range: must be > 0"}
+                         "message": "SSAOParams.radius = -3 is out of range: must be > 0 and <= 1e+30"}
         ws.send(json.dumps({"type": "set", "id": 2, "params": {"samples": 96}}))
         for k in range(3, 13):
             ws.send(json.dumps({"type": "set", "id": k,

@@ -572,20 +572,24 @@ def test_kernel_choice_says_why(wb: backends.Backend) -> None:
     """One function picks the SSAO kernel and says why; the plan's explain() prints it."""
     impl = wb.impl
     ortho, persp = Camera.orthographic(), Camera.perspective(30.0, 30.0, 8.0, 8.0)
-    hemi = SSAOParams(radius=12.0, samples=16)
+    hemi = SSAOParams(radius=12.0, samples=16, method="hemisphere")
     assert impl.explain_ssao(ortho, hemi, "clamp", False, (16, 16)).startswith(
         "quad kernel (hemisphere), apron 14:")
     assert "apron" not in impl.explain_ssao(persp, hemi, "clamp", False, (16, 16))
     assert "wrap edges" in impl.explain_ssao(persp, hemi, "wrap", False, (16, 16))
-    big = SSAOParams(radius=60.0, samples=16)
+    big = SSAOParams(radius=60.0, samples=16, method="hemisphere")
     assert impl.explain_ssao(ortho, big, "clamp", False, (16, 16)).startswith("plain kernel")
-    many = SSAOParams(samples=300)
+    many = SSAOParams(samples=300, radius=12.0, method="hemisphere")
     assert impl.ssao_choice(ortho, many, "clamp", False, (16, 16)).name == "tiled"
+    horizon = SSAOParams(radius=12.0)  # the default estimator: one kernel for every camera
+    for camera in (ortho, persp):
+        assert impl.explain_ssao(camera, horizon, "clamp", False, (16, 16)).startswith(
+            "horizon kernel (horizon): one pixel a thread")
 
 
 def test_plan_names_the_kernel_that_ran() -> None:
     hm = furao.HeightMap.from_sample(32)
-    result = furao.render(hm, SSAOParams(radius=4.0, samples=8), outputs=("ao",),
-                          backend="warp:cpu")
+    result = furao.render(hm, SSAOParams(radius=4.0, samples=8, method="hemisphere"),
+                          outputs=("ao",), backend="warp:cpu")
     line = next(ln for ln in result.plan.explain().splitlines() if " ssao " in ln)
     assert "warp:cpu, quad kernel (hemisphere), apron 6:" in line

@@ -222,14 +222,13 @@ def outputs_complete(source: str | None, targets: Iterable[str | os.PathLike[str
 
 
 def _load(source: str | None, settings: BakeSettings) -> HeightMap:
-    common = {"blur_sigma": settings.blur_sigma}
     if source is None:
         hm = HeightMap.from_sample(settings.sample_size, settings.sample_seed,
-                                   edge=settings.edge or "wrap", **common)
+                                   edge=settings.edge or "wrap", blur_sigma=settings.blur_sigma)
         hm = hm.with_options(invert=settings.invert, normalize=settings.normalize)
     else:
         hm = HeightMap.from_image(source, invert=settings.invert, normalize=settings.normalize,
-                                  edge=settings.edge or "clamp", **common)
+                                  edge=settings.edge or "clamp", blur_sigma=settings.blur_sigma)
     hm = hm.with_options(direction_options=settings.direction, deshade=settings.deshade,
                          deshade_height=settings.deshade_height,
                          illumination_sigma=settings.illumination_sigma)

@@ -20,6 +20,7 @@ from typing import Any
 
 from .io import write_bytes
 from .presets import preset_fields
+from .params import Length
 from .validation import FuraoError
 
 if sys.version_info >= (3, 11):
@@ -154,6 +155,8 @@ def effective_options(command: argparse.ArgumentParser,
             continue
         if isinstance(value, tuple):
             value = list(value)
+        elif isinstance(value, Length):  # "4.6875%", read back by the option's parser
+            value = str(value)
         options[dest.replace("_", "-")] = value
     return options
 

@@ -134,7 +134,9 @@ class LiveSession:
     def defaults(self, ssao: SSAOParams | None = None, **options: Any) -> Settings:
         """Settings from the base texture's options (and, on a model, its default camera)."""
         hm = self.base
-        settings = Settings(ssao=ssao or SSAOParams(), sigma=hm.blur_sigma, invert=hm.invert,
+        h, w = hm.shape  # relative lengths → this texture's pixels, which the page shows
+        settings = Settings(ssao=(ssao or SSAOParams()).in_pixels(w, h), sigma=hm.blur_sigma,
+                            invert=hm.invert,
                             normalize=hm.normalize, edge=hm.edge, **options)
         if self.model is not None and "pitch" not in options:
             from ..scene.view import VIEW_DIRECTIONS

@@ -33,8 +33,8 @@ DISPLAYS: tuple[str, ...] = ("composite", "texture", "height", "ao", "albedo", "
 MAX_PITCH = 85.0
 ZOOM_RANGE = (0.3, 3.0)
 
-_SSAO_FIELDS = ("method", "samples", "radius", "height_scale", "bias", "intensity", "power",
-                "blur")
+_SSAO_FIELDS = ("method", "slices", "steps", "samples", "radius", "height_scale", "bias",
+                "intensity", "power", "blur")
 _PHONG_FIELDS = ("ka", "kd", "ks", "shininess", "specular", "light")
 _TEXTURE_FIELDS = ("sigma", "invert", "normalize", "edge")
 _CAMERA_FIELDS = ("yaw", "pitch", "zoom")
@@ -58,10 +58,12 @@ def _flag(name: str, label: str) -> dict[str, Any]:
 CONTROLS: tuple[tuple[str, tuple[dict[str, Any], ...]], ...] = (
     ("ambient occlusion", (
         _choice("method", "estimator", METHODS),
-        _range("samples", "samples N", 1, 256, 1, integer=True),
+        _range("slices", "slices S (horizon)", 1, 32, 1, integer=True),
+        _range("steps", "steps per side M (horizon)", 1, 64, 1, integer=True),
+        _range("samples", "samples N (hemisphere, sao)", 1, 256, 1, integer=True),
         _range("radius", "radius R, px", 0.5, 64.0, 0.5),
         _range("height_scale", "height scale, px", 0.0, 96.0, 0.5),
-        _range("bias", "bias", 0.0, 4.0, 0.05),
+        _range("bias", "bias (hemisphere, sao)", 0.0, 4.0, 0.05),
         _range("intensity", "intensity (sao)", 0.0, 16.0, 0.1),
         _range("power", "power (sao)", 0.1, 4.0, 0.05),
         _range("blur", "denoise box, px", 0, 16, 1, integer=True),
