@@ -1,4 +1,5 @@
-"""Horizon AO (S = 4, M = 8) beside the hemisphere SSAO (N = 64) at Full HD on one GPU.
+"""Horizon AO (the default S = 2, M = 16, and S = 4, M = 8) beside the hemisphere SSAO (N = 64)
+at Full HD on one GPU.
 
 Times the raw SSAO kernel of each preset on Warp (CUDA: a CUDA graph of ``--reps`` launches
 replayed ``--replays`` times, timed with CUDA events; median per launch) and on OpenCL
@@ -43,9 +44,11 @@ def presets(width: int, height: int) -> dict[str, SSAOParams]:
     default = SSAOParams().in_pixels(width, height)
     fixed = dict(radius=12.0, height_scale=24.0)
     return {
-        "horizon S=4 M=8 (default)": default,
+        "horizon S=2 M=16 (default)": default,
+        "horizon S=4 M=8 (default lengths)": replace(default, slices=4, steps=8),
         "hemisphere N=64 (default lengths)": replace(default, method="hemisphere", samples=64),
-        "horizon S=4 M=8, R=12 px": replace(default, **fixed),
+        "horizon S=2 M=16, R=12 px": replace(default, **fixed),
+        "horizon S=4 M=8, R=12 px": replace(default, slices=4, steps=8, **fixed),
         "hemisphere N=64, R=12 px": replace(default, method="hemisphere", samples=64,
                                             **fixed),
     }
@@ -186,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     result: dict[str, Any] = {
         "benchmark": "horizon_gpu", "machine": machine(load0), "size": [args.width, args.height],
         "paper_ssao_ms": PAPER_MS["ssao"], "edge": EDGE,
-        "goal": "horizon S=4 M=8 <= 0.10 ms device time (Warp, H100); OpenCL within 1.5x",
+        "goal": "horizon S=4 M=8 (and the default S=2 M=16) <= 0.10 ms device time (Warp, H100); OpenCL within 1.5x",
         "runs": {name: run_backend(name, image, args, reference) for name in names},
     }
     device = "_".join(r["backend"].get("device", n) for n, r in result["runs"].items())

@@ -35,7 +35,8 @@ def test_api_presets_are_the_table(name: str) -> None:
 def test_unknown_preset_is_an_error() -> None:
     with pytest.raises(FuraoError, match="unknown preset 'best'"):
         SSAOParams.preset("best")
-    assert preset_fields("default")["samples"] == SSAOParams().samples
+    default = SSAOParams()
+    assert all(getattr(default, k) == v for k, v in preset_fields("default").items())
 
 
 def test_cli_preset_then_explicit_flags(tmp_path: Path) -> None:
@@ -43,24 +44,24 @@ def test_cli_preset_then_explicit_flags(tmp_path: Path) -> None:
     assert main(["render", "-o", str(tmp_path / "o"), *FAST, "--preset", "draft",
                  "--save-config", str(saved)]) == 0
     options = _saved(saved)
-    assert (options["preset"], options["method"], options["samples"], options["blur"]) == (
-        "draft", "sao", 8, 0)
+    assert (options["preset"], options["method"], options["slices"], options["steps"],
+            options["blur"]) == ("draft", "horizon", 2, 8, 0)
     assert main(["render", "-o", str(tmp_path / "o"), *FAST, "--preset", "draft",
-                 "--samples", "16", "--save-config", str(saved)]) == 0
-    assert _saved(saved)["samples"] == 16 and _saved(saved)["method"] == "sao"
+                 "--steps", "4", "--save-config", str(saved)]) == 0
+    assert _saved(saved)["steps"] == 4 and _saved(saved)["method"] == "horizon"
 
 
 def test_config_is_read_flags_override_it_and_a_saved_run_replays(tmp_path: Path) -> None:
     config = tmp_path / "bake.toml"
-    config.write_text('preset = "quality"\nsamples = 12\nheight-scale = 10.0\n'
+    config.write_text('preset = "quality"\nslices = 3\nheight-scale = 10.0\n'
                       'outputs = ["ao", "height"]\nlight = [0.1, -0.2, -1.0]\n')
     saved = tmp_path / "effective.toml"
     assert main(["render", "-o", str(tmp_path / "a"), "--backend", "numpy", "--size", "16",
                  "--no-progress", "--config", str(config), "--radius", "6",
                  "--save-config", str(saved)]) == 0
     options = _saved(saved)
-    assert options["method"] == "hemisphere" and options["blur"] == 0  # from the preset
-    assert options["samples"] == 12 and options["height-scale"] == 10.0  # the file's keys
+    assert options["method"] == "horizon" and options["steps"] == 16  # from the preset
+    assert options["slices"] == 3 and options["height-scale"] == 10.0  # the file's keys
     assert options["radius"] == 6.0  # the flag
     assert options["outputs"] == ["ao", "height"]
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["ao.png", "height.png"]
@@ -96,13 +97,16 @@ def test_missing_config_file(tmp_path: Path, capsys: pytest.CaptureFixture[str])
 
 
 def test_preset_table_reads_bench_error_rows() -> None:
-    rows = [{"backend": "numpy", "method": f["method"], "samples": f["samples"],
-             "blur": f["blur"], "reference_rmse": 0.25 + i, "reference_corr": 0.5,
-             "time_ms": 2.0} for i, f in enumerate(p.fields for p in PRESETS.values())]
-    table = table_markdown({"rows": rows[1:], "config": {"size": 64}}, "numpy")
+    rows = [{"backend": "numpy", "radius": radius, **f, "rmse_mean": 0.25 + i,
+             "rmse_std": 0.01, "ms_per_mp": 2.0}
+            for radius in (12.0, 24.0)
+            for i, f in enumerate(p.fields for p in PRESETS.values())]
+    rows.append({**rows[1], "backend": "opencl:pocl", "rmse_mean": 9.0})  # another backend
+    table = table_markdown({"rows": rows[1:]}, "numpy")
     lines = table.splitlines()
-    assert "ms at 64²" in lines[0] and len(lines) == 2 + len(PRESETS)
-    assert "not measured" in lines[2] and "| 1.2500 |" in lines[3]
+    assert "RMSE, R = 12 px" in lines[0] and len(lines) == 2 + len(PRESETS)
+    assert "not measured" in lines[2] and "| 0.2500 ± 0.0100 |" in lines[2]  # R = 24 only
+    assert "| 1.2500 ± 0.0100 |" in lines[3] and "9.0000" not in table
 
 
 def test_preset_table_is_rewritten_between_its_markers(tmp_path: Path) -> None:

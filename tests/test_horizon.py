@@ -259,7 +259,7 @@ def test_default_lengths_follow_the_texture() -> None:
     plan = furao.render(hm_small, outputs=("ao",), backend="numpy").plan
     ssao = next(s for s in plan.stages if s.name == "ssao")
     want = furao.SSAOParams().in_pixels(48, 48).radius
-    assert f"R = {want:g}" in ssao.reason and "horizon, S = 4, M = 8" in ssao.reason
+    assert f"R = {want:g}" in ssao.reason and "horizon, S = 2, M = 16" in ssao.reason
 
 
 def _upscaled(image: np.ndarray, factor: int) -> np.ndarray:

@@ -245,9 +245,9 @@ class SSAOParams:
     """Box-denoise footprint b in pixels, 0 .. 64; 0 and 1 skip the pass."""
     seed: int = 0
     """Seed of the host-made samples and per-pixel rotations / jitter, >= 0."""
-    slices: int = 4
+    slices: int = 2
     """Horizon: slices S (screen directions over a half turn), 1 .. 256."""
-    steps: int = 8
+    steps: int = 16
     """Horizon: depth taps M per side of each slice, 1 .. 1024 (N = 2·S·M taps a pixel)."""
 
     def __post_init__(self) -> None:
@@ -290,7 +290,7 @@ class SSAOParams:
 
     @property
     def label(self) -> str:
-        """The estimator and its size, e.g. "horizon, S = 4, M = 8" or "sao, N = 64"."""
+        """The estimator and its size, e.g. "horizon, S = 2, M = 16" or "sao, N = 64"."""
         if self.method == "horizon":
             return f"horizon, S = {self.slices}, M = {self.steps}"
         return f"{self.method}, N = {self.samples}"

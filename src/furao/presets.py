@@ -31,13 +31,16 @@ class Preset:
 
 
 PRESETS: Mapping[str, Preset] = MappingProxyType({
-    "draft": Preset("draft", "fast previews: SAO with 8 samples, no denoise",
-                    MappingProxyType({"method": "sao", "samples": 8, "blur": 0})),
-    "default": Preset("default", "the library's defaults: hemisphere, 64 samples, 4×4 denoise",
-                      MappingProxyType({"method": "hemisphere", "samples": 64, "blur": 4})),
-    "quality": Preset("quality", "final bakes: hemisphere with 128 samples, no denoise (the "
-                      "lowest error against the reference AO of the measured presets)",
-                      MappingProxyType({"method": "hemisphere", "samples": 128, "blur": 0})),
+    "draft": Preset("draft", "fast previews: horizon, 2 slices × 8 steps a side (32 taps)",
+                    MappingProxyType({"method": "horizon", "slices": 2, "steps": 8,
+                                      "blur": 0})),
+    "default": Preset("default", "the library's defaults: horizon, 2 slices × 16 steps a side "
+                      "(64 taps), no denoise",
+                      MappingProxyType({"method": "horizon", "slices": 2, "steps": 16,
+                                        "blur": 0})),
+    "quality": Preset("quality", "final bakes: horizon, 4 slices × 16 steps a side (128 taps)",
+                      MappingProxyType({"method": "horizon", "slices": 4, "steps": 16,
+                                        "blur": 0})),
 })
 PRESET_NAMES: tuple[str, ...] = tuple(PRESETS)
 
@@ -49,31 +52,42 @@ def preset_fields(name: str) -> dict[str, Any]:
     return dict(PRESETS[name].fields)
 
 
-def measured(rows: list[dict[str, Any]], backend: str) -> dict[str, dict[str, Any] | None]:
-    """Each preset's row of a ``furao bench error`` result on ``backend`` (None if absent)."""
-    found: dict[str, dict[str, Any] | None] = {}
-    for name, preset in PRESETS.items():
-        f = preset.fields
-        found[name] = next((r for r in rows if r.get("backend") == backend
-                            and r.get("method") == f["method"]
-                            and r.get("samples") == f["samples"]
-                            and r.get("blur") == f["blur"]), None)
-    return found
+#: Radii (pixels) of the preset table: the defaults' lengths on the benchmark's 256² fur (12 px)
+#: and on a 512² texture (24 px).
+TABLE_RADII: tuple[float, ...] = (12.0, 24.0)
+
+
+def _matches(row: Mapping[str, Any], fields: Mapping[str, Any]) -> bool:
+    return all(row.get(k) == v for k, v in fields.items()
+               if k in ("method", "slices", "steps", "samples", "blur"))
+
+
+def measured(rows: list[dict[str, Any]], backend: str,
+             radius: float) -> dict[str, dict[str, Any] | None]:
+    """Each preset's row of a ``furao bench error`` result on ``backend`` at ``radius`` px
+    (None if absent)."""
+    return {name: next((r for r in rows if r.get("backend") == backend
+                        and r.get("radius") == radius and _matches(r, preset.fields)), None)
+            for name, preset in PRESETS.items()}
 
 
 def table_markdown(result: Mapping[str, Any], backend: str = "opencl:pocl") -> str:
-    """The preset table (settings, error against the reference AO, time) as Markdown."""
-    rows = measured(list(result.get("rows", [])), backend)
-    size = result.get("config", {}).get("size", "?")
-    lines = [f"| preset | settings | RMSE vs reference AO | corr. | ms at {size}² "
-             f"({backend}) |", "|---|---|---|---|---|"]
-    for name, row in rows.items():
-        settings = ", ".join(f"{k}={v}" for k, v in PRESETS[name].fields.items())
-        if row is None:
-            lines.append(f"| {name} | {settings} | not measured | | |")
-            continue
-        lines.append(f"| {name} | {settings} | {row['reference_rmse']:.4f} | "
-                     f"{row['reference_corr']:.3f} | {row['time_ms']:.2f} |")
+    """The preset table (settings; RMSE against the reference AO, mean ± spread over seeds,
+    and time at each of :data:`TABLE_RADII`) as Markdown."""
+    rows = list(result.get("rows", []))
+    found = {radius: measured(rows, backend, radius) for radius in TABLE_RADII}
+    head = " | ".join(f"RMSE, R = {r:g} px | ms/MP, R = {r:g} px" for r in TABLE_RADII)
+    lines = [f"| preset | settings | {head} |",
+             "|---|---|" + "---|---|" * len(TABLE_RADII)]
+    for name, preset in PRESETS.items():
+        settings = ", ".join(f"{k}={v}" for k, v in preset.fields.items())
+        cells = []
+        for radius in TABLE_RADII:
+            row = found[radius][name]
+            cells += (["not measured", ""] if row is None else
+                      [f"{row['rmse_mean']:.4f} ± {row['rmse_std']:.4f}",
+                       f"{row['ms_per_mp']:.0f}"])
+        lines.append(f"| {name} | {settings} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
