@@ -189,7 +189,8 @@ def main(argv: list[str] | None = None) -> int:
     result: dict[str, Any] = {
         "benchmark": "horizon_gpu", "machine": machine(load0), "size": [args.width, args.height],
         "paper_ssao_ms": PAPER_MS["ssao"], "edge": EDGE,
-        "goal": "horizon S=4 M=8 (and the default S=2 M=16) <= 0.10 ms device time (Warp, H100); OpenCL within 1.5x",
+        "goal": "horizon S=4 M=8 (and the default S=2 M=16) <= 0.10 ms device time "
+                "(Warp, H100); OpenCL within 1.5x",
         "runs": {name: run_backend(name, image, args, reference) for name in names},
     }
     device = "_".join(r["backend"].get("device", n) for n, r in result["runs"].items())

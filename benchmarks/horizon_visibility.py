@@ -107,7 +107,7 @@ def write_figure(rows: list[tuple[str, str, furao.HeightMap, dict[str, np.ndarra
         texture = np.asarray(hm.image)[..., :3].astype(np.float64) / 255.0
         tiles = [(name, texture), ("height = L*/100", entries[0][1]["height"])]
         for label, maps, _ in entries:
-            short = label.split(",")[0].replace("default (horizon)", "horizon S=4 M=8")
+            short = label.split(",")[0].replace("default (horizon)", "horizon S=2 M=16")
             tiles += [(f"AO {short}", maps["ao"]), (f"composite {short}", maps["composite"])]
         strips.append(panel(tiles, tile_width=300))
     width = max(s.shape[1] for s in strips)

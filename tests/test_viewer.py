@@ -243,7 +243,8 @@ def test_latest_change_wins_and_errors_keep_the_server_running(tmp_path):
         ws.send(json.dumps({"type": "set", "id": 1, "params": {"radius": -3}}))
         error = json.loads(ws.recv(timeout=30))
         assert error == {"type": "error", "id": 1,
-                         "message": "SSAOParams.radius = -3 is out of range: must be > 0 and <= 1e+30"}
+                         "message": "SSAOParams.radius = -3 is out of range: "
+                                    "must be > 0 and <= 1e+30"}
         ws.send(json.dumps({"type": "set", "id": 2, "params": {"samples": 96}}))
         for k in range(3, 13):
             ws.send(json.dumps({"type": "set", "id": k,

@@ -19,8 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from .io import write_bytes
-from .presets import preset_fields
 from .params import Length
+from .presets import preset_fields
 from .validation import FuraoError
 
 if sys.version_info >= (3, 11):
