@@ -540,8 +540,14 @@ def test_overflowing_parameters_are_refused_before_computing(backend: Backend) -
     from furao import HeightMap
 
     hm = HeightMap.from_sample(16, 1)
-    for params in (SSAOParams(samples=4, height_scale=1e39), SSAOParams(samples=4, radius=1e20),
-                   SSAOParams(samples=4, height_scale=2e15, method="sao")):
+    for kw in ({"height_scale": 1e39}, {"height_scale": 2e15, "method": "sao"}):
+        with pytest.raises(FuraoError, match="SSAOParams.height_scale") as exc:
+            SSAOParams(samples=4, **kw)  # type: ignore[arg-type]
+        one_line(exc)
+    # within SSAOParams' own bounds, the relief (height scale × largest height + radius) is
+    # checked against float32 before computing
+    for params in (SSAOParams(samples=4, radius=1e20),
+                   SSAOParams(samples=4, height_scale=9e14, radius=2e14, method="sao")):
         with pytest.raises(FuraoError) as exc:
             _render(backend, hm, ssao=params)
         assert "float32" in one_line(exc) and "height_scale" in str(exc.value)
