@@ -18,7 +18,27 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     import colour  # noqa: F401
 
-BACKENDS = backends.available()
+def _test_backends() -> list[str]:
+    """The available backends, with one OpenCL device per CPU: a second CPU implementation
+    (e.g. pip's PoCL beside the system's, both on this processor) runs the same kernels on
+    the same hardware, so it is left out of the default run
+    (FURAO_TEST_ALL_DEVICES=1 keeps every device)."""
+    infos = {i.name: i for i in backends.describe() if i.available}
+    names = backends.available()
+    if os.environ.get("FURAO_TEST_ALL_DEVICES"):
+        return names
+    kept: list[str] = []
+    cpu_seen = False
+    for name in names:
+        cpu = name.startswith("opencl") and "| cpu" in infos[name].description
+        if cpu and cpu_seen:
+            continue
+        cpu_seen = cpu_seen or cpu
+        kept.append(name)
+    return kept
+
+
+BACKENDS = _test_backends()
 #: PoCL again with the OpenCL GPU kernel shape forced, so that the kernels GPUs run are held
 #: to the same suite on any machine.
 GPU_SHAPE_ON_POCL = "opencl:pocl[gpu shape]"
