@@ -12,20 +12,7 @@
 set -u
 out=${1:-gpu-results}
 steps=",${2:-tests,horizon,table,scene,viewer},"
-mkdir -p "$out"
-export FURAO_WARP_CACHE=${FURAO_WARP_CACHE:-${TMPDIR:-/tmp}/furao-warp-cache}
-nvidia-smi --query-gpu=name,driver_version,clocks.max.sm,memory.total --format=csv \
-  > "$out/nvidia-smi.csv" 2>&1
-step() {
-  local name=$1 limit=$2 start rc
-  shift 2
-  case $steps in *",$name,"*) ;; *) return 0 ;; esac
-  start=$(date +%s)
-  timeout "$limit" "$@" > "$out/$name.log" 2>&1
-  rc=$?
-  echo "== $name: rc=$rc in $(( $(date +%s) - start )) s"
-  tail -n "${TAIL:-12}" "$out/$name.log"
-}
+. "$(dirname "$0")/gpu_steps.sh"
 step tests 240 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_horizon.py \
   tests/test_strand.py tests/test_direction.py tests/test_warp.py tests/test_pipeline.py \
   -k "cuda or nvidia"

@@ -17,20 +17,7 @@
 set -u
 out=${1:-gpu-results}
 steps=",${2:-warp,opencl,table,tests,scene},"
-mkdir -p "$out"
-export FURAO_WARP_CACHE=${FURAO_WARP_CACHE:-${TMPDIR:-/tmp}/furao-warp-cache}
-nvidia-smi --query-gpu=name,driver_version,clocks.max.sm,memory.total --format=csv \
-  > "$out/nvidia-smi.csv" 2>&1
-step() {
-  local name=$1 limit=$2 start rc
-  shift 2
-  case $steps in *",$name,"*) ;; *) return 0 ;; esac
-  start=$(date +%s)
-  timeout "$limit" "$@" > "$out/$name.log" 2>&1
-  rc=$?
-  echo "== $name: rc=$rc in $(( $(date +%s) - start )) s"
-  tail -n "${TAIL:-12}" "$out/$name.log"
-}
+. "$(dirname "$0")/../gpu_steps.sh"
 step warp 240 python3 benchmarks/experiments/bench_warp_gpu.py --device warp:cuda:0 --out "$out"
 step opencl 150 python3 benchmarks/experiments/bench_opencl_gpu.py --device nvidia --peer warp:cuda:0 \
   --out "$out"
