@@ -483,5 +483,44 @@ def test_ssao_choice_says_why(found) -> None:
     horizon = SSAOParams(radius=12.0)
     assert gpu.explain_ssao(ortho, horizon, "clamp", False, (64, 64)).startswith(
         "horizon kernel (horizon): padded global-memory depth, 1 pixel(s) a work-item")
-    assert cpu.explain_ssao(persp, horizon, "clamp", False, (64, 64)).startswith(
-        f"horizon kernel (horizon): padded global-memory depth, {cpu.vector_width} pixel(s)")
+    vw = cpu.vector_width
+    assert cpu.explain_ssao(persp, horizon, "clamp", False, (64, 64)) == (
+        f"horizon kernel (horizon): perspective camera, {vw} pixels a work-item")
+    assert cpu.explain_ssao(ortho, horizon, "clamp", False, (64, 64)) == (
+        f"horizon-classes kernel (horizon): CPU shape, orthographic: {vw} pixels of one "
+        "jitter class a work-item, contiguous taps")
+    tiny = SSAOParams(radius=0.5)
+    assert "screen radius below a pixel" in cpu.explain_ssao(ortho, tiny, "clamp", False,
+                                                             (64, 64))
+    assert "taps reach beyond the image's size" in cpu.explain_ssao(ortho, horizon, "clamp",
+                                                                    False, (8, 8))
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+@pytest.mark.parametrize("shape", [(37, 23), (1, 1), (5, 70), (8, 30), (40, 33)])
+def test_horizon_jitter_class_kernel(found, ref, precision: str, shape) -> None:
+    """The CPU shape's orthographic horizon kernel (pixels of one jitter class a work-item,
+    taps from the depth split into column classes) against NumPy float64: widths that leave
+    partial blocks, masks, both edges, a pixel size other than 1, several S and M."""
+    if precision == "float64" and not found.fp64:
+        pytest.skip("no float64 on this device")
+    impl = poison_new_buffers(ob.OpenCLBackend(found, precision, kernel_shape="cpu"))
+    if impl.vector_width == 1:
+        pytest.skip("the class kernel needs a vector width above 1")
+    backend, spy = Backend(impl), Spy(impl)
+    h, w = shape
+    depth, normals = ref.texture_surface(_terrain(h, w), 6.0, "clamp")
+    mask = np.zeros(shape, dtype=bool)
+    mask[h // 4: h // 2 + 1, : w // 2 + 1] = True
+    cases = [(Camera.orthographic(), "wrap", None, 4.0, 2, 8),
+             (Camera.orthographic(), "clamp", mask, 6.0, 3, 5),
+             (Camera.orthographic(0.5), "clamp", None, 3.0, 4, 4),
+             (Camera.orthographic(), "wrap", mask, 1.0, 1, 16)]
+    for camera, edge, m, radius, slices, steps in cases:
+        params = SSAOParams(method="horizon", radius=radius, slices=slices, steps=steps)
+        spy.names.clear()
+        got = backend.ssao(depth, normals, params, camera=camera, mask=m, edge=edge)
+        assert_ao_agrees(backend, ref, got, depth, normals, params, camera, m, edge)
+        want = ("horizon_classes" if ob.horizon.class_margin(camera, params) <= max(shape)
+                else "horizon")
+        assert want in spy.names, (shape, params, spy.names)

@@ -270,12 +270,14 @@ class OpenCLBackend(SSAOLaunchers):
     def synchronize(self) -> None:
         self.queue.finish()
 
-    def _table(self, key: tuple[object, ...], make: object) -> cla.Array:
-        """A small host-made table uploaded once (keyed by what it depends on)."""
+    def _table(self, key: tuple[object, ...], make: object,
+               dtype: np.dtype | type | None = None) -> cla.Array:
+        """A small host-made table uploaded once (keyed by what it depends on), as ``dtype``
+        (default: the backend's real type)."""
         table = self._tables.get(key)
         if table is None:
             host = make() if callable(make) else make
-            host = np.ascontiguousarray(host, dtype=self.dtype)
+            host = np.ascontiguousarray(host, dtype=self.dtype if dtype is None else dtype)
             table = cla.to_device(self.queue, host, allocator=self._allocator_for(host.nbytes))
             if len(self._tables) > 64:
                 self._tables.clear()

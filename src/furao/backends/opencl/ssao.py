@@ -20,7 +20,7 @@ from ...params import Camera, SSAOParams
 from ...sampling import SampleSet, samples_for
 from ..options import OPENCL_SSAO_TILES
 from ..ssao_setup import border_margin, constants, sample_rows, tap_reach
-from .horizon import ssao_horizon
+from .horizon import CLASS_PAD_LIMIT, class_margin, ssao_horizon
 
 #: GPU shape: pixel block (and local size) of the tiled SSAO and denoise kernels; 256
 #: work-items, which NVIDIA's OpenCL allows for them (it reports 256 as their largest
@@ -100,9 +100,8 @@ class SSAOLaunchers:
         h, w = shape
         vw = 1 if self._gpu else self.vector_width
         defines = self._ssao_defines(camera, params, masked, edge, vw)
-        if params.method == "horizon":  # its own kernel, one for every camera and shape
-            return SSAOChoice("horizon", self.kernel("horizon", "horizon", *defines),
-                              f"padded global-memory depth, {vw} pixel(s) a work-item", vw=vw)
+        if params.method == "horizon":
+            return self._horizon_choice(camera, params, defines, vw, shape)
         plain = SSAOChoice("global", self.kernel("ssao", "ssao", *defines), "", vw=vw)
         if not self._gpu:
             return dataclasses.replace(plain, why=f"CPU shape, {vw} pixels a work-item")
@@ -134,6 +133,27 @@ class SSAOLaunchers:
                                   table_bytes=table)
         return dataclasses.replace(plain, why="no tile fits local memory")
 
+    def _horizon_choice(self, camera: Camera, params: SSAOParams, defines: list[str], vw: int,
+                        shape: tuple[int, int]) -> SSAOChoice:
+        """The horizon kernel: the jitter-class kernel on the CPU shape with an orthographic
+        camera (where its padded planes stay small), else the plain kernel."""
+        plain = SSAOChoice("horizon", self.kernel("horizon", "horizon", *defines),
+                           f"padded global-memory depth, {vw} pixel(s) a work-item", vw=vw)
+        if self._gpu or vw == 1:
+            return plain
+        if camera.is_perspective:
+            return dataclasses.replace(plain, why=f"perspective camera, {vw} pixels a "
+                                                  "work-item")
+        if params.radius < camera.pixel_size:  # taps that may round onto the pixel itself
+            return dataclasses.replace(plain, why=f"screen radius below a pixel, {vw} pixels "
+                                                  "a work-item")
+        if class_margin(camera, params) > CLASS_PAD_LIMIT * max(shape):
+            return dataclasses.replace(plain, why=f"taps reach beyond the image's size, "
+                                                  f"{vw} pixels a work-item")
+        return SSAOChoice("horizon-classes", self.kernel("horizon", "horizon_classes", *defines),
+                          f"CPU shape, orthographic: {vw} pixels of one jitter class a "
+                          "work-item, contiguous taps", vw=vw)
+
     def explain_ssao(self, camera: Camera, params: SSAOParams, edge: str, masked: bool,
                      shape: tuple[int, int]) -> str:
         """One line naming the SSAO kernel and why, e.g. for ``plan.explain()``."""
@@ -145,7 +165,7 @@ class SSAOLaunchers:
         depth, normals = self._real_array(depth), self._real_array(normals)
         h, w = depth.shape
         choice = self.ssao_choice(camera, params, samples, edge, mask is not None, (h, w))
-        if choice.name == "horizon":
+        if choice.name.startswith("horizon"):
             return ssao_horizon(self, choice, depth, normals, mask, camera, params, samples,
                                 edge)
         key = (samples.method, samples.offsets.tobytes(), samples.rotation.tobytes())
