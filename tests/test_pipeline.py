@@ -107,3 +107,87 @@ def test_float64_precision_runs_on_numpy() -> None:
     hm = HeightMap.from_sample(16)
     res = render(hm, outputs=("ao",), backend="numpy", precision="float64")
     assert res.ao.dtype == np.float64
+
+
+# -- stage times on a device apart from the host ---------------------------------------------
+
+
+class _CountingMarks:
+    """Stage markers that count: marker k is the integer k, k − j markers apart is k − j ms."""
+
+    clock = "test-markers"
+
+    def __init__(self) -> None:
+        self.count = 0
+
+    def mark(self) -> int:
+        self.count += 1
+        return self.count
+
+    def seconds(self, start: int, stop: int) -> float:
+        return (stop - start) * 1e-3
+
+
+def test_stage_markers_replace_the_waits_between_stages() -> None:
+    """A backend with stage markers is waited on once per call, at its end, and the stage
+    times are what its markers say; the outputs are those of the waiting path."""
+    from furao.backends import Backend
+    from furao.backends.numpy_backend import NumpyBackend
+
+    class Marked(NumpyBackend):
+        def __init__(self) -> None:
+            super().__init__("float32")
+            self.marks = _CountingMarks()
+            self.waits = 0
+
+        def stage_marks(self) -> _CountingMarks:
+            return self.marks
+
+        def synchronize(self) -> None:
+            self.waits += 1
+
+    impl = Marked()
+    marked = Backend(impl)
+    hm = HeightMap.from_sample(24)
+    got = render(hm, SSAOParams(radius=4.0, blur=4), outputs=("ao", "composite"),
+                 backend=marked)
+    want = render(HeightMap.from_sample(24), SSAOParams(radius=4.0, blur=4),
+                  outputs=("ao", "composite"), backend="numpy")
+    assert impl.waits == 1
+    ran = [s.name for s in got.plan.stages if s.runs]
+    assert list(got.timings) == ran
+    assert all(v == pytest.approx(1e-3) for v in got.timings.values())  # start, stop: 1 apart
+    assert impl.marks.count == 2 * len(ran)
+    for name in ("ao", "composite"):
+        np.testing.assert_array_equal(got.outputs[name], want.outputs[name])
+
+
+def test_opencl_stage_markers_time_every_stage() -> None:
+    """OpenCL's queue markers (used on GPUs) on whatever OpenCL device is here: every stage
+    that ran gets a non-negative device time and the outputs are the waiting path's."""
+    pytest.importorskip("pyopencl")
+    from furao import backends
+
+    if not any(n.startswith("opencl") for n in backends.available()):
+        pytest.skip("no OpenCL device here")
+    be = backends.get("opencl")
+    impl = be.impl
+    if impl.device_clock() is None:
+        pytest.skip("the queue does not profile")
+    hm = HeightMap.from_sample(24)
+    params = SSAOParams(radius=4.0)
+    want = render(hm, params, outputs=("ao", "composite"), backend=be)
+    on_host = impl._on_host
+    impl._on_host = False  # as on a GPU
+    try:
+        assert impl.stage_marks() is not None
+        got = render(HeightMap.from_sample(24), params, outputs=("ao", "composite"),
+                     backend=be)
+    finally:
+        impl._on_host = on_host
+    assert impl.stage_marks() is None or not on_host
+    ran = [s.name for s in got.plan.stages if s.runs]
+    assert list(got.timings) == ran
+    assert all(0.0 <= v < 60.0 for v in got.timings.values())
+    for name in ("ao", "composite"):
+        np.testing.assert_array_equal(got.outputs[name], want.outputs[name])

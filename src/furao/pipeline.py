@@ -12,6 +12,7 @@ import time
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
+from functools import cache
 from typing import Any
 
 import numpy as np
@@ -87,6 +88,9 @@ class RenderResult:
 
     outputs: dict[str, Any]
     timings: dict[str, float]
+    """Seconds per stage that ran: device time between queue markers on a GPU backend (Warp
+    CUDA, OpenCL on a GPU; the call waits once, at its end), host wall time with the device
+    synchronised around the stage elsewhere."""
     plan: Plan
     backend: str
 
@@ -232,19 +236,33 @@ def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
 
 
 class _Clock:
-    """Per-stage wall time, synchronising the device around each stage."""
+    """Per-stage seconds. On a backend with stage markers (a GPU: see
+    :class:`furao.backends.base.StageMarks`) each stage is bracketed by two markers on the
+    device's queue and the call waits once, in :meth:`finish`: the stage times are device
+    times, and the host enqueues the next stage while the device runs this one. Elsewhere
+    the device is synchronised around each stage and the stage times are host wall time."""
 
     def __init__(self, backend: Backend) -> None:
         self.backend = backend
         self.seconds: dict[str, float] = {}
+        marks = getattr(backend.impl, "stage_marks", None)
+        self.marks = marks() if marks is not None else None
+        self._marked: list[tuple[str, Any, Any]] = []
 
     @contextmanager
     def stage(self, name: str) -> Iterator[None]:
+        marks = self.marks
         try:
-            self.backend.impl.synchronize()
-            start = time.perf_counter()
+            if marks is None:
+                self.backend.impl.synchronize()
+                start = time.perf_counter()
+            else:
+                first = marks.mark()
             yield
-            self.backend.impl.synchronize()
+            if marks is None:
+                self.backend.impl.synchronize()
+            else:
+                self._marked.append((name, first, marks.mark()))
         except FuraoError:
             raise
         except Exception as exc:
@@ -252,7 +270,17 @@ class _Clock:
                 raise FuraoError(f"out of memory on {self.backend.name} in the {name} stage: "
                                  "lower the image size or ask for fewer outputs") from None
             raise
-        self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
+        if marks is None:
+            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
+
+    def finish(self) -> dict[str, float]:
+        """Wait for the device (once) and return the seconds of every stage."""
+        if self.marks is not None:
+            self.backend.impl.synchronize()
+            for name, first, last in self._marked:
+                self.seconds[name] = self.seconds.get(name, 0.0) + self.marks.seconds(first, last)
+            self._marked.clear()
+        return self.seconds
 
 
 @dataclass
@@ -314,6 +342,13 @@ def _check_memory(hm: HeightMap, plan: Plan, be: Backend, kept: Iterable[str],
     resources.check_memory(need, be.impl, f"rendering {w}×{h} px on {be.name}")
 
 
+@cache
+def _defaults() -> tuple[SSAOParams, PhongComposite]:
+    """The default parameters, made once (both are frozen; validating them each frame costs
+    more than a small GPU kernel)."""
+    return SSAOParams(), PhongComposite()
+
+
 def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite | None = None,
            outputs: Iterable[str] | str = ("ao", "composite"), backend: str | Backend | None = None,
            precision: str = "float32", view: View | None = None,
@@ -332,8 +367,8 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
     """
     if not isinstance(hm, HeightMap):
         raise FuraoError(f"render needs a furao.HeightMap, got {type(hm).__name__}")
-    ssao = SSAOParams() if ssao is None else ssao
-    phong = PhongComposite() if phong is None else phong
+    ssao = _defaults()[0] if ssao is None else ssao
+    phong = _defaults()[1] if phong is None else phong
     if not isinstance(ssao, SSAOParams):
         raise FuraoError(f"ssao must be furao.SSAOParams, got {type(ssao).__name__}")
     if not isinstance(phong, PhongComposite):
@@ -444,9 +479,10 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
             else:
                 value = kept[name]
             results[name] = impl.to_numpy(value) if to_numpy else value
+    timings = clock.finish()
     if not to_numpy:
-        clock.seconds.pop("download", None)
-    return RenderResult(outputs=results, timings=clock.seconds, plan=plan, backend=be.name)
+        timings.pop("download", None)
+    return RenderResult(outputs=results, timings=timings, plan=plan, backend=be.name)
 
 
 def as_display(result: RenderResult, name: str) -> np.ndarray:

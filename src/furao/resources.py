@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import resource
+import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -110,11 +111,28 @@ def _rlimit_available() -> int | None:
     return min(room) if room else None
 
 
+#: Seconds a reading of the machine's free memory (/proc/meminfo, the cgroup) is reused: a
+#: real-time caller renders a frame every few milliseconds, and reading both files costs
+#: about 0.1 ms, a third of a GPU frame.
+SYSTEM_MEMORY_TTL = 0.25
+_system_reading: tuple[float, tuple[int | None, int | None]] = (-1e9, (None, None))
+
+
+def _system_available() -> tuple[int | None, int | None]:
+    """(MemAvailable, the cgroup's room), re-read at most every :data:`SYSTEM_MEMORY_TTL` s."""
+    global _system_reading
+    now = time.monotonic()
+    when, values = _system_reading
+    if now - when > SYSTEM_MEMORY_TTL:
+        values = (_meminfo_available(), _cgroup_available())
+        _system_reading = (now, values)
+    return values
+
+
 def host_available() -> int | None:
     """Bytes of host memory this process can still use (the smallest of every limit), or None."""
     env = os.environ.get(MEMORY_LIMIT_ENV)
-    found = [v for v in (_meminfo_available(), _cgroup_available(), _rlimit_available())
-             if v is not None]
+    found = [v for v in (*_system_available(), _rlimit_available()) if v is not None]
     if env:
         try:
             found.append(int(float(env)))

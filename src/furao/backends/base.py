@@ -59,6 +59,27 @@ class DeviceClock(Protocol):
         ...
 
 
+class StageMarks(Protocol):
+    """Queue markers that time a pipeline's stages on the device without waiting between them.
+
+    A backend whose device runs apart from the host (a GPU) may offer them through the
+    optional ``stage_marks() -> StageMarks | None`` method; :func:`furao.render` then
+    enqueues a marker before and after each stage and waits once, at the end of the call,
+    instead of synchronising around every stage.
+    """
+
+    clock: str
+    """Name of the clock (e.g. "cuda-events")."""
+
+    def mark(self) -> Any:
+        """Enqueue a marker after the work enqueued so far (does not wait)."""
+        ...
+
+    def seconds(self, start: Any, stop: Any) -> float:
+        """Device seconds between two markers, once the queue has reached ``stop``."""
+        ...
+
+
 @runtime_checkable
 class ComputeBackend(Protocol):
     """What a backend module implements. Inputs are checked; arrays are the backend's own."""
@@ -151,8 +172,9 @@ class ComputeBackend(Protocol):
         ...
 
     # Optional, not part of the checked Protocol: ``device_clock() -> DeviceClock | None``
-    # (see DeviceClock) and ``explain_ssao(camera, params, edge, masked, shape) -> str``
-    # (which SSAO kernel runs and why, for plan.explain()).
+    # (see DeviceClock), ``stage_marks() -> StageMarks | None`` (see StageMarks) and
+    # ``explain_ssao(camera, params, edge, masked, shape) -> str`` (which SSAO kernel runs
+    # and why, for plan.explain()).
 
     def denoise(self, ao: DeviceArray, mask: DeviceArray | None, size: int) -> DeviceArray:
         """size×size box average of A (size >= 2), masked pixels excluded, clamp edges."""

@@ -59,6 +59,22 @@ class OpenCLClock:
         return float(end.profile.end - self._begin.profile.end) * 1e-9
 
 
+class OpenCLMarks:
+    """:class:`furao.backends.base.StageMarks` of an OpenCL queue: markers read from their
+    profiling counters."""
+
+    clock = "opencl-profiling"
+
+    def __init__(self, queue: cl.CommandQueue) -> None:
+        self.queue = queue
+
+    def mark(self) -> cl.Event:
+        return cl.enqueue_marker(self.queue)
+
+    def seconds(self, start: cl.Event, stop: cl.Event) -> float:
+        return float(stop.profile.end - start.profile.end) * 1e-9
+
+
 class OpenCLBackend(SSAOLaunchers):
     """Every SPEC stage as OpenCL C kernels on one device, in ``precision``."""
 
@@ -97,7 +113,8 @@ class OpenCLBackend(SSAOLaunchers):
         double = precision == "float64"
         self.vector_width = vector_width(dev, double)
         """SIMD lanes per work-item of the SSAO kernels (1 on GPUs)."""
-        self.device_cores = int(dev.max_compute_units) if dev.type & cl.device_type.CPU else 1
+        self._on_host = bool(dev.type & cl.device_type.CPU)
+        self.device_cores = int(dev.max_compute_units) if self._on_host else 1
         """Host threads the device keeps busy (CPU devices: its compute units), else 1."""
         base = ["-DREAL_DOUBLE"] if double else []
         if fast_math:
@@ -175,6 +192,14 @@ class OpenCLBackend(SSAOLaunchers):
         if self._clock is None:
             self._clock = OpenCLClock(self)
         return self._clock
+
+    def stage_marks(self) -> OpenCLMarks | None:
+        """Queue markers between the pipeline's stages (see
+        :class:`furao.backends.base.StageMarks`) on a device apart from the host (a GPU)
+        whose queue profiles; None on a CPU device, where the host clock is the device's."""
+        if self.device_clock() is None or self._on_host:
+            return None
+        return OpenCLMarks(self.queue)
 
     @contextmanager
     def record_events(self) -> Iterator[list[cl.Event]]:

@@ -61,6 +61,7 @@ class WarpBackend:
         self._sample_arrays: dict[int, tuple[SampleSet, wp.array, wp.array]] = {}
         self._quad_scratch: dict[tuple[int, int], wp.array] = {}
         self._class_arrays: dict[tuple[Any, ...], tuple[Any, ...]] = {}
+        self._marks: Any = None
 
     def device_clock(self) -> Any:
         """CUDA events on the device's stream (see :class:`furao.backends.base.DeviceClock`),
@@ -70,6 +71,17 @@ class WarpBackend:
         from .clock import CudaClock
 
         return CudaClock(self.wp_device)
+
+    def stage_marks(self) -> Any:
+        """CUDA events between the pipeline's stages (see
+        :class:`furao.backends.base.StageMarks`), or None on the CPU (host clock)."""
+        if not self.is_cuda:
+            return None
+        if self._marks is None:
+            from .clock import CudaMarks
+
+            self._marks = CudaMarks(self.wp_device)
+        return self._marks
 
     # -- data movement -------------------------------------------------------------------
 

@@ -1,4 +1,4 @@
-"""The Warp CUDA device clock: CUDA events recorded on the device's stream."""
+"""The Warp CUDA device clocks: CUDA events recorded on the device's stream."""
 
 from __future__ import annotations
 
@@ -25,3 +25,20 @@ class CudaClock:
     def stop(self) -> float:
         wp.get_stream(self.device).record_event(self._end)
         return float(wp.get_event_elapsed_time(self._begin, self._end)) * 1e-3
+
+
+class CudaMarks:
+    """:class:`furao.backends.base.StageMarks` of CUDA events on one Warp device's stream."""
+
+    clock = "cuda-events"
+
+    def __init__(self, device: Any) -> None:
+        self.device = device
+
+    def mark(self) -> Any:
+        event = wp.Event(device=self.device, enable_timing=True)
+        wp.get_stream(self.device).record_event(event)
+        return event
+
+    def seconds(self, start: Any, stop: Any) -> float:
+        return float(wp.get_event_elapsed_time(start, stop)) * 1e-3
