@@ -1,5 +1,5 @@
 """The horizon AO estimator (SPEC stage 5, "horizon") on OpenCL: the launcher of
-``kernels/horizon.cl`` (the kernel is chosen in :meth:`SSAOLaunchers.ssao_choice`).
+``kernels/horizon.cl`` and ``kernels/horizon_classes.cl`` (the kernel is chosen in :meth:`SSAOLaunchers.ssao_choice`).
 
 Two kernels:
 
@@ -91,7 +91,7 @@ def ssao_horizon(be: SSAOLaunchers, choice: SSAOChoice, depth: cla.Array, normal
         blocks = math.ceil(math.ceil(w / 4) / vw)  # blocks of VW pixels per class
         wq, hp = blocks * vw + pad // 2 + 2, h + 2 * pad
         planes = be._empty((4, hp, wq))
-        be._run(be.kernel("horizon", "pad_planes", *defines), (4 * wq, hp), depth.data,
+        be._run(be.kernel("horizon_classes", "pad_planes", *defines), (4 * wq, hp), depth.data,
                 i(w), i(h), i(pad), i(wq), i(hp), planes.data)
         tables = ("classes", params.radius, params.steps, camera.pixel_size, pad, wq, hp, *key)
         made = lambda part: lambda: class_tables(params, camera, samples, pad, wq,  # noqa: E731

@@ -31,6 +31,9 @@ typedef float8 real8;
 #define VW 1
 #endif
 
+#define HALF_PI_R RL(1.5707963267948966)
+#define QUARTER_PI_R RL(0.7853981633974483)
+
 /* IN_RANGE(cond): the bounds test of the GPU shape, whose global sizes are rounded up to a
  * multiple of an explicit local size; nothing in the CPU shape, whose global sizes are exact
  * (straight-line kernels are what PoCL vectorises across work-items) */
