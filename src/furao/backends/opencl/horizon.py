@@ -1,5 +1,6 @@
-"""The horizon AO estimator (SPEC stage 5, "horizon") on OpenCL: the launcher of
-``kernels/horizon.cl`` and ``kernels/horizon_classes.cl`` (the kernel is chosen in :meth:`SSAOLaunchers.ssao_choice`).
+"""The horizon AO estimator (SPEC stage 5, "horizon") on OpenCL: the launchers of
+``kernels/horizon.cl`` and ``kernels/horizon_classes.cl`` (the kernel is chosen in
+:meth:`SSAOLaunchers.ssao_choice`).
 
 Two kernels:
 

@@ -150,7 +150,8 @@ class SSAOLaunchers:
         if class_margin(camera, params) > CLASS_PAD_LIMIT * max(shape):
             return dataclasses.replace(plain, why=f"taps reach beyond the image's size, "
                                                   f"{vw} pixels a work-item")
-        return SSAOChoice("horizon-classes", self.kernel("horizon_classes", "horizon_classes", *defines),
+        classes = self.kernel("horizon_classes", "horizon_classes", *defines)
+        return SSAOChoice("horizon-classes", classes,
                           f"CPU shape, orthographic: {vw} pixels of one jitter class a "
                           "work-item, contiguous taps", vw=vw)
 
