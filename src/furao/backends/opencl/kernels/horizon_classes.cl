@@ -24,9 +24,9 @@ __kernel void pad_planes(__global const REAL *plane, const int w, const int h, c
         plane[address(j - pad, h) * w + address(i - pad, w)];
 }
 
-/* acos, VW lanes, branch-free: float, the half-angle reduction and a degree-9 odd series of
- * asin (absolute error below 1e-6 rad, vectorised where the library acos is not); double,
- * the library acos */
+/* acos, VW lanes, branch-free (vectorised where the library acos is not): float, the
+ * half-angle reduction and a degree-9 odd series of asin (absolute error below 3e-7 rad in
+ * float32, ulp(π) included); double, the library acos */
 inline realV acos_v(realV x) {
 #ifdef REAL_DOUBLE
     return acos(x);
@@ -45,8 +45,8 @@ inline realV acos_v(realV x) {
 }
 
 /* atan, VW lanes, branch-free: float, the reduction to |x| ≤ 1 by atan x = π/2 − atan(1/x)
- * and a degree-11 odd minimax series (absolute error below 1e-6 rad); double, the library
- * atan */
+ * and an odd polynomial of degree 15 fitted to atan on [0, 1] (absolute error below 2e-7 rad
+ * in float32); double, the library atan */
 inline realV atan_v(realV x) {
 #ifdef REAL_DOUBLE
     return atan(x);
@@ -55,8 +55,13 @@ inline realV atan_v(realV x) {
     const realV big = a > RL(1.0) ? (realV)RL(1.0) : (realV)RL(0.0);
     const realV z = big > RL(0.0) ? RL(1.0) / a : a;
     const realV z2 = z * z;
-    const realV p = ((((RL(-0.0117212) * z2 + RL(0.05265332)) * z2 - RL(0.11643287)) * z2 +
-                      RL(0.19354346)) * z2 - RL(0.33262347)) * z2 + RL(0.99997726);
+    realV p = RL(-0.00405455474) * z2 + RL(0.0218629166);
+    p = p * z2 - RL(0.0559122711);
+    p = p * z2 + RL(0.0964219347);
+    p = p * z2 - RL(0.139086291);
+    p = p * z2 + RL(0.199465662);
+    p = p * z2 - RL(0.333298594);
+    p = p * z2 + RL(0.999999344);
     const realV r = z * p;
     return copysign(big > RL(0.0) ? RL(1.5707963267949) - r : r, x);
 #endif
