@@ -15,7 +15,7 @@ steps=",${2:-tests,horizon,table,scene,viewer},"
 . "$(dirname "$0")/gpu_steps.sh"
 step tests 240 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_horizon.py \
   tests/test_strand.py tests/test_direction.py tests/test_warp.py tests/test_pipeline.py \
-  -k "cuda or nvidia"
+  tests/test_replay.py -k "cuda or nvidia"
 step horizon 240 python3 benchmarks/bench_horizon_gpu.py --warp warp:cuda:0 --opencl nvidia \
   --out "$out"
 step table 120 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nvidia \

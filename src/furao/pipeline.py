@@ -9,15 +9,15 @@ texture skip them (the plan says so).
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable, Iterator
-from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
-from functools import cache
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import AbstractContextManager, contextmanager
+from dataclasses import dataclass, replace
+from functools import cache, partial
 from typing import Any
 
 import numpy as np
 
-from . import backends, deshade, direction, holes, resources
+from . import backends, deshade, direction, holes, replay, resources
 from .backends.base import Backend
 from .heightmap import HeightMap
 from .params import PRECISIONS, PhongComposite, SSAOParams, check_choice
@@ -70,6 +70,11 @@ class Plan:
         """This plan with ``note`` added to the reason of stage ``name``."""
         stages = tuple(replace(s, reason=f"{s.reason}; {note}") if s.name == name else s
                        for s in self.stages)
+        return replace(self, stages=stages)
+
+    def with_reason(self, name: str, reason: str) -> Plan:
+        """This plan with the reason of stage ``name`` replaced by ``reason``."""
+        stages = tuple(replace(s, reason=reason) if s.name == name else s for s in self.stages)
         return replace(self, stages=stages)
 
     def explain(self) -> str:
@@ -283,15 +288,6 @@ class _Clock:
         return self.seconds
 
 
-@dataclass
-class _Frame:
-    """What one render call holds on the device."""
-
-    kept: dict[str, Any]
-    surface: Surface | None = None
-    screen: dict[str, Any] = field(default_factory=dict)
-
-
 def _backend_for(backend: object, precision: object) -> Backend:
     check_choice("render", "precision", precision, PRECISIONS)
     if isinstance(backend, Backend):
@@ -342,6 +338,57 @@ def _check_memory(hm: HeightMap, plan: Plan, be: Backend, kept: Iterable[str],
     resources.check_memory(need, be.impl, f"rendering {w}×{h} px on {be.name}")
 
 
+def _frame_stages(be: Backend, plan: Plan, view: View, mask: np.ndarray | None,
+                  ssao: SSAOParams, phong: PhongComposite, edge: str, held: dict[str, Any],
+                  inputs: dict[str, Any],
+                  stage: Callable[[str], AbstractContextManager[None]],
+                  ) -> tuple[Surface | None, dict[str, Any], Plan]:
+    """The per-frame stages of ``plan`` (surface, SSAO, denoise, composite) from the texture
+    results ``inputs`` ("height", "albedo", "direction", "mask": device arrays or None) and
+    the surface and AO ``held`` from a previous frame; each stage runs inside ``stage(name)``.
+    Returns the surface, the screen-space results ("ao", "composite"; "_new" names those
+    this call made) and the plan with the SSAO kernel's choice noted."""
+    impl = be.impl
+    out: dict[str, Any] = {"_new": set()}
+    surface: Surface | None = None
+    if plan.runs("surface"):
+        with stage("surface"):
+            surface = view.surface(be, inputs["height"], inputs["mask"], ssao, edge)
+            if mask is not None and isinstance(view, TextureView):  # holes never occlude
+                surface.depth = holes.open_holes(impl, surface.depth, mask,
+                                                 holes.hole_depth(ssao.height_scale,
+                                                                  ssao.radius))
+        out["_new"].add("surface")
+    surface = surface or held.get("surface")
+    if plan.runs("ssao"):
+        assert surface is not None
+        with stage("ssao"):
+            out["ao"] = impl.ssao(surface.depth, surface.normals, surface.mask, surface.camera,
+                                  ssao, samples_for(ssao), surface.edge)
+        explain = getattr(impl, "explain_ssao", None)  # the backend's kernel choice, if any
+        if explain is not None:
+            plan = plan.noting("ssao", f"{be.name}, " + explain(
+                surface.camera, ssao, surface.edge, surface.mask is not None,
+                tuple(surface.depth.shape[:2])))
+        if plan.runs("denoise"):
+            with stage("denoise"):
+                out["ao"] = impl.denoise(out["ao"], surface.mask, ssao.blur)
+        out["_new"].add("ao")
+    elif "ao" in plan.needs and "ao" in held:
+        out["ao"] = held["ao"]
+    if plan.runs("composite"):
+        assert surface is not None
+        with stage("composite"):
+            albedo = inputs["albedo"]
+            if surface.to_screen is not None:
+                albedo = surface.to_screen(albedo)
+            args = (albedo, out.get("ao"), surface.normals, surface.depth, surface.mask,
+                    surface.camera, phong)
+            out["composite"] = (impl.strand_composite(*args, inputs["direction"])
+                                if phong.strands else impl.composite(*args))
+    return surface, out, plan
+
+
 @cache
 def _defaults() -> tuple[SSAOParams, PhongComposite]:
     """The default parameters, made once (both are frozen; validating them each frame costs
@@ -382,6 +429,7 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
         raise FuraoError("specular='kajiya-kay' needs the texture view: the direction field is "
                          "in texture space and has no mapping to a model's screen yet")
     kept = hm.cache_for(be.name, be.precision)
+    held = screen is not None  # a caller (the viewer) that keeps this frame's surface and AO
     screen = {} if screen is None else screen
     if "surface" not in screen:
         screen.pop("ao", None)  # AO is of its surface
@@ -389,7 +437,6 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
     _check_range(hm, plan, ssao)
     _check_memory(hm, plan, be, set(kept) | set(screen), max_pixels)
     clock = _Clock(be)
-    frame = _Frame(kept=kept)
     impl = be.impl
     mask = hm.mask
 
@@ -432,41 +479,22 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
         with clock.stage("direction"):
             kept["direction"] = direction.field_on(be, kept["lstar"], hm.direction_options,
                                                    hm.edge)
-    if plan.runs("surface"):
-        with clock.stage("surface"):
-            frame.surface = view.surface(be, kept["height"], kept.get("mask"), ssao, hm.edge)
-            if mask is not None and isinstance(view, TextureView):  # holes never occlude
-                frame.surface.depth = holes.open_holes(
-                    impl, frame.surface.depth, mask,
-                    holes.hole_depth(ssao.height_scale, ssao.radius))
-            screen["surface"] = frame.surface
-    surface = frame.surface = frame.surface or screen.get("surface")
-    if plan.runs("ssao"):
-        assert surface is not None
-        with clock.stage("ssao"):
-            frame.screen["ao"] = impl.ssao(surface.depth, surface.normals, surface.mask,
-                                           surface.camera, ssao, samples_for(ssao), surface.edge)
-        explain = getattr(impl, "explain_ssao", None)  # the backend's kernel choice, if any
-        if explain is not None:
-            plan = plan.noting("ssao", f"{be.name}, " + explain(
-                surface.camera, ssao, surface.edge, surface.mask is not None,
-                tuple(surface.depth.shape[:2])))
-        if plan.runs("denoise"):
-            with clock.stage("denoise"):
-                frame.screen["ao"] = impl.denoise(frame.screen["ao"], surface.mask, ssao.blur)
-        screen["ao"] = frame.screen["ao"]
-    elif "ao" in plan.needs and "ao" in screen:
-        frame.screen["ao"] = screen["ao"]
-    if plan.runs("composite"):
-        assert surface is not None
-        with clock.stage("composite"):
-            albedo = kept["albedo"]
-            if surface.to_screen is not None:
-                albedo = surface.to_screen(albedo)
-            args = (albedo, frame.screen.get("ao"), surface.normals, surface.depth,
-                    surface.mask, surface.camera, phong)
-            frame.screen["composite"] = (impl.strand_composite(*args, kept["direction"])
-                                         if phong.strands else impl.composite(*args))
+    used = {"height": plan.runs("surface"), "mask": plan.runs("surface"),
+            "albedo": plan.runs("composite"), "direction": plan.runs("composite")}
+    inputs = {name: kept.get(name) if on else None for name, on in used.items()}
+    frame_stages = partial(_frame_stages, be, plan, view, mask, ssao, phong, hm.edge,
+                           dict(screen))
+    replays = replay.replays_for(be) if not held else None
+    replayed = None
+    if replays is not None and replay.replayable(plan, view, mask):
+        key = replay.structure(be, hm.shape, ssao, phong, hm.edge, plan)
+        replayed = replays.frame(key, plan, inputs, frame_stages, clock)
+    if replayed is not None:
+        surface, screen_out, plan = replayed
+    else:
+        surface, screen_out, plan = frame_stages(inputs, clock.stage)
+    screen.update({k: v for k, v in (("surface", surface), ("ao", screen_out.get("ao")))
+                   if v is not None and k in screen_out.get("_new", ())})
 
     results: dict[str, Any] = {}
     with clock.stage("download"):
@@ -474,10 +502,13 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
             if name in ("depth", "normals"):
                 assert surface is not None
                 value = surface.depth if name == "depth" else surface.normals
-            elif name in frame.screen:
-                value = frame.screen[name]
+            elif name in screen_out:
+                value = screen_out[name]
             else:
                 value = kept[name]
+            if replays is not None and replayed is not None and not to_numpy \
+                    and name not in kept:
+                value = replays.detach(value)  # the graph's buffers are rewritten next frame
             results[name] = impl.to_numpy(value) if to_numpy else value
     timings = clock.finish()
     if not to_numpy:

@@ -72,6 +72,15 @@ class WarpBackend:
 
         return CudaClock(self.wp_device)
 
+    def frame_capture(self) -> Any:
+        """Recording and replaying a frame as a CUDA graph (:mod:`furao.replay`), or None on
+        the CPU, where the kernels' own time dwarfs what a replay saves."""
+        if not self.is_cuda:
+            return None
+        from .capture import WarpFrameCapture
+
+        return WarpFrameCapture(self.wp_device)
+
     def stage_marks(self) -> Any:
         """CUDA events between the pipeline's stages (see
         :class:`furao.backends.base.StageMarks`), or None on the CPU (host clock)."""

@@ -1,0 +1,136 @@
+"""Frame replay (furao.replay): a recorded frame gives the frame a plain call gives, for the
+same texture and for another texture of the same size; its outputs do not alias across
+calls; what cannot be replayed runs as usual.
+
+Warp records and replays on CPU devices as on CUDA ones, so these run on warp:cpu with the
+recording switched on (the product records on CUDA only); ``run_gpu.sh`` runs them on CUDA.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+import furao
+from furao import HeightMap, PhongComposite, SSAOParams, render
+from furao import replay as rp
+from furao.backends import Backend
+
+wp = pytest.importorskip("warp")
+warp_backend = pytest.importorskip("furao.backends.warp.backend")
+capture_mod = pytest.importorskip("furao.backends.warp.capture")
+
+OUTPUTS = ("height", "depth", "normals", "ao", "composite")
+
+
+def _devices() -> list[str]:
+    found = ["cpu"]
+    if wp.get_cuda_device_count() > 0:
+        found.append("cuda:0")
+    return found
+
+
+@pytest.fixture(params=_devices())
+def recording(request) -> Iterator[Backend]:
+    """A fresh Warp backend that records frames on its device (CPU included)."""
+    impl = warp_backend.WarpBackend(request.param)
+    impl.frame_capture = lambda: capture_mod.WarpFrameCapture(impl.wp_device)
+    yield Backend(impl)
+
+
+def _plain(hm: HeightMap, **kw: object) -> furao.RenderResult:
+    be = furao.backends.get("warp:cpu")
+    assert rp.replays_for(be) is None  # the product's CPU backend does not record
+    return render(hm, outputs=OUTPUTS, backend=be, **kw)  # type: ignore[arg-type]
+
+
+def _same(a: furao.RenderResult, b: furao.RenderResult) -> None:
+    for name in OUTPUTS:
+        np.testing.assert_allclose(np.asarray(a.outputs[name]), np.asarray(b.outputs[name]),
+                                   rtol=0, atol=1e-6, err_msg=name)
+
+
+@pytest.mark.parametrize("ssao", [SSAOParams(radius=5.0, slices=3, steps=4),
+                                  SSAOParams(method="hemisphere", samples=16, blur=4)])
+def test_later_frames_are_replayed_and_equal_a_plain_frame(recording, ssao) -> None:
+    """The first frame runs as usual; the second records the structure and replays it."""
+    hm = HeightMap.from_sample(40, 1)
+    phong = PhongComposite(ks=0.3)
+    runs = [render(hm, ssao, phong, OUTPUTS, backend=recording) for _ in range(3)]
+    assert "frame" not in runs[0].timings and "ssao" in runs[0].timings
+    for later in runs[1:]:
+        assert "frame" in later.timings and "ssao" not in later.timings
+    assert "replayed" in runs[2].plan.explain()
+    assert "kernel" in runs[2].plan.explain()  # the SSAO kernel's choice is still named
+    want = _plain(HeightMap.from_sample(40, 1), ssao=ssao, phong=phong)
+    for r in runs:
+        _same(r, want)
+
+
+def test_another_texture_of_the_same_size_replays_with_its_own_inputs(recording) -> None:
+    ssao = SSAOParams(radius=4.0)
+    for seed in (1, 1):  # the structure's first sight, then its recording
+        render(HeightMap.from_sample(32, seed), ssao, outputs=OUTPUTS, backend=recording)
+    for seed in (2, 3, 2):
+        got = render(HeightMap.from_sample(32, seed), ssao, outputs=OUTPUTS,
+                     backend=recording)
+        assert "frame" in got.timings
+        _same(got, _plain(HeightMap.from_sample(32, seed), ssao=ssao))
+
+
+def test_kept_device_outputs_are_not_rewritten_by_the_next_replay(recording) -> None:
+    ssao = SSAOParams(radius=4.0)
+    for _ in range(2):
+        render(HeightMap.from_sample(32, 5), ssao, outputs=("ao",), backend=recording,
+               to_numpy=False)
+    first = render(HeightMap.from_sample(32, 5), ssao, outputs=("ao",), backend=recording,
+                   to_numpy=False)
+    before = first.ao.numpy().copy()
+    second = render(HeightMap.from_sample(32, 6), ssao, outputs=("ao",), backend=recording,
+                    to_numpy=False)
+    assert "frame" in first.timings and "frame" in second.timings
+    np.testing.assert_array_equal(first.ao.numpy(), before)
+    assert not np.array_equal(second.ao.numpy(), before)
+
+
+def test_a_new_structure_is_recorded_separately_and_old_ones_are_dropped(recording) -> None:
+    hm = HeightMap.from_sample(24, 2)
+    radii = [3.0, 4.0, 5.0]
+    for r in radii:
+        for _ in range(3):
+            got = render(hm, SSAOParams(radius=r), outputs=OUTPUTS, backend=recording)
+        _same(got, _plain(HeightMap.from_sample(24, 2), ssao=SSAOParams(radius=r)))
+    assert len(rp.replays_for(recording)._recorded) == rp.KEPT
+
+
+def test_what_cannot_be_replayed_runs_as_usual(recording) -> None:
+    hm = HeightMap.from_sample(24, 3)
+    # a caller that keeps the surface across calls (the viewer)
+    screen: dict = {}
+    for _ in range(3):
+        got = render(hm, SSAOParams(radius=4.0), outputs=OUTPUTS, backend=recording,
+                     screen=screen)
+        assert "frame" not in got.timings
+    # holes
+    image = np.dstack([hm.image, np.full(hm.shape, 255, np.uint8)])
+    image[5:9, 5:9, 3] = 0
+    holed = HeightMap.from_array(image)
+    for _ in range(3):
+        assert "frame" not in render(holed, outputs=OUTPUTS, backend=recording).timings
+
+
+def test_a_frame_whose_recording_fails_runs_as_usual(recording, monkeypatch) -> None:
+    replays = rp.replays_for(recording)
+    assert replays is not None
+
+    def refuse() -> object:
+        raise RuntimeError("recording refused")
+
+    monkeypatch.setattr(replays.capture, "recording", refuse)
+    hm = HeightMap.from_sample(24, 4)
+    for _ in range(4):
+        got = render(hm, SSAOParams(radius=4.0), outputs=OUTPUTS, backend=recording)
+        assert "frame" not in got.timings
+    _same(got, _plain(HeightMap.from_sample(24, 4), ssao=SSAOParams(radius=4.0)))
