@@ -134,3 +134,30 @@ def test_a_frame_whose_recording_fails_runs_as_usual(recording, monkeypatch) -> 
         got = render(hm, SSAOParams(radius=4.0), outputs=OUTPUTS, backend=recording)
         assert "frame" not in got.timings
     _same(got, _plain(HeightMap.from_sample(24, 4), ssao=SSAOParams(radius=4.0)))
+
+
+def test_a_frame_inside_a_callers_own_recording_is_not_replayed(recording) -> None:
+    """A caller that records render() itself (as the benchmarks do) gets plain launches."""
+    replays = rp.replays_for(recording)
+    assert replays is not None
+    impl = recording.impl
+    hm = HeightMap.from_sample(24, 6)
+    params = SSAOParams(radius=4.0)
+    for _ in range(2):  # the structure is recorded, and would now be replayed
+        render(hm, params, outputs=("ao",), backend=recording)
+    unsynced = Backend(impl)
+    impl_sync = impl.synchronize
+    impl.synchronize = lambda: None  # nothing may wait inside a recording
+    marks = impl.stage_marks
+    impl.stage_marks = lambda: None
+    try:
+        with wp.ScopedCapture(device=impl.wp_device) as outer:
+            assert replays.capture.busy()
+            got = render(hm, params, outputs=("ao",), backend=unsynced, to_numpy=False)
+        assert "frame" not in got.timings
+        wp.capture_launch(outer.graph)
+        impl_sync()
+    finally:
+        impl.synchronize, impl.stage_marks = impl_sync, marks
+    want = render(hm, params, outputs=("ao",), backend=recording).ao
+    np.testing.assert_allclose(got.ao.numpy(), want, rtol=0, atol=1e-6)

@@ -53,6 +53,11 @@ class FrameCapture(Protocol):
         """Enqueue a recording."""
         ...
 
+    def busy(self) -> bool:
+        """Whether the device is recording already (a caller's own capture, which a
+        recording cannot be nested in and a replay should not be recorded into)."""
+        ...
+
     def copy(self, dst: Any, src: Any) -> None:
         """Enqueue a device copy of ``src`` into ``dst`` (same shape and type)."""
         ...
@@ -100,6 +105,8 @@ class FrameReplays:
         is its second sight), timed as the stage "frame" by ``clock``; returns the surface,
         the screen-space results and ``plan`` with the frame stages' reasons. None when the
         caller is to run it as usual (first sight, or a structure that cannot be recorded)."""
+        if self.capture.busy():
+            return None
         rec = self._recorded.get(key)
         if rec is None:
             if key in self._failed or key not in self._seen:

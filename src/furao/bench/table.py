@@ -211,7 +211,9 @@ def peer_rows(image: np.ndarray, ref: np.ndarray, cfg: TableConfig) -> list[dict
 
 class _NoSync:
     """A backend implementation whose ``synchronize()`` does nothing, so that a whole frame
-    (which synchronises around each stage) can be captured in a CUDA graph."""
+    (which synchronises around each stage) can be captured in a CUDA graph: it also offers
+    no stage markers (their times are read after a wait) and no frame replay (a recording
+    cannot be nested in the bench's own)."""
 
     def __init__(self, impl: Any) -> None:
         self._impl = impl
@@ -220,6 +222,12 @@ class _NoSync:
         return getattr(self._impl, name)
 
     def synchronize(self) -> None:
+        return None
+
+    def stage_marks(self) -> None:
+        return None
+
+    def frame_capture(self) -> None:
         return None
 
 

@@ -218,9 +218,11 @@ class OpenCLBackend(SSAOLaunchers):
 
     def _run(self, knl: cl.Kernel, size: tuple[int, ...], *args: Any,
              local: tuple[int, ...] | None = None) -> None:
-        """Launch ``knl`` over ``size`` work-items: exactly (CPU shape), or rounded up to
-        whole work-groups of ``local`` (GPU shape; default 256 or 32 x 8)."""
-        if not self._gpu:
+        """Launch ``knl`` over ``size`` work-items: exactly (CPU shape, where ``local`` is
+        None), or rounded up to whole work-groups of ``local`` (GPU shape: default 256 or
+        32 x 8; CPU shape: a fixed work-group, so that PoCL compiles the kernel once instead of
+        once per image size — the kernel must then return for work-items past ``size``)."""
+        if not self._gpu and local is None:
             event = knl(self.queue, size, None, *args)
         else:
             if local is None:

@@ -27,6 +27,14 @@ import pyopencl.array as cla
 from ...params import Camera, SSAOParams
 from ...sampling import SampleSet
 
+#: CPU shape: the work-group of the tap-loop kernels (the global SSAO kernel, both horizon
+#: kernels), the same for every image so that PoCL compiles each kernel once (it specialises
+#: a kernel for each work-group size it is launched with, about 0.4–0.7 s each, which made a
+#: new image size cost more than the SSAO itself); global sizes are rounded up to it and the
+#: kernels return for work-items past the image. (The straight-line kernels keep PoCL's own
+#: choice: a fixed group made ``pad_planes`` about 3 ms slower at Full HD.)
+CPU_TAP_GROUP = (64, 1)
+
 #: ``horizon_classes``: the margin (pixels) of the padded planes may be at most this many
 #: times the image's longer side; longer reaches use the plain kernel.
 CLASS_PAD_LIMIT = 1
@@ -103,7 +111,7 @@ def ssao_horizon(be: SSAOLaunchers, choice: SSAOChoice, depth: cla.Array, normal
         be._run(choice.kernel, (4 * blocks, h), planes.data, i(wq), i(hp), i(pad),
                 normals.data, None if mask is None else mask.data, cells.data, weights.data,
                 steps.data, dirs.data, i(w), i(h), i(samples.count), i(params.steps),
-                out.data)
+                out.data, local=CPU_TAP_GROUP)
         return out
     padded = be._empty((h + 3, w + 3))
     be._run(be.kernel("horizon", "pad", *defines), (w + 3, h + 3), depth.data,
@@ -112,5 +120,5 @@ def ssao_horizon(be: SSAOLaunchers, choice: SSAOChoice, depth: cla.Array, normal
             None if mask is None else mask.data, slices.data, rotation.data,
             step_offset.data, i(w), i(h), i(samples.count), i(params.steps),
             r(params.radius), r(camera.fx), r(camera.fy), r(camera.cx), r(camera.cy),
-            r(camera.pixel_size), out.data)
+            r(camera.pixel_size), out.data, local=None if vw == 1 else CPU_TAP_GROUP)
     return out

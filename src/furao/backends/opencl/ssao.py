@@ -20,7 +20,7 @@ from ...params import Camera, SSAOParams
 from ...sampling import SampleSet, samples_for
 from ..options import OPENCL_SSAO_TILES
 from ..ssao_setup import border_margin, constants, sample_rows, tap_reach
-from .horizon import CLASS_PAD_LIMIT, class_margin, ssao_horizon
+from .horizon import CLASS_PAD_LIMIT, CPU_TAP_GROUP, class_margin, ssao_horizon
 
 #: GPU shape: pixel block (and local size) of the tiled SSAO and denoise kernels; 256
 #: work-items, which NVIDIA's OpenCL allows for them (it reports 256 as their largest
@@ -136,20 +136,21 @@ class SSAOLaunchers:
     def _horizon_choice(self, camera: Camera, params: SSAOParams, defines: list[str], vw: int,
                         shape: tuple[int, int]) -> SSAOChoice:
         """The horizon kernel: the jitter-class kernel on the CPU shape with an orthographic
-        camera (where its padded planes stay small), else the plain kernel."""
-        plain = SSAOChoice("horizon", self.kernel("horizon", "horizon", *defines),
-                           f"padded global-memory depth, {vw} pixel(s) a work-item", vw=vw)
+        camera (where its padded planes stay small), else the plain kernel (each program is
+        built only when it is the one chosen)."""
+
+        def plain(why: str) -> SSAOChoice:
+            return SSAOChoice("horizon", self.kernel("horizon", "horizon", *defines), why,
+                              vw=vw)
+
         if self._gpu or vw == 1:
-            return plain
+            return plain(f"padded global-memory depth, {vw} pixel(s) a work-item")
         if camera.is_perspective:
-            return dataclasses.replace(plain, why=f"perspective camera, {vw} pixels a "
-                                                  "work-item")
+            return plain(f"perspective camera, {vw} pixels a work-item")
         if params.radius < camera.pixel_size:  # taps that may round onto the pixel itself
-            return dataclasses.replace(plain, why=f"screen radius below a pixel, {vw} pixels "
-                                                  "a work-item")
+            return plain(f"screen radius below a pixel, {vw} pixels a work-item")
         if class_margin(camera, params) > CLASS_PAD_LIMIT * max(shape):
-            return dataclasses.replace(plain, why=f"taps reach beyond the image's size, "
-                                                  f"{vw} pixels a work-item")
+            return plain(f"taps reach beyond the image's size, {vw} pixels a work-item")
         classes = self.kernel("horizon_classes", "horizon_classes", *defines)
         return SSAOChoice("horizon-classes", classes,
                           f"CPU shape, orthographic: {vw} pixels of one jitter class a "
@@ -196,7 +197,8 @@ class SSAOLaunchers:
                   rotation.data, self._i(w), self._i(h), self._i(samples.count),
                   r(c.radius), r(c.bias), r(c.intensity), r(c.power), r(c.inv_r), r(c.bias_r),
                   r(camera.fx), r(camera.fy), r(camera.cx), r(camera.cy), r(camera.near),
-                  r(camera.pixel_size), self._i(reach), out.data)
+                  r(camera.pixel_size), self._i(reach), out.data,
+                  local=None if self._gpu else CPU_TAP_GROUP)
         return out
 
     def denoise(self, ao: cla.Array, mask: cla.Array | None, size: int) -> cla.Array:

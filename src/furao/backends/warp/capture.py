@@ -20,6 +20,9 @@ class WarpFrameCapture:
     def replay(self, graph: Any) -> None:
         wp.capture_launch(graph)
 
+    def busy(self) -> bool:
+        return bool(self.device.is_capturing)
+
     def copy(self, dst: wp.array, src: wp.array) -> None:
         wp.copy(dst, src)
 

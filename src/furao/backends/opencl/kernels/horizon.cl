@@ -88,7 +88,7 @@ __kernel void horizon(__global const REAL *depth, __global const REAL *padded,
                       const REAL cam_cy, const REAL cam_px, __global REAL *out) {
     const int x0 = get_global_id(0) * VW;
     const int y = get_global_id(1);
-    IN_RANGE(x0 < w && y < h);
+    if (x0 >= w || y >= h) return; /* whole fixed work-groups (both shapes) */
     const intV xl = min(x0 + LANES, w - 1); /* lanes past the row repeat its last pixel */
     const intV i = y * w + xl;
 #ifdef HAS_MASK

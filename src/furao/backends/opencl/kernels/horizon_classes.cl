@@ -135,7 +135,8 @@ __kernel void horizon_classes(__global const REAL *planes, const int wq, const i
                               const int slice_count, const int steps, __global REAL *out) {
     const int g = get_global_id(0), y = get_global_id(1);
     const int cx = g & 3, m0 = (g >> 2) * VW;
-    if (4 * m0 + cx >= w) return; /* the row's last block: a class with no pixel left */
+    /* past the row (its last block, or the rounding to whole work-groups) or the image */
+    if (4 * m0 + cx >= w || y >= h) return;
     const intV xs = 4 * (m0 + LANES) + cx;
     const intV xl = min(xs, w - 1); /* lanes past the row repeat its last pixel */
     const intV i = y * w + xl;
