@@ -19,8 +19,6 @@ Writes ``horizon_gpu_<device>.json`` (machine, devices, versions, medians, check
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -32,7 +30,7 @@ from furao.backends.base import z0_for
 from furao.bench.common import FULL_HD, PAPER_MS, tiled_fur
 from furao.bench.meta import backend_info, load_average, machine
 from furao.bench.output import log, write_json
-from furao.bench.timing import measure
+from furao.bench.timing import graph_times, measure
 from furao.params import Camera, SSAOParams
 from furao.sampling import samples_for
 
@@ -65,46 +63,20 @@ def surface(backend: Any, image: np.ndarray, scale: float) -> tuple[Any, Any]:
 
 
 def warp_graph_ms(backend: Any, run: Any, reps: int, replays: int) -> dict[str, Any]:
-    """Median device ms per launch of ``run()`` from CUDA-graph replays (CUDA), or the
-    median wall time of synchronised single calls (Warp on the CPU)."""
-    import warp as wp
-
+    """Median device ms per launch of ``run()`` from CUDA-graph replays (CUDA, the shared
+    :func:`furao.bench.timing.graph_times`), and the median wall time of synchronised single
+    calls (on Warp's CPU the only figure)."""
     impl = backend.impl
     device = impl.wp_device
-    for _ in range(3):
-        run()
-    impl.synchronize()
+    calls = measure(run, impl=impl, repeats=replays, warmup=3, use_events=False)
     if not device.is_cuda:
-        walls = []
-        for _ in range(replays):
-            t0 = time.perf_counter()
-            run()
-            impl.synchronize()
-            walls.append((time.perf_counter() - t0) * 1e3)
-        return {"device_ms": None, "call_ms": statistics.median(walls),
+        return {"device_ms": None, "call_ms": calls.median_ms,
                 "clock": "host wall time (no CUDA)", "launches": replays}
-    with wp.ScopedCapture(device=device) as capture:
-        for _ in range(reps):
-            run()
-    start = wp.Event(device, enable_timing=True)
-    stop = wp.Event(device, enable_timing=True)
-    for _ in range(3):
-        wp.capture_launch(capture.graph)
-    times = []
-    for _ in range(replays):
-        wp.record_event(start)
-        wp.capture_launch(capture.graph)
-        wp.record_event(stop)
-        wp.synchronize_event(stop)
-        times.append(wp.get_event_elapsed_time(start, stop) / reps)
-    walls = []
-    for _ in range(replays):
-        t0 = time.perf_counter()
-        run()
-        impl.synchronize()
-        walls.append((time.perf_counter() - t0) * 1e3)
-    return {"device_ms": statistics.median(times), "min_device_ms": min(times),
-            "call_ms": statistics.median(walls), "clock": "CUDA graph replay, CUDA events",
+    graph = graph_times(run, device, replays, reps)
+    if not graph.samples_s:
+        raise RuntimeError(graph.note)
+    return {"device_ms": graph.median_ms, "min_device_ms": min(graph.samples_s) * 1e3,
+            "call_ms": calls.median_ms, "clock": "CUDA graph replay, CUDA events",
             "launches": reps * replays}
 
 

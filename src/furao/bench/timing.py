@@ -247,8 +247,8 @@ def _kernel_seconds(events: list[Any]) -> float:
     return total * 1e-9
 
 
-def _graph_times(fn: Callable[[], object], device: Any, replays: int,
-                 calls: int) -> DeviceTiming:
+def graph_times(fn: Callable[[], object], device: Any, replays: int,
+                calls: int) -> DeviceTiming:
     """Capture ``calls`` calls of ``fn`` in one CUDA graph; time ``replays`` replays."""
     import warp as wp
 
@@ -441,6 +441,6 @@ def measure_stage(fn: Callable[[], object], *, impl: object, repeats: int = 20,
             setup()
         work()
 
-    d = _graph_times(call, device, t.repeats, calls)
+    d = graph_times(call, device, t.repeats, calls)
     d.note = _join(d.note, device_note)
     return t, d

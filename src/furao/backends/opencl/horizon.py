@@ -19,6 +19,7 @@ Two kernels:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -103,11 +104,18 @@ def ssao_horizon(be: SSAOLaunchers, choice: SSAOChoice, depth: cla.Array, normal
         be._run(be.kernel("horizon_classes", "pad_planes", *defines), (4 * wq, hp), depth.data,
                 i(w), i(h), i(pad), i(wq), i(hp), planes.data)
         tables = ("classes", params.radius, params.steps, camera.pixel_size, pad, wq, hp, *key)
-        made = lambda part: lambda: class_tables(params, camera, samples, pad, wq,  # noqa: E731
-                                                 hp)[part]
-        cells = be._table((*tables, "cells"), made(0), np.int32)
-        weights, steps, dirs = (be._table((*tables, n), made(part))
-                                for part, n in enumerate(("weights", "steps", "dirs"), 1))
+        made: list[tuple[np.ndarray, ...]] = []  # the host tables, made once on a miss
+
+        def part(k: int) -> Callable[[], np.ndarray]:
+            def make() -> np.ndarray:
+                if not made:
+                    made.append(class_tables(params, camera, samples, pad, wq, hp))
+                return made[0][k]
+            return make
+
+        cells = be._table((*tables, "cells"), part(0), np.int32)
+        weights, steps, dirs = (be._table((*tables, n), part(k))
+                                for k, n in enumerate(("weights", "steps", "dirs"), 1))
         be._run(choice.kernel, (4 * blocks, h), planes.data, i(wq), i(hp), i(pad),
                 normals.data, None if mask is None else mask.data, cells.data, weights.data,
                 steps.data, dirs.data, i(w), i(h), i(samples.count), i(params.steps),
