@@ -15,6 +15,10 @@ left there is not sampling noise). The difference is measured three ways:
 - ``tile``: both AOs box-averaged to a quarter of the smaller size (the 4×4 jitter tile of
   the smaller image), which leaves out one-pixel structure and per-pixel sampling noise.
 
+Each row also gives the floor of the first two measures: the smaller image against itself
+rendered with ``seed=1`` (``mean_abs_diff_seed``: per-pixel sampling noise, which no
+resolution can remove) and the same at the tile size (``mean_abs_diff_seed_tile``).
+
 Writes JSON to --out.
 
     PYTHONPATH=src python benchmarks/horizon_resolution.py --out DIR
@@ -23,6 +27,7 @@ Writes JSON to --out.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from pathlib import Path
 
@@ -104,11 +109,14 @@ def main() -> int:
             for label, params in estimators().items():
                 t0 = time.perf_counter()
                 a_low, a_high = ao(low, params), ao(high, params)
+                a_seed = ao(low, dataclasses.replace(params, seed=params.seed + 1))
                 tile = (a_low.shape[0] // 4, a_low.shape[1] // 4)
                 diffs = {
                     "box": np.abs(box_down(a_high, a_low.shape) - a_low).mean(),
                     "centres": np.abs(at_centres(a_high, args.factor) - a_low).mean(),
                     "tile": np.abs(box_down(a_high, tile) - box_down(a_low, tile)).mean(),
+                    "seed": np.abs(a_seed - a_low).mean(),
+                    "seed_tile": np.abs(box_down(a_seed, tile) - box_down(a_low, tile)).mean(),
                 }
                 rows.append({"image": name, "upscaler": upscaler, "estimator": label,
                              "low": list(low.shape[:2]), "high": list(high.shape[:2]),

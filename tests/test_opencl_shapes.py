@@ -9,7 +9,9 @@ odd sizes (1x1, 37x23), wrap and clamp, masks, both cameras. Also how a shape is
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -524,3 +526,63 @@ def test_horizon_jitter_class_kernel(found, ref, precision: str, shape) -> None:
         want = ("horizon_classes" if ob.horizon.class_margin(camera, params) <= max(shape)
                 else "horizon")
         assert want in spy.names, (shape, params, spy.names)
+
+
+# -- the CPU shape's fixed work-groups ----------------------------------------------------------
+
+
+@pytest.mark.parametrize("width", [63, 64, 65, 300])
+def test_cpu_shape_covers_every_width_with_two_group_sizes(monkeypatch, found, ref,
+                                                          width: int) -> None:
+    """Straight-line kernels run in groups one row high and a power of two wide (so PoCL
+    compiles a bounded set of shapes, not one per image size): no launch leaves PoCL to
+    choose, and every pixel of these widths (below, at and past whole groups) is written."""
+    groups: set[tuple[int, ...] | None] = set()
+    real = cl.Kernel.__call__
+    sources = Path(ob.__file__).parent / "kernels"
+    ours = {m.group(1) for f in sources.glob("*.cl")
+            for m in re.finditer(r"__kernel void (\w+)", f.read_text())}
+
+    def call(self, queue, global_size, local_size, *args, **kwargs):
+        if self.function_name in ours:
+            groups.add(None if local_size is None else tuple(local_size))
+        return real(self, queue, global_size, local_size, *args, **kwargs)
+
+    monkeypatch.setattr(cl.Kernel, "__call__", call)
+    backend = Backend(poison_new_buffers(ob.OpenCLBackend(found, "float32",
+                                                          kernel_shape="cpu")))
+    h = 37  # n = 37 * width: a remainder past whole 1-D groups for every width here
+    image = np.random.default_rng(width).integers(0, 256, (h, width, 3), dtype=np.uint8)
+    want_lab = ref.lab(image, linear=False)
+    assert_within("lab", backend, backend.lab(image, linear=False), want_lab,
+                  lab_tolerance(want_lab), width)
+    lstar = want_lab[..., 0].astype(np.float32)
+    assert_within("height", backend, backend.height(lstar, normalize=True),
+                  ref.height(want_lab[..., 0], normalize=True), 1e-5, width)
+    blurred = backend.blur(lstar, 3.0, "wrap")
+    want_blurred = ref.blur(want_lab[..., 0], 3.0, "wrap")
+    assert_within("blur", backend, blurred, want_blurred, 1e-3, width)
+    assert_within("albedo", backend, backend.albedo(blurred, want_lab[..., 1:].astype(np.float32)),
+                  ref.albedo(want_blurred, want_lab[..., 1:]), 1e-4, width)
+    terrain = _terrain(h, width)
+    want_d, want_n = ref.texture_surface(terrain, 6.0, "clamp")
+    got_d, got_n = backend.texture_surface(terrain.astype(np.float32), 6.0, "clamp")
+    assert_within("depth", backend, got_d, want_d, 2e-5, width)
+    assert_within("normals", backend, got_n, want_n, 1e-5, width)
+    params = SSAOParams(method="horizon", radius=5.0, height_scale=6.0, slices=2, steps=4,
+                        blur=3)
+    got = backend.ssao(want_d.astype(np.float32), want_n.astype(np.float32), params)
+    assert_ao_agrees(backend, ref, got, want_d, want_n, params, Camera.orthographic(), None,
+                     "clamp", width)
+    albedo = ref.albedo(want_blurred, want_lab[..., 1:])
+    ao = np.random.default_rng(1).random((h, width))
+    phong = PhongComposite(ks=0.5, light_dir=(0.3, -0.4, -1.0))
+    assert_within("composite", backend,
+                  backend.composite(albedo.astype(np.float32), ao.astype(np.float32),
+                                    want_n.astype(np.float32), phong, Camera.orthographic(),
+                                    want_d.astype(np.float32), None),
+                  ref.composite(albedo, ao, want_n, phong, Camera.orthographic(), want_d, None),
+                  1e-4, width)
+    assert None not in groups
+    powers = {2 ** k for k in range(9)}
+    assert all(g[0] in powers and all(d == 1 for d in g[1:]) for g in groups), groups

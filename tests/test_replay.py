@@ -40,9 +40,19 @@ def recording(request) -> Iterator[Backend]:
     yield Backend(impl)
 
 
-def _plain(hm: HeightMap, **kw: object) -> furao.RenderResult:
-    be = furao.backends.get("warp:cpu")
-    assert rp.replays_for(be) is None  # the product's CPU backend does not record
+_PLAIN: dict[str, Backend] = {}
+
+
+def _plain(hm: HeightMap, device: Backend, **kw: object) -> furao.RenderResult:
+    """The frame of a Warp backend on ``device``'s device that never records (the same
+    kernels, so the same rounding: CUDA and the CPU differ in the last bits)."""
+    alias = device.impl.wp_device.alias
+    be = _PLAIN.get(alias)
+    if be is None:
+        impl = warp_backend.WarpBackend(alias)
+        impl.frame_capture = lambda: None  # type: ignore[method-assign]
+        be = _PLAIN[alias] = Backend(impl)
+    assert rp.replays_for(be) is None
     return render(hm, outputs=OUTPUTS, backend=be, **kw)  # type: ignore[arg-type]
 
 
@@ -64,7 +74,7 @@ def test_later_frames_are_replayed_and_equal_a_plain_frame(recording, ssao) -> N
         assert "frame" in later.timings and "ssao" not in later.timings
     assert "replayed" in runs[2].plan.explain()
     assert "kernel" in runs[2].plan.explain()  # the SSAO kernel's choice is still named
-    want = _plain(HeightMap.from_sample(40, 1), ssao=ssao, phong=phong)
+    want = _plain(HeightMap.from_sample(40, 1), recording, ssao=ssao, phong=phong)
     for r in runs:
         _same(r, want)
 
@@ -77,7 +87,7 @@ def test_another_texture_of_the_same_size_replays_with_its_own_inputs(recording)
         got = render(HeightMap.from_sample(32, seed), ssao, outputs=OUTPUTS,
                      backend=recording)
         assert "frame" in got.timings
-        _same(got, _plain(HeightMap.from_sample(32, seed), ssao=ssao))
+        _same(got, _plain(HeightMap.from_sample(32, seed), recording, ssao=ssao))
 
 
 def test_kept_device_outputs_are_not_rewritten_by_the_next_replay(recording) -> None:
@@ -101,7 +111,7 @@ def test_a_new_structure_is_recorded_separately_and_old_ones_are_dropped(recordi
     for r in radii:
         for _ in range(3):
             got = render(hm, SSAOParams(radius=r), outputs=OUTPUTS, backend=recording)
-        _same(got, _plain(HeightMap.from_sample(24, 2), ssao=SSAOParams(radius=r)))
+        _same(got, _plain(HeightMap.from_sample(24, 2), recording, ssao=SSAOParams(radius=r)))
     assert len(rp.replays_for(recording)._recorded) == rp.KEPT
 
 
@@ -133,7 +143,7 @@ def test_a_frame_whose_recording_fails_runs_as_usual(recording, monkeypatch) -> 
     for _ in range(4):
         got = render(hm, SSAOParams(radius=4.0), outputs=OUTPUTS, backend=recording)
         assert "frame" not in got.timings
-    _same(got, _plain(HeightMap.from_sample(24, 4), ssao=SSAOParams(radius=4.0)))
+    _same(got, _plain(HeightMap.from_sample(24, 4), recording, ssao=SSAOParams(radius=4.0)))
 
 
 def test_a_frame_inside_a_callers_own_recording_is_not_replayed(recording) -> None:

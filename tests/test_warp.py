@@ -438,6 +438,24 @@ def test_blur_fixed_and_runtime_tap_counts(wb: backends.Backend, ref: backends.B
         np.testing.assert_allclose(backend.blur(x, sigma, edge), want, rtol=0, atol=2e-4)
 
 
+def test_blur_radii_share_a_tap_bucket(wb: backends.Backend, ref: backends.Backend,
+                                      rng: np.random.Generator) -> None:
+    """σ 1.4, 1.7 and 2.0 (9, 11 and 13 taps) run the one pass compiled for 13 taps, their
+    weights centred in zeros, and each still equals NumPy float64's blur of its own σ."""
+    x = (rng.random((30, 45)) * 100).astype(np.float32)
+    backend = with_options(wb, blur_static_taps=BLUR_STATIC_TAPS)
+    backend.blur(x, 2.0, "wrap")
+    kernels = K.variant_count()
+    for sigma in (1.4, 1.7, 2.0):
+        want = ref.blur(x.astype(np.float64), sigma, "wrap")
+        np.testing.assert_allclose(backend.blur(x, sigma, "wrap"), want, rtol=0, atol=2e-4)
+    assert K.variant_count() == kernels
+    padded = K.padded_taps(np.ones(9), 25)
+    assert padded.tolist() == [0, 0] + [1] * 9 + [0, 0]
+    assert len(K.padded_taps(np.ones(27), 25)) == 27  # past the largest: the runtime loop
+    assert len(K.padded_taps(np.ones(9), 10)) == 9  # no bucket within the option's limit
+
+
 @pytest.mark.parametrize("size", [2, 3, 4, 9])
 def test_denoise_fixed_and_runtime_sizes(wb: backends.Backend, ref: backends.Backend,
                                          rng: np.random.Generator, size: int) -> None:

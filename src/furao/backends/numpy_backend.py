@@ -173,9 +173,11 @@ def horizon_slice(cos_plus: np.ndarray, cos_minus: np.ndarray, n: tuple[np.ndarr
     def arc(h: np.ndarray) -> np.ndarray:
         return dt(0.25) * (-np.cos(dt(2.0) * h - gamma) + cos_g + dt(2.0) * h * sin_g)
 
-    v_plus = np.where(h_plus - gamma >= half_pi, open_plus, arc(np.minimum(h_plus,
-                                                                            gamma + half_pi)))
-    v_minus = np.where(h_minus - gamma <= -half_pi, open_minus,
+    # a side with no tap (c = −1, h = π) is beyond the hemisphere for every γ: open exactly,
+    # whatever acos(−1) rounds to
+    v_plus = np.where((h_plus - gamma >= half_pi) | (cos_plus <= -1), open_plus,
+                      arc(np.minimum(h_plus, gamma + half_pi)))
+    v_minus = np.where((h_minus - gamma <= -half_pi) | (cos_minus <= -1), open_minus,
                        arc(np.maximum(h_minus, gamma - half_pi)))
     zero = dt(0.0)
     return (np.where(live, ell * (v_plus + v_minus), zero),

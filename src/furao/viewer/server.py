@@ -14,7 +14,9 @@ a change that arrives while a frame is rendering replaces the waiting one (which
 rendered: it is counted as dropped). Rendering runs on one worker thread (the device is used
 by one thread); the display conversion and JPEG of a frame run on encoder threads while the
 next frame renders. When every encoder is busy the renderer waits (changes keep replacing
-the waiting one), and a frame that a newer one overtook on another encoder is not sent.
+the waiting one). Frames leave in the order they were rendered: one whose JPEG is ready
+before an older frame's waits for it, so encoders working side by side never drop each
+other's frames (each rendered frame is a newer state than the one before it).
 """
 
 from __future__ import annotations
@@ -50,8 +52,9 @@ STATIC = Path(__file__).parent / "static"
 #: Host names a local server answers to (unless --host was given).
 LOCAL_HOSTS = ("127.0.0.1", "localhost")
 log = logging.getLogger("furao.viewer")
-#: Frames encoded at once (display conversion and JPEG release the GIL): half the cores, ≤ 4.
-ENCODERS = max(1, min(4, (os.cpu_count() or 2) // 2))
+#: Frames encoded at once (display conversion and JPEG release the GIL): half the cores, ≤ 8
+#: (a Full HD frame takes 40–60 ms to convert and encode on one core).
+ENCODERS = max(1, min(8, (os.cpu_count() or 2) // 2))
 
 _HEADERS = {
     "Content-Security-Policy": "default-src 'self'; img-src 'self' blob: data:; "
@@ -110,6 +113,7 @@ class Connection:
         self.deliveries: set[asyncio.Task[None]] = set()
         self.sent = -1
         self.dropped = 0
+        self.last_delivery: asyncio.Future[None] | None = None  # the newest frame's sending
         self.send_lock = asyncio.Lock()
         self.loop = asyncio.get_running_loop()
 
@@ -180,30 +184,40 @@ class Connection:
                                       "message": f"{type(exc).__name__}: {exc}"})
                 continue
             await self.encoders.acquire()  # all busy: changes wait (newest wins) meanwhile
-            task = asyncio.create_task(self.deliver(ident, frame))
+            before, sent = self.last_delivery, self.loop.create_future()
+            self.last_delivery = sent
+            task = asyncio.create_task(self.deliver(ident, frame, before, sent))
             self.deliveries.add(task)
             task.add_done_callback(self.deliveries.discard)
 
-    async def deliver(self, ident: int, frame: Frame) -> None:
-        """Encode a frame on the encoder threads and send it, unless a newer one went first."""
+    async def deliver(self, ident: int, frame: Frame, before: asyncio.Future[None] | None,
+                      sent: asyncio.Future[None]) -> None:
+        """Encode a frame on the encoder threads and send it once the frame rendered before
+        it (``before``) has gone; ``sent`` is set when this one has. The encoder is held
+        until then, so at most ENCODERS frames are in flight."""
         try:
-            jpeg, header = await self.loop.run_in_executor(self.config.pools["encode"],
-                                                           frame.encode)
-        except Exception as exc:  # a picture that cannot be made: report it, keep serving
-            log.exception("frame %s could not be encoded", ident)
-            await self.send_json({"type": "error", "id": ident,
-                                  "message": f"{type(exc).__name__}: {exc}"})
-            return
+            try:
+                jpeg, header = await self.loop.run_in_executor(self.config.pools["encode"],
+                                                               frame.encode)
+            except Exception as exc:  # a picture that cannot be made: report it, keep serving
+                log.exception("frame %s could not be encoded", ident)
+                await self.send_json({"type": "error", "id": ident,
+                                      "message": f"{type(exc).__name__}: {exc}"})
+                return
+            if before is not None:
+                await before
+            async with self.send_lock:
+                if ident <= self.sent:  # never an older state after a newer one
+                    self.dropped += 1
+                    return
+                self.sent = ident
+                header |= {"type": "frame", "id": ident, "backend": self.session.backend.name,
+                           "dropped": self.dropped}
+                await self.ws.send_bytes(pack_frame(header, jpeg))
         finally:
             self.encoders.release()
-        async with self.send_lock:
-            if ident <= self.sent:
-                self.dropped += 1
-                return
-            self.sent = ident
-            header |= {"type": "frame", "id": ident, "backend": self.session.backend.name,
-                       "dropped": self.dropped}
-            await self.ws.send_bytes(pack_frame(header, jpeg))
+            if not sent.done():
+                sent.set_result(None)
 
     async def save(self, what: object) -> None:
         settings, outdir = self.settings, self.config.outdir

@@ -24,6 +24,10 @@ from .ssao import TILE_H, TILE_W, SSAOLaunchers
 
 #: GPU shape: local size of 1-D kernels and of 2-D (image) kernels, work-items.
 LOCAL_1D, LOCAL_2D = 256, (32, 8)
+#: CPU shape: the work-group width of straight-line kernels, a power of two (see
+#: ``OpenCLBackend._exact_launch``): a bounded set of compiled shapes however many image
+#: sizes are rendered.
+CPU_GROUP = 256
 #: GPU shape: pixels per work-item of the vertical blur pass (rows LOCAL_2D[1] apart).
 BLUR_ROWS = 4
 
@@ -218,19 +222,48 @@ class OpenCLBackend(SSAOLaunchers):
 
     def _run(self, knl: cl.Kernel, size: tuple[int, ...], *args: Any,
              local: tuple[int, ...] | None = None) -> None:
-        """Launch ``knl`` over ``size`` work-items: exactly (CPU shape, where ``local`` is
-        None), or rounded up to whole work-groups of ``local`` (GPU shape: default 256 or
-        32 x 8; CPU shape: a fixed work-group, so that PoCL compiles the kernel once instead of
-        once per image size — the kernel must then return for work-items past ``size``)."""
+        """Launch ``knl`` over ``size`` work-items.
+
+        With ``local`` (or on the GPU shape, default 256 or 32 x 8) the global size is rounded
+        up to whole work-groups, and the kernel must return for work-items past ``size``.
+        Without it on the CPU shape, the launch covers ``size`` exactly and the kernel has no
+        bounds test (see :meth:`_exact_launch`)."""
         if not self._gpu and local is None:
-            event = knl(self.queue, size, None, *args)
+            events = self._exact_launch(knl, size, args)
         else:
             if local is None:
                 local = (LOCAL_1D,) if len(size) == 1 else LOCAL_2D
             rounded = tuple(_round_up(s, g) for s, g in zip(size, local, strict=True))
-            event = knl(self.queue, rounded, local, *args)
-        for events in self._recording:  # empty unless record_events() is active
-            events.append(event)
+            events = [knl(self.queue, rounded, local, *args)]
+        for recorded in self._recording:  # empty unless record_events() is active
+            recorded.extend(events)
+
+    def _exact_launch(self, knl: cl.Kernel, size: tuple[int, ...],
+                      args: tuple[Any, ...]) -> list[cl.Event]:
+        """CPU shape: ``size`` exactly, in work-groups one row high and a power of two wide.
+
+        The largest multiple of CPU_GROUP along x runs in groups of CPU_GROUP; the columns
+        left (fewer than CPU_GROUP) run as strips of 128, 64, ... 1 columns (a 1-D remainder
+        as single items). PoCL compiles a kernel once per work-group size, so a kernel has at
+        most 9 compiled shapes whatever the image sizes, where its own choice of group (one
+        per global size) compiled it again for each new size. Wide groups matter on PoCL: each
+        group costs about 0.35 µs, and 64-wide ones made the blur twice as slow at Full HD.
+        Only ``get_global_id`` may be read: each launch has its own global size."""
+        rows = size[1:]
+        zeros = (0,) * len(rows)
+        events = []
+        start, step = 0, CPU_GROUP
+        while start < size[0]:
+            left = size[0] - start
+            if not rows and left < CPU_GROUP:
+                step = 1  # a 1-D tail: fewer than CPU_GROUP single items
+            while step > left:
+                step //= 2
+            count = left // step * step
+            events.append(knl(self.queue, (count, *rows), (step, *(1 for _ in rows)), *args,
+                              global_offset=(start, *zeros)))
+            start += count
+        return events
 
     def _fits(self, knl: cl.Kernel, local: tuple[int, ...], nbytes: int) -> bool:
         """Whether ``knl`` runs with work-groups of ``local`` and ``nbytes`` of local memory."""
@@ -384,8 +417,9 @@ class OpenCLBackend(SSAOLaunchers):
         elif normalize:
             parts = min(n, 1024)
             lo, hi = self._empty((parts,)), self._empty((parts,))
+            # groups of one: the kernel strides by its global size, which must be ``parts``
             self._run(self.kernel("stages", "minmax_partial"), (parts,), out.data, self._i(n),
-                      lo.data, hi.data)
+                      lo.data, hi.data, local=(1,))
             self._run(self.kernel("stages", "minmax_final"), (1,), lo.data, hi.data,
                       self._i(parts))
             self._run(self.kernel("stages", "normalize_range"), (n,), out.data, lo.data, hi.data,

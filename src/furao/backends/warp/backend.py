@@ -149,7 +149,8 @@ class WarpBackend:
         return self._dummy_mask if mask is None else mask
 
     def _tap_array(self, weights: np.ndarray) -> wp.array:
-        key = np.asarray(weights, dtype=np.float32).tobytes()
+        padded = kt.padded_taps(weights, self.options.blur_static_taps)
+        key = np.asarray(padded, dtype=np.float32).tobytes()
         taps = self._taps.get(key)
         if taps is None:
             if len(self._taps) > 32:

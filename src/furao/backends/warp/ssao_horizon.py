@@ -89,11 +89,13 @@ def slice_terms(cos_plus: float, cos_minus: float, n: wp.vec3, view: wp.vec3,
     open_minus = half_open - quarter
     h_plus = wp.acos(wp.clamp(cos_plus, -1.0, 1.0))
     h_minus = -wp.acos(wp.clamp(cos_minus, -1.0, 1.0))
+    # no tap seen (c = −1: h = π, beyond the hemisphere for every γ) is open whatever the
+    # device's acos(−1) rounds to
     v_plus = open_plus
-    if h_plus - gamma < HALF_PI:
+    if h_plus - gamma < HALF_PI and cos_plus > -1.0:
         v_plus = side_arc(wp.min(h_plus, gamma + HALF_PI), gamma, cos_g, sin_g)
     v_minus = open_minus
-    if h_minus - gamma > -HALF_PI:
+    if h_minus - gamma > -HALF_PI and cos_minus > -1.0:
         v_minus = side_arc(wp.max(h_minus, gamma - HALF_PI), gamma, cos_g, sin_g)
     return wp.vec2(ell * (v_plus + v_minus), ell * (open_plus + open_minus))
 

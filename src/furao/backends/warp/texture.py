@@ -3,6 +3,7 @@
 
 from typing import Any
 
+import numpy as np
 import warp as wp
 
 from .common import OPTIONS, WHITE, XYZ_TO_RGB, address_of, lab_f_inverse, variant
@@ -65,6 +66,20 @@ def height_bounds(lstar: wp.array(dtype=float), invert: int, per_thread: int,
 BLUR_STATIC_TAPS = 25
 #: Outputs per thread of the fixed-count blur passes (consecutive along the pass's axis).
 BLUR_OUTPUTS = 4
+#: Tap counts the fixed-count passes are compiled for: a shorter pass is padded with zero
+#: weights on both sides to the next one (σ ≤ 1, ≤ 2, ≤ 3, ≤ 4), so that a σ slider compiles
+#: at most four kernels per pass instead of one per radius (a Warp CPU module takes seconds).
+BLUR_TAP_BUCKETS = (7, 13, 19, 25)
+
+
+def padded_taps(weights: np.ndarray, most: int) -> np.ndarray:
+    """``weights`` (odd length) centred in zeros to the smallest of BLUR_TAP_BUCKETS that holds
+    them and is at most ``most``; unchanged where none is. A zero weight adds exactly 0 to a
+    finite sum, so the padded pass gives the same result."""
+    n = len(weights)
+    size = next((b for b in BLUR_TAP_BUCKETS if n <= b <= most and (b - n) % 2 == 0), n)
+    pad = (size - n) // 2
+    return np.pad(np.asarray(weights), (pad, pad))
 
 
 def blur_kernel(wrap: bool, vertical: bool, taps: int = 0) -> Any:

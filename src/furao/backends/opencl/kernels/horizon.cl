@@ -67,10 +67,12 @@ inline realV slice_terms(realV cos_plus, realV cos_minus, realV nx, realV ny, re
     const realV open_plus = half_open + quarter, open_minus = half_open - quarter;
     const realV h_plus = acos(clamp(cos_plus, RL(-1.0), RL(1.0)));
     const realV h_minus = -acos(clamp(cos_minus, RL(-1.0), RL(1.0)));
-    const realV v_plus = h_plus - gamma >= HALF_PI_R
+    /* no tap seen (c = -1: h = pi, beyond the hemisphere for every gamma) is open whatever
+     * the device's acos(-1) rounds to */
+    const realV v_plus = (h_plus - gamma >= HALF_PI_R || cos_plus <= RL(-1.0))
                              ? open_plus
                              : side_arc(fmin(h_plus, gamma + HALF_PI_R), gamma, cos_g, sin_g);
-    const realV v_minus = h_minus - gamma <= -HALF_PI_R
+    const realV v_minus = (h_minus - gamma <= -HALF_PI_R || cos_minus <= RL(-1.0))
                               ? open_minus
                               : side_arc(fmax(h_minus, gamma - HALF_PI_R), gamma, cos_g, sin_g);
     const realV zero = (realV)RL(0.0);
