@@ -258,6 +258,51 @@ def test_latest_change_wins_and_errors_keep_the_server_running(tmp_path):
         assert json.loads(ws.recv(timeout=30))["type"] == "error"
 
 
+def test_frames_leave_in_render_order_when_encoders_finish_out_of_order(tmp_path, monkeypatch):
+    """With three encoders and the second frame's JPEG slow, later frames finish first: they
+    wait for it, so every rendered frame reaches the page, in order."""
+    import threading
+    import time
+
+    from websockets.sync.client import connect
+
+    from furao.viewer import server
+    from furao.viewer.session import Frame
+
+    monkeypatch.setattr(server, "ENCODERS", 3)
+    renders, encodes, lock = [0], [0], threading.Lock()
+    real_render, real_encode = LiveSession.render, Frame.encode
+
+    def render(self, *args, **kwargs):
+        with lock:
+            renders[0] += 1
+        return real_render(self, *args, **kwargs)
+
+    def encode(self):
+        with lock:
+            encodes[0] += 1
+            slow = encodes[0] == 2
+        if slow:
+            time.sleep(0.6)
+        return real_encode(self)
+
+    monkeypatch.setattr(LiveSession, "render", render)
+    monkeypatch.setattr(Frame, "encode", encode)
+    with background(_config(tmp_path)) as url, connect(url.replace("http", "ws") + "ws") as ws:
+        assert json.loads(ws.recv(timeout=30))["type"] == "init"
+        headers = _frames(ws, 1)
+        for k in range(1, 9):
+            ws.send(json.dumps({"type": "set", "id": k,
+                                "params": {"light": [0.05 * k, -0.3, -0.9]}}))
+            time.sleep(0.1)
+        while headers[-1]["id"] != 8:
+            headers += _frames(ws, 1)
+    ids = [h["id"] for h in headers]
+    assert ids == sorted(ids) and len(set(ids)) == len(ids)
+    assert len(headers) == renders[0]  # no rendered frame was left unsent
+    assert renders[0] >= 4  # the slow JPEG was overtaken by at least two renders
+
+
 # -- the page in a real browser -----------------------------------------------------------------
 
 @pytest.fixture(scope="module")
