@@ -35,6 +35,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -122,6 +123,7 @@ def warp_blur(sigmas: list[float], repeats: int) -> list[dict[str, Any]]:
 
     import furao
     from furao.backends import WarpOptions
+    from furao.bench.timing import measure
     from furao.sampling import gaussian_weights
 
     plane = np.random.default_rng(0).random((1080, 1920)).astype(np.float32)
@@ -132,14 +134,11 @@ def warp_blur(sigmas: list[float], repeats: int) -> list[dict[str, Any]]:
             start = time.perf_counter()
             be.blur(plane, sigma, "wrap")
             first = time.perf_counter() - start
-            later = []
-            for _ in range(repeats):
-                start = time.perf_counter()
-                be.blur(plane, sigma, "wrap")
-                later.append(time.perf_counter() - start)
+            later = measure(partial(be.blur, plane, sigma, "wrap"), impl=be.impl,
+                            repeats=repeats, warmup=1)
             taps = len(gaussian_weights(sigma))
             rows.append({"blur_static_taps": static, "sigma": sigma, "taps": taps,
-                         "first_s": first, "steady_ms": statistics.median(later) * 1e3})
+                         "first_s": first, "steady_ms": later.median_ms})
             print(f"warp:cpu static {static:2d} sigma {sigma:4.2f} ({taps} taps)  first "
                   f"{first:5.2f} s  steady {rows[-1]['steady_ms']:6.1f} ms", file=sys.stderr,
                   flush=True)

@@ -532,7 +532,7 @@ def test_horizon_jitter_class_kernel(found, ref, precision: str, shape) -> None:
 
 
 @pytest.mark.parametrize("width", [63, 64, 65, 300])
-def test_cpu_shape_covers_every_width_with_two_group_sizes(monkeypatch, found, ref,
+def test_cpu_shape_covers_every_width_with_power_of_two_groups(monkeypatch, found, ref,
                                                           width: int) -> None:
     """Straight-line kernels run in groups one row high and a power of two wide (so PoCL
     compiles a bounded set of shapes, not one per image size): no launch leaves PoCL to
