@@ -1,5 +1,6 @@
 """Horizon AO (the default S = 2, M = 16, and S = 4, M = 8) beside the hemisphere SSAO (N = 64)
-at Full HD on one GPU.
+at Full HD on one GPU, each with the kernel the library chooses (the horizon class kernel for
+this orthographic view), and the horizon rows of :data:`PLAIN_ROWS` again with the plain kernel.
 
 Times the raw SSAO kernel of each preset on Warp (CUDA: a CUDA graph of ``--reps`` launches
 replayed ``--replays`` times, timed with CUDA events; median per launch) and on OpenCL
@@ -50,6 +51,11 @@ def presets(width: int, height: int) -> dict[str, SSAOParams]:
         "hemisphere N=64, R=12 px": replace(default, method="hemisphere", samples=64,
                                             **fixed),
     }
+
+
+#: Rows timed again with the plain kernel (``ssao="plain"`` / ``ssao_tile="global"``), the
+#: one-pixel-a-thread kernel the class kernel replaced as the orthographic default.
+PLAIN_ROWS = ("horizon S=4 M=8 (default lengths)", "horizon S=2 M=16 (default)")
 
 
 def surface(backend: Any, image: np.ndarray, scale: float) -> tuple[Any, Any]:
@@ -105,31 +111,37 @@ def check(backend: Any, depth: Any, normals: Any, params: SSAOParams, got: np.nd
 
 def run_backend(name: str, image: np.ndarray, args: argparse.Namespace,
                 reference: Any) -> dict[str, Any]:
-    backend = backends.get(name, "float32")
-    impl = backend.impl
+    plain_options = (backends.WarpOptions(ssao="plain") if name.startswith("warp")
+                     else backends.OpenCLOptions(ssao_tile="global"))
     h, w = image.shape[:2]
     cam = Camera.orthographic()
     rows: dict[str, Any] = {}
-    for label, params in presets(w, h).items():
+    table = presets(w, h)
+    runs = [(label, params, None) for label, params in table.items()]
+    runs += [(f"{label}, plain kernel", table[label], plain_options) for label in PLAIN_ROWS]
+    for label, params, options in runs:
+        backend = backends.get(name, "float32", options=options)
+        impl = backend.impl
         depth, normals = surface(backend, image, float(params.height_scale))
         samples = samples_for(params)
         if name.startswith("warp"):
             out = impl._empty((h, w))
 
             def run(p: SSAOParams = params, s: Any = samples, o: Any = out,
-                    d: Any = depth, n: Any = normals) -> None:
-                impl.ssao_into(d, n, None, cam, p, s, EDGE, o)
+                    d: Any = depth, n: Any = normals, be: Any = impl) -> None:
+                be.ssao_into(d, n, None, cam, p, s, EDGE, o)
 
             timing = warp_graph_ms(backend, run, args.reps, args.replays)
             got = impl.to_numpy(out)
         else:
             def run(p: SSAOParams = params, s: Any = samples, d: Any = depth,
-                    n: Any = normals) -> Any:
-                return impl.ssao(d, n, None, cam, p, s, EDGE)
+                    n: Any = normals, be: Any = impl) -> Any:
+                return be.ssao(d, n, None, cam, p, s, EDGE)
 
             timing = opencl_ms(backend, run, args.repeats)
             got = impl.to_numpy(run())
-        rows[label] = {**timing, "radius_px": float(params.radius),
+        kernel = impl.explain_ssao(cam, params, EDGE, False, (h, w))
+        rows[label] = {**timing, "kernel": kernel, "radius_px": float(params.radius),
                        "height_scale_px": float(params.height_scale), "taps": params.taps,
                        "check_vs_numpy_float64": check(backend, depth, normals, params, got,
                                                        reference)}
@@ -137,7 +149,7 @@ def run_backend(name: str, image: np.ndarray, args: argparse.Namespace,
         log(f"{name:14s} {label:36s} device {dev if dev is not None else float('nan'):.4f} ms"
             f"  call {timing['call_ms']:.4f} ms  within 1e-3: "
             f"{rows[label]['check_vs_numpy_float64']['share_within_1e-3']:.4f}")
-    return {"backend": backend_info(backend), "presets": rows}
+    return {"backend": backend_info(backends.get(name, "float32")), "presets": rows}
 
 
 def main(argv: list[str] | None = None) -> int:

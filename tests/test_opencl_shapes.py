@@ -20,7 +20,7 @@ from tolerances import assert_ao_agrees, assert_within, lab_tolerance
 
 from furao import Camera, FuraoError, PhongComposite, SSAOParams
 from furao.backends import Backend, get
-from furao.backends.ssao_setup import tap_reach
+from furao.backends.ssao_setup import class_margin, tap_reach
 from furao.params import PAPER_PRESET
 from furao.sampling import samples_for
 
@@ -483,13 +483,16 @@ def test_ssao_choice_says_why(found) -> None:
     assert gpu.explain_ssao(ortho, far, "clamp", False, (16, 16)).endswith(
         "taps reach far outside the image")
     horizon = SSAOParams(radius=12.0)
-    assert gpu.explain_ssao(ortho, horizon, "clamp", False, (64, 64)).startswith(
-        "horizon kernel (horizon): padded global-memory depth, 1 pixel(s) a work-item")
+    assert gpu.explain_ssao(ortho, horizon, "clamp", False, (64, 64)) == (
+        "horizon-classes kernel (horizon): GPU shape, a work-group one row of one class, "
+        "orthographic: 1 pixel(s) of one jitter class a work-item, contiguous taps")
+    assert gpu.explain_ssao(persp, horizon, "clamp", False, (64, 64)) == (
+        "horizon kernel (horizon): perspective camera, 1 pixel(s) a work-item")
     vw = cpu.vector_width
     assert cpu.explain_ssao(persp, horizon, "clamp", False, (64, 64)) == (
-        f"horizon kernel (horizon): perspective camera, {vw} pixels a work-item")
+        f"horizon kernel (horizon): perspective camera, {vw} pixel(s) a work-item")
     assert cpu.explain_ssao(ortho, horizon, "clamp", False, (64, 64)) == (
-        f"horizon-classes kernel (horizon): CPU shape, orthographic: {vw} pixels of one "
+        f"horizon-classes kernel (horizon): CPU shape, orthographic: {vw} pixel(s) of one "
         "jitter class a work-item, contiguous taps")
     tiny = SSAOParams(radius=0.5)
     assert "screen radius below a pixel" in cpu.explain_ssao(ortho, tiny, "clamp", False,
@@ -498,17 +501,20 @@ def test_ssao_choice_says_why(found) -> None:
                                                                     False, (8, 8))
 
 
+@pytest.mark.parametrize("kernel_shape", ["cpu", "gpu"])
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 @pytest.mark.parametrize("shape", [(37, 23), (1, 1), (5, 70), (8, 30), (40, 33)])
-def test_horizon_jitter_class_kernel(found, ref, precision: str, shape) -> None:
-    """The CPU shape's orthographic horizon kernel (pixels of one jitter class a work-item,
-    taps from the depth split into column classes) against NumPy float64: widths that leave
-    partial blocks, masks, both edges, a pixel size other than 1, several S and M."""
+def test_horizon_jitter_class_kernel(found, ref, precision: str, shape,
+                                     kernel_shape: str) -> None:
+    """The orthographic horizon kernel (pixels of one jitter class a work-item, taps from the
+    depth split into column classes; on the GPU shape one class a work-group) against NumPy
+    float64: widths that leave partial blocks, masks, both edges, a pixel size other than 1,
+    several S and M."""
     if precision == "float64" and not found.fp64:
         pytest.skip("no float64 on this device")
-    impl = poison_new_buffers(ob.OpenCLBackend(found, precision, kernel_shape="cpu"))
-    if impl.vector_width == 1:
-        pytest.skip("the class kernel needs a vector width above 1")
+    impl = poison_new_buffers(ob.OpenCLBackend(found, precision, kernel_shape=kernel_shape))
+    if kernel_shape == "cpu" and impl.vector_width == 1:
+        pytest.skip("the CPU shape's class kernel needs a vector width above 1")
     backend, spy = Backend(impl), Spy(impl)
     h, w = shape
     depth, normals = ref.texture_surface(_terrain(h, w), 6.0, "clamp")
@@ -523,7 +529,7 @@ def test_horizon_jitter_class_kernel(found, ref, precision: str, shape) -> None:
         spy.names.clear()
         got = backend.ssao(depth, normals, params, camera=camera, mask=m, edge=edge)
         assert_ao_agrees(backend, ref, got, depth, normals, params, camera, m, edge)
-        want = ("horizon_classes" if ob.horizon.class_margin(camera, params) <= max(shape)
+        want = ("horizon_classes" if class_margin(camera, params) <= max(shape)
                 else "horizon")
         assert want in spy.names, (shape, params, spy.names)
 

@@ -599,10 +599,50 @@ def test_kernel_choice_says_why(wb: backends.Backend) -> None:
     assert impl.explain_ssao(ortho, big, "clamp", False, (16, 16)).startswith("plain kernel")
     many = SSAOParams(samples=300, radius=12.0, method="hemisphere")
     assert impl.ssao_choice(ortho, many, "clamp", False, (16, 16)).name == "tiled"
-    horizon = SSAOParams(radius=12.0)  # the default estimator: one kernel for every camera
-    for camera in (ortho, persp):
-        assert impl.explain_ssao(camera, horizon, "clamp", False, (16, 16)).startswith(
-            "horizon kernel (horizon): one pixel a thread")
+    horizon = SSAOParams(radius=12.0)  # the default estimator: its own two kernels
+    assert impl.explain_ssao(ortho, horizon, "clamp", False, (16, 16)).startswith(
+        "horizon-classes kernel (horizon): orthographic: a warp of one jitter class")
+    assert impl.explain_ssao(persp, horizon, "clamp", False, (16, 16)) == (
+        "horizon kernel (horizon): perspective camera: one pixel a thread, bilinear depth "
+        "from global memory")
+    plain = with_options(wb, ssao="plain").impl
+    assert plain.explain_ssao(ortho, horizon, "clamp", False, (16, 16)).startswith(
+        "horizon kernel (horizon): asked for:")
+    assert "taps reach beyond the image's size" in impl.explain_ssao(ortho, horizon, "clamp",
+                                                                     False, (8, 8))
+
+
+@pytest.mark.parametrize("shape", [(37, 23), (1, 1), (5, 70), (40, 33)])
+def test_horizon_class_kernel_agrees_with_numpy(wb, ref, shape) -> None:
+    """The orthographic horizon kernel over the column-class planes against NumPy float64 and
+    against the plain kernel: widths that leave partial warps, masks, both edges, a pixel
+    size other than 1, several S and M; reaches past the image take the plain kernel."""
+    from tolerances import assert_ao_agrees
+
+    from furao.backends.ssao_setup import class_margin
+
+    h, w = shape
+    rng = np.random.default_rng(h * w)
+    height = ref.blur(rng.random(shape), 1.2, "wrap")
+    height = (height - height.min()) / max(float(height.max() - height.min()), 1e-9)
+    depth, normals = ref.texture_surface(height, 6.0, "clamp")
+    mask = np.zeros(shape, dtype=bool)
+    mask[h // 4: h // 2 + 1, : w // 2 + 1] = True
+    plain = with_options(wb, ssao="plain")
+    for camera, edge, m, radius, slices, steps in [
+            (Camera.orthographic(), "wrap", None, 4.0, 2, 8),
+            (Camera.orthographic(), "clamp", mask, 6.0, 3, 5),
+            (Camera.orthographic(0.5), "clamp", None, 3.0, 4, 4),
+            (Camera.orthographic(), "wrap", mask, 1.0, 1, 16)]:
+        params = SSAOParams(method="horizon", radius=radius, slices=slices, steps=steps)
+        name = wb.impl.ssao_choice(camera, params.in_pixels(w, h), edge, m is not None,
+                                   shape).name
+        assert name == ("horizon-classes" if class_margin(camera, params) <= max(shape)
+                        else "horizon"), (shape, params, name)
+        got = wb.ssao(depth, normals, params, camera=camera, mask=m, edge=edge)
+        assert_ao_agrees(wb, ref, got, depth, normals, params, camera, m, edge)
+        other = plain.ssao(depth, normals, params, camera=camera, mask=m, edge=edge)
+        assert np.mean(np.abs(got - other)) <= 1e-4, (shape, params)
 
 
 def test_plan_names_the_kernel_that_ran() -> None:

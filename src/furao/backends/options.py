@@ -88,7 +88,7 @@ class OpenCLOptions:
     ssao_tile: str = "auto"
     """GPU shape, orthographic SSAO: "auto" (the first of :data:`OPENCL_SSAO_TILES` that
     fits the device's local memory) or one of them (one that does not fit falls back to the
-    global kernel)."""
+    global kernel). "global" also makes the horizon estimator run its plain kernel."""
     lab_groups: int = 1
     """GPU shape: groups of 4 pixels each work-item of the uint8 L* / L*a*b* kernel converts
     (0: one pixel a work-item, the kernel of other input types)."""

@@ -99,3 +99,90 @@ def border_margin(camera: Camera, params: SSAOParams, samples: SampleSet,
     if camera.is_perspective:
         return w + h
     return int(min(tap_reach(camera, params, samples), w + h))
+
+
+# -- the horizon estimator's jitter-class kernels (orthographic cameras) ----------------------
+
+#: The margin (pixels) of the column-class planes may be at most this many times the image's
+#: longer side; longer reaches use the plain horizon kernel.
+CLASS_PAD_LIMIT = 1
+
+
+def class_margin(camera: Camera, params: SSAOParams) -> int:
+    """The column-class planes' margin (pixels, a multiple of 4) that holds every tap of the
+    orthographic horizon class kernels: the screen radius plus the bilinear cell."""
+    reach = params.radius / camera.pixel_size
+    return 4 * math.ceil((math.ceil(reach) + 2) / 4)
+
+
+def class_kernel_applies(camera: Camera, params: SSAOParams, shape: tuple[int, int]) -> str:
+    """Why the horizon class kernels cannot take this launch, or "" where they can."""
+    if camera.is_perspective:
+        return "perspective camera"
+    if not params.radius >= camera.pixel_size:  # taps that may round onto the pixel itself
+        return "screen radius below a pixel"
+    if class_margin(camera, params) > CLASS_PAD_LIMIT * max(shape):
+        return "taps reach beyond the image's size"
+    return ""
+
+
+@dataclass(frozen=True)
+class ClassPlanes:
+    """Geometry of the depth split into its four column classes, with a margin.
+
+    Plane q, row j, entry m holds the depth texel (addr(j − pad), addr(4m + q − pad)), so the
+    pixels x ≡ q (mod 4) of a row are consecutive entries. ``blocks`` groups of ``lanes``
+    class pixels cover a row's ⌈w/4⌉ entries of a class; the planes are (4, hp, wq)."""
+
+    pad: int
+    blocks: int
+    lanes: int
+    wq: int
+    hp: int
+
+
+def class_planes(camera: Camera, params: SSAOParams, shape: tuple[int, int], lanes: int,
+                 align: int = 1) -> ClassPlanes:
+    """The :class:`ClassPlanes` of an (h, w) depth for ``lanes`` class pixels a thread, with
+    the block count rounded up to a multiple of ``align`` (whole warps of one class)."""
+    h, w = shape
+    pad = class_margin(camera, params)
+    blocks = math.ceil(math.ceil(w / 4) / lanes)
+    blocks = math.ceil(blocks / align) * align
+    return ClassPlanes(pad, blocks, lanes, blocks * lanes + pad // 2 + 2, h + 2 * pad)
+
+
+def class_tables(params: SSAOParams, camera: Camera, samples: SampleSet, planes: ClassPlanes
+                 ) -> tuple[np.ndarray, ...]:
+    """The horizon class kernels' tap tables for ``planes``, float64 math: per tile entry e,
+    slice k and step j the taps' cell offsets (16, S, M, 4) int32 and bilinear weights
+    (16, S, M, 4); per e and j (R² − |w_xy|², 1/|w_xy|) (16, M, 2); per e and k the
+    direction d_k (16, S, 2).
+
+    A cell offset counts, from the entry of the thread's first pixel in row y of plane 0, the
+    first texel of the tap's bilinear cell and the texel right of it (in another class
+    plane), side +1 then −1 (δ = ±t_j·d_k the tap's offset); its row below is ``wq`` further.
+    """
+    assert samples.step_offset is not None, "not a horizon sample set"
+    s, m = samples.count, params.steps
+    pad, wq, hp = planes.pad, planes.wq, planes.hp
+    rot = samples.rotation.reshape(16, 1, 2)
+    base = samples.offsets[:, :2].reshape(1, s, 2)
+    dirs = np.stack([base[..., 0] * rot[..., 0] - base[..., 1] * rot[..., 1],
+                     base[..., 1] * rot[..., 0] + base[..., 0] * rot[..., 1]], axis=-1)
+    screen_r = params.radius / camera.pixel_size
+    t = screen_r * (np.arange(m).reshape(1, m) + samples.step_offset.reshape(16, 1)) / m
+    delta = t[:, None, :, None] * dirs[:, :, None, :]  # (16, S, M, 2)
+    taps = np.concatenate([delta, -delta], axis=-1)  # (δx, δy, −δx, −δy)
+    cells = np.floor(taps)
+    dist = t * camera.pixel_size
+    with np.errstate(divide="ignore"):
+        steps = np.stack([params.radius ** 2 - dist ** 2, 1.0 / dist], axis=-1)
+    # column of the cell's first texel, counted from the first pixel's padded column minus cx
+    cx = (np.arange(16) % 4).reshape(16, 1, 1, 1)
+    col = cells[..., 0::2].astype(np.int64) + cx + pad
+    row = cells[..., 1::2].astype(np.int64) + pad
+    first = ((col % 4) * hp + row) * wq + col // 4
+    right = (((col + 1) % 4) * hp + row) * wq + (col + 1) // 4
+    offsets = np.stack([first[..., 0], right[..., 0], first[..., 1], right[..., 1]], axis=-1)
+    return offsets.astype(np.int32), taps - cells, steps, dirs

@@ -4,21 +4,21 @@
 
 Two kernels:
 
-- ``horizon_classes`` (the default of the CPU shape with an orthographic camera, e.g. the
-  texture view): VW pixels of one jitter class (x ≡ c mod 4, so every tap has the same
-  offset from each of them) per work-item, read from the depth split into its four column
-  classes with a margin of the taps' reach (``pad_planes``): each tap is four contiguous
-  vector loads with scalar bilinear weights, and no square root.
-- ``horizon`` (the plain kernel: perspective cameras, the GPU shape, and reaches too long to
-  pad): VW horizontally adjacent pixels per work-item on the CPU shape (explicit vector
-  types: PoCL does not vectorise a kernel with a tap loop itself), one on the GPU shape
-  (global size rounded up to work-groups, with the bounds test of common.cl's IN_RANGE),
-  over the depth's small padded copy (common.cl's ``pad``).
+- ``horizon_classes`` (the default with an orthographic camera, e.g. the texture view):
+  VW pixels of one jitter class (x ≡ c mod 4, so every tap has the same offset from each of
+  them) per work-item, read from the depth split into its four column classes with a margin
+  of the taps' reach (``pad_planes``): each tap is four contiguous vector loads with scalar
+  bilinear weights, and no square root. On the GPU shape (VW = 1) a work-group is one row of
+  one class, so a warp's taps are runs of consecutive words.
+- ``horizon`` (the plain kernel: perspective cameras, reaches too long to pad, and
+  ``ssao_tile="global"``): VW horizontally adjacent pixels per work-item on the CPU shape
+  (explicit vector types: PoCL does not vectorise a kernel with a tap loop itself), one on
+  the GPU shape (global size rounded up to work-groups, with the bounds test of common.cl's
+  IN_RANGE), over the depth's small padded copy (common.cl's ``pad``).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -27,6 +27,7 @@ import pyopencl.array as cla
 
 from ...params import Camera, SSAOParams
 from ...sampling import SampleSet
+from ..ssao_setup import class_planes, class_tables
 
 #: CPU shape: the work-group of the tap-loop kernels (the global SSAO kernel, both horizon
 #: kernels), the same for every image so that PoCL compiles each kernel once (it specialises
@@ -35,50 +36,13 @@ from ...sampling import SampleSet
 #: kernels return for work-items past the image. (The straight-line kernels keep PoCL's own
 #: choice: a fixed group made ``pad_planes`` about 3 ms slower at Full HD.)
 CPU_TAP_GROUP = (64, 1)
-
-#: ``horizon_classes``: the margin (pixels) of the padded planes may be at most this many
-#: times the image's longer side; longer reaches use the plain kernel.
-CLASS_PAD_LIMIT = 1
-
-
-def class_margin(camera: Camera, params: SSAOParams) -> int:
-    """The padded planes' margin (pixels, a multiple of 4) that holds every tap of the
-    orthographic ``horizon_classes`` kernel: its screen radius plus the bilinear cell."""
-    reach = params.radius / camera.pixel_size
-    return 4 * math.ceil((math.ceil(reach) + 2) / 4)
+#: GPU shape: the work-group of ``horizon_classes``, one row of one jitter class; the planes'
+#: blocks are a multiple of it, so that no warp mixes classes (every tap of a warp is one run
+#: of consecutive entries).
+GPU_CLASS_GROUP = (128, 1)
 
 if TYPE_CHECKING:
     from .ssao import SSAOChoice, SSAOLaunchers
-
-
-def class_tables(params: SSAOParams, camera: Camera, samples: SampleSet, pad: int, wq: int,
-                 hp: int) -> tuple[np.ndarray, ...]:
-    """The ``horizon_classes`` kernel's tap tables for planes of margin ``pad``, row length
-    ``wq`` and height ``hp`` (see the kernel's comment): per tile entry e, slice k and step j
-    the taps' cell offsets (16, S, M, 4) int32 and bilinear weights (16, S, M, 4); per e and
-    j (R² − |w_xy|², 1/|w_xy|) (16, M, 2); per e and k the direction d_k (16, S, 2)."""
-    assert samples.step_offset is not None, "not a horizon sample set"
-    s, m = samples.count, params.steps
-    rot = samples.rotation.reshape(16, 1, 2)
-    base = samples.offsets[:, :2].reshape(1, s, 2)
-    dirs = np.stack([base[..., 0] * rot[..., 0] - base[..., 1] * rot[..., 1],
-                     base[..., 1] * rot[..., 0] + base[..., 0] * rot[..., 1]], axis=-1)
-    screen_r = params.radius / camera.pixel_size
-    t = screen_r * (np.arange(m).reshape(1, m) + samples.step_offset.reshape(16, 1)) / m
-    delta = t[:, None, :, None] * dirs[:, :, None, :]  # (16, S, M, 2)
-    taps = np.concatenate([delta, -delta], axis=-1)  # (δx, δy, −δx, −δy)
-    cells = np.floor(taps)
-    dist = t * camera.pixel_size
-    with np.errstate(divide="ignore"):
-        steps = np.stack([params.radius ** 2 - dist ** 2, 1.0 / dist], axis=-1)
-    # column of the cell's first texel, counted from lane 0's pixel's padded column minus cx
-    cx = (np.arange(16) % 4).reshape(16, 1, 1, 1)
-    col = cells[..., 0::2].astype(np.int64) + cx + pad
-    row = cells[..., 1::2].astype(np.int64) + pad
-    first = ((col % 4) * hp + row) * wq + col // 4
-    right = (((col + 1) % 4) * hp + row) * wq + (col + 1) // 4
-    offsets = np.stack([first[..., 0], right[..., 0], first[..., 1], right[..., 1]], axis=-1)
-    return offsets.astype(np.int32), taps - cells, steps, dirs
 
 
 def ssao_horizon(be: SSAOLaunchers, choice: SSAOChoice, depth: cla.Array, normals: cla.Array,
@@ -97,29 +61,29 @@ def ssao_horizon(be: SSAOLaunchers, choice: SSAOChoice, depth: cla.Array, normal
     r, i = be._r, be._i
     out = be._empty((h, w))
     if choice.name == "horizon-classes":
-        pad = class_margin(camera, params)
-        blocks = math.ceil(math.ceil(w / 4) / vw)  # blocks of VW pixels per class
-        wq, hp = blocks * vw + pad // 2 + 2, h + 2 * pad
-        planes = be._empty((4, hp, wq))
-        be._run(be.kernel("horizon_classes", "pad_planes", *defines), (4 * wq, hp), depth.data,
-                i(w), i(h), i(pad), i(wq), i(hp), planes.data)
-        tables = ("classes", params.radius, params.steps, camera.pixel_size, pad, wq, hp, *key)
+        gpu = be._gpu
+        geo = class_planes(camera, params, (h, w), vw, GPU_CLASS_GROUP[0] if gpu else 1)
+        planes = be._empty((4, geo.hp, geo.wq))
+        be._run(be.kernel("horizon_classes", "pad_planes", *defines), (4 * geo.wq, geo.hp),
+                depth.data, i(w), i(h), i(geo.pad), i(geo.wq), i(geo.hp), planes.data)
+        tables = ("classes", params.radius, params.steps, camera.pixel_size, geo, *key)
         made: list[tuple[np.ndarray, ...]] = []  # the host tables, made once on a miss
 
         def part(k: int) -> Callable[[], np.ndarray]:
             def make() -> np.ndarray:
                 if not made:
-                    made.append(class_tables(params, camera, samples, pad, wq, hp))
+                    made.append(class_tables(params, camera, samples, geo))
                 return made[0][k]
             return make
 
         cells = be._table((*tables, "cells"), part(0), np.int32)
         weights, steps, dirs = (be._table((*tables, n), part(k))
                                 for k, n in enumerate(("weights", "steps", "dirs"), 1))
-        be._run(choice.kernel, (4 * blocks, h), planes.data, i(wq), i(hp), i(pad),
-                normals.data, None if mask is None else mask.data, cells.data, weights.data,
-                steps.data, dirs.data, i(w), i(h), i(samples.count), i(params.steps),
-                out.data, local=CPU_TAP_GROUP)
+        be._run(choice.kernel, (4 * geo.blocks, h), planes.data, i(geo.wq), i(geo.hp),
+                i(geo.pad), i(geo.blocks), normals.data, None if mask is None else mask.data,
+                cells.data, weights.data, steps.data, dirs.data, i(w), i(h),
+                i(samples.count), i(params.steps), out.data,
+                local=GPU_CLASS_GROUP if gpu else CPU_TAP_GROUP)
         return out
     padded = be._empty((h + 3, w + 3))
     be._run(be.kernel("horizon", "pad", *defines), (w + 3, h + 3), depth.data,

@@ -19,8 +19,14 @@ import pyopencl.array as cla
 from ...params import Camera, SSAOParams
 from ...sampling import SampleSet, samples_for
 from ..options import OPENCL_SSAO_TILES
-from ..ssao_setup import border_margin, constants, sample_rows, tap_reach
-from .horizon import CLASS_PAD_LIMIT, CPU_TAP_GROUP, class_margin, ssao_horizon
+from ..ssao_setup import (
+    border_margin,
+    class_kernel_applies,
+    constants,
+    sample_rows,
+    tap_reach,
+)
+from .horizon import CPU_TAP_GROUP, ssao_horizon
 
 #: GPU shape: pixel block (and local size) of the tiled SSAO and denoise kernels; 256
 #: work-items, which NVIDIA's OpenCL allows for them (it reports 256 as their largest
@@ -135,25 +141,25 @@ class SSAOLaunchers:
 
     def _horizon_choice(self, camera: Camera, params: SSAOParams, defines: list[str], vw: int,
                         shape: tuple[int, int]) -> SSAOChoice:
-        """The horizon kernel: the jitter-class kernel on the CPU shape with an orthographic
-        camera (where its padded planes stay small), else the plain kernel (each program is
-        built only when it is the one chosen)."""
+        """The horizon kernel: the jitter-class kernel with an orthographic camera (where its
+        padded planes stay small; on the CPU shape with a vector width above 1), else the
+        plain kernel (each program is built only when it is the one chosen)."""
+        lanes = f"{vw} pixel(s) a work-item"
 
         def plain(why: str) -> SSAOChoice:
-            return SSAOChoice("horizon", self.kernel("horizon", "horizon", *defines), why,
-                              vw=vw)
+            return SSAOChoice("horizon", self.kernel("horizon", "horizon", *defines),
+                              f"{why}, {lanes}", vw=vw)
 
-        if self._gpu or vw == 1:
-            return plain(f"padded global-memory depth, {vw} pixel(s) a work-item")
-        if camera.is_perspective:
-            return plain(f"perspective camera, {vw} pixels a work-item")
-        if params.radius < camera.pixel_size:  # taps that may round onto the pixel itself
-            return plain(f"screen radius below a pixel, {vw} pixels a work-item")
-        if class_margin(camera, params) > CLASS_PAD_LIMIT * max(shape):
-            return plain(f"taps reach beyond the image's size, {vw} pixels a work-item")
+        why_not = ("asked for" if self.ssao_tile == "global"
+                   else class_kernel_applies(camera, params, shape))
+        if why_not:
+            return plain(why_not)
+        if not self._gpu and vw == 1:
+            return plain("CPU shape without vector lanes")
         classes = self.kernel("horizon_classes", "horizon_classes", *defines)
+        shape_name = "GPU shape, a work-group one row of one class" if self._gpu else "CPU shape"
         return SSAOChoice("horizon-classes", classes,
-                          f"CPU shape, orthographic: {vw} pixels of one jitter class a "
+                          f"{shape_name}, orthographic: {vw} pixel(s) of one jitter class a "
                           "work-item, contiguous taps", vw=vw)
 
     def explain_ssao(self, camera: Camera, params: SSAOParams, edge: str, masked: bool,

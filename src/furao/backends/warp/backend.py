@@ -24,7 +24,7 @@ from . import strand
 from . import texture as kt
 from .choice import Device, Request, SSAOChoice, choose_ssao, tiled_apron
 from .ssao_common import TILE_H, TILE_THREADS, TILE_W, Cam, pad_kernel
-from .ssao_horizon import ssao_horizon
+from .ssao_horizon import ssao_horizon, ssao_horizon_classes
 from .ssao_quad import quad_plane_kernel
 from .ssao_sao import CLASS_TILE, class_columns, class_tables
 
@@ -369,6 +369,10 @@ class WarpBackend:
         choice = self.ssao_choice(camera, params, edge, mask is not None, (h, w))
         if choice.launch == "horizon":
             ssao_horizon(self, choice.kernel, depth, normals, mask, camera, params, samples, out)
+            return
+        if choice.launch == "horizon-classes":
+            ssao_horizon_classes(self, choice.kernel, depth, normals, mask, camera, params,
+                                 samples, edge, out)
             return
         offsets, rotation = self.sample_arrays(samples)
         cam = self.ssao_struct(camera, params, samples.count)

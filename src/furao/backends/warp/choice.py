@@ -1,6 +1,7 @@
 """Which Warp SSAO kernel runs, and why: one function, :func:`choose_ssao`.
 
-The horizon estimator has one kernel for every camera (:mod:`.ssao_horizon`). For the
+The horizon estimator has its own two kernels (:mod:`.ssao_horizon`): the jitter-class
+kernel for orthographic cameras, the plain one for the rest (or where asked for). For the
 others, perspective cameras take the quad kernel over clamped texel quads (clamp edges, images up to
 :data:`QUAD_PERSPECTIVE_LIMIT` quads) or the plain kernel. Orthographic cameras whose screen
 radius fits an apron take a tiled kernel: the first candidate of the estimator's entry in
@@ -16,7 +17,7 @@ from typing import Any
 
 from ...params import Camera, SSAOParams
 from ..options import WarpOptions
-from ..ssao_setup import screen_radius_reach
+from ..ssao_setup import class_kernel_applies, screen_radius_reach
 from . import ssao_horizon, ssao_plain, ssao_quad, ssao_sao
 from .ssao_common import APRONS, SAMPLE_TILE, quad_tile_bytes
 from .ssao_quad import QUAD_PERSPECTIVE_LIMIT
@@ -52,11 +53,13 @@ class SSAOChoice:
     """The kernel that runs, how it is launched, and why it was chosen."""
 
     name: str
-    """Kernel family: "plain", "tiled", "fast", "quad", "classes", "quad perspective"."""
+    """Kernel family: "plain", "tiled", "fast", "quad", "classes", "quad perspective",
+    "horizon", "horizon-classes"."""
     launch: str
     """Launcher: "plain" (one thread a pixel), "tiled" (padded depth, tiles), "classes" (the
     class-deinterleaved tables), "perspective" (the clamped quad plane), "horizon" (the
-    horizon estimator's own tables)."""
+    horizon estimator's own tables), "horizon-classes" (its column-class planes and tap
+    tables)."""
     kernel: Any
     why: str
     apron: int | None = None
@@ -141,11 +144,18 @@ def tiled_apron(options: WarpOptions, camera: Camera, params: SSAOParams) -> int
 def choose_ssao(device: Device, options: WarpOptions, req: Request) -> SSAOChoice:
     """The kernel of one SSAO launch, and why (see the module doc)."""
     h, w = req.shape
-    if req.params.method == "horizon":  # one kernel for every camera (ssao_horizon.py)
+    if req.params.method == "horizon":  # its own two kernels (ssao_horizon.py)
+        why_not = ("asked for" if options.ssao == "plain"
+                   else class_kernel_applies(req.camera, req.params, req.shape))
+        if not why_not:
+            return SSAOChoice("horizon-classes", "horizon-classes",
+                              ssao_horizon.horizon_classes_kernel(req.masked),
+                              "orthographic: a warp of one jitter class, taps of consecutive "
+                              "words from the column-class planes")
         kernel = ssao_horizon.horizon_kernel(req.camera.is_perspective, req.masked,
                                              req.edge == "wrap")
         return SSAOChoice("horizon", "horizon", kernel,
-                          "one pixel a thread, bilinear depth from global memory")
+                          f"{why_not}: one pixel a thread, bilinear depth from global memory")
     if req.camera.is_perspective:
         if options.ssao not in ("auto", "quad"):
             return _plain(req, "asked for")

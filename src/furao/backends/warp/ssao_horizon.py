@@ -1,10 +1,18 @@
 # ruff: noqa: UP018 - Warp needs typed constructors (float(0.0)) for loop-carried variables
-"""The horizon AO estimator (SPEC stage 5, "horizon") as a Warp kernel, and its launcher.
+"""The horizon AO estimator (SPEC stage 5, "horizon") as Warp kernels, and their launchers.
 
-One thread per pixel, bilinear depth reads from global memory, any camera; the same kernel
-runs on the CPU and on CUDA. Per slice the thread walks M taps on each side, keeps the
-highest horizon within R, and integrates the cosine-weighted visible arc between the two
-horizons in closed form, exactly as the NumPy backend's ``_horizon``.
+Two kernels, each on the CPU and on CUDA; per slice a thread walks M taps on each side,
+keeps the highest horizon within R, and integrates the cosine-weighted visible arc between
+the two horizons in closed form, as the NumPy backend's ``_horizon``:
+
+- ``horizon_classes`` (orthographic cameras, the default of the texture view): the pixels
+  x ≡ c (mod 4) of a row share their 4×4 tile entry, hence every tap's offset from the
+  pixel. The depth is split into its four column classes with a margin of the taps' reach
+  (``pad_planes``), a warp takes 32 consecutive pixels of one class, and each tap is four
+  loads of consecutive words with bilinear weights, cell offsets and step constants from a
+  host table (:func:`furao.backends.ssao_setup.class_tables`): no floor, no square root.
+- ``horizon`` (the plain kernel: perspective cameras, reaches too long to pad, and
+  ``WarpOptions(ssao="plain")``): one pixel a thread, bilinear depth from global memory.
 """
 
 from __future__ import annotations
@@ -16,12 +24,17 @@ import warp as wp
 
 from ...params import Camera, SSAOParams
 from ...sampling import SampleSet
+from ..ssao_setup import ClassPlanes, class_planes, class_tables
 from . import common as K
 
 #: Largest finite float32: a tap whose offset is not finite below this is skipped.
 FLT_MAX = wp.constant(float(np.finfo(np.float32).max))
 HALF_PI = wp.constant(float(np.float32(np.pi / 2)))
 QUARTER_PI = wp.constant(float(np.float32(np.pi / 4)))
+#: |s| ≤ SLOPE_MAX keeps a slope's square finite; beyond it cos h is ±1 to the last bit.
+SLOPE_MAX = wp.constant(1e18)
+#: CUDA: the class kernel's blocks per plane row are a multiple of a warp.
+WARP_LANES = 32
 
 
 @wp.struct
@@ -218,4 +231,177 @@ def horizon_tables(samples: SampleSet, device: Any) -> tuple[wp.array, wp.array,
     if len(_tables) > 16:
         _tables.clear()
     _tables[key] = (samples, *dev)
+    return dev
+
+
+# -- the jitter-class kernel (orthographic cameras) --------------------------------------------
+
+
+@wp.func
+def slice_terms_ortho(slope_plus: float, slope_minus: float, n: wp.vec3, dx: float,
+                      dy: float) -> wp.vec2:
+    """:func:`slice_terms` for the orthographic view (V = (0, 0, −1), so D' = D and
+    a = (−d_y, d_x, 0)) from each side's highest slope s = tan(elevation) (−inf: no tap):
+    h = ±(π/2 − atan s), cos h = s/√(1 + s²), |sin h| = 1/√(1 + s²), and the side arcs
+    without cos(): cos(2h − γ) = (2 cos²h − 1) cos γ + 2 cos h sin h sin γ."""
+    na = n[1] * dx - n[0] * dy
+    qx = n[0] + na * dy
+    qy = n[1] - na * dx
+    ell = wp.sqrt(qx * qx + qy * qy + n[2] * n[2])
+    if not (ell > 0.0):
+        return wp.vec2(0.0, 0.0)
+    cos_g = wp.clamp(-n[2] / ell, -1.0, 1.0)
+    sign = float(1.0)
+    if n[0] * dx + n[1] * dy < 0.0:
+        sign = -1.0
+    gamma = sign * wp.acos(cos_g)
+    sin_g = sign * wp.sqrt(wp.max(1.0 - cos_g * cos_g, 0.0))
+    half_open = 0.5 * (cos_g + gamma * sin_g)
+    quarter = QUARTER_PI * sin_g
+    open_plus = half_open + quarter
+    open_minus = half_open - quarter
+    v_plus = open_plus
+    h_plus = HALF_PI - wp.atan(wp.clamp(slope_plus, -SLOPE_MAX, SLOPE_MAX))
+    # a side with no tap (s = −inf, h = π) is open whatever the rounding of atan
+    if h_plus - gamma < HALF_PI and slope_plus > -SLOPE_MAX:
+        tp = wp.min(slope_plus, SLOPE_MAX)
+        sp = 1.0 / wp.sqrt(1.0 + tp * tp)
+        cp = tp * sp
+        v_plus = 0.25 * (-((2.0 * cp * cp - 1.0) * cos_g + 2.0 * cp * sp * sin_g)
+                         + cos_g + 2.0 * h_plus * sin_g)
+    v_minus = open_minus
+    h_minus = wp.atan(wp.clamp(slope_minus, -SLOPE_MAX, SLOPE_MAX)) - HALF_PI
+    if h_minus - gamma > -HALF_PI and slope_minus > -SLOPE_MAX:
+        tm = wp.min(slope_minus, SLOPE_MAX)
+        sm = 1.0 / wp.sqrt(1.0 + tm * tm)
+        cm = tm * sm
+        v_minus = 0.25 * (-((2.0 * cm * cm - 1.0) * cos_g - 2.0 * cm * sm * sin_g)
+                          + cos_g + 2.0 * h_minus * sin_g)
+    return wp.vec2(ell * (v_plus + v_minus), ell * (open_plus + open_minus))
+
+
+def pad_planes_kernel(wrap: bool) -> Any:
+    """The depth split into its four column classes with a margin (see
+    :class:`furao.backends.ssao_setup.ClassPlanes`); launch over (hp, 4·wq)."""
+
+    def build() -> Any:
+        address = K.address_of(wrap)
+
+        @wp.kernel(module="unique", module_options=K.OPTIONS)
+        def pad_planes(depth: wp.array2d(dtype=float), pad: int, wq: int, hp: int,
+                       planes: wp.array(dtype=float)):
+            j, i = wp.tid()
+            h = depth.shape[0]
+            w = depth.shape[1]
+            planes[((i % 4) * hp + j) * wq + i // 4] = depth[address(j - pad, h),
+                                                             address(i - pad, w)]
+
+        return pad_planes
+
+    return K.variant(("horizon_pad_planes", wrap), build)
+
+
+def horizon_classes_kernel(masked: bool) -> Any:
+    """The orthographic horizon kernel over the column-class planes (module doc); launch over
+    (h, 4·blocks): thread (y, g) shades pixel x = 4·(g mod blocks) + ⌊g / blocks⌋."""
+
+    def build() -> Any:
+        @wp.kernel(module="unique", module_options=K.OPTIONS)
+        def horizon_classes(planes: wp.array(dtype=float), wq: int, hp: int, pad: int,
+                            blocks: int, normals: wp.array3d(dtype=float),
+                            mask: wp.array2d(dtype=wp.uint8), cells: wp.array(dtype=wp.vec4i),
+                            weights: wp.array(dtype=wp.vec4), steps: wp.array(dtype=wp.vec2),
+                            dirs: wp.array(dtype=wp.vec2), slice_count: int, step_count: int,
+                            out: wp.array2d(dtype=float)):
+            y, g = wp.tid()
+            cx = g // blocks
+            m = g - cx * blocks
+            x = 4 * m + cx
+            if x >= out.shape[1]:
+                return
+            if wp.static(masked):
+                if mask[y, x] != wp.uint8(0):
+                    out[y, x] = 1.0
+                    return
+            n = wp.vec3(normals[y, x, 0], normals[y, x, 1], normals[y, x, 2])
+            tile = (y % 4) * 4 + cx
+            base = y * wq + m
+            pz = planes[base + (cx * hp + pad) * wq + pad // 4]
+            first = tile * slice_count * step_count
+            step0 = tile * step_count
+            num = float(0.0)
+            den = float(0.0)
+            for k in range(slice_count):
+                best_plus = float(-wp.inf)
+                best_minus = float(-wp.inf)
+                row = first + k * step_count
+                for j in range(step_count):
+                    c = cells[row + j]
+                    f = weights[row + j]
+                    st = steps[step0 + j]
+                    a0 = base + c[0]
+                    b0 = base + c[1]
+                    top = planes[a0] * (1.0 - f[0]) + planes[b0] * f[0]
+                    bottom = planes[a0 + wq] * (1.0 - f[0]) + planes[b0 + wq] * f[0]
+                    wz = (top * (1.0 - f[1]) + bottom * f[1]) - pz
+                    if wz * wz <= st[0]:
+                        best_plus = wp.max(best_plus, -wz * st[1])
+                    a1 = base + c[2]
+                    b1 = base + c[3]
+                    top = planes[a1] * (1.0 - f[2]) + planes[b1] * f[2]
+                    bottom = planes[a1 + wq] * (1.0 - f[2]) + planes[b1 + wq] * f[2]
+                    wz = (top * (1.0 - f[3]) + bottom * f[3]) - pz
+                    if wz * wz <= st[0]:
+                        best_minus = wp.max(best_minus, -wz * st[1])
+                d = dirs[tile * slice_count + k]
+                terms = slice_terms_ortho(best_plus, best_minus, n, d[0], d[1])
+                num += terms[0]
+                den += terms[1]
+            a = float(1.0)
+            if den > 0.0:
+                a = wp.clamp(num / den, 0.0, 1.0)
+            out[y, x] = a
+
+        return horizon_classes
+
+    return K.variant(("horizon_classes", masked), build)
+
+
+_class_tables: dict[tuple[Any, ...], tuple[SampleSet, tuple[wp.array, ...]]] = {}
+
+
+def ssao_horizon_classes(be: Any, kernel: Any, depth: wp.array, normals: wp.array,
+                         mask: wp.array | None, camera: Camera, params: SSAOParams,
+                         samples: SampleSet, edge: str, out: wp.array) -> None:
+    """Launch the class ``kernel`` on ``be`` (a WarpBackend): the planes, then the taps."""
+    h, w = depth.shape
+    geo = class_planes(camera, params, (h, w), 1, WARP_LANES if be.is_cuda else 1)
+    planes = wp.empty(4 * geo.hp * geo.wq, dtype=float, device=be.wp_device)
+    be._launch(pad_planes_kernel(edge == "wrap"), (geo.hp, 4 * geo.wq),
+               [depth, geo.pad, geo.wq, geo.hp, planes])
+    cells, weights, steps, dirs = class_arrays(samples, camera, params, geo, be.wp_device)
+    be._launch(kernel, (h, 4 * geo.blocks),
+               [planes, geo.wq, geo.hp, geo.pad, geo.blocks, normals, be.mask_or_dummy(mask),
+                cells, weights, steps, dirs, samples.count, params.steps, out])
+
+
+def class_arrays(samples: SampleSet, camera: Camera, params: SSAOParams, geo: ClassPlanes,
+                 device: Any) -> tuple[wp.array, ...]:
+    """Device copies of the class kernel's tap tables, cached per sample set, lengths,
+    plane geometry and device."""
+    key = (id(samples), float(params.radius), params.steps, float(camera.pixel_size), geo,
+           str(device))
+    hit = _class_tables.get(key)
+    if hit is not None and hit[0] is samples:
+        return hit[1]
+    cells, weights, steps, dirs = class_tables(params, camera, samples, geo)
+    with np.errstate(over="ignore"):  # R² past float32 is +inf on purpose: every tap counts
+        dev = (wp.array(cells.reshape(-1, 4), dtype=wp.vec4i, device=device),
+               wp.array(weights.reshape(-1, 4).astype(np.float32), dtype=wp.vec4,
+                        device=device),
+               wp.array(steps.reshape(-1, 2).astype(np.float32), dtype=wp.vec2, device=device),
+               wp.array(dirs.reshape(-1, 2).astype(np.float32), dtype=wp.vec2, device=device))
+    if len(_class_tables) > 16:
+        _class_tables.clear()
+    _class_tables[key] = (samples, dev)
     return dev

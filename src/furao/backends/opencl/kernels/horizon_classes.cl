@@ -1,6 +1,6 @@
-/* SPEC stage 5, "horizon", the CPU shape's orthographic kernel (VW > 1 lanes): VW pixels of
- * one jitter class per work-item, each tap four contiguous vector loads from the depth split
- * into its four column classes. The plain kernel, for every other case, is horizon.cl; this
+/* SPEC stage 5, "horizon", the orthographic kernel: VW pixels of one jitter class per
+ * work-item, each tap four contiguous (vector) loads from the depth split into its four
+ * column classes. The plain kernel, for every other case, is horizon.cl; this
  * one gives the same A within SPEC's tolerances (tests/test_opencl_shapes.py).
  *
  * Options: HAS_MASK, EDGE_WRAP (pad_planes), VW, plus those of common.cl.
@@ -12,7 +12,12 @@
 #define SLOPE_MAX 1e18f
 #endif
 
-#if VW > 1
+/* VW contiguous entries from p */
+#if VW == 1
+#define LOADV(p) (*(p))
+#else
+#define LOADV(p) CAT(vload, VS)(0, p)
+#endif
 
 /* The depth's padded copy split into its four column classes: plane q, row j, entry m holds
  * the depth texel (addr(j − pad), addr(4m + q − pad)). Global size: (4·wq, hp). */
@@ -89,13 +94,17 @@ inline realV slice_terms_ortho(realV slope_plus, realV slope_minus, realV nx, re
     const realV tm = clamp(slope_minus, -SLOPE_MAX, SLOPE_MAX);
     const realV sp = RL(1.0) / sqrt(RL(1.0) + tp * tp), cp = tp * sp;
     const realV sm_ = RL(1.0) / sqrt(RL(1.0) + tm * tm), cm = tm * sm_, sm = -sm_;
-    const realV h_plus = HALF_PI_R - atan_v(tp), h_minus = atan_v(tm) - HALF_PI_R;
+    /* a side with no tap (s = −∞: h = ±π) is open whatever the rounding of atan: its h is
+     * put past the hemisphere of every γ */
+    const realV h_plus = tp > -SLOPE_MAX ? HALF_PI_R - atan_v(tp) : (realV)RL(6.5);
+    const realV h_minus = tm > -SLOPE_MAX ? atan_v(tm) - HALF_PI_R : (realV)RL(-6.5);
     const realV arc_plus = RL(0.25) * (-((RL(2.0) * cp * cp - RL(1.0)) * cos_g +
                                          RL(2.0) * cp * sp * sin_g) +
                                        cos_g + RL(2.0) * h_plus * sin_g);
     const realV arc_minus = RL(0.25) * (-((RL(2.0) * cm * cm - RL(1.0)) * cos_g +
                                           RL(2.0) * cm * sm * sin_g) +
                                         cos_g + RL(2.0) * h_minus * sin_g);
+    /* a side with no tap (s = −∞, h = ±π) is open whatever the rounding of atan */
     const realV v_plus = h_plus - gamma >= HALF_PI_R ? open_plus : arc_plus;
     const realV v_minus = h_minus - gamma <= -HALF_PI_R ? open_minus : arc_minus;
     const realV zero = (realV)RL(0.0);
@@ -108,15 +117,17 @@ inline realV slice_terms_ortho(realV slope_plus, realV slope_minus, realV nx, re
  * weights */
 inline realV class_tap(__global const REAL *p0, __global const REAL *p1, int wq, REAL fx,
                        REAL fy) {
-    const realV a = CAT(vload, VS)(0, p0), b = CAT(vload, VS)(0, p1);
-    const realV c = CAT(vload, VS)(0, p0 + wq), d = CAT(vload, VS)(0, p1 + wq);
+    const realV a = LOADV(p0), b = LOADV(p1);
+    const realV c = LOADV(p0 + wq), d = LOADV(p1 + wq);
     return blend_texels(a, b, c, d, (realV)fx, (realV)fy);
 }
 
-/* SPEC stage 5, "horizon", orthographic camera, CPU shape. The pixels x ≡ c (mod 4) of a row
- * share their 4×4 tile entry, hence every tap's offset from the pixel: work-item (g, y)
- * shades the VW pixels x = 4·(VW·⌊g/4⌋ + l) + (g mod 4), l = 0 .. VW − 1, whose taps are four
- * contiguous loads from the column-class planes (see pad_planes). The host tabulates, per
+/* SPEC stage 5, "horizon", orthographic camera. The pixels x ≡ c (mod 4) of a row share their
+ * 4×4 tile entry, hence every tap's offset from the pixel: work-item (g, y) shades the VW
+ * pixels x = 4·(VW·b + l) + c, l = 0 .. VW − 1, whose taps are four contiguous loads from the
+ * column-class planes (see pad_planes). CPU shape: c = g mod 4, b = ⌊g/4⌋ (the four classes
+ * of a block side by side); GPU shape: c = ⌊g/blocks⌋, b = g mod blocks (a work-group, hence
+ * a warp, is one class, whose loads are runs of consecutive words). The host tabulates, per
  * tile entry e, slice k and step j (furao.backends.opencl.horizon.class_tables):
  *   cells[e][k][j]   = the offsets, from lane 0's pixel's row of plane 0, of the first texel
  *                      of the tap's bilinear cell and of the texel right of it (in another
@@ -126,17 +137,21 @@ inline realV class_tap(__global const REAL *p0, __global const REAL *p1, int wq,
  *   dirs[e][k]       = d_k.
  * In the orthographic view |w_xy| is the same for the lanes, so the highest tap is the
  * highest slope −w_z / |w_xy| (no square root a tap) and |w| ≤ R is w_z² ≤ R² − |w_xy|².
- * Global size: (4·⌈⌈w / 4⌉ / VW⌉, h). */
+ * Global size: (4·blocks, h), blocks ≥ ⌈⌈w / 4⌉ / VW⌉. */
 __kernel void horizon_classes(__global const REAL *planes, const int wq, const int hp,
-                              const int pad, __global const REAL *normals,
+                              const int pad, const int blocks, __global const REAL *normals,
                               __global const uchar *mask, __global const int4 *cells,
                               __global const real4 *weights, __global const real2 *steps_tab,
                               __global const real2 *dirs, const int w, const int h,
                               const int slice_count, const int steps, __global REAL *out) {
     const int g = get_global_id(0), y = get_global_id(1);
+#ifdef GPU_SHAPE
+    const int cx = g / blocks, m0 = (g - cx * blocks) * VW;
+#else
     const int cx = g & 3, m0 = (g >> 2) * VW;
+#endif
     /* past the row (its last block, or the rounding to whole work-groups) or the image */
-    if (4 * m0 + cx >= w || y >= h) return;
+    if (cx > 3 || 4 * m0 + cx >= w || y >= h) return;
     const intV xs = 4 * (m0 + LANES) + cx;
     const intV xl = min(xs, w - 1); /* lanes past the row repeat its last pixel */
     const intV i = y * w + xl;
@@ -153,7 +168,7 @@ __kernel void horizon_classes(__global const REAL *planes, const int wq, const i
     const int tile = (y % 4) * 4 + cx;
     /* lane 0's pixel in the padded copy: column 4·m0 + cx + pad, row y + pad */
     __global const REAL *base = planes + y * wq + m0;
-    const realV pz = CAT(vload, VS)(0, base + (cx * hp + pad) * wq + (pad >> 2));
+    const realV pz = LOADV(base + (cx * hp + pad) * wq + (pad >> 2));
     __global const int4 *cell = cells + tile * slice_count * steps;
     __global const real4 *weight = weights + tile * slice_count * steps;
     __global const real2 *step = steps_tab + tile * steps;
@@ -185,4 +200,3 @@ __kernel void horizon_classes(__global const REAL *planes, const int wq, const i
     }
 }
 
-#endif /* VW > 1 */
