@@ -1,6 +1,6 @@
 """Horizon AO (the default S = 2, M = 16, and S = 4, M = 8) beside the hemisphere SSAO (N = 64)
-at Full HD on one GPU, each with the kernel the library chooses (the horizon class kernel for
-this orthographic view), and the horizon rows of :data:`PLAIN_ROWS` again with the plain kernel.
+at Full HD on one GPU, each with the kernel the library chooses, and the horizon rows of
+:data:`PLAIN_ROWS` again with the other horizon kernels.
 
 Times the raw SSAO kernel of each preset on Warp (CUDA: a CUDA graph of ``--reps`` launches
 replayed ``--replays`` times, timed with CUDA events; median per launch) and on OpenCL
@@ -53,8 +53,10 @@ def presets(width: int, height: int) -> dict[str, SSAOParams]:
     }
 
 
-#: Rows timed again with the plain kernel (``ssao="plain"`` / ``ssao_tile="global"``), the
-#: one-pixel-a-thread kernel the class kernel replaced as the orthographic default.
+#: Rows timed again with the other horizon kernels: Warp's column-class kernel over global
+#: memory (``ssao="classes"``, the CPU's default) and the plain kernel on both backends
+#: (``ssao="plain"`` / ``ssao_tile="global"``, the one-pixel-a-thread kernel the class
+#: kernels replaced as the orthographic default).
 PLAIN_ROWS = ("horizon S=4 M=8 (default lengths)", "horizon S=2 M=16 (default)")
 
 
@@ -111,14 +113,17 @@ def check(backend: Any, depth: Any, normals: Any, params: SSAOParams, got: np.nd
 
 def run_backend(name: str, image: np.ndarray, args: argparse.Namespace,
                 reference: Any) -> dict[str, Any]:
-    plain_options = (backends.WarpOptions(ssao="plain") if name.startswith("warp")
-                     else backends.OpenCLOptions(ssao_tile="global"))
+    others = ({"class kernel": backends.WarpOptions(ssao="classes"),
+               "plain kernel": backends.WarpOptions(ssao="plain")} if name.startswith("warp")
+              else {"plain kernel": backends.OpenCLOptions(ssao_tile="global")})
     h, w = image.shape[:2]
     cam = Camera.orthographic()
     rows: dict[str, Any] = {}
     table = presets(w, h)
-    runs = [(label, params, None) for label, params in table.items()]
-    runs += [(f"{label}, plain kernel", table[label], plain_options) for label in PLAIN_ROWS]
+    runs: list[tuple[str, SSAOParams, Any]] = [(label, params, None)
+                                               for label, params in table.items()]
+    runs += [(f"{label}, {kernel}", table[label], options) for label in PLAIN_ROWS
+             for kernel, options in others.items()]
     for label, params, options in runs:
         backend = backends.get(name, "float32", options=options)
         impl = backend.impl

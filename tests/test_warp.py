@@ -599,9 +599,13 @@ def test_kernel_choice_says_why(wb: backends.Backend) -> None:
     assert impl.explain_ssao(ortho, big, "clamp", False, (16, 16)).startswith("plain kernel")
     many = SSAOParams(samples=300, radius=12.0, method="hemisphere")
     assert impl.ssao_choice(ortho, many, "clamp", False, (16, 16)).name == "tiled"
-    horizon = SSAOParams(radius=12.0)  # the default estimator: its own two kernels
+    horizon = SSAOParams(radius=12.0)  # the default estimator: its own kernels
     assert impl.explain_ssao(ortho, horizon, "clamp", False, (16, 16)).startswith(
+        "horizon-tiled kernel (horizon), apron 16: orthographic: shared-memory tiles"
+        if impl.is_cuda else
         "horizon-classes kernel (horizon): orthographic: a warp of one jitter class")
+    assert "exceeds the tiles' largest apron" in with_options(wb, ssao="tiled").impl.explain_ssao(
+        ortho, SSAOParams(radius=70.0), "clamp", False, (200, 200))
     assert impl.explain_ssao(persp, horizon, "clamp", False, (16, 16)) == (
         "horizon kernel (horizon): perspective camera: one pixel a thread, bilinear depth "
         "from global memory")
@@ -614,9 +618,10 @@ def test_kernel_choice_says_why(wb: backends.Backend) -> None:
 
 @pytest.mark.parametrize("shape", [(37, 23), (1, 1), (5, 70), (40, 33)])
 def test_horizon_class_kernel_agrees_with_numpy(wb, ref, shape) -> None:
-    """The orthographic horizon kernel over the column-class planes against NumPy float64 and
-    against the plain kernel: widths that leave partial warps, masks, both edges, a pixel
-    size other than 1, several S and M; reaches past the image take the plain kernel."""
+    """The orthographic horizon kernels (the column-class planes; the shared-memory tiles,
+    CUDA's default, asked for on the CPU) against NumPy float64 and against the plain
+    kernel: widths that leave partial warps and blocks, masks, both edges, a pixel size other
+    than 1, several S and M; reaches past the image take the plain kernel."""
     from tolerances import assert_ao_agrees
 
     from furao.backends.ssao_setup import class_margin
@@ -635,14 +640,15 @@ def test_horizon_class_kernel_agrees_with_numpy(wb, ref, shape) -> None:
             (Camera.orthographic(0.5), "clamp", None, 3.0, 4, 4),
             (Camera.orthographic(), "wrap", mask, 1.0, 1, 16)]:
         params = SSAOParams(method="horizon", radius=radius, slices=slices, steps=steps)
-        name = wb.impl.ssao_choice(camera, params.in_pixels(w, h), edge, m is not None,
-                                   shape).name
-        assert name == ("horizon-classes" if class_margin(camera, params) <= max(shape)
-                        else "horizon"), (shape, params, name)
-        got = wb.ssao(depth, normals, params, camera=camera, mask=m, edge=edge)
-        assert_ao_agrees(wb, ref, got, depth, normals, params, camera, m, edge)
         other = plain.ssao(depth, normals, params, camera=camera, mask=m, edge=edge)
-        assert np.mean(np.abs(got - other)) <= 1e-4, (shape, params)
+        for kernel in ("classes", "tiled"):
+            backend = with_options(wb, ssao=kernel)
+            name = backend.impl.ssao_choice(camera, params, edge, m is not None, shape).name
+            assert name == ("horizon-" + kernel if class_margin(camera, params) <= max(shape)
+                            else "horizon"), (shape, params, name)
+            got = backend.ssao(depth, normals, params, camera=camera, mask=m, edge=edge)
+            assert_ao_agrees(backend, ref, got, depth, normals, params, camera, m, edge)
+            assert np.mean(np.abs(got - other)) <= 1e-4, (shape, params, kernel)
 
 
 def test_plan_names_the_kernel_that_ran() -> None:

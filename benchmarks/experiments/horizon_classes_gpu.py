@@ -1,8 +1,9 @@
 """The Warp horizon class kernel's parts at Full HD: the column-class split (``pad_planes``)
-alone, and the tap kernel alone at several CUDA block sizes, beside the whole SSAO call.
+alone, and the tap kernel alone at several CUDA block sizes, beside the whole SSAO call of
+the class kernel and of the tiled kernel (shared-memory tiles).
 
-The product launches both kernels with Warp's default block (256 threads); this study says
-what the split costs and whether another block size would pay. Each figure is the median
+The product launches the class kernels with Warp's default block (256 threads); this study
+says what the split costs and whether another block size would pay. Each figure is the median
 device ms per launch of a CUDA graph of ``--reps`` launches replayed ``--replays`` times
 (:func:`furao.bench.timing.graph_times`); every block size's result is compared with the
 default launch's, bit for bit.
@@ -51,7 +52,7 @@ def time_ms(fn: Any, impl: Any, reps: int, replays: int) -> float:
     return graph.median_ms
 
 
-def study(impl: Any, image: np.ndarray, params: SSAOParams, reps: int,
+def study(device: str, impl: Any, image: np.ndarray, params: SSAOParams, reps: int,
           replays: int) -> dict[str, Any]:
     h, w = image.shape[:2]
     cam = Camera.orthographic()
@@ -72,12 +73,21 @@ def study(impl: Any, image: np.ndarray, params: SSAOParams, reps: int,
     wp.launch(kernel, (h, 4 * geo.blocks), inputs=inputs, device=impl.wp_device)
     want = impl.to_numpy(out).copy()
 
+    classes = backends.get(device, "float32", options=backends.WarpOptions(ssao="classes")).impl
+
     def call() -> None:
-        impl.ssao_into(depth, normals, None, cam, params, samples, EDGE, out)
+        classes.ssao_into(depth, normals, None, cam, params, samples, EDGE, out)
+
+    tiled = backends.get(device, "float32", options=backends.WarpOptions(ssao="tiled")).impl
+
+    def call_tiled() -> None:
+        tiled.ssao_into(depth, normals, None, cam, params, samples, EDGE, out)
 
     row: dict[str, Any] = {
         "planes": [geo.hp, geo.wq, geo.pad, geo.blocks],
         "ssao_call_ms": time_ms(call, impl, reps, replays),
+        "tiled_kernel": tiled.explain_ssao(cam, params, EDGE, False, (h, w)),
+        "tiled_ssao_call_ms": time_ms(call_tiled, impl, reps, replays),
         "pad_planes_ms": time_ms(lambda: wp.launch(pad, (geo.hp, 4 * geo.wq),
                                                    inputs=pad_inputs, device=impl.wp_device),
                                  impl, reps, replays),
@@ -112,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     for label, params in {"horizon S=4 M=8 (default lengths)":
                           replace(default, slices=4, steps=8),
                           "horizon S=2 M=16 (default)": default}.items():
-        rows[label] = study(backend.impl, image, params, args.reps, args.replays)
+        rows[label] = study(args.device, backend.impl, image, params, args.reps, args.replays)
         log(f"{label}: {rows[label]}")
     result = {"benchmark": "horizon_classes", "machine": machine(load0),
               "size": [args.width, args.height], "backend": backend_info(backend),

@@ -27,9 +27,11 @@ OPENCL_SHAPE_ENV = "FURAO_OPENCL_SHAPE"
 
 #: Warp SSAO kernel families :attr:`WarpOptions.ssao` may name: "auto" (the fastest
 #: measured for the estimator and camera), "quad" (tiles of bilinear terms), "fast" (the
-#: fast tiled kernel), "tiled" (the first tiled kernel), "plain" (global memory, any camera).
-#: Each falls back to the next one that applies (quad → fast → tiled → plain).
-WARP_SSAO_KERNELS = ("auto", "quad", "fast", "tiled", "plain")
+#: fast tiled kernel), "tiled" (the first tiled kernel; horizon: its shared-memory tiles),
+#: "classes" (the jitter-class kernels: SAO's deinterleaved tiles, horizon's column-class
+#: planes in global memory), "plain" (global memory, any camera). Each falls back to the
+#: next one that applies (quad → fast → tiled → plain; horizon tiled → classes → plain).
+WARP_SSAO_KERNELS = ("auto", "quad", "fast", "tiled", "classes", "plain")
 #: OpenCL kernel shapes (see :mod:`furao.backends.opencl`).
 OPENCL_SHAPES = ("cpu", "gpu")
 #: OpenCL GPU-shape orthographic SSAO kernels, in the order "auto" tries them.

@@ -152,20 +152,13 @@ def class_planes(camera: Camera, params: SSAOParams, shape: tuple[int, int], lan
     return ClassPlanes(pad, blocks, lanes, blocks * lanes + pad // 2 + 2, h + 2 * pad)
 
 
-def class_tables(params: SSAOParams, camera: Camera, samples: SampleSet, planes: ClassPlanes
-                 ) -> tuple[np.ndarray, ...]:
-    """The horizon class kernels' tap tables for ``planes``, float64 math: per tile entry e,
-    slice k and step j the taps' cell offsets (16, S, M, 4) int32 and bilinear weights
-    (16, S, M, 4); per e and j (R² − |w_xy|², 1/|w_xy|) (16, M, 2); per e and k the
-    direction d_k (16, S, 2).
-
-    A cell offset counts, from the entry of the thread's first pixel in row y of plane 0, the
-    first texel of the tap's bilinear cell and the texel right of it (in another class
-    plane), side +1 then −1 (δ = ±t_j·d_k the tap's offset); its row below is ``wq`` further.
-    """
+def class_taps(params: SSAOParams, camera: Camera, samples: SampleSet
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The orthographic horizon taps of each tile entry e, float64: their screen offsets
+    (16, S, M, 4) as (δx, δy, −δx, −δy) (side +1 then −1, δ = t_j·d_k), per e and step j
+    (R² − |w_xy|², 1/|w_xy|) (16, M, 2), and per e and slice k the direction d_k (16, S, 2)."""
     assert samples.step_offset is not None, "not a horizon sample set"
     s, m = samples.count, params.steps
-    pad, wq, hp = planes.pad, planes.wq, planes.hp
     rot = samples.rotation.reshape(16, 1, 2)
     base = samples.offsets[:, :2].reshape(1, s, 2)
     dirs = np.stack([base[..., 0] * rot[..., 0] - base[..., 1] * rot[..., 1],
@@ -173,11 +166,26 @@ def class_tables(params: SSAOParams, camera: Camera, samples: SampleSet, planes:
     screen_r = params.radius / camera.pixel_size
     t = screen_r * (np.arange(m).reshape(1, m) + samples.step_offset.reshape(16, 1)) / m
     delta = t[:, None, :, None] * dirs[:, :, None, :]  # (16, S, M, 2)
-    taps = np.concatenate([delta, -delta], axis=-1)  # (δx, δy, −δx, −δy)
-    cells = np.floor(taps)
     dist = t * camera.pixel_size
     with np.errstate(divide="ignore"):
         steps = np.stack([params.radius ** 2 - dist ** 2, 1.0 / dist], axis=-1)
+    return np.concatenate([delta, -delta], axis=-1), steps, dirs
+
+
+def class_tables(params: SSAOParams, camera: Camera, samples: SampleSet, planes: ClassPlanes
+                 ) -> tuple[np.ndarray, ...]:
+    """The horizon class kernels' tap tables for ``planes``, float64 math: per tile entry e,
+    slice k and step j the taps' cell offsets (16, S, M, 4) int32 and bilinear weights
+    (16, S, M, 4); per e and j (R² − |w_xy|², 1/|w_xy|) (16, M, 2); per e and k the
+    direction d_k (16, S, 2) (:func:`class_taps`).
+
+    A cell offset counts, from the entry of the thread's first pixel in row y of plane 0, the
+    first texel of the tap's bilinear cell and the texel right of it (in another class
+    plane), side +1 then −1; its row below is ``wq`` further.
+    """
+    pad, wq, hp = planes.pad, planes.wq, planes.hp
+    taps, steps, dirs = class_taps(params, camera, samples)
+    cells = np.floor(taps)
     # column of the cell's first texel, counted from the first pixel's padded column minus cx
     cx = (np.arange(16) % 4).reshape(16, 1, 1, 1)
     col = cells[..., 0::2].astype(np.int64) + cx + pad

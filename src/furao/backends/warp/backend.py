@@ -25,6 +25,7 @@ from . import texture as kt
 from .choice import Device, Request, SSAOChoice, choose_ssao, tiled_apron
 from .ssao_common import TILE_H, TILE_THREADS, TILE_W, Cam, pad_kernel
 from .ssao_horizon import ssao_horizon, ssao_horizon_classes
+from .ssao_horizon_tiled import ssao_horizon_tiled
 from .ssao_quad import quad_plane_kernel
 from .ssao_sao import CLASS_TILE, class_columns, class_tables
 
@@ -369,6 +370,10 @@ class WarpBackend:
         choice = self.ssao_choice(camera, params, edge, mask is not None, (h, w))
         if choice.launch == "horizon":
             ssao_horizon(self, choice.kernel, depth, normals, mask, camera, params, samples, out)
+            return
+        if choice.launch == "horizon-tiled":
+            ssao_horizon_tiled(self, choice.kernel, int(choice.apron or 0), depth, normals,
+                               mask, camera, params, samples, edge, out)
             return
         if choice.launch == "horizon-classes":
             ssao_horizon_classes(self, choice.kernel, depth, normals, mask, camera, params,

@@ -1,7 +1,8 @@
 """Which Warp SSAO kernel runs, and why: one function, :func:`choose_ssao`.
 
-The horizon estimator has its own two kernels (:mod:`.ssao_horizon`): the jitter-class
-kernel for orthographic cameras, the plain one for the rest (or where asked for). For the
+The horizon estimator has its own kernels (:mod:`.ssao_horizon`): for orthographic cameras
+the tiled kernel (CUDA) or the column-class kernel, the plain one for the rest (or where
+asked for). For the
 others, perspective cameras take the quad kernel over clamped texel quads (clamp edges, images up to
 :data:`QUAD_PERSPECTIVE_LIMIT` quads) or the plain kernel. Orthographic cameras whose screen
 radius fits an apron take a tiled kernel: the first candidate of the estimator's entry in
@@ -18,7 +19,7 @@ from typing import Any
 from ...params import Camera, SSAOParams
 from ..options import WarpOptions
 from ..ssao_setup import class_kernel_applies, screen_radius_reach
-from . import ssao_horizon, ssao_plain, ssao_quad, ssao_sao
+from . import ssao_horizon, ssao_horizon_tiled, ssao_plain, ssao_quad, ssao_sao
 from .ssao_common import APRONS, SAMPLE_TILE, quad_tile_bytes
 from .ssao_quad import QUAD_PERSPECTIVE_LIMIT
 from .ssao_sao import CLASS_SAMPLES, class_tile_bytes
@@ -54,12 +55,12 @@ class SSAOChoice:
 
     name: str
     """Kernel family: "plain", "tiled", "fast", "quad", "classes", "quad perspective",
-    "horizon", "horizon-classes"."""
+    "horizon", "horizon-classes", "horizon-tiled"."""
     launch: str
     """Launcher: "plain" (one thread a pixel), "tiled" (padded depth, tiles), "classes" (the
     class-deinterleaved tables), "perspective" (the clamped quad plane), "horizon" (the
     horizon estimator's own tables), "horizon-classes" (its column-class planes and tap
-    tables)."""
+    tables), "horizon-tiled" (its padded depth, tiles and tap tables)."""
     kernel: Any
     why: str
     apron: int | None = None
@@ -76,7 +77,7 @@ Candidate = Callable[[Device, WarpOptions, Request, int], "SSAOChoice | None"]
 def _classes(device: Device, options: WarpOptions, req: Request, apron: int
              ) -> SSAOChoice | None:
     p = req.params
-    if options.ssao != "auto" or p.samples > CLASS_SAMPLES:
+    if options.ssao not in ("auto", "classes") or p.samples > CLASS_SAMPLES:
         return None
     if not device.fits(class_tile_bytes(apron, p.samples)):
         return None
@@ -133,6 +134,34 @@ def _plain(req: Request, why: str) -> SSAOChoice:
     return SSAOChoice("plain", "plain", kernel, why)
 
 
+def _horizon(device: Device, options: WarpOptions, req: Request) -> SSAOChoice:
+    """Horizon's own kernels (ssao_horizon.py): orthographic cameras take the tiled kernel
+    (CUDA, where its apron and tables fit shared memory; anywhere with ``ssao="tiled"``) or
+    the column-class kernel; the rest, or ``ssao="plain"``, the plain kernel."""
+    p = req.params
+    why_not = ("asked for" if options.ssao == "plain"
+               else class_kernel_applies(req.camera, p, req.shape))
+    if why_not:
+        kernel = ssao_horizon.horizon_kernel(req.camera.is_perspective, req.masked,
+                                             req.edge == "wrap")
+        return SSAOChoice("horizon", "horizon", kernel,
+                          f"{why_not}: one pixel a thread, bilinear depth from global memory")
+    apron = ssao_horizon_tiled.tiled_apron(req.camera, p)
+    wanted = options.ssao == "tiled" or (options.ssao == "auto" and device.is_cuda)
+    if wanted and apron is not None and device.fits(ssao_horizon_tiled.tiled_bytes(apron, p.taps)):
+        kernel = ssao_horizon_tiled.horizon_tiled_kernel(req.masked, apron, p.taps)
+        return SSAOChoice("horizon-tiled", "horizon-tiled", kernel,
+                          "orthographic: shared-memory tiles by jitter class, a warp of one "
+                          "class" + ("" if options.ssao == "auto" else " (asked for)"), apron)
+    why = ("asked for" if options.ssao == "classes" else
+           "the reach exceeds the tiles' largest apron" if wanted and apron is None else
+           "the tile exceeds shared memory" if wanted else "orthographic")
+    return SSAOChoice("horizon-classes", "horizon-classes",
+                      ssao_horizon.horizon_classes_kernel(req.masked),
+                      f"{why}: a warp of one jitter class, taps of consecutive words from "
+                      "the column-class planes")
+
+
 def tiled_apron(options: WarpOptions, camera: Camera, params: SSAOParams) -> int | None:
     """The apron of the tiled kernels for this camera and radius, or None (plain kernel)."""
     if options.ssao == "plain" or camera.is_perspective:
@@ -144,18 +173,8 @@ def tiled_apron(options: WarpOptions, camera: Camera, params: SSAOParams) -> int
 def choose_ssao(device: Device, options: WarpOptions, req: Request) -> SSAOChoice:
     """The kernel of one SSAO launch, and why (see the module doc)."""
     h, w = req.shape
-    if req.params.method == "horizon":  # its own two kernels (ssao_horizon.py)
-        why_not = ("asked for" if options.ssao == "plain"
-                   else class_kernel_applies(req.camera, req.params, req.shape))
-        if not why_not:
-            return SSAOChoice("horizon-classes", "horizon-classes",
-                              ssao_horizon.horizon_classes_kernel(req.masked),
-                              "orthographic: a warp of one jitter class, taps of consecutive "
-                              "words from the column-class planes")
-        kernel = ssao_horizon.horizon_kernel(req.camera.is_perspective, req.masked,
-                                             req.edge == "wrap")
-        return SSAOChoice("horizon", "horizon", kernel,
-                          f"{why_not}: one pixel a thread, bilinear depth from global memory")
+    if req.params.method == "horizon":
+        return _horizon(device, options, req)
     if req.camera.is_perspective:
         if options.ssao not in ("auto", "quad"):
             return _plain(req, "asked for")
