@@ -5,8 +5,8 @@
 #
 #   bash benchmarks/run_gpu.sh OUTDIR [STEPS]     (warp-lang and pyopencl importable)
 #
-# STEPS: a comma-separated subset of warp,opencl,table,tests,scene,profile,profile_lstar,
-# profile_ssao (default: all but the profiles), run in that order (the tests reuse the kernels
+# STEPS: a comma-separated subset of warp,opencl,horizon_classes,table,tests,scene,profile,
+# profile_lstar, profile_ssao (default: all but the profiles), run in that order (the tests reuse the kernels
 # the benchmarks compiled). "profile" runs benchmarks/experiments/profile_gpu.py under Nsight Compute (ncu)
 # and lists the compiled kernels' registers, shared memory and spills (cuobjdump);
 # "profile_lstar" profiles only the Warp L* and L*a*b* kernels, "profile_ssao" only the quad
@@ -16,11 +16,12 @@
 # logs and JSON results land in OUTDIR, packed into OUTDIR.tar.gz at the end.
 set -u
 out=${1:-gpu-results}
-steps=",${2:-warp,opencl,table,tests,scene},"
+steps=",${2:-warp,opencl,horizon_classes,table,tests,scene},"
 . "$(dirname "$0")/../gpu_steps.sh"
 step warp 240 python3 benchmarks/experiments/bench_warp_gpu.py --device warp:cuda:0 --out "$out"
 step opencl 150 python3 benchmarks/experiments/bench_opencl_gpu.py --device nvidia --peer warp:cuda:0 \
   --out "$out"
+step horizon_classes 120 python3 benchmarks/experiments/horizon_classes_gpu.py --out "$out"
 step table 70 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nvidia \
   --out "$out" --no-progress
 step tests 180 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_colour.py \
