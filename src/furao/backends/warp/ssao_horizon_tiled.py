@@ -4,8 +4,9 @@ column-class kernel of :mod:`.ssao_horizon` over shared-memory tiles, and its la
 
 A block loads its pixels' depth plus an apron into shared memory once, deinterleaved by
 column class as SAO's classes kernel does (:func:`furao.backends.warp.ssao_sao.class_layout`),
-so every tap of a warp is a conflict-free shared read and each texel comes from global memory
-about 20 times per block instead of once per tap that lands on it. (No ``from __future__
+so every tap of a warp is a conflict-free shared read, and a block reads about 20 depth
+values from global memory per pixel it shades (apron 56: a 144 × 146 tile for 1024 pixels)
+where the plain kernel reads four per tap, 256 at 64 taps. (No ``from __future__
 import annotations`` here: Warp reads the tile shapes of the device functions' annotations.)
 """
 
