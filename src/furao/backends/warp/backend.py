@@ -23,6 +23,7 @@ from . import screen as ks
 from . import strand
 from . import texture as kt
 from .choice import Device, Request, SSAOChoice, choose_ssao, tiled_apron
+from .common import per_sample_set
 from .ssao_common import TILE_H, TILE_THREADS, TILE_W, Cam, pad_kernel
 from .ssao_horizon import ssao_horizon, ssao_horizon_classes
 from .ssao_horizon_tiled import ssao_horizon_tiled
@@ -59,9 +60,9 @@ class WarpBackend:
                                     device=self.wp_device)
                       for lin in (False, True)}
         self._taps: dict[bytes, wp.array] = {}
-        self._sample_arrays: dict[int, tuple[SampleSet, wp.array, wp.array]] = {}
+        self._sample_arrays: dict[Any, tuple[SampleSet, Any]] = {}
         self._quad_scratch: dict[tuple[int, int], wp.array] = {}
-        self._class_arrays: dict[tuple[Any, ...], tuple[Any, ...]] = {}
+        self._class_arrays: dict[Any, tuple[SampleSet, Any]] = {}
         self._marks: Any = None
 
     def device_clock(self) -> Any:
@@ -163,17 +164,13 @@ class WarpBackend:
 
     def sample_arrays(self, samples: SampleSet) -> tuple[wp.array, wp.array]:
         """Device copies of a sample set: offsets as vec4 (SAO: w = α²), rotations as vec2."""
-        hit = self._sample_arrays.get(id(samples))
-        if hit is not None and hit[0] is samples:
-            return hit[1], hit[2]
-        offsets = sample_rows(samples, "alpha_sq_w", np.float32)
-        rotation = samples.rotation.reshape(16, 2).astype(np.float32)
-        dev = (wp.array(offsets, dtype=wp.vec4, device=self.wp_device),
-               wp.array(rotation, dtype=wp.vec2, device=self.wp_device))
-        if len(self._sample_arrays) > 16:
-            self._sample_arrays.clear()
-        self._sample_arrays[id(samples)] = (samples, *dev)
-        return dev
+        def make() -> tuple[wp.array, wp.array]:
+            offsets = sample_rows(samples, "alpha_sq_w", np.float32)
+            rotation = samples.rotation.reshape(16, 2).astype(np.float32)
+            return (wp.array(offsets, dtype=wp.vec4, device=self.wp_device),
+                    wp.array(rotation, dtype=wp.vec2, device=self.wp_device))
+
+        return per_sample_set(self._sample_arrays, (), samples, make)
 
     # -- stages 1-3 ------------------------------------------------------------------------
 
@@ -340,20 +337,16 @@ class WarpBackend:
     def _class_tables(self, samples: SampleSet, camera: Camera, params: SSAOParams,
                       apron: int) -> tuple[wp.array, ...]:
         """Device copies of the classes kernel's column map and per-(class, sample) tables."""
-        key = (id(samples), float(params.radius), float(camera.pixel_size), apron)
-        hit = self._class_arrays.get(key)
-        if hit is not None and hit[0] is samples:
-            return hit[1:]
-        weights, screen, index = class_tables(samples.offsets, samples.rotation,
-                                              params.radius, camera.pixel_size, apron)
-        dev = (wp.array(class_columns(apron), dtype=int, device=self.wp_device),
-               wp.array(weights, dtype=wp.vec4, device=self.wp_device),
-               wp.array(screen, dtype=wp.vec4, device=self.wp_device),
-               wp.array(index, dtype=wp.vec2i, device=self.wp_device))
-        if len(self._class_arrays) > 16:
-            self._class_arrays.clear()
-        self._class_arrays[key] = (samples, *dev)
-        return dev
+        def make() -> tuple[wp.array, ...]:
+            weights, screen, index = class_tables(samples.offsets, samples.rotation,
+                                                  params.radius, camera.pixel_size, apron)
+            return (wp.array(class_columns(apron), dtype=int, device=self.wp_device),
+                    wp.array(weights, dtype=wp.vec4, device=self.wp_device),
+                    wp.array(screen, dtype=wp.vec4, device=self.wp_device),
+                    wp.array(index, dtype=wp.vec2i, device=self.wp_device))
+
+        key = (float(params.radius), float(camera.pixel_size), apron)
+        return per_sample_set(self._class_arrays, key, samples, make)
 
     def ssao(self, depth: wp.array, normals: wp.array, mask: wp.array | None,
              camera: Camera, params: SSAOParams, samples: SampleSet, edge: str) -> wp.array:

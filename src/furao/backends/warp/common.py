@@ -53,6 +53,25 @@ def variant(key: tuple[Any, ...], build: Callable[[], Any]) -> Any:
     return kernel
 
 
+#: Entries a :func:`per_sample_set` cache keeps before it starts again.
+SAMPLE_CACHE_SIZE = 16
+
+
+def per_sample_set(cache: dict[Any, tuple[Any, Any]], key: tuple[Any, ...], samples: Any,
+                   make: Callable[[], Any]) -> Any:
+    """``make()`` (device tables of a sample set), cached under ``(id(samples), *key)``: a hit
+    counts only while the cached entry holds that very sample set (ids are reused)."""
+    full = (id(samples), *key)
+    hit = cache.get(full)
+    if hit is not None and hit[0] is samples:
+        return hit[1]
+    value = make()
+    if len(cache) > SAMPLE_CACHE_SIZE:
+        cache.clear()
+    cache[full] = (samples, value)
+    return value
+
+
 def variant_count() -> int:
     """How many generated kernel variants exist (for tests of the no-recompile rule)."""
     return len(_cache)

@@ -80,6 +80,24 @@ def side_arc(h: float, gamma: float, cos_g: float, sin_g: float) -> float:
 
 
 @wp.func
+def open_arcs(gamma: float, cos_g: float, sin_g: float) -> wp.vec2:
+    """Each side's cosine-weighted arc with nothing in the way (the side clamped to the
+    normal's hemisphere): ½(cos γ + γ sin γ) ± (π/4) sin γ."""
+    half_open = 0.5 * (cos_g + gamma * sin_g)
+    quarter = QUARTER_PI * sin_g
+    return wp.vec2(half_open + quarter, half_open - quarter)
+
+
+@wp.func
+def visibility(num: float, den: float) -> float:
+    """A = clamp(Σ ℓv / Σ ℓu, 0, 1), 1 where the denominator is not positive."""
+    a = float(1.0)
+    if den > 0.0:
+        a = wp.clamp(num / den, 0.0, 1.0)
+    return a
+
+
+@wp.func
 def slice_terms(cos_plus: float, cos_minus: float, n: wp.vec3, view: wp.vec3,
                 d: wp.vec3) -> wp.vec2:
     """One slice's (ℓ·v_k, ℓ·u_k); a side clamped to the hemisphere adds its open arc exactly."""
@@ -96,10 +114,9 @@ def slice_terms(cos_plus: float, cos_minus: float, n: wp.vec3, view: wp.vec3,
         sign = -1.0
     gamma = sign * wp.acos(cos_g)
     sin_g = sign * wp.sqrt(wp.max(1.0 - cos_g * cos_g, 0.0))
-    half_open = 0.5 * (cos_g + gamma * sin_g)
-    quarter = QUARTER_PI * sin_g
-    open_plus = half_open + quarter
-    open_minus = half_open - quarter
+    arcs = open_arcs(gamma, cos_g, sin_g)
+    open_plus = arcs[0]
+    open_minus = arcs[1]
     h_plus = wp.acos(wp.clamp(cos_plus, -1.0, 1.0))
     h_minus = -wp.acos(wp.clamp(cos_minus, -1.0, 1.0))
     # no tap seen (c = −1: h = π, beyond the hemisphere for every γ) is open whatever the
@@ -183,10 +200,7 @@ def horizon_kernel(perspective: bool, masked: bool, wrap: bool) -> Any:
             terms = slice_terms(best_plus, best_minus, n, view, wp.vec3(dx, dy, 0.0))
             num += terms[0]
             den += terms[1]
-        a = float(1.0)
-        if den > 0.0:
-            a = wp.clamp(num / den, 0.0, 1.0)
-        out[y, x] = a
+        out[y, x] = visibility(num, den)
 
     _cache[key] = horizon
     return horizon
@@ -212,26 +226,24 @@ def ssao_horizon(be: Any, kernel: Any, depth: wp.array, normals: wp.array,
                                 cam_for(camera, params), out])
 
 
-_tables: dict[tuple[int, str], tuple[SampleSet, wp.array, wp.array, wp.array]] = {}
+_tables: dict[Any, tuple[SampleSet, tuple[wp.array, ...]]] = {}
 
 
-def horizon_tables(samples: SampleSet, device: Any) -> tuple[wp.array, wp.array, wp.array]:
+def horizon_tables(samples: SampleSet, device: Any) -> tuple[wp.array, ...]:
     """Device copies of a horizon sample set (slice directions, rotations, step offsets),
     cached per sample set and device."""
-    key = (id(samples), str(device))
-    hit = _tables.get(key)
-    if hit is not None and hit[0] is samples:
-        return hit[1], hit[2], hit[3]
     assert samples.step_offset is not None, "not a horizon sample set"
-    dev = (wp.array(samples.offsets[:, :2].astype(np.float32), dtype=wp.vec2, device=device),
-           wp.array(samples.rotation.reshape(16, 2).astype(np.float32), dtype=wp.vec2,
-                    device=device),
-           wp.array(samples.step_offset.reshape(16).astype(np.float32), dtype=float,
-                    device=device))
-    if len(_tables) > 16:
-        _tables.clear()
-    _tables[key] = (samples, *dev)
-    return dev
+    step_offset = samples.step_offset
+
+    def make() -> tuple[wp.array, ...]:
+        return (wp.array(samples.offsets[:, :2].astype(np.float32), dtype=wp.vec2,
+                         device=device),
+                wp.array(samples.rotation.reshape(16, 2).astype(np.float32), dtype=wp.vec2,
+                         device=device),
+                wp.array(step_offset.reshape(16).astype(np.float32), dtype=float,
+                         device=device))
+
+    return K.per_sample_set(_tables, (str(device),), samples, make)
 
 
 # -- the jitter-class kernel (orthographic cameras) --------------------------------------------
@@ -256,10 +268,9 @@ def slice_terms_ortho(slope_plus: float, slope_minus: float, n: wp.vec3, dx: flo
         sign = -1.0
     gamma = sign * wp.acos(cos_g)
     sin_g = sign * wp.sqrt(wp.max(1.0 - cos_g * cos_g, 0.0))
-    half_open = 0.5 * (cos_g + gamma * sin_g)
-    quarter = QUARTER_PI * sin_g
-    open_plus = half_open + quarter
-    open_minus = half_open - quarter
+    arcs = open_arcs(gamma, cos_g, sin_g)
+    open_plus = arcs[0]
+    open_minus = arcs[1]
     v_plus = open_plus
     h_plus = HALF_PI - wp.atan(wp.clamp(slope_plus, -SLOPE_MAX, SLOPE_MAX))
     # a side with no tap (s = −inf, h = π) is open whatever the rounding of atan
@@ -278,6 +289,25 @@ def slice_terms_ortho(slope_plus: float, slope_minus: float, n: wp.vec3, dx: flo
         v_minus = 0.25 * (-((2.0 * cm * cm - 1.0) * cos_g - 2.0 * cm * sm * sin_g)
                           + cos_g + 2.0 * h_minus * sin_g)
     return wp.vec2(ell * (v_plus + v_minus), ell * (open_plus + open_minus))
+
+
+@wp.func
+def higher_slope(best: float, wz: float, limit: float, inv_len: float) -> float:
+    """``best`` or the tap's slope −w_z/|w_xy|, the higher, where the tap is within R
+    (w_z² ≤ R² − |w_xy|² = ``limit``; ``inv_len`` = 1/|w_xy|)."""
+    if wz * wz <= limit:
+        return wp.max(best, -wz * inv_len)
+    return best
+
+
+@wp.func
+def plane_tap(planes: wp.array(dtype=float), first: int, right: int, wq: int, fx: float,
+              fy: float) -> float:
+    """SPEC's bilinear blend of the cell whose texels are ``first``, ``right`` and the row
+    below them (``wq`` further) in the column-class planes, at weights (fx, fy)."""
+    top = planes[first] * (1.0 - fx) + planes[right] * fx
+    bottom = planes[first + wq] * (1.0 - fx) + planes[right + wq] * fx
+    return top * (1.0 - fy) + bottom * fy
 
 
 def pad_planes_kernel(wrap: bool) -> Any:
@@ -339,28 +369,15 @@ def horizon_classes_kernel(masked: bool) -> Any:
                     c = cells[row + j]
                     f = weights[row + j]
                     st = steps[step0 + j]
-                    a0 = base + c[0]
-                    b0 = base + c[1]
-                    top = planes[a0] * (1.0 - f[0]) + planes[b0] * f[0]
-                    bottom = planes[a0 + wq] * (1.0 - f[0]) + planes[b0 + wq] * f[0]
-                    wz = (top * (1.0 - f[1]) + bottom * f[1]) - pz
-                    if wz * wz <= st[0]:
-                        best_plus = wp.max(best_plus, -wz * st[1])
-                    a1 = base + c[2]
-                    b1 = base + c[3]
-                    top = planes[a1] * (1.0 - f[2]) + planes[b1] * f[2]
-                    bottom = planes[a1 + wq] * (1.0 - f[2]) + planes[b1 + wq] * f[2]
-                    wz = (top * (1.0 - f[3]) + bottom * f[3]) - pz
-                    if wz * wz <= st[0]:
-                        best_minus = wp.max(best_minus, -wz * st[1])
+                    wz = plane_tap(planes, base + c[0], base + c[1], wq, f[0], f[1]) - pz
+                    best_plus = higher_slope(best_plus, wz, st[0], st[1])
+                    wz = plane_tap(planes, base + c[2], base + c[3], wq, f[2], f[3]) - pz
+                    best_minus = higher_slope(best_minus, wz, st[0], st[1])
                 d = dirs[tile * slice_count + k]
                 terms = slice_terms_ortho(best_plus, best_minus, n, d[0], d[1])
                 num += terms[0]
                 den += terms[1]
-            a = float(1.0)
-            if den > 0.0:
-                a = wp.clamp(num / den, 0.0, 1.0)
-            out[y, x] = a
+            out[y, x] = visibility(num, den)
 
         return horizon_classes
 
@@ -389,19 +406,16 @@ def class_arrays(samples: SampleSet, camera: Camera, params: SSAOParams, geo: Cl
                  device: Any) -> tuple[wp.array, ...]:
     """Device copies of the class kernel's tap tables, cached per sample set, lengths,
     plane geometry and device."""
-    key = (id(samples), float(params.radius), params.steps, float(camera.pixel_size), geo,
-           str(device))
-    hit = _class_tables.get(key)
-    if hit is not None and hit[0] is samples:
-        return hit[1]
-    cells, weights, steps, dirs = class_tables(params, camera, samples, geo)
-    with np.errstate(over="ignore"):  # R² past float32 is +inf on purpose: every tap counts
-        dev = (wp.array(cells.reshape(-1, 4), dtype=wp.vec4i, device=device),
-               wp.array(weights.reshape(-1, 4).astype(np.float32), dtype=wp.vec4,
-                        device=device),
-               wp.array(steps.reshape(-1, 2).astype(np.float32), dtype=wp.vec2, device=device),
-               wp.array(dirs.reshape(-1, 2).astype(np.float32), dtype=wp.vec2, device=device))
-    if len(_class_tables) > 16:
-        _class_tables.clear()
-    _class_tables[key] = (samples, dev)
-    return dev
+    def make() -> tuple[wp.array, ...]:
+        cells, weights, steps, dirs = class_tables(params, camera, samples, geo)
+        with np.errstate(over="ignore"):  # R² past float32 is +inf on purpose: all taps count
+            return (wp.array(cells.reshape(-1, 4), dtype=wp.vec4i, device=device),
+                    wp.array(weights.reshape(-1, 4).astype(np.float32), dtype=wp.vec4,
+                             device=device),
+                    wp.array(steps.reshape(-1, 2).astype(np.float32), dtype=wp.vec2,
+                             device=device),
+                    wp.array(dirs.reshape(-1, 2).astype(np.float32), dtype=wp.vec2,
+                             device=device))
+
+    key = (float(params.radius), params.steps, float(camera.pixel_size), geo, str(device))
+    return K.per_sample_set(_class_tables, key, samples, make)

@@ -21,7 +21,7 @@ from ...sampling import SampleSet
 from ..ssao_setup import class_taps
 from . import common as K
 from .ssao_common import pad_kernel
-from .ssao_horizon import slice_terms_ortho
+from .ssao_horizon import higher_slope, slice_terms_ortho, visibility
 from .ssao_sao import CLASS_TILE, class_columns, class_layout
 
 #: Aprons (pixels) the tiled horizon kernel is compiled for; a longer reach uses the class
@@ -163,22 +163,16 @@ def horizon_tiled_kernel(masked: bool, apron: int, taps: int) -> Any:
                         c = wp.tile_extract(ct, row + s)
                         ja = base + o[0]
                         jb = base + o[1]
-                        wz = tap(tile, ja, jb, c) - pza
-                        if wz * wz <= c[2]:
-                            plus_a = wp.max(plus_a, -wz * c[3])
-                        wz = tap(tile, ja + half, jb + half, c) - pzb
-                        if wz * wz <= c[2]:
-                            plus_b = wp.max(plus_b, -wz * c[3])
+                        plus_a = higher_slope(plus_a, tap(tile, ja, jb, c) - pza, c[2], c[3])
+                        plus_b = higher_slope(plus_b, tap(tile, ja + half, jb + half, c) - pzb,
+                                              c[2], c[3])
                         o = wp.tile_extract(ot, row + step_count + s)
                         c = wp.tile_extract(ct, row + step_count + s)
                         ja = base + o[0]
                         jb = base + o[1]
-                        wz = tap(tile, ja, jb, c) - pza
-                        if wz * wz <= c[2]:
-                            minus_a = wp.max(minus_a, -wz * c[3])
-                        wz = tap(tile, ja + half, jb + half, c) - pzb
-                        if wz * wz <= c[2]:
-                            minus_b = wp.max(minus_b, -wz * c[3])
+                        minus_a = higher_slope(minus_a, tap(tile, ja, jb, c) - pza, c[2], c[3])
+                        minus_b = higher_slope(minus_b, tap(tile, ja + half, jb + half, c) - pzb,
+                                               c[2], c[3])
                     d = dirs[cls * slice_count + k]
                     terms = slice_terms_ortho(plus_a, minus_a, na, d[0], d[1])
                     num_a += terms[0]
@@ -187,15 +181,9 @@ def horizon_tiled_kernel(masked: bool, apron: int, taps: int) -> Any:
                     num_b += terms[0]
                     den_b += terms[1]
                 if live_a:
-                    a = float(1.0)
-                    if den_a > 0.0:
-                        a = wp.clamp(num_a / den_a, 0.0, 1.0)
-                    out[ya, x] = a
+                    out[ya, x] = visibility(num_a, den_a)
                 if live_b:
-                    b = float(1.0)
-                    if den_b > 0.0:
-                        b = wp.clamp(num_b / den_b, 0.0, 1.0)
-                    out[yb, x] = b
+                    out[yb, x] = visibility(num_b, den_b)
 
         return horizon_tiled
 
@@ -213,20 +201,16 @@ def ssao_horizon_tiled(be: Any, kernel: Any, apron: int, depth: wp.array, normal
     h, w = depth.shape
     padded = be._empty(be.padded_shape((h, w), apron))
     be._launch(pad_kernel(edge == "wrap"), tuple(padded.shape), [depth, apron, padded])
-    key = (id(samples), float(params.radius), params.steps, float(camera.pixel_size), apron,
-           str(be.wp_device))
-    hit = _tiled_tables.get(key)
-    if hit is not None and hit[0] is samples:
-        tables = hit[1]
-    else:
+    def make() -> tuple[wp.array, ...]:
         offsets, consts, dirs = tiled_tables(params, camera, samples, apron)
-        tables = (wp.array(class_columns(apron), dtype=int, device=be.wp_device),
-                  wp.array(offsets, dtype=wp.vec2i, device=be.wp_device),
-                  wp.array(consts, dtype=wp.vec4, device=be.wp_device),
-                  wp.array(dirs, dtype=wp.vec2, device=be.wp_device))
-        if len(_tiled_tables) > 16:
-            _tiled_tables.clear()
-        _tiled_tables[key] = (samples, tables)
+        return (wp.array(class_columns(apron), dtype=int, device=be.wp_device),
+                wp.array(offsets, dtype=wp.vec2i, device=be.wp_device),
+                wp.array(consts, dtype=wp.vec4, device=be.wp_device),
+                wp.array(dirs, dtype=wp.vec2, device=be.wp_device))
+
+    key = (float(params.radius), params.steps, float(camera.pixel_size), apron,
+           str(be.wp_device))
+    tables = K.per_sample_set(_tiled_tables, key, samples, make)
     grid = (math.ceil(h / CLASS_TILE), math.ceil(w / CLASS_TILE))
     wp.launch_tiled(kernel, dim=grid,
                     inputs=[padded, normals, be.mask_or_dummy(mask), *tables, samples.count,
