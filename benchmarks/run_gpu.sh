@@ -19,7 +19,7 @@ step tests 240 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tes
 step horizon 300 python3 benchmarks/bench_horizon_gpu.py --warp warp:cuda:0 --opencl nvidia \
   --out "$out"
 step frame 90 sh -c "python3 benchmarks/bench_frame_call.py --backend warp:cuda:0 --out '$out' \
-  && python3 benchmarks/bench_frame_call.py --backend opencl:nvidia --out '$out'"
+  && python3 benchmarks/bench_frame_call.py --backend opencl:nvidia --views texture --out '$out'"
 step table 120 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nvidia \
   --out "$out" --no-progress
 step scene 90 python3 benchmarks/bench_scene.py --gpu --methods horizon,hemisphere --out "$out"

@@ -1,6 +1,7 @@
 """Frame replay (furao.replay): a recorded frame gives the frame a plain call gives, for the
-same texture and for another texture of the same size; its outputs do not alias across
-calls; what cannot be replayed runs as usual.
+same texture and for another texture of the same size, in the texture view and in a mesh
+view seen again from the same camera; its outputs do not alias across calls; what cannot be
+replayed runs as usual.
 
 Warp records and replays on CPU devices as on CUDA ones, so these run on warp:cpu with the
 recording switched on (the product records on CUDA only); ``run_gpu.sh`` runs them on CUDA.
@@ -9,6 +10,7 @@ recording switched on (the product records on CUDA only); ``run_gpu.sh`` runs th
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -17,12 +19,14 @@ import furao
 from furao import HeightMap, PhongComposite, SSAOParams, render
 from furao import replay as rp
 from furao.backends import Backend
+from furao.scene import MeshView, Scene, render_scene, uv_sphere
 
 wp = pytest.importorskip("warp")
 warp_backend = pytest.importorskip("furao.backends.warp.backend")
 capture_mod = pytest.importorskip("furao.backends.warp.capture")
 
 OUTPUTS = ("height", "depth", "normals", "ao", "composite")
+_SPHERE = uv_sphere(rings=16, segments=24)
 
 
 def _devices() -> list[str]:
@@ -43,9 +47,9 @@ def recording(request) -> Iterator[Backend]:
 _PLAIN: dict[str, Backend] = {}
 
 
-def _plain(hm: HeightMap, device: Backend, **kw: object) -> furao.RenderResult:
-    """The frame of a Warp backend on ``device``'s device that never records (the same
-    kernels, so the same rounding: CUDA and the CPU differ in the last bits)."""
+def _plain_backend(device: Backend) -> Backend:
+    """A Warp backend on ``device``'s device that never records (the same kernels, so the
+    same rounding: CUDA and the CPU differ in the last bits)."""
     alias = device.impl.wp_device.alias
     be = _PLAIN.get(alias)
     if be is None:
@@ -53,7 +57,13 @@ def _plain(hm: HeightMap, device: Backend, **kw: object) -> furao.RenderResult:
         impl.frame_capture = lambda: None  # type: ignore[method-assign]
         be = _PLAIN[alias] = Backend(impl)
     assert rp.replays_for(be) is None
-    return render(hm, outputs=OUTPUTS, backend=be, **kw)  # type: ignore[arg-type]
+    return be
+
+
+def _plain(hm: HeightMap, device: Backend, **kw: object) -> furao.RenderResult:
+    """The frame a backend that never records gives (see :func:`_plain_backend`)."""
+    return render(hm, outputs=OUTPUTS, backend=_plain_backend(device),
+                  **kw)  # type: ignore[arg-type]
 
 
 def _same(a: furao.RenderResult, b: furao.RenderResult) -> None:
@@ -171,3 +181,52 @@ def test_a_frame_inside_a_callers_own_recording_is_not_replayed(recording) -> No
         impl.synchronize, impl.stage_marks = impl_sync, marks
     want = render(hm, params, outputs=("ao",), backend=recording).ao
     np.testing.assert_allclose(got.ao.numpy(), want, rtol=0, atol=1e-6)
+
+
+def _scene(spin: float = 0.0) -> Scene:
+    """The small sphere framed at 48×32, turned by ``spin`` (radians) on its turntable."""
+    return replace(Scene.of(_SPHERE, width=48, height=32), spin=spin)
+
+
+def test_a_mesh_frame_seen_again_from_the_same_camera_is_replayed(recording) -> None:
+    """render_scene: the ray cast, the uv lookups, the displacement, SSAO and the composite
+    are one recording; a frame of the same model and camera replays it, and equals a plain
+    frame (the same texture or another of the same size)."""
+    scene = _scene()
+    ssao = SSAOParams(radius=4.0, slices=2, steps=4)
+    outputs = ("depth", "normals", "ao", "composite")
+    hm = HeightMap.from_sample(32, 1)
+    runs = [render_scene(hm, scene, ssao, outputs=outputs, backend=recording)
+            for _ in range(3)]
+    assert "frame" not in runs[0].timings
+    for later in runs[1:]:
+        assert "frame" in later.timings and "ssao" not in later.timings
+    assert "replayed" in runs[2].plan.explain()
+    for seed in (1, 2):
+        got = runs[2] if seed == 1 else render_scene(HeightMap.from_sample(32, seed), scene,
+                                                     ssao, outputs=outputs, backend=recording)
+        assert "frame" in got.timings
+        want = render_scene(HeightMap.from_sample(32, seed), scene, ssao, outputs=outputs,
+                            backend=_plain_backend(recording))
+        for name in outputs:
+            np.testing.assert_allclose(np.asarray(got.outputs[name]),
+                                       np.asarray(want.outputs[name]), rtol=0, atol=1e-6,
+                                       err_msg=name)
+        assert 0.0 < float(np.mean(np.asarray(got.outputs["ao"]))) < 1.0
+
+
+def test_a_moving_camera_and_a_given_gbuffer_are_not_replayed(recording) -> None:
+    hm = HeightMap.from_sample(32, 2)
+    ssao = SSAOParams(radius=4.0)
+    for spin in (0.1, 0.2, 0.3, 0.4):  # a turntable: a new camera frame every call
+        got = render_scene(hm, _scene(spin), ssao, backend=recording)
+        assert "frame" not in got.timings
+    scene = _scene()
+    view = MeshView(gbuffer=scene.gbuffer("warp:cpu"))
+    for _ in range(3):
+        assert "frame" not in render(hm, ssao, scene.phong(), backend=recording,
+                                     view=view).timings
+    # cast on another device than the backend's: host work cannot be recorded
+    assert view.replay_structure(recording) is None
+    assert scene.view("numpy").replay_structure(recording) is None
+    assert scene.view().replay_structure(recording) is not None

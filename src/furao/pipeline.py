@@ -486,8 +486,9 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
                            dict(screen))
     replays = replay.replays_for(be) if not held else None
     replayed = None
-    if replays is not None and replay.replayable(plan, view, mask):
-        key = replay.structure(be, hm.shape, ssao, phong, hm.edge, plan)
+    key = (replay.structure(be, hm.shape, ssao, phong, hm.edge, plan, view, mask)
+           if replays is not None else None)
+    if replays is not None and key is not None:
         replayed = replays.frame(key, plan, inputs, frame_stages, clock)
     if replayed is not None:
         surface, screen_out, plan = replayed

@@ -2,10 +2,12 @@
 replayed for later frames of the same structure.
 
 A frame's *structure* is everything its launches bake in: the backend, the texture's size,
-the SSAO and Phong parameters, the edge mode and the plan (which stages run, which outputs).
-Its *inputs* are the texture-space results it reads (height, albedo, direction), which live
-in buffers the graph owns. A later frame of the same structure — the same texture again, or
-another texture of the same size, as when a folder is baked — copies its inputs into those
+the SSAO and Phong parameters, the edge mode, the plan (which stages run, which outputs) and
+the view's own part (:meth:`View.replay_structure <furao.surface.View>`: for a mesh view the
+mesh, the camera frame and the caster). Its *inputs* are the texture-space results it reads
+(height, albedo, direction), which live in buffers the graph owns. A later frame of the same
+structure — the same texture again, another texture of the same size, as when a folder is
+baked, or the same model seen again from the same camera — copies its inputs into those
 buffers (only those whose source changed since the last replay) and replays the graph: one
 launch instead of a launch, a check and an allocation per kernel.
 
@@ -14,8 +16,10 @@ warms every table and kernel the launches use, which a recording cannot upload o
 at most :data:`KEPT` structures are kept per backend (least recently used first out), and
 one whose recording fails runs as usual from then on. Backends offer recording through the
 optional ``frame_capture()`` method (:class:`FrameCapture`); Warp does on CUDA devices.
-Frames with holes (a mask), the mesh views and callers that keep the frame's surface across
-calls (``screen``, the viewer) are not replayed.
+Frames with holes (a mask), views that cannot say their structure (a mesh view given a
+ready G-buffer, or one cast on another device than the backend's) and callers that keep the
+frame's surface across calls (``screen``, the viewer) are not replayed. A moving camera (a
+turntable) is a new structure every frame, so it runs as usual.
 """
 
 from __future__ import annotations
@@ -28,14 +32,16 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 from .params import PhongComposite, SSAOParams
-from .surface import TextureView, View
 
 if TYPE_CHECKING:
     from .backends.base import Backend
     from .pipeline import Plan
+    from .surface import View
 
 #: Structures kept per backend (each holds its inputs' and outputs' buffers).
 KEPT = 2
+#: Structures remembered as seen once per backend (least recently seen first out).
+SEEN = 64
 
 #: The stages a replay covers, in order.
 FRAME_STAGES = ("surface", "ssao", "denoise", "composite")
@@ -96,7 +102,7 @@ class FrameReplays:
     def __init__(self, capture: FrameCapture) -> None:
         self.capture = capture
         self._recorded: OrderedDict[Hashable, _Recorded] = OrderedDict()
-        self._seen: set[Hashable] = set()
+        self._seen: OrderedDict[Hashable, None] = OrderedDict()
         self._failed: set[Hashable] = set()
 
     def frame(self, key: Hashable, plan: Plan, inputs: dict[str, Any], run: FrameRun,
@@ -110,7 +116,10 @@ class FrameReplays:
         rec = self._recorded.get(key)
         if rec is None:
             if key in self._failed or key not in self._seen:
-                self._seen.add(key)
+                self._seen[key] = None
+                self._seen.move_to_end(key)
+                while len(self._seen) > SEEN:
+                    self._seen.popitem(last=False)
                 return None
             rec = self._record(key, inputs, run)
             if rec is None:
@@ -169,15 +178,18 @@ def replays_for(backend: Backend) -> FrameReplays | None:
     return found
 
 
-def replayable(plan: Plan, view: View, mask: Any) -> bool:
-    """Whether a frame can be replayed: the texture view, no holes, and a per-frame stage."""
-    return (isinstance(view, TextureView) and mask is None
-            and any(plan.runs(s) for s in FRAME_STAGES))
-
-
 def structure(backend: Backend, shape: tuple[int, int], ssao: SSAOParams,
-              phong: PhongComposite, edge: str, plan: Plan) -> Hashable:
-    """Everything a frame's launches bake in (see the module doc)."""
+              phong: PhongComposite, edge: str, plan: Plan, view: View,
+              mask: Any) -> Hashable | None:
+    """Everything a frame's launches bake in (see the module doc), or None when the frame
+    cannot be replayed: holes (a mask), no per-frame stage, or a view that cannot say its
+    structure."""
+    if mask is not None or not any(plan.runs(s) for s in FRAME_STAGES):
+        return None
+    say = getattr(view, "replay_structure", None)
+    seen = say(backend) if say is not None else None
+    if seen is None:
+        return None
     stages = tuple((s.name, s.runs) for s in plan.stages if s.name in FRAME_STAGES)
     return (backend.name, backend.precision, tuple(shape), ssao, phong, edge, stages,
-            plan.outputs)
+            plan.outputs, seen)

@@ -7,7 +7,7 @@ says how to bring a texture-space map (the albedo) to screen space.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -44,6 +44,12 @@ class View(Protocol):
                 params: SSAOParams, edge: str) -> Surface:
         ...
 
+    def replay_structure(self, backend: Backend) -> Hashable | None:
+        """What the view's launches on ``backend`` bake in beyond the texture and the
+        parameters (hashable), or None when its frames must not be recorded and replayed
+        (:mod:`furao.replay`). Optional: a view without it is never replayed."""
+        ...
+
 
 @dataclass(frozen=True)
 class TextureView:
@@ -62,4 +68,8 @@ class TextureView:
                                                       edge=edge)
         return Surface(depth=depth, normals=normals, mask=texture_mask,
                        camera=Camera.orthographic(), edge=edge)
+
+    def replay_structure(self, backend: Backend) -> Hashable | None:
+        """The flat plane bakes in nothing beyond the texture's size and the parameters."""
+        return "texture"
 

@@ -306,8 +306,8 @@ def raycast_warp(mesh: Mesh, frame: RayFrame, device: str = "cpu", *,
     """The G-buffer with Warp's BVH on ``device`` ("cpu", "cuda", "cuda:N"); Warp arrays.
 
     ``out``: a Warp G-buffer of this frame's size on that device to write into (no
-    allocation). ``sync=False`` only enqueues the launch (nothing waits, ``seconds`` is 0),
-    e.g. inside a CUDA graph capture.
+    allocation). ``sync=False`` only enqueues the launch (nothing waits, ``seconds`` is 0);
+    inside a graph capture on the device it is implied.
     """
     import warp as wp
 
@@ -328,6 +328,7 @@ def raycast_warp(mesh: Mesh, frame: RayFrame, device: str = "cpu", *,
     fr.x0, fr.y0, fr.x1, fr.y1 = frame.screen_bounds(mesh)
     h, w = frame.height, frame.width
     dev = wm.device
+    sync = sync and not dev.is_capturing  # inside a recording nothing may wait
     if sync:
         wp.synchronize_device(dev)
     start = time.perf_counter()

@@ -16,7 +16,7 @@ look on a model as on the flat texture. :class:`MeshView` itself takes world uni
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Hashable, Iterable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -88,6 +88,21 @@ class MeshView:
         gb = raycast(self.mesh, self.frame, caster)
         self.last_gbuffer = gb
         return gb
+
+    def replay_structure(self, backend: Backend) -> Hashable | None:
+        """The mesh, the camera frame, the uv scale and the caster, when the frame is cast on
+        the backend's own Warp device (so every launch of the frame can be recorded); None
+        for a given G-buffer or a cast on another device (its host work and uploads cannot
+        be part of a device recording)."""
+        if self.gbuffer is not None or self.mesh is None or self.frame is None:
+            return None
+        caster = self.caster or default_caster(backend.name)
+        if caster != backend.name:
+            return None
+        fr = self.frame
+        return ("mesh", self.mesh, tuple(np.asarray(fr.eye, dtype=np.float64).ravel()),
+                tuple(np.asarray(fr.rotation, dtype=np.float64).ravel()), fr.camera,
+                fr.height, fr.width, float(fr.far), self.uv_scale, caster)
 
     def surface(self, backend: Backend, height: Any, texture_mask: Any,
                 params: SSAOParams, edge: str) -> Surface:
