@@ -17,8 +17,10 @@ from furao.backends.warp.ssao_common import (
     TILE_W,
     Cam,
     HemiPixel,
+    clamped_normal,
     hemi_pixel,
     hemi_tap_point,
+    open_if_masked,
     quad_blend,
     quad_terms,
     sao_finish,
@@ -191,21 +193,12 @@ def ssao_fast2_kernel(masked: bool, apron: int, fast_math: bool) -> Any:
                 live_a = x < w and ya < h
                 live_b = x < w and yb < h
                 if wp.static(masked):
-                    if live_a:
-                        if mask[ya, x] != wp.uint8(0):
-                            out[ya, x] = 1.0
-                            live_a = False
-                    if live_b:
-                        if mask[yb, x] != wp.uint8(0):
-                            out[yb, x] = 1.0
-                            live_b = False
+                    live_a = open_if_masked(mask, out, x, ya, live_a)
+                    live_b = open_if_masked(mask, out, x, yb, live_b)
                 if not (live_a or live_b):
                     continue
-                xc = wp.min(x, w - 1)
-                yac = wp.min(ya, h - 1)
-                ybc = wp.min(yb, h - 1)
-                na = wp.vec3(normals[yac, xc, 0], normals[yac, xc, 1], normals[yac, xc, 2])
-                nb = wp.vec3(normals[ybc, xc, 0], normals[ybc, xc, 1], normals[ybc, xc, 2])
+                na = clamped_normal(normals, x, ya)
+                nb = clamped_normal(normals, x, yb)
                 rot = rotation[(ya % 4) * 4 + x % 4]  # yb ≡ ya (mod 4)
                 pza = wp.tile_extract(tile, (ly + apron) * tw + lx + apron)
                 pzb = wp.tile_extract(tile, (lyb + apron) * tw + lx + apron)

@@ -40,6 +40,27 @@ class Cam:
 
 
 @wp.func
+def open_if_masked(mask: wp.array2d(dtype=wp.uint8), out: wp.array2d(dtype=float), x: int,
+                   y: int, live: bool) -> bool:
+    """Whether pixel (x, y) is still to be shaded: False once a masked one is written open
+    (A = 1, SPEC stage 5), else ``live``."""
+    if live:
+        if mask[y, x] != wp.uint8(0):
+            out[y, x] = 1.0
+            return False
+    return live
+
+
+@wp.func
+def clamped_normal(normals: wp.array3d(dtype=float), x: int, y: int) -> wp.vec3:
+    """The normal of pixel (x, y), clamped into the image (a partial tile's dead lanes read
+    a live pixel's)."""
+    xc = wp.min(x, normals.shape[1] - 1)
+    yc = wp.min(y, normals.shape[0] - 1)
+    return wp.vec3(normals[yc, xc, 0], normals[yc, xc, 1], normals[yc, xc, 2])
+
+
+@wp.func
 def tangent_of(n: wp.vec3, r: wp.vec3) -> wp.vec3:
     """T = normalize(r − n(r·n)), or wp.vec3(0) when that is shorter than 1e-6."""
     t = r - n * wp.dot(r, n)

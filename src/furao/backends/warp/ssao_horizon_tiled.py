@@ -20,9 +20,9 @@ from ...params import Camera, SSAOParams
 from ...sampling import SampleSet
 from ..ssao_setup import class_taps
 from . import common as K
-from .ssao_common import pad_kernel
+from .ssao_common import clamped_normal, open_if_masked, pad_kernel
 from .ssao_horizon import higher_slope, slice_terms_ortho, visibility
-from .ssao_sao import CLASS_TILE, class_columns, class_layout
+from .ssao_sao import CLASS_TILE, class_columns, class_lane, class_layout
 
 #: Aprons (pixels) the tiled horizon kernel is compiled for; a longer reach uses the class
 #: kernel over global memory.
@@ -116,34 +116,17 @@ def horizon_tiled_kernel(masked: bool, apron: int, taps: int) -> Any:
             h = out.shape[0]
             w = out.shape[1]
             for item in range(lane, 16 * 32, wp.block_dim()):
-                cls = item // 32
-                q = item - 32 * cls
-                i = q % 8
-                j = q // 8
-                base = 4 * j * stride + i
-                cy = cls // 4
-                cx = cls - 4 * cy
-                x = bx * CLASS_TILE + 4 * i + cx
-                ya = by * CLASS_TILE + 4 * j + cy
+                cls, base, cx, cy, x, ya = class_lane(item, bx, by, stride)
                 yb = ya + 16
                 live_a = x < w and ya < h
                 live_b = x < w and yb < h
                 if wp.static(masked):
-                    if live_a:
-                        if mask[ya, x] != wp.uint8(0):
-                            out[ya, x] = 1.0
-                            live_a = False
-                    if live_b:
-                        if mask[yb, x] != wp.uint8(0):
-                            out[yb, x] = 1.0
-                            live_b = False
+                    live_a = open_if_masked(mask, out, x, ya, live_a)
+                    live_b = open_if_masked(mask, out, x, yb, live_b)
                 if not (live_a or live_b):
                     continue
-                xc = wp.min(x, w - 1)
-                yac = wp.min(ya, h - 1)
-                ybc = wp.min(yb, h - 1)
-                na = wp.vec3(normals[yac, xc, 0], normals[yac, xc, 1], normals[yac, xc, 2])
-                nb = wp.vec3(normals[ybc, xc, 0], normals[ybc, xc, 1], normals[ybc, xc, 2])
+                na = clamped_normal(normals, x, ya)
+                nb = clamped_normal(normals, x, yb)
                 xt = cx + apron
                 centre = base + (cy + apron) * stride + (xt % 4) * phase + xt // 4
                 pza = wp.tile_extract(tile, centre)

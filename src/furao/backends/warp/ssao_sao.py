@@ -8,7 +8,7 @@ import numpy as np
 import warp as wp
 
 from .common import OPTIONS, variant
-from .ssao_common import TILE_THREADS, Cam, sao_finish
+from .ssao_common import TILE_THREADS, Cam, clamped_normal, open_if_masked, sao_finish
 
 #: Side (pixels) of the block region of :func:`ssao_classes_kernel`: 16 classes × 8 × 8 pixels.
 CLASS_TILE = 32
@@ -17,6 +17,23 @@ CLASS_SAMPLES = 128
 #: Blocks per SM the classes kernel is compiled for (``__launch_bounds__``: caps registers,
 #: which the unrolled two-pixel loop would otherwise push past 160).
 CLASS_BLOCKS = 3
+
+
+@wp.func
+def class_lane(item: int, bx: int, by: int, stride: int):  # noqa: ANN201 - Warp infers it
+    """Work item ``item`` (< 512) of block (bx, by) in the classes layout: its rotation class
+    (x mod 4 + 4·(y mod 4)), the tile index of its lane's first pixel before the class and
+    apron offsets, cx, cy, and that pixel's x and y (the second pixel is 16 rows down).
+    A warp (32 consecutive items) is one class: lane (i, j), i < 8, j < 4, takes the pixel
+    (4i + cx, 4j + cy) of the block."""
+    cls = item // 32
+    q = item - 32 * cls
+    i = q % 8
+    j = q // 8
+    cy = cls // 4
+    cx = cls - 4 * cy
+    return (cls, 4 * j * stride + i, cx, cy, bx * CLASS_TILE + 4 * i + cx,
+            by * CLASS_TILE + 4 * j + cy)
 
 
 def class_layout(apron: int) -> tuple[int, int, int]:
@@ -167,34 +184,17 @@ def ssao_classes_kernel(masked: bool, apron: int, samples: int, fast_math: bool,
             inv_r = cam.inv_r
             # work item = (class, lane of a 32-wide warp); any block size covers all 512
             for item in range(lane, 16 * 32, wp.block_dim()):
-                cls = item // 32
-                q = item - 32 * cls
-                i = q % 8
-                j = q // 8
-                base = 4 * j * stride + i
-                cy = cls // 4
-                cx = cls - 4 * cy
-                x = bx * CLASS_TILE + 4 * i + cx
-                ya = by * CLASS_TILE + 4 * j + cy
+                cls, base, cx, cy, x, ya = class_lane(item, bx, by, stride)
                 yb = ya + 16
                 live_a = x < w and ya < h
                 live_b = x < w and yb < h
                 if wp.static(masked):
-                    if live_a:
-                        if mask[ya, x] != wp.uint8(0):
-                            out[ya, x] = 1.0
-                            live_a = False
-                    if live_b:
-                        if mask[yb, x] != wp.uint8(0):
-                            out[yb, x] = 1.0
-                            live_b = False
+                    live_a = open_if_masked(mask, out, x, ya, live_a)
+                    live_b = open_if_masked(mask, out, x, yb, live_b)
                 if not (live_a or live_b):
                     continue
-                xc = wp.min(x, w - 1)
-                yac = wp.min(ya, h - 1)
-                ybc = wp.min(yb, h - 1)
-                na = wp.vec3(normals[yac, xc, 0], normals[yac, xc, 1], normals[yac, xc, 2])
-                nb = wp.vec3(normals[ybc, xc, 0], normals[ybc, xc, 1], normals[ybc, xc, 2])
+                na = clamped_normal(normals, x, ya)
+                nb = clamped_normal(normals, x, yb)
                 xt = cx + apron
                 centre = base + (cy + apron) * stride + (xt % 4) * phase + xt // 4
                 pza = wp.tile_extract(tile, centre) * inv_r
