@@ -230,3 +230,19 @@ def test_a_moving_camera_and_a_given_gbuffer_are_not_replayed(recording) -> None
     assert view.replay_structure(recording) is None
     assert scene.view("numpy").replay_structure(recording) is None
     assert scene.view().replay_structure(recording) is not None
+
+
+def test_structures_seen_once_are_remembered_up_to_a_bound(recording, monkeypatch) -> None:
+    """A turntable (a new structure every frame) must not grow the replay's memory."""
+    monkeypatch.setattr(rp, "SEEN", 3)
+    hm = HeightMap.from_sample(16, 1)
+    for r in (2.0, 2.5, 3.0, 3.5, 4.0):
+        assert "frame" not in render(hm, SSAOParams(radius=r), outputs=("ao",),
+                                     backend=recording).timings
+    replays = rp.replays_for(recording)
+    assert replays is not None and len(replays._seen) == 3
+    # the oldest were forgotten: their next sight is a first sight again, the newest records
+    assert "frame" not in render(hm, SSAOParams(radius=2.0), outputs=("ao",),
+                                 backend=recording).timings
+    assert "frame" in render(hm, SSAOParams(radius=4.0), outputs=("ao",),
+                             backend=recording).timings
