@@ -12,6 +12,7 @@
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 typedef double REAL;
 typedef double2 real2;
+typedef double3 real3;
 typedef double4 real4;
 typedef double8 real8;
 #define REAL_UINT ulong
@@ -20,6 +21,7 @@ typedef double8 real8;
 #else
 typedef float REAL;
 typedef float2 real2;
+typedef float3 real3;
 typedef float4 real4;
 typedef float8 real8;
 #define REAL_UINT uint
@@ -207,6 +209,61 @@ inline REAL srgb_encode(REAL c) {
                : (RL(1.0) + C_SRGB_A) *
                          pow_positive(fmax(c, C_SRGB_ENCODE_BREAK), RL(1.0) / C_SRGB_GAMMA) -
                      C_SRGB_A;
+}
+
+/* -- stage 6: what the composites share ------------------------------------------------------
+ * prm: ka, kd, ks, shininess, light (3), light colour (3), background (3), camera fx, fy, cx,
+ * cy. HAS_MASK, HAS_AO and PERSPECTIVE as the composites' programs define them. */
+
+/* a masked pixel i takes the background colour, and the kernel returns */
+#ifdef HAS_MASK
+#define BACKGROUND_IF_MASKED(i)                                                  \
+    if (mask[i]) {                                                              \
+        out[3 * (i)] = prm[10];                                                 \
+        out[3 * (i) + 1] = prm[11];                                             \
+        out[3 * (i) + 2] = prm[12];                                             \
+        return;                                                                 \
+    }
+#else
+#define BACKGROUND_IF_MASKED(i)
+#endif
+
+/* kd·max(n·l, 0) + ka·A: the ambient and diffuse factor of pixel i */
+inline REAL ambient_diffuse(const REAL n_dot_l, __global const REAL *ao, const int i,
+                            __constant REAL *prm) {
+    REAL shade = prm[1] * fmax(n_dot_l, RL(0.0));
+#ifdef HAS_AO
+    shade = shade + prm[0] * ao[i];
+#endif
+    return shade;
+}
+
+/* the unit vector from pixel (x, y) toward the eye: (0, 0, -1) orthographic, else along the
+ * pixel centre's ray at its depth */
+inline real3 toward_eye(const int x, const int y, __global const REAL *depth, const int i,
+                        __constant REAL *prm) {
+#ifdef PERSPECTIVE
+    const REAL z = depth[i];
+    const REAL vx0 = -(((REAL)x + RL(0.5) - prm[15]) * z / prm[13]);
+    const REAL vy0 = -(((REAL)y + RL(0.5) - prm[16]) * z / prm[14]);
+    const REAL vz0 = -z;
+    const REAL vlen = fmax(sqrt(vx0 * vx0 + vy0 * vy0 + vz0 * vz0), RL(1e-30));
+    return (real3)(vx0 / vlen, vy0 / vlen, vz0 / vlen);
+#else
+    return (real3)(RL(0.0), RL(0.0), RL(-1.0));
+#endif
+}
+
+/* sRGB of albedo · shade · light colour + spec · light colour, clamped to [0, 1], written out
+ * per channel (a loop here would keep PoCL from vectorising the kernel) */
+inline void write_shaded(__global REAL *out, __global const REAL *albedo, const int i,
+                         const REAL shade, const REAL spec, __constant REAL *prm) {
+    out[3 * i] = clamp(srgb_encode(albedo[3 * i] * shade * prm[7] + spec * prm[7]), RL(0.0),
+                       RL(1.0));
+    out[3 * i + 1] = clamp(srgb_encode(albedo[3 * i + 1] * shade * prm[8] + spec * prm[8]),
+                           RL(0.0), RL(1.0));
+    out[3 * i + 2] = clamp(srgb_encode(albedo[3 * i + 2] * shade * prm[9] + spec * prm[9]),
+                           RL(0.0), RL(1.0));
 }
 
 /* cube root of t > 0: exponent-thirds first guess, then Newton steps (no library call, so

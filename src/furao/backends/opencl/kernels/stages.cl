@@ -258,47 +258,26 @@ __kernel void composite(__global const REAL *albedo, __global const REAL *ao,
     const int x = get_global_id(0), y = get_global_id(1);
     IN_RANGE(x < w && y < h);
     const int i = y * w + x;
-#ifdef HAS_MASK
-    if (mask[i]) {
-        out[3 * i] = prm[10];
-        out[3 * i + 1] = prm[11];
-        out[3 * i + 2] = prm[12];
-        return;
-    }
-#endif
+    BACKGROUND_IF_MASKED(i);
     const REAL nx = normals[3 * i], ny = normals[3 * i + 1], nz = normals[3 * i + 2];
     const REAL lx = prm[4], ly = prm[5], lz = prm[6];
     const REAL n_dot_l = nx * lx + ny * ly + nz * lz;
-    REAL shade = prm[1] * fmax(n_dot_l, RL(0.0));
-#ifdef HAS_AO
-    shade = shade + prm[0] * ao[i];
-#endif
+    const REAL shade = ambient_diffuse(n_dot_l, ao, i, prm);
 #ifdef SPECULAR
-#ifdef PERSPECTIVE
-    const REAL z = depth[i];
-    const REAL vx0 = -(((REAL)x + RL(0.5) - prm[15]) * z / prm[13]);
-    const REAL vy0 = -(((REAL)y + RL(0.5) - prm[16]) * z / prm[14]);
-    const REAL vz0 = -z;
-    const REAL vlen = fmax(sqrt(vx0 * vx0 + vy0 * vy0 + vz0 * vz0), RL(1e-30));
-    const REAL vx = vx0 / vlen, vy = vy0 / vlen, vz = vz0 / vlen;
-#else
-    const REAL vx = RL(0.0), vy = RL(0.0), vz = RL(-1.0);
-#endif
+    const real3 v = toward_eye(x, y, depth, i, prm);
     const REAL rx = nx * (RL(2.0) * n_dot_l) - lx;
     const REAL ry = ny * (RL(2.0) * n_dot_l) - ly;
     const REAL rz = nz * (RL(2.0) * n_dot_l) - lz;
-    const REAL r_dot_v = fmax(rx * vx + ry * vy + rz * vz, RL(0.0));
+    const REAL r_dot_v = fmax(rx * v.x + ry * v.y + rz * v.z, RL(0.0));
     const REAL spec = n_dot_l > RL(0.0) ? prm[2] * pow_positive(r_dot_v, prm[3]) : RL(0.0);
-#endif
-#ifdef SPECULAR
-#define SHADE(c) (albedo[3 * i + c] * shade * prm[7 + c] + spec * prm[7 + c])
+    write_shaded(out, albedo, i, shade, spec, prm);
 #else
-#define SHADE(c) (albedo[3 * i + c] * shade * prm[7 + c])
+    /* no specular term at all: write_shaded with a zero one made this kernel 5x slower on
+     * PoCL (Full HD: 18 -> 83 ms) */
+    out[3 * i] = clamp(srgb_encode(albedo[3 * i] * shade * prm[7]), RL(0.0), RL(1.0));
+    out[3 * i + 1] = clamp(srgb_encode(albedo[3 * i + 1] * shade * prm[8]), RL(0.0), RL(1.0));
+    out[3 * i + 2] = clamp(srgb_encode(albedo[3 * i + 2] * shade * prm[9]), RL(0.0), RL(1.0));
 #endif
-    /* written out per channel: a loop here would keep PoCL from vectorising the kernel */
-    out[3 * i] = clamp(srgb_encode(SHADE(0)), RL(0.0), RL(1.0));
-    out[3 * i + 1] = clamp(srgb_encode(SHADE(1)), RL(0.0), RL(1.0));
-    out[3 * i + 2] = clamp(srgb_encode(SHADE(2)), RL(0.0), RL(1.0));
 }
 
 /* -- the GPU shape's own kernels --------------------------------------------------------------- */

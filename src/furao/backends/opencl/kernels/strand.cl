@@ -45,31 +45,12 @@ __kernel void strand_composite(__global const REAL *albedo, __global const REAL 
     const int x = get_global_id(0), y = get_global_id(1);
     IN_RANGE(x < w && y < h);
     const int i = y * w + x;
-#ifdef HAS_MASK
-    if (mask[i]) {
-        out[3 * i] = prm[10];
-        out[3 * i + 1] = prm[11];
-        out[3 * i + 2] = prm[12];
-        return;
-    }
-#endif
+    BACKGROUND_IF_MASKED(i);
     const REAL nx = normals[3 * i], ny = normals[3 * i + 1], nz = normals[3 * i + 2];
     const REAL lx = prm[4], ly = prm[5], lz = prm[6];
     const REAL n_dot_l = nx * lx + ny * ly + nz * lz;
-    REAL shade = prm[1] * fmax(n_dot_l, RL(0.0));
-#ifdef HAS_AO
-    shade = shade + prm[0] * ao[i];
-#endif
-#ifdef PERSPECTIVE
-    const REAL z = depth[i];
-    const REAL vx0 = -(((REAL)x + RL(0.5) - prm[15]) * z / prm[13]);
-    const REAL vy0 = -(((REAL)y + RL(0.5) - prm[16]) * z / prm[14]);
-    const REAL vz0 = -z;
-    const REAL vlen = fmax(sqrt(vx0 * vx0 + vy0 * vy0 + vz0 * vz0), RL(1e-30));
-    const REAL vx = vx0 / vlen, vy = vy0 / vlen, vz = vz0 / vlen;
-#else
-    const REAL vx = RL(0.0), vy = RL(0.0), vz = RL(-1.0);
-#endif
+    const REAL shade = ambient_diffuse(n_dot_l, ao, i, prm);
+    const real3 v = toward_eye(x, y, depth, i, prm);
     /* the screen direction (cos, -sin, 0) (rows go down) made tangent to the surface */
     const REAL theta = direction[2 * i];
     const REAL dx = cos(theta), dy = -sin(theta);
@@ -81,15 +62,10 @@ __kernel void strand_composite(__global const REAL *albedo, __global const REAL 
     ty = degenerate ? dy : ty / tlen;
     tz = degenerate ? RL(0.0) : tz / tlen;
     const REAL t_dot_l = tx * lx + ty * ly + tz * lz;
-    const REAL t_dot_v = tx * vx + ty * vy + tz * vz;
+    const REAL t_dot_v = tx * v.x + ty * v.y + tz * v.z;
     const REAL sin_l = sqrt(fmax(RL(1.0) - t_dot_l * t_dot_l, RL(0.0)));
     const REAL sin_v = sqrt(fmax(RL(1.0) - t_dot_v * t_dot_v, RL(0.0)));
     const REAL cosine = fmax(sin_l * sin_v - t_dot_l * t_dot_v, RL(0.0));
     const REAL spec = n_dot_l > RL(0.0) ? prm[2] * pow_positive(cosine, prm[3]) : RL(0.0);
-    out[3 * i] = clamp(srgb_encode(albedo[3 * i] * shade * prm[7] + spec * prm[7]), RL(0.0),
-                       RL(1.0));
-    out[3 * i + 1] = clamp(srgb_encode(albedo[3 * i + 1] * shade * prm[8] + spec * prm[8]),
-                           RL(0.0), RL(1.0));
-    out[3 * i + 2] = clamp(srgb_encode(albedo[3 * i + 2] * shade * prm[9] + spec * prm[9]),
-                           RL(0.0), RL(1.0));
+    write_shaded(out, albedo, i, shade, spec, prm);
 }
