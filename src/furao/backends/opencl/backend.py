@@ -518,26 +518,37 @@ class OpenCLBackend(SSAOLaunchers):
                   phong: PhongComposite) -> cla.Array:
         albedo, normals, depth = (self._real_array(a) for a in (albedo, normals, depth))
         h, w = depth.shape
-        defines = []
-        if ao is not None:
-            defines.append("HAS_AO")
-            ao = self._real_array(ao)
-        if phong.ks > 0.0:
-            defines.append("SPECULAR")
-            if camera.is_perspective:
-                defines.append("PERSPECTIVE")
-        if mask is not None:
-            defines.append("HAS_MASK")
-        values = (phong.ka, phong.kd, phong.ks, phong.shininess, *phong.light_dir,
-                  *phong.light_color, *phong.background, camera.fx, camera.fy, camera.cx,
-                  camera.cy)
-        prm = self._table(("phong", values), np.asarray(values, dtype=np.float64))
+        specular = phong.ks > 0.0
+        defines, ao, prm = self.composite_setup(ao, mask, camera, phong, specular=specular,
+                                                eye=specular)
         out = self._empty((h, w, 3))
         self._run(self.kernel("stages", "composite", *defines), (w, h), albedo.data,
                   None if ao is None else ao.data, normals.data, depth.data,
                   None if mask is None else mask.data, prm.data, self._i(w), self._i(h),
                   out.data)
         return out
+
+    def composite_setup(self, ao: cla.Array | None, mask: cla.Array | None, camera: Camera,
+                        phong: PhongComposite, *, specular: bool,
+                        eye: bool) -> tuple[list[str], cla.Array | None, cla.Array]:
+        """What a composite kernel (Phong or strand) is built and called with: its defines
+        (HAS_AO; SPECULAR when ``specular``; PERSPECTIVE when the kernel needs the vector
+        toward the eye, ``eye``, under a perspective camera; HAS_MASK), the AO as this
+        precision's array, and the parameter table of common.cl's stage-6 section."""
+        defines = []
+        if ao is not None:
+            defines.append("HAS_AO")
+            ao = self._real_array(ao)
+        if specular:
+            defines.append("SPECULAR")
+        if eye and camera.is_perspective:
+            defines.append("PERSPECTIVE")
+        if mask is not None:
+            defines.append("HAS_MASK")
+        values = (phong.ka, phong.kd, phong.ks, phong.shininess, *phong.light_dir,
+                  *phong.light_color, *phong.background, camera.fx, camera.fy, camera.cx,
+                  camera.cy)
+        return defines, ao, self._table(("phong", values), np.asarray(values, dtype=np.float64))
 
     # -- fur direction and strand shading (kernels in kernels/strand.cl) -----------------------
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-import numpy as np
 import pyopencl.array as cla
 
 from ...direction import FLAT_TRACE
@@ -44,18 +43,7 @@ def strand_composite(be: OpenCLBackend, albedo: cla.Array, ao: cla.Array | None,
     albedo, normals, depth, direction = (be._real_array(a)
                                          for a in (albedo, normals, depth, direction))
     h, w = depth.shape
-    defines = []
-    if ao is not None:
-        defines.append("HAS_AO")
-        ao = be._real_array(ao)
-    if camera.is_perspective:
-        defines.append("PERSPECTIVE")
-    if mask is not None:
-        defines.append("HAS_MASK")
-    values = (phong.ka, phong.kd, phong.ks, phong.shininess, *phong.light_dir,
-              *phong.light_color, *phong.background, camera.fx, camera.fy, camera.cx,
-              camera.cy)
-    prm = be._table(("phong", values), np.asarray(values, dtype=np.float64))
+    defines, ao, prm = be.composite_setup(ao, mask, camera, phong, specular=False, eye=True)
     out = be._empty((h, w, 3))
     be._run(be.kernel("strand", "strand_composite", *defines), (w, h), albedo.data,
             None if ao is None else ao.data, normals.data, depth.data,
