@@ -184,6 +184,35 @@ class Phong:
     cy: float
 
 
+@wp.func
+def pixel_vec3(a: wp.array3d(dtype=float), y: int, x: int) -> wp.vec3:
+    """The three channels of pixel (x, y) of an (H, W, 3) array."""
+    return wp.vec3(a[y, x, 0], a[y, x, 1], a[y, x, 2])
+
+
+@wp.func
+def write_background(out: wp.array3d(dtype=float), y: int, x: int, ph: Phong):
+    """A masked pixel of the composite: the background colour."""
+    out[y, x, 0] = ph.background[0]
+    out[y, x, 1] = ph.background[1]
+    out[y, x, 2] = ph.background[2]
+
+
+@wp.func
+def write_srgb(out: wp.array3d(dtype=float), y: int, x: int, lin: wp.vec3):
+    """Linear RGB → sRGB clamped to [0, 1] at pixel (x, y)."""
+    out[y, x, 0] = wp.clamp(srgb_encode(lin[0]), 0.0, 1.0)
+    out[y, x, 1] = wp.clamp(srgb_encode(lin[1]), 0.0, 1.0)
+    out[y, x, 2] = wp.clamp(srgb_encode(lin[2]), 0.0, 1.0)
+
+
+@wp.func
+def toward_eye(x: int, y: int, z: float, ph: Phong) -> wp.vec3:
+    """The unit vector from pixel (x, y) at view depth z toward a perspective camera's eye."""
+    p = wp.vec3((float(x) + 0.5 - ph.cx) * z / ph.fx, (float(y) + 0.5 - ph.cy) * z / ph.fy, z)
+    return wp.normalize(-p)
+
+
 def composite_kernel(has_ao: bool, specular: bool, perspective: bool, masked: bool) -> Any:
     """Phong → sRGB; the specular code exists only in the ``specular`` variant."""
 
@@ -196,32 +225,24 @@ def composite_kernel(has_ao: bool, specular: bool, perspective: bool, masked: bo
             y, x = wp.tid()
             if wp.static(masked):
                 if mask[y, x] != wp.uint8(0):
-                    out[y, x, 0] = ph.background[0]
-                    out[y, x, 1] = ph.background[1]
-                    out[y, x, 2] = ph.background[2]
+                    write_background(out, y, x, ph)
                     return
-            n = wp.vec3(normals[y, x, 0], normals[y, x, 1], normals[y, x, 2])
+            n = pixel_vec3(normals, y, x)
             ndl = wp.dot(n, ph.light)
             shade = ph.kd * wp.max(ndl, 0.0)
             if wp.static(has_ao):
                 shade = shade + ph.ka * ao[y, x]
-            alb = wp.vec3(albedo[y, x, 0], albedo[y, x, 1], albedo[y, x, 2])
-            lin = wp.cw_mul(alb * shade, ph.light_colour)
+            lin = wp.cw_mul(pixel_vec3(albedo, y, x) * shade, ph.light_colour)
             if wp.static(specular):
                 if ndl > 0.0:
                     if wp.static(perspective):
-                        z = depth[y, x]
-                        p = wp.vec3((float(x) + 0.5 - ph.cx) * z / ph.fx,
-                                    (float(y) + 0.5 - ph.cy) * z / ph.fy, z)
-                        view = wp.normalize(-p)
+                        view = toward_eye(x, y, depth[y, x], ph)
                     else:
                         view = wp.vec3(0.0, 0.0, -1.0)
                     refl = n * (2.0 * ndl) - ph.light
                     rdv = wp.max(wp.dot(refl, view), 0.0)
                     lin = lin + ph.light_colour * (ph.ks * wp.pow(rdv, ph.shininess))
-            out[y, x, 0] = wp.clamp(srgb_encode(lin[0]), 0.0, 1.0)
-            out[y, x, 1] = wp.clamp(srgb_encode(lin[1]), 0.0, 1.0)
-            out[y, x, 2] = wp.clamp(srgb_encode(lin[2]), 0.0, 1.0)
+            write_srgb(out, y, x, lin)
 
         return composite
 

@@ -15,7 +15,7 @@ import warp as wp
 from ...direction import FLAT_TRACE
 from ...params import Camera, PhongComposite
 from . import common as K
-from .screen import Phong
+from .screen import Phong, pixel_vec3, toward_eye, write_background, write_srgb
 
 if TYPE_CHECKING:
     from .backend import WarpBackend
@@ -80,23 +80,17 @@ def strand_composite_kernel(has_ao: bool, perspective: bool, masked: bool) -> An
             y, x = wp.tid()
             if wp.static(masked):
                 if mask[y, x] != wp.uint8(0):
-                    out[y, x, 0] = ph.background[0]
-                    out[y, x, 1] = ph.background[1]
-                    out[y, x, 2] = ph.background[2]
+                    write_background(out, y, x, ph)
                     return
-            n = wp.vec3(normals[y, x, 0], normals[y, x, 1], normals[y, x, 2])
+            n = pixel_vec3(normals, y, x)
             ndl = wp.dot(n, ph.light)
             shade = ph.kd * wp.max(ndl, 0.0)
             if wp.static(has_ao):
                 shade = shade + ph.ka * ao[y, x]
-            alb = wp.vec3(albedo[y, x, 0], albedo[y, x, 1], albedo[y, x, 2])
-            lin = wp.cw_mul(alb * shade, ph.light_colour)
+            lin = wp.cw_mul(pixel_vec3(albedo, y, x) * shade, ph.light_colour)
             if ndl > 0.0:
                 if wp.static(perspective):
-                    z = depth[y, x]
-                    p = wp.vec3((float(x) + 0.5 - ph.cx) * z / ph.fx,
-                                (float(y) + 0.5 - ph.cy) * z / ph.fy, z)
-                    view = wp.normalize(-p)
+                    view = toward_eye(x, y, depth[y, x], ph)
                 else:
                     view = wp.vec3(0.0, 0.0, -1.0)
                 theta = direction[y, x, 0]
@@ -113,9 +107,7 @@ def strand_composite_kernel(has_ao: bool, perspective: bool, masked: bool) -> An
                 sin_v = wp.sqrt(wp.max(1.0 - tv * tv, 0.0))
                 cosine = wp.max(sin_l * sin_v - tl * tv, 0.0)
                 lin = lin + ph.light_colour * (ph.ks * wp.pow(cosine, ph.shininess))
-            out[y, x, 0] = wp.clamp(K.srgb_encode(lin[0]), 0.0, 1.0)
-            out[y, x, 1] = wp.clamp(K.srgb_encode(lin[1]), 0.0, 1.0)
-            out[y, x, 2] = wp.clamp(K.srgb_encode(lin[2]), 0.0, 1.0)
+            write_srgb(out, y, x, lin)
 
         return strand
 
