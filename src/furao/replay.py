@@ -40,7 +40,8 @@ if TYPE_CHECKING:
 
 #: Structures kept per backend (each holds its inputs' and outputs' buffers).
 KEPT = 2
-#: Structures remembered as seen once per backend (least recently seen first out).
+#: Structures remembered per backend as seen once, and as failed to record (each least
+#: recently seen first out).
 SEEN = 64
 
 #: The stages a replay covers, in order.
@@ -96,6 +97,14 @@ def _unclocked(name: str) -> Any:
     yield
 
 
+def _remember(seen: OrderedDict[Hashable, None], key: Hashable) -> None:
+    """Note ``key`` as the newest of ``seen``, forgetting the oldest past :data:`SEEN`."""
+    seen[key] = None
+    seen.move_to_end(key)
+    while len(seen) > SEEN:
+        seen.popitem(last=False)
+
+
 class FrameReplays:
     """The recorded frames of one backend."""
 
@@ -103,7 +112,7 @@ class FrameReplays:
         self.capture = capture
         self._recorded: OrderedDict[Hashable, _Recorded] = OrderedDict()
         self._seen: OrderedDict[Hashable, None] = OrderedDict()
-        self._failed: set[Hashable] = set()
+        self._failed: OrderedDict[Hashable, None] = OrderedDict()
 
     def frame(self, key: Hashable, plan: Plan, inputs: dict[str, Any], run: FrameRun,
               clock: Any) -> tuple[Any, dict[str, Any], Plan] | None:
@@ -116,10 +125,7 @@ class FrameReplays:
         rec = self._recorded.get(key)
         if rec is None:
             if key in self._failed or key not in self._seen:
-                self._seen[key] = None
-                self._seen.move_to_end(key)
-                while len(self._seen) > SEEN:
-                    self._seen.popitem(last=False)
+                _remember(self._seen, key)
                 return None
             rec = self._record(key, inputs, run)
             if rec is None:
@@ -147,7 +153,7 @@ class FrameReplays:
                 surface, outputs, plan = run({**inputs, **owned}, _unclocked)
             graph = recording.graph
         except Exception:  # noqa: BLE001 - a frame that cannot be recorded runs as usual
-            self._failed.add(key)
+            _remember(self._failed, key)
             return None
         reasons = {s.name: s.reason for s in plan.stages if s.name in FRAME_STAGES and s.runs}
         first = next(iter(reasons), None)
