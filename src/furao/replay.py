@@ -3,8 +3,8 @@ replayed for later frames of the same structure.
 
 A frame's *structure* is everything its launches bake in: the backend, the texture's size,
 the SSAO and Phong parameters, the edge mode, the plan (which stages run, which outputs) and
-the view's own part (:meth:`View.replay_structure <furao.surface.View>`: for a mesh view the
-mesh, the camera frame and the caster). Its *inputs* are the texture-space results it reads
+the view's own part (its ``replay_structure``, see :class:`furao.surface.View`: for a mesh
+view the mesh, the camera frame and the caster). Its *inputs* are the texture-space results it reads
 (height, albedo, direction), which live in buffers the graph owns. A later frame of the same
 structure — the same texture again, another texture of the same size, as when a folder is
 baked, or the same model seen again from the same camera — copies its inputs into those

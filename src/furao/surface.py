@@ -33,7 +33,13 @@ class Surface:
 
 
 class View(Protocol):
-    """Makes the screen-space surface of a frame from the texture-space height."""
+    """Makes the screen-space surface of a frame from the texture-space height.
+
+    A view may also define ``replay_structure(backend) -> Hashable | None``: what its
+    launches on ``backend`` bake in beyond the texture and the parameters, or None when its
+    frames must not be recorded and replayed (:mod:`furao.replay`). A view without it is
+    never replayed.
+    """
 
     @property
     def label(self) -> str:
@@ -42,12 +48,6 @@ class View(Protocol):
 
     def surface(self, backend: Backend, height: DeviceArray, texture_mask: DeviceArray | None,
                 params: SSAOParams, edge: str) -> Surface:
-        ...
-
-    def replay_structure(self, backend: Backend) -> Hashable | None:
-        """What the view's launches on ``backend`` bake in beyond the texture and the
-        parameters (hashable), or None when its frames must not be recorded and replayed
-        (:mod:`furao.replay`). Optional: a view without it is never replayed."""
         ...
 
 
