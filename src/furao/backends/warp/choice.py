@@ -2,12 +2,12 @@
 
 The horizon estimator has its own kernels (:mod:`.ssao_horizon`): for orthographic cameras
 the tiled kernel (CUDA) or the column-class kernel, the plain one for the rest (or where
-asked for). For the
-others, perspective cameras take the quad kernel over clamped texel quads (clamp edges, images up to
-:data:`QUAD_PERSPECTIVE_LIMIT` quads) or the plain kernel. Orthographic cameras whose screen
-radius fits an apron take a tiled kernel: the first candidate of the estimator's entry in
-:data:`ESTIMATOR_KERNELS` that applies; others the plain kernel. A new estimator is one entry
-there (its candidates, best first), with its kernels in ``ssao_<estimator>.py``.
+asked for). For the others, perspective cameras take the quad kernel over clamped texel
+quads (clamp edges, images up to :data:`QUAD_PERSPECTIVE_LIMIT` quads) or the plain kernel.
+Orthographic cameras whose screen radius fits an apron take a tiled kernel: the first
+candidate of the estimator's entry in :data:`ESTIMATOR_KERNELS` that applies; others the
+plain kernel. A new estimator is one entry there (its candidates, best first), with its
+kernels in ``ssao_<estimator>.py``.
 """
 
 from __future__ import annotations

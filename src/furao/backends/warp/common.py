@@ -81,6 +81,12 @@ def variant_count() -> int:
 
 
 @wp.func
+def pixel_vec3(a: wp.array3d(dtype=float), y: int, x: int) -> wp.vec3:
+    """The three channels of pixel (x, y) of an (H, W, 3) array."""
+    return wp.vec3(a[y, x, 0], a[y, x, 1], a[y, x, 2])
+
+
+@wp.func
 def srgb_decode(c: float) -> float:
     if c <= SRGB_DECODE_BREAK:
         return c / SRGB_LINEAR_SLOPE

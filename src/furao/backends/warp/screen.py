@@ -6,7 +6,15 @@ from typing import Any
 
 import warp as wp
 
-from .common import OPTIONS, address_of, clamp_index, srgb_encode, variant, wrap_index
+from .common import (
+    OPTIONS,
+    address_of,
+    clamp_index,
+    pixel_vec3,
+    srgb_encode,
+    variant,
+    wrap_index,
+)
 
 # -- stage 4: surfaces ------------------------------------------------------------------------
 
@@ -182,12 +190,6 @@ class Phong:
     fy: float
     cx: float
     cy: float
-
-
-@wp.func
-def pixel_vec3(a: wp.array3d(dtype=float), y: int, x: int) -> wp.vec3:
-    """The three channels of pixel (x, y) of an (H, W, 3) array."""
-    return wp.vec3(a[y, x, 0], a[y, x, 1], a[y, x, 2])
 
 
 @wp.func

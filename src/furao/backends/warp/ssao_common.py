@@ -6,7 +6,7 @@ from typing import Any
 
 import warp as wp
 
-from .common import OPTIONS, address_of, variant
+from .common import OPTIONS, address_of, pixel_vec3, variant
 
 #: Tile of the shared-memory SSAO: a block of TILE_H × TILE_W pixels on TILE_THREADS threads.
 TILE_H = 16
@@ -55,9 +55,8 @@ def open_if_masked(mask: wp.array2d(dtype=wp.uint8), out: wp.array2d(dtype=float
 def clamped_normal(normals: wp.array3d(dtype=float), x: int, y: int) -> wp.vec3:
     """The normal of pixel (x, y), clamped into the image (a partial tile's dead lanes read
     a live pixel's)."""
-    xc = wp.min(x, normals.shape[1] - 1)
-    yc = wp.min(y, normals.shape[0] - 1)
-    return wp.vec3(normals[yc, xc, 0], normals[yc, xc, 1], normals[yc, xc, 2])
+    return pixel_vec3(normals, wp.min(y, normals.shape[0] - 1),
+                      wp.min(x, normals.shape[1] - 1))
 
 
 @wp.func

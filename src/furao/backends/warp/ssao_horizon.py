@@ -80,6 +80,16 @@ def side_arc(h: float, gamma: float, cos_g: float, sin_g: float) -> float:
 
 
 @wp.func
+def normal_angle(cos_g: float, behind: bool) -> wp.vec2:
+    """(γ, sin γ) of the projected normal from cos γ: γ < 0 when the normal leans to the
+    slice's negative side (``behind``)."""
+    sign = float(1.0)
+    if behind:
+        sign = -1.0
+    return wp.vec2(sign * wp.acos(cos_g), sign * wp.sqrt(wp.max(1.0 - cos_g * cos_g, 0.0)))
+
+
+@wp.func
 def open_arcs(gamma: float, cos_g: float, sin_g: float) -> wp.vec2:
     """Each side's cosine-weighted arc with nothing in the way (the side clamped to the
     normal's hemisphere): ½(cos γ + γ sin γ) ± (π/4) sin γ."""
@@ -109,11 +119,9 @@ def slice_terms(cos_plus: float, cos_minus: float, n: wp.vec3, view: wp.vec3,
     if not (ell > 0.0):
         return wp.vec2(0.0, 0.0)
     cos_g = wp.clamp(wp.dot(q, view) / ell, -1.0, 1.0)
-    sign = float(1.0)
-    if wp.dot(q, wp.vec3(e[0], e[1], e[2])) < 0.0:
-        sign = -1.0
-    gamma = sign * wp.acos(cos_g)
-    sin_g = sign * wp.sqrt(wp.max(1.0 - cos_g * cos_g, 0.0))
+    angle = normal_angle(cos_g, wp.dot(q, wp.vec3(e[0], e[1], e[2])) < 0.0)
+    gamma = angle[0]
+    sin_g = angle[1]
     arcs = open_arcs(gamma, cos_g, sin_g)
     open_plus = arcs[0]
     open_minus = arcs[1]
@@ -263,11 +271,9 @@ def slice_terms_ortho(slope_plus: float, slope_minus: float, n: wp.vec3, dx: flo
     if not (ell > 0.0):
         return wp.vec2(0.0, 0.0)
     cos_g = wp.clamp(-n[2] / ell, -1.0, 1.0)
-    sign = float(1.0)
-    if n[0] * dx + n[1] * dy < 0.0:
-        sign = -1.0
-    gamma = sign * wp.acos(cos_g)
-    sin_g = sign * wp.sqrt(wp.max(1.0 - cos_g * cos_g, 0.0))
+    angle = normal_angle(cos_g, n[0] * dx + n[1] * dy < 0.0)
+    gamma = angle[0]
+    sin_g = angle[1]
     arcs = open_arcs(gamma, cos_g, sin_g)
     open_plus = arcs[0]
     open_minus = arcs[1]
@@ -353,7 +359,7 @@ def horizon_classes_kernel(masked: bool) -> Any:
                 if mask[y, x] != wp.uint8(0):
                     out[y, x] = 1.0
                     return
-            n = wp.vec3(normals[y, x, 0], normals[y, x, 1], normals[y, x, 2])
+            n = K.pixel_vec3(normals, y, x)
             tile = (y % 4) * 4 + cx
             base = y * wq + m
             pz = planes[base + (cx * hp + pad) * wq + pad // 4]

@@ -15,7 +15,7 @@ import warp as wp
 from ...direction import FLAT_TRACE
 from ...params import Camera, PhongComposite
 from . import common as K
-from .screen import Phong, pixel_vec3, toward_eye, write_background, write_srgb
+from .screen import Phong, toward_eye, write_background, write_srgb
 
 if TYPE_CHECKING:
     from .backend import WarpBackend
@@ -82,12 +82,12 @@ def strand_composite_kernel(has_ao: bool, perspective: bool, masked: bool) -> An
                 if mask[y, x] != wp.uint8(0):
                     write_background(out, y, x, ph)
                     return
-            n = pixel_vec3(normals, y, x)
+            n = K.pixel_vec3(normals, y, x)
             ndl = wp.dot(n, ph.light)
             shade = ph.kd * wp.max(ndl, 0.0)
             if wp.static(has_ao):
                 shade = shade + ph.ka * ao[y, x]
-            lin = wp.cw_mul(pixel_vec3(albedo, y, x) * shade, ph.light_colour)
+            lin = wp.cw_mul(K.pixel_vec3(albedo, y, x) * shade, ph.light_colour)
             if ndl > 0.0:
                 if wp.static(perspective):
                     view = toward_eye(x, y, depth[y, x], ph)
