@@ -116,7 +116,7 @@ def horizon_tiled_kernel(masked: bool, apron: int, taps: int) -> Any:
             h = out.shape[0]
             w = out.shape[1]
             for item in range(lane, 16 * 32, wp.block_dim()):
-                cls, base, cx, cy, x, ya = class_lane(item, bx, by, stride)
+                cls, base, centre, x, ya = class_lane(item, bx, by, stride, phase, apron)
                 yb = ya + 16
                 live_a = x < w and ya < h
                 live_b = x < w and yb < h
@@ -127,8 +127,6 @@ def horizon_tiled_kernel(masked: bool, apron: int, taps: int) -> Any:
                     continue
                 na = clamped_normal(normals, x, ya)
                 nb = clamped_normal(normals, x, yb)
-                xt = cx + apron
-                centre = base + (cy + apron) * stride + (xt % 4) * phase + xt // 4
                 pza = wp.tile_extract(tile, centre)
                 pzb = wp.tile_extract(tile, centre + half)
                 num_a = float(0.0)

@@ -20,20 +20,22 @@ CLASS_BLOCKS = 3
 
 
 @wp.func
-def class_lane(item: int, bx: int, by: int, stride: int):  # noqa: ANN201 - Warp infers it
+def class_lane(item: int, bx: int, by: int, stride: int, phase: int, apron: int):  # noqa: ANN201
     """Work item ``item`` (< 512) of block (bx, by) in the classes layout: its rotation class
     (x mod 4 + 4·(y mod 4)), the tile index of its lane's first pixel before the class and
-    apron offsets, cx, cy, and that pixel's x and y (the second pixel is 16 rows down).
-    A warp (32 consecutive items) is one class: lane (i, j), i < 8, j < 4, takes the pixel
-    (4i + cx, 4j + cy) of the block."""
+    apron offsets, that pixel's own tile index (its depth), and its x and y (the second pixel
+    is 16 rows down). A warp (32 consecutive items) is one class: lane (i, j), i < 8, j < 4,
+    takes the pixel (4i + cx, 4j + cy) of the block."""
     cls = item // 32
     q = item - 32 * cls
     i = q % 8
     j = q // 8
     cy = cls // 4
     cx = cls - 4 * cy
-    return (cls, 4 * j * stride + i, cx, cy, bx * CLASS_TILE + 4 * i + cx,
-            by * CLASS_TILE + 4 * j + cy)
+    base = 4 * j * stride + i
+    xt = cx + apron
+    centre = base + (cy + apron) * stride + (xt % 4) * phase + xt // 4
+    return cls, base, centre, bx * CLASS_TILE + 4 * i + cx, by * CLASS_TILE + 4 * j + cy
 
 
 def class_layout(apron: int) -> tuple[int, int, int]:
@@ -184,7 +186,7 @@ def ssao_classes_kernel(masked: bool, apron: int, samples: int, fast_math: bool,
             inv_r = cam.inv_r
             # work item = (class, lane of a 32-wide warp); any block size covers all 512
             for item in range(lane, 16 * 32, wp.block_dim()):
-                cls, base, cx, cy, x, ya = class_lane(item, bx, by, stride)
+                cls, base, centre, x, ya = class_lane(item, bx, by, stride, phase, apron)
                 yb = ya + 16
                 live_a = x < w and ya < h
                 live_b = x < w and yb < h
@@ -195,8 +197,6 @@ def ssao_classes_kernel(masked: bool, apron: int, samples: int, fast_math: bool,
                     continue
                 na = clamped_normal(normals, x, ya)
                 nb = clamped_normal(normals, x, yb)
-                xt = cx + apron
-                centre = base + (cy + apron) * stride + (xt % 4) * phase + xt // 4
                 pza = wp.tile_extract(tile, centre) * inv_r
                 pzb = wp.tile_extract(tile, centre + half) * inv_r
                 ta = float(0.0)
