@@ -100,6 +100,22 @@ def ssao_tiled_kernel(method: str, masked: bool, apron: int) -> Any:
         th = TILE_H + 2 * apron
         tw = TILE_W + 2 * apron
 
+        @wp.func
+        def sample(tile: wp.tile(dtype=float, shape=(th, tw)), u: float, v: float) -> float:
+            """Bilinear depth at tile coordinates (u, v) (texel centres at integers)."""
+            x0 = wp.floor(u)
+            y0 = wp.floor(v)
+            wx = u - x0
+            wy = v - y0
+            xi = int(x0)
+            yi = int(y0)
+            z00 = wp.tile_extract(tile, yi, xi)
+            z01 = wp.tile_extract(tile, yi, xi + 1)
+            z10 = wp.tile_extract(tile, yi + 1, xi)
+            z11 = wp.tile_extract(tile, yi + 1, xi + 1)
+            top = z00 + (z01 - z00) * wx
+            return top + (z10 + (z11 - z10) * wx - top) * wy
+
         @wp.kernel(module="unique", module_options=OPTIONS)
         def ssao(padded: wp.array2d(dtype=float), normals: wp.array3d(dtype=float),
                  mask: wp.array2d(dtype=wp.uint8), offsets: wp.array(dtype=wp.vec4),
@@ -142,18 +158,7 @@ def ssao_tiled_kernel(method: str, masked: bool, apron: int) -> Any:
                         u = bu + wp.dot(su, kk)
                         v = bv + wp.dot(sv, kk)
                         limit = zb + wp.dot(sw, kk)
-                        x0 = wp.floor(u)
-                        y0 = wp.floor(v)
-                        wx = u - x0
-                        wy = v - y0
-                        xi = int(x0)
-                        yi = int(y0)
-                        z00 = wp.tile_extract(tile, yi, xi)
-                        z01 = wp.tile_extract(tile, yi, xi + 1)
-                        z10 = wp.tile_extract(tile, yi + 1, xi)
-                        z11 = wp.tile_extract(tile, yi + 1, xi + 1)
-                        top = z00 + (z01 - z00) * wx
-                        zs = top + (z10 + (z11 - z10) * wx - top) * wy
+                        zs = sample(tile, u, v)
                         if zs <= limit:
                             dz = wp.abs(pz - zs)
                             weight = float(1.0)
@@ -172,18 +177,7 @@ def ssao_tiled_kernel(method: str, masked: bool, apron: int) -> Any:
                         dy = k[1] * rc + k[0] * rn
                         u = bu + dx
                         v = bv + dy
-                        x0 = wp.floor(u)
-                        y0 = wp.floor(v)
-                        wx = u - x0
-                        wy = v - y0
-                        xi = int(x0)
-                        yi = int(y0)
-                        z00 = wp.tile_extract(tile, yi, xi)
-                        z01 = wp.tile_extract(tile, yi, xi + 1)
-                        z10 = wp.tile_extract(tile, yi + 1, xi)
-                        z11 = wp.tile_extract(tile, yi + 1, xi + 1)
-                        top = z00 + (z01 - z00) * wx
-                        zq = top + (z10 + (z11 - z10) * wx - top) * wy
+                        zq = sample(tile, u, v)
                         vx = dx * sv
                         vy = dy * sv
                         vz = (zq - pz) * cam.inv_r

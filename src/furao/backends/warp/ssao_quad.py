@@ -47,6 +47,21 @@ def ssao_fast_kernel(method: str, masked: bool, apron: int, fast_math: bool) -> 
         ftw = float(tw)
         tsize = th * tw
 
+        @wp.func
+        def sample(tile: wp.tile(dtype=float, shape=(tsize,)), um: float, vm: float) -> float:
+            """Bilinear depth at tile coordinates (um, vm) less half a texel."""
+            x0 = floor_small(um)
+            y0 = floor_small(vm)
+            wx = (um - x0) + 0.5
+            wy = (vm - y0) + 0.5
+            j = int(y0 * ftw + x0)
+            z00 = wp.tile_extract(tile, j)
+            z01 = wp.tile_extract(tile, j + 1)
+            z10 = wp.tile_extract(tile, j + tw)
+            z11 = wp.tile_extract(tile, j + tw + 1)
+            top = z00 + (z01 - z00) * wx
+            return top + ((z10 + (z11 - z10) * wx) - top) * wy
+
         @wp.kernel(module="unique", module_options={**OPTIONS, "fast_math": fast_math})
         def ssao(padded: wp.array2d(dtype=float), normals: wp.array3d(dtype=float),
                  mask: wp.array2d(dtype=wp.uint8), offsets: wp.array(dtype=wp.vec4),
@@ -99,17 +114,7 @@ def ssao_fast_kernel(method: str, masked: bool, apron: int, fast_math: bool) -> 
                         um = ((bu + su0 * k[0]) + su1 * k[1]) + su2 * k[2]
                         vm = ((bv + sv0 * k[0]) + sv1 * k[1]) + sv2 * k[2]
                         limit = ((zb + sw0 * k[0]) + sw1 * k[1]) + sw2 * k[2]
-                        x0 = floor_small(um)
-                        y0 = floor_small(vm)
-                        wx = (um - x0) + 0.5
-                        wy = (vm - y0) + 0.5
-                        j = int(y0 * ftw + x0)
-                        z00 = wp.tile_extract(tile, j)
-                        z01 = wp.tile_extract(tile, j + 1)
-                        z10 = wp.tile_extract(tile, j + tw)
-                        z11 = wp.tile_extract(tile, j + tw + 1)
-                        top = z00 + (z01 - z00) * wx
-                        zs = top + ((z10 + (z11 - z10) * wx) - top) * wy
+                        zs = sample(tile, um, vm)
                         if zs <= limit:
                             dz = wp.abs(pz - zs)
                             weight = float(1.0)
@@ -133,17 +138,7 @@ def ssao_fast_kernel(method: str, masked: bool, apron: int, fast_math: bool) -> 
                         k = wp.tile_extract(table, i)
                         um = (bu + k[0] * rc) - k[1] * rn
                         vm = (bv + k[1] * rc) + k[0] * rn
-                        x0 = floor_small(um)
-                        y0 = floor_small(vm)
-                        wx = (um - x0) + 0.5
-                        wy = (vm - y0) + 0.5
-                        j = int(y0 * ftw + x0)
-                        z00 = wp.tile_extract(tile, j)
-                        z01 = wp.tile_extract(tile, j + 1)
-                        z10 = wp.tile_extract(tile, j + tw)
-                        z11 = wp.tile_extract(tile, j + tw + 1)
-                        top = z00 + (z01 - z00) * wx
-                        vz = ((top + ((z10 + (z11 - z10) * wx) - top) * wy) - pz) * inv_r
+                        vz = (sample(tile, um, vm) - pz) * inv_r
                         vv = vz * vz + k[3] * rpx2
                         vn = (vz * nz + k[0] * coef_a) + k[1] * coef_b
                         total += sao_term(vv, vn, bias_r)
