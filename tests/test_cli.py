@@ -51,6 +51,7 @@ def test_render_a_file_with_alpha(tmp_path: Path) -> None:
         (["render", "--backend", "nope"], "unknown backend 'nope'"),
         (["render", "--sigma", "-2"], "blur_sigma = -2.0"),
         (["render", "--light", "0,0,0"], "light_dir"),
+        (["render", "--radius", "-5px"], "SSAOParams.radius = -5.0 is out of range"),
     ],
 )
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path,
@@ -77,3 +78,35 @@ def test_backends_lists_numpy(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["backends"]) == 0
     out = capsys.readouterr().out
     assert "numpy" in out and "available" in out and "default:" in out
+
+
+def test_a_value_with_a_leading_minus_is_read_as_a_value(tmp_path: Path) -> None:
+    """The default light, given on the command line as it is printed, renders the same."""
+    common = ["--size", "16", "--backend", "numpy", "--samples", "4", "--outputs", "composite"]
+    assert main(["render", "-o", str(tmp_path / "given"), "--light", "-0.35,-0.45,-0.82",
+                 *common]) == 0
+    assert main(["render", "-o", str(tmp_path / "default"), *common]) == 0
+    with Image.open(tmp_path / "given" / "composite.png") as a, \
+            Image.open(tmp_path / "default" / "composite.png") as b:
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+    with Image.open(tmp_path / "given" / "composite.png") as a:  # not the flipped light
+        assert main(["render", "-o", str(tmp_path / "flipped"), "--light", "0.35,0.45,-0.82",
+                     *common]) == 0
+        with Image.open(tmp_path / "flipped" / "composite.png") as c:
+            assert not np.array_equal(np.asarray(a), np.asarray(c))
+
+
+@pytest.mark.parametrize(("option", "message"), [
+    (["--outputs", "ao,foo"], "argument --outputs: unknown map(s) foo"),
+    (["--radius", "abc"], "argument --radius: length 'abc'"),
+    (["--method", "nope"], "argument --method: invalid choice"),
+])
+def test_a_refused_option_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                      option: list[str], message: str) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main(["render", "-o", str(tmp_path / "out"), *option])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("furao render: error: ") and message in err
+    assert err.count("\n") == 1 and "usage:" not in err
+    assert not (tmp_path / "out").exists()

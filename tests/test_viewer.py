@@ -19,6 +19,7 @@ from PIL import Image
 
 import furao
 from furao.cli import build_parser, main
+from furao.config import read_config
 from furao.io import read_image
 
 for _module in ("starlette", "uvicorn", "websockets"):
@@ -166,8 +167,10 @@ def test_model_orbit_recasts_and_light_does_not():
 def test_save_maps_and_the_preset_reproduce_the_render(tmp_path):
     config = _config(tmp_path / "view")
     live = config.new_session()
-    s = config.initial.apply({"radius": 7.5, "ka": 0.8, "ks": 0.3, "light": [0.2, -0.4, -0.9],
-                              "sigma": 3.0, "specular": "kajiya-kay"})
+    # a light with a negative x (as the default's): its value starts with a minus sign
+    s = config.initial.apply({"radius": 7.5, "ka": 0.8, "ks": 0.3, "light": [-0.2, -0.4, -0.9],
+                              "sigma": 3.0, "specular": "kajiya-kay", "method": "horizon",
+                              "slices": 3, "steps": 5})
     live.result(s, ("composite",))
     written = save_maps(live, s, config.source, config.outdir)
     assert sorted(p.name for p in written) == RENDER_FILES
@@ -176,6 +179,9 @@ def test_save_maps_and_the_preset_reproduce_the_render(tmp_path):
     assert not list(config.outdir.glob(".*"))  # no temporary files left
     preset = save_preset(config.source, s, config.outdir)
     assert preset.name == PRESET_NAME
+    saved = read_config(preset)
+    assert (saved["slices"], saved["steps"], saved["method"]) == (3, 5, "horizon")
+    assert saved["light"] == pytest.approx(list(s.phong.light_dir))
     assert main(["render", "--config", str(preset), "-o", str(tmp_path / "cli")]) == 0
     assert sorted(p.name for p in (tmp_path / "cli").iterdir()) == RENDER_FILES
     for name in RENDER_FILES:

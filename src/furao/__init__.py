@@ -9,7 +9,7 @@ from __future__ import annotations
 from . import backends, deshade, direction, samples
 from .direction import Comb, DirectionOptions
 from .heightmap import HeightMap
-from .params import Camera, PhongComposite, SSAOParams
+from .params import Camera, Length, PhongComposite, SSAOParams
 from .pipeline import Plan, RenderResult, render
 from .validation import FuraoError, InputRangeWarning
 
@@ -22,6 +22,7 @@ __all__ = [
     "FuraoError",
     "HeightMap",
     "InputRangeWarning",
+    "Length",
     "PhongComposite",
     "Plan",
     "RenderResult",

@@ -11,12 +11,14 @@ from __future__ import annotations
 import argparse
 import functools
 import os
+import re
 import signal
 import sys
 import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import FrameType
+from typing import NoReturn
 
 from . import __version__, backends, direction
 from .heightmap import HeightMap
@@ -291,8 +293,40 @@ COMMANDS.append(_add_bench)
 COMMANDS.append(_add_view)
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse, with a refused option reported in one line (and where to look) instead of
+    the whole usage block; the sub-commands' parsers are of this class too."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+#: A value that starts like a negative number ("-0.3,-0.4,-0.8", "-5px"), which argparse would
+#: take for an option unless it is a single plain number.
+_NEGATIVE_VALUE = re.compile(r"-\.?[0-9]")
+
+
+def attach_negative_values(argv: Sequence[str]) -> list[str]:
+    """``--light -0.35,-0.45,-0.82`` → ``--light=-0.35,-0.45,-0.82``: a long option followed
+    by a value that starts like a negative number is joined to it, so that argparse reads the
+    value (no option or image of furao starts with a dash and a digit)."""
+    tokens = list(argv)
+    joined: list[str] = []
+    i = 0
+    while i < len(tokens):
+        token = tokens[i]
+        following = tokens[i + 1] if i + 1 < len(tokens) else ""
+        if token.startswith("--") and "=" not in token and _NEGATIVE_VALUE.match(following):
+            joined.append(f"{token}={following}")
+            i += 2
+        else:
+            joined.append(token)
+            i += 1
+    return joined
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="furao", description="Texture-driven fur shading.")
+    parser = Parser(prog="furao", description="Texture-driven fur shading.")
     parser.add_argument("--version", action="version", version=f"furao {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -311,6 +345,7 @@ def _terminate(signum: int, frame: FrameType | None) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    argv = attach_negative_values(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
     previous = signal.getsignal(signal.SIGTERM)
     try:

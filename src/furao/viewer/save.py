@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..io import write_output_set, write_png
+from ..validation import FuraoError
 from ..panel import panel
 from ..pipeline import as_display
 from .session import LiveSession, texture_picture
@@ -74,22 +75,19 @@ def save_maps(session: LiveSession, settings: Settings, source: Source,
 def render_command(source: Source, settings: Settings, outdir: Path) -> list[str]:
     """The ``furao render`` arguments that reproduce ``settings``' composite."""
     s, a, p = settings, settings.ssao, settings.phong
+    options: dict[str, object] = {
+        "model": source.model, "size": source.size, "seed": source.seed,
+        "backend": source.backend, "precision": source.precision, "sigma": s.sigma,
+        "edge": s.edge, "method": a.method, "slices": a.slices, "steps": a.steps,
+        "samples": a.samples, "radius": a.radius, "height-scale": a.height_scale,
+        "bias": a.bias, "intensity": a.intensity, "power": a.power, "blur": a.blur,
+        "ka": p.ka, "kd": p.kd, "ks": p.ks, "shininess": p.shininess, "specular": p.specular,
+        "light": ",".join(map(str, p.light_dir)), "outdir": outdir}
     args = ["furao", "render"] + ([source.image] if source.image else [])
-    if source.model:
-        args += ["--model", source.model]
-    if source.size:
-        args += ["--size", source.size]
-    args += ["--seed", str(source.seed), "--backend", source.backend,
-             "--precision", source.precision, "--sigma", repr(s.sigma), "--edge", s.edge]
+    # --name=value: a value that starts with a minus (the default light) stays a value
+    args += [f"--{name}={value}" for name, value in options.items() if value is not None]
     args += ["--invert"] if s.invert else []
     args += ["--normalize"] if s.normalize else []
-    args += ["--method", a.method, "--samples", str(a.samples), "--radius", repr(a.radius),
-             "--height-scale", repr(a.height_scale), "--bias", repr(a.bias),
-             "--intensity", repr(a.intensity), "--power", repr(a.power), "--blur", str(a.blur),
-             "--ka", repr(p.ka), "--kd", repr(p.kd), "--ks", repr(p.ks),
-             "--shininess", repr(p.shininess), "--specular", p.specular,
-             "--light", ",".join(map(repr, p.light_dir)),
-             "-o", str(outdir)]
     return args
 
 
@@ -101,6 +99,10 @@ def save_preset(source: Source, settings: Settings, outdir: Path) -> Path:
 
     argv = render_command(source, settings, outdir)[1:]
     parser = build_parser()
-    args: Any = parser.parse_args(argv)
-    args = args.reparse(parser, argv, args)
+    try:
+        args: Any = parser.parse_args(argv)
+        args = args.reparse(parser, argv, args)
+    except SystemExit:  # argparse refused the command line: a bug here, not the user's
+        raise FuraoError(f"cannot save the preset: 'furao render' refused "
+                         f"{' '.join(argv)}") from None
     return save_config(outdir / PRESET_NAME, effective_options(args.command_parser, args))
