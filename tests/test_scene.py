@@ -249,6 +249,29 @@ def test_mesh_without_uvs_gets_the_spherical_projection(tmp_path: Path) -> None:
     assert load_mesh(path, uv_fallback="box").uv_mode == "box"
 
 
+@pytest.mark.parametrize("projection", ["spherical", "box"])
+def test_a_coarse_mesh_without_uvs_has_the_texel_size_of_its_fine_copy(
+        tmp_path: Path, projection: str) -> None:
+    """A cube's faces each span a whole repeat of the projection: the texel size is measured
+    over split faces, and is the one of the same cube subdivided until no face does; with
+    the box projection it is exactly the cube's side / texture side."""
+    box = trimesh.creation.box(extents=(3.0, 3.0, 3.0))
+    fine = box
+    for _ in range(5):
+        fine = fine.subdivide()
+    sizes = []
+    for name, m in (("cube.stl", box), ("fine.stl", fine)):
+        m.export(tmp_path / name)
+        sizes.append(load_mesh(tmp_path / name, uv_fallback=projection).texel_size((64, 64)))
+    assert sizes[0] == pytest.approx(sizes[1], rel=0.02)
+    if projection == "box":
+        assert sizes[0] == pytest.approx(3.0 / 64.0, rel=1e-9)
+    tetrahedron = tmp_path / "tet.obj"
+    tetrahedron.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n"
+                           "f 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    assert 0.0 < load_mesh(tetrahedron, uv_fallback=projection).texel_size((64, 64)) < 1.0
+
+
 def test_bad_mesh_files_give_one_line_errors(tmp_path: Path) -> None:
     bad = tmp_path / "broken.glb"
     bad.write_bytes(b"glTF not really a model")

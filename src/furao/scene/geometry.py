@@ -158,28 +158,74 @@ class Mesh:
     def _uv_length(self) -> float:
         """Area-weighted median over faces of √(world area / UV area): the world length of
         one unit of UV (every face's ratio scales alike with the texture, so one median
-        serves every texture size and ``uv_scale``)."""
+        serves every texture size and ``uv_scale``).
+
+        A projection is not linear over a face, and its seam faces span a whole repeat: a
+        face whose projected UVs span half a repeat or more is measured as
+        :data:`SPLIT_FACES`² smaller triangles instead, those that still span that much (on
+        the seam) left out. So a coarse mesh (a cube, a tetrahedron) is measured over its
+        whole surface, and a fine one costs no more than its seam faces' parts."""
         p = self.vertices[self.faces]
-        area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
         if self.uv_mode == "vertex":
             assert self.uvs is not None
-            t = self.uvs[self.faces]
+            area, uv_area, ok = _uv_areas(p, self.uvs[self.faces])
         else:
-            fn = np.repeat(self.face_normals()[:, None, :], 3, axis=1)
-            t = self.project_uv(p, fn)
-        e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
-        uv_area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
-        ok = (uv_area > 0) & (area > 0)
-        # a projection's seam faces span a whole repeat: the median ignores them
-        if self.uv_mode != "vertex":
-            ok &= np.abs(e1).max(axis=1) < 0.5
-            ok &= np.abs(e2).max(axis=1) < 0.5
+            fn = self.face_normals()
+            area, uv_area, ok = _uv_areas(p, self._projected(p, fn))
+            ok &= _spans_less_than_half(self._projected(p, fn))
+            split = np.flatnonzero(~ok & (area > 0))
+            if split.size:
+                parts = np.einsum("skc,fcd->fskd", _SUBTRIANGLES, p[split]).reshape(-1, 3, 3)
+                part_fn = np.repeat(fn[split], len(_SUBTRIANGLES), axis=0)
+                t = self._projected(parts, part_fn)
+                a, ua, o = _uv_areas(parts, t)
+                o &= _spans_less_than_half(t)
+                area, uv_area = np.concatenate([area, a]), np.concatenate([uv_area, ua])
+                ok = np.concatenate([ok, o])
         if not ok.any():
             raise FuraoError(f"mesh {self.name!r}: no face has a non-degenerate UV area")
         ratio = np.sqrt(area[ok] / uv_area[ok])
         order = np.argsort(ratio)
         cum = np.cumsum(area[ok][order])
         return float(ratio[order][np.searchsorted(cum, cum[-1] / 2.0)])
+
+    def _projected(self, corners: np.ndarray, face_normals: np.ndarray) -> np.ndarray:
+        """(F, 3, 2) projected UVs of (F, 3, 3) triangle corners with (F, 3) normals."""
+        return self.project_uv(corners, np.repeat(face_normals[:, None, :], 3, axis=1))
+
+
+#: A face is split into SPLIT_FACES² triangles where its projected UVs are measured.
+SPLIT_FACES = 8
+
+
+def _subtriangles(k: int) -> np.ndarray:
+    """(k², 3, 3) barycentric corners of the k² triangles that split a triangle evenly."""
+    corners = []
+    for i in range(k):
+        for j in range(k - i):
+            corners.append([(i, j), (i + 1, j), (i, j + 1)])
+            if i + j < k - 1:
+                corners.append([(i + 1, j), (i + 1, j + 1), (i, j + 1)])
+    ij = np.asarray(corners, dtype=np.float64) / k
+    return np.concatenate([1.0 - ij.sum(axis=-1, keepdims=True), ij], axis=-1)
+
+
+_SUBTRIANGLES = _subtriangles(SPLIT_FACES)
+
+
+def _uv_areas(corners: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World areas, UV areas and which are both positive, of (F, 3, 3) triangles with
+    (F, 3, 2) UVs."""
+    area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0],
+                                         corners[:, 2] - corners[:, 0]), axis=1)
+    e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+    uv_area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    return area, uv_area, (uv_area > 0) & (area > 0)
+
+
+def _spans_less_than_half(uv: np.ndarray) -> np.ndarray:
+    """Which (F, 3, 2) UV triangles span less than half a repeat along u and v."""
+    return np.ptp(uv, axis=1).max(axis=1) < 0.5
 
 
 # -- helpers ------------------------------------------------------------------------------

@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 
 from ..io import write_output_set, write_png
-from ..validation import FuraoError
 from ..panel import panel
 from ..pipeline import as_display
+from ..validation import FuraoError
 from .session import LiveSession, texture_picture
 from .settings import Settings
 
