@@ -130,3 +130,24 @@ def test_single_corrupt_image_keeps_the_one_line_error(tmp_path: Path,
                  "--jobs", "2"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("furao: error: cannot read image") and err.count("\n") == 1
+
+
+def test_a_script_without_a_main_guard_is_told_why_its_workers_died(tmp_path: Path) -> None:
+    """Spawned workers re-run a script's top level: a run_batch(jobs=2) there loses them."""
+    import subprocess
+    import sys
+
+    _images(tmp_path, 2)
+    script = tmp_path / "bake.py"
+    script.write_text(
+        "from furao import batch\n"
+        "settings = batch.BakeSettings(maps=('ao',), backend='numpy')\n"
+        "report = batch.run_batch(batch.find_images(['.']), settings, 'lib', jobs=2,\n"
+        "                         progress=False)\n"
+        "print('ERRORS', [o.error for o in report.failed])\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    run = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=240)
+    line = next(t for t in run.stdout.splitlines() if t.startswith("ERRORS"))
+    assert line.count('if __name__ == "__main__":') == 2
+    assert not (tmp_path / "lib").exists() or not list((tmp_path / "lib").rglob("*.png"))

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from furao import backends
+from furao import Length, backends
 from furao.cli import main
 from furao.io import read_float_map, read_image, write_map, write_png
 from furao.maps import cavity_map, decode_normal_map, normal_map, pack_channels, parse_pack
@@ -88,9 +88,26 @@ def test_cavity_is_half_on_planes_and_tanh_of_scale_over_radius_on_spheres() -> 
     assert abs((0.5 - pit) - (top - 0.5)) < 1e-9
 
 
-def test_cavity_rejects_a_bad_scale() -> None:
-    with pytest.raises(FuraoError, match="cavity scale"):
-        cavity_map(np.zeros((4, 4)), SCALE, 0.0)
+def test_cavity_takes_a_relative_height_scale() -> None:
+    """Length(p): p % of the shorter side, here 40 px of a 64 × 80 map: the sphere apex's
+    closed form again."""
+    sigma, radius = 3.0, 80.0
+    rows, cols = np.mgrid[0:64, 0:80].astype(np.float64)
+    bump = np.sqrt(radius**2 - (cols - 40) ** 2 - (rows - 32) ** 2) / 40.0
+    top = cavity_map(bump, Length(62.5), sigma, "clamp")[32, 40]
+    expected = 0.5 + 0.5 * np.tanh((sigma**2 / radius + sigma**4 / radius**3) / sigma)
+    assert abs(top - expected) < 0.03 * (expected - 0.5)
+
+
+@pytest.mark.parametrize(("args", "match"), [
+    ((np.zeros((4, 4)), SCALE, 0.0), "cavity scale"),
+    ((np.zeros((4, 4)), float("nan")), "cavity_map.height_scale = nan"),
+    ((np.zeros((4, 4)), -1.0), "cavity_map.height_scale = -1.0"),
+    ((np.zeros((0, 4)), SCALE), "non-empty"),
+])
+def test_cavity_rejects_bad_input(args: tuple, match: str) -> None:
+    with pytest.raises(FuraoError, match=match):
+        cavity_map(*args)
 
 
 def test_pack_puts_each_source_in_its_channel() -> None:

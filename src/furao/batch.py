@@ -351,8 +351,16 @@ def _collect(source: str | None, result: Callable[[], BakeOutcome]) -> BakeOutco
     """A task's outcome, or a failed one when the task itself died (a lost worker)."""
     try:
         return result()
+    except concurrent.futures.process.BrokenProcessPool:
+        return BakeOutcome(source=source, error=LOST_WORKER)
     except Exception as exc:  # noqa: BLE001 - a lost task fails alone
         return BakeOutcome(source=source, error=f"task failed: {type(exc).__name__}: {exc}")
+
+
+#: A local worker process ended before its task did.
+LOST_WORKER = ("task failed: a worker process ended abruptly (killed, out of memory, or, in a "
+               "script, run_batch(jobs=N) called outside `if __name__ == \"__main__\":`, which "
+               "every worker then runs again)")
 
 
 def _dask(address: str) -> Runner:

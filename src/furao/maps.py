@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .params import MAX_LENGTH, Length, check_real
 from .validation import FuraoError
 
 if TYPE_CHECKING:
@@ -70,20 +71,29 @@ def decode_normal_map(encoded: np.ndarray, y: str = "opengl") -> np.ndarray:
     return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
-def cavity_map(height: np.ndarray, height_scale: float, scale: float = CAVITY_SCALE,
-               edge: str = "clamp") -> np.ndarray:
+def cavity_map(height: np.ndarray, height_scale: float | Length,
+               scale: float = CAVITY_SCALE, edge: str = "clamp") -> np.ndarray:
     """Local convexity of the relief at scale σ = ``scale`` px, in (0, 1), 0.5 where flat.
 
     0.5 + 0.5·tanh(s·(h − G_σ∗h)/σ): the relief s·h (px) above the Gaussian mean of its
     neighbourhood, per pixel of that neighbourhood's size; planes (of any tilt) give 0.5.
+    ``height_scale`` s is in pixels, or a :class:`~furao.Length` of the height map's shorter
+    side (as :class:`~furao.SSAOParams` holds it).
     """
     from . import backends
 
     if not np.isfinite(scale) or scale <= 0:
         raise FuraoError(f"cavity scale = {scale!r} is out of range: must be > 0 px")
     h = np.asarray(height, dtype=np.float64)
+    if h.ndim != 2 or h.size == 0:
+        raise FuraoError(f"cavity_map: height must be a non-empty (H, W) array, got shape "
+                         f"{h.shape}")
+    if isinstance(height_scale, Length):
+        s = height_scale.pixels(h.shape[1], h.shape[0])
+    else:
+        s = check_real("cavity_map", "height_scale", height_scale, lo=0.0, hi=MAX_LENGTH)
     mean = backends.get("numpy", "float64").blur(h, float(scale), edge)  # type: ignore[arg-type]
-    return 0.5 + 0.5 * np.tanh(height_scale * (h - mean) / scale)
+    return 0.5 + 0.5 * np.tanh(s * (h - mean) / scale)
 
 
 @dataclass(frozen=True)
