@@ -251,6 +251,10 @@ def _writers(tag: str, names: tuple[str, ...] = ("a.txt", "b.txt", "sub/c.txt")
     return {n: (lambda p, n=n: p.write_text(f"{tag}:{n}")) for n in names}
 
 
+def _text(text: str) -> object:
+    return lambda p: p.write_text(text)
+
+
 def _contents(folder: Path) -> dict[str, str]:
     return {str(p.relative_to(folder)): p.read_text() for p in sorted(folder.rglob("*"))
             if p.is_file() and not p.name.startswith(".")}
@@ -272,6 +276,48 @@ def test_output_set_failure_names_the_file_and_keeps_the_previous_set(tmp_path: 
     assert "b.txt" in msg and "no space left" in msg and "left as it was" in msg
     assert _contents(tmp_path) == before
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(io.SET_PREFIX)] == []
+
+
+def test_a_writers_own_error_names_the_file_and_keeps_the_previous_set(tmp_path: Path) -> None:
+    io.write_output_set(tmp_path, _writers("old"))
+    before = _contents(tmp_path)
+    files = _writers("new")
+
+    def broken(path: Path) -> None:
+        raise RuntimeError("boom")
+
+    for writer, text in ((broken, "boom"),
+                         (io.png_writer(np.full((4, 4), np.nan)), "NaN or Inf values")):
+        files["b.txt"] = writer
+        with pytest.raises(FuraoError) as exc:
+            io.write_output_set(tmp_path, files)  # type: ignore[arg-type]
+        msg = one_line(exc)
+        assert "cannot write b.txt" in msg and text in msg and "left as it was" in msg
+        assert _contents(tmp_path) == before
+
+
+def test_a_set_replaces_the_files_its_patterns_name(tmp_path: Path) -> None:
+    io.write_output_set(tmp_path, {f"frames/f_{k}.txt": _text("long") for k in range(4)})
+    (tmp_path / "frames" / "notes.txt").write_text("kept")
+    (tmp_path / "other.txt").write_text("kept")
+    io.write_output_set(tmp_path, {f"frames/f_{k}.txt": _text("short") for k in range(2)},
+                        replaces=("frames/f_*.txt",))
+    assert _contents(tmp_path) == {"frames/f_0.txt": "short", "frames/f_1.txt": "short",
+                                   "frames/notes.txt": "kept", "other.txt": "kept"}
+
+
+@pytest.mark.parametrize(("image", "text"), [
+    (np.full((3, 4), np.nan), "NaN or Inf values (first at (0, 0): nan)"),
+    (np.array([[0.5, np.inf]]), "first at (0, 1): inf"),
+    (np.zeros((0, 4)), "empty image"),
+])
+@pytest.mark.parametrize("suffix", [".png", ".exr", ".tif"])
+def test_writers_refuse_nan_inf_and_empty_images(tmp_path: Path, image: np.ndarray, text: str,
+                                                 suffix: str) -> None:
+    with pytest.raises(FuraoError) as exc:
+        io.write_map(tmp_path / f"x{suffix}", image)
+    assert text in one_line(exc)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_output_set_permissions_follow_the_umask(tmp_path: Path) -> None:

@@ -401,6 +401,13 @@ def test_cli_turntable(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     if have_mp4():
         head = (tmp_path / "out" / "turntable.mp4").read_bytes()[:12]
         assert head[4:8] == b"ftyp"
+    # a shorter turntable into the same folder: the frames folder is its two frames only
+    (tmp_path / "out" / "frames" / "notes.txt").write_text("mine")
+    assert main(["render", "--model", str(obj), "--size", "48x32", "--turntable", "2",
+                 "--samples", "4", "--backend", "numpy", "-o", str(tmp_path / "out")]) == 0
+    frames = sorted(p.name for p in (tmp_path / "out" / "frames").glob("frame_*.png"))
+    assert frames == ["frame_000.png", "frame_001.png"]
+    assert (tmp_path / "out" / "frames" / "notes.txt").read_text() == "mine"
 
 
 def test_cli_size_meanings(tmp_path: Path) -> None:

@@ -25,7 +25,7 @@ import struct
 import tempfile
 import threading
 import warnings
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -197,11 +197,25 @@ def read_image(path: str | os.PathLike[str], *, max_pixels: int | None = None) -
         raise FuraoError(f"cannot read image {p}: {exc}") from None
 
 
+def _check_writable(data: np.ndarray) -> None:
+    """Refuse an empty image, and NaN or Inf in a float one (naming the first index)."""
+    if data.size == 0:
+        raise FuraoError(f"cannot write an empty image (shape {data.shape})")
+    if data.dtype.kind == "f":
+        bad = ~np.isfinite(data)
+        if bad.any():
+            index = tuple(int(i) for i in np.argwhere(bad)[0])
+            raise FuraoError(f"cannot write an image with NaN or Inf values (first at "
+                             f"{index}: {data[index]})")
+
+
 def quantize(image: np.ndarray, bits: int) -> np.ndarray:
-    """Float [0, 1] → uint8 (bits = 8) or uint16 (bits = 16), rounded; clips out-of-range."""
+    """Float [0, 1] → uint8 (bits = 8) or uint16 (bits = 16), rounded; clips out-of-range;
+    refuses NaN, Inf and empty images."""
     if bits not in (8, 16):
         raise FuraoError(f"bits = {bits!r} is out of range: must be 8 or 16")
     top = 255 if bits == 8 else 65535
+    _check_writable(image)
     if image.dtype.kind in "ui":
         return image.astype(np.uint8 if bits == 8 else np.uint16)
     scaled = np.rint(np.clip(np.asarray(image, dtype=np.float64), 0.0, 1.0) * top)
@@ -313,6 +327,7 @@ def map_format(path: str | os.PathLike[str]) -> str:
 
 def _float_planes(image: np.ndarray) -> np.ndarray:
     data = np.asarray(image, dtype=np.float32)
+    _check_writable(data)
     if data.ndim == 3 and data.shape[2] == 1:
         data = data[..., 0]
     if data.ndim not in (2, 3) or (data.ndim == 3 and data.shape[2] not in (3, 4)):
@@ -547,8 +562,9 @@ def _signals_held() -> Iterator[None]:
             signal.raise_signal(sig)
 
 
-def _commit(root: Path, folder: Path, keys: list[str]) -> list[Path]:
-    """Journal the set, then move every file into place with termination signals held."""
+def _commit(root: Path, folder: Path, keys: list[str], replaces: Sequence[str]) -> list[Path]:
+    """Journal the set, then move every file into place with termination signals held; then
+    remove the files that match ``replaces`` and are not in the set."""
     for key in keys:
         if (root / key).is_dir():
             raise FuraoError(f"cannot write {key} in {root}: a folder of that name is there")
@@ -566,11 +582,18 @@ def _commit(root: Path, folder: Path, keys: list[str]) -> list[Path]:
             _pause(f"renamed:{key}")
         _fsync_folder(root)
         journal.unlink()
+    kept = set(keys)
+    for pattern in replaces:
+        for stale in root.glob(pattern):
+            if stale.is_file() and stale.relative_to(root).as_posix() not in kept:
+                with contextlib.suppress(FileNotFoundError):
+                    stale.unlink()
     return [root / key for key in keys]
 
 
 def write_output_set(outdir: str | os.PathLike[str],
-                     files: Mapping[str, Callable[[Path], None]]) -> list[Path]:
+                     files: Mapping[str, Callable[[Path], None]], *,
+                     replaces: Sequence[str] = ()) -> list[Path]:
     """Write a whole set of files into ``outdir``: all of them, or none.
 
     ``files`` maps names relative to ``outdir`` (at most one sub-folder, e.g. ``"fur/ao.png"``)
@@ -586,7 +609,10 @@ def write_output_set(outdir: str | os.PathLike[str],
     before its commit leaves the previous set, one killed (SIGKILL) during the renames leaves
     a journal that the next write into the folder (or :func:`clean_stale`) completes before
     anything else. Files get the umask's permissions. Other files in the folder (other
-    sets, e.g. ``{stem}_{map}.png`` of a batch) are never touched. Returns the final paths.
+    sets, e.g. ``{stem}_{map}.png`` of a batch) are never touched, except those matching a
+    glob pattern of ``replaces`` (relative to ``outdir``, e.g. ``"frames/frame_*.png"``),
+    which the set replaces as a whole: they are removed once the set is in place. Returns the
+    final paths.
     """
     keys = _check_keys(files)
     root = check_outdir(outdir)
@@ -607,19 +633,25 @@ def write_output_set(outdir: str | os.PathLike[str],
             tmp.parent.mkdir(parents=True, exist_ok=True)
             try:
                 files[key](tmp)
-                if not tmp.is_file():
-                    raise FuraoError(f"the writer of {key} wrote no file")
-                _fsync(tmp)
+                written = tmp.is_file()
+                if written:
+                    _fsync(tmp)
             except OSError as exc:
                 reason = exc.strerror or str(exc)
                 if exc.errno == errno.ENOSPC:
                     reason = "no space left on the device"
                 raise FuraoError(f"cannot write {key} in {root}: {reason}; the folder was "
                                  "left as it was") from None
+            except Exception as exc:  # noqa: BLE001 - a writer's own error, named with its file
+                reason = str(exc) or type(exc).__name__
+                raise FuraoError(f"cannot write {key} in {root}: {reason}; the folder was "
+                                 "left as it was") from exc
+            if not written:
+                raise FuraoError(f"the writer of {key} wrote no file")
             _pause(f"written:{key}")
         _pause("before-commit")
         with _folder_lock(root):
-            return _commit(root, folder, keys)
+            return _commit(root, folder, keys, replaces)
     finally:
         if (folder / JOURNAL_NAME).exists():  # a rename failed part-way: finish the set
             with contextlib.suppress(OSError):
