@@ -10,7 +10,7 @@ import pytest
 
 from furao.batch import BakeSettings, find_images, outputs_complete, run_batch
 from furao.cli import main
-from furao.io import read_image, write_png
+from furao.io import read_image, write_map, write_png
 from furao.params import SSAOParams
 from furao.validation import FuraoError
 
@@ -40,6 +40,8 @@ def test_find_images_takes_files_folders_and_globs(tmp_path: Path) -> None:
     (tmp_path / "empty").mkdir()
     with pytest.raises(FuraoError, match="no image file"):
         find_images([str(tmp_path / "empty")])
+    write_map(tmp_path / "b" / "linear.exr", np.full((4, 4, 3), 0.5, dtype=np.float32))
+    assert find_images([str(tmp_path / "b")]) == [*b, tmp_path / "b" / "linear.exr"]
 
 
 def test_batch_renders_every_image_and_lists_the_failure(
@@ -67,6 +69,22 @@ def test_name_template_and_outputs_selection(tmp_path: Path) -> None:
     assert sorted(p.name for p in out.iterdir()) == [
         "img00-orm.png", "img00_ao.png", "img00_normal.png",
         "img01-orm.png", "img01_ao.png", "img01_normal.png"]
+
+
+@pytest.mark.parametrize(("options", "message"), [
+    (["--pack", "orm.png=R:ao", "--pack", "orm.png=G:ao"], "--pack orm.png is given twice"),
+    (["--pack", "ao.png=R:height"], "map ao and --pack ao.png would both write ao.png"),
+    (["--name", "x.{ext}"], "map height and map ao would both write x.png: give --name a "
+                            "template with {map}"),
+])
+def test_two_outputs_of_one_image_with_one_name_are_an_error(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], options: list[str],
+        message: str) -> None:
+    (image,) = _images(tmp_path / "in", 1)
+    assert main(["render", str(image), "-o", str(tmp_path / "o"), *FAST, "--outputs",
+                 "height,ao", *options]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
 
 
 def test_same_stems_in_two_folders_are_an_error_not_an_overwrite(

@@ -52,6 +52,13 @@ def test_render_a_file_with_alpha(tmp_path: Path) -> None:
         (["render", "--sigma", "-2"], "blur_sigma = -2.0"),
         (["render", "--light", "0,0,0"], "light_dir"),
         (["render", "--radius", "-5px"], "SSAOParams.radius = -5.0 is out of range"),
+        (["render", "--model", "sphere", "--outputs", "ao", "--format", "exr"],
+         "--outputs, --format do not apply with --model"),
+        (["render", "--make-tileable", "--edge", "clamp"], "drop --edge clamp"),
+        (["render", "--format", "tiff", "--bit-depth", "16"], "--bit-depth is for PNG maps"),
+        (["render", "--deshade-height"], "give --deshade retinex"),
+        (["render", "{tmp}/missing.png", "--save-config", "{tmp}/saved.toml"],
+         "image file not found"),
     ],
 )
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path,
@@ -66,7 +73,7 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path,
     err = capsys.readouterr().err
     assert err.startswith("furao: error: ") and message in err
     assert err.count("\n") == 1 and "Traceback" not in err
-    assert not outdir.exists()
+    assert not outdir.exists() and not (tmp_path / "saved.toml").exists()
 
 
 def test_debug_shows_traceback(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -95,6 +95,20 @@ def test_unknown_outputs_and_backends() -> None:
         render(hm, outputs=("height",), backend="vulkan")
 
 
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"screen": []}, "screen must be a dict"),
+    ({"to_numpy": "yes"}, "to_numpy must be True or False"),
+    ({"ssao": {"radius": 4}}, "ssao must be furao.SSAOParams"),
+    ({"phong": 1.0}, "phong must be furao.PhongComposite"),
+])
+def test_wrong_argument_types_are_one_line_errors(kwargs: dict, message: str) -> None:
+    with pytest.raises(furao.FuraoError, match=message) as info:
+        render(HeightMap.from_sample(16), backend="numpy", **kwargs)
+    assert "\n" not in str(info.value)
+    with pytest.raises(furao.FuraoError, match="render needs a furao.HeightMap"):
+        render(np.zeros((4, 4)), backend="numpy")  # type: ignore[arg-type]
+
+
 def test_env_var_selects_backend(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("FURAO_BACKEND", "numpy")
     assert furao.backends.resolve() == "numpy"

@@ -48,7 +48,7 @@ if TYPE_CHECKING:
     from .pipeline import RenderResult
 
 #: File extensions a folder argument is searched for.
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".exr", ".bmp", ".webp")
 #: Map file formats and their extension.
 FORMATS: dict[str, str] = {"png": "png", "exr": "exr", "tiff": "tif"}
 #: Default name template of a batch; a single image writes ``{map}.{ext}`` into the folder.
@@ -192,13 +192,26 @@ def is_batch(patterns: Sequence[str]) -> bool:
 
 
 def output_names(settings: BakeSettings, stem: str) -> dict[str, str]:
-    """Each map's and pack's file name, relative to the output folder."""
+    """Each map's and pack's file name, relative to the output folder; raises when two of
+    them would be the same file."""
     ext = FORMATS[settings.format]
     names = {m: settings.name.format(stem=stem, map=m, ext=ext) for m in settings.maps}
+    what = {m: f"map {m}" for m in settings.maps}
     for pack in settings.packs:
+        if pack.filename in names:
+            raise FuraoError(f"--pack {pack.filename} is given twice: give each pack its own "
+                             "file name")
         p = Path(pack.filename)
         names[pack.filename] = (pack.filename.format(stem=stem) if "{" in pack.filename else
                                 settings.name.format(stem=stem, map=p.stem, ext=p.suffix[1:]))
+        what[pack.filename] = f"--pack {pack.filename}"
+    owner: dict[str, str] = {}
+    for key, rel in names.items():
+        if rel in owner:
+            hint = ("give --name a template with {map}" if key in settings.maps and
+                    owner[rel].startswith("map ") else "give them different file names")
+            raise FuraoError(f"{owner[rel]} and {what[key]} would both write {rel}: {hint}")
+        owner[rel] = what[key]
     return names
 
 

@@ -16,7 +16,6 @@ import signal
 import sys
 import traceback
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from types import FrameType
 from typing import NoReturn
 
@@ -208,18 +207,43 @@ def _reparse(command: argparse.ArgumentParser, parser: argparse.ArgumentParser,
     return args
 
 
+def _map_options(args: argparse.Namespace) -> list[str]:
+    """The map and batch options of ``args`` that differ from their defaults (a model render
+    writes its frame, or turntable, files only)."""
+    from .maps import CAVITY_SCALE, DEFAULT_MAPS
+
+    neutral = {"outputs": DEFAULT_MAPS, "name": None, "format": "png", "bit_depth": None,
+               "normal_y": "opengl", "cavity_scale": CAVITY_SCALE, "pack": None, "jobs": 1,
+               "cluster": None, "force": False}
+    return ["--" + dest.replace("_", "-") for dest, value in neutral.items()
+            if getattr(args, dest) not in (value, [] if value is None else value)]
+
+
 def _check_before_computing(args: argparse.Namespace) -> None:
-    """The output folder, --max-pixels (for every reader, worker and render of this run) and
-    --size with an image, before anything is computed."""
+    """The output folder, the inputs, --max-pixels (for every reader, worker and render of
+    this run) and options that contradict each other, before anything is computed."""
+    from .batch import find_images
     from .resources import MAX_PIXELS_ENV, max_pixels
 
     check_outdir(args.outdir)
     if args.max_pixels is not None:
         os.environ[MAX_PIXELS_ENV] = str(max_pixels(args.max_pixels))
-    images = [i for i in args.inputs or () if Path(i).exists()]
+    images = find_images(args.inputs or ())
     if args.size is not None and args.model is None and images:
         raise FuraoError("--size sets the built-in fur's size (or, with --model, the "
                          "frame); an image is rendered at its own size: resize it first")
+    if args.model is not None and (given := _map_options(args)):
+        raise FuraoError(f"{', '.join(given)} {'does' if len(given) == 1 else 'do'} not "
+                         "apply with --model, which writes the frame's composite, ao, "
+                         "normals and panel (or the turntable's frames)")
+    if args.make_tileable and args.edge == "clamp":
+        raise FuraoError("--make-tileable makes the texture wrap: drop --edge clamp")
+    if args.bit_depth is not None and args.format != "png":
+        raise FuraoError(f"--bit-depth is for PNG maps; --format {args.format} maps are "
+                         "32-bit float")
+    if args.deshade_height and args.deshade != "retinex":
+        raise FuraoError("--deshade-height takes the height from the Retinex de-shaded L*: "
+                         "give --deshade retinex")
 
 
 def _render(args: argparse.Namespace) -> int:
@@ -231,7 +255,7 @@ def _render(args: argparse.Namespace) -> int:
                            light_dir=args.light, specular=args.specular)
     if args.model is None and args.turntable:
         raise FuraoError("--turntable needs --model")
-    _check_before_computing(args)
+    _check_before_computing(args)  # before --save-config, which a refused run must not write
     if args.save_config:
         from .config import effective_options, save_config
 

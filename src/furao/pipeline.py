@@ -429,6 +429,8 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
         raise FuraoError("specular='kajiya-kay' needs the texture view: the direction field is "
                          "in texture space and has no mapping to a model's screen yet")
     kept = hm.cache_for(be.name, be.precision)
+    if screen is not None and not isinstance(screen, dict):
+        raise FuraoError(f"screen must be a dict (or None), got {type(screen).__name__}")
     held = screen is not None  # a caller (the viewer) that keeps this frame's surface and AO
     screen = {} if screen is None else screen
     if "surface" not in screen:
