@@ -57,6 +57,9 @@ def test_render_a_file_with_alpha(tmp_path: Path) -> None:
         (["render", "--make-tileable", "--edge", "clamp"], "drop --edge clamp"),
         (["render", "--format", "tiff", "--bit-depth", "16"], "--bit-depth is for PNG maps"),
         (["render", "--deshade-height"], "give --deshade retinex"),
+        (["render", "--cluster", "foo"], "--cluster foo: cannot reach a Dask scheduler"),
+        (["render", "--comb", "abc"], "bad comb stroke 'abc': point 'abc' is not X,Y"),
+        (["render", "{tmp}/empty.png"], "the file is empty"),
         (["render", "{tmp}/missing.png", "--save-config", "{tmp}/saved.toml"],
          "image file not found"),
     ],
@@ -65,6 +68,7 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str],
                                                   args: list[str], message: str) -> None:
     (tmp_path / "corrupt.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+    (tmp_path / "empty.png").write_bytes(b"")
     outdir = tmp_path / "out"
     argv = [a.replace("{tmp}", str(tmp_path)) for a in args] + ["-o", str(outdir)]
     if not any(a.startswith("{tmp}") for a in args):  # --size is the built-in fur's

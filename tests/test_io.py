@@ -9,7 +9,7 @@ import pytest
 from PIL import Image
 
 import furao
-from furao.io import read_image, write_png
+from furao.io import read_image, write_map, write_png
 
 
 def test_png_round_trips(tmp_path: Path, rng: np.random.Generator) -> None:
@@ -27,6 +27,18 @@ def test_png_round_trips(tmp_path: Path, rng: np.random.Generator) -> None:
         back = read_image(path)
         assert back.dtype == data.dtype, name
         np.testing.assert_array_equal(back, data, err_msg=name)
+
+
+@pytest.mark.parametrize("channels", [1, 3, 4])
+def test_float_files_read_back_in_the_shape_written(tmp_path: Path, rng: np.random.Generator,
+                                                    channels: int) -> None:
+    """A grey EXR and a grey TIFF are both (H, W), as a grey PNG is."""
+    shape = (5, 7) if channels == 1 else (5, 7, channels)
+    data = rng.random(shape).astype(np.float32)
+    for suffix in (".exr", ".tif"):
+        back = read_image(write_map(tmp_path / f"x{channels}{suffix}", data))
+        assert back.shape == shape, suffix
+        np.testing.assert_array_equal(back, data)
 
 
 def test_float_is_quantised_with_rounding(tmp_path: Path) -> None:
@@ -52,6 +64,17 @@ def test_missing_and_corrupt_files(tmp_path: Path) -> None:
     (tmp_path / "text.jpg").write_text("not an image")
     with pytest.raises(furao.FuraoError, match="cannot read image"):
         read_image(tmp_path / "text.jpg")
+    (tmp_path / "empty.png").write_bytes(b"")
+    with pytest.raises(furao.FuraoError, match="empty.png: the file is empty"):
+        read_image(tmp_path / "empty.png")
+    with pytest.raises(furao.FuraoError, match="is a folder, not an image file"):
+        read_image(tmp_path)
+    import tifffile
+
+    with pytest.warns(UserWarning):
+        tifffile.imwrite(tmp_path / "none.tif", np.zeros((0, 10), np.uint8))
+    with pytest.raises(furao.FuraoError, match="none.tif: it has no pixels"):
+        read_image(tmp_path / "none.tif")
 
 
 def test_failed_write_leaves_nothing(tmp_path: Path) -> None:

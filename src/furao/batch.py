@@ -395,9 +395,9 @@ def _dask(address: str) -> Runner:
             cluster = None
             try:
                 client = Client(address, timeout="30s")
-            except OSError as exc:
-                raise FuraoError(f"cannot reach the Dask scheduler at {address}: {exc}") \
-                    from None
+            except (OSError, ValueError) as exc:
+                raise FuraoError(f"--cluster {address}: cannot reach a Dask scheduler there "
+                                 f"({exc}); give tcp://HOST:PORT or local:N") from None
         try:
             # workers elsewhere need absolute paths (on storage they share with the client)
             futures = {client.submit(bake_one, None if s is None else str(Path(s).absolute()),

@@ -331,8 +331,10 @@ def parse_comb(text: str) -> Comb:
                     raise ValueError(f"unknown key {key!r} (use r=, a=, s=)")
                 keys[names[key]] = float(value)
             else:
-                x, y = token.split(",")
-                points.append((float(x), float(y)))
+                parts = token.split(",")
+                if len(parts) != 2:
+                    raise ValueError(f"point {token!r} is not X,Y")
+                points.append((float(parts[0]), float(parts[1])))
     except ValueError as exc:
         raise FuraoError(f"bad comb stroke {text!r}: {exc}; write 'X,Y X,Y … r=R [a=DEG] "
                          "[s=S]'") from None

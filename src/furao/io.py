@@ -130,7 +130,8 @@ def _read_exr(p: Path, limit: int | None) -> np.ndarray:
     if not picked:
         raise FuraoError(f"cannot read image {p}: no R, G, B or Y channels "
                          f"(found {', '.join(channels) or 'none'})")
-    return _float_or_int(np.stack(picked, axis=-1).astype(np.float32), p)
+    data = picked[0] if len(picked) == 1 else np.stack(picked, axis=-1)  # grey: (H, W)
+    return _float_or_int(data.astype(np.float32), p)
 
 
 def _read_png16(p: Path, limit: int | None) -> np.ndarray:
@@ -173,22 +174,30 @@ def read_image(path: str | os.PathLike[str], *, max_pixels: int | None = None) -
     default :data:`furao.resources.DEFAULT_MAX_PIXELS`) files, before decoding the pixels.
     """
     p = _as_path(path)
+    if p.is_dir():
+        raise FuraoError(f"{p} is a folder, not an image file")
     if not p.is_file():
         raise FuraoError(f"image file not found: {p}")
     try:
         with open(p, "rb") as f:
             head = f.read(33)
+        if not head:
+            raise FuraoError(f"cannot read image {p}: the file is empty")
         header = _png_header(head)
         if header is not None:  # the IHDR size, before Pillow's own (larger) bomb limit
             width, height = struct.unpack(">II", head[16:24])
             check_pixels(f"image {p}", height, width, max_pixels)
         if header is not None and header[0] == 16 and header[1] in _PNG_MULTI:
-            return _read_png16(p, max_pixels)
-        if head.startswith(TIFF_SIGNATURES):
-            return _read_tiff(p, max_pixels)
-        if head.startswith(EXR_SIGNATURE):
-            return _read_exr(p, max_pixels)
-        return _read_pillow(p, max_pixels)
+            data = _read_png16(p, max_pixels)
+        elif head.startswith(TIFF_SIGNATURES):
+            data = _read_tiff(p, max_pixels)
+        elif head.startswith(EXR_SIGNATURE):
+            data = _read_exr(p, max_pixels)
+        else:
+            data = _read_pillow(p, max_pixels)
+        if data.size == 0:
+            raise FuraoError(f"cannot read image {p}: it has no pixels (shape {data.shape})")
+        return data
     except FuraoError:
         raise
     except MemoryError:

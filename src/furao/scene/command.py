@@ -123,7 +123,7 @@ def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
         result = render_scene(hm, scene, ssao, phong, ("ao", "normals", "composite"), be)
         composite = as_display(result, "composite")
         picture = panel([("texture", _texture_picture(hm)),
-                         (f"AO ({ssao.method}, N={ssao.samples})", as_display(result, "ao")),
+                         (f"AO ({ssao.label})", as_display(result, "ao")),
                          ("composite", composite)])
         written = write_output_set(out, {
             "composite.png": png_writer(composite), "ao.png": png_writer(as_display(result, "ao")),

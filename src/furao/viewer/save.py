@@ -65,7 +65,7 @@ def save_maps(session: LiveSession, settings: Settings, source: Source,
     result, hm = session.result(s, ("ao", "normals", "composite"))
     composite, ao = as_display(result, "composite"), as_display(result, "ao")
     picture = panel([("texture", texture_picture(hm)),
-                     (f"AO ({s.ssao.method}, N={s.ssao.samples})", ao),
+                     (f"AO ({s.ssao.label})", ao),
                      ("composite", composite)])
     files = {"composite.png": _png(composite), "ao.png": _png(ao),
              "normals.png": _png(as_display(result, "normals")), "panel.png": _png(picture)}

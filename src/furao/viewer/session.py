@@ -233,7 +233,7 @@ class LiveSession:
             tiles = [("texture", texture_picture(hm))]
             if self.model is None:
                 tiles.append(("height (L*)", as_display(result, "height")))
-            tiles += [(f"AO ({s.ssao.method}, N={s.ssao.samples})", as_display(result, "ao")),
+            tiles += [(f"AO ({s.ssao.label})", as_display(result, "ao")),
                       ("composite", as_display(result, "composite"))]
             return panel(tiles)
         return to_uint8(result, s.display)
