@@ -44,6 +44,17 @@ def _config(outdir: Path, *extra: str):
     return build_config(args)
 
 
+def test_view_options_set_the_first_frame_and_size_is_the_built_in_furs(tmp_path):
+    config = _config(tmp_path, "--method", "horizon", "--slices", "3", "--steps", "5")
+    a = config.initial.ssao
+    assert (a.method, a.slices, a.steps) == ("horizon", 3, 5)
+    photo = tmp_path / "photo.png"
+    Image.fromarray(np.full((8, 8, 3), 128, np.uint8)).save(photo)
+    args = build_parser().parse_args(["view", str(photo), "--size", "64", "--no-browser"])
+    with pytest.raises(furao.FuraoError, match="--size sets the built-in fur's size"):
+        build_config(args)
+
+
 def _ran(result) -> set[str]:
     return {s.name for s in result.plan.stages if s.runs} - {"download"}
 

@@ -55,7 +55,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--edge", choices=EDGES, default=None,
                    help="initial border addressing [clamp for photos, wrap for the fur]")
     p.add_argument("--method", choices=METHODS, default=d.method, help="initial estimator")
-    p.add_argument("--samples", type=int, default=d.samples, help="initial kernel size N")
+    p.add_argument("--slices", type=int, default=d.slices, help="initial horizon slices S")
+    p.add_argument("--steps", type=int, default=d.steps,
+                   help="initial horizon taps M per side of a slice")
+    p.add_argument("--samples", type=int, default=d.samples,
+                   help="initial hemisphere / sao kernel size N")
     p.set_defaults(run=run)
 
 
@@ -76,6 +80,9 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
     except ImportError as exc:
         raise FuraoError(f"furao view needs {exc.name}: pip install 'furao[viewer]'") from None
     size = _size(args.size, args.model is not None)
+    if size is not None and args.model is None and args.image is not None:
+        raise FuraoError("--size sets the built-in fur's size (or, with --model, the frame); "
+                         "an image is shown at its own size: resize it first")
     if args.image is None:
         side = 512 if size is None or args.model is not None else size
         hm = HeightMap.from_sample(side, args.seed, blur_sigma=args.sigma,
@@ -90,7 +97,8 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
         mesh = model(args.model)
         frame = size if isinstance(size, tuple) else DEFAULT_FRAME
     be = backends.get(args.backend, args.precision)
-    ssao = SSAOParams(method=args.method, samples=args.samples, seed=args.seed)
+    ssao = SSAOParams(method=args.method, samples=args.samples, seed=args.seed,
+                      slices=args.slices, steps=args.steps)
 
     def new_session() -> LiveSession:
         return LiveSession(hm, be, mesh, frame)
