@@ -200,7 +200,7 @@ def _gb(n: float) -> str:
 
 def check_memory(need: MemoryEstimate, impl: Any, what: str) -> None:
     """Raise when ``need`` will not fit in the memory available now."""
-    hint = "lower the image size (--size, a smaller image) or ask for fewer outputs"
+    hint = "lower the image size or ask for fewer outputs"
     host = host_available()
     if host is not None and need.host_total > host:
         raise FuraoError(f"{what} needs about {_gb(need.host_total)} of memory but "

@@ -90,7 +90,7 @@ class OpenCLBackend(SSAOLaunchers):
         if precision == "float64" and not found.fp64:
             raise FuraoError(
                 f"{found.name} ({found.device.name.strip()}) has no cl_khr_fp64: "
-                "precision='float64' needs it; use precision='float32'")
+                "float64 precision needs it; use float32 (--precision float32)")
         self.name = found.name
         self.precision = precision
         self.dtype = np.dtype(precision)

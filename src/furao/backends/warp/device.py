@@ -90,7 +90,8 @@ def device_alias(name: str, precision: str) -> str:
     """The Warp device alias ``name`` ("warp", "warp:cpu", "warp:cuda", "warp:cuda:N") means."""
     if precision != "float32":
         raise FuraoError(f"the Warp backend computes in float32 only, not {precision!r}: "
-                         "use precision='float32', or the 'numpy' backend for float64")
+                         "use float32 precision (--precision float32), or the 'numpy' backend for "
+                         "float64")
     init()
     device = name.split(":", 1)[1] if ":" in name else ""
     if device in ("", "cuda"):
