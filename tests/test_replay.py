@@ -224,8 +224,8 @@ def test_a_moving_camera_and_a_given_gbuffer_are_not_replayed(recording) -> None
     scene = _scene()
     view = MeshView(gbuffer=scene.gbuffer("warp:cpu"))
     for _ in range(3):
-        assert "frame" not in render(hm, ssao, scene.phong(), backend=recording,
-                                     view=view).timings
+        assert "frame" not in render(hm, scene.world_params(ssao, hm.shape), scene.phong(),
+                                     backend=recording, view=view).timings
     # cast on another device than the backend's: host work cannot be recorded
     assert view.replay_structure(recording) is None
     assert scene.view("numpy").replay_structure(recording) is None

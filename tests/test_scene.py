@@ -328,7 +328,8 @@ def test_displacement_is_s_h_abs_nz(backend: backends.Backend) -> None:
     h = float(backends.get("numpy", "float64").lstar(grey)[0, 0]) / 100.0
     scene = Scene.of(uv_sphere(1.0, rings=24, segments=48), width=40, height=30)
     gb = scene.gbuffer("warp:cpu").numpy()
-    res = furao.render(hm, SSAOParams(height_scale=0.2), outputs="depth", backend=backend,
+    res = furao.render(hm, SSAOParams(radius=0.1, height_scale=0.2), outputs="depth",
+                       backend=backend,
                        view=MeshView(gbuffer=gb))
     live = gb.mask == 0
     expect = gb.depth - 0.2 * h * np.abs(gb.normals[..., 2])
@@ -361,6 +362,26 @@ def test_texel_units_convert_to_world_units(fur: furao.HeightMap) -> None:
                            fur.shape)
     assert (w.radius, w.height_scale, w.bias, w.intensity) == pytest.approx(
         (12 * t, 24 * t, 0.5 * t, 4 * t))
+
+
+def test_relative_lengths_are_refused_where_scene_units_are_wanted(
+        fur: furao.HeightMap) -> None:
+    """A relative length is of the texture: only render_scene's texel units convert it."""
+    scene = Scene.of(plane(2.0, 2.0), width=16, height=16)
+    relative = SSAOParams(samples=4)  # the defaults are relative
+    assert relative.is_relative
+    for name, params in (("radius", relative),
+                         ("height_scale", SSAOParams(samples=4, radius=0.05))):
+        with pytest.raises(ValueError, match=f"SSAOParams.{name} = .*%: a model's view"):
+            furao.render(fur, params, view=scene.view("numpy"), backend="numpy")
+        with pytest.raises(ValueError, match=f"SSAOParams.{name}"):
+            render_scene(fur, scene, params, backend="numpy", texel_units=False)
+    world = SSAOParams(samples=4, radius=0.05, height_scale=0.1)
+    a = render_scene(fur, scene, relative, backend="numpy", outputs="ao").ao
+    b = render_scene(fur, scene, relative.in_pixels(*fur.shape[::-1]), backend="numpy",
+                     outputs="ao").ao
+    np.testing.assert_array_equal(a, b)  # texel units: relative → texels → scene units
+    render_scene(fur, scene, world, backend="numpy", outputs="ao", texel_units=False)
 
 
 def test_quarter_coverage(fur: furao.HeightMap) -> None:
