@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -53,7 +54,7 @@ def test_batch_renders_every_image_and_lists_the_failure(
     text = capsys.readouterr().out
     assert "rendered 3" in text and "failed 1" in text and "broken.png: cannot read image" in text
     for image in images:
-        assert sorted(p.name for p in (out / image.stem).iterdir()) == sorted(
+        assert sorted(p.name for p in (out / image.stem).iterdir() if p.name[0] != ".") == sorted(
             f"{m}.png" for m in ("height", "ao", "albedo", "composite", "normal", "cavity",
                                  "panel"))
         assert read_image(out / image.stem / "ao.png").shape == read_image(image).shape[:2]
@@ -66,7 +67,7 @@ def test_name_template_and_outputs_selection(tmp_path: Path) -> None:
     assert main(["render", str(tmp_path / "in" / "*.png"), "-o", str(out), *FAST,
                  "--name", "{stem}_{map}.{ext}", "--outputs", "ao,normal",
                  "--pack", "{stem}-orm.png=R:ao,G:normal.g"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == [
+    assert sorted(p.name for p in out.iterdir() if p.name[0] != ".") == [
         "img00-orm.png", "img00_ao.png", "img00_normal.png",
         "img01-orm.png", "img01_ao.png", "img01_normal.png"]
 
@@ -116,6 +117,31 @@ def test_rerun_skips_complete_outputs_until_input_is_newer_or_forced(tmp_path: P
     assert sorted(o.source for o in third.done) == sorted(str(p) for p in images)
     forced = run_batch([str(p) for p in images], settings, out, progress=False, force=True)
     assert len(forced.done) == 2
+
+
+def test_a_rerun_with_other_settings_renders_again(tmp_path: Path) -> None:
+    images = [str(p) for p in _images(tmp_path / "in", 2)]
+    settings = BakeSettings(ssao=SSAOParams(samples=4), backend="numpy", maps=("ao",))
+    out = tmp_path / "out"
+    assert len(run_batch(images, settings, out, progress=False).done) == 2
+    assert (out / "img00" / ".img00.bake.json").is_file()
+    assert run_batch(images, settings, out, progress=False).skipped == images
+    before = (out / "img00" / "ao.png").read_bytes()
+    other = dataclasses.replace(settings, ssao=SSAOParams(samples=4, method="sao"))
+    redone = run_batch(images, other, out, progress=False)
+    assert len(redone.done) == 2 and not redone.skipped
+    assert (out / "img00" / "ao.png").read_bytes() != before
+    assert run_batch(images, other, out, progress=False).skipped == images
+    (out / "img01" / ".img01.bake.json").write_text("not a record")
+    assert run_batch(images, other, out, progress=False).skipped == images[:1]
+
+
+def test_one_image_is_always_rendered(tmp_path: Path,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    (image,) = _images(tmp_path / "in", 1)
+    for _ in range(2):
+        assert main(["render", str(image), "-o", str(tmp_path / "o"), *FAST]) == 0
+        assert "wrote " in capsys.readouterr().out
 
 
 def test_local_processes_match_serial_bit_for_bit(tmp_path: Path) -> None:

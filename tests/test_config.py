@@ -64,7 +64,8 @@ def test_config_is_read_flags_override_it_and_a_saved_run_replays(tmp_path: Path
     assert options["slices"] == 3 and options["height-scale"] == 10.0  # the file's keys
     assert options["radius"] == 6.0  # the flag
     assert options["outputs"] == ["ao", "height"]
-    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["ao.png", "height.png"]
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()
+                  if p.name[0] != ".") == ["ao.png", "height.png"]
     # the saved file alone (with another output folder) gives the same files
     assert main(["render", "--config", str(saved), "-o", str(tmp_path / "b")]) == 0
     for name in ("ao.png", "height.png"):

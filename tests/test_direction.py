@@ -175,7 +175,8 @@ def test_cli_writes_the_direction_maps(tmp_path) -> None:
             "--specular", "kajiya-kay", "--ks", "0.3", "--deshade", "retinex", "--rotate", "90",
             "--comb", "2,2 30,30 r=6"]
     assert main([*args, "-o", str(out), "--outputs", "direction,composite"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["composite.png", "direction.png"]
+    assert sorted(p.name for p in out.iterdir()
+                  if p.name[0] != ".") == ["composite.png", "direction.png"]
     assert main([*args, "-o", str(tmp_path / "float"), "--outputs", "direction",
                  "--format", "tiff"]) == 0
     flow_float = tifffile.imread(tmp_path / "float" / "direction.tif")

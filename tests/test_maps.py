@@ -201,4 +201,4 @@ def test_cli_pack_and_normal_convention(tmp_path: Path) -> None:
     dx = read_image(tmp_path / "dx" / "normal.png").astype(np.int64)
     np.testing.assert_array_equal(gl[..., [0, 2]], dx[..., [0, 2]])
     assert np.abs(gl[..., 1] + dx[..., 1] - 65535).max() <= 1
-    assert sorted(p.name for p in (tmp_path / "dx").iterdir()) == ["normal.png"]
+    assert sorted(p.name for p in (tmp_path / "dx").iterdir() if p.name[0] != ".") == ["normal.png"]

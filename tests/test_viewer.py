@@ -187,14 +187,15 @@ def test_save_maps_and_the_preset_reproduce_the_render(tmp_path):
     assert sorted(p.name for p in written) == RENDER_FILES
     assert read_image(config.outdir / "height.png").dtype == np.uint16
     assert read_image(config.outdir / "composite.png").shape == (SIDE, SIDE, 3)
-    assert not list(config.outdir.glob(".*"))  # no temporary files left
+    # no temporary files left, only the bake record
+    assert [p.name for p in config.outdir.glob(".*")] == [".fur.bake.json"]
     preset = save_preset(config.source, s, config.outdir)
     assert preset.name == PRESET_NAME
     saved = read_config(preset)
     assert (saved["slices"], saved["steps"], saved["method"]) == (3, 5, "horizon")
     assert saved["light"] == pytest.approx(list(s.phong.light_dir))
     assert main(["render", "--config", str(preset), "-o", str(tmp_path / "cli")]) == 0
-    assert sorted(p.name for p in (tmp_path / "cli").iterdir()) == RENDER_FILES
+    assert sorted(p.name for p in (tmp_path / "cli").iterdir() if p.name[0] != ".") == RENDER_FILES
     for name in RENDER_FILES:
         viewer = read_image(config.outdir / name).astype(int)
         cli = read_image(tmp_path / "cli" / name).astype(int)
@@ -208,7 +209,7 @@ def test_save_maps_and_the_preset_reproduce_the_render(tmp_path):
 def test_render_writes_the_files_save_maps_writes(tmp_path):
     assert main(["render", "--backend", "numpy", "--size", "24", "--samples", "4",
                  "-o", str(tmp_path)]) == 0
-    assert sorted(p.name for p in tmp_path.iterdir()) == RENDER_FILES
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name[0] != ".") == RENDER_FILES
 
 
 # -- the server ---------------------------------------------------------------------------------

@@ -15,7 +15,10 @@ N worker processes on 127.0.0.1). Every runner reports progress with a tqdm bar.
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import glob
+import hashlib
+import json
 import multiprocessing
 import os
 import sys
@@ -150,8 +153,9 @@ class BatchReport:
 
     def summary(self) -> str:
         """Counts, time, and one line per failed image with its error."""
-        lines = [f"rendered {len(self.done)}, skipped {len(self.skipped)} (outputs complete "
-                 f"and newer than the input; --force redoes them), failed {len(self.failed)};"
+        lines = [f"rendered {len(self.done)}, skipped {len(self.skipped)} (outputs complete, "
+                 f"newer than the input and of these settings; --force redoes them), failed "
+                 f"{len(self.failed)};"
                  f" {self.seconds:.1f} s"]
         lines += [f"  failed: {o.source or 'the built-in fur'}: {o.error}" for o in self.failed]
         return "\n".join(lines)
@@ -217,6 +221,48 @@ def output_names(settings: BakeSettings, stem: str) -> dict[str, str]:
 
 def _stem(source: str | None) -> str:
     return BUILTIN_STEM if source is None else Path(source).stem
+
+
+def _fingerprint(value: object) -> str:
+    """A stable text of a setting: dataclasses field by field, arrays by their bytes."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        inner = ", ".join(f"{f.name}={_fingerprint(getattr(value, f.name))}"
+                          for f in dataclasses.fields(value))
+        return f"{type(value).__name__}({inner})"
+    if isinstance(value, np.ndarray):
+        data = np.ascontiguousarray(value)
+        return f"array({data.dtype}, {data.shape}, {hashlib.sha256(data.tobytes()).hexdigest()})"
+    if isinstance(value, (tuple, list)):
+        return "(" + ", ".join(_fingerprint(v) for v in value) + ")"
+    return repr(value)
+
+
+def settings_digest(settings: BakeSettings) -> str:
+    """SHA-256 of what an image's outputs depend on besides the image: furao's version and
+    every setting (a flow map file by its size and modification time too)."""
+    from . import __version__
+
+    text = f"furao {__version__}; {_fingerprint(settings)}"
+    flow = settings.direction.flow_map
+    if isinstance(flow, str) and os.path.isfile(flow):
+        st = os.stat(flow)
+        text += f"; flow map {st.st_size} {st.st_mtime_ns}"
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def record_name(settings: BakeSettings, stem: str) -> str:
+    """The bake record of image ``stem``, relative to the output folder: a hidden JSON file
+    beside its first output that holds :func:`settings_digest`, so that a rerun with other
+    settings is not skipped."""
+    first = Path(next(iter(output_names(settings, stem).values())))
+    return (first.parent / f".{stem}.bake.json").as_posix()
+
+
+def _recorded(path: Path, digest: str) -> bool:
+    try:
+        return bool(json.loads(path.read_text(encoding="utf-8")).get("settings") == digest)
+    except (OSError, ValueError, AttributeError):
+        return False
 
 
 def outputs_complete(source: str | None, targets: Iterable[str | os.PathLike[str]]) -> bool:
@@ -304,8 +350,10 @@ def bake_one(source: str | None, settings: BakeSettings, outdir: str,
             bits = settings.bits or max(_bits(settings, m, deep) for m in pack.maps)
             files[names[pack.filename]] = _writer(pack_channels(pack, maps), bits,
                                                   map_format(pack.filename))
+        record = json.dumps({"furao": "bake record", "settings": settings_digest(settings)})
+        files[record_name(settings, _stem(source))] = _text_writer(record)
         written = write_output_set(outdir, files)
-        outcome.files = [str(p) for p in written]
+        outcome.files = [str(p) for p in written[:-1]]  # the maps, not the record
         outcome.report = _summary(hm, result, settings)
     except Exception as exc:  # noqa: BLE001 - one image's failure is data for the batch
         if not catch:
@@ -317,12 +365,21 @@ def bake_one(source: str | None, settings: BakeSettings, outdir: str,
     return outcome
 
 
+def _text_writer(text: str) -> Callable[[Path], None]:
+    def write(path: Path) -> None:
+        path.write_text(text, encoding="utf-8")
+    return write
+
+
 def plan_batch(sources: Sequence[str | None], settings: BakeSettings, outdir: str,
                force: bool = False) -> tuple[list[str | None], list[str]]:
-    """(to render, skipped as complete); raises when two images would write the same file."""
+    """(to render, skipped as done); raises when two images would write the same file. An
+    image is done when its every output exists, is at least as new as the image, and its
+    bake record holds these settings' digest."""
     owner: dict[str, str | None] = {}
     todo: list[str | None] = []
     skipped: list[str] = []
+    digest = settings_digest(settings)
     for source in sources:
         targets = []
         for rel in output_names(settings, _stem(source)).values():
@@ -332,7 +389,9 @@ def plan_batch(sources: Sequence[str | None], settings: BakeSettings, outdir: st
                                  "give --name a template that tells them apart")
             owner[rel] = source
             targets.append(Path(outdir) / rel)
-        if not force and source is not None and outputs_complete(source, targets):
+        record = Path(outdir) / record_name(settings, _stem(source))
+        if (not force and source is not None and outputs_complete(source, targets)
+                and _recorded(record, digest)):
             skipped.append(source)
         else:
             todo.append(source)

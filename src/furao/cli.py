@@ -186,7 +186,8 @@ def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongCompos
         direction=direction.options_from(args), deshade=args.deshade,
         deshade_height=args.deshade_height, illumination_sigma=args.illumination_sigma)
     report = run_batch(sources, settings, args.outdir, jobs=args.jobs, cluster=args.cluster,
-                       force=args.force, progress=batch and not args.no_progress,
+                       force=args.force or not batch,  # one image: always rendered
+                       progress=batch and not args.no_progress,
                        catch=batch or args.jobs > 1 or args.cluster is not None)
     if not batch and report.done:
         print(report.done[0].report)
