@@ -622,3 +622,18 @@ def test_queue_span_of_work_that_waits_for_the_device_has_no_samples(pocl_impl: 
     capped = queue_span(lambda: impl.lab(image, linear=False, lstar_only=True), impl=impl,
                         calls=10, replays=50, call_s=0.01, budget_s=0.3)
     assert len(capped.samples_s) <= 3 and capped.extra["device_span_calls"] == 3
+
+
+def test_bench_refuses_an_output_path_that_is_a_file_before_running(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import furao.bench as bench
+    from furao.validation import FuraoError
+
+    def never(name: str) -> Any:
+        raise AssertionError("the benchmark ran")
+
+    monkeypatch.setattr(bench, "_runner", never)
+    taken = tmp_path / "taken"
+    taken.write_text("a file")
+    with pytest.raises(FuraoError, match="exists and is not a folder"):
+        bench.run("table", taken, quick=True, backends=["numpy"], show=False)

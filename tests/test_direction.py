@@ -116,6 +116,7 @@ def test_comb_lays_fur_along_the_stroke() -> None:
     field = _constant(0.0, (40, 60))
     comb = D.Comb(points=((10.0, 30.0), (50.0, 10.0)), radius=8.0)
     out = D.edit(field, D.DirectionOptions(combs=(comb,)))
+    np.testing.assert_array_equal(out, D.edit(field, D.DirectionOptions(combs=comb)))  # one
     stroke_deg = math.degrees(math.atan2(20.0, 40.0))  # up and to the right on screen
     # on the stroke (its midpoint, pixel (30, 20)) the fur follows it
     assert abs(math.degrees(out[19, 29, 0]) - stroke_deg) < 2.0

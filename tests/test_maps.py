@@ -97,6 +97,8 @@ def test_cavity_takes_a_relative_height_scale() -> None:
     top = cavity_map(bump, Length(62.5), sigma, "clamp")[32, 40]
     expected = 0.5 + 0.5 * np.tanh((sigma**2 / radius + sigma**4 / radius**3) / sigma)
     assert abs(top - expected) < 0.03 * (expected - 0.5)
+    assert cavity_map(bump, "62.5%", sigma, "clamp")[32, 40] == top
+    assert cavity_map(bump, "40px", sigma, "clamp")[32, 40] == top
 
 
 @pytest.mark.parametrize(("args", "match"), [

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from furao import Camera, HeightMap, PhongComposite, SSAOParams
+from furao import Camera, FuraoError, HeightMap, PhongComposite, SSAOParams
 
 
 @pytest.mark.parametrize(
@@ -58,3 +58,17 @@ def test_heightmap_validates_options() -> None:
         HeightMap.from_array(image, edge="mirror")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match=r"HeightMap.invert = 'yes'"):
         HeightMap.from_array(image, invert="yes")  # type: ignore[arg-type]
+
+
+def test_in_pixels_preset_and_camera_refuse_what_they_cannot_use() -> None:
+    relative = SSAOParams()
+    for size in (("a", 1), (0, 4), (-5, 10), (True, 5), (2.5, 5)):
+        with pytest.raises(FuraoError, match="SSAOParams.in_pixels.width"):
+            relative.in_pixels(*size)
+    assert relative.in_pixels(512, 256).radius == pytest.approx(12.0)  # 4.6875 % of 256
+    with pytest.raises(FuraoError, match="unknown field.*bogus"):
+        SSAOParams.preset("quality", bogus=1)
+    assert SSAOParams.preset("quality", seed=3).seed == 3
+    assert Camera.perspective(100.0, 100.0, 8.0, 8.0, near=0.5).near == 0.5
+    with pytest.raises(FuraoError, match="near"):
+        Camera.perspective(100.0, 100.0, 8.0, 8.0, near=-1.0)

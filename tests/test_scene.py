@@ -272,6 +272,26 @@ def test_a_coarse_mesh_without_uvs_has_the_texel_size_of_its_fine_copy(
     assert 0.0 < load_mesh(tetrahedron, uv_fallback=projection).texel_size((64, 64)) < 1.0
 
 
+def test_scene_calls_refuse_wrong_types_and_sizes(fur: furao.HeightMap, tmp_path: Path) -> None:
+    mesh = uv_sphere(rings=8, segments=16)
+    scene = Scene.of(mesh, width=16, height=12)
+    for call, match in (
+            (lambda: Scene.of(mesh, width=0, height=10), "framing.width = 0"),
+            (lambda: Scene.of(mesh, fov_y=0), "framing.fov_y = 0"),
+            (lambda: Scene.of(mesh, fov_y="a"), "framing.fov_y = 'a'"),
+            (lambda: Scene.of(None), "mesh must be a Mesh"),  # type: ignore[arg-type]
+            (lambda: Scene(mesh, None), "camera must be a LookAtCamera"),  # type: ignore
+            (lambda: render_scene(None, scene), "hm must be a HeightMap"),  # type: ignore
+            (lambda: render_scene(fur, None), "scene must be a Scene"),  # type: ignore
+            (lambda: render_scene(fur, scene, {"samples": 3}), "ssao must be a SSAOParams"),
+            (lambda: render_scene(fur, scene, texel_units="no"), "texel_units must be"),
+            (lambda: load_mesh(None), "path must be a non-empty"),  # type: ignore[arg-type]
+            (lambda: load_mesh(tmp_path), "is a folder, not a mesh file")):
+        with pytest.raises(FuraoError, match=match) as info:
+            call()
+        assert "\n" not in str(info.value)
+
+
 def test_bad_mesh_files_give_one_line_errors(tmp_path: Path) -> None:
     bad = tmp_path / "broken.glb"
     bad.write_bytes(b"glTF not really a model")

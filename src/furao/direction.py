@@ -120,10 +120,12 @@ class DirectionOptions:
         object.__setattr__(self, "rotation", check_real(o, "rotation", self.rotation))
         object.__setattr__(self, "flow_weight", check_real(o, "flow_weight", self.flow_weight,
                                                            lo=0.0, hi=1.0))
-        combs = tuple(self.combs)
-        if not all(isinstance(c, Comb) for c in combs):
+        combs = self.combs
+        if isinstance(combs, Comb):  # one stroke
+            combs = (combs,)
+        if not isinstance(combs, (tuple, list)) or not all(isinstance(c, Comb) for c in combs):
             raise FuraoError(f"{o}.combs must hold furao.direction.Comb strokes")
-        object.__setattr__(self, "combs", combs)
+        object.__setattr__(self, "combs", tuple(combs))
         if isinstance(self.flow_map, (str, os.PathLike)):
             from .io import read_image
 

@@ -71,14 +71,14 @@ def decode_normal_map(encoded: np.ndarray, y: str = "opengl") -> np.ndarray:
     return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
-def cavity_map(height: np.ndarray, height_scale: float | Length,
+def cavity_map(height: np.ndarray, height_scale: float | Length | str,
                scale: float = CAVITY_SCALE, edge: str = "clamp") -> np.ndarray:
     """Local convexity of the relief at scale σ = ``scale`` px, in (0, 1), 0.5 where flat.
 
     0.5 + 0.5·tanh(s·(h − G_σ∗h)/σ): the relief s·h (px) above the Gaussian mean of its
     neighbourhood, per pixel of that neighbourhood's size; planes (of any tilt) give 0.5.
-    ``height_scale`` s is in pixels, or a :class:`~furao.Length` of the height map's shorter
-    side (as :class:`~furao.SSAOParams` holds it).
+    ``height_scale`` s is in pixels, or a :class:`~furao.Length` (or ``"9.4%"``) of the height
+    map's shorter side, as :class:`~furao.SSAOParams` takes it.
     """
     from . import backends
 
@@ -88,6 +88,11 @@ def cavity_map(height: np.ndarray, height_scale: float | Length,
     if h.ndim != 2 or h.size == 0:
         raise FuraoError(f"cavity_map: height must be a non-empty (H, W) array, got shape "
                          f"{h.shape}")
+    if isinstance(height_scale, str):  # "24px", "24" or "9.4%", as SSAOParams reads it
+        try:
+            height_scale = Length.parse(height_scale)
+        except ValueError as exc:
+            raise FuraoError(f"cavity_map.height_scale: {exc}") from None
     if isinstance(height_scale, Length):
         s = height_scale.pixels(h.shape[1], h.shape[0])
     else:

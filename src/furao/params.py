@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Literal
 
 import numpy as np
@@ -271,6 +271,10 @@ class SSAOParams:
         any field overridden."""
         from .presets import preset_fields
 
+        unknown = sorted(set(overrides) - {f.name for f in fields(cls)})
+        if unknown:
+            raise FuraoError(f"SSAOParams.preset: unknown field(s) {', '.join(unknown)}: use "
+                             + ", ".join(f.name for f in fields(cls)))
         return cls(**{**preset_fields(name), **overrides})
 
     @property
@@ -305,6 +309,8 @@ class SSAOParams:
         raises ValueError)."""
         if not self.is_relative:
             return self
+        width = check_int("SSAOParams.in_pixels", "width", width, lo=1, hi=2**31 - 1)
+        height = check_int("SSAOParams.in_pixels", "height", height, lo=1, hi=2**31 - 1)
         if perspective and isinstance(self.radius, Length):
             raise ValueError(f"SSAOParams.radius = {self.radius}: a perspective view takes "
                              "its radius in scene units, not relative to the texture")
@@ -408,9 +414,12 @@ class Camera:
         return cls(kind="orthographic", pixel_size=pixel_size)
 
     @classmethod
-    def perspective(cls, fx: float, fy: float, cx: float, cy: float) -> Camera:
-        """Pinhole camera with focal lengths and principal point in pixels."""
-        return cls(kind="perspective", fx=fx, fy=fy, cx=cx, cy=cy)
+    def perspective(cls, fx: float, fy: float, cx: float, cy: float, *,
+                    near: float | None = None) -> Camera:
+        """Pinhole camera with focal lengths and principal point in pixels; ``near`` (view
+        units, None: the field's default)."""
+        extra = {} if near is None else {"near": near}
+        return cls(kind="perspective", fx=fx, fy=fy, cx=cx, cy=cy, **extra)
 
     @property
     def is_perspective(self) -> bool:

@@ -325,7 +325,7 @@ def _check_range(hm: HeightMap, plan: Plan, ssao: SSAOParams) -> None:
     if reach > MAX_RELIEF:
         raise FuraoError(f"height_scale × the largest height ({ssao.height_scale:g} × {top:g})"
                          + (f" + radius {ssao.radius:g}" if "ao" in plan.needs else "")
-                         + f" = {reach:g} is above {MAX_RELIEF:g}, where float32 depth and "
+                         + f" = {reach:.16g} is above {MAX_RELIEF:g}, where float32 depth and "
                          "normals overflow: lower height_scale or radius")
 
 

@@ -51,8 +51,11 @@ COMMANDS: dict[str, str] = {
 def run(name: str, out: Path = DEFAULT_OUT, *, quick: bool = False,
         backends: list[str] | None = None, show: bool = True) -> dict[str, Any]:
     """Run one report (see :data:`COMMANDS`) into folder ``out``."""
+    from ..io import check_outdir
+
     if name not in COMMANDS:
         raise ValueError(f"unknown benchmark {name!r}: use one of {', '.join(COMMANDS)}")
+    check_outdir(out)  # before the benchmark runs, not after
     return _runner(name)(Path(out), quick=quick, backend_names=backends, show=show)
 
 

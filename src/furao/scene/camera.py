@@ -132,15 +132,19 @@ class LookAtCamera:
                 fill: float = 0.85) -> LookAtCamera:
         """A camera looking at a bounding sphere (``center``, ``radius``) from ``direction``,
         far enough that the sphere spans ``fill`` of the frame's shorter side."""
-        fill = check_real("LookAtCamera.framing", "fill", fill, lo=0.0, lo_open=True)
-        radius = check_real("LookAtCamera.framing", "radius", radius, lo=0.0, lo_open=True)
+        o = "LookAtCamera.framing"
+        fill = check_real(o, "fill", fill, lo=0.0, lo_open=True)
+        radius = check_real(o, "radius", radius, lo=0.0, lo_open=True)
+        fov_y = check_real(o, "fov_y", fov_y, lo=0.0, hi=179.0, lo_open=True)
+        width = check_int(o, "width", width, lo=1, hi=MAX_SIDE)
+        height = check_int(o, "height", height, lo=1, hi=MAX_SIDE)
         half = math.radians(fov_y) / 2.0
         if width < height:
             half = math.atan(math.tan(half) * width / height)
         # the sphere's silhouette half-angle asin(r/d) should be `fill` of the half field
         distance = radius / math.sin(min(half * fill, math.pi / 2 - 1e-6))
         d = _unit(np.asarray(check_vector("LookAtCamera.framing", "direction", direction)))
-        c = np.asarray(center, dtype=np.float64)
+        c = np.asarray(check_vector(o, "center", center), dtype=np.float64)
         return cls(tuple(c + d * distance), tuple(c), (0.0, 1.0, 0.0), fov_y, width, height)
 
 

@@ -56,7 +56,11 @@ def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical") -
     """Read a mesh file with trimesh; see the module doc for UVs, normals and errors."""
     if uv_fallback not in FALLBACKS:
         raise FuraoError(f"uv_fallback {uv_fallback!r} is not one of {', '.join(FALLBACKS)}")
+    if not isinstance(path, (str, os.PathLike)) or not str(path):
+        raise FuraoError(f"load_mesh: path must be a non-empty str or os.PathLike, got {path!r}")
     p = Path(path)
+    if p.is_dir():
+        raise FuraoError(f"{p} is a folder, not a mesh file")
     if not p.is_file():
         raise FuraoError(f"mesh file not found: {p}")
     try:

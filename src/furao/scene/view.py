@@ -171,6 +171,8 @@ class Scene:
     bounding sphere)."""
 
     def __post_init__(self) -> None:
+        for name, kind in (("mesh", Mesh), ("camera", LookAtCamera), ("light", DirectionalLight)):
+            _check_type("Scene", name, getattr(self, name), kind)
         object.__setattr__(self, "uv_scale", check_real("Scene", "uv_scale", self.uv_scale,
                                                         lo=0.0, lo_open=True))
         object.__setattr__(self, "spin", check_real("Scene", "spin", self.spin))
@@ -183,6 +185,7 @@ class Scene:
         """``mesh`` framed by a camera looking from ``direction`` (default: from the front
         and a little above; the torus from higher up, to show its hole); the light's
         view-space direction defaults to :class:`~furao.PhongComposite`'s."""
+        _check_type("Scene.of", "mesh", mesh, Mesh)
         direction = direction or VIEW_DIRECTIONS.get(mesh.name, VIEW_DIRECTIONS["default"])
         camera = LookAtCamera.framing(mesh.center, mesh.radius, width=width, height=height,
                                       fov_y=fov_y, fill=fill, direction=direction)
@@ -247,12 +250,23 @@ def render_scene(hm: HeightMap, scene: Scene, ssao: SSAOParams | None = None,
                  to_numpy: bool = True) -> RenderResult:
     """Render ``hm`` on ``scene`` with :func:`furao.render`; ``ssao`` in texels unless
     ``texel_units`` is False (then world units); ``phong`` gets the scene's light."""
+    _check_type("render_scene", "hm", hm, HeightMap)
+    _check_type("render_scene", "scene", scene, Scene)
     ssao = SSAOParams() if ssao is None else ssao
+    _check_type("render_scene", "ssao", ssao, SSAOParams)
+    if not isinstance(texel_units, (bool, np.bool_)):
+        raise FuraoError(f"render_scene: texel_units must be True or False, got {texel_units!r}")
     if texel_units:
         ssao = scene.world_params(ssao, hm.shape)
     be = backend if isinstance(backend, Backend) else get_backend(backend, precision)
     return render(hm, ssao=ssao, phong=scene.phong(phong), outputs=outputs, backend=be,
                   view=scene.view(caster or default_caster(be.name)), to_numpy=to_numpy)
+
+
+def _check_type(owner: str, name: str, value: object, kind: type) -> None:
+    if not isinstance(value, kind):
+        raise FuraoError(f"{owner}: {name} must be a {kind.__name__}, got "
+                         f"{type(value).__name__}")
 
 
 def render_turntable(hm: HeightMap, scene: Scene, frames: int,
