@@ -75,7 +75,7 @@ def test_config_is_read_flags_override_it_and_a_saved_run_replays(tmp_path: Path
 @pytest.mark.parametrize(("text", "message"), [
     ("samplez = 3", "unknown key 'samplez'"),
     ('samples = "many"', "bad value for key 'samples': expected an integer"),
-    ("radius = true", "bad value for key 'radius'"),
+    ("radius = true", "bad value for key 'radius': expected a single value, got True"),
     ('method = "foo"', "bad value for key 'method'"),
     ("make-tileable = 1", "bad value for key 'make-tileable': expected true or false"),
     ("light = [1, 2]", "bad value for key 'light'"),

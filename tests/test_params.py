@@ -30,6 +30,7 @@ from furao import Camera, FuraoError, HeightMap, PhongComposite, SSAOParams
         (PhongComposite, "shininess", 0, r"PhongComposite.shininess = 0"),
         (PhongComposite, "light_dir", (0, 0, 0), r"PhongComposite.light_dir .* non-zero"),
         (PhongComposite, "light_dir", (1, 2), r"PhongComposite.light_dir .* 3"),
+        (PhongComposite, "light_dir", (True, 0, 0), r"PhongComposite.light_dir .* 3 real"),
         (PhongComposite, "background", (2, 0, 0), r"PhongComposite.background .* \[0, 1\]"),
         (Camera, "pixel_size", 0.0, r"Camera.pixel_size = 0.0"),
         (Camera, "kind", "fisheye", r"Camera.kind = 'fisheye'"),

@@ -113,7 +113,7 @@ def test_env_var_selects_backend(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("FURAO_BACKEND", "numpy")
     assert furao.backends.resolve() == "numpy"
     monkeypatch.setenv("FURAO_BACKEND", "nonsense")
-    with pytest.raises(furao.FuraoError, match="unknown backend"):
+    with pytest.raises(furao.FuraoError, match="unknown backend 'nonsense' .from FURAO_BACKEND"):
         furao.backends.get()
 
 

@@ -52,8 +52,8 @@ def _scalar(action: argparse.Action, value: Any) -> Any:
     """One value converted like its flag would be; raises ValueError with the reason."""
     kind = action.type
     if isinstance(value, (dict, list)) or isinstance(value, bool) and kind is not None:
-        raise ValueError(f"expected a single {getattr(kind, '__name__', 'value')}, "
-                         f"got {value!r}")
+        wanted = {int: "integer", float: "number"}.get(kind, "value")  # type: ignore[call-overload]
+        raise ValueError(f"expected a single {wanted}, got {value!r}")
     if kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ValueError(f"expected an integer, got {value!r}")

@@ -120,7 +120,8 @@ def check_vector(
     A direction is normalised after scaling by its largest component, so neither 1e200 nor
     1e-200 components overflow or underflow; it must be non-zero relative to that scale.
     """
-    if isinstance(value, (str, bytes)):
+    if isinstance(value, (str, bytes)) or any(isinstance(v, (bool, np.bool_))
+                                              for v in np.ravel(np.asarray(value, dtype=object))):
         raise _fail(owner, name, value, "a sequence of 3 real numbers")
     try:
         vec = np.asarray(value, dtype=np.float64)

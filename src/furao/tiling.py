@@ -47,7 +47,8 @@ def make_tileable(image: np.ndarray, feather: float = 0.5) -> np.ndarray:
     ``feather`` in (0, 1]: the blend band on each side of a seam as a fraction of half the
     tile (1 blends the whole image, 0.5 a quarter tile on each side). Keeps the dtype.
     """
-    if not isinstance(feather, (int, float)) or not 0.0 < feather <= 1.0:
+    if (isinstance(feather, bool) or not isinstance(feather, (int, float, np.integer, np.floating))
+            or not 0.0 < feather <= 1.0):
         raise FuraoError(f"make_tileable feather = {feather!r} is out of range: must be in "
                          "(0, 1]")
     src = np.asarray(image)

@@ -103,11 +103,13 @@ def get(name: str | None = None, precision: str = "float32",
     options class, None for the defaults), created once per (name, precision, options) and
     reused."""
     check_choice("backends.get", "precision", precision, PRECISIONS)
+    from_env = name is None and backend_from_env() is not None
     name = resolve(name, precision).strip()
     family = name.split(":", 1)[0]
     if family not in FAMILIES:
+        where = f" (from {ENV_VAR})" if from_env else ""
         raise FuraoError(
-            f"unknown backend {name!r}: use one of {', '.join(FAMILIES)} "
+            f"unknown backend {name!r}{where}: use one of {', '.join(FAMILIES)} "
             "(with a device, e.g. 'warp:cuda:0' or 'opencl:pocl')"
         )
     wanted = OPTIONS.get(family)
