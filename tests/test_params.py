@@ -23,6 +23,8 @@ from furao import Camera, FuraoError, HeightMap, PhongComposite, SSAOParams
         (SSAOParams, "height_scale", -0.1, r"SSAOParams.height_scale = -0.1"),
         (SSAOParams, "bias", -1, r"must be >= 0"),
         (SSAOParams, "power", 0.0, r"SSAOParams.power = 0.0 is out of range: must be > 0"),
+        (SSAOParams, "power", 1e300, r"SSAOParams.power = 1e\+300 .* <= 1e\+30"),
+        (SSAOParams, "intensity", 1e300, r"SSAOParams.intensity = 1e\+300 .* <= 1e\+30"),
         (SSAOParams, "blur", 65, r"SSAOParams.blur = 65 .* \[0, 64\]"),
         (SSAOParams, "seed", -1, r"SSAOParams.seed = -1"),
         (SSAOParams, "radius", "big", r"SSAOParams.radius = 'big' is out of range: must be a real"),

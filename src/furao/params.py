@@ -259,8 +259,10 @@ class SSAOParams:
         _set(self, "height_scale", _length(o, "height_scale", self.height_scale,
                                            lo_open=False, hi=MAX_HEIGHT_SCALE))
         _set(self, "bias", check_real(o, "bias", self.bias, lo=0.0, hi=MAX_LENGTH))
-        _set(self, "intensity", check_real(o, "intensity", self.intensity, lo=0.0))
-        _set(self, "power", check_real(o, "power", self.power, lo=0.0, lo_open=True))
+        _set(self, "intensity", check_real(o, "intensity", self.intensity, lo=0.0,
+                                           hi=MAX_LENGTH))
+        _set(self, "power", check_real(o, "power", self.power, lo=0.0, lo_open=True,
+                                       hi=MAX_LENGTH))
         _set(self, "blur", check_int(o, "blur", self.blur, lo=0, hi=MAX_BLUR))
         _set(self, "seed", check_int(o, "seed", self.seed, lo=0, hi=2**63 - 1))
         _set(self, "slices", check_int(o, "slices", self.slices, lo=1, hi=MAX_SLICES))
