@@ -159,7 +159,8 @@ def _add_batch_options(p: argparse.ArgumentParser) -> None:
                    help="bake on a Dask scheduler (tcp://host:8786), or local:N worker "
                    "processes")
     g.add_argument("--force", action="store_true",
-                   help="redo images whose outputs are complete and newer than the input")
+                   help="in a batch, redo images whose outputs are complete, newer than the "
+                   "input and of these settings")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     g.add_argument("--preset", choices=PRESET_NAMES,
                    help="named AO settings; explicit AO flags override it")
