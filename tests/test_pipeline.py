@@ -105,6 +105,12 @@ def test_wrong_argument_types_are_one_line_errors(kwargs: dict, message: str) ->
     with pytest.raises(furao.FuraoError, match=message) as info:
         render(HeightMap.from_sample(16), backend="numpy", **kwargs)
     assert "\n" not in str(info.value)
+    with pytest.raises(furao.FuraoError, match="backend numpy computes in float64"):
+        render(HeightMap.from_sample(16), backend=furao.backends.get("numpy", "float64"),
+               precision="float32", outputs="height")
+    out = render(HeightMap.from_sample(16), backend=furao.backends.get("numpy", "float64"),
+                 outputs="height")
+    assert out.height.dtype == np.float64  # a Backend computes in its own precision
     with pytest.raises(furao.FuraoError, match="render needs a furao.HeightMap"):
         render(np.zeros((4, 4)), backend="numpy")  # type: ignore[arg-type]
 

@@ -289,13 +289,17 @@ class _Clock:
 
 
 def _backend_for(backend: object, precision: object) -> Backend:
-    check_choice("render", "precision", precision, PRECISIONS)
+    if precision is not None:
+        check_choice("render", "precision", precision, PRECISIONS)
     if isinstance(backend, Backend):
+        if precision is not None and precision != backend.precision:
+            raise FuraoError(f"precision = {precision!r}, but backend {backend.name} computes "
+                             f"in {backend.precision}: give one or the other")
         return backend
     if backend is not None and not isinstance(backend, str):
         raise FuraoError(f"backend must be a name (see furao.backends.available()), a "
                          f"furao.backends.Backend or None, got {type(backend).__name__}")
-    return backends.get(backend, str(precision))
+    return backends.get(backend, "float32" if precision is None else str(precision))
 
 
 def _check_view(view: object) -> View:
@@ -398,7 +402,7 @@ def _defaults() -> tuple[SSAOParams, PhongComposite]:
 
 def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite | None = None,
            outputs: Iterable[str] | str = ("ao", "composite"), backend: str | Backend | None = None,
-           precision: str = "float32", view: View | None = None,
+           precision: str | None = None, view: View | None = None,
            to_numpy: bool = True, screen: dict[str, Any] | None = None,
            max_pixels: int | None = None) -> RenderResult:
     """Run the stages ``outputs`` need on one backend; return outputs, timings and the plan.
