@@ -136,6 +136,23 @@ def test_a_rerun_with_other_settings_renders_again(tmp_path: Path) -> None:
     assert run_batch(images, other, out, progress=False).skipped == images[:1]
 
 
+def test_the_settings_digest_sees_every_setting_and_a_flow_maps_pixels() -> None:
+    from furao.batch import settings_digest
+    from furao.direction import DirectionOptions
+
+    base = BakeSettings()
+    assert settings_digest(base) == settings_digest(BakeSettings())
+    flow = np.zeros((8, 8, 3), np.uint8)
+    edited = flow.copy()
+    edited[3, 4, 0] = 9
+    digests = {settings_digest(s) for s in (
+        base, dataclasses.replace(base, cavity_scale=3.0),
+        dataclasses.replace(base, ssao=SSAOParams(radius="3%")),
+        dataclasses.replace(base, direction=DirectionOptions(flow_map=flow)),
+        dataclasses.replace(base, direction=DirectionOptions(flow_map=edited)))}
+    assert len(digests) == 5
+
+
 def test_one_image_is_always_rendered(tmp_path: Path,
                                       capsys: pytest.CaptureFixture[str]) -> None:
     (image,) = _images(tmp_path / "in", 1)

@@ -239,15 +239,10 @@ def _fingerprint(value: object) -> str:
 
 def settings_digest(settings: BakeSettings) -> str:
     """SHA-256 of what an image's outputs depend on besides the image: furao's version and
-    every setting (a flow map file by its size and modification time too)."""
+    every setting (a flow map, read when the options were made, by its pixels)."""
     from . import __version__
 
-    text = f"furao {__version__}; {_fingerprint(settings)}"
-    flow = settings.direction.flow_map
-    if isinstance(flow, str) and os.path.isfile(flow):
-        st = os.stat(flow)
-        text += f"; flow map {st.st_size} {st.st_mtime_ns}"
-    return hashlib.sha256(text.encode()).hexdigest()
+    return hashlib.sha256(f"furao {__version__}; {_fingerprint(settings)}".encode()).hexdigest()
 
 
 def record_name(settings: BakeSettings, stem: str) -> str:
