@@ -209,6 +209,13 @@ def _reparse(command: argparse.ArgumentParser, parser: argparse.ArgumentParser,
     return args
 
 
+def refuse_size_with_image(size: object, model: str | None, image: bool) -> None:
+    """--size is the built-in fur's side (or a model's frame): with an image, an error."""
+    if size is not None and model is None and image:
+        raise FuraoError("--size sets the built-in fur's size (or, with --model, the "
+                         "frame); an image is rendered at its own size: resize it first")
+
+
 def _map_options(args: argparse.Namespace) -> list[str]:
     """The map and batch options of ``args`` that differ from their defaults (a model render
     writes its frame, or turntable, files only)."""
@@ -231,9 +238,7 @@ def _check_before_computing(args: argparse.Namespace) -> None:
     if args.max_pixels is not None:
         os.environ[MAX_PIXELS_ENV] = str(max_pixels(args.max_pixels))
     images = find_images(args.inputs or ())
-    if args.size is not None and args.model is None and images:
-        raise FuraoError("--size sets the built-in fur's size (or, with --model, the "
-                         "frame); an image is rendered at its own size: resize it first")
+    refuse_size_with_image(args.size, args.model, bool(images))
     if args.model is not None and (given := _map_options(args)):
         raise FuraoError(f"{', '.join(given)} {'does' if len(given) == 1 else 'do'} not "
                          "apply with --model, which writes the frame's composite, ao, "

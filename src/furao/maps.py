@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .params import MAX_LENGTH, Length, check_real
+from .params import Length, check_length
 from .validation import FuraoError
 
 if TYPE_CHECKING:
@@ -88,15 +88,8 @@ def cavity_map(height: np.ndarray, height_scale: float | Length | str,
     if h.ndim != 2 or h.size == 0:
         raise FuraoError(f"cavity_map: height must be a non-empty (H, W) array, got shape "
                          f"{h.shape}")
-    if isinstance(height_scale, str):  # "24px", "24" or "9.4%", as SSAOParams reads it
-        try:
-            height_scale = Length.parse(height_scale)
-        except ValueError as exc:
-            raise FuraoError(f"cavity_map.height_scale: {exc}") from None
-    if isinstance(height_scale, Length):
-        s = height_scale.pixels(h.shape[1], h.shape[0])
-    else:
-        s = check_real("cavity_map", "height_scale", height_scale, lo=0.0, hi=MAX_LENGTH)
+    length = check_length("cavity_map", "height_scale", height_scale, lo_open=False)
+    s = length.pixels(h.shape[1], h.shape[0]) if isinstance(length, Length) else length
     mean = backends.get("numpy", "float64").blur(h, float(scale), edge)  # type: ignore[arg-type]
     return 0.5 + 0.5 * np.tanh(s * (h - mean) / scale)
 

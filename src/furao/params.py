@@ -194,8 +194,8 @@ class Length:
                          "SSAOParams.in_pixels(width, height) before use")
 
 
-def _length(owner: str, name: str, value: object, *, lo_open: bool,
-            hi: float = MAX_LENGTH) -> float | Length:
+def check_length(owner: str, name: str, value: object, *, lo_open: bool,
+                 hi: float = MAX_LENGTH) -> float | Length:
     """A length field: a number (pixels / scene units), a string ('12px', '2.3%') or a Length."""
     if isinstance(value, str):
         try:
@@ -254,10 +254,10 @@ class SSAOParams:
     def __post_init__(self) -> None:
         o = "SSAOParams"
         _set(self, "samples", check_int(o, "samples", self.samples, lo=1, hi=MAX_SAMPLES))
-        _set(self, "radius", _length(o, "radius", self.radius, lo_open=True))
+        _set(self, "radius", check_length(o, "radius", self.radius, lo_open=True))
         _set(self, "method", check_choice(o, "method", self.method, METHODS))
-        _set(self, "height_scale", _length(o, "height_scale", self.height_scale,
-                                           lo_open=False, hi=MAX_HEIGHT_SCALE))
+        _set(self, "height_scale", check_length(o, "height_scale", self.height_scale,
+                                                lo_open=False, hi=MAX_HEIGHT_SCALE))
         _set(self, "bias", check_real(o, "bias", self.bias, lo=0.0, hi=MAX_LENGTH))
         _set(self, "intensity", check_real(o, "intensity", self.intensity, lo=0.0,
                                            hi=MAX_LENGTH))
@@ -302,16 +302,23 @@ class SSAOParams:
             return f"horizon, S = {self.slices}, M = {self.steps}"
         return f"{self.method}, N = {self.samples}"
 
-    def in_pixels(self, width: int, height: int, *, perspective: bool = False) -> SSAOParams:
+    def in_pixels(self, width: int, height: int, *, perspective: bool = False,
+                  model_view: bool = False) -> SSAOParams:
         """These parameters with relative lengths resolved against a ``width`` × ``height``
         texture (percent of its shorter side); absolute ones are kept, so this is the
         identity where nothing is relative. With a relative radius, ``bias`` and
         ``intensity`` are read as those of a 256-px texture and scale with its shorter side
         (so that SAO, whose sum scales as 1/R, keeps its darkness). ``perspective``: the
         radius is for a perspective view, which takes scene units only (a relative radius
-        raises ValueError)."""
+        raises ValueError). ``model_view``: the lengths are for a model's view, which takes
+        scene units only (a relative radius or height scale raises ValueError)."""
         if not self.is_relative:
             return self
+        if model_view:
+            name = "radius" if isinstance(self.radius, Length) else "height_scale"
+            raise ValueError(f"SSAOParams.{name} = {getattr(self, name)}: a model's view takes "
+                             "lengths in scene units, not relative to the texture (render_scene "
+                             "converts texels to scene units)")
         width = check_int("SSAOParams.in_pixels", "width", width, lo=1, hi=2**31 - 1)
         height = check_int("SSAOParams.in_pixels", "height", height, lo=1, hi=2**31 - 1)
         if perspective and isinstance(self.radius, Length):

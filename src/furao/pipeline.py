@@ -20,7 +20,7 @@ import numpy as np
 from . import backends, deshade, direction, holes, replay, resources
 from .backends.base import Backend
 from .heightmap import HeightMap
-from .params import PRECISIONS, Length, PhongComposite, SSAOParams, check_choice
+from .params import PRECISIONS, PhongComposite, SSAOParams, check_choice
 from .sampling import gaussian_weights, samples_for
 from .surface import Surface, TextureView, View
 from .validation import FuraoError
@@ -427,12 +427,8 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
     if not isinstance(to_numpy, (bool, np.bool_)):
         raise FuraoError(f"to_numpy must be True or False, got {to_numpy!r}")
     view = _check_view(view)
-    if ssao.is_relative and not isinstance(view, TextureView):
-        name = "radius" if isinstance(ssao.radius, Length) else "height_scale"
-        raise ValueError(f"SSAOParams.{name} = {getattr(ssao, name)}: a model's view takes "
-                         "lengths in scene units, not relative to the texture (render_scene "
-                         "converts texels to scene units)")
-    ssao = ssao.in_pixels(hm.shape[1], hm.shape[0])  # relative lengths → texture pixels
+    # relative lengths → texture pixels (a model's view takes scene units only)
+    ssao = ssao.in_pixels(hm.shape[1], hm.shape[0], model_view=not isinstance(view, TextureView))
     be = _backend_for(backend, precision)
     if phong.strands and not isinstance(view, TextureView):
         raise FuraoError("specular='kajiya-kay' needs the texture view: the direction field is "

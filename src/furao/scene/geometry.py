@@ -171,8 +171,9 @@ class Mesh:
             area, uv_area, ok = _uv_areas(p, self.uvs[self.faces])
         else:
             fn = self.face_normals()
-            area, uv_area, ok = _uv_areas(p, self._projected(p, fn))
-            ok &= _spans_less_than_half(self._projected(p, fn))
+            t = self._projected(p, fn)
+            area, uv_area, ok = _uv_areas(p, t)
+            ok &= _spans_less_than_half(t)
             split = np.flatnonzero(~ok & (area > 0))
             if split.size:
                 parts = np.einsum("skc,fcd->fskd", _SUBTRIANGLES, p[split]).reshape(-1, 3, 3)

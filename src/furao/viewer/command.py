@@ -79,10 +79,10 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
         from .server import ViewerConfig
     except ImportError as exc:
         raise FuraoError(f"furao view needs {exc.name}: pip install 'furao[viewer]'") from None
+    from ..cli import refuse_size_with_image
+
     size = _size(args.size, args.model is not None)
-    if size is not None and args.model is None and args.image is not None:
-        raise FuraoError("--size sets the built-in fur's size (or, with --model, the frame); "
-                         "an image is shown at its own size: resize it first")
+    refuse_size_with_image(size, args.model, args.image is not None)
     if args.image is None:
         side = 512 if size is None or args.model is not None else size
         hm = HeightMap.from_sample(side, args.seed, blur_sigma=args.sigma,
