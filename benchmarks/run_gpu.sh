@@ -13,7 +13,9 @@ set -u
 out=${1:-gpu-results}
 steps=",${2:-tests,horizon,frame,table,scene,viewer},"
 . "$(dirname "$0")/gpu_steps.sh"
-step tests 240 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_horizon.py \
+# in one process (the project's addopts would start pytest-xdist workers)
+step tests 240 python3 -m pytest -q -p no:cacheprovider -o "addopts=-ra -m 'not timing'" \
+  tests/test_stages.py tests/test_horizon.py \
   tests/test_strand.py tests/test_direction.py tests/test_warp.py tests/test_pipeline.py \
   tests/test_replay.py -k "cuda or nvidia"
 step horizon 300 python3 benchmarks/bench_horizon_gpu.py --warp warp:cuda:0 --opencl nvidia \

@@ -474,8 +474,9 @@ def test_quick_table(tmp_path: Path) -> None:
 def quick_table(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, list[str], Path]:
     """``furao bench table --quick`` on the CPU backends here, run once for the tests below."""
     out = tmp_path_factory.mktemp("table")
-    names = ["numpy", "warp:cpu", "opencl:pocl"]
-    names = [n for n in names if n in backends.available()]
+    # one host backend beside PoCL (NumPy's own table is test_quick_table's)
+    host = "warp:cpu" if "warp:cpu" in backends.available() else "numpy"
+    names = [n for n in (host, "opencl:pocl") if n in backends.available()]
     assert cli_main(["bench", "table", "--quick", "--backends", *names, "--out", str(out),
                      "--no-progress"]) == 0
     return _load(out / "table.json"), names, out

@@ -392,52 +392,62 @@ def test_masked_background_depth_is_never_sampled_into_nan(
         check_ao(ref, mask)
 
 
+#: Zero-depth perspective cases run in one child process per backend and estimator: a crash
+#: there cannot take the test session down, and the child names each case before it runs it.
 CHILD = """
 import json, sys
 import numpy as np
 from furao import Camera, SSAOParams, backends
-name, method, edge, path, f, radius = sys.argv[1:7]
-case = np.load(path)
-params = SSAOParams(method=method, samples=1, radius=float(radius), blur=0)
-a = backends.get(name, "float32").ssao(
-    case["depth"], case["normals"], params,
-    camera=Camera.perspective(float(f), float(f), 0.0, 0.0), mask=case["mask"], edge=edge)
-print(json.dumps(np.asarray(a, np.float64).tolist()))
+name, method, path = sys.argv[1:4]
+cases = np.load(path)
+backend = backends.get(name, "float32")
+for k, (edge, far, f, radius) in enumerate(json.loads(str(cases["settings"]))):
+    print(f"case {k}: edge {edge}, masked depth {far}, f {f}, R {radius}", file=sys.stderr,
+          flush=True)
+    a = backend.ssao(cases[f"depth{k}"], cases["normals"],
+                     SSAOParams(method=method, samples=1, radius=radius, blur=0),
+                     camera=Camera.perspective(f, f, 0.0, 0.0), mask=cases["mask"], edge=edge)
+    print(json.dumps(np.asarray(a, np.float64).tolist()), flush=True)
 """
 
+#: (edge, depth of the masked pixels, focal length, radius): screen radii R·f/z of 1e3 and
+#: 2e8 pixels over depths 0 and -1.
+ZERO_DEPTH_CASES = [(edge, far, f, radius) for edge in ("clamp", "wrap") for far in (0.0, -1.0)
+                    for f, radius in ((10.0, 1.0), (1e4, 200.0))]
 
-@pytest.mark.parametrize(("f", "radius"), [(10.0, 1.0), (1e4, 200.0)])
-@pytest.mark.parametrize("far", [0.0, -1.0])
-@pytest.mark.parametrize("edge", ["clamp", "wrap"])
+
 @pytest.mark.parametrize("method", METHODS)
 def test_masked_zero_depth_perspective_in_a_child_process(
-        backend: Backend, reference: Backend, tmp_path: Path, method: str, edge: str,
-        far: float, f: float, radius: float) -> None:
-    # masked pixels holding depth 0 under a perspective camera, sampled from unmasked ones;
-    # screen radii R·f/z of 1e3 and 2e8 pixels; run in a child process, where a crash cannot
-    # take the test session down with it
+        backend: Backend, reference: Backend, tmp_path: Path, method: str) -> None:
+    # masked pixels holding depth 0 (or -1) under a perspective camera, sampled from unmasked
+    # ones
     mask = np.zeros((1, 33), bool)
     mask[0, [5, 8, 10, 11, 12, 13, 18, 23, 27, 30, 32]] = True
-    depth = np.where(mask, far, 0.01).astype(np.float32)
+    depths = [np.where(mask, far, 0.01).astype(np.float32) for _, far, _, _ in ZERO_DEPTH_CASES]
     rng = np.random.default_rng(0)
     n = rng.normal(size=(1, 33, 3))
     n[..., 2] = -np.abs(n[..., 2]) - 0.5
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
     n[mask] = 0.0
     normals = n.astype(np.float32)
-    path = tmp_path / "case.npz"
-    np.savez(path, depth=depth, normals=normals, mask=mask)
-    proc = subprocess.run([sys.executable, "-c", CHILD, backend.name, method, edge, str(path),
-                           str(f), str(radius)],
+    path = tmp_path / "cases.npz"
+    np.savez(path, normals=normals, mask=mask, settings=json.dumps(ZERO_DEPTH_CASES),
+             **{f"depth{k}": d for k, d in enumerate(depths)})
+    proc = subprocess.run([sys.executable, "-c", CHILD, backend.name, method, str(path)],
                           capture_output=True, text=True, timeout=300, check=False)
+    results = proc.stdout.strip().splitlines()
     assert proc.returncode == 0, (
-        f"SSAO on {backend.name} died (exit {proc.returncode}) on a perspective {edge} "
-        f"surface whose masked pixels hold depth {far}: {proc.stderr.strip()[-300:]}"
+        f"SSAO ({method}) on {backend.name} died (exit {proc.returncode}) at a perspective "
+        f"surface whose masked pixels hold depth 0 or -1, after {len(results)} cases: "
+        f"{proc.stderr.strip()[-300:]}"
     )
-    got = np.array(json.loads(proc.stdout.strip().splitlines()[-1]), dtype=np.float32)
-    camera = Camera.perspective(f, f, 0.0, 0.0)
-    params = SSAOParams(method=method, samples=1, radius=radius, blur=0)
-    assert_ao_agrees(backend, reference, got, depth, normals, params, camera, mask, edge)
+    assert len(results) == len(ZERO_DEPTH_CASES)
+    for (edge, _, f, radius), depth, line in zip(ZERO_DEPTH_CASES, depths, results,
+                                                 strict=True):
+        got = np.array(json.loads(line), dtype=np.float32)
+        params = SSAOParams(method=method, samples=1, radius=radius, blur=0)
+        assert_ao_agrees(backend, reference, got, depth, normals, params,
+                         Camera.perspective(f, f, 0.0, 0.0), mask, edge)
 
 
 @pytest.mark.parametrize("method", METHODS)

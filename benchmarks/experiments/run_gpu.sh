@@ -24,7 +24,9 @@ step opencl 150 python3 benchmarks/experiments/bench_opencl_gpu.py --device nvid
 step horizon_classes 120 python3 benchmarks/experiments/horizon_classes_gpu.py --out "$out"
 step table 70 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nvidia \
   --out "$out" --no-progress
-step tests 180 python3 -m pytest -q -p no:cacheprovider tests/test_stages.py tests/test_colour.py \
+# in one process (the project's addopts would start pytest-xdist workers)
+step tests 180 python3 -m pytest -q -p no:cacheprovider -o "addopts=-ra -m 'not timing'" \
+  tests/test_stages.py tests/test_colour.py \
   tests/test_warp.py benchmarks/experiments -k "(cuda or nvidia) and not test_warp.py or cuda"
 step scene 60 python3 benchmarks/bench_scene.py --gpu --out "$out"
 step profile 300 ncu --profile-from-start off --clock-control none --print-units base \
