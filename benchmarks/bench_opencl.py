@@ -29,7 +29,7 @@ import numpy as np
 from furao import PhongComposite, SSAOParams, backends
 from furao.backends.base import z0_for
 from furao.bench.common import EDGE, FULL_HD, device_scene, fur_image
-from furao.bench.meta import backend_info, machine
+from furao.bench.meta import backend_info, load_average, machine
 from furao.bench.output import log, write_json
 from furao.bench.table import lstar_reference
 from furao.bench.timing import measure
@@ -110,8 +110,11 @@ def ssao_rows(backend: Any, reference: Any, image: np.ndarray, samples: int, rep
     """Both estimators at ``samples`` on the built-in fur's texture view, ours vs NumPy."""
     out: dict[str, Any] = {}
     for method in ("hemisphere", "sao"):
-        params = SSAOParams(method=method, samples=samples, blur=0)
-        rows: dict[str, Any] = {}
+        # the default lengths, relative to the image, in pixels as the backends take them
+        params = SSAOParams(method=method, samples=samples, blur=0).in_pixels(
+            image.shape[1], image.shape[0])
+        rows: dict[str, Any] = {"radius_px": float(params.radius),
+                                "height_scale_px": float(params.height_scale)}
         results = {}
         for label, b, reps in (("opencl", backend, repeats), ("numpy", reference, ref_repeats)):
             scene = device_scene(b, image, params)
@@ -146,7 +149,7 @@ def ssao_rows(backend: Any, reference: Any, image: np.ndarray, samples: int, rep
 def stage_rows(backend: Any, image: np.ndarray, repeats: int, warmup: int) -> dict[str, Any]:
     """Every other stage on device arrays, milliseconds."""
     impl = backend.impl
-    params = SSAOParams()
+    params = SSAOParams().in_pixels(image.shape[1], image.shape[0])  # relative → pixels
     scene = device_scene(backend, image, params)
     dev = scene.image
     lstar, ab = impl.lab(dev, linear=False, lstar_only=False)
@@ -199,7 +202,6 @@ def main(argv: list[str] | None = None) -> int:
     ref = lstar_reference(image)
     result: dict[str, Any] = {
         "benchmark": "opencl",
-        "machine": machine(),
         "backend": {**backend_info(backend), "vector_width": backend.impl.vector_width,
                     "platform_version": backend.impl.platform_version,
                     "fast_math": backend.impl.fast_math},
@@ -207,8 +209,8 @@ def main(argv: list[str] | None = None) -> int:
         "size": [args.width, args.height],
         "samples": args.samples,
         "clock": "host (perf_counter around the call, device synchronised)",
-        "load_average_before": list(os.getloadavg()),
     }
+    load_start = load_average()
     result["lstar"] = lstar_rows(backend, image, ref, args.repeats, 3)
     lst = result["lstar"]
     log("L*: " + ", ".join(f"{k} {v['median_ms']:.2f} ms" for k, v in lst.items()
@@ -218,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     result["stages"] = stage_rows(backend, image, args.repeats, 3)
     for stage, row in result["stages"].items():
         log(f"{stage}: {row['median_ms']:.2f} ms")
-    result["load_average_after"] = list(os.getloadavg())
+    result["machine"] = machine(load_start)  # the load at the start and at the end
     out = args.out or RESULTS / f"opencl_{_slug(backend.name)}.json"
     write_json(out, result)
     log(f"wrote {out}")

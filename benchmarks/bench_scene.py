@@ -32,7 +32,7 @@ import numpy as np
 
 import furao
 from furao import PhongComposite, SSAOParams, backends
-from furao.bench.meta import backend_info, machine
+from furao.bench.meta import backend_info, load_average, machine
 from furao.bench.output import log, write_json
 from furao.bench.timing import Timing, measure
 from furao.io import write_png
@@ -87,6 +87,7 @@ def frame_timing(be: backends.Backend, hm: furao.HeightMap, scene: Scene, ssao: 
 
 
 def run_cpu(args: argparse.Namespace) -> dict[str, Any]:
+    load_start = load_average()
     width, height = parse_size(args.size)
     names = args.backends.split(",") if args.backends else backends.available()
     mesh = sphere_of(args.triangles)
@@ -115,7 +116,7 @@ def run_cpu(args: argparse.Namespace) -> dict[str, Any]:
             rows.append(row)
             log(f"  {label:<18} coverage {coverage:6.1%}  frame {timing.median_ms:9.1f} ms  "
                 f"(G-buffer {cast.median_ms:.1f} ms by {caster})")
-    return {"mode": "cpu", "machine": machine(), "samples": args.samples,
+    return {"mode": "cpu", "machine": machine(load_start), "samples": args.samples,
             "method": args.method, "rows": rows, "quarter": quarter_ratios(rows),
             "backends": [backend_info(backends.get(n)) for n in names]}
 
@@ -233,6 +234,7 @@ def check_small(be: backends.Backend, hm: furao.HeightMap, mesh: furao.scene.Mes
 def run_gpu(args: argparse.Namespace) -> dict[str, Any]:
     import warp as wp
 
+    load_start = load_average()
     width, height = parse_size(args.size)
     be = backends.get(args.backend or "warp:cuda:0")
     if not be.name.startswith("warp:"):
@@ -279,8 +281,8 @@ def run_gpu(args: argparse.Namespace) -> dict[str, Any]:
             g = f"{graph_t.median_ms:.3f}" if graph_t is not None else f"n/a ({why})"
             log(f"  {label:<18} {coverage:6.1%}  launches {bare.median_ms:.3f} ms, graph {g}"
                 f" ms, pipeline {pipeline.median_ms:.3f} ms ({bare.clock})")
-    return {"mode": "gpu", "machine": machine(), "backend": backend_info(be), "rows": rows,
-            "quarter": quarter_ratios(rows), "checks": checks,
+    return {"mode": "gpu", "machine": machine(load_start), "backend": backend_info(be),
+            "rows": rows, "quarter": quarter_ratios(rows), "checks": checks,
             "target": "full mesh frame <= 1 ms (Full HD, N = 64, 100k triangles)"}
 
 

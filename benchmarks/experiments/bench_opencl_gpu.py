@@ -40,7 +40,7 @@ import numpy as np
 
 from furao import SSAOParams, backends
 from furao.bench.common import EDGE, FULL_HD, device_scene, fur_image
-from furao.bench.meta import backend_info, machine
+from furao.bench.meta import backend_info, load_average, machine
 from furao.bench.output import log, write_json
 from furao.bench.table import lstar_reference
 from furao.bench.timing import GRAPH_CALLS, measure_stage, queue_span
@@ -237,6 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     name = args.device if args.device.startswith("opencl") else f"opencl:{args.device}"
+    load_start = load_average()
     ocl = backends.get(name, "float32")
     peer = backends.get(args.peer, "float32")
     log(f"{ocl!r} beside {peer!r}")
@@ -245,7 +246,7 @@ def main(argv: list[str] | None = None) -> int:
     image = np.ascontiguousarray(fur_image(w, h)[0][..., :3])
     result: dict[str, Any] = {
         "benchmark": "opencl_gpu",
-        "machine": machine(),
+        "machine": machine(load_start),
         "backend": backend_info(ocl),
         "peer": backend_info(peer),
         "size": [w, h],

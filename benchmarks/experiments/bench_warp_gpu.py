@@ -15,7 +15,6 @@ Writes ``warp_<card>.json`` into ``--out`` and prints a table.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import re
 import statistics
@@ -36,6 +35,8 @@ from furao import Camera, PhongComposite, SSAOParams
 from furao.backends import WarpOptions, get
 from furao.backends.base import z0_for
 from furao.backends.warp import WarpBackend
+from furao.bench.meta import load_average, machine
+from furao.bench.output import write_json
 from furao.samples import fur
 from furao.sampling import gaussian_weights, samples_for
 
@@ -187,6 +188,7 @@ def main() -> int:
     W, H = (int(v) for v in args.size.lower().split("x"))
 
     t_start = time.time()
+    load_start = load_average()
     backend = get(args.device)
     impl = backend.impl
     assert isinstance(impl, WarpBackend)
@@ -426,13 +428,14 @@ def main() -> int:
 
         record(f"frame_{tag}", time_graph(dev, frame, SETS, args.reps, args.replays), 0.25)
     results["wall_s"] = time.time() - t_start
+    results["machine"] = machine(load_start)
     results["all_checks_ok"] = all(c["ok"] for c in checks.values())
     card = "cpu" if not dev.is_cuda else impl.wp_device.name.replace(" ", "_").replace("/", "_")
     if (W, H) != (1920, 1080):
         card += f"_{W}x{H}"
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / f"warp_{card}.json"
-    path.write_text(json.dumps(results, indent=2) + "\n")
+    write_json(path, results)
     print(f"\n{'stage':<30}{'median ms':>12}{'target':>10}")
     for name, t in stages.items():
         target = f"{t['target_ms']:.3f}" if "target_ms" in t else ""
