@@ -21,6 +21,7 @@ import os
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +34,7 @@ from furao.bench.meta import backend_info, load_average, machine
 from furao.bench.output import log, write_json
 from furao.bench.table import lstar_reference
 from furao.bench.timing import measure
-from furao.params import Camera
+from furao.params import PAPER_PRESET, Camera
 from furao.sampling import gaussian_weights, samples_for
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -110,9 +111,8 @@ def ssao_rows(backend: Any, reference: Any, image: np.ndarray, samples: int, rep
     """Both estimators at ``samples`` on the built-in fur's texture view, ours vs NumPy."""
     out: dict[str, Any] = {}
     for method in ("hemisphere", "sao"):
-        # the default lengths, relative to the image, in pixels as the backends take them
-        params = SSAOParams(method=method, samples=samples, blur=0).in_pixels(
-            image.shape[1], image.shape[0])
+        # the paper's lengths (R = 12 px, height scale 24 px), as the stage table times them
+        params = replace(PAPER_PRESET, method=method, samples=samples, blur=0)
         rows: dict[str, Any] = {"radius_px": float(params.radius),
                                 "height_scale_px": float(params.height_scale)}
         results = {}
@@ -149,7 +149,7 @@ def ssao_rows(backend: Any, reference: Any, image: np.ndarray, samples: int, rep
 def stage_rows(backend: Any, image: np.ndarray, repeats: int, warmup: int) -> dict[str, Any]:
     """Every other stage on device arrays, milliseconds."""
     impl = backend.impl
-    params = SSAOParams().in_pixels(image.shape[1], image.shape[0])  # relative → pixels
+    params = PAPER_PRESET
     scene = device_scene(backend, image, params)
     dev = scene.image
     lstar, ab = impl.lab(dev, linear=False, lstar_only=False)

@@ -32,19 +32,20 @@ import itertools
 import statistics
 import sys
 from collections.abc import Callable
+from dataclasses import replace
 from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from furao import SSAOParams, backends
+from furao import backends
 from furao.bench.common import EDGE, FULL_HD, device_scene, fur_image
 from furao.bench.meta import backend_info, load_average, machine
 from furao.bench.output import log, write_json
 from furao.bench.table import lstar_reference
 from furao.bench.timing import GRAPH_CALLS, measure_stage, queue_span
-from furao.params import Camera
+from furao.params import PAPER_PRESET, Camera
 from furao.sampling import samples_for
 
 LAB_GROUPS = (1, 2, 4, 0)
@@ -206,7 +207,8 @@ def ssao_rows(ocl: Any, peer: Any, image: np.ndarray, samples: int,
     out: dict[str, Any] = {}
     cam = Camera.orthographic()
     for method in ("hemisphere", "sao"):
-        params = SSAOParams(method=method, samples=samples, blur=0)
+        # the paper's lengths (R = 12 px, height scale 24 px), as the stage table times them
+        params = replace(PAPER_PRESET, method=method, samples=samples, blur=0)
         sset = samples_for(params)
         ps = device_scene(peer, image, params)
         peer_run = partial(peer.impl.ssao, ps.depth, ps.normals, None, cam, params, sset, EDGE)

@@ -21,6 +21,7 @@ import statistics
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +38,7 @@ from furao.backends.base import z0_for
 from furao.backends.warp import WarpBackend
 from furao.bench.meta import load_average, machine
 from furao.bench.output import write_json
+from furao.params import PAPER_PRESET
 from furao.samples import fur
 from furao.sampling import gaussian_weights, samples_for
 
@@ -243,7 +245,8 @@ def main() -> int:
 
     # -- texture-space stages and the surface -------------------------------------------------
     print("texture stages", flush=True)
-    sigma, scale, edge = 2.0, SSAOParams().height_scale, args.edge
+    # the paper's frame (R = 12 px, height scale 24 px), as the stage table times it
+    sigma, scale, edge = 2.0, PAPER_PRESET.height_scale, args.edge
     taps = impl.tap_array(gaussian_weights(sigma))
     bufs = []
     for i in range(SETS):
@@ -260,7 +263,7 @@ def main() -> int:
             "ao_dn": wp.empty((H, W), dtype=float, device=dev),
             "rgb": wp.empty((H, W, 3), dtype=float, device=dev),
         })
-    params = SSAOParams()
+    params = PAPER_PRESET
     phong = PhongComposite()
     camera = Camera.orthographic()
     apron = impl.tiled_apron(camera, params)
@@ -337,7 +340,7 @@ def main() -> int:
     depth_host = b0["depth"].numpy().astype(np.float64)
     normals_host = b0["normals"].numpy().astype(np.float64)
     for method in ("hemisphere", "sao"):
-        p = SSAOParams(method=method, blur=0)
+        p = replace(PAPER_PRESET, method=method, blur=0)
         samples = samples_for(p)
         # v3 (the "classes" backend variant): the class-deinterleaved SAO kernel and the
         # two-pixel hemisphere kernel ("fast2"); v4 ("quad"): the tile of bilinear terms;
