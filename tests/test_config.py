@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import imageio.v3 as iio
+import numpy as np
 import pytest
 
 from furao import SSAOParams
@@ -44,11 +46,27 @@ def test_cli_preset_then_explicit_flags(tmp_path: Path) -> None:
     assert main(["render", "-o", str(tmp_path / "o"), *FAST, "--preset", "draft",
                  "--save-config", str(saved)]) == 0
     options = _saved(saved)
-    assert (options["preset"], options["method"], options["slices"], options["steps"],
-            options["blur"]) == ("draft", "horizon", 2, 8, 0)
+    # the preset's own values are its name's: editing the preset line changes them
+    assert options["preset"] == "draft"
+    assert not {"method", "slices", "steps", "blur"} & set(options)
     assert main(["render", "-o", str(tmp_path / "o"), *FAST, "--preset", "draft",
                  "--steps", "4", "--save-config", str(saved)]) == 0
-    assert _saved(saved)["steps"] == 4 and _saved(saved)["method"] == "horizon"
+    options = _saved(saved)
+    assert options["steps"] == 4 and "method" not in options  # only what differs is kept
+
+
+def test_editing_a_saved_configs_preset_changes_the_run(tmp_path: Path) -> None:
+    saved, again = tmp_path / "run.toml", tmp_path / "again.toml"
+    assert main(["render", "-o", str(tmp_path / "a"), *FAST, "--preset", "draft",
+                 "--save-config", str(saved)]) == 0
+    saved.write_text(saved.read_text().replace('preset = "draft"', 'preset = "quality"'))
+    assert main(["render", "--config", str(saved), "-o", str(tmp_path / "b"),
+                 "--save-config", str(again)]) == 0
+    assert _saved(again)["preset"] == "quality"
+    # the quality preset's slices and steps, not the draft's, made the AO
+    a = iio.imread(tmp_path / "a" / "ao.png")
+    b = iio.imread(tmp_path / "b" / "ao.png")
+    assert a.shape == b.shape and np.any(a != b)
 
 
 def test_config_is_read_flags_override_it_and_a_saved_run_replays(tmp_path: Path) -> None:
@@ -60,7 +78,8 @@ def test_config_is_read_flags_override_it_and_a_saved_run_replays(tmp_path: Path
                  "--no-progress", "--config", str(config), "--radius", "6",
                  "--save-config", str(saved)]) == 0
     options = _saved(saved)
-    assert options["method"] == "horizon" and options["steps"] == 16  # from the preset
+    assert "method" not in options and "steps" not in options  # the preset's, by its name
+    assert options["preset"] == "quality"
     assert options["slices"] == 3 and options["height-scale"] == 10.0  # the file's keys
     assert options["radius"] == 6.0  # the flag
     assert options["outputs"] == ["ao", "height"]

@@ -147,7 +147,8 @@ def reparse(parser: argparse.ArgumentParser, command: argparse.ArgumentParser,
 def effective_options(command: argparse.ArgumentParser,
                       args: argparse.Namespace) -> dict[str, Any]:
     """Every option of a parsed run as TOML-ready values (None left out), keyed as in a
-    config file."""
+    config file. With a ``preset``, the values it sets are left out where the run kept
+    them, so that editing the file's ``preset`` line changes them (different values stay)."""
     options: dict[str, Any] = {}
     for dest in _actions(command):
         value = getattr(args, dest, None)
@@ -158,6 +159,11 @@ def effective_options(command: argparse.ArgumentParser,
         elif isinstance(value, Length):  # "4.6875%", read back by the option's parser
             value = str(value)
         options[dest.replace("_", "-")] = value
+    if options.get("preset") is not None:
+        for dest, value in preset_fields(options["preset"]).items():
+            key = dest.replace("_", "-")
+            if options.get(key) == value:
+                del options[key]
     return options
 
 
