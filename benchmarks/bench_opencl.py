@@ -193,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="result file (default: benchmarks/results/opencl_<device>.json)")
     args = p.parse_args(argv)
 
+    load_start = load_average()
     name = args.device if args.device.startswith("opencl") else f"opencl:{args.device}"
     backend = backends.get(name, "float32")
     reference = backends.get("numpy", "float32")
@@ -210,7 +211,6 @@ def main(argv: list[str] | None = None) -> int:
         "samples": args.samples,
         "clock": "host (perf_counter around the call, device synchronised)",
     }
-    load_start = load_average()
     result["lstar"] = lstar_rows(backend, image, ref, args.repeats, 3)
     lst = result["lstar"]
     log("L*: " + ", ".join(f"{k} {v['median_ms']:.2f} ms" for k, v in lst.items()

@@ -455,6 +455,8 @@ def test_quick_table(tmp_path: Path) -> None:
             "frame_cold"} <= set(rows)
     assert all(r["median_ms"] > 0 for r in rows.values())
     assert rows["lstar"]["max_abs_dlstar"] <= 1e-3
+    # NumPy has no device clock: its rows say so instead of reporting a time
+    assert all(r["device_ms"] is None and r["device_clock"] == "none" for r in rows.values())
     assert rows["ssao_hemisphere"]["ratio_vs_paper"] == pytest.approx(
         rows["ssao_hemisphere"]["median_ms"] / 3.6266)
     peers = {p["peer"].split()[0]: p for p in data["peers"]}

@@ -248,7 +248,6 @@ def main(argv: list[str] | None = None) -> int:
     image = np.ascontiguousarray(fur_image(w, h)[0][..., :3])
     result: dict[str, Any] = {
         "benchmark": "opencl_gpu",
-        "machine": machine(load_start),
         "backend": backend_info(ocl),
         "peer": backend_info(peer),
         "size": [w, h],
@@ -271,6 +270,7 @@ def main(argv: list[str] | None = None) -> int:
                 f" ms, back to back {row.get('device_span_ms') or float('nan'):.4f} ms"
                 f"{extra} {','.join(row.get('kernels', []))}")
     out = args.out / f"opencl_gpu_{_slug(ocl.name)}.json"
+    result["machine"] = machine(load_start)  # the load at the start and at the end
     write_json(out, result)
     log(f"wrote {out}")
     return 0

@@ -147,8 +147,9 @@ def reparse(parser: argparse.ArgumentParser, command: argparse.ArgumentParser,
 def effective_options(command: argparse.ArgumentParser,
                       args: argparse.Namespace) -> dict[str, Any]:
     """Every option of a parsed run as TOML-ready values (None left out), keyed as in a
-    config file. With a ``preset``, the values it sets are left out where the run kept
-    them, so that editing the file's ``preset`` line changes them (different values stay)."""
+    config file. With a ``preset``, every value equal to the preset's is left out (given by
+    a flag or not), so that editing the file's ``preset`` line changes them; values that
+    differ stay."""
     options: dict[str, Any] = {}
     for dest in _actions(command):
         value = getattr(args, dest, None)
