@@ -345,10 +345,12 @@ def bake_one(source: str | None, settings: BakeSettings, outdir: str,
             bits = settings.bits or max(_bits(settings, m, deep) for m in pack.maps)
             files[names[pack.filename]] = _writer(pack_channels(pack, maps), bits,
                                                   map_format(pack.filename))
-        record = json.dumps({"furao": "bake record", "settings": settings_digest(settings)})
-        files[record_name(settings, _stem(source))] = _text_writer(record)
+        record = record_name(settings, _stem(source))
+        files[record] = _text_writer(json.dumps({"furao": "bake record",
+                                                 "settings": settings_digest(settings)}))
         written = write_output_set(outdir, files)
-        outcome.files = [str(p) for p in written[:-1]]  # the maps, not the record
+        outcome.files = [str(p) for p in written  # the maps, not the record
+                         if p.name != Path(record).name]
         outcome.report = _summary(hm, result, settings)
     except Exception as exc:  # noqa: BLE001 - one image's failure is data for the batch
         if not catch:

@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .validation import FuraoError, as_image
+from .params import check_real
+from .validation import as_image
 
 
 def _seam_weight(n: int, feather: float) -> np.ndarray:
@@ -47,10 +48,7 @@ def make_tileable(image: np.ndarray, feather: float = 0.5) -> np.ndarray:
     ``feather`` in (0, 1]: the blend band on each side of a seam as a fraction of half the
     tile (1 blends the whole image, 0.5 a quarter tile on each side). Keeps the dtype.
     """
-    if (isinstance(feather, bool) or not isinstance(feather, (int, float, np.integer, np.floating))
-            or not 0.0 < feather <= 1.0):
-        raise FuraoError(f"make_tileable feather = {feather!r} is out of range: must be in "
-                         "(0, 1]")
+    feather = check_real("make_tileable", "feather", feather, lo=0.0, hi=1.0, lo_open=True)
     src = np.asarray(image)
     grey = src.ndim == 2
     checked = as_image(src)
