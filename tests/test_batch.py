@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from furao.batch import BakeSettings, find_images, outputs_complete, run_batch
+from furao.batch import BakeSettings, find_images, is_batch, outputs_complete, run_batch
 from furao.cli import main
 from furao.io import read_image, write_map, write_png
 from furao.params import SSAOParams
@@ -59,6 +59,61 @@ def test_batch_renders_every_image_and_lists_the_failure(
                                  "panel"))
         assert read_image(out / image.stem / "ao.png").shape == read_image(image).shape[:2]
     assert not (out / "broken").exists()
+
+
+def test_a_file_is_itself_whatever_its_name(tmp_path: Path) -> None:
+    (image,) = _images(tmp_path / "in", 1)
+    for name in ("fur [2].png", "star*.png", "q?.png"):
+        named = image.with_name(name)
+        named.write_bytes(image.read_bytes())
+        assert find_images(str(named)) == [named]  # one string is one pattern
+        assert not is_batch([str(named)])
+        out = tmp_path / f"out-{name}"
+        assert main(["render", str(named), "-o", str(out), *FAST, "--outputs", "ao"]) == 0
+        assert (out / "ao.png").is_file()  # one image: its maps in the folder itself
+
+
+def test_globs_take_image_files_only(tmp_path: Path) -> None:
+    images = _images(tmp_path / "in", 2)
+    (tmp_path / "in" / "notes.txt").write_text("not an image")
+    assert find_images([str(tmp_path / "in" / "*")]) == images
+    (tmp_path / "txt").mkdir()
+    (tmp_path / "txt" / "notes.txt").write_text("not an image")
+    with pytest.raises(FuraoError, match="no image file matches"):
+        find_images([str(tmp_path / "txt" / "*")])
+
+
+def test_run_batch_lists_an_unreadable_input_and_checks_its_folder(tmp_path: Path) -> None:
+    (image,) = _images(tmp_path / "in", 1)
+    settings = BakeSettings(backend="numpy", maps="ao", ssao=SSAOParams(samples=4))
+    assert settings.maps == ("ao",)
+    report = run_batch([str(image), str(tmp_path / "missing.png")], settings,
+                       tmp_path / "out", progress=False)
+    assert [o.source for o in report.done] == [str(image)]
+    assert len(report.failed) == 1 and "image file not found" in report.failed[0].error
+    (tmp_path / "file").write_text("")
+    with pytest.raises(FuraoError, match="exists and is not a folder"):
+        run_batch([str(image)], settings, tmp_path / "file", progress=False)
+
+
+@pytest.mark.parametrize(("options", "message"), [
+    ({"blur_sigma": -1.0}, "HeightMap.blur_sigma = -1.0 is out of range"),
+    ({"illumination_sigma": 0.0}, "illumination_sigma"),
+    ({"deshade": "median"}, "deshade"),
+    ({"backend": "bogus"}, "unknown backend 'bogus'"),
+    ({"precision": "float16"}, "BakeSettings.precision"),
+])
+def test_bake_settings_check_the_texture_options_and_backend(options, message) -> None:
+    with pytest.raises((FuraoError, ValueError), match=message):
+        BakeSettings(**options)
+
+
+def test_an_image_named_like_the_project_bakes(tmp_path: Path) -> None:
+    (image,) = _images(tmp_path / "in", 1)
+    image = image.rename(image.with_name("furao_cat.png"))
+    out = tmp_path / "out"
+    assert main(["render", str(tmp_path / "in"), "-o", str(out), *FAST, "--outputs", "ao"]) == 0
+    assert read_image(out / "furao_cat" / "ao.png").shape == read_image(image).shape[:2]
 
 
 def test_name_template_and_outputs_selection(tmp_path: Path) -> None:

@@ -601,9 +601,11 @@ def test_queue_span_times_back_to_back_kernels_behind_a_held_queue(pocl_impl: An
         call()
     events[-1].wait()
     kernel_s = min(e.profile.end - e.profile.start for e in events) * 1e-9
-    span = queue_span(call, impl=impl, calls=4, replays=3, call_s=5e-3)
-    assert span.clock == "opencl-queue-span" and len(span.samples_s) == 3
-    assert span.extra == {"device_span_calls": 4, "device_span_held": 1.0}
+    # a hold of 0.4 s outlasts enqueueing four calls however loaded the machine; a replay
+    # enqueued past its hold is dropped (and counted), never timed
+    span = queue_span(call, impl=impl, calls=4, replays=3, call_s=5e-2)
+    assert span.clock == "opencl-queue-span" and 1 <= len(span.samples_s) <= 3
+    assert span.extra == {"device_span_calls": 4, "device_span_held": len(span.samples_s) / 3}
     assert min(span.samples_s) >= kernel_s * len(events) * 0.5
     assert max(span.samples_s) < 0.5
 

@@ -60,8 +60,16 @@ def test_render_a_file_with_alpha(tmp_path: Path) -> None:
         (["render", "--cluster", "foo"], "--cluster foo: cannot reach a Dask scheduler"),
         (["render", "--comb", "abc"], "bad comb stroke 'abc': point 'abc' is not X,Y"),
         (["render", "{tmp}/empty.png"], "the file is empty"),
-        (["render", "{tmp}/missing.png", "--save-config", "{tmp}/saved.toml"],
-         "image file not found"),
+        (["render", "--illumination-sigma", "0"], "illumination_sigma"),
+        (["render", "--direction-sigma", "-1"], "sigma"),
+        (["render", "--comb", "10,10"], "a single-point stroke needs an angle"),
+        (["render", "--cavity-scale", "0"], "cavity scale = 0.0 is out of range"),
+        (["render", "--name", "{bogus}", "--outputs", "ao"], "is not a valid template"),
+        (["render", "--pack", "orm.png=R:foo"], "foo"),
+        (["render", "--jobs", "0"], "jobs = 0 is out of range"),
+        (["render", "--backend", "warp:cpu", "--precision", "float64"], "float64"),
+        (["render", "{tmp}/folder", "--sigma", "-1"], "blur_sigma = -1.0"),
+        (["render", "{tmp}/folder", "--backend", "bogus"], "unknown backend 'bogus'"),
     ],
 )
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path,
@@ -69,8 +77,10 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path,
                                                   args: list[str], message: str) -> None:
     (tmp_path / "corrupt.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
     (tmp_path / "empty.png").write_bytes(b"")
+    _images_in(tmp_path / "folder")
     outdir = tmp_path / "out"
     argv = [a.replace("{tmp}", str(tmp_path)) for a in args] + ["-o", str(outdir)]
+    argv += ["--save-config", str(tmp_path / "saved.toml")]
     if not any(a.startswith("{tmp}") for a in args):  # --size is the built-in fur's
         argv += ["--size", "16"]
     assert main(argv) == 2
@@ -78,6 +88,12 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path,
     assert err.startswith("furao: error: ") and message in err
     assert err.count("\n") == 1 and "Traceback" not in err
     assert not outdir.exists() and not (tmp_path / "saved.toml").exists()
+
+
+def _images_in(folder: Path) -> None:
+    folder.mkdir()
+    for k in range(2):
+        write_png(folder / f"p{k}.png", np.full((8, 8, 3), 40 * k, np.uint8))
 
 
 def test_debug_shows_traceback(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -89,6 +105,17 @@ def test_backends_lists_numpy(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["backends"]) == 0
     out = capsys.readouterr().out
     assert "numpy" in out and "available" in out and "default:" in out
+    # the usable ones fastest first: the first listed is the default
+    first = out.splitlines()[0].split()[0]
+    assert out.splitlines()[-1] == f"default: {first}"
+
+
+def test_backends_shows_an_unknown_default_as_none(capsys: pytest.CaptureFixture[str],
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("FURAO_BACKEND", "bogus")
+    assert main(["backends"]) == 0
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert last.startswith("default: none (unknown backend 'bogus' (from FURAO_BACKEND)")
 
 
 def test_a_value_with_a_leading_minus_is_read_as_a_value(tmp_path: Path) -> None:

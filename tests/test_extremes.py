@@ -331,6 +331,21 @@ def test_radius_far_below_a_pixel_is_open(backend: Backend, method: str, radius:
         )
 
 
+@pytest.mark.parametrize("method", ["hemisphere", "horizon"])
+@pytest.mark.parametrize("radius", [1e-300, 1e-40, 1e-36])
+def test_radius_below_float32_without_bias_agrees(backend: Backend, reference: Backend,
+                                                   method: str, radius: float) -> None:
+    # bias 0: every sample sits on its own pixel's depth, a tie every backend must break as
+    # the reference does; 1e-300 is 0 in float32 (no 0/0 in the range weight). SAO is left
+    # out: its float32 conditioning grows as 1/R², so SPEC leaves it no tolerance here.
+    depth, normals, _ = fur_surface((12, 16), s=6.0)
+    params = SSAOParams(method=method, samples=8, radius=radius, bias=0.0, blur=0)
+    got = backend.ssao(depth, normals, params)
+    check_ao(got, None)
+    assert_ao_agrees(backend, reference, got, depth, normals, params, Camera.orthographic(),
+                     None, "clamp")
+
+
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("samples", [1, 2, 1024])
 def test_samples_1_and_1024(backend: Backend, reference: Backend, method: str,

@@ -157,6 +157,23 @@ def test_alpha_holes_do_not_touch_their_neighbours(backend: Backend) -> None:
     assert height[fur].max() == pytest.approx(1.0, abs=1e-6)
 
 
+@pytest.mark.parametrize("method", ["horizon", "hemisphere", "sao"])
+def test_holes_never_occlude_whatever_the_height_range(backend: Backend, method: str) -> None:
+    # linear HDR light with invert: h = 1 − L*/100 ≈ −23, far outside [0, 1], and the fur
+    # lies far behind a hole depth made for heights in [0, 1]; a flat plane must stay open
+    image = np.full((24, 24, 4), 1e4, np.float32)
+    image[..., 3] = 1.0
+    image[9:15, 9:15, 3] = 0.0
+    fur = image[..., 3] > 0
+    for invert in (True, False):
+        hm = HeightMap.from_array(image, linear=True, invert=invert)
+        params = SSAOParams(method=method, samples=16, slices=4, steps=4, radius=4.0,
+                            height_scale=4.0, blur=0)
+        out = render(hm, params, outputs=("height", "ao"), backend=backend).outputs
+        assert (out["height"][fur].min() < -20.0) == invert
+        np.testing.assert_array_equal(out["ao"], 1.0, err_msg=f"invert={invert}")
+
+
 # -- pixel limit and memory guard ------------------------------------------------------------
 
 
@@ -296,6 +313,18 @@ def test_a_writers_own_error_names_the_file_and_keeps_the_previous_set(tmp_path:
         assert _contents(tmp_path) == before
 
 
+def test_a_sub_folder_blocked_by_a_file_is_refused_before_any_rename(tmp_path: Path) -> None:
+    io.write_output_set(tmp_path, _writers("old"))
+    (tmp_path / "maps").write_text("a file where the set wants a folder")
+    before = _contents(tmp_path)
+    with pytest.raises(FuraoError) as exc:
+        io.write_output_set(tmp_path, {**_writers("new"), "maps/d.txt": _text("new")})
+    msg = one_line(exc)
+    assert "cannot write maps/d.txt" in msg and "maps is there and is not a folder" in msg
+    assert _contents(tmp_path) == before  # the old set, every file
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(io.SET_PREFIX)] == []
+
+
 def test_a_set_replaces_the_files_its_patterns_name(tmp_path: Path) -> None:
     io.write_output_set(tmp_path, {f"frames/f_{k}.txt": _text("long") for k in range(4)})
     (tmp_path / "frames" / "notes.txt").write_text("kept")
@@ -368,6 +397,10 @@ def test_output_set_keys_are_checked(tmp_path: Path) -> None:
             io.write_output_set(tmp_path, files)  # type: ignore[arg-type]
     with pytest.raises(FuraoError, match="wrote no file"):
         io.write_output_set(tmp_path, {"x.png": lambda p: None})
+    # only the set folders' own prefix is reserved: a file named like the project is fine
+    io.write_output_set(tmp_path, {".furao_cat.bake.json": _text("{}"),
+                                   "furao_cat/.furao_cat.json": _text("{}")})
+    assert (tmp_path / "furao_cat" / ".furao_cat.json").read_text() == "{}"
 
 
 # -- whole output sets: real processes killed or paused in the write phase -------------------

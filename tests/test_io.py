@@ -46,6 +46,55 @@ def test_float_is_quantised_with_rounding(tmp_path: Path) -> None:
     np.testing.assert_array_equal(read_image(path), [[0, 32768, 65535, 65535]])
 
 
+def test_integer_images_are_taken_as_their_full_range(tmp_path: Path) -> None:
+    ramp16 = np.array([[0, 257, 32768, 65535]], dtype=np.uint16)
+    ramp8 = np.array([[0, 1, 128, 255]], dtype=np.uint8)
+    # 16 → 8 bits: v / 257 rounded; 8 → 16 bits: v · 257 (full range to full range)
+    np.testing.assert_array_equal(read_image(write_png(tmp_path / "a.png", ramp16)),
+                                  [[0, 1, 128, 255]])
+    np.testing.assert_array_equal(read_image(write_png(tmp_path / "b.png", ramp8, bits=16)),
+                                  [[0, 257, 32896, 65535]])
+    np.testing.assert_array_equal(read_image(write_png(tmp_path / "c.png", ramp16, bits=16)),
+                                  ramp16)
+    for dtype in (np.int32, np.int64, np.uint32, np.bool_):
+        with pytest.raises(furao.FuraoError, match="integer images must be uint8 or uint16"):
+            write_png(tmp_path / "d.png", np.zeros((2, 2), dtype=dtype))
+    assert not (tmp_path / "d.png").exists()
+
+
+def test_float_maps_take_integer_images_as_their_full_range(tmp_path: Path) -> None:
+    ramp16 = np.array([[0, 32768, 65535]], dtype=np.uint16)
+    for suffix in (".exr", ".tif"):
+        back = read_image(write_map(tmp_path / f"r{suffix}", ramp16))
+        np.testing.assert_allclose(back, [[0.0, 32768 / 65535, 1.0]], rtol=0, atol=1e-7)
+
+
+def test_a_16_bit_png_is_read_and_closed(tmp_path: Path) -> None:
+    import gc
+    import warnings
+
+    path = write_png(tmp_path / "p16.png", np.linspace(0, 1, 36).reshape(3, 4, 3), bits=16)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ResourceWarning)
+        data = read_image(path)
+        gc.collect()  # an unclosed reader warns when it is collected
+    assert [w for w in caught if issubclass(w.category, ResourceWarning)] == []
+    assert data.dtype == np.uint16 and data.shape[:2] == (3, 4)
+
+
+def test_a_file_that_cannot_be_written_is_named_not_its_temporary(tmp_path: Path) -> None:
+    from furao.io import write_bytes
+
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(furao.FuraoError, match=r"cannot write .*folder: it is a folder"):
+        write_bytes(tmp_path / "folder", b"x")
+    (tmp_path / "file").write_text("")
+    with pytest.raises(furao.FuraoError) as exc:
+        write_png(tmp_path / "file" / "x.png", np.zeros((2, 2)))
+    assert f"cannot write {tmp_path / 'file' / 'x.png'}:" in str(exc.value)
+    assert ".part" not in str(exc.value)
+
+
 def test_jpeg_and_palette(tmp_path: Path, rng: np.random.Generator) -> None:
     rgb = rng.integers(0, 256, (16, 16, 3), dtype=np.uint8)
     Image.fromarray(rgb).save(tmp_path / "a.jpg", quality=95)

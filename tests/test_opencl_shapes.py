@@ -468,6 +468,8 @@ def test_ssao_choice_says_why(found) -> None:
     params = SSAOParams(radius=12.0, samples=16, method="hemisphere")
     ortho = Camera.orthographic()
     cpu = ob.OpenCLBackend(found, "float32", kernel_shape="cpu")
+    assert cpu.explain_ssao(None, params, "clamp", False, (64, 64)) == \
+        cpu.explain_ssao(ortho, params, "clamp", False, (64, 64))  # None: the texture view
     assert cpu.explain_ssao(ortho, params, "clamp", False, (64, 64)).startswith(
         "global kernel (hemisphere): CPU shape")
     gpu = _gpu_backend(found)[0].impl

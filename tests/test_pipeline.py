@@ -85,6 +85,21 @@ def test_out_of_range_srgb_floats_are_clipped_with_a_count() -> None:
     assert render(hdr, outputs=("height",), backend="numpy").height[0, 0] > 1.0
 
 
+def test_outputs_are_the_callers_own_arrays(backend) -> None:
+    # changing a returned map must not change the texture's kept results (a host backend's
+    # device arrays are NumPy arrays: the outputs must be copies of them)
+    hm = HeightMap.from_sample(24, 1)
+    params = furao.SSAOParams(samples=8, radius=3.0, height_scale=6.0)
+    first = render(hm, params, outputs=("height", "lstar", "albedo", "ao"), backend=backend)
+    expected = {name: value.copy() for name, value in first.outputs.items()}
+    for value in first.outputs.values():
+        value[...] = 0.0
+    again = render(hm, params, outputs=("height", "lstar", "albedo", "ao"), backend=backend)
+    assert "height" not in {s.name for s in again.plan.stages if s.runs}  # kept, not rerun
+    for name, value in again.outputs.items():
+        np.testing.assert_array_equal(value, expected[name], err_msg=name)
+
+
 def test_unknown_outputs_and_backends() -> None:
     hm = HeightMap.from_sample(16)
     with pytest.raises(furao.FuraoError, match="unknown output"):
@@ -93,6 +108,14 @@ def test_unknown_outputs_and_backends() -> None:
         render(hm, outputs=(), backend="numpy")
     with pytest.raises(furao.FuraoError, match="unknown backend 'vulkan'"):
         render(hm, outputs=("height",), backend="vulkan")
+
+
+def test_a_screen_dict_of_another_texture_size_is_refused() -> None:
+    screen: dict = {}
+    render(HeightMap.from_sample(24), outputs="composite", backend="numpy", screen=screen)
+    with pytest.raises(furao.FuraoError, match="screen holds the surface of a 24×24 frame, "
+                       "not of this 16×16 texture"):
+        render(HeightMap.from_sample(16), outputs="composite", backend="numpy", screen=screen)
 
 
 @pytest.mark.parametrize(("kwargs", "message"), [

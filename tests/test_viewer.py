@@ -53,6 +53,9 @@ def test_view_options_set_the_first_frame_and_size_is_the_built_in_furs(tmp_path
     args = build_parser().parse_args(["view", str(photo), "--size", "64", "--no-browser"])
     with pytest.raises(furao.FuraoError, match="--size sets the built-in fur's size"):
         build_config(args)
+    # Save writes into -o: a file there is refused at start, not at the first save
+    with pytest.raises(furao.FuraoError, match="exists and is not a folder"):
+        _config(photo)
 
 
 def _ran(result) -> set[str]:
@@ -73,6 +76,7 @@ def session() -> Iterator[tuple[LiveSession, Settings, furao.HeightMap]]:
     ({"samples": 2.5}, "SSAOParams.samples"),
     ({"light": [0, 0, 0]}, "PhongComposite.light_dir"),
     ({"sigma": -1}, "view.sigma"),
+    ({"sigma": 0.0005}, "view.sigma = 0.0005 is out of range: must be 0 or >= 0.001"),
     ({"edge": "mirror"}, "view.edge"),
     ({"pitch": 90}, "view.pitch"),
     ({"invert": 1}, "view.invert"),
@@ -148,6 +152,42 @@ def test_a_failed_frame_leaves_nothing_stale(session, monkeypatch):
     again, _ = live.result(s0, ("composite",))
     fresh = furao.render(hm, s0.ssao, s0.phong, outputs="composite", backend="numpy")
     np.testing.assert_allclose(again.composite, fresh.composite, rtol=0, atol=1e-6)
+
+
+def _holed_texture() -> furao.HeightMap:
+    """Noise with a bright left and a dark right border, holes on the left border and in the
+    middle: wrap and clamp fill the border holes from different sides."""
+    rng = np.random.default_rng(0)
+    image = np.ones((SIDE, SIDE, 4), np.float32)
+    image[..., :3] = rng.random((SIDE, SIDE, 3))
+    image[:, :3, :3], image[:, -3:, :3] = 1.0, 0.0
+    image[:, :2, 3] = 0.0
+    image[14:26, 14:26, 3] = 0.0
+    return furao.HeightMap.from_array(image, edge="clamp")
+
+
+@pytest.mark.parametrize(("changes", "stages"), [
+    ({"edge": "wrap"}, {"upload", "lab", "height", "blur", "albedo", "surface", "ssao",
+                        "composite"}),
+    ({"radius": 12.0}, {"surface", "ssao", "composite"}),
+    ({"ka": 0.2}, {"composite"}),
+])
+@pytest.mark.parametrize("method", ["horizon", "hemisphere", "sao"])
+def test_with_holes_edge_and_radius_changes_equal_fresh_renders(changes, stages, method):
+    # holes take their L* under the edge mode, and sit at a depth set from the radius
+    hm = _holed_texture()
+    live = LiveSession(hm, furao.backends.get("numpy"))
+    s0 = live.defaults(furao.SSAOParams(method=method, samples=8, radius=0.5,
+                                        height_scale=6.0))
+    live.result(s0, ("height", "composite"))
+    s1 = s0.apply(changes)
+    result, _ = live.result(s1, ("height", "ao", "composite"))
+    assert _ran(result) == stages
+    fresh = furao.render(hm.with_options(edge=s1.edge), s1.ssao, s1.phong,
+                         outputs=("height", "ao", "composite"), backend="numpy")
+    for name in ("height", "ao", "composite"):
+        np.testing.assert_allclose(result.outputs[name], fresh.outputs[name], rtol=0,
+                                   atol=1e-6, err_msg=name)
 
 
 def test_model_orbit_recasts_and_light_does_not():
@@ -274,6 +314,23 @@ def test_latest_change_wins_and_errors_keep_the_server_running(tmp_path):
         assert len(headers) + headers[-1]["dropped"] == 11
         ws.send("not json")
         assert json.loads(ws.recv(timeout=30))["type"] == "error"
+
+
+def test_a_value_only_the_render_refuses_is_dropped_and_the_next_change_renders(tmp_path):
+    # SSAOParams takes radius 1e20; render refuses the relief plus radius above 1e15
+    from websockets.sync.client import connect
+
+    with background(_config(tmp_path)) as url, connect(url.replace("http", "ws") + "ws") as ws:
+        assert json.loads(ws.recv(timeout=30))["type"] == "init"
+        first = _frames(ws, 1)[0]
+        ws.send(json.dumps({"type": "set", "id": 1, "params": {"radius": 1e20}}))
+        error = json.loads(ws.recv(timeout=60))
+        assert error["type"] == "error" and error["id"] == 1
+        assert "lower height_scale or radius" in error["message"]
+        ws.send(json.dumps({"type": "set", "id": 2, "params": {"ka": 0.3}}))
+        header = _frames(ws, 1)[0]
+        assert header["id"] == 2  # a frame, not the radius's error again
+        assert first["id"] == 0
 
 
 def test_frames_leave_in_render_order_when_encoders_finish_out_of_order(tmp_path, monkeypatch):

@@ -552,6 +552,20 @@ def test_classes_variant_power_and_intensity(wb: backends.Backend, ref: backends
     assert np.abs(got - want).max() <= 1e-3
 
 
+def test_a_screen_radius_below_a_pixel_takes_the_plain_kernel(wb: backends.Backend) -> None:
+    # taps may round onto the pixel itself: the plain kernel reads its texels (the quad blend
+    # need not give the pixel's own depth to the last bit, which a bias of 0 turns into ties)
+    for method in ("hemisphere", "sao"):
+        tiny = SSAOParams(method=method, radius=0.5, samples=16)
+        assert wb.impl.ssao_choice(Camera.orthographic(), tiny, "clamp", False,
+                                   (20, 20)).name == "plain"
+        assert "screen radius below a pixel" in wb.impl.explain_ssao(None, tiny, "clamp",
+                                                                     False, (20, 20))
+        one = SSAOParams(method=method, radius=1.0, samples=16)
+        assert wb.impl.ssao_choice(Camera.orthographic(), one, "clamp", False,
+                                   (20, 20)).name != "plain"
+
+
 def test_classes_variant_falls_back(wb: backends.Backend, ref: backends.Backend,
                                     rng: np.random.Generator) -> None:
     """More samples than the class table holds: the quad kernel; perspective: its own."""

@@ -32,7 +32,7 @@ import numpy as np
 
 from .direction import DirectionOptions
 from .heightmap import HeightMap
-from .io import map_format, write_map, write_output_set
+from .io import check_outdir, map_format, write_map, write_output_set
 from .maps import (
     CAVITY_SCALE,
     DEFAULT_BITS,
@@ -44,7 +44,7 @@ from .maps import (
     make_maps,
     pack_channels,
 )
-from .params import Edge, PhongComposite, SSAOParams
+from .params import PRECISIONS, Edge, PhongComposite, SSAOParams, check_choice
 from .validation import FuraoError
 
 if TYPE_CHECKING:
@@ -96,6 +96,8 @@ class BakeSettings:
     illumination_sigma: float = 8.0
 
     def __post_init__(self) -> None:
+        if isinstance(self.maps, str):  # one map, as render(outputs="ao") takes one output
+            object.__setattr__(self, "maps", (self.maps,))
         unknown = [m for m in self.maps if m not in MAP_NAMES]
         if unknown:
             raise FuraoError(f"unknown map(s) {', '.join(map(repr, unknown))} in outputs: "
@@ -117,6 +119,18 @@ class BakeSettings:
         except (KeyError, IndexError, ValueError) as exc:
             raise FuraoError(f"--name {self.name!r} is not a valid template ({exc}): use "
                              "{stem}, {map} and {ext}") from None
+        # the texture options, checked by HeightMap itself (on a 1-pixel probe), and the
+        # backend's name and precision, so that a bad option fails the batch, not each image
+        HeightMap(image=np.zeros((1, 1, 3), np.uint8), blur_sigma=self.blur_sigma,
+                  invert=self.invert, normalize=self.normalize, edge=self.edge or "clamp",
+                  direction_options=self.direction, deshade=self.deshade,
+                  deshade_height=self.deshade_height,
+                  illumination_sigma=self.illumination_sigma)
+        check_choice("BakeSettings", "precision", self.precision, PRECISIONS)
+        if self.backend is not None:
+            from . import backends
+
+            backends.resolve(self.backend, self.precision)
 
     @property
     def render_outputs(self) -> tuple[str, ...]:
@@ -165,34 +179,48 @@ def _has_magic(pattern: str) -> bool:
     return any(c in pattern for c in "*?[")
 
 
-def find_images(patterns: Sequence[str]) -> list[Path]:
-    """The images named by files, folders (their image files, sorted) and glob patterns, in
-    order, each once; raises naming a missing file or a pattern that matches nothing."""
+def _image_file(path: Path) -> bool:
+    return path.is_file() and path.suffix.lower() in IMAGE_SUFFIXES
+
+
+def find_images(patterns: Sequence[str | os.PathLike[str]] | str | os.PathLike[str]
+                ) -> list[Path]:
+    """The images named by files, folders (their image files, sorted) and glob patterns
+    (the image files they match, sorted), in order, each once; raises naming a missing file
+    or a pattern that matches nothing. A file that exists is that file, whatever its name
+    (``fur [2].jpg``); one string or path is one pattern."""
+    if isinstance(patterns, (str, os.PathLike)):
+        patterns = [patterns]
     found: list[Path] = []
-    for pattern in patterns:
-        if _has_magic(pattern):
+    for entry in patterns:
+        pattern = os.fspath(entry)
+        if Path(pattern).is_file():
+            found.append(Path(pattern))
+        elif _has_magic(pattern):
             matches = [Path(m) for m in sorted(glob.glob(pattern, recursive=True))
-                       if Path(m).is_file()]
+                       if _image_file(Path(m))]
             if not matches:
                 raise FuraoError(f"no image file matches {pattern!r}")
             found.extend(matches)
         elif Path(pattern).is_dir():
-            matches = sorted(p for p in Path(pattern).iterdir()
-                             if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+            matches = sorted(p for p in Path(pattern).iterdir() if _image_file(p))
             if not matches:
                 raise FuraoError(f"no image file ({', '.join(IMAGE_SUFFIXES)}) in folder "
                                  f"{pattern}")
             found.extend(matches)
-        elif Path(pattern).is_file():
-            found.append(Path(pattern))
         else:
             raise FuraoError(f"image file not found: {pattern}")
     return list(dict.fromkeys(found))
 
 
-def is_batch(patterns: Sequence[str]) -> bool:
-    """Whether the arguments name a batch (several, a folder or a glob), not one image."""
-    return len(patterns) > 1 or any(_has_magic(p) or Path(p).is_dir() for p in patterns)
+def is_batch(patterns: Sequence[str | os.PathLike[str]] | str | os.PathLike[str]) -> bool:
+    """Whether the arguments name a batch (several, a folder or a glob), not one image (a file
+    that exists is one image, whatever its name)."""
+    if isinstance(patterns, (str, os.PathLike)):
+        patterns = [patterns]
+    return len(patterns) > 1 or any(
+        not Path(p).is_file() and (_has_magic(os.fspath(p)) or Path(p).is_dir())
+        for p in patterns)
 
 
 def output_names(settings: BakeSettings, stem: str) -> dict[str, str]:
@@ -265,14 +293,11 @@ def outputs_complete(source: str | None, targets: Iterable[str | os.PathLike[str
     built-in fur, which has no input file)."""
     if source is None:
         return False
-    src = os.stat(source).st_mtime_ns
-    for target in targets:
-        try:
-            if os.stat(target).st_mtime_ns < src:
-                return False
-        except FileNotFoundError:
-            return False
-    return True
+    try:  # an input or target that cannot be read is not done: its bake reports why
+        src = os.stat(source).st_mtime_ns
+        return all(os.stat(target).st_mtime_ns >= src for target in targets)
+    except OSError:
+        return False
 
 
 def _load(source: str | None, settings: BakeSettings) -> HeightMap:
@@ -472,6 +497,13 @@ def _dask(address: str) -> Runner:
     return run
 
 
+def check_jobs(jobs: object) -> int:
+    """The number of local worker processes: an integer >= 1."""
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise FuraoError(f"jobs = {jobs!r} is out of range: must be an integer >= 1")
+    return jobs
+
+
 def run_batch(sources: Sequence[str | None], settings: BakeSettings, outdir: str | os.PathLike[str],
               *, jobs: int = 1, cluster: str | None = None, force: bool = False,
               progress: bool = True, catch: bool = True) -> BatchReport:
@@ -482,9 +514,11 @@ def run_batch(sources: Sequence[str | None], settings: BakeSettings, outdir: str
     """
     from tqdm import tqdm
 
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise FuraoError(f"jobs = {jobs!r} is out of range: must be an integer >= 1")
-    out = str(Path(outdir).absolute())
+    check_jobs(jobs)
+    if not isinstance(settings, BakeSettings):
+        raise FuraoError(f"settings must be furao.batch.BakeSettings, got "
+                         f"{type(settings).__name__}")
+    out = str(check_outdir(outdir).absolute())
     todo, skipped = plan_batch(sources, settings, out, force)
     report = BatchReport(skipped=skipped)
     start = time.perf_counter()

@@ -21,7 +21,7 @@ from typing import NoReturn
 
 from . import __version__, backends, direction
 from .heightmap import HeightMap
-from .io import check_outdir
+from .io import check_file_target, check_outdir
 from .params import EDGES, METHODS, PRECISIONS, Length, PhongComposite, SSAOParams
 from .validation import FuraoError
 from .viewer import add_parser as _add_view
@@ -171,7 +171,15 @@ def _add_batch_options(p: argparse.ArgumentParser) -> None:
 
 
 def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongComposite) -> int:
-    from .batch import BATCH_NAME, SINGLE_NAME, BakeSettings, find_images, is_batch, run_batch
+    from .batch import (
+        BATCH_NAME,
+        SINGLE_NAME,
+        BakeSettings,
+        check_jobs,
+        find_images,
+        is_batch,
+        run_batch,
+    )
     from .maps import parse_pack
 
     batch = is_batch(args.inputs)
@@ -186,16 +194,20 @@ def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongCompos
         sample_size=512 if args.size is None else args.size, sample_seed=args.seed,
         direction=direction.options_from(args), deshade=args.deshade,
         deshade_height=args.deshade_height, illumination_sigma=args.illumination_sigma)
+    check_jobs(args.jobs)
+    if args.cluster is None:  # this machine bakes: its backend and precision, checked now
+        backends.get(args.backend, args.precision)
     report = run_batch(sources, settings, args.outdir, jobs=args.jobs, cluster=args.cluster,
                        force=args.force or not batch,  # one image: always rendered
                        progress=batch and not args.no_progress,
                        catch=batch or args.jobs > 1 or args.cluster is not None)
+    if not batch and report.failed:
+        raise FuraoError(report.failed[0].error or "failed")
+    _save_config(args)
     if not batch and report.done:
         print(report.done[0].report)
         print("wrote " + ", ".join(report.done[0].files))
         return 0
-    if not batch and report.failed:
-        raise FuraoError(report.failed[0].error or "failed")
     print(report.summary())
     return 1 if report.failed else 0
 
@@ -235,6 +247,8 @@ def _check_before_computing(args: argparse.Namespace) -> None:
     from .resources import MAX_PIXELS_ENV, max_pixels
 
     check_outdir(args.outdir)
+    if getattr(args, "save_config", None):
+        check_file_target(args.save_config, "--save-config")
     if args.max_pixels is not None:
         os.environ[MAX_PIXELS_ENV] = str(max_pixels(args.max_pixels))
     images = find_images(args.inputs or ())
@@ -262,11 +276,7 @@ def _render(args: argparse.Namespace) -> int:
                            light_dir=args.light, specular=args.specular)
     if args.model is None and args.turntable:
         raise FuraoError("--turntable needs --model")
-    _check_before_computing(args)  # before --save-config, which a refused run must not write
-    if args.save_config:
-        from .config import effective_options, save_config
-
-        save_config(args.save_config, effective_options(args.command_parser, args))
+    _check_before_computing(args)
     if args.model is None:
         return _render_batch(args, ssao, phong)
     if len(args.inputs) > 1:
@@ -287,7 +297,19 @@ def _render(args: argparse.Namespace) -> int:
         hm = hm.make_tileable()
     from .scene.command import render_model
 
-    return render_model(args, hm, ssao, phong)
+    status = render_model(args, hm, ssao, phong)
+    _save_config(args)
+    return status
+
+
+def _save_config(args: argparse.Namespace) -> None:
+    """--save-config, once the run is done (a refused run writes nothing; the path was
+    checked before computing). A batch in which some images failed still saves: its options
+    were good."""
+    if args.save_config:
+        from .config import effective_options, save_config
+
+        save_config(args.save_config, effective_options(args.command_parser, args))
 
 
 def _add_backends(sub: argparse._SubParsersAction) -> None:
@@ -296,7 +318,8 @@ def _add_backends(sub: argparse._SubParsersAction) -> None:
 
 
 def _backends(args: argparse.Namespace) -> int:
-    infos = backends.describe()
+    # the usable ones fastest first (the order "fastest available" takes), then the rest
+    infos = sorted(backends.describe(), key=lambda i: (not i.available, i.rank))
     width = max(len(i.name) for i in infos)
     for info in infos:
         state = "available" if info.available else "unavailable"

@@ -23,11 +23,11 @@ from .resources import check_pixels
 from .validation import FuraoError, alpha_mask, as_image
 
 
-def check_sigma(owner: str, value: object) -> float:
+def check_sigma(owner: str, value: object, name: str = "blur_sigma") -> float:
     """A de-shading σ in pixels: 0 (no blur) or MIN_SIGMA .. MAX_SIGMA."""
-    sigma = check_real(owner, "blur_sigma", value, lo=0.0, hi=MAX_SIGMA)
+    sigma = check_real(owner, name, value, lo=0.0, hi=MAX_SIGMA)
     if 0.0 < sigma < MIN_SIGMA:
-        raise FuraoError(f"{owner}.blur_sigma = {value!r} is out of range: must be 0 or "
+        raise FuraoError(f"{owner}.{name} = {value!r} is out of range: must be 0 or "
                          f">= {MIN_SIGMA:g} (and <= {MAX_SIGMA:g})")
     return sigma
 

@@ -69,13 +69,17 @@ def masked_blur(impl: Impl, plane: DeviceArray, mask: np.ndarray, weights: np.nd
     return impl.to_device(np.ascontiguousarray(out, dtype=impl.dtype))
 
 
-def hole_depth(height_scale: float, radius: float) -> float:
-    """A depth behind every sample of the texture view (relief in [1, 1 + s], samples ± R)."""
-    return 4.0 * (1.0 + height_scale + radius)
+def hole_depth(fur_depth: np.ndarray, radius: float) -> float:
+    """A depth behind every sample of the fur: 4·(max |z| over the fur + R + 1), so at least
+    R beyond the deepest fur pixel whatever the heights' range (HDR input, invert)."""
+    deepest = float(np.max(np.abs(fur_depth))) if fur_depth.size else 0.0
+    return 4.0 * (deepest + radius + 1.0)
 
 
-def open_holes(impl: Impl, depth: DeviceArray, mask: np.ndarray, far: float) -> DeviceArray:
-    """``depth`` with every masked pixel set to ``far`` (nothing there occludes)."""
-    host = impl.to_numpy(depth).copy()
-    host[mask != 0] = far
+def open_holes(impl: Impl, depth: DeviceArray, mask: np.ndarray, radius: float) -> DeviceArray:
+    """``depth`` with every masked pixel set behind every sample of radius ``radius`` (see
+    :func:`hole_depth`), so that nothing there occludes."""
+    host = impl.to_numpy(depth)
+    holes = mask != 0
+    host[holes] = hole_depth(host[~holes], radius)
     return impl.to_device(np.ascontiguousarray(host, dtype=impl.dtype))

@@ -135,11 +135,12 @@ def _read_exr(p: Path, limit: int | None) -> np.ndarray:
 
 
 def _read_png16(p: Path, limit: int | None) -> np.ndarray:
-    reader = png.Reader(filename=str(p))
-    reader.preamble()
-    check_pixels(f"image {p}", reader.height, reader.width, limit)
-    width, height, rows, info = reader.asDirect()
-    data = np.vstack([np.asarray(r, dtype=np.uint16) for r in rows])
+    with open(p, "rb") as f:
+        reader = png.Reader(file=f)
+        reader.preamble()
+        check_pixels(f"image {p}", reader.height, reader.width, limit)
+        width, height, rows, info = reader.asDirect()
+        data = np.vstack([np.asarray(r, dtype=np.uint16) for r in rows])
     return data.reshape(height, width, info["planes"])
 
 
@@ -218,15 +219,29 @@ def _check_writable(data: np.ndarray) -> None:
                              f"{index}: {data[index]})")
 
 
+def _unit_range(image: np.ndarray) -> np.ndarray:
+    """Floats as they are; uint8 and uint16 as their full range (0 .. 255 or 0 .. 65535 is
+    0 .. 1, float64); other integer types refused."""
+    if image.dtype.kind not in "uib":
+        return image
+    if image.dtype not in (np.uint8, np.uint16):
+        raise FuraoError(f"cannot write a {image.dtype} image: integer images must be uint8 "
+                         "or uint16 (or give floats in [0, 1])")
+    return image.astype(np.float64) / (255.0 if image.dtype == np.uint8 else 65535.0)
+
+
 def quantize(image: np.ndarray, bits: int) -> np.ndarray:
     """Float [0, 1] → uint8 (bits = 8) or uint16 (bits = 16), rounded; clips out-of-range;
-    refuses NaN, Inf and empty images."""
+    refuses NaN, Inf and empty images. uint8 and uint16 images are taken as their full range
+    (0 .. 255 or 0 .. 65535 is 0 .. 1) and rescaled to ``bits``; other integer types are
+    refused."""
     if bits not in (8, 16):
         raise FuraoError(f"bits = {bits!r} is out of range: must be 8 or 16")
     top = 255 if bits == 8 else 65535
     _check_writable(image)
-    if image.dtype.kind in "ui":
-        return image.astype(np.uint8 if bits == 8 else np.uint16)
+    if image.dtype == (np.uint8 if bits == 8 else np.uint16):
+        return image.copy()
+    image = _unit_range(image)
     scaled = np.rint(np.clip(np.asarray(image, dtype=np.float64), 0.0, 1.0) * top)
     return scaled.astype(np.uint8 if bits == 8 else np.uint16)
 
@@ -266,6 +281,20 @@ def _try_lock(fd: int) -> bool:
     return True
 
 
+class WriteFailed(FuraoError):
+    """A file could not be written: "cannot write PATH: REASON" (``reason`` alone kept, so
+    that an output set names the file by its name in the set, not its temporary path)."""
+
+    def __init__(self, target: Path, reason: str) -> None:
+        super().__init__(f"cannot write {target}: {reason}")
+        self.reason = reason
+
+
+def _reason(exc: OSError) -> str:
+    return "no space left on the device" if exc.errno == errno.ENOSPC else \
+        exc.strerror or str(exc)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only on success.
@@ -274,13 +303,20 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     so :func:`clean_stale` removes it only once that process has died.
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
+    if target.is_dir():
+        raise WriteFailed(target, "it is a folder")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
+    except OSError as exc:
+        raise WriteFailed(target, _reason(exc)) from None
     try:
         _lock(fd)
         yield Path(tmp)
         os.chmod(tmp, _file_mode())
         os.replace(tmp, target)
+    except OSError as exc:  # named by the file asked for, not its temporary
+        raise WriteFailed(target, _reason(exc)) from None
     finally:
         os.close(fd)
         with contextlib.suppress(FileNotFoundError):
@@ -288,7 +324,8 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
 
 
 def write_png(path: str | os.PathLike[str], image: np.ndarray, bits: int = 8) -> Path:
-    """Write a float [0, 1] or integer (H, W) / (H, W, C) image as an 8- or 16-bit PNG."""
+    """Write a float [0, 1], uint8 or uint16 (H, W) / (H, W, C) image as an 8- or 16-bit PNG
+    (see :func:`quantize`)."""
     data = quantize(np.asarray(image), bits)
     if data.ndim == 3 and data.shape[2] == 1:
         data = data[..., 0]
@@ -335,7 +372,7 @@ def map_format(path: str | os.PathLike[str]) -> str:
 
 
 def _float_planes(image: np.ndarray) -> np.ndarray:
-    data = np.asarray(image, dtype=np.float32)
+    data = np.asarray(_unit_range(np.asarray(image)), dtype=np.float32)
     _check_writable(data)
     if data.ndim == 3 and data.shape[2] == 1:
         data = data[..., 0]
@@ -429,6 +466,19 @@ def check_outdir(outdir: object) -> Path:
     return root
 
 
+def check_file_target(path: object, what: str = "output file") -> Path:
+    """Check a file to be written before any computing: not a folder, in a folder that can
+    be made and written (see :func:`check_outdir`). Returns it as a Path; creates nothing."""
+    target = _as_path(path, what)
+    if target.is_dir():
+        raise FuraoError(f"{what} {target} is a folder: give a file name")
+    try:
+        check_outdir(target.absolute().parent)
+    except FuraoError as exc:
+        raise FuraoError(f"{what} {target} cannot be written: {exc}") from None
+    return target
+
+
 def _check_keys(files: Mapping[str, object]) -> list[str]:
     if not isinstance(files, Mapping) or not files:
         raise FuraoError("files must be a non-empty mapping of file name → writer")
@@ -436,7 +486,7 @@ def _check_keys(files: Mapping[str, object]) -> list[str]:
     for key, writer in files.items():
         parts = Path(key).parts if isinstance(key, str) else ()
         if (not parts or len(parts) > 2 or Path(key).is_absolute()
-                or any(part in ("..", ".") or part.startswith(".furao") for part in parts)):
+                or any(part in ("..", ".") or part.startswith(SET_PREFIX) for part in parts)):
             raise FuraoError(f"output file name {key!r} must be a relative name with at most "
                              "one sub-folder")
         if not callable(writer):
@@ -574,9 +624,19 @@ def _signals_held() -> Iterator[None]:
 def _commit(root: Path, folder: Path, keys: list[str], replaces: Sequence[str]) -> list[Path]:
     """Journal the set, then move every file into place with termination signals held; then
     remove the files that match ``replaces`` and are not in the set."""
-    for key in keys:
+    for key in keys:  # everything that could stop a rename, refused before the first one
         if (root / key).is_dir():
             raise FuraoError(f"cannot write {key} in {root}: a folder of that name is there")
+        parent = (root / key).parent
+        if parent != root and (parent.exists() or parent.is_symlink()) and not parent.is_dir():
+            raise FuraoError(f"cannot write {key} in {root}: {parent.name} is there and is "
+                             "not a folder")
+    try:
+        for key in keys:
+            (root / key).parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise FuraoError(f"cannot make the sub-folders of the set in {root}: "
+                         f"{exc.strerror or exc}; the folder was left as it was") from None
     journal = folder / JOURNAL_NAME
     with open(journal.with_suffix(".tmp"), "w") as f:
         json.dump({"files": keys}, f)
@@ -586,7 +646,6 @@ def _commit(root: Path, folder: Path, keys: list[str], replaces: Sequence[str]) 
     _fsync_folder(folder)
     with _signals_held():
         for key in keys:
-            (root / key).parent.mkdir(parents=True, exist_ok=True)
             os.replace(folder / key, root / key)
             _pause(f"renamed:{key}")
         _fsync_folder(root)
@@ -645,10 +704,8 @@ def write_output_set(outdir: str | os.PathLike[str],
                 written = tmp.is_file()
                 if written:
                     _fsync(tmp)
-            except OSError as exc:
-                reason = exc.strerror or str(exc)
-                if exc.errno == errno.ENOSPC:
-                    reason = "no space left on the device"
+            except (OSError, WriteFailed) as exc:
+                reason = exc.reason if isinstance(exc, WriteFailed) else _reason(exc)
                 raise FuraoError(f"cannot write {key} in {root}: {reason}; the folder was "
                                  "left as it was") from None
             except Exception as exc:  # noqa: BLE001 - a writer's own error, named with its file

@@ -206,13 +206,13 @@ def make_plan(hm: HeightMap, outputs: Iterable[str] | str, ssao: SSAOParams,
             + (", edited on the host" if opts.edits else ""))
     surface_needed = bool(need & {"depth", "normals"})
     if surface_needed and "surface" in kept:
-        add("surface", False, "kept from the previous frame (view and height unchanged)")
+        add("surface", False, "kept in the caller's screen dict from a previous frame")
     else:
         add("surface", surface_needed,
             f"{view.label}: depth and normals, height scale {ssao.height_scale:g}"
             if surface_needed else f"not needed for {', '.join(wanted)}")
     if "ao" in need and "ao" in kept:
-        add("ssao", False, "kept from the previous frame (AO inputs unchanged)")
+        add("ssao", False, "kept in the caller's screen dict from a previous frame")
         add("denoise", False, "kept with the AO")
     elif "ao" in need:
         add("ssao", True, f"{ssao.label}, R = {ssao.radius:g}"
@@ -359,9 +359,7 @@ def _frame_stages(be: Backend, plan: Plan, view: View, mask: np.ndarray | None,
         with stage("surface"):
             surface = view.surface(be, inputs["height"], inputs["mask"], ssao, edge)
             if mask is not None and isinstance(view, TextureView):  # holes never occlude
-                surface.depth = holes.open_holes(impl, surface.depth, mask,
-                                                 holes.hole_depth(ssao.height_scale,
-                                                                  ssao.radius))
+                surface.depth = holes.open_holes(impl, surface.depth, mask, ssao.radius)
         out["_new"].add("surface")
     surface = surface or held.get("surface")
     if plan.runs("ssao"):
@@ -440,6 +438,12 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
     screen = {} if screen is None else screen
     if "surface" not in screen:
         screen.pop("ao", None)  # AO is of its surface
+    elif isinstance(view, TextureView) and \
+            tuple(screen["surface"].depth.shape[:2]) != tuple(hm.shape):
+        h, w = screen["surface"].depth.shape[:2]
+        raise FuraoError(f"screen holds the surface of a {w}×{h} frame, not of this "
+                         f"{hm.shape[1]}×{hm.shape[0]} texture: empty screen when the texture "
+                         "changes")
     plan = make_plan(hm, outputs, ssao, phong, be.name, view, set(kept) | set(screen))
     _check_range(hm, plan, ssao)
     _check_memory(hm, plan, be, set(kept) | set(screen), max_pixels)

@@ -86,7 +86,9 @@ def available(precision: str | None = None) -> list[str]:
 
 
 def resolve(name: str | None = None, precision: str = "float32") -> str:
-    """The backend name :func:`get` would use for ``name``."""
+    """The backend name :func:`get` would use for ``name`` (given, else FURAO_BACKEND, else
+    the fastest available); raises for a name of no known family."""
+    from_env = name is None and backend_from_env() is not None
     if name is None:
         name = backend_from_env()
     if name is None:
@@ -94,6 +96,16 @@ def resolve(name: str | None = None, precision: str = "float32") -> str:
         if not names:
             raise FuraoError(f"no backend supports precision {precision!r} on this machine")
         return names[0]
+    if not isinstance(name, str):
+        raise FuraoError(f"backend must be a name such as 'numpy' or 'warp:cuda:0', got "
+                         f"{type(name).__name__}")
+    name = name.strip()
+    if name.split(":", 1)[0] not in FAMILIES:
+        where = f" (from {ENV_VAR})" if from_env else ""
+        raise FuraoError(
+            f"unknown backend {name!r}{where}: use one of {', '.join(FAMILIES)} "
+            "(with a device, e.g. 'warp:cuda:0' or 'opencl:pocl')"
+        )
     return name
 
 
@@ -103,15 +115,8 @@ def get(name: str | None = None, precision: str = "float32",
     options class, None for the defaults), created once per (name, precision, options) and
     reused."""
     check_choice("backends.get", "precision", precision, PRECISIONS)
-    from_env = name is None and backend_from_env() is not None
-    name = resolve(name, precision).strip()
+    name = resolve(name, precision)
     family = name.split(":", 1)[0]
-    if family not in FAMILIES:
-        where = f" (from {ENV_VAR})" if from_env else ""
-        raise FuraoError(
-            f"unknown backend {name!r}{where}: use one of {', '.join(FAMILIES)} "
-            "(with a device, e.g. 'warp:cuda:0' or 'opencl:pocl')"
-        )
     wanted = OPTIONS.get(family)
     if options is not None and (wanted is None or not isinstance(options, wanted)):
         kind = wanted.__name__ if wanted is not None else "None"

@@ -98,7 +98,8 @@ class ComputeBackend(Protocol):
         ...
 
     def to_numpy(self, array: DeviceArray) -> np.ndarray:
-        """Copy a device array back to a NumPy array."""
+        """Copy a device array back to a NumPy array (the caller's own: never a view of the
+        device array, also where the device is the host)."""
         ...
 
     def from_native(self, obj: object) -> DeviceArray | None:

@@ -199,7 +199,7 @@ class NumpyBackend:
         return np.ascontiguousarray(host)
 
     def to_numpy(self, array: np.ndarray) -> np.ndarray:
-        return np.asarray(array)
+        return np.array(array, copy=True)  # the caller's own, as from a device
 
     def from_native(self, obj: object) -> None:
         return None
@@ -359,8 +359,9 @@ class NumpyBackend:
             if camera.is_perspective:
                 occluded &= sz > dt(camera.near)
             dz = np.abs(pz - zs)
-            weight = np.where(dz <= radius, dt(1.0),
-                              _smoothstep01(radius / np.maximum(dz, radius)))
+            far = dz > radius  # R/Δz only there (R may be 0 in float32: no 0/0)
+            weight = np.where(far, _smoothstep01(radius / np.where(far, dz, dt(1.0))),
+                              dt(1.0))
             total += np.where(occluded, weight, dt(0.0))
         return 1 - total / dt(kernel.shape[0])
 

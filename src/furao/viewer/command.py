@@ -80,7 +80,9 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
     except ImportError as exc:
         raise FuraoError(f"furao view needs {exc.name}: pip install 'furao[viewer]'") from None
     from ..cli import refuse_size_with_image
+    from ..io import check_outdir
 
+    outdir = check_outdir(args.outdir)  # Save writes there: refused now, not at the first save
     size = _size(args.size, args.model is not None)
     refuse_size_with_image(size, args.model, args.image is not None)
     if args.image is None:
@@ -111,7 +113,7 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
     if mesh is not None:
         label += f" on {mesh.name} ({mesh.triangle_count} triangles)"
     return ViewerConfig(new_session=new_session, initial=initial, source=source,
-                        outdir=Path(args.outdir).resolve(), any_origin=args.host is not None,
+                        outdir=outdir.resolve(), any_origin=args.host is not None,
                         label=label)
 
 

@@ -107,6 +107,10 @@ class Connection:
         self.session: LiveSession = config.new_session()
         self.settings = config.initial
         self.waiting: tuple[int, Settings] | None = (0, self.settings)
+        self.rendered = self.settings
+        """The settings of the last frame that rendered."""
+        self.changes: list[tuple[int, Any]] = []
+        """The changes applied since that frame: (id, params)."""
         self.render_wake = asyncio.Event()
         self.render_wake.set()
         self.encoders = asyncio.Semaphore(ENCODERS)
@@ -159,6 +163,7 @@ class Connection:
         if not isinstance(ident, int):
             raise FuraoError(f"id = {ident!r} must be an integer")
         self.settings = self.settings.apply(message.get("params"))
+        self.changes.append((ident, message.get("params")))
         if self.waiting is not None:
             self.dropped += 1
         self.waiting = (ident, self.settings)
@@ -175,20 +180,38 @@ class Connection:
             self.waiting = None
             try:
                 frame = await self.loop.run_in_executor(pool, self.session.render, settings)
-            except (ValueError, FuraoError, MemoryError) as exc:
-                await self.send_json({"type": "error", "id": ident, "message": str(exc)})
+            except Exception as exc:
+                if not isinstance(exc, (ValueError, FuraoError, MemoryError)):
+                    log.exception("frame %s failed", ident)  # a backend failure
+                self.refused(ident)
+                message = str(exc) if isinstance(exc, (ValueError, FuraoError, MemoryError)) \
+                    else f"{type(exc).__name__}: {exc}"
+                await self.send_json({"type": "error", "id": ident, "message": message})
                 continue
-            except Exception as exc:  # a backend failure: report it, keep serving
-                log.exception("frame %s failed", ident)
-                await self.send_json({"type": "error", "id": ident,
-                                      "message": f"{type(exc).__name__}: {exc}"})
-                continue
+            self.rendered = settings
+            self.changes = [c for c in self.changes if c[0] > ident]
             await self.encoders.acquire()  # all busy: changes wait (newest wins) meanwhile
             before, sent = self.last_delivery, self.loop.create_future()
             self.last_delivery = sent
             task = asyncio.create_task(self.deliver(ident, frame, before, sent))
             self.deliveries.add(task)
             task.add_done_callback(self.deliveries.discard)
+
+    def refused(self, ident: int) -> None:
+        """Frame ``ident`` failed (a value that only the render refuses, e.g. a relief beyond
+        float32): go back to the settings of the last frame that rendered, with the changes
+        made after ``ident`` applied again (those that still apply), so that one refused value
+        does not stay in every later frame."""
+        self.changes = [c for c in self.changes if c[0] > ident]
+        settings = self.rendered
+        kept = []
+        for change in self.changes:
+            with contextlib.suppress(ValueError, TypeError, FuraoError):
+                settings = settings.apply(change[1])
+                kept.append(change)
+        self.changes, self.settings = kept, settings
+        if self.waiting is not None:
+            self.waiting = (self.waiting[0], settings)
 
     async def deliver(self, ident: int, frame: Frame, before: asyncio.Future[None] | None,
                       sent: asyncio.Future[None]) -> None:

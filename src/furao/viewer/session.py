@@ -15,6 +15,10 @@ AO parameters                  ssao, denoise, composite
 height scale, edge, camera     surface, ssao, denoise, composite (+ blur for edge)
 invert, normalize              height, surface, ssao, denoise, composite
 ============================  ==============================================
+
+A texture with holes (alpha = 0) fills its L* into them under the edge mode, so there a change
+of edge mode re-runs L* and the height too; and its holes lie at a depth set from the radius,
+so a change of radius re-runs the surface.
 """
 
 from __future__ import annotations
@@ -44,6 +48,9 @@ _TEXTURE_KEYS: dict[str, tuple[str, ...]] = {
     "height": ("invert", "normalize"),
     "lstar_blurred": ("sigma", "edge"), "albedo": ("sigma", "edge"),
 }
+#: What depends on the edge mode as well where the texture has holes (L* is filled into the
+#: holes under the edge mode, and the height is made from that L*).
+_HOLE_FILLED = ("lstar", "height")
 #: The texture options of :class:`~furao.viewer.settings.Settings`, in HeightMap-key order.
 _OPTIONS = ("sigma", "invert", "normalize", "edge")
 #: Outputs each display needs besides the composite.
@@ -165,6 +172,8 @@ class LiveSession:
             other_options = dict(zip(_OPTIONS, other_key, strict=True))
             kept = other.cache_for(self.backend.name, self.backend.precision)
             for name, depends in _TEXTURE_KEYS.items():
+                if hm.mask is not None and name in _HOLE_FILLED:
+                    depends = (*depends, "edge")
                 if name in kept and name not in target and \
                         all(options[d] == other_options[d] for d in depends):
                     target[name] = kept[name]
@@ -187,13 +196,16 @@ class LiveSession:
             self._view = (pose, scene.view(default_caster(self.backend.name)))
         return self._view[1], scene.world_params(s.ssao, hm.shape)
 
-    def _invalidate(self, s: Settings) -> None:
+    def _invalidate(self, s: Settings, hm: HeightMap) -> None:
         last = self._last
         if last is None:
             return
         surface_inputs = ("invert", "normalize", "edge", "yaw", "pitch", "zoom")
+        # the texture view's holes sit behind every sample, a depth set from the radius
+        holes_move = hm.mask is not None and self.model is None and \
+            s.ssao.radius != last.ssao.radius
         if any(getattr(s, k) != getattr(last, k) for k in surface_inputs) or \
-                s.ssao.height_scale != last.ssao.height_scale:
+                s.ssao.height_scale != last.ssao.height_scale or holes_move:
             self.screen.clear()
         elif s.ssao != last.ssao:
             self.screen.pop("ao", None)
@@ -204,7 +216,7 @@ class LiveSession:
         """Render ``outputs`` for ``s``, recomputing only what changed since the last call."""
         hm = self.heightmap(s)
         view, ssao = self.view(s, hm)
-        self._invalidate(s)
+        self._invalidate(s, hm)
         try:
             result = render(hm, ssao=ssao, phong=s.phong, outputs=outputs,
                             backend=self.backend, view=view, screen=self.screen)

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
-from ..backends.base import MAX_SIGMA
+from ..heightmap import check_sigma
 from ..params import (
     EDGES,
     METHODS,
@@ -113,8 +113,7 @@ class Settings:
 
     def __post_init__(self) -> None:
         o = "view"
-        object.__setattr__(self, "sigma", check_real(o, "sigma", self.sigma, lo=0.0,
-                                                     hi=MAX_SIGMA))
+        object.__setattr__(self, "sigma", check_sigma(o, self.sigma, "sigma"))
         object.__setattr__(self, "invert", _bool(f"{o}.invert", self.invert))
         object.__setattr__(self, "normalize", _bool(f"{o}.normalize", self.normalize))
         check_choice(o, "edge", self.edge, EDGES)

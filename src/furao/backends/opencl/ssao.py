@@ -162,11 +162,12 @@ class SSAOLaunchers:
                           f"{shape_name}, orthographic: {vw} pixel(s) of one jitter class a "
                           "work-item, contiguous taps", vw=vw)
 
-    def explain_ssao(self, camera: Camera, params: SSAOParams, edge: str, masked: bool,
+    def explain_ssao(self, camera: Camera | None, params: SSAOParams, edge: str, masked: bool,
                      shape: tuple[int, int]) -> str:
-        """One line naming the SSAO kernel and why, e.g. for ``plan.explain()``."""
-        return self.ssao_choice(camera, params, samples_for(params), edge, masked,
-                                shape).describe(params.method)
+        """One line naming the SSAO kernel and why, e.g. for ``plan.explain()`` (camera None:
+        the texture view's orthographic camera)."""
+        return self.ssao_choice(camera or Camera.orthographic(), params, samples_for(params),
+                                edge, masked, shape).describe(params.method)
 
     def ssao(self, depth: cla.Array, normals: cla.Array, mask: cla.Array | None,
              camera: Camera, params: SSAOParams, samples: SampleSet, edge: str) -> cla.Array:

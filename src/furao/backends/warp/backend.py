@@ -105,7 +105,8 @@ class WarpBackend:
         return wp.array(host, dtype=wp.dtype_from_numpy(host.dtype), device=self.wp_device)
 
     def to_numpy(self, array: wp.array) -> np.ndarray:
-        return array.numpy()
+        host = array.numpy()  # on the CPU a view of the array's own memory
+        return host.copy() if self.wp_device.is_cpu else host
 
     def from_native(self, obj: object) -> wp.array | None:
         """Adopt a ``wp.array`` of this device, or (zero-copy) a CUDA-array-interface or DLPack
@@ -329,10 +330,12 @@ class WarpBackend:
         return choose_ssao(self._caps, self.options,
                            Request(camera, params, edge, masked, tuple(shape)))  # type: ignore[arg-type]
 
-    def explain_ssao(self, camera: Camera, params: SSAOParams, edge: str, masked: bool,
+    def explain_ssao(self, camera: Camera | None, params: SSAOParams, edge: str, masked: bool,
                      shape: tuple[int, int]) -> str:
-        """One line naming the SSAO kernel and why, e.g. for ``plan.explain()``."""
-        return self.ssao_choice(camera, params, edge, masked, shape).describe(params.method)
+        """One line naming the SSAO kernel and why, e.g. for ``plan.explain()`` (camera None:
+        the texture view's orthographic camera)."""
+        return self.ssao_choice(camera or Camera.orthographic(), params, edge, masked,
+                                shape).describe(params.method)
 
     def _class_tables(self, samples: SampleSet, camera: Camera, params: SSAOParams,
                       apron: int) -> tuple[wp.array, ...]:

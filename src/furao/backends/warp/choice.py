@@ -4,10 +4,10 @@ The horizon estimator has its own kernels (:mod:`.ssao_horizon`): for orthograph
 the tiled kernel (CUDA) or the column-class kernel, the plain one for the rest (or where
 asked for). For the others, perspective cameras take the quad kernel over clamped texel
 quads (clamp edges, images up to :data:`QUAD_PERSPECTIVE_LIMIT` quads) or the plain kernel.
-Orthographic cameras whose screen radius fits an apron take a tiled kernel: the first
-candidate of the estimator's entry in :data:`ESTIMATOR_KERNELS` that applies; others the
-plain kernel. A new estimator is one entry there (its candidates, best first), with its
-kernels in ``ssao_<estimator>.py``.
+Orthographic cameras whose screen radius is at least a pixel and fits an apron take a tiled
+kernel: the first candidate of the estimator's entry in :data:`ESTIMATOR_KERNELS` that
+applies; others the plain kernel. A new estimator is one entry there (its candidates, best
+first), with its kernels in ``ssao_<estimator>.py``.
 """
 
 from __future__ import annotations
@@ -188,6 +188,10 @@ def choose_ssao(device: Device, options: WarpOptions, req: Request) -> SSAOChoic
                           "perspective camera, clamp edges")
     if options.ssao == "plain":
         return _plain(req, "asked for")
+    if not req.params.radius >= req.camera.pixel_size:
+        # taps may round onto the pixel itself, where the quad blend need not give its own
+        # depth to the last bit: the plain kernel reads the texels, as the reference does
+        return _plain(req, "screen radius below a pixel")
     apron = tiled_apron(options, req.camera, req.params)
     if apron is None:
         return _plain(req, f"the screen radius exceeds the largest apron ({APRONS[-1]} px)")

@@ -182,8 +182,10 @@ def ssao_quad_kernel(method: str, masked: bool, apron: int, fast_math: bool) -> 
             zs = quad_blend(q, um - x0, vm - y0)
             weight = float(1.0)
             if weighted:
-                # R/max(|Δz|, R) is 1 within R, so one smoothstep covers both cases
-                t = radius / wp.max(wp.abs(hp.pz - zs), radius)
+                # 1 within R, R/|Δz| beyond, so one smoothstep covers both cases (and
+                # R = 0 in float32, a radius below its range, gives 1 where Δz = 0, not 0/0)
+                dz = wp.abs(hp.pz - zs)
+                t = wp.where(dz <= radius, 1.0, radius / dz)
                 weight = t * t * (3.0 - 2.0 * t)
             return wp.where(zs <= limit, weight, 0.0)
 
@@ -389,8 +391,9 @@ def ssao_quad_perspective_kernel(method: str, masked: bool, fast_math: bool) -> 
                     sz = ((pz + ez[0] * k[0]) + ez[1] * k[1]) + ez[2] * k[2]
                     inv = 1.0 / wp.max(sz, near)
                     zs = lookup(quads, sx * inv + cxm, sy * inv + cym, wm, hm, row)
-                    # R/max(|Δz|, R) is 1 within R, so one smoothstep covers both cases
-                    tw = wp.min(radius / wp.max(wp.abs(pz - zs), radius), 1.0)
+                    # 1 within R, R/|Δz| beyond (no 0/0 where R is 0 in float32)
+                    dz = wp.abs(pz - zs)
+                    tw = wp.where(dz <= radius, 1.0, wp.min(radius / dz, 1.0))
                     weight = tw * tw * (3.0 - 2.0 * tw)
                     total += wp.where(zs <= sz - cam.bias and sz > near, weight, 0.0)
                 out[y, x] = 1.0 - total / float(count)
