@@ -570,6 +570,10 @@ def test_quick_scaling_and_height(tmp_path: Path) -> None:
     slopes = _load(tmp_path / "scaling.json")["slopes"]["numpy"]
     assert 0.5 < slopes["ssao_hemisphere vs pixels"] < 1.5
     assert 0.3 < slopes["ssao_hemisphere vs samples"] < 1.5
+    # the height study runs on the NumPy float64 reference only: --backends is refused
+    assert cli_main(["bench", "height", "--quick", "--backends", "numpy", "--out",
+                     str(tmp_path / "no")]) == 2
+    assert not (tmp_path / "no").exists()
     assert cli_main(["bench", "height", "--quick", "--out", str(tmp_path),
                      "--no-progress"]) == 0
     height = _load(tmp_path / "height.json")

@@ -60,7 +60,7 @@ def test_render_a_file_with_alpha(tmp_path: Path) -> None:
         (["render", "--cluster", "foo"], "--cluster foo: cannot reach a Dask scheduler"),
         (["render", "--comb", "abc"], "bad comb stroke 'abc': point 'abc' is not X,Y"),
         (["render", "{tmp}/empty.png"], "the file is empty"),
-        (["render", "--illumination-sigma", "0"], "illumination_sigma"),
+        (["render", "--deshade", "retinex", "--illumination-sigma", "0"], "illumination_sigma"),
         (["render", "--direction-sigma", "-1"], "sigma"),
         (["render", "--comb", "10,10"], "a single-point stroke needs an angle"),
         (["render", "--cavity-scale", "0"], "cavity scale = 0.0 is out of range"),

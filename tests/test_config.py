@@ -129,6 +129,25 @@ def test_preset_table_reads_bench_error_rows() -> None:
     assert "| 1.2500 ± 0.0100 |" in lines[3] and "9.0000" not in table
 
 
+def test_the_docs_preset_table_is_the_stored_results_table() -> None:
+    # docs/maps.md shows what `python -m furao.presets` makes of the stored sweep
+    import json
+
+    root = Path(__file__).resolve().parents[1]
+    want = table_markdown(json.loads((root / "benchmarks/results/error.json").read_text()))
+    doc = (root / "docs/maps.md").read_text()
+    shown = doc.split("<!-- presets:table -->\n", 1)[1].split("\n<!-- /presets:table -->")[0]
+    assert shown == want
+
+
+def test_missing_config_file_is_one_line_for_a_folder_too(tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture[str]
+                                                           ) -> None:
+    assert main(["render", "--config", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert f"config file {tmp_path} is a folder" in err and err.count("\n") == 1
+
+
 def test_preset_table_is_rewritten_between_its_markers(tmp_path: Path) -> None:
     from furao.presets import update_doc
 

@@ -95,6 +95,24 @@ def test_flow_map_replaces_and_blends() -> None:
     np.testing.assert_allclose(np.degrees(kept[2:, :, 0]), 60.0, atol=1e-9)
 
 
+def test_a_two_channel_flow_map_is_r_g_not_r_alpha() -> None:
+    shape = (6, 8)
+    flow = D.field_to_flow(_constant(math.radians(60.0), shape, conf=1.0))[..., :2]
+    replaced = D.edit(_constant(0.0, shape), D.DirectionOptions(flow_map=flow))
+    np.testing.assert_allclose(np.degrees(replaced[..., 0]), 60.0, atol=1e-9)
+    np.testing.assert_allclose(replaced[..., 1], 1.0)
+
+
+def test_a_stroke_of_one_repeated_point_needs_an_angle() -> None:
+    with pytest.raises(FuraoError, match="a single-point stroke needs an angle"):
+        D.Comb(points=((10.0, 10.0), (10.0, 10.0)), radius=5.0)
+    # a repeated point inside a stroke is dropped; the stroke keeps its direction
+    comb = D.Comb(points=((0.0, 0.0), (0.0, 0.0), (8.0, 0.0)), radius=3.0)
+    assert comb.points == ((0.0, 0.0), (8.0, 0.0))
+    assert D.Comb(points=((4.0, 4.0), (4.0, 4.0)), radius=2.0, angle=30.0).points == \
+        ((4.0, 4.0),)
+
+
 def test_flow_map_png_round_trip(tmp_path) -> None:
     import imageio.v3 as iio
 

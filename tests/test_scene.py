@@ -179,6 +179,30 @@ def test_warp_bvh_agrees_with_the_numpy_caster(mesh_name: str, tmp_path: Path) -
     assert np.mean(duv.max(axis=1) < 1e-4) >= 0.995
 
 
+@pytest.mark.parametrize("caster", CASTERS)
+@pytest.mark.parametrize("offset", [1e6, 1e7])
+def test_a_mesh_far_from_the_origin_casts_as_at_the_origin(caster: str, offset: float,
+                                                          tmp_path: Path) -> None:
+    # scans and CAD exports sit far from the world origin; float32 positions would lose
+    # the mesh (at 1e7 a float32 ulp is 1): the caster works relative to the mesh centre
+    ball = trimesh.creation.icosphere(3)
+    meshes = []
+    for name, shift in (("home", 0.0), ("away", offset)):
+        path = tmp_path / f"{name}.obj"  # text: float64 coordinates (PLY keeps float32)
+        trimesh.Trimesh(ball.vertices + [shift, -shift, shift], ball.faces,
+                        process=False).export(path)
+        meshes.append(load_mesh(path))
+    home, away = (raycast(m, Scene.of(m, width=64, height=48).frame(), caster) for m in meshes)
+    home, away = (g if isinstance(g.depth, np.ndarray) else g.numpy() for g in (home, away))
+    assert np.mean(home.mask != away.mask) <= 0.002
+    live = (home.mask == 0) & (away.mask == 0)
+    np.testing.assert_allclose(away.depth[live], home.depth[live], rtol=0, atol=1e-5)
+    assert np.mean(np.sum(home.normals[live] * away.normals[live], axis=1) > 1 - 1e-5) >= 0.995
+    duv = np.abs(home.uv[live] - away.uv[live])
+    duv = np.minimum(duv, np.abs(duv - 2.0))  # the spherical projection's u wraps at 2
+    assert np.mean(duv.max(axis=1) < 1e-4) >= 0.995
+
+
 @pytest.mark.parametrize("fill", [0.4, 1.0, 3.0])
 def test_screen_bounds_hold_every_hit(sphere: furao.scene.Mesh, fill: float) -> None:
     """The Warp caster skips pixels outside RayFrame.screen_bounds: every pixel the NumPy
@@ -482,3 +506,54 @@ def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["render", "--turntable", "3", "-o", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "cannot read mesh" in err and "--turntable needs --model" in err
+
+
+@pytest.mark.parametrize(("options", "message"), [
+    (["--model", "sphere", "--comb", "1,1 5,5 r=3"], "--comb does not apply with --model"),
+    (["--model", "sphere", "--rotate", "30", "--direction-sigma", "5"],
+     "--direction-sigma, --rotate do not apply with --model"),
+    (["--uv-projection", "box"], "--uv-projection does not apply without --model"),
+    (["--illumination-sigma", "3"], "--illumination-sigma does not apply without --deshade"),
+])
+def test_cli_refuses_options_that_would_do_nothing(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str],
+                                                   options: list[str], message: str) -> None:
+    assert main(["render", "--backend", "numpy", "-o", str(tmp_path / "o"), *options]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_frame_size_of_zero_is_refused_by_its_flag(capsys: pytest.CaptureFixture[str]
+                                                      ) -> None:
+    with pytest.raises(SystemExit):
+        main(["render", "--model", "sphere", "--size", "0"])
+    assert "argument --size: size '0' is out of range: must be 1 .. 16384" in \
+        capsys.readouterr().err
+
+
+def test_a_flat_mesh_without_uvs_takes_the_box_projection(tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture[str]
+                                                           ) -> None:
+    card = tmp_path / "card.obj"
+    trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 3]],
+                    process=False).export(card)
+    common = ["render", "--model", str(card), "--size", "32x24", "--samples", "4",
+              "--backend", "numpy"]
+    assert main([*common, "-o", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err
+    assert "under the spherical projection" in err and "--uv-projection box" in err
+    assert err.count("\n") == 1  # the error alone, before any header
+    assert main([*common, "--uv-projection", "box", "-o", str(tmp_path / "b")]) == 0
+    ao = iio.imread(tmp_path / "b" / "ao.png")
+    assert ao.shape[:2] == (24, 32) and ao.min() < 255  # the card is there and shaded
+
+
+def test_a_background_in_front_of_the_model_is_refused(fur: furao.HeightMap) -> None:
+    import dataclasses
+
+    scene = Scene.builtin("sphere", width=48, height=32)
+    with pytest.raises(FuraoError, match="far = 0.5 is not behind the model"):
+        render_scene(fur, dataclasses.replace(scene, far=0.5), backend="numpy")
+    far = render_scene(fur, dataclasses.replace(scene, far=1e6), backend="numpy").ao
+    np.testing.assert_allclose(far, render_scene(fur, scene, backend="numpy").ao, atol=1e-6)

@@ -47,11 +47,14 @@ def _length(text: str) -> float | Length:
 
 
 def _size(text: str) -> int | tuple[int, int]:
-    """--size: N (an int) or WxH."""
-    if text.strip().isdigit():
-        return int(text)
-    from .scene.camera import parse_size
+    """--size: N (an int) or WxH, each side 1 .. 16384."""
+    from .scene.camera import MAX_SIDE, parse_size
 
+    if text.strip().isdigit():
+        if not 1 <= int(text) <= MAX_SIDE:
+            raise argparse.ArgumentTypeError(f"size {text!r} is out of range: must be "
+                                             f"1 .. {MAX_SIDE}")
+        return int(text)
     try:
         return parse_size(text)
     except FuraoError as exc:
@@ -80,6 +83,9 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     g = p.add_argument_group("3D scene")
     g.add_argument("--model", help="render on a model: sphere, torus, plane or a mesh file "
                    "(OBJ, PLY, STL, glTF/GLB; no UVs → spherical projection)")
+    g.add_argument("--uv-projection", choices=("spherical", "box"), default="spherical",
+                   help="with --model FILE: the projection a mesh without UVs gets (box for "
+                   "flat meshes) [%(default)s]")
     g.add_argument("--turntable", type=int, default=0, metavar="N",
                    help="with --model: N frames spinning the model once, plus an animated GIF "
                    "(and MP4 when imageio-ffmpeg is installed)")
@@ -240,6 +246,22 @@ def _map_options(args: argparse.Namespace) -> list[str]:
             if getattr(args, dest) not in (value, [] if value is None else value)]
 
 
+def _given(args: argparse.Namespace, dests: Sequence[str]) -> list[str]:
+    """The flags among ``dests`` whose value differs from the render parser's default."""
+    parser = args.command_parser
+    return ["--" + dest.replace("_", "-") for dest in dests
+            if getattr(args, dest) != parser.get_default(dest)]
+
+
+def _do(flags: list[str]) -> str:
+    return f"{', '.join(flags)} {'does' if len(flags) == 1 else 'do'}"
+
+
+#: The fur direction's options: they feed the direction map and Kajiya–Kay highlights only.
+DIRECTION_OPTIONS = ("direction_sigma", "direction_derivative_sigma", "rotate", "flow_map",
+                     "flow_weight", "comb")
+
+
 def _check_before_computing(args: argparse.Namespace) -> None:
     """The output folder, the inputs, --max-pixels (for every reader, worker and render of
     this run) and options that contradict each other, before anything is computed."""
@@ -254,9 +276,17 @@ def _check_before_computing(args: argparse.Namespace) -> None:
     images = find_images(args.inputs or ())
     refuse_size_with_image(args.size, args.model, bool(images))
     if args.model is not None and (given := _map_options(args)):
-        raise FuraoError(f"{', '.join(given)} {'does' if len(given) == 1 else 'do'} not "
-                         "apply with --model, which writes the frame's composite, ao, "
-                         "normals and panel (or the turntable's frames)")
+        raise FuraoError(f"{_do(given)} not apply with --model, which writes the frame's "
+                         "composite, ao, normals and panel (or the turntable's frames)")
+    if args.model is not None and (given := _given(args, DIRECTION_OPTIONS)):
+        raise FuraoError(f"{_do(given)} not apply with --model: the fur direction feeds the "
+                         "direction map and Kajiya–Kay highlights, which need the texture view")
+    if args.model is None and (given := _given(args, ("uv_projection",))):
+        raise FuraoError(f"{_do(given)} not apply without --model: it is the projection of a "
+                         "mesh file without UVs")
+    if args.deshade != "retinex" and (given := _given(args, ("illumination_sigma",))):
+        raise FuraoError(f"{_do(given)} not apply without --deshade retinex: it is the "
+                         "Retinex illumination's σ")
     if args.make_tileable and args.edge == "clamp":
         raise FuraoError("--make-tileable makes the texture wrap: drop --edge clamp")
     if args.bit_depth is not None and args.format != "png":

@@ -44,6 +44,10 @@ def read_config(path: str | os.PathLike[str]) -> dict[str, Any]:
         return tomllib.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise FuraoError(f"config file not found: {p}") from None
+    except IsADirectoryError:
+        raise FuraoError(f"config file {p} is a folder: give a .toml file") from None
+    except OSError as exc:
+        raise FuraoError(f"cannot read config file {p}: {exc.strerror or exc}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise FuraoError(f"config file {p} is not valid TOML: {exc}") from None
 

@@ -80,8 +80,11 @@ class Comb:
                 not np.all(np.isfinite(pts)):
             raise FuraoError(f"{o}.points = {self.points!r} must be one or more finite "
                              "(x, y) pairs")
+        # a repeated point adds a segment of no length, which has no direction
+        pts = pts[np.r_[True, np.any(np.diff(pts, axis=0) != 0.0, axis=1)]]
         if pts.shape[0] == 1 and self.angle is None:
-            raise FuraoError(f"{o}: a single-point stroke needs an angle")
+            raise FuraoError(f"{o}: a single-point stroke needs an angle (a stroke whose "
+                             "points are all one point is a single point)")
         object.__setattr__(self, "points", tuple((float(x), float(y)) for x, y in pts))
         object.__setattr__(self, "radius", check_real(o, "radius", self.radius, lo=0.0,
                                                       lo_open=True))
@@ -228,10 +231,12 @@ def _blend(field: np.ndarray, theta: np.ndarray, weight: np.ndarray) -> np.ndarr
 
 
 def flow_to_field(flow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A flow map (H, W, C >= 2) → (θ, weight): weight 0 where it gives no direction."""
+    """A flow map (H, W, C >= 2: R, G the direction; a 4th channel is alpha) → (θ, weight):
+    weight 0 where it gives no direction (and × alpha)."""
     img = np.asarray(flow)
     if img.ndim != 3 or img.shape[2] < 2:
-        raise FuraoError(f"a flow map must be H×W×C with C >= 2 (R, G), got {img.shape}")
+        raise FuraoError(f"a flow map must be H×W×C with C >= 2 (R, G; a 4th channel is "
+                         f"alpha), got {img.shape}")
     scale = {"uint8": 255.0, "uint16": 65535.0}.get(img.dtype.name, 1.0)
     rgba = img.astype(np.float64) / scale
     if not np.all(np.isfinite(rgba)):
@@ -239,8 +244,8 @@ def flow_to_field(flow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     x, y = 2.0 * rgba[..., 0] - 1.0, 2.0 * rgba[..., 1] - 1.0
     theta = np.mod(np.arctan2(y, x), math.pi)
     weight = (np.hypot(x, y) >= FLOW_MIN_LENGTH).astype(np.float64)
-    if rgba.shape[2] in (2, 4):
-        weight *= np.clip(rgba[..., -1], 0.0, 1.0)
+    if rgba.shape[2] == 4:  # two channels are R, G: a direction needs both
+        weight *= np.clip(rgba[..., 3], 0.0, 1.0)
     return theta, weight
 
 

@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..validation import FuraoError
 from .timing import EventTimer, Timing, device_timer, measure
 
 __all__ = ["COMMANDS", "EventTimer", "Timing", "add_parser", "device_timer", "main", "measure",
@@ -48,6 +49,12 @@ COMMANDS: dict[str, str] = {
 }
 
 
+#: Reports that run on one backend of their own, and why.
+SINGLE_BACKEND: dict[str, str] = {
+    "height": "it compares heights, not backends, on the NumPy float64 reference",
+}
+
+
 def run(name: str, out: Path = DEFAULT_OUT, *, quick: bool = False,
         backends: list[str] | None = None, show: bool = True) -> dict[str, Any]:
     """Run one report (see :data:`COMMANDS`) into folder ``out``."""
@@ -56,6 +63,8 @@ def run(name: str, out: Path = DEFAULT_OUT, *, quick: bool = False,
     if name not in COMMANDS:
         raise ValueError(f"unknown benchmark {name!r}: use one of {', '.join(COMMANDS)}")
     check_outdir(out)  # before the benchmark runs, not after
+    if name in SINGLE_BACKEND and backends:
+        raise FuraoError(f"--backends does not apply to bench {name}: {SINGLE_BACKEND[name]}")
     return _runner(name)(Path(out), quick=quick, backend_names=backends, show=show)
 
 

@@ -110,13 +110,14 @@ def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
     if not 0 <= frames <= MAX_FRAMES:
         raise FuraoError(f"--turntable {frames} is out of range: must be 0 .. {MAX_FRAMES}")
     width, height = _frame_size(args.size)
-    scene = Scene.of(model(args.model), width=width, height=height, light_view=args.light)
+    scene = Scene.of(model(args.model, uv_fallback=args.uv_projection), width=width,
+                     height=height, light_view=args.light)
     be = backends.get(args.backend, args.precision)
     out = Path(args.outdir)
+    texel = scene.texel_size(hm.shape)  # refuses a mesh without a usable UV area first
+    world = scene.world_params(ssao, hm.shape)
     print(f"furao {__version__}: {hm.source} on {scene.mesh.name} "
           f"({scene.mesh.triangle_count} triangles)")
-    texel = scene.texel_size(hm.shape)
-    world = scene.world_params(ssao, hm.shape)
     print(f"backend {be.name}, {width}×{height} px, {args.precision}; texel = {texel:.4g} "
           f"world units: radius {world.radius:.4g}, height scale {world.height_scale:.4g}")
     if frames == 0:

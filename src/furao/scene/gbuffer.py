@@ -60,8 +60,13 @@ class RayFrame:
         m = np.eye(3) if model_rotation is None else np.asarray(model_rotation, dtype=np.float64)
         c = mesh.center
         eye_obj = m.T @ (np.asarray(camera.eye) - c) + c
+        far_side = float(np.linalg.norm(eye_obj - c)) + mesh.radius
         if far is None:
-            far = 2.0 * (float(np.linalg.norm(eye_obj - c)) + mesh.radius)
+            far = 2.0 * far_side
+        elif not far > far_side:  # the background would cut the model and occlude it
+            raise FuraoError(f"far = {far!r} is not behind the model: its bounding sphere "
+                             f"reaches depth {far_side:.6g} from the eye; give a larger far "
+                             "or None")
         return cls(eye=eye_obj, rotation=r_view @ m, camera=camera.camera,
                    height=camera.height, width=camera.width, far=float(far))
 
@@ -265,7 +270,8 @@ def raycast_numpy(mesh: Mesh, frame: RayFrame, tile: int = 8) -> GBuffer:
 
 class WarpMesh:
     """A mesh's Warp BVH and vertex attributes on one Warp device (built once, kept on the
-    Mesh)."""
+    Mesh). The vertices are uploaded relative to the mesh centre (``origin``, subtracted in
+    float64), so that a mesh far from the world origin keeps float32's precision."""
 
     def __init__(self, mesh: Mesh, device: str) -> None:
         import warp as wp
@@ -275,7 +281,9 @@ class WarpMesh:
         init()
         self.device = wp.get_device(device)
         f32 = np.float32
-        self.points = wp.array(mesh.vertices.astype(f32), dtype=wp.vec3, device=self.device)
+        self.origin = np.asarray(mesh.center, dtype=np.float64)
+        self.points = wp.array((mesh.vertices - self.origin).astype(f32), dtype=wp.vec3,
+                               device=self.device)
         self.indices = wp.array(mesh.faces.astype(np.int32).ravel(), dtype=wp.int32,
                                 device=self.device)
         self.normals = wp.array(mesh.normals.astype(f32), dtype=wp.vec3, device=self.device)
@@ -315,15 +323,15 @@ def raycast_warp(mesh: Mesh, frame: RayFrame, device: str = "cpu", *,
     from .warp_caster import Frame as frame_type
     from .warp_caster import gbuffer_kernel as kernel
 
-    fr = frame_type()
-    fr.eye = wp.vec3(*[float(v) for v in frame.eye])
+    fr = frame_type()  # positions relative to the mesh centre, as the uploaded vertices
+    fr.eye = wp.vec3(*[float(v) for v in frame.eye - wm.origin])
     fr.rot = wp.mat33(*[float(v) for v in frame.rotation.ravel()])
     cam = frame.camera
     fr.fx, fr.fy, fr.cx, fr.cy = cam.fx, cam.fy, cam.cx, cam.cy
     fr.far = frame.far
     fr.mode = _UV_MODE_CODE[mesh.uv_mode]
-    fr.center = wp.vec3(*[float(v) for v in mesh.center])
-    fr.lo = wp.vec3(*[float(v) for v in mesh.bounds[0]])
+    fr.center = wp.vec3(*[float(v) for v in mesh.center - wm.origin])
+    fr.lo = wp.vec3(*[float(v) for v in mesh.bounds[0] - wm.origin])
     fr.inv_extent = 1.0 / mesh.extent
     fr.x0, fr.y0, fr.x1, fr.y1 = frame.screen_bounds(mesh)
     h, w = frame.height, frame.width

@@ -184,7 +184,10 @@ class Mesh:
                 area, uv_area = np.concatenate([area, a]), np.concatenate([uv_area, ua])
                 ok = np.concatenate([ok, o])
         if not ok.any():
-            raise FuraoError(f"mesh {self.name!r}: no face has a non-degenerate UV area")
+            hint = "" if self.uv_mode != "spherical" else (
+                " under the spherical projection (a flat mesh without UVs?): use the box "
+                "projection (load_mesh(..., uv_fallback='box'), --uv-projection box)")
+            raise FuraoError(f"mesh {self.name!r}: no face has a non-degenerate UV area{hint}")
         ratio = np.sqrt(area[ok] / uv_area[ok])
         order = np.argsort(ratio)
         cum = np.cumsum(area[ok][order])

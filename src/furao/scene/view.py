@@ -167,8 +167,8 @@ class Scene:
     """Texture repeats per unit of UV, > 0."""
     spin: float = 0.0
     far: float | None = None
-    """Background depth, world units (None: twice the eye's distance to the far side of the
-    bounding sphere)."""
+    """Background depth, world units, behind the model's bounding sphere (None: twice the
+    eye's distance to its far side)."""
 
     def __post_init__(self) -> None:
         for name, kind in (("mesh", Mesh), ("camera", LookAtCamera), ("light", DirectionalLight)):

@@ -37,6 +37,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("image", nargs="?", help="fur photo (PNG/JPEG, 8/16-bit, grey/RGB/RGBA)")
     p.add_argument("--model", help="show the fur on a model: sphere, torus, plane or a mesh "
                    "file (drag to orbit, scroll to zoom)")
+    p.add_argument("--uv-projection", choices=("spherical", "box"), default="spherical",
+                   help="with --model FILE: the projection a mesh without UVs gets (box for "
+                   "flat meshes) [%(default)s]")
     p.add_argument("--backend", help="backend name (see 'furao backends')")
     p.add_argument("--precision", choices=PRECISIONS, default="float32")
     p.add_argument("-o", "--outdir", default="furao-out",
@@ -96,7 +99,7 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
     if args.model is not None:
         from ..scene.mesh import model
 
-        mesh = model(args.model)
+        mesh = model(args.model, uv_fallback=args.uv_projection)
         frame = size if isinstance(size, tuple) else DEFAULT_FRAME
     be = backends.get(args.backend, args.precision)
     ssao = SSAOParams(method=args.method, samples=args.samples, seed=args.seed,
@@ -108,7 +111,8 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
     initial = new_session().defaults(ssao)
     image = None if args.image is None else str(Path(args.image).resolve())
     source = Source(image=image, seed=args.seed, size=args.size, model=args.model,
-                    backend=be.name, precision=args.precision)
+                    backend=be.name, precision=args.precision,
+                    uv_projection=args.uv_projection if mesh is not None else None)
     label = hm.source or "texture"
     if mesh is not None:
         label += f" on {mesh.name} ({mesh.triangle_count} triangles)"

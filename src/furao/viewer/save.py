@@ -39,6 +39,8 @@ class Source:
     model: str | None
     backend: str
     precision: str
+    uv_projection: str | None = None
+    """--uv-projection for a mesh file without UVs (None: the default)."""
 
 
 def _png(image: np.ndarray, bits: int = 8) -> Callable[[Path], None]:
@@ -76,7 +78,8 @@ def render_command(source: Source, settings: Settings, outdir: Path) -> list[str
     """The ``furao render`` arguments that reproduce ``settings``' composite."""
     s, a, p = settings, settings.ssao, settings.phong
     options: dict[str, object] = {
-        "model": source.model, "size": source.size, "seed": source.seed,
+        "model": source.model, "uv-projection": source.uv_projection,
+        "size": source.size, "seed": source.seed,
         "backend": source.backend, "precision": source.precision, "sigma": s.sigma,
         "edge": s.edge, "method": a.method, "slices": a.slices, "steps": a.steps,
         "samples": a.samples, "radius": a.radius, "height-scale": a.height_scale,
