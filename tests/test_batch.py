@@ -73,6 +73,12 @@ def test_a_file_is_itself_whatever_its_name(tmp_path: Path) -> None:
         assert (out / "ao.png").is_file()  # one image: its maps in the folder itself
 
 
+def test_a_folder_is_itself_whatever_its_name(tmp_path: Path) -> None:
+    images = _images(tmp_path / "photos [2]", 2)
+    assert find_images(str(tmp_path / "photos [2]")) == images
+    assert is_batch([str(tmp_path / "photos [2]")])
+
+
 def test_globs_take_image_files_only(tmp_path: Path) -> None:
     images = _images(tmp_path / "in", 2)
     (tmp_path / "in" / "notes.txt").write_text("not an image")

@@ -56,10 +56,12 @@ def test_integer_images_are_taken_as_their_full_range(tmp_path: Path) -> None:
                                   [[0, 257, 32896, 65535]])
     np.testing.assert_array_equal(read_image(write_png(tmp_path / "c.png", ramp16, bits=16)),
                                   ramp16)
-    for dtype in (np.int32, np.int64, np.uint32, np.bool_):
+    for dtype in (np.int32, np.int64, np.uint32, np.int8):
         with pytest.raises(furao.FuraoError, match="integer images must be uint8 or uint16"):
             write_png(tmp_path / "d.png", np.zeros((2, 2), dtype=dtype))
     assert not (tmp_path / "d.png").exists()
+    mask = np.array([[True, False]])  # a mask: 0 / 1
+    np.testing.assert_array_equal(read_image(write_png(tmp_path / "m.png", mask)), [[255, 0]])
 
 
 def test_float_maps_take_integer_images_as_their_full_range(tmp_path: Path) -> None:

@@ -100,6 +100,16 @@ def test_outputs_are_the_callers_own_arrays(backend) -> None:
         np.testing.assert_array_equal(value, expected[name], err_msg=name)
 
 
+def test_backends_check_names_what_is_missing_without_creating() -> None:
+    assert furao.backends.check("numpy", "float64") == "numpy"
+    with pytest.raises(furao.FuraoError, match="unknown backend 'vulkan'"):
+        furao.backends.check("vulkan")
+    if "warp:cpu" in furao.backends.available():
+        with pytest.raises(furao.FuraoError, match="'warp:cpu' computes in float32, not "
+                                                   "float64"):
+            furao.backends.check("warp:cpu", "float64")
+
+
 def test_unknown_outputs_and_backends() -> None:
     hm = HeightMap.from_sample(16)
     with pytest.raises(furao.FuraoError, match="unknown output"):

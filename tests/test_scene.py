@@ -524,6 +524,15 @@ def test_cli_refuses_options_that_would_do_nothing(tmp_path: Path,
     assert not (tmp_path / "o").exists()
 
 
+def test_a_config_file_value_that_would_do_nothing_is_refused_too(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    config = tmp_path / "c.toml"
+    config.write_text("rotate = 30.0\n")
+    assert main(["render", "--model", "sphere", "--config", str(config), "--backend", "numpy",
+                 "-o", str(tmp_path / "o")]) == 2
+    assert "--rotate does not apply with --model" in capsys.readouterr().err
+
+
 def test_a_frame_size_of_zero_is_refused_by_its_flag(capsys: pytest.CaptureFixture[str]
                                                       ) -> None:
     with pytest.raises(SystemExit):

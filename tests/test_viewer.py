@@ -56,6 +56,9 @@ def test_view_options_set_the_first_frame_and_size_is_the_built_in_furs(tmp_path
     # Save writes into -o: a file there is refused at start, not at the first save
     with pytest.raises(furao.FuraoError, match="exists and is not a folder"):
         _config(photo)
+    with pytest.raises(furao.FuraoError, match="--uv-projection does not apply without "
+                       "--model"):
+        _config(tmp_path / "o", "--uv-projection", "box")
 
 
 def _ran(result) -> set[str]:
@@ -300,6 +303,7 @@ def test_latest_change_wins_and_errors_keep_the_server_running(tmp_path):
         _frames(ws, 1)
         ws.send(json.dumps({"type": "set", "id": 1, "params": {"radius": -3}}))
         error = json.loads(ws.recv(timeout=30))
+        assert error.pop("settings")["radius"] > 0  # unchanged, sent for the page to show
         assert error == {"type": "error", "id": 1,
                          "message": "SSAOParams.radius = -3 is out of range: "
                                     "must be > 0 and <= 1e+30"}
@@ -327,10 +331,19 @@ def test_a_value_only_the_render_refuses_is_dropped_and_the_next_change_renders(
         error = json.loads(ws.recv(timeout=60))
         assert error["type"] == "error" and error["id"] == 1
         assert "lower height_scale or radius" in error["message"]
+        # the error carries the settings in force: those of the frame that rendered
+        assert error["settings"]["radius"] != 1e20
+        assert error["settings"]["ka"] == Settings().phong.ka
         ws.send(json.dumps({"type": "set", "id": 2, "params": {"ka": 0.3}}))
         header = _frames(ws, 1)[0]
         assert header["id"] == 2  # a frame, not the radius's error again
         assert first["id"] == 0
+        ws.send(json.dumps({"type": "save", "what": "preset"}))
+        while not isinstance(message := ws.recv(timeout=60), str) or \
+                json.loads(message)["type"] != "saved":
+            pass
+    saved = read_config(tmp_path / PRESET_NAME)
+    assert saved["ka"] == 0.3 and saved["radius"] != 1e20  # what rendered, not what was refused
 
 
 def test_frames_leave_in_render_order_when_encoders_finish_out_of_order(tmp_path, monkeypatch):
@@ -470,6 +483,16 @@ def test_a_refused_value_shows_an_error_and_the_next_good_one_renders(page):
     header = _next_frame(page, lambda: (box.fill("9"), box.press("Enter")))
     assert "R = 9" in next(s["reason"] for s in header["stages"] if s["name"] == "ssao")
     assert page.is_hidden("#error")
+    # a value only the render refuses (the relief beyond float32): the page's settings go
+    # back to the server's, the refused box keeps what was typed, outlined
+    box.fill("1e20")
+    box.press("Enter")
+    page.wait_for_selector("#error:not([hidden])")
+    assert "lower height_scale or radius" in page.inner_text("#error")
+    assert page.evaluate("furaoViewer.settings.radius") == 9
+    assert box.input_value() == "1e20" and "refused" in (box.get_attribute("class") or "")
+    header = _next_frame(page, lambda: (box.fill("9.25"), box.press("Enter")))
+    assert "R = 9.25" in next(s["reason"] for s in header["stages"] if s["name"] == "ssao")
 
 
 def test_save_writes_complete_files(page):

@@ -552,9 +552,16 @@ def test_classes_variant_power_and_intensity(wb: backends.Backend, ref: backends
     assert np.abs(got - want).max() <= 1e-3
 
 
-def test_a_screen_radius_below_a_pixel_takes_the_plain_kernel(wb: backends.Backend) -> None:
+def test_a_screen_radius_below_a_pixel_takes_the_plain_kernel(wb: backends.Backend,
+                                                              ref: backends.Backend,
+                                                              rng: np.random.Generator
+                                                              ) -> None:
     # taps may round onto the pixel itself: the plain kernel reads its texels (the quad blend
-    # need not give the pixel's own depth to the last bit, which a bias of 0 turns into ties)
+    # need not give the pixel's own depth to the last bit, which a bias of 0 turns into ties
+    # broken the other way: mean A 0.48 where the reference gives 0 on this surface)
+    depth, normals = fur_surface(rng, 12, 16, scale=6.0)
+    tie = SSAOParams(method="hemisphere", radius=1e-36, samples=64, bias=0.0, blur=0)
+    np.testing.assert_array_equal(wb.ssao(depth, normals, tie), ref.ssao(depth, normals, tie))
     for method in ("hemisphere", "sao"):
         tiny = SSAOParams(method=method, radius=0.5, samples=16)
         assert wb.impl.ssao_choice(Camera.orthographic(), tiny, "clamp", False,

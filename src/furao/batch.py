@@ -50,8 +50,9 @@ from .validation import FuraoError
 if TYPE_CHECKING:
     from .pipeline import RenderResult
 
-#: File extensions a folder argument is searched for.
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".exr", ".bmp", ".webp")
+#: File extensions a folder argument or a glob is searched for (what read_image reads).
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".exr", ".bmp", ".webp", ".tga",
+                  ".gif", ".ppm", ".pgm", ".pnm")
 #: Map file formats and their extension.
 FORMATS: dict[str, str] = {"png": "png", "exr": "exr", "tiff": "tif"}
 #: Default name template of a batch; a single image writes ``{map}.{ext}`` into the folder.
@@ -196,17 +197,17 @@ def find_images(patterns: Sequence[str | os.PathLike[str]] | str | os.PathLike[s
         pattern = os.fspath(entry)
         if Path(pattern).is_file():
             found.append(Path(pattern))
+        elif Path(pattern).is_dir():  # also a folder named like a pattern ("photos [2]")
+            matches = sorted(p for p in Path(pattern).iterdir() if _image_file(p))
+            if not matches:
+                raise FuraoError(f"no image file ({', '.join(IMAGE_SUFFIXES)}) in folder "
+                                 f"{pattern}")
+            found.extend(matches)
         elif _has_magic(pattern):
             matches = [Path(m) for m in sorted(glob.glob(pattern, recursive=True))
                        if _image_file(Path(m))]
             if not matches:
                 raise FuraoError(f"no image file matches {pattern!r}")
-            found.extend(matches)
-        elif Path(pattern).is_dir():
-            matches = sorted(p for p in Path(pattern).iterdir() if _image_file(p))
-            if not matches:
-                raise FuraoError(f"no image file ({', '.join(IMAGE_SUFFIXES)}) in folder "
-                                 f"{pattern}")
             found.extend(matches)
         else:
             raise FuraoError(f"image file not found: {pattern}")

@@ -202,7 +202,10 @@ def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongCompos
         deshade_height=args.deshade_height, illumination_sigma=args.illumination_sigma)
     check_jobs(args.jobs)
     if args.cluster is None:  # this machine bakes: its backend and precision, checked now
-        backends.get(args.backend, args.precision)
+        if args.jobs == 1:
+            backends.get(args.backend, args.precision)  # made once, and used
+        else:
+            backends.check(args.backend, args.precision)  # the workers make their own
     report = run_batch(sources, settings, args.outdir, jobs=args.jobs, cluster=args.cluster,
                        force=args.force or not batch,  # one image: always rendered
                        progress=batch and not args.no_progress,
@@ -246,11 +249,19 @@ def _map_options(args: argparse.Namespace) -> list[str]:
             if getattr(args, dest) not in (value, [] if value is None else value)]
 
 
+@functools.cache
+def _render_defaults() -> dict[str, object]:
+    """Every ``furao render`` option's built-in default (before any config file or preset
+    layer, which become the parser's defaults)."""
+    return vars(build_parser().parse_args(["render"]))
+
+
 def _given(args: argparse.Namespace, dests: Sequence[str]) -> list[str]:
-    """The flags among ``dests`` whose value differs from the render parser's default."""
-    parser = args.command_parser
+    """The flags among ``dests`` whose value differs from its built-in default (given by a
+    flag or by a config file)."""
+    defaults = _render_defaults()
     return ["--" + dest.replace("_", "-") for dest in dests
-            if getattr(args, dest) != parser.get_default(dest)]
+            if getattr(args, dest) != defaults[dest]]
 
 
 def _do(flags: list[str]) -> str:

@@ -220,9 +220,11 @@ def _check_writable(data: np.ndarray) -> None:
 
 
 def _unit_range(image: np.ndarray) -> np.ndarray:
-    """Floats as they are; uint8 and uint16 as their full range (0 .. 255 or 0 .. 65535 is
-    0 .. 1, float64); other integer types refused."""
-    if image.dtype.kind not in "uib":
+    """Floats as they are; bool as 0 / 1; uint8 and uint16 as their full range (0 .. 255 or
+    0 .. 65535 is 0 .. 1, float64); other integer types refused."""
+    if image.dtype.kind == "b":
+        return image.astype(np.float64)
+    if image.dtype.kind not in "ui":
         return image
     if image.dtype not in (np.uint8, np.uint16):
         raise FuraoError(f"cannot write a {image.dtype} image: integer images must be uint8 "
@@ -233,8 +235,8 @@ def _unit_range(image: np.ndarray) -> np.ndarray:
 def quantize(image: np.ndarray, bits: int) -> np.ndarray:
     """Float [0, 1] → uint8 (bits = 8) or uint16 (bits = 16), rounded; clips out-of-range;
     refuses NaN, Inf and empty images. uint8 and uint16 images are taken as their full range
-    (0 .. 255 or 0 .. 65535 is 0 .. 1) and rescaled to ``bits``; other integer types are
-    refused."""
+    (0 .. 255 or 0 .. 65535 is 0 .. 1) and rescaled to ``bits``, bool as 0 / 1; other
+    integer types are refused."""
     if bits not in (8, 16):
         raise FuraoError(f"bits = {bits!r} is out of range: must be 8 or 16")
     top = 255 if bits == 8 else 65535

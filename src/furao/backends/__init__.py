@@ -22,7 +22,7 @@ from .base import Backend, ComputeBackend, DeviceClock
 from .options import OpenCLOptions, WarpOptions, backend_from_env
 
 __all__ = ["Backend", "ComputeBackend", "DeviceClock", "DeviceInfo", "OpenCLOptions", "WarpOptions",
-           "available", "describe", "get"]
+           "available", "check", "describe", "get"]
 
 #: Backend family → (module, the extra that installs what it needs).
 FAMILIES: dict[str, tuple[str, str]] = {
@@ -106,6 +106,23 @@ def resolve(name: str | None = None, precision: str = "float32") -> str:
             f"unknown backend {name!r}{where}: use one of {', '.join(FAMILIES)} "
             "(with a device, e.g. 'warp:cuda:0' or 'opencl:pocl')"
         )
+    return name
+
+
+def check(name: str | None = None, precision: str = "float32") -> str:
+    """The name :func:`get` would use, checked against this machine's listing (available,
+    with ``precision``) without creating the backend; raises :class:`FuraoError` naming why
+    not. A name that picks a device by a substring ("opencl:nvidia") is created to check it."""
+    check_choice("backends.check", "precision", precision, PRECISIONS)
+    name = resolve(name, precision)
+    info = next((i for i in describe() if i.name == name), None)
+    if info is None:
+        return get(name, precision).name
+    if not info.available:
+        raise FuraoError(f"backend {name!r} is unavailable: {info.reason}")
+    if precision not in info.precisions:
+        raise FuraoError(f"backend {name!r} computes in {', '.join(info.precisions)}, not "
+                         f"{precision}")
     return name
 
 

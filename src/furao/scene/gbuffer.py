@@ -112,9 +112,9 @@ class GBuffer:
     """Wall time of the cast (device synchronised)."""
 
     def numpy(self) -> GBuffer:
-        """A host (NumPy) copy."""
+        """A host (NumPy) copy (its own arrays, whatever the caster)."""
         def host(a: Any) -> np.ndarray:
-            return a if isinstance(a, np.ndarray) else a.numpy()
+            return np.array(a if isinstance(a, np.ndarray) else a.numpy(), copy=True)
 
         return GBuffer(host(self.depth), host(self.normals), host(self.uv), host(self.mask),
                        self.camera, self.far, self.caster, self.seconds)

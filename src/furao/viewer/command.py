@@ -88,6 +88,9 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
     outdir = check_outdir(args.outdir)  # Save writes there: refused now, not at the first save
     size = _size(args.size, args.model is not None)
     refuse_size_with_image(size, args.model, args.image is not None)
+    if args.model is None and args.uv_projection != "spherical":
+        raise FuraoError("--uv-projection does not apply without --model: it is the "
+                         "projection of a mesh file without UVs")
     if args.image is None:
         side = 512 if size is None or args.model is not None else size
         hm = HeightMap.from_sample(side, args.seed, blur_sigma=args.sigma,

@@ -154,9 +154,10 @@ class Connection:
                     asyncio.create_task(self.save(message.get("what")))
                 else:
                     raise FuraoError(f"unknown message type {kind!r}: use 'set' or 'save'")
-            except (ValueError, TypeError, FuraoError) as exc:
+            except (ValueError, TypeError, FuraoError) as exc:  # the settings are unchanged
                 ident = message.get("id") if isinstance(message, dict) else None
-                await self.send_json({"type": "error", "id": ident, "message": str(exc)})
+                await self.send_json({"type": "error", "id": ident, "message": str(exc),
+                                      "settings": self.settings.values()})
 
     def change(self, message: dict[str, Any]) -> None:
         ident = message.get("id", 0)
@@ -180,13 +181,15 @@ class Connection:
             self.waiting = None
             try:
                 frame = await self.loop.run_in_executor(pool, self.session.render, settings)
-            except Exception as exc:
-                if not isinstance(exc, (ValueError, FuraoError, MemoryError)):
-                    log.exception("frame %s failed", ident)  # a backend failure
+            except (ValueError, FuraoError, MemoryError) as exc:  # a value the render refused
                 self.refused(ident)
-                message = str(exc) if isinstance(exc, (ValueError, FuraoError, MemoryError)) \
-                    else f"{type(exc).__name__}: {exc}"
-                await self.send_json({"type": "error", "id": ident, "message": message})
+                await self.send_json({"type": "error", "id": ident, "message": str(exc),
+                                      "settings": self.settings.values()})
+                continue
+            except Exception as exc:  # a backend failure: report it, keep serving
+                log.exception("frame %s failed", ident)
+                await self.send_json({"type": "error", "id": ident,
+                                      "message": f"{type(exc).__name__}: {exc}"})
                 continue
             self.rendered = settings
             self.changes = [c for c in self.changes if c[0] > ident]
@@ -198,10 +201,12 @@ class Connection:
             task.add_done_callback(self.deliveries.discard)
 
     def refused(self, ident: int) -> None:
-        """Frame ``ident`` failed (a value that only the render refuses, e.g. a relief beyond
-        float32): go back to the settings of the last frame that rendered, with the changes
-        made after ``ident`` applied again (those that still apply), so that one refused value
-        does not stay in every later frame."""
+        """Frame ``ident`` was refused (a value that only the render refuses, e.g. a relief
+        beyond float32): go back to the settings of the last frame that rendered, with the
+        changes made after ``ident`` applied again (those that still apply), so that one
+        refused value does not stay in every later frame. Changes merged into frame
+        ``ident`` go with it (which of them was refused is not known); the error message
+        carries the settings, and the page shows them."""
         self.changes = [c for c in self.changes if c[0] > ident]
         settings = self.rendered
         kept = []

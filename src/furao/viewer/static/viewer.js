@@ -130,6 +130,10 @@ const viewer = {
     box.textContent = m.message;
     box.hidden = false;
     if (this.lastInput) this.lastInput.classList.add("refused");
+    if (m.settings) {  // the server's settings: every control but the refused one shows them
+      this.settings = m.settings;
+      refreshControls(this.lastInput);
+    }
     if (m.id !== null) this.settle(m.id, { error: m.message });
   },
   clearError() {
@@ -212,6 +216,7 @@ function buildControls(groups) {
 function buildControl(c) {
   const row = document.createElement("div");
   row.className = "control";
+  row.dataset.control = c.name;
   const label = document.createElement("label");
   label.textContent = c.label;
   label.htmlFor = `c-${c.name}`;
@@ -252,8 +257,10 @@ function buildControl(c) {
   return row;
 }
 
-function refreshControls() {
-  for (const [name, setValue] of viewer.inputs) setValue(viewer.settings[name]);
+function refreshControls(keep = null) {
+  for (const [name, setValue] of viewer.inputs) {
+    if (keep === null || !keep.closest(`[data-control="${name}"]`)) setValue(viewer.settings[name]);
+  }
   for (const b of $("displays").children) {
     b.setAttribute("aria-pressed", String(b.dataset.display === viewer.settings.display));
   }
