@@ -95,6 +95,24 @@ def test_horizon_plane_is_open(backend: Backend, ax: float, ay: float) -> None:
         assert inner.min() >= 1.0 - 2e-5, inner.min()
 
 
+@pytest.mark.parametrize(("fx", "fy"), [(60.0, 120.0), (120.0, 40.0)])
+def test_horizon_perspective_plane_is_open_with_non_square_pixels(backend: Backend, fx: float,
+                                                                  fy: float) -> None:
+    # the slice plane holds the taps' view-space direction (d_x/fx, d_y/fy, 0), which is
+    # SPEC's (d_x, d_y, 0) only where fx = fy: with it a plane's own taps looked like
+    # occluders (A down to 0.969)
+    c, size = 16.0, 32
+    cam = Camera.perspective(fx, fy, c, c)
+    ys, xs = np.mgrid[0:size, 0:size].astype(np.float64)
+    z = 40.0 / (1.0 - 0.2 * (xs + 0.5 - c) / fx - 0.1 * (ys + 0.5 - c) / fy)
+    n = np.array([0.2, 0.1, -1.0]) / math.sqrt(0.2 ** 2 + 0.1 ** 2 + 1.0)
+    n = np.broadcast_to(n, (size, size, 3))
+    params = SSAOParams(method="horizon", radius=2.0, slices=4, steps=6)
+    ao = backend.ssao(z.astype(np.float32), n.astype(np.float32), params, camera=cam)
+    check_ao(ao, None)
+    assert ao[8:24, 8:24].min() >= 1.0 - 1e-4, float(ao[8:24, 8:24].min())
+
+
 def test_horizon_perspective_plane_is_open(backend: Backend) -> None:
     # a plane z = 40 + 0.2·X seen in perspective: the view depth of pixel (u, v) solves
     # z = 40 + 0.2·(u − cx)·z/f

@@ -420,6 +420,9 @@ class NumpyBackend:
         screen_r = (radius * dt(camera.fx) / pz if camera.is_perspective else
                     np.full(pz.shape[0], radius / dt(camera.pixel_size), dtype=self.dtype))
         steps = params.steps
+        # the slice plane holds V and the taps' view-space direction, (d_x/fx, d_y/fy, 0) ∝
+        # (d_x, d_y·fx/fy, 0): SPEC's (d_x, d_y, 0) is that for square pixels only
+        aspect = dt(camera.fx / camera.fy) if camera.is_perspective else dt(1.0)
         num = np.zeros(pz.shape[0], dtype=self.dtype)
         den = np.zeros(pz.shape[0], dtype=self.dtype)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
@@ -444,7 +447,7 @@ class NumpyBackend:
                         best = np.maximum(best, horizon_tap(w, view, radius, self.dtype))
                     cos_h.append(best)
                 contrib, open_arc = horizon_slice(cos_h[0], cos_h[1], (nx, ny, nz), view,
-                                                  dx, dy, self.dtype)
+                                                  dx, dy * aspect, self.dtype)
                 num += contrib
                 den += open_arc
             a = np.where(den > 0, np.clip(num / den, dt(0.0), dt(1.0)), dt(1.0))

@@ -174,10 +174,12 @@ def horizon_kernel(perspective: bool, masked: bool, wrap: bool) -> Any:
         p = position(cu, cv, depth[y, x], cam)
         view = wp.vec3(0.0, 0.0, -1.0)
         screen_r = cam.radius / cam.pixel
+        aspect = float(1.0)  # the slice plane holds (d_x/fx, d_y/fy, 0) ∝ (d_x, d_y·fx/fy, 0)
         if wp.static(perspective):
             vs = scaled(-p)
             view = wp.normalize(wp.vec3(vs[0], vs[1], vs[2]))
             screen_r = cam.radius * cam.fx / p[2]
+            aspect = cam.fx / cam.fy
         inv_steps = 1.0 / float(cam.steps)
         num = float(0.0)
         den = float(0.0)
@@ -205,7 +207,7 @@ def horizon_kernel(perspective: bool, masked: bool, wrap: bool) -> Any:
                         best_plus = wp.max(best_plus, c)
                     else:
                         best_minus = wp.max(best_minus, c)
-            terms = slice_terms(best_plus, best_minus, n, view, wp.vec3(dx, dy, 0.0))
+            terms = slice_terms(best_plus, best_minus, n, view, wp.vec3(dx, dy * aspect, 0.0))
             num += terms[0]
             den += terms[1]
         out[y, x] = visibility(num, den)

@@ -118,9 +118,12 @@ __kernel void horizon(__global const REAL *depth, __global const REAL *padded,
     vy /= vlen;
     vz /= vlen;
     const realV screen_r = radius * cam_fx / pz;
+    /* the slice plane holds (d_x/fx, d_y/fy, 0), which is along (d_x, d_y·fx/fy, 0) */
+    const REAL aspect = cam_fx / cam_fy;
 #else
     const realV vx = (realV)RL(0.0), vy = (realV)RL(0.0), vz = (realV)RL(-1.0);
     const realV screen_r = (realV)(radius / cam_px);
+    const REAL aspect = RL(1.0);
 #endif
     const REAL inv_steps = RL(1.0) / (REAL)steps;
     realV num = (realV)RL(0.0), den = (realV)RL(0.0);
@@ -155,7 +158,8 @@ __kernel void horizon(__global const REAL *depth, __global const REAL *padded,
             best_minus = fmax(best_minus, tap_cosine(wx, wy, zq - pz, vx, vy, vz, radius));
         }
         realV open;
-        num += slice_terms(best_plus, best_minus, nx, ny, nz, vx, vy, vz, dx, dy, &open);
+        num += slice_terms(best_plus, best_minus, nx, ny, nz, vx, vy, vz, dx, dy * aspect,
+                           &open);
         den += open;
     }
     const realV a = den > RL(0.0) ? clamp(num / den, RL(0.0), RL(1.0)) : (realV)RL(1.0);
