@@ -148,3 +148,16 @@ def test_a_refused_option_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixt
     assert err.startswith("furao render: error: ") and message in err
     assert err.count("\n") == 1 and "usage:" not in err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_map_format_without_its_package_is_refused_before_computing(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "OpenEXR", None)  # import OpenEXR → ImportError
+    assert main(["render", "--size", "16", "--backend", "numpy", "--format", "exr",
+                 "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "EXR output needs the OpenEXR package" in err and "timings" not in err
+    assert not (tmp_path / "o").exists()

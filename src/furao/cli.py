@@ -21,7 +21,7 @@ from typing import NoReturn
 
 from . import __version__, backends, direction
 from .heightmap import HeightMap
-from .io import check_file_target, check_outdir
+from .io import check_file_target, check_outdir, require_writer
 from .params import EDGES, METHODS, PRECISIONS, Length, PhongComposite, SSAOParams
 from .validation import FuraoError
 from .viewer import add_parser as _add_view
@@ -300,6 +300,8 @@ def _check_before_computing(args: argparse.Namespace) -> None:
                          "Retinex illumination's σ")
     if args.make_tileable and args.edge == "clamp":
         raise FuraoError("--make-tileable makes the texture wrap: drop --edge clamp")
+    if args.cluster is None:  # this machine writes the maps
+        require_writer(args.format)
     if args.bit_depth is not None and args.format != "png":
         raise FuraoError(f"--bit-depth is for PNG maps; --format {args.format} maps are "
                          "32-bit float")

@@ -383,14 +383,23 @@ def _float_planes(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(data)
 
 
+def require_writer(fmt: str) -> None:
+    """Raise a one-line :class:`FuraoError` if the package that writes ``fmt`` ("png", "exr",
+    "tiff") is not installed here (checked before computing)."""
+    if fmt == "exr":
+        try:
+            import OpenEXR  # noqa: F401
+        except ImportError:
+            raise FuraoError("EXR output needs the OpenEXR package: pip install "
+                             "'furao[exr]'") from None
+
+
 def write_exr(path: str | os.PathLike[str], image: np.ndarray) -> Path:
     """Write (H, W), (H, W, 3) or (H, W, 4) values as a 32-bit float OpenEXR file (Y, RGB or
     RGBA channels, ZIP compression), atomically."""
-    try:
-        import OpenEXR
-    except ImportError:
-        raise FuraoError("EXR output needs the OpenEXR package: pip install 'furao[exr]'") \
-            from None
+    require_writer("exr")
+    import OpenEXR
+
     data = _float_planes(image)
     name = "Y" if data.ndim == 2 else ("RGB" if data.shape[2] == 3 else "RGBA")
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
