@@ -129,6 +129,21 @@ def test_preset_table_reads_bench_error_rows() -> None:
     assert "| 1.2500 ± 0.0100 |" in lines[3] and "9.0000" not in table
 
 
+def test_a_refused_value_from_a_config_file_names_the_file_and_key(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    config = tmp_path / "bake.toml"
+    config.write_text("radius = -1.0\nlight = [0.0, 0.0, 0.0]\n")
+    assert main(["render", "--config", str(config), "--light", "0,0,-1",
+                 "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert f"{config}: bad value for key 'radius': SSAOParams.radius = -1.0" in err
+    # the same option given as a flag is the flag's error, not the file's
+    assert main(["render", "--config", str(config), "--radius", "-3", "--light", "0,0,-1",
+                 "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "bake.toml" not in err and "SSAOParams.radius = -3.0" in err
+
+
 def test_the_docs_preset_table_is_the_stored_results_table() -> None:
     # docs/maps.md shows what `python -m furao.presets` makes of the stored sweep
     import json

@@ -310,13 +310,37 @@ def _check_before_computing(args: argparse.Namespace) -> None:
                          "give --deshade retinex")
 
 
+#: Typed-API fields whose option has another name.
+_OPTION_OF_FIELD = {"light_dir": "light"}
+
+
+def _named_by_config(args: argparse.Namespace, exc: Exception) -> Exception:
+    """A refused value that came from ``--config``, named like the config's other errors
+    ("FILE: bad value for key 'radius': …"); other errors as they are."""
+    from .config import read_config
+
+    found = re.match(r"\w+\.(\w+) = ", str(exc))
+    if not found or getattr(args, "config", None) is None:
+        return exc
+    dest = _OPTION_OF_FIELD.get(found.group(1), found.group(1))
+    key = dest.replace("_", "-")
+    given = read_config(args.config)
+    value = getattr(args, dest, None)
+    if key not in given or (list(value) if isinstance(value, tuple) else value) != given[key]:
+        return exc  # not in the file, or a flag overrode it
+    return FuraoError(f"{args.config}: bad value for key {key!r}: {exc}")
+
+
 def _render(args: argparse.Namespace) -> int:
-    ssao = SSAOParams(samples=args.samples, radius=args.radius, method=args.method,
-                      height_scale=args.height_scale, bias=args.bias, intensity=args.intensity,
-                      power=args.power, blur=args.blur, seed=args.seed, slices=args.slices,
-                      steps=args.steps)
-    phong = PhongComposite(ka=args.ka, kd=args.kd, ks=args.ks, shininess=args.shininess,
-                           light_dir=args.light, specular=args.specular)
+    try:
+        ssao = SSAOParams(samples=args.samples, radius=args.radius, method=args.method,
+                          height_scale=args.height_scale, bias=args.bias,
+                          intensity=args.intensity, power=args.power, blur=args.blur,
+                          seed=args.seed, slices=args.slices, steps=args.steps)
+        phong = PhongComposite(ka=args.ka, kd=args.kd, ks=args.ks, shininess=args.shininess,
+                               light_dir=args.light, specular=args.specular)
+    except (ValueError, FuraoError) as exc:
+        raise _named_by_config(args, exc) from None
     if args.model is None and args.turntable:
         raise FuraoError("--turntable needs --model")
     _check_before_computing(args)
