@@ -83,9 +83,7 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     g = p.add_argument_group("3D scene")
     g.add_argument("--model", help="render on a model: sphere, torus, plane or a mesh file "
                    "(OBJ, PLY, STL, glTF/GLB; no UVs → spherical projection)")
-    g.add_argument("--uv-projection", choices=("spherical", "box"), default="spherical",
-                   help="with --model FILE: the projection a mesh without UVs gets (box for "
-                   "flat meshes) [%(default)s]")
+    add_uv_projection(g)
     g.add_argument("--turntable", type=int, default=0, metavar="N",
                    help="with --model: N frames spinning the model once, plus an animated GIF "
                    "(and MP4 when imageio-ffmpeg is installed)")
@@ -230,23 +228,29 @@ def _reparse(command: argparse.ArgumentParser, parser: argparse.ArgumentParser,
     return args
 
 
+def add_uv_projection(group: argparse._ActionsContainer) -> None:
+    """--uv-projection (furao render and furao view)."""
+    from .scene.mesh import FALLBACKS
+
+    group.add_argument("--uv-projection", choices=FALLBACKS, default=FALLBACKS[0],
+                       help="with --model FILE: the projection a mesh without UVs gets (box "
+                       "for flat meshes) [%(default)s]")
+
+
+def refuse_uv_projection_without_model(projection: str, model: str | None) -> None:
+    """--uv-projection is a mesh file's: without --model, an error (it would do nothing)."""
+    from .scene.mesh import FALLBACKS
+
+    if model is None and projection != FALLBACKS[0]:
+        raise FuraoError("--uv-projection does not apply without --model: it is the "
+                         "projection of a mesh file without UVs")
+
+
 def refuse_size_with_image(size: object, model: str | None, image: bool) -> None:
     """--size is the built-in fur's side (or a model's frame): with an image, an error."""
     if size is not None and model is None and image:
         raise FuraoError("--size sets the built-in fur's size (or, with --model, the "
                          "frame); an image is rendered at its own size: resize it first")
-
-
-def _map_options(args: argparse.Namespace) -> list[str]:
-    """The map and batch options of ``args`` that differ from their defaults (a model render
-    writes its frame, or turntable, files only)."""
-    from .maps import CAVITY_SCALE, DEFAULT_MAPS
-
-    neutral = {"outputs": DEFAULT_MAPS, "name": None, "format": "png", "bit_depth": None,
-               "normal_y": "opengl", "cavity_scale": CAVITY_SCALE, "pack": None, "jobs": 1,
-               "cluster": None, "force": False}
-    return ["--" + dest.replace("_", "-") for dest, value in neutral.items()
-            if getattr(args, dest) not in (value, [] if value is None else value)]
 
 
 @functools.cache
@@ -258,10 +262,16 @@ def _render_defaults() -> dict[str, object]:
 
 def _given(args: argparse.Namespace, dests: Sequence[str]) -> list[str]:
     """The flags among ``dests`` whose value differs from its built-in default (given by a
-    flag or by a config file)."""
+    flag or by a config file; an empty list is a None default)."""
     defaults = _render_defaults()
     return ["--" + dest.replace("_", "-") for dest in dests
-            if getattr(args, dest) != defaults[dest]]
+            if getattr(args, dest) not in (defaults[dest],
+                                           [] if defaults[dest] is None else defaults[dest])]
+
+
+#: The map and batch options: a model render writes its frame, or turntable, files only.
+MAP_OPTIONS = ("outputs", "name", "format", "bit_depth", "normal_y", "cavity_scale", "pack",
+               "jobs", "cluster", "force")
 
 
 def _do(flags: list[str]) -> str:
@@ -286,15 +296,13 @@ def _check_before_computing(args: argparse.Namespace) -> None:
         os.environ[MAX_PIXELS_ENV] = str(max_pixels(args.max_pixels))
     images = find_images(args.inputs or ())
     refuse_size_with_image(args.size, args.model, bool(images))
-    if args.model is not None and (given := _map_options(args)):
+    if args.model is not None and (given := _given(args, MAP_OPTIONS)):
         raise FuraoError(f"{_do(given)} not apply with --model, which writes the frame's "
                          "composite, ao, normals and panel (or the turntable's frames)")
     if args.model is not None and (given := _given(args, DIRECTION_OPTIONS)):
         raise FuraoError(f"{_do(given)} not apply with --model: the fur direction feeds the "
                          "direction map and Kajiya–Kay highlights, which need the texture view")
-    if args.model is None and (given := _given(args, ("uv_projection",))):
-        raise FuraoError(f"{_do(given)} not apply without --model: it is the projection of a "
-                         "mesh file without UVs")
+    refuse_uv_projection_without_model(args.uv_projection, args.model)
     if args.deshade != "retinex" and (given := _given(args, ("illumination_sigma",))):
         raise FuraoError(f"{_do(given)} not apply without --deshade retinex: it is the "
                          "Retinex illumination's σ")

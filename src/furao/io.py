@@ -647,7 +647,7 @@ def _commit(root: Path, folder: Path, keys: list[str], replaces: Sequence[str]) 
             (root / key).parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise FuraoError(f"cannot make the sub-folders of the set in {root}: "
-                         f"{exc.strerror or exc}; the folder was left as it was") from None
+                         f"{_reason(exc)}; the folder was left as it was") from None
     journal = folder / JOURNAL_NAME
     with open(journal.with_suffix(".tmp"), "w") as f:
         json.dump({"files": keys}, f)

@@ -30,6 +30,8 @@ DEFAULT_FRAME = (960, 540)
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Install ``furao view``."""
+    from ..cli import add_uv_projection
+
     d = SSAOParams()
     p = sub.add_parser("view", help="interactive viewer in the browser",
                        description="Serve an interactive viewer of IMAGE (default: the "
@@ -37,9 +39,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("image", nargs="?", help="fur photo (PNG/JPEG, 8/16-bit, grey/RGB/RGBA)")
     p.add_argument("--model", help="show the fur on a model: sphere, torus, plane or a mesh "
                    "file (drag to orbit, scroll to zoom)")
-    p.add_argument("--uv-projection", choices=("spherical", "box"), default="spherical",
-                   help="with --model FILE: the projection a mesh without UVs gets (box for "
-                   "flat meshes) [%(default)s]")
+    add_uv_projection(p)
     p.add_argument("--backend", help="backend name (see 'furao backends')")
     p.add_argument("--precision", choices=PRECISIONS, default="float32")
     p.add_argument("-o", "--outdir", default="furao-out",
@@ -82,15 +82,13 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
         from .server import ViewerConfig
     except ImportError as exc:
         raise FuraoError(f"furao view needs {exc.name}: pip install 'furao[viewer]'") from None
-    from ..cli import refuse_size_with_image
+    from ..cli import refuse_size_with_image, refuse_uv_projection_without_model
     from ..io import check_outdir
 
     outdir = check_outdir(args.outdir)  # Save writes there: refused now, not at the first save
     size = _size(args.size, args.model is not None)
     refuse_size_with_image(size, args.model, args.image is not None)
-    if args.model is None and args.uv_projection != "spherical":
-        raise FuraoError("--uv-projection does not apply without --model: it is the "
-                         "projection of a mesh file without UVs")
+    refuse_uv_projection_without_model(args.uv_projection, args.model)
     if args.image is None:
         side = 512 if size is None or args.model is not None else size
         hm = HeightMap.from_sample(side, args.seed, blur_sigma=args.sigma,
