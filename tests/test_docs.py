@@ -10,6 +10,7 @@ untested unnoticed. The checks compare the results with the same calls made here
 from __future__ import annotations
 
 import re
+import shlex
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,9 +22,11 @@ import pytest
 
 import furao
 from furao import samples
+from furao.cli import attach_negative_values, build_parser, main
 
 ROOT = Path(__file__).resolve().parents[1]
 FENCE = re.compile(r"^```python\n(.*?)^```", re.S | re.M)
+DOCS = ["README.md", *sorted(f"docs/{p.name}" for p in (ROOT / "docs").glob("*.md"))]
 
 
 def python_blocks(doc: str) -> list[str]:
@@ -136,9 +139,7 @@ NEEDS_CUDA = {("docs/backends.md", 0), ("docs/backends.md", 1)}
 
 def test_every_example_is_run() -> None:
     listed = {(e.doc, e.index) for e in EXAMPLES} | NEEDS_CUDA
-    found = {(doc, i) for doc in ["README.md", *sorted(f"docs/{p.name}" for p in
-                                                       (ROOT / "docs").glob("*.md"))]
-             for i in range(len(python_blocks(doc)))}
+    found = {(doc, i) for doc in DOCS for i in range(len(python_blocks(doc)))}
     assert found == listed
 
 
@@ -166,3 +167,46 @@ def test_example_runs(example: Example, tmp_path: Path, monkeypatch: pytest.Monk
         ns |= example.prelude()
     exec(compile(code, f"{example.doc}[{example.index}]", "exec"), ns)
     example.check(ns)
+
+
+SHELL_FENCE = re.compile(r"^```(?:bash|sh|console)\n(.*?)^```", re.S | re.M)
+
+
+def furao_commands(doc: str) -> list[list[str]]:
+    """The ``furao …`` command lines of ``doc``'s shell blocks, as argument lists (line
+    continuations joined, comments dropped); synopses with ``[optional]`` parts are left out."""
+    commands = []
+    for block in SHELL_FENCE.findall((ROOT / doc).read_text(encoding="utf-8")):
+        for line in block.replace("\\\n", " ").splitlines():
+            words = shlex.split(line, comments=True)
+            if words[:1] == ["furao"] and "[" not in line.split("#")[0]:
+                commands.append(words[1:])
+    return commands
+
+
+
+@pytest.mark.parametrize("doc", DOCS)
+def test_command_lines_parse(doc: str) -> None:
+    parser = build_parser()
+    for words in furao_commands(doc):
+        args = parser.parse_args(attach_negative_values(words))
+        assert callable(args.run), words
+
+
+def test_batch_commands_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """README's bake and docs/maps.md's command lines, in order, on two small photos (the
+    cluster line needs a scheduler and is left out)."""
+    _write_inputs(tmp_path)
+    (tmp_path / "more").mkdir()
+    iio.imwrite(tmp_path / "more/c.jpg", samples.fur((24, 32), seed=2).image, quality=95)
+    monkeypatch.chdir(tmp_path)
+    lines = furao_commands("README.md") + furao_commands("docs/maps.md")
+    lines = [w for w in lines if "--cluster" not in w]
+    assert len(lines) == 8
+    for words in lines:
+        assert main([*words, "--no-progress"]) == 0, words
+    for stem in "abc":
+        assert (tmp_path / f"library/{stem}_orm.png").is_file()
+        assert {"ao.png", "normal.png"} <= {p.name for p in (tmp_path / "library" / stem).iterdir()}
+    assert (tmp_path / "library/a/normal.exr").is_file()
+    np.testing.assert_array_equal(iio.imread("library/a/ao.png"), iio.imread("other/a/ao.png"))
