@@ -9,9 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import furao
 from furao.batch import BakeSettings, find_images, is_batch, outputs_complete, run_batch
 from furao.cli import main
 from furao.io import read_image, write_map, write_png
+from furao.maps import parse_pack
 from furao.params import SSAOParams
 from furao.validation import FuraoError
 
@@ -273,3 +275,74 @@ def test_a_script_without_a_main_guard_is_told_why_its_workers_died(tmp_path: Pa
     line = next(t for t in run.stdout.splitlines() if t.startswith("ERRORS"))
     assert line.count('if __name__ == "__main__":') == 2
     assert not (tmp_path / "lib").exists() or not list((tmp_path / "lib").rglob("*.png"))
+
+
+@pytest.mark.parametrize(("options", "match"), [
+    ({"packs": (parse_pack("x.png=R:ao,G:height"),), "name": "{stem}/maps/{map}.{ext}"},
+     r"'\{stem\}/maps/ao.png' must be a relative name with at most one sub-folder"),
+    ({"packs": (parse_pack("packs/{stem}/orm.png=R:ao"),)},
+     r"'packs/\{stem\}/orm.png' must be a relative name"),
+    ({"packs": (parse_pack("{map}_x.png=R:ao"),)}, r"\(KeyError: 'map'\): a pack's name"),
+    ({"packs": (parse_pack("{0}.png=R:ao"),)}, r"\{0\}.png' is not a valid file name"),
+    ({"packs": (parse_pack("{stem.x}.png=R:ao"),)}, "AttributeError"),
+    ({"cavity_scale": "4"}, "cavity scale = '4' is out of range"),
+    ({"cavity_scale": 2000.0}, "cavity scale = 2000.0 is out of range"),
+])
+def test_file_names_and_options_are_checked_before_any_image(options: dict, match: str,
+                                                             tmp_path: Path) -> None:
+    with pytest.raises(FuraoError, match=match):
+        BakeSettings(maps=("ao", "height"), **options)
+    # through the CLI: one line, status 2, and no image rendered
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    for k in range(2):
+        write_png(photos / f"i{k}.png", np.full((8, 8, 3), 0.5))
+    args = ["render", str(photos), "-o", str(tmp_path / "out"), "--backend", "numpy",
+            "--no-progress", "--outputs", "ao,height"]
+    for pack in options.get("packs", ()):
+        spec = ",".join(f"{c}:{s}" for c, s in pack.channels)
+        args += ["--pack", f"{pack.filename}={spec}"]
+    if "name" in options:
+        args += ["--name", options["name"]]
+    if isinstance(options.get("cavity_scale"), str):
+        return  # the CLI reads a number
+    if "cavity_scale" in options:
+        args += ["--cavity-scale", str(options["cavity_scale"])]
+    assert main(args) == 2
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_input_replaced_by_an_older_file_is_baked_again(tmp_path: Path) -> None:
+    """The bake record holds the input's size and time: ``cp -p`` of another photo over the
+    input (older than the outputs) is not skipped as done."""
+    photos, out = tmp_path / "photos", tmp_path / "out"
+    photos.mkdir()
+    first, other = photos / "a.png", tmp_path / "other.png"
+    write_png(first, np.full((8, 12, 3), 0.2))
+    write_png(photos / "b.png", np.full((8, 12, 3), 0.4))
+    write_png(other, np.linspace(0, 1, 96 * 3).reshape(8, 12, 3))
+    settings = BakeSettings(maps=("height",), backend="numpy")
+    run_batch([first, photos / "b.png"], settings, out, progress=False)
+    old = first.stat().st_mtime_ns - 10**9  # an older file, as cp -p keeps its time
+    os.replace(other, first)
+    os.utime(first, ns=(old, old))
+    report = run_batch([first, photos / "b.png"], settings, out, progress=False)
+    assert [Path(str(o.source)).name for o in report.done] == ["a.png"]
+    assert [Path(s).name for s in report.skipped] == ["b.png"]
+    expected = furao.render(furao.HeightMap.from_image(first), outputs="height",
+                            backend="numpy").height
+    np.testing.assert_allclose(read_image(out / "a" / "height.png") / 65535.0, expected,
+                               atol=1 / 65535)
+
+
+def test_settings_compare_by_value_also_across_processes() -> None:
+    import pickle
+
+    flow = np.zeros((4, 4, 3))
+    a = BakeSettings(direction=furao.DirectionOptions(flow_map=flow))
+    b = BakeSettings(direction=furao.DirectionOptions(flow_map=flow.copy()))
+    assert a == b and hash(a) == hash(b) and pickle.loads(pickle.dumps(a)) == a
+    flow[0, 0, 0] = 1.0  # the options hold their own copy
+    assert a == b
+    assert a != BakeSettings(direction=furao.DirectionOptions(flow_map=np.ones((4, 4, 3))))
+    assert BakeSettings() == BakeSettings() and {BakeSettings(): 1}[BakeSettings()] == 1

@@ -245,9 +245,9 @@ def test_height_scale_zero_and_huge(backend: Backend, reference: Backend, s: flo
             np.testing.assert_array_equal(ao, 1.0)
 
 
-@pytest.mark.parametrize("s", [1e15, 1e19, 1e20, 1e30, 1e38])
+@pytest.mark.parametrize("s", [1e8, 1e15])
 def test_height_normals_never_overflow(backend: Backend, reference: Backend, s: float) -> None:
-    # s·∂h squared overflows float32 beyond ~1e19: the normal must still be a unit vector
+    # (s·∂h)² is up to 1e30 at the largest height scale: the normal must be a unit vector
     _, _, h = fur_surface((12, 14))
     _, normals = backend.texture_surface(h, s, "wrap")
     _, rn = reference.texture_surface(h, s, "wrap")
@@ -255,6 +255,14 @@ def test_height_normals_never_overflow(backend: Backend, reference: Backend, s: 
     np.testing.assert_allclose(np.linalg.norm(normals.astype(np.float64), axis=-1), 1.0,
                                atol=1e-6)
     assert_within("huge_s.normals", backend, normals, rn, 16 * EPS32, s)
+
+
+@pytest.mark.parametrize("s", [1e16, 1e20, 1e38])
+def test_height_scales_beyond_float32_depth_are_refused(backend: Backend, s: float) -> None:
+    # above 1e15 the base depth z0 − s·h is no longer > 0 in float32 (SSAOParams' limit)
+    _, _, h = fur_surface((12, 14))
+    with pytest.raises(FuraoError, match="texture_surface.height_scale = .* <= 1e.15"):
+        backend.texture_surface(h, s, "wrap")
 
 
 def scaled_scene(k: float, camera: str) -> tuple[np.ndarray, np.ndarray, Camera]:

@@ -19,13 +19,14 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import colour as cs
+import imageio.v3 as iio
 import numpy as np
 import pytest
 import tifffile
 from PIL import Image
 
 import furao
-from furao import FuraoError, HeightMap, SSAOParams, colour, io, render, resources
+from furao import FuraoError, HeightMap, SSAOParams, batch, colour, io, render, resources, samples
 from furao.backends import Backend
 from furao.cli import main
 
@@ -419,14 +420,16 @@ def _cli(seed: int, outdir: Path) -> list[str]:
 
 
 @contextmanager
-def paused(seed: int, outdir: Path, point: str, hook: Path) -> Iterator[subprocess.Popen[str]]:
-    """A render paused at ``point`` of its writer (the hook's FIFOs live in ``hook``)."""
+def paused(seed: int, outdir: Path, point: str, hook: Path,
+           command: list[str] | None = None) -> Iterator[subprocess.Popen[str]]:
+    """A render (``command``, else the built-in fur's of ``seed``) paused at ``point`` of its
+    writer (the hook's FIFOs live in ``hook``)."""
     hook.mkdir()
     os.mkfifo(hook / "reached")
     os.mkfifo(hook / "go")
     reached = os.open(hook / "reached", os.O_RDONLY | os.O_NONBLOCK)
-    proc = subprocess.Popen(_cli(seed, outdir), env=_env(f"{point}:{hook}"), text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(command or _cli(seed, outdir), env=_env(f"{point}:{hook}"),
+                            text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         data = b""
         while not data:
@@ -512,6 +515,30 @@ def test_killed_render_never_leaves_a_mixed_set(tmp_path: Path, point: str, sign
     io.recover(out)
     assert _leftovers(out) == []
     assert which_set(out, reference_sets) == (2 if committing else 1)
+
+
+def test_a_rerun_after_a_killed_batch_commit_never_skips_a_mixed_set(tmp_path: Path) -> None:
+    """Killed while moving one image's set into place, a batch leaves a journal; the next
+    batch finishes it before deciding what is done, so the image is not skipped as made
+    with the old settings while it holds a file of the killed run."""
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    for k in range(2):
+        iio.imwrite(photos / f"img{k}.png", samples.fur((24, 16), seed=k).image)
+    out = tmp_path / "out"
+    base = ["render", str(photos), "-o", str(out), "--outputs", "height,normal",
+            "--backend", "numpy", "--no-progress"]
+    assert main(base) == 0
+    first = {n: (out / "img0" / n).read_bytes() for n in ("height.png", "normal.png")}
+    command = [sys.executable, "-m", "furao.cli", *base, "--normal-y", "directx"]
+    with paused(0, out, "renamed:img0/normal.png", tmp_path / "hook", command) as proc:
+        proc.kill()
+        proc.wait(timeout=120)
+    report = batch.run_batch(batch.find_images([photos]), batch.BakeSettings(
+        maps=("height", "normal"), backend="numpy"), out, progress=False)
+    assert [Path(str(o.source)).name for o in report.done] == ["img0.png"]
+    assert report.skipped and _leftovers(out) == []
+    assert {n: (out / "img0" / n).read_bytes() for n in first} == first
 
 
 def test_concurrent_renders_end_with_one_complete_set(

@@ -134,3 +134,39 @@ def test_failed_write_leaves_nothing(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []
     target = write_png(tmp_path / "ok.png", np.zeros((3, 3)))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ok.png"] and target.exists()
+
+
+@pytest.mark.parametrize("image", [
+    np.full((4, 4), complex(np.nan, 0.0)), np.full((4, 4), 0.5 + 0.9j),
+    np.full((4, 4), None, dtype=object), np.full((4, 4), "a"),
+])
+@pytest.mark.parametrize("suffix", [".png", ".exr", ".tif"])
+def test_writers_refuse_what_is_not_a_picture(tmp_path: Path, image: np.ndarray,
+                                              suffix: str) -> None:
+    with pytest.raises(furao.FuraoError, match=f"cannot write a {image.dtype} image"):
+        write_map(tmp_path / f"x{suffix}", image)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_writer_arguments_are_checked(tmp_path: Path) -> None:
+    image = np.zeros((4, 4))
+    for bits in (8.0, True, "8"):
+        with pytest.raises(furao.FuraoError, match="bits = .* must be 8 or 16"):
+            write_png(tmp_path / "x.png", image, bits=bits)  # type: ignore[arg-type]
+    with pytest.raises(furao.FuraoError, match="output path must be a str or os.PathLike"):
+        write_png(None, image)  # type: ignore[arg-type]
+    for fmt in ("bogus", "EXR"):
+        with pytest.raises(furao.FuraoError, match=f"fmt = '{fmt}' is not a map format"):
+            write_map(tmp_path / "x.png", image, fmt=fmt)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_write_failure_crosses_processes_as_raised(tmp_path: Path) -> None:
+    import pickle
+
+    (tmp_path / "ao.png").mkdir()
+    with pytest.raises(furao.io.WriteFailed) as info:
+        write_png(tmp_path / "ao.png", np.zeros((4, 4)))
+    back = pickle.loads(pickle.dumps(info.value))
+    assert type(back) is furao.io.WriteFailed and str(back) == str(info.value)
+    assert back.reason == "it is a folder" and back.target == tmp_path / "ao.png"

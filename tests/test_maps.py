@@ -102,10 +102,12 @@ def test_cavity_takes_a_relative_height_scale() -> None:
 
 
 @pytest.mark.parametrize(("args", "match"), [
-    ((np.zeros((4, 4)), SCALE, 0.0), "cavity scale"),
+    ((np.zeros((4, 4)), SCALE, 0.0), "cavity_map.scale = 0.0"),
+    ((np.zeros((4, 4)), SCALE, "4"), "cavity_map.scale = '4'"),
+    ((np.zeros((4, 4)), SCALE, None), "cavity_map.scale = None"),
     ((np.zeros((4, 4)), float("nan")), "cavity_map.height_scale = nan"),
     ((np.zeros((4, 4)), -1.0), "cavity_map.height_scale = -1.0"),
-    ((np.zeros((0, 4)), SCALE), "non-empty"),
+    ((np.zeros((0, 4)), SCALE), "height is empty"),
 ])
 def test_cavity_rejects_bad_input(args: tuple, match: str) -> None:
     with pytest.raises(FuraoError, match=match):
@@ -131,7 +133,9 @@ def test_pack_puts_each_source_in_its_channel() -> None:
     ("orm.png", "expected FILE="), ("o.png=X:ao", "bad channel"),
     ("o.png=R:ao,R:height", "given twice"), ("o.png=R:fur", "unknown source"),
     ("o.png=R:normal.q", "unknown source"), ("o.jpg=R:ao", "use a .png"),
-    ("o.png=R:2", "must be in [0, 1]"),
+    ("o.png=R:2", "must be in [0, 1]"), ("o.png=R:ao.r", "ao has one channel"),
+    ("o.png=R:albedo", "albedo has 3 channels, name one"), ("o.png=R:normal.a", "no channel a"),
+    ("o.png=R:1,G:0", "every channel is a constant"),
 ])
 def test_bad_pack_specs_are_one_line_errors(spec: str, message: str) -> None:
     with pytest.raises(FuraoError, match=message.replace("[", r"\[").replace("]", r"\]")):
@@ -168,6 +172,29 @@ def test_cli_writes_float_maps_that_match_the_16_bit_png(tmp_path: Path) -> None
         assert np.abs(exr - png16).max() <= 0.5 / 65535 + 1e-7
     cavity8 = read_image(tmp_path / "png" / "cavity.png") / 255.0
     assert np.abs(read_float_map(tmp_path / "exr" / "cavity.exr") - cavity8).max() <= 0.5 / 255
+
+
+def test_float_files_hold_the_pictures_as_linear_light(tmp_path: Path) -> None:
+    """EXR and float TIFF are read as linear light by engines (and by furao): albedo and
+    composite in them are the PNG's sRGB values decoded (colour-science's sRGB EOTF as the
+    reference); a float pack of an albedo channel is linear too, a data map is not."""
+    import colour as cs
+
+    base = ["render", "--size", "32", "--backend", "numpy", "--samples", "4",
+            "--outputs", "albedo,composite,ao"]
+    assert main([*base, "-o", str(tmp_path / "png"), "--bit-depth", "16"]) == 0
+    assert main([*base, "-o", str(tmp_path / "exr"), "--format", "exr",
+                 "--pack", "p.exr=R:albedo.g,G:ao"]) == 0
+    for name in ("albedo", "composite"):
+        encoded = read_image(tmp_path / "png" / f"{name}.png") / 65535.0
+        linear = read_float_map(tmp_path / "exr" / f"{name}.exr")
+        np.testing.assert_allclose(linear, cs.cctf_decoding(encoded, "sRGB"), atol=2e-5)
+    pack = read_float_map(tmp_path / "exr" / "p.exr")
+    albedo = read_float_map(tmp_path / "exr" / "albedo.exr")
+    np.testing.assert_array_equal(pack[..., 0], albedo[..., 1])
+    ao = read_float_map(tmp_path / "exr" / "ao.exr")
+    np.testing.assert_array_equal(pack[..., 1], ao)
+    assert np.abs(ao - read_image(tmp_path / "png" / "ao.png") / 65535.0).max() <= 0.5 / 65535
 
 
 def test_a_16_bit_input_keeps_16_bits_in_albedo_and_composite(tmp_path: Path) -> None:

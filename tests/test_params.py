@@ -75,3 +75,71 @@ def test_in_pixels_preset_and_camera_refuse_what_they_cannot_use() -> None:
     assert Camera.perspective(100.0, 100.0, 8.0, 8.0, near=0.5).near == 0.5
     with pytest.raises(FuraoError, match="near"):
         Camera.perspective(100.0, 100.0, 8.0, 8.0, near=-1.0)
+
+
+def test_a_replaced_or_copied_heightmap_starts_with_its_own_cache() -> None:
+    import copy
+    import pickle
+
+    import numpy as np
+
+    from furao import render
+
+    hm = HeightMap.from_sample(16)
+    plain = render(hm, outputs="height", backend="numpy").height
+    inverted = render(dataclasses.replace(hm, invert=True), outputs="height",
+                      backend="numpy").height
+    np.testing.assert_allclose(inverted, 1.0 - plain, atol=1e-6)
+    for other in (copy.copy(hm), copy.deepcopy(hm), pickle.loads(pickle.dumps(hm))):
+        assert other.cache_for("numpy", "float32") == {}
+        other.clear_cache()
+        assert hm.cache_for("numpy", "float32")  # the original keeps its own
+        np.testing.assert_array_equal(other.image, hm.image)
+        assert other.source == hm.source
+
+
+def test_a_grey_array_is_copied_not_shared() -> None:
+    import numpy as np
+
+    from furao import render
+
+    buffer = np.full((8, 8), 200, np.uint8)
+    hm = HeightMap.from_array(buffer)
+    first = render(hm, outputs="height", backend="numpy").height
+    buffer[...] = 10  # the caller reuses its buffer for the next photo
+    assert hm.image[0, 0, 0] == 200 and not np.shares_memory(hm.image, buffer)
+    hm.clear_cache()
+    np.testing.assert_array_equal(render(hm, outputs="height", backend="numpy").height, first)
+
+
+@pytest.mark.parametrize("value", ["False", 1, None])
+def test_backend_stage_flags_are_true_or_false(value: object) -> None:
+    import numpy as np
+
+    from furao import backends
+
+    for name in ("numpy", "warp:cpu"):
+        if name not in backends.available():
+            continue
+        be = backends.get(name)
+        with pytest.raises(FuraoError, match=r"height.invert = .* must be True or False"):
+            be.height(np.full((4, 4), 50.0), invert=value)  # type: ignore[arg-type]
+        with pytest.raises(FuraoError, match=r"height.normalize = .* must be True or False"):
+            be.height(np.full((4, 4), 50.0), normalize=value)  # type: ignore[arg-type]
+
+
+def test_backend_texture_surface_and_composite_are_checked() -> None:
+    import numpy as np
+
+    from furao import backends
+    from furao.backends.options import OpenCLOptions
+
+    be = backends.get("numpy")
+    with pytest.raises(FuraoError, match="height_scale = 1e.16 is out of range"):
+        be.texture_surface(np.zeros((4, 4)), 1e16)
+    normals = np.dstack([np.zeros((4, 4)), np.zeros((4, 4)), -np.ones((4, 4))])
+    with pytest.raises(FuraoError, match="camera must be a furao.Camera, got str"):
+        be.composite(np.ones((4, 4, 3)), np.ones((4, 4)), normals, camera="x")  # type: ignore
+    with pytest.raises(FuraoError, match="fast_math = 'no' is out of range"):
+        OpenCLOptions(fast_math="no")  # type: ignore[arg-type]
+    assert OpenCLOptions(fast_math=np.bool_(True)).fast_math is True

@@ -130,7 +130,7 @@ def test_a_screen_dict_of_another_texture_size_is_refused() -> None:
 
 @pytest.mark.parametrize(("kwargs", "message"), [
     ({"screen": []}, "screen must be a dict"),
-    ({"to_numpy": "yes"}, "to_numpy must be True or False"),
+    ({"to_numpy": "yes"}, "render.to_numpy = .* must be True or False"),
     ({"ssao": {"radius": 4}}, "ssao must be furao.SSAOParams"),
     ({"phong": 1.0}, "phong must be furao.PhongComposite"),
 ])
@@ -244,3 +244,9 @@ def test_opencl_stage_markers_time_every_stage() -> None:
     assert all(0.0 <= v < 60.0 for v in got.timings.values())
     for name in ("ao", "composite"):
         np.testing.assert_array_equal(got.outputs[name], want.outputs[name])
+
+
+@pytest.mark.parametrize("screen", [{"surface": 5}, {"depth": np.zeros((4, 4))}])
+def test_a_screen_dict_not_made_by_render_is_refused(screen: dict) -> None:
+    with pytest.raises(furao.FuraoError, match="screen holds what an earlier call"):
+        render(HeightMap.from_sample(16), backend="numpy", screen=screen)

@@ -308,7 +308,8 @@ def test_scene_calls_refuse_wrong_types_and_sizes(fur: furao.HeightMap, tmp_path
             (lambda: render_scene(None, scene), "hm must be a HeightMap"),  # type: ignore
             (lambda: render_scene(fur, None), "scene must be a Scene"),  # type: ignore
             (lambda: render_scene(fur, scene, {"samples": 3}), "ssao must be a SSAOParams"),
-            (lambda: render_scene(fur, scene, texel_units="no"), "texel_units must be"),
+            (lambda: render_scene(fur, scene, texel_units="no"),
+             "texel_units = 'no' is out of range"),
             (lambda: load_mesh(None), "path must be a non-empty"),  # type: ignore[arg-type]
             (lambda: load_mesh(tmp_path), "is a folder, not a mesh file")):
         with pytest.raises(FuraoError, match=match) as info:
@@ -566,3 +567,14 @@ def test_a_background_in_front_of_the_model_is_refused(fur: furao.HeightMap) -> 
         render_scene(fur, dataclasses.replace(scene, far=0.5), backend="numpy")
     far = render_scene(fur, dataclasses.replace(scene, far=1e6), backend="numpy").ao
     np.testing.assert_allclose(far, render_scene(fur, scene, backend="numpy").ao, atol=1e-6)
+
+
+def test_scene_directions_take_arrays_and_refuse_zero() -> None:
+    mesh = uv_sphere(rings=8, segments=16)
+    given = Scene.of(mesh, direction=np.array([0.0, 0.3, 1.0]),
+                     light_view=np.array([0.0, 0.0, -1.0]))
+    same = Scene.of(mesh, direction=(0.0, 0.3, 1.0), light_view=(0.0, 0.0, -1.0))
+    assert given.camera == same.camera and given.light == same.light
+    for name in ("direction", "light_view"):
+        with pytest.raises(FuraoError, match=rf"Scene.of.{name} = \(0, 0, 0\) .* non-zero"):
+            Scene.of(mesh, **{name: (0, 0, 0)})

@@ -30,9 +30,17 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .backends.base import MAX_SIGMA
 from .direction import DirectionOptions
 from .heightmap import HeightMap
-from .io import check_outdir, map_format, write_map, write_output_set
+from .io import (
+    check_outdir,
+    check_set_name,
+    map_format,
+    recover,
+    write_map,
+    write_output_set,
+)
 from .maps import (
     CAVITY_SCALE,
     DEFAULT_BITS,
@@ -41,10 +49,11 @@ from .maps import (
     MAP_NEEDS,
     NORMAL_Y,
     Pack,
+    file_values,
     make_maps,
     pack_channels,
 )
-from .params import PRECISIONS, Edge, PhongComposite, SSAOParams, check_choice
+from .params import PRECISIONS, Edge, PhongComposite, SSAOParams, check_choice, check_real
 from .validation import FuraoError
 
 if TYPE_CHECKING:
@@ -112,14 +121,18 @@ class BakeSettings:
         if self.normal_y not in NORMAL_Y:
             raise FuraoError(f"normal convention {self.normal_y!r} is unknown: use "
                              "opengl or directx")
-        if not np.isfinite(self.cavity_scale) or self.cavity_scale <= 0:
-            raise FuraoError(f"cavity scale = {self.cavity_scale!r} is out of range: "
-                             "must be > 0 px")
+        try:
+            check_real("BakeSettings", "cavity_scale", self.cavity_scale, lo=0.0,
+                       lo_open=True, hi=MAX_SIGMA)
+        except FuraoError:  # named as the option is
+            raise FuraoError(f"cavity scale = {self.cavity_scale!r} is out of range: must be "
+                             f"> 0 and <= {MAX_SIGMA:g} px") from None
         try:
             self.name.format(stem="x", map="y", ext="z")
-        except (KeyError, IndexError, ValueError) as exc:
+        except (KeyError, IndexError, ValueError, AttributeError) as exc:
             raise FuraoError(f"--name {self.name!r} is not a valid template ({exc}): use "
                              "{stem}, {map} and {ext}") from None
+        output_names(self, "{stem}")  # each file's name in the set, and no two the same
         # the texture options, checked by HeightMap itself (on a 1-pixel probe), and the
         # backend's name and precision, so that a bad option fails the batch, not each image
         HeightMap(image=np.zeros((1, 1, 3), np.uint8), blur_sigma=self.blur_sigma,
@@ -235,11 +248,18 @@ def output_names(settings: BakeSettings, stem: str) -> dict[str, str]:
             raise FuraoError(f"--pack {pack.filename} is given twice: give each pack its own "
                              "file name")
         p = Path(pack.filename)
-        names[pack.filename] = (pack.filename.format(stem=stem) if "{" in pack.filename else
-                                settings.name.format(stem=stem, map=p.stem, ext=p.suffix[1:]))
+        try:
+            names[pack.filename] = (
+                pack.filename.format(stem=stem) if "{" in pack.filename else
+                settings.name.format(stem=stem, map=p.stem, ext=p.suffix[1:]))
+        except (KeyError, IndexError, ValueError, AttributeError) as exc:
+            raise FuraoError(f"--pack {pack.filename!r} is not a valid file name template "
+                             f"({type(exc).__name__}: {exc}): a pack's name may hold {{stem}}"
+                             ) from None
         what[pack.filename] = f"--pack {pack.filename}"
     owner: dict[str, str] = {}
     for key, rel in names.items():
+        check_set_name(rel)
         if rel in owner:
             hint = ("give --name a template with {map}" if key in settings.maps and
                     owner[rel].startswith("map ") else "give them different file names")
@@ -282,9 +302,23 @@ def record_name(settings: BakeSettings, stem: str) -> str:
     return (first.parent / f".{stem}.bake.json").as_posix()
 
 
-def _recorded(path: Path, digest: str) -> bool:
+def input_stamp(source: str | None) -> dict[str, int] | None:
+    """The input file's size and modification time (ns), as a bake record keeps them: an
+    input replaced by other content, even an older file (``cp -p``, ``rsync -a``), differs."""
+    if source is None:
+        return None
     try:
-        return bool(json.loads(path.read_text(encoding="utf-8")).get("settings") == digest)
+        st = os.stat(source)
+    except OSError:
+        return None
+    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns}
+
+
+def _recorded(path: Path, digest: str, stamp: dict[str, int] | None) -> bool:
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+        return bool(record.get("settings") == digest and stamp is not None
+                    and record.get("input") == stamp)
     except (OSError, ValueError, AttributeError):
         return False
 
@@ -353,6 +387,7 @@ def bake_one(source: str | None, settings: BakeSettings, outdir: str,
     start = time.perf_counter()
     outcome = BakeOutcome(source=source)
     try:
+        stamp = input_stamp(source)  # before reading: a change while baking redoes it
         hm = _load(source, settings)
         result = render(hm, ssao=settings.ssao, phong=settings.phong, backend=settings.backend,
                         precision=settings.precision, outputs=settings.render_outputs)
@@ -365,15 +400,18 @@ def bake_one(source: str | None, settings: BakeSettings, outdir: str,
                          ao_label=f"AO ({settings.ssao.label})")
         deep = hm.image.dtype == np.uint16
         names = output_names(settings, _stem(source))
-        files = {names[m]: _writer(maps[m], _bits(settings, m, deep), settings.format)
+        files = {names[m]: _writer(file_values(m, maps[m], settings.format),
+                                   _bits(settings, m, deep), settings.format)
                  for m in settings.maps}
         for pack in settings.packs:
             bits = settings.bits or max(_bits(settings, m, deep) for m in pack.maps)
-            files[names[pack.filename]] = _writer(pack_channels(pack, maps), bits,
-                                                  map_format(pack.filename))
+            fmt = map_format(pack.filename)
+            values = {m: file_values(m, maps[m], fmt) for m in pack.maps}
+            files[names[pack.filename]] = _writer(pack_channels(pack, values), bits, fmt)
         record = record_name(settings, _stem(source))
         files[record] = _text_writer(json.dumps({"furao": "bake record",
-                                                 "settings": settings_digest(settings)}))
+                                                 "settings": settings_digest(settings),
+                                                 "input": stamp}))
         written = write_output_set(outdir, files)
         outcome.files = [str(p) for p in written  # the maps, not the record
                          if p.name != Path(record).name]
@@ -414,7 +452,7 @@ def plan_batch(sources: Sequence[str | None], settings: BakeSettings, outdir: st
             targets.append(Path(outdir) / rel)
         record = Path(outdir) / record_name(settings, _stem(source))
         if (not force and source is not None and outputs_complete(source, targets)
-                and _recorded(record, digest)):
+                and _recorded(record, digest, input_stamp(source))):
             skipped.append(source)
         else:
             todo.append(source)
@@ -505,9 +543,9 @@ def check_jobs(jobs: object) -> int:
     return jobs
 
 
-def run_batch(sources: Sequence[str | None], settings: BakeSettings, outdir: str | os.PathLike[str],
-              *, jobs: int = 1, cluster: str | None = None, force: bool = False,
-              progress: bool = True, catch: bool = True) -> BatchReport:
+def run_batch(sources: Sequence[str | os.PathLike[str] | None], settings: BakeSettings,
+              outdir: str | os.PathLike[str], *, jobs: int = 1, cluster: str | None = None,
+              force: bool = False, progress: bool = True, catch: bool = True) -> BatchReport:
     """Bake every source (a path, or None for the built-in fur) into ``outdir``.
 
     ``jobs`` local processes, or ``cluster`` (a scheduler address or "local:N"); ``catch =
@@ -519,8 +557,10 @@ def run_batch(sources: Sequence[str | None], settings: BakeSettings, outdir: str
     if not isinstance(settings, BakeSettings):
         raise FuraoError(f"settings must be furao.batch.BakeSettings, got "
                          f"{type(settings).__name__}")
+    paths = [None if s is None else os.fspath(s) for s in sources]
     out = str(check_outdir(outdir).absolute())
-    todo, skipped = plan_batch(sources, settings, out, force)
+    recover(out)  # a killed run's half-moved set is finished before deciding what is done
+    todo, skipped = plan_batch(paths, settings, out, force)
     report = BatchReport(skipped=skipped)
     start = time.perf_counter()
     if cluster is not None:

@@ -28,6 +28,8 @@ vector points up the image); a flow map that points down reads as the same stran
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import math
 import os
 from collections.abc import Sequence
@@ -61,7 +63,8 @@ class Comb:
     weight ``strength``·(1 − (d/radius)²)² (smooth, 0 at the radius).
     """
 
-    points: tuple[tuple[float, float], ...]
+    points: Sequence[tuple[float, float]]
+    """Kept as a tuple of (x, y) float pairs."""
     radius: float = 24.0
     """Reach of the stroke, pixels, > 0."""
     angle: float | None = None
@@ -98,7 +101,7 @@ class Comb:
 class DirectionOptions:
     """How the direction field is estimated and edited (see the module docstring).
 
-    Compared by identity (a flow map is an array)."""
+    Compared and hashed by value, a flow map by its pixels (kept as a read-only copy)."""
 
     sigma: float = 2.0
     """Integration scale: Gaussian σ of the tensor smoothing, pixels, 0 .. 256 (about the
@@ -107,7 +110,7 @@ class DirectionOptions:
     """Gaussian σ of L* before differentiation, pixels, 0 .. 256."""
     rotation: float = 0.0
     """Global rotation, degrees, counter-clockwise on screen."""
-    flow_map: np.ndarray | str | None = None
+    flow_map: np.ndarray | str | os.PathLike[str] | None = None
     """A user flow map: an (H, W, 3|4) image (uint8, uint16 or float in [0, 1]) or a path;
     alpha, where present, scales its weight."""
     flow_weight: float = 1.0
@@ -133,6 +136,28 @@ class DirectionOptions:
             from .io import read_image
 
             object.__setattr__(self, "flow_map", read_image(self.flow_map))
+        if self.flow_map is not None:
+            flow = np.array(self.flow_map)  # its own: the options compare by its pixels
+            flow.setflags(write=False)
+            object.__setattr__(self, "flow_map", flow)
+
+    @functools.cached_property
+    def _key(self) -> tuple[object, ...]:
+        flow = self.flow_map
+        assert flow is None or isinstance(flow, np.ndarray)  # a path was read
+        pixels = None if flow is None else (
+            str(flow.dtype), flow.shape,
+            hashlib.sha256(np.ascontiguousarray(flow).tobytes()).hexdigest())
+        return (self.sigma, self.derivative_sigma, self.rotation, pixels, self.flow_weight,
+                self.combs)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, DirectionOptions):
+            return NotImplemented
+        return self._key == other._key
+
+    def __hash__(self) -> int:
+        return hash(self._key)
 
     @property
     def edits(self) -> bool:

@@ -18,7 +18,7 @@ from .backends.base import MAX_SIGMA, MIN_SIGMA
 from .deshade import DESHADES
 from .direction import DirectionOptions
 from .io import read_image
-from .params import EDGES, Edge, check_choice, check_int, check_real
+from .params import EDGES, Edge, check_choice, check_flag, check_int, check_real
 from .resources import check_pixels
 from .validation import FuraoError, alpha_mask, as_image
 
@@ -50,7 +50,8 @@ class HeightMap:
     edge: Edge = "clamp"
     """Addressing at the borders: "clamp", or "wrap" for tileable textures."""
     linear: bool = False
-    """Float input is linear light (may exceed 1) instead of sRGB-encoded."""
+    """The image holds linear light instead of sRGB-encoded values (float input may then
+    exceed 1; 8/16-bit input is read as linear 0..1)."""
     source: str | None = None
     """Where the image came from (a path), for reports."""
     direction_options: DirectionOptions = field(default_factory=DirectionOptions)
@@ -63,8 +64,11 @@ class HeightMap:
     illumination_sigma: float = 8.0
     """Retinex illumination scale s, pixels, > 0 .. 1024 (log Y is smoothed at s/4, s, 4s)."""
     _cache: dict[tuple[str, str], dict[str, Any]] = field(
-        default_factory=dict, repr=False, compare=False
+        default_factory=dict, init=False, repr=False, compare=False
     )
+    """Kept texture results per (backend, precision): each HeightMap has its own, empty at
+    first, also after ``dataclasses.replace``, copying and pickling (device arrays are of
+    one process)."""
 
     def __post_init__(self) -> None:
         o = "HeightMap"
@@ -78,14 +82,19 @@ class HeightMap:
             raise FuraoError(f"{o}.direction_options must be furao.DirectionOptions, got "
                              f"{type(self.direction_options).__name__}")
         for flag in ("invert", "normalize", "linear", "deshade_height"):
-            if not isinstance(getattr(self, flag), (bool, np.bool_)):
-                raise FuraoError(f"{o}.{flag} = {getattr(self, flag)!r} is out of range: "
-                                 "must be True or False")
+            object.__setattr__(self, flag, check_flag(o, flag, getattr(self, flag)))
         image = as_image(self.image, linear=self.linear)
-        if image is self.image:
-            image = image.copy()
+        if isinstance(self.image, np.ndarray) and np.may_share_memory(image, self.image):
+            image = image.copy()  # the caller's buffer (or a view of it) is not ours to keep
         image.setflags(write=False)
         object.__setattr__(self, "image", image)
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Copies and pickles carry the texture and options, not the kept results."""
+        return {k: v for k, v in self.__dict__.items() if k != "_cache"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state, _cache={})
 
     @classmethod
     def from_array(cls, image: object, *, blur_sigma: float = 2.0, invert: bool = False,

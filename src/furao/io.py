@@ -221,7 +221,10 @@ def _check_writable(data: np.ndarray) -> None:
 
 def _unit_range(image: np.ndarray) -> np.ndarray:
     """Floats as they are; bool as 0 / 1; uint8 and uint16 as their full range (0 .. 255 or
-    0 .. 65535 is 0 .. 1, float64); other integer types refused."""
+    0 .. 65535 is 0 .. 1, float64); other integer types, complex and objects refused."""
+    if image.dtype.kind not in "fbui":
+        raise FuraoError(f"cannot write a {image.dtype} image: give floats in [0, 1], bool, "
+                         "uint8 or uint16")
     if image.dtype.kind == "b":
         return image.astype(np.float64)
     if image.dtype.kind not in "ui":
@@ -237,13 +240,14 @@ def quantize(image: np.ndarray, bits: int) -> np.ndarray:
     refuses NaN, Inf and empty images. uint8 and uint16 images are taken as their full range
     (0 .. 255 or 0 .. 65535 is 0 .. 1) and rescaled to ``bits``, bool as 0 / 1; other
     integer types are refused."""
-    if bits not in (8, 16):
+    if isinstance(bits, bool) or not isinstance(bits, (int, np.integer)) or bits not in (8, 16):
         raise FuraoError(f"bits = {bits!r} is out of range: must be 8 or 16")
     top = 255 if bits == 8 else 65535
-    _check_writable(image)
     if image.dtype == (np.uint8 if bits == 8 else np.uint16):
+        _check_writable(image)
         return image.copy()
-    image = _unit_range(image)
+    image = _unit_range(image)  # the dtype first: a complex NaN is not a float NaN
+    _check_writable(image)
     scaled = np.rint(np.clip(np.asarray(image, dtype=np.float64), 0.0, 1.0) * top)
     return scaled.astype(np.uint8 if bits == 8 else np.uint16)
 
@@ -289,7 +293,10 @@ class WriteFailed(FuraoError):
 
     def __init__(self, target: Path, reason: str) -> None:
         super().__init__(f"cannot write {target}: {reason}")
-        self.reason = reason
+        self.target, self.reason = target, reason
+
+    def __reduce__(self) -> tuple[type[WriteFailed], tuple[Path, str]]:
+        return (type(self), (self.target, self.reason))  # across processes, as raised
 
 
 def _reason(exc: OSError) -> str:
@@ -304,7 +311,7 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     The file gets the umask's permissions; while it is written its owner holds a lock on it,
     so :func:`clean_stale` removes it only once that process has died.
     """
-    target = Path(path)
+    target = _as_path(path, "output path")
     if target.is_dir():
         raise WriteFailed(target, "it is a folder")
     try:
@@ -333,7 +340,7 @@ def write_png(path: str | os.PathLike[str], image: np.ndarray, bits: int = 8) ->
         data = data[..., 0]
     if data.ndim not in (2, 3) or (data.ndim == 3 and data.shape[2] not in (2, 3, 4)):
         raise FuraoError(f"cannot write an image of shape {data.shape} as PNG")
-    target = Path(path)
+    target = _as_path(path, "output path")
     with atomic_path(target) as tmp:
         if bits == 16 and data.ndim == 3:
             planes = data.shape[2]
@@ -353,7 +360,7 @@ def png_writer(image: np.ndarray, bits: int = 8) -> Callable[[Path], None]:
 
 def write_bytes(path: str | os.PathLike[str], payload: bytes) -> Path:
     """Write ``payload`` to ``path`` atomically."""
-    target = Path(path)
+    target = _as_path(path, "output path")
     with atomic_path(target) as tmp:
         tmp.write_bytes(payload)
     return target
@@ -403,7 +410,7 @@ def write_exr(path: str | os.PathLike[str], image: np.ndarray) -> Path:
     data = _float_planes(image)
     name = "Y" if data.ndim == 2 else ("RGB" if data.shape[2] == 3 else "RGBA")
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    target = Path(path)
+    target = _as_path(path, "output path")
     with atomic_path(target) as tmp, OpenEXR.File(header, {name: data}) as exr:
         exr.write(str(tmp))
     return target
@@ -417,7 +424,7 @@ def write_tiff(path: str | os.PathLike[str], image: np.ndarray) -> Path:
     photometric = "minisblack" if data.ndim == 2 else "rgb"
     alpha = data.ndim == 3 and data.shape[2] == 4
     extra: dict[str, Any] = {"extrasamples": ["unassalpha"]} if alpha else {}
-    target = Path(path)
+    target = _as_path(path, "output path")
     with atomic_path(target) as tmp:
         tifffile.imwrite(tmp, data, photometric=photometric, compression="zlib", **extra)
     return target
@@ -428,6 +435,9 @@ def write_map(path: str | os.PathLike[str], image: np.ndarray, bits: int = 8,
     """Write a float [0, 1] map as PNG with ``bits`` (8 or 16) per channel, or EXR or TIFF as
     32-bit float (``bits`` ignored), atomically; ``fmt`` defaults to the extension's format."""
     fmt = map_format(path) if fmt is None else fmt
+    if fmt not in MAP_FORMATS.values():
+        raise FuraoError(f"write_map: fmt = {fmt!r} is not a map format: use 'png', 'exr' or "
+                         "'tiff' (or None: from the name)")
     if fmt == "png":
         return write_png(path, image, bits=bits)
     return write_exr(path, image) if fmt == "exr" else write_tiff(path, image)
@@ -490,16 +500,23 @@ def check_file_target(path: object, what: str = "output file") -> Path:
     return target
 
 
+def check_set_name(key: object) -> str:
+    """Refuse a name an output set cannot hold: absolute, with more than one sub-folder,
+    ``..`` / ``.`` or the sets' own reserved prefix."""
+    parts = Path(key).parts if isinstance(key, str) else ()
+    if (not parts or len(parts) > 2 or Path(str(key)).is_absolute()
+            or any(part in ("..", ".") or part.startswith(SET_PREFIX) for part in parts)):
+        raise FuraoError(f"output file name {key!r} must be a relative name with at most "
+                         "one sub-folder")
+    return str(key)
+
+
 def _check_keys(files: Mapping[str, object]) -> list[str]:
     if not isinstance(files, Mapping) or not files:
         raise FuraoError("files must be a non-empty mapping of file name → writer")
     keys = []
     for key, writer in files.items():
-        parts = Path(key).parts if isinstance(key, str) else ()
-        if (not parts or len(parts) > 2 or Path(key).is_absolute()
-                or any(part in ("..", ".") or part.startswith(SET_PREFIX) for part in parts)):
-            raise FuraoError(f"output file name {key!r} must be a relative name with at most "
-                             "one sub-folder")
+        check_set_name(key)
         if not callable(writer):
             raise FuraoError(f"the writer of {key!r} is not callable")
         keys.append(key)
@@ -671,7 +688,7 @@ def _commit(root: Path, folder: Path, keys: list[str], replaces: Sequence[str]) 
 
 
 def write_output_set(outdir: str | os.PathLike[str],
-                     files: Mapping[str, Callable[[Path], None]], *,
+                     files: Mapping[str, Callable[[Path], object]], *,
                      replaces: Sequence[str] = ()) -> list[Path]:
     """Write a whole set of files into ``outdir``: all of them, or none.
 

@@ -5,7 +5,8 @@ PNG or 32-bit float EXR/TIFF (:func:`furao.io.write_map`). Conventions (docs/map
 
 - ``height``: h = L*/100 (as the height stage makes it), 0 low, 1 high.
 - ``ao``: ambient visibility, 1 open, 0 fully occluded.
-- ``albedo``: the de-shaded colour, sRGB-encoded; ``composite``: the Phong image, sRGB.
+- ``albedo``: the de-shaded colour, ``composite``: the Phong image; both sRGB-encoded
+  (:func:`file_values` makes them linear light for float files).
 - ``normal``: tangent space, RGB = n·0.5 + 0.5 with +X right, +Y up (OpenGL) or down
   (DirectX), +Z out of the surface; a flat surface is (0.5, 0.5, 1.0).
 - ``cavity``: 0.5 + 0.5·tanh(s·(h − G_σ∗h)/σ): 0.5 on planes, above 0.5 on ridges and
@@ -21,8 +22,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .params import Length, check_length
-from .validation import FuraoError
+from .backends.base import MAX_SIGMA
+from .params import Length, check_length, check_real
+from .validation import FuraoError, as_field, as_plane
 
 if TYPE_CHECKING:
     from .pipeline import RenderResult
@@ -38,6 +40,11 @@ MAP_NEEDS: dict[str, tuple[str, ...]] = {
     "normal": ("normals",), "cavity": ("height",), "panel": ("height", "ao", "composite"),
     "direction": ("direction",),
 }
+#: The maps that are pictures (sRGB-encoded in a PNG, linear light in a float file).
+COLOUR_MAPS: tuple[str, ...] = ("albedo", "composite", "panel")
+#: Channels of each map as make_maps makes it (a pack names one channel of a colour map).
+MAP_CHANNELS: dict[str, int] = {"height": 1, "ao": 1, "cavity": 1, "albedo": 3, "composite": 3,
+                                "normal": 3, "panel": 3, "direction": 3}
 #: PNG bits per channel when none is asked for: heights and normals need 16.
 DEFAULT_BITS: dict[str, int] = {"height": 16, "normal": 16}
 NORMAL_Y: tuple[str, ...] = ("opengl", "directx")
@@ -55,9 +62,10 @@ def normal_map(view_normals: np.ndarray, y: str = "opengl") -> np.ndarray:
     """
     if y not in NORMAL_Y:
         raise FuraoError(f"normal convention {y!r} is unknown: use opengl or directx")
-    n = np.asarray(view_normals, dtype=np.float64)
+    n = np.asarray(view_normals)
     if n.ndim != 3 or n.shape[2] != 3:
         raise FuraoError(f"normals must be (H, W, 3), got shape {n.shape}")
+    n = as_field("normals", n, n.shape, np.dtype(np.float64))
     green = -n[..., 1] if y == "opengl" else n[..., 1]
     tangent = np.stack([n[..., 0], green, -n[..., 2]], axis=-1)
     return np.clip(tangent * 0.5 + 0.5, 0.0, 1.0)
@@ -82,12 +90,8 @@ def cavity_map(height: np.ndarray, height_scale: float | Length | str,
     """
     from . import backends
 
-    if not np.isfinite(scale) or scale <= 0:
-        raise FuraoError(f"cavity scale = {scale!r} is out of range: must be > 0 px")
-    h = np.asarray(height, dtype=np.float64)
-    if h.ndim != 2 or h.size == 0:
-        raise FuraoError(f"cavity_map: height must be a non-empty (H, W) array, got shape "
-                         f"{h.shape}")
+    scale = check_real("cavity_map", "scale", scale, lo=0.0, lo_open=True, hi=MAX_SIGMA)
+    h = as_plane("height", height, np.dtype(np.float64))
     length = check_length("cavity_map", "height_scale", height_scale, lo_open=False)
     s = length.pixels(h.shape[1], h.shape[0]) if isinstance(length, Length) else length
     mean = backends.get("numpy", "float64").blur(h, float(scale), edge)  # type: ignore[arg-type]
@@ -116,6 +120,8 @@ def _is_number(text: str) -> bool:
 def parse_pack(spec: str) -> Pack:
     """Parse ``FILE=R:ao,G:cavity,B:height`` (sources: a map, ``map.r|g|b|a`` for one
     channel of a colour map, or a constant in [0, 1]); channels R, G, B, A in any subset."""
+    if not isinstance(spec, str):
+        raise FuraoError(f"a pack must be a str FILE=R:map,G:map,…, got {type(spec).__name__}")
     name, sep, body = spec.partition("=")
     if not sep or not name.strip() or not body.strip():
         raise FuraoError(f"--pack {spec!r}: expected FILE=R:map,G:map,…")
@@ -136,7 +142,16 @@ def parse_pack(spec: str) -> Pack:
             raise FuraoError(f"--pack {spec!r}: unknown source {source!r} (use one of "
                              + ", ".join(m for m in MAP_NAMES if m != "panel")
                              + ", map.r|g|b|a or a number)")
+        elif MAP_CHANNELS[base] == 1 and part:
+            raise FuraoError(f"--pack {spec!r}: {base} has one channel, use {base!r}")
+        elif MAP_CHANNELS[base] > 1 and not part:
+            raise FuraoError(f"--pack {spec!r}: {base} has {MAP_CHANNELS[base]} channels, "
+                             f"name one ({base}.r, {base}.g, …)")
+        elif part and "rgba".index(part) >= MAP_CHANNELS[base]:
+            raise FuraoError(f"--pack {spec!r}: {base} has no channel {part}")
         pairs[letter] = source
+    if all(_is_number(source) for source in pairs.values()):
+        raise FuraoError(f"--pack {spec!r}: every channel is a constant; name a map")
     from .io import map_format
 
     map_format(name.strip())
@@ -187,6 +202,17 @@ def texture_display(image: np.ndarray) -> np.ndarray:
     if texture.dtype.kind == "u":
         texture = texture.astype(np.float64) / (255.0 if texture.dtype == np.uint8 else 65535.0)
     return texture[..., :3] if texture.shape[2] >= 3 else texture[..., :1]
+
+
+def file_values(name: str, image: np.ndarray, fmt: str) -> np.ndarray:
+    """What a file of format ``fmt`` ("png", "exr", "tiff") holds for map ``name`` of
+    :func:`make_maps`: colour maps become linear light in float files, as engines read
+    EXR and float TIFF; a PNG, and every data map, holds the values as they are."""
+    if fmt == "png" or name not in COLOUR_MAPS:
+        return image
+    from .colour import srgb_decode
+
+    return srgb_decode(np.clip(image, 0.0, 1.0))
 
 
 def make_maps(result: RenderResult, names: tuple[str, ...], *, image: np.ndarray,

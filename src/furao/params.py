@@ -104,6 +104,13 @@ def check_int(owner: str, name: str, value: object, *, lo: int, hi: int) -> int:
     return int(value)
 
 
+def check_flag(owner: str, name: str, value: object) -> bool:
+    """Return ``value`` as a bool if it is True or False (NumPy's too), else raise."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise _fail(owner, name, value, "True or False")
+    return bool(value)
+
+
 def check_choice(owner: str, name: str, value: object, choices: tuple[str, ...]) -> str:
     """Return ``value`` if it is one of ``choices``, else raise."""
     if value not in choices:

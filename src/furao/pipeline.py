@@ -20,7 +20,7 @@ import numpy as np
 from . import backends, deshade, direction, holes, replay, resources
 from .backends.base import Backend
 from .heightmap import HeightMap
-from .params import PRECISIONS, PhongComposite, SSAOParams, check_choice
+from .params import PRECISIONS, PhongComposite, SSAOParams, check_choice, check_flag
 from .sampling import gaussian_weights, samples_for
 from .surface import Surface, TextureView, View
 from .validation import FuraoError
@@ -422,8 +422,7 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
         raise FuraoError(f"ssao must be furao.SSAOParams, got {type(ssao).__name__}")
     if not isinstance(phong, PhongComposite):
         raise FuraoError(f"phong must be furao.PhongComposite, got {type(phong).__name__}")
-    if not isinstance(to_numpy, (bool, np.bool_)):
-        raise FuraoError(f"to_numpy must be True or False, got {to_numpy!r}")
+    to_numpy = check_flag("render", "to_numpy", to_numpy)
     view = _check_view(view)
     # relative lengths → texture pixels (a model's view takes scene units only)
     ssao = ssao.in_pixels(hm.shape[1], hm.shape[0], model_view=not isinstance(view, TextureView))
@@ -434,6 +433,10 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
     kept = hm.cache_for(be.name, be.precision)
     if screen is not None and not isinstance(screen, dict):
         raise FuraoError(f"screen must be a dict (or None), got {type(screen).__name__}")
+    if screen and (set(screen) - {"surface", "ao"} or
+                   not isinstance(screen.get("surface"), (Surface, type(None)))):
+        raise FuraoError("screen holds what an earlier call of render put there (its "
+                         "'surface' and 'ao'): pass an empty dict first")
     held = screen is not None  # a caller (the viewer) that keeps this frame's surface and AO
     screen = {} if screen is None else screen
     if "surface" not in screen:

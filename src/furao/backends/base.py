@@ -19,7 +19,16 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from ..params import EDGES as _EDGES
-from ..params import Camera, Edge, PhongComposite, SSAOParams, check_choice, check_real
+from ..params import (
+    MAX_HEIGHT_SCALE,
+    Camera,
+    Edge,
+    PhongComposite,
+    SSAOParams,
+    check_choice,
+    check_flag,
+    check_real,
+)
 from ..sampling import SampleSet, gaussian_weights, samples_for
 from ..validation import (
     FuraoError,
@@ -225,6 +234,15 @@ def z0_for(height_scale: float) -> float:
     return 1.0 + height_scale
 
 
+def _camera(camera: object) -> Camera:
+    """``camera`` checked; None is the texture view's orthographic 1-px camera."""
+    if camera is None:
+        return Camera.orthographic()
+    if not isinstance(camera, Camera):
+        raise FuraoError(f"camera must be a furao.Camera, got {type(camera).__name__}")
+    return camera
+
+
 class Backend:
     """The checked, user-facing stage API of one compute backend.
 
@@ -312,6 +330,8 @@ class Backend:
     def height(self, lstar: object, *, invert: bool = False, normalize: bool = False,
                to_numpy: bool = True) -> Any:
         """L* (H, W) → height h in [0, 1] (stage 3)."""
+        invert = check_flag("height", "invert", invert)
+        normalize = check_flag("height", "normalize", normalize)
         plane, _ = self._plane("lstar", lstar)
         return self._out(self.impl.height(plane, invert=invert, normalize=normalize), to_numpy)
 
@@ -336,7 +356,8 @@ class Backend:
     def texture_surface(self, height: object, height_scale: float, edge: Edge = "clamp", *,
                         to_numpy: bool = True) -> tuple[Any, Any]:
         """Height (H, W) → texture-view (depth, normals) for an orthographic, 1-px camera."""
-        s = check_real("texture_surface", "height_scale", height_scale, lo=0.0)
+        s = check_real("texture_surface", "height_scale", height_scale, lo=0.0,
+                       hi=MAX_HEIGHT_SCALE)
         check_choice("texture_surface", "edge", edge, _EDGES)
         plane, _ = self._plane("height", height)
         depth, normals = self.impl.texture_surface(plane, height_scale=s, z0=z0_for(s), edge=edge)
@@ -345,9 +366,7 @@ class Backend:
     def _surface(self, depth: object, normals: object, mask: object,
                  camera: Camera | None) -> tuple[DeviceArray, DeviceArray, DeviceArray | None,
                                                  Camera]:
-        camera = Camera.orthographic() if camera is None else camera
-        if not isinstance(camera, Camera):
-            raise FuraoError(f"camera must be a furao.Camera, got {type(camera).__name__}")
+        camera = _camera(camera)
         native = self._native(depth)
         if native is not None:
             shape = tuple(native.shape[:2])
@@ -400,7 +419,7 @@ class Backend:
         phong = PhongComposite() if phong is None else phong
         if not isinstance(phong, PhongComposite):
             raise FuraoError(f"phong must be furao.PhongComposite, got {type(phong).__name__}")
-        camera = Camera.orthographic() if camera is None else camera
+        camera = _camera(camera)
         alb = self._native(albedo)
         if alb is None:
             host = np.asarray(albedo)

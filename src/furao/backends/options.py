@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
+from ..params import check_flag
 from ..validation import FuraoError
 
 BACKEND_ENV = "FURAO_BACKEND"
@@ -99,6 +100,9 @@ class OpenCLOptions:
     fallbacks of the tiled kernels)."""
 
     def __post_init__(self) -> None:
+        if self.fast_math is not None:
+            object.__setattr__(self, "fast_math",
+                               check_flag("OpenCLOptions", "fast_math", self.fast_math))
         if self.kernel_shape is not None and self.kernel_shape not in OPENCL_SHAPES:
             raise FuraoError(f"kernel_shape={self.kernel_shape!r} is not a kernel shape: "
                              "use 'cpu' or 'gpu'")

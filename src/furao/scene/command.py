@@ -147,7 +147,7 @@ def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
     if have_mp4():
         files["turntable.mp4"] = lambda path: write_mp4(path, pictures)
     # the frames folder is this turntable's: a longer earlier one's extra frames go
-    paths = write_output_set(out, files, replaces=("frames/frame_*.png",))  # type: ignore[arg-type]
+    paths = write_output_set(out, files, replaces=("frames/frame_*.png",))
     written = paths[:frames]
     animations = paths[frames:]
     tex_ms = [sum(v for k, v in r.timings.items() if k in TEXTURE_STAGES) * 1e3

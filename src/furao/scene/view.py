@@ -25,7 +25,14 @@ import numpy as np
 from ..backends import Backend
 from ..backends import get as get_backend
 from ..heightmap import HeightMap
-from ..params import PhongComposite, SSAOParams, check_int, check_real, check_vector
+from ..params import (
+    PhongComposite,
+    SSAOParams,
+    check_flag,
+    check_int,
+    check_real,
+    check_vector,
+)
 from ..pipeline import RenderResult, render
 from ..surface import Surface
 from ..validation import FuraoError
@@ -186,10 +193,14 @@ class Scene:
         and a little above; the torus from higher up, to show its hole); the light's
         view-space direction defaults to :class:`~furao.PhongComposite`'s."""
         _check_type("Scene.of", "mesh", mesh, Mesh)
-        direction = direction or VIEW_DIRECTIONS.get(mesh.name, VIEW_DIRECTIONS["default"])
+        if direction is None:
+            direction = VIEW_DIRECTIONS.get(mesh.name, VIEW_DIRECTIONS["default"])
+        direction = check_vector("Scene.of", "direction", direction, unit=True)
         camera = LookAtCamera.framing(mesh.center, mesh.radius, width=width, height=height,
                                       fov_y=fov_y, fill=fill, direction=direction)
-        light = DirectionalLight.from_view(camera, light_view or PhongComposite().light_dir)
+        light = DirectionalLight.from_view(
+            camera, PhongComposite().light_dir if light_view is None else
+            check_vector("Scene.of", "light_view", light_view, unit=True))
         return cls(mesh, camera, light, uv_scale)
 
     @classmethod
@@ -254,9 +265,7 @@ def render_scene(hm: HeightMap, scene: Scene, ssao: SSAOParams | None = None,
     _check_type("render_scene", "scene", scene, Scene)
     ssao = SSAOParams() if ssao is None else ssao
     _check_type("render_scene", "ssao", ssao, SSAOParams)
-    if not isinstance(texel_units, (bool, np.bool_)):
-        raise FuraoError(f"render_scene: texel_units must be True or False, got {texel_units!r}")
-    if texel_units:
+    if check_flag("render_scene", "texel_units", texel_units):
         ssao = scene.world_params(ssao, hm.shape)
     be = backend if isinstance(backend, Backend) else get_backend(backend, precision)
     return render(hm, ssao=ssao, phong=scene.phong(phong), outputs=outputs, backend=be,
