@@ -143,3 +143,17 @@ def test_backend_texture_surface_and_composite_are_checked() -> None:
     with pytest.raises(FuraoError, match="fast_math = 'no' is out of range"):
         OpenCLOptions(fast_math="no")  # type: ignore[arg-type]
     assert OpenCLOptions(fast_math=np.bool_(True)).fast_math is True
+
+
+def test_loose_values_are_refused_or_made_plain() -> None:
+    import numpy as np
+
+    from furao import render
+
+    with pytest.raises(FuraoError, match=r"light_dir = \('1', '0', '0'\) .* 3 real numbers"):
+        PhongComposite(light_dir=("1", "0", "0"))  # type: ignore[arg-type]
+    assert type(PhongComposite(specular=np.str_("phong")).specular) is str  # type: ignore
+    with pytest.raises(FuraoError, match="outputs must be a name or a sequence .* got bytes"):
+        render(HeightMap.from_sample(16), outputs=b"ao", backend="numpy")  # type: ignore
+    with pytest.raises(FuraoError, match="HeightMap.source = 5 must be a str"):
+        HeightMap.from_array(np.zeros((4, 4)), source=5)  # type: ignore[arg-type]

@@ -81,6 +81,9 @@ class HeightMap:
         if not isinstance(self.direction_options, DirectionOptions):
             raise FuraoError(f"{o}.direction_options must be furao.DirectionOptions, got "
                              f"{type(self.direction_options).__name__}")
+        if self.source is not None and not isinstance(self.source, str):
+            raise FuraoError(f"{o}.source = {self.source!r} must be a str (where the image "
+                             "came from) or None")
         for flag in ("invert", "normalize", "linear", "deshade_height"):
             object.__setattr__(self, flag, check_flag(o, flag, getattr(self, flag)))
         image = as_image(self.image, linear=self.linear)

@@ -127,7 +127,7 @@ def check_vector(
     A direction is normalised after scaling by its largest component, so neither 1e200 nor
     1e-200 components overflow or underflow; it must be non-zero relative to that scale.
     """
-    if isinstance(value, (str, bytes)) or any(isinstance(v, (bool, np.bool_))
+    if isinstance(value, (str, bytes)) or any(isinstance(v, (bool, np.bool_, str, bytes))
                                               for v in np.ravel(np.asarray(value, dtype=object))):
         raise _fail(owner, name, value, "a sequence of 3 real numbers")
     try:
@@ -372,7 +372,7 @@ class PhongComposite:
 
     def __post_init__(self) -> None:
         o = "PhongComposite"
-        check_choice(o, "specular", self.specular, SPECULARS)
+        _set(self, "specular", check_choice(o, "specular", self.specular, SPECULARS))
         for name in ("ka", "kd", "ks"):
             _set(self, name, check_real(o, name, getattr(self, name), lo=0.0, hi=MAX_PHONG))
         _set(self, "shininess", check_real(o, "shininess", self.shininess, lo=MIN_SHININESS,
@@ -416,7 +416,7 @@ class Camera:
 
     def __post_init__(self) -> None:
         o = "Camera"
-        check_choice(o, "kind", self.kind, ("orthographic", "perspective"))
+        _set(self, "kind", check_choice(o, "kind", self.kind, ("orthographic", "perspective")))
         for name in ("pixel_size", "fx", "fy"):
             _set(self, name, check_real(o, name, getattr(self, name), lo=MIN_CAMERA_SCALE,
                                         hi=MAX_CAMERA_SCALE))

@@ -114,6 +114,8 @@ def _check_outputs(outputs: Iterable[str] | str) -> tuple[str, ...]:
         wanted: tuple[object, ...] = (outputs,)
     else:
         try:
+            if isinstance(outputs, (bytes, bytearray)):
+                raise TypeError
             wanted = tuple(outputs)
         except TypeError:
             raise FuraoError(f"outputs must be a name or a sequence of names from "
