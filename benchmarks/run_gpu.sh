@@ -17,7 +17,7 @@ steps=",${2:-tests,horizon,frame,table,scene,viewer},"
 step tests 240 python3 -m pytest -q -p no:cacheprovider -o "addopts=-ra -m 'not timing'" \
   tests/test_stages.py tests/test_horizon.py \
   tests/test_strand.py tests/test_direction.py tests/test_warp.py tests/test_pipeline.py \
-  tests/test_replay.py -k "cuda or nvidia"
+  tests/test_replay.py tests/test_docs.py -k "cuda or nvidia"
 step horizon 300 python3 benchmarks/bench_horizon_gpu.py --warp warp:cuda:0 --opencl nvidia \
   --out "$out"
 step frame 90 sh -c "python3 benchmarks/bench_frame_call.py --backend warp:cuda:0 --out '$out' \

@@ -346,3 +346,22 @@ def test_settings_compare_by_value_also_across_processes() -> None:
     assert a == b
     assert a != BakeSettings(direction=furao.DirectionOptions(flow_map=np.ones((4, 4, 3))))
     assert BakeSettings() == BakeSettings() and {BakeSettings(): 1}[BakeSettings()] == 1
+
+
+def test_settings_values_and_packs_made_directly_are_checked() -> None:
+    from furao.maps import Pack
+
+    for bits in (8.0, True, "8"):
+        with pytest.raises(FuraoError, match="bit depth .* must be 8 or 16"):
+            BakeSettings(bits=bits)  # type: ignore[arg-type]
+    with pytest.raises(FuraoError, match="make_tileable = 'no' is out of range"):
+        BakeSettings(make_tileable="no")  # type: ignore[arg-type]
+    with pytest.raises(FuraoError, match="packs must hold furao.maps.Pack"):
+        BakeSettings(packs=("orm.png=R:ao",))  # type: ignore[arg-type]
+    for channels, match in [((("R", "1"), ("G", "0")), "every channel is a constant"),
+                            ((("R", "albedo"),), "albedo has 3 channels"),
+                            ((("R", "ao"), ("R", "height")), "channel R is given twice"),
+                            ((("Q", "ao"),), "bad channel Q:ao")]:
+        with pytest.raises(FuraoError, match=match):
+            Pack("c.png", channels)
+    assert Pack("c.png", (("B", "height"), ("R", "ao"))) == parse_pack("c.png=R:ao,B:height")

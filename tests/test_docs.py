@@ -1,10 +1,10 @@
 """The Python examples in README.md and docs/ run as printed.
 
 Each example is taken from the Markdown file itself and run in a folder holding the files
-it names (``fur.jpg``, ``photo.jpg``, ``photos/``). Where an example asks for what the test
-machine lacks (a CUDA device, PyTorch) or for a Full HD scene, the substitutions below say
-what is changed, and each must still match the text, so an edited example cannot go
-untested unnoticed. The checks compare the results with the same calls made here.
+it names (``fur.jpg``, ``photo.jpg``, ``photos/``); examples on CUDA (Warp, PyTorch) run
+where a CUDA device is. Where an example asks for a Full HD scene on CUDA, the
+substitutions below say what is changed, and each must still match the text, so an edited
+example cannot go untested unnoticed. The checks compare the results with the same calls made here.
 """
 
 from __future__ import annotations
@@ -99,6 +99,37 @@ def _check_opencl(ns: dict[str, Any]) -> None:
                                atol=2e-3)
 
 
+def _check_device_ao(ns: dict[str, Any]) -> None:
+    """The device-array walk-through on CUDA gives the NumPy reference's AO."""
+    reference = furao.backends.get("numpy")
+    depth, normals = reference.texture_surface(reference.height(reference.lstar(ns["image"])),
+                                               10.0)
+    expected = reference.ssao(depth, normals, furao.SSAOParams())
+    assert ns["ao"].shape == expected.shape
+    difference = np.abs(ns["ao"] - expected)
+    assert difference.mean() < 1e-3 and difference.max() < 0.05
+
+
+def _torch_inputs() -> dict[str, Any]:
+    torch = pytest.importorskip("torch")
+    normals = np.zeros((1080, 1920, 3), np.float32)
+    normals[..., 2] = -1.0  # facing the camera
+    return {"b": furao.backends.get("warp:cuda:0"),
+            "normals_tensor": torch.tensor(normals, device="cuda")}
+
+
+def _check_torch(ns: dict[str, Any]) -> None:
+    """PyTorch tensors on CUDA are read in place: the AO is the NumPy reference's of the
+    same depth."""
+    depth = ns["depth"].cpu().numpy()
+    normals = ns["normals_tensor"].cpu().numpy()
+    reference = furao.backends.get("numpy")
+    expected = reference.ssao(depth, normals, furao.SSAOParams())
+    ao = ns["b"].impl.to_numpy(ns["ao"])
+    assert ao.shape == (1080, 1920) and np.all((ao >= 0) & (ao <= 1))
+    assert np.abs(ao - expected).mean() < 1e-3
+
+
 @dataclass(frozen=True)
 class Example:
     doc: str
@@ -131,14 +162,14 @@ EXAMPLES = [
         "from_sample(512)": "from_sample(24)", 'backend="warp:cuda:0"': 'backend="numpy"',
         "width=1920, height=1080": "width=64, height=36",
         "render_turntable(fur, scene, 36)": "render_turntable(fur, scene, 2)"}),
+    Example("docs/backends.md", 0, _check_device_ao, prelude=_inputs, needs="warp:cuda:0"),
+    Example("docs/backends.md", 1, _check_torch, prelude=_torch_inputs, needs="warp:cuda:0"),
     Example("docs/backends.md", 2, _check_opencl, prelude=_inputs, needs="opencl:pocl"),
 ]
-NEEDS_CUDA = {("docs/backends.md", 0), ("docs/backends.md", 1)}
-"""Examples about device arrays on CUDA (Warp, PyTorch): run where CUDA is."""
 
 
 def test_every_example_is_run() -> None:
-    listed = {(e.doc, e.index) for e in EXAMPLES} | NEEDS_CUDA
+    listed = {(e.doc, e.index) for e in EXAMPLES}
     found = {(doc, i) for doc in DOCS for i in range(len(python_blocks(doc)))}
     assert found == listed
 
@@ -152,7 +183,8 @@ def _write_inputs(folder: Path) -> None:
     iio.imwrite(folder / "photos/b.png", samples.fur((24, 32), seed=1).image)
 
 
-@pytest.mark.parametrize("example", EXAMPLES, ids=lambda e: f"{e.doc}[{e.index}]")
+@pytest.mark.parametrize("example", EXAMPLES, ids=lambda e: f"{e.doc}[{e.index}]"
+                         + (f"-{e.needs}" if e.needs else ""))
 def test_example_runs(example: Example, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     if example.needs and example.needs not in furao.backends.available():
         pytest.skip(f"needs {example.needs}")
@@ -169,7 +201,7 @@ def test_example_runs(example: Example, tmp_path: Path, monkeypatch: pytest.Monk
     example.check(ns)
 
 
-SHELL_FENCE = re.compile(r"^```(?:bash|sh|console)\n(.*?)^```", re.S | re.M)
+SHELL_FENCE = re.compile(r"^[ \t]*```(?:bash|sh|console)\n(.*?)^[ \t]*```", re.S | re.M)
 
 
 def furao_commands(doc: str) -> list[list[str]]:
@@ -194,8 +226,8 @@ def test_command_lines_parse(doc: str) -> None:
 
 
 def test_batch_commands_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """README's bake and docs/maps.md's command lines, in order, on two small photos (the
-    cluster line needs a scheduler and is left out)."""
+    """README's bake and docs/maps.md's command lines, in order, on three small photos (the
+    cluster lines need a scheduler and are left out)."""
     _write_inputs(tmp_path)
     (tmp_path / "more").mkdir()
     iio.imwrite(tmp_path / "more/c.jpg", samples.fur((24, 32), seed=2).image, quality=95)

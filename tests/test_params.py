@@ -95,7 +95,7 @@ def test_a_replaced_or_copied_heightmap_starts_with_its_own_cache() -> None:
         other.clear_cache()
         assert hm.cache_for("numpy", "float32")  # the original keeps its own
         np.testing.assert_array_equal(other.image, hm.image)
-        assert other.source == hm.source
+        assert other.source == hm.source and not other.image.flags.writeable
 
 
 def test_a_grey_array_is_copied_not_shared() -> None:
@@ -103,6 +103,11 @@ def test_a_grey_array_is_copied_not_shared() -> None:
 
     from furao import render
 
+    held = np.full((8, 8), 200, np.uint8)
+    assert HeightMap.from_array(memoryview(held)).image[0, 0, 0] == 200
+    via_view = HeightMap.from_array(memoryview(held))
+    held[...] = 10
+    assert via_view.image[0, 0, 0] == 200
     buffer = np.full((8, 8), 200, np.uint8)
     hm = HeightMap.from_array(buffer)
     first = render(hm, outputs="height", backend="numpy").height
@@ -126,6 +131,10 @@ def test_backend_stage_flags_are_true_or_false(value: object) -> None:
             be.height(np.full((4, 4), 50.0), invert=value)  # type: ignore[arg-type]
         with pytest.raises(FuraoError, match=r"height.normalize = .* must be True or False"):
             be.height(np.full((4, 4), 50.0), normalize=value)  # type: ignore[arg-type]
+        with pytest.raises(FuraoError, match=r"linear = .* must be True or False"):
+            be.lstar(np.zeros((4, 4, 3), np.uint8), linear=value)  # type: ignore[arg-type]
+        with pytest.raises(FuraoError, match=r"to_numpy = .* must be True or False"):
+            be.blur(np.zeros((4, 4)), 1.0, to_numpy=value)  # type: ignore[arg-type]
 
 
 def test_backend_texture_surface_and_composite_are_checked() -> None:

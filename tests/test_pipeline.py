@@ -246,7 +246,8 @@ def test_opencl_stage_markers_time_every_stage() -> None:
         np.testing.assert_array_equal(got.outputs[name], want.outputs[name])
 
 
-@pytest.mark.parametrize("screen", [{"surface": 5}, {"depth": np.zeros((4, 4))}])
+@pytest.mark.parametrize("screen", [{"surface": 5}, {"surface": None},
+                                    {"depth": np.zeros((4, 4))}])
 def test_a_screen_dict_not_made_by_render_is_refused(screen: dict) -> None:
     with pytest.raises(furao.FuraoError, match="screen holds what an earlier call"):
         render(HeightMap.from_sample(16), backend="numpy", screen=screen)

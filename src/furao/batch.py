@@ -53,7 +53,15 @@ from .maps import (
     make_maps,
     pack_channels,
 )
-from .params import PRECISIONS, Edge, PhongComposite, SSAOParams, check_choice, check_real
+from .params import (
+    PRECISIONS,
+    Edge,
+    PhongComposite,
+    SSAOParams,
+    check_choice,
+    check_flag,
+    check_real,
+)
 from .validation import FuraoError
 
 if TYPE_CHECKING:
@@ -116,8 +124,13 @@ class BakeSettings:
             raise FuraoError("no outputs: name at least one map or --pack")
         if self.format not in FORMATS:
             raise FuraoError(f"format {self.format!r} is unknown: use png, exr or tiff")
-        if self.bits not in (None, 8, 16):
+        if self.bits is not None and (isinstance(self.bits, bool) or self.bits not in (8, 16)
+                                      or not isinstance(self.bits, (int, np.integer))):
             raise FuraoError(f"bit depth {self.bits!r} is out of range: must be 8 or 16")
+        object.__setattr__(self, "make_tileable",
+                           check_flag("BakeSettings", "make_tileable", self.make_tileable))
+        if not all(isinstance(p, Pack) for p in self.packs):
+            raise FuraoError("BakeSettings.packs must hold furao.maps.Pack (see parse_pack)")
         if self.normal_y not in NORMAL_Y:
             raise FuraoError(f"normal convention {self.normal_y!r} is unknown: use "
                              "opengl or directx")

@@ -151,6 +151,14 @@ class DirectionOptions:
         return (self.sigma, self.derivative_sigma, self.rotation, pixels, self.flow_weight,
                 self.combs)
 
+    def __getstate__(self) -> dict[str, Any]:
+        return {k: v for k, v in self.__dict__.items() if k != "_key"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if isinstance(self.flow_map, np.ndarray) and self.flow_map.flags.writeable:
+            self.flow_map.setflags(write=False)
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, DirectionOptions):
             return NotImplemented

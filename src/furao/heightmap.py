@@ -87,7 +87,8 @@ class HeightMap:
         for flag in ("invert", "normalize", "linear", "deshade_height"):
             object.__setattr__(self, flag, check_flag(o, flag, getattr(self, flag)))
         image = as_image(self.image, linear=self.linear)
-        if isinstance(self.image, np.ndarray) and np.may_share_memory(image, self.image):
+        if not isinstance(self.image, (list, tuple)) and \
+                np.may_share_memory(image, np.asarray(self.image)):
             image = image.copy()  # the caller's buffer (or a view of it) is not ours to keep
         image.setflags(write=False)
         object.__setattr__(self, "image", image)
@@ -98,6 +99,8 @@ class HeightMap:
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state, _cache={})
+        if isinstance(self.image, np.ndarray) and self.image.flags.writeable:
+            self.image.setflags(write=False)  # a deep copy or an unpickled one is its own
 
     @classmethod
     def from_array(cls, image: object, *, blur_sigma: float = 2.0, invert: bool = False,

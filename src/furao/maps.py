@@ -100,11 +100,43 @@ def cavity_map(height: np.ndarray, height_scale: float | Length | str,
 
 @dataclass(frozen=True)
 class Pack:
-    """One packed file: which map (or constant) fills each channel."""
+    """One packed file: which map (or constant) fills each channel (see :func:`parse_pack`;
+    checked on construction, so a bad pack fails before any image is rendered)."""
 
     filename: str
     channels: tuple[tuple[str, str], ...]
     """(channel letter, source) pairs, e.g. ("R", "ao"), ("G", "normal.g"), ("A", "1")."""
+
+    def __post_init__(self) -> None:
+        from .io import map_format
+
+        if not isinstance(self.filename, str) or not self.filename.strip():
+            raise FuraoError(f"a pack's file name must be a non-empty str, got "
+                             f"{self.filename!r}")
+        try:
+            pairs = [(str(letter), str(source)) for letter, source in self.channels]
+        except (TypeError, ValueError):
+            raise FuraoError(f"pack {self.filename}: channels must be (letter, source) "
+                             "pairs") from None
+        spec = self.spec
+        letters = [letter for letter, _ in pairs]
+        for letter, source in pairs:
+            if letter not in CHANNELS or not source:
+                raise FuraoError(f"--pack {spec!r}: bad channel {letter}:{source} (use R:, G:, "
+                                 "B: or A:)")
+            if letters.count(letter) > 1:
+                raise FuraoError(f"--pack {spec!r}: channel {letter} is given twice")
+            _check_source(spec, source)
+        if all(_is_number(source) for _, source in pairs):
+            raise FuraoError(f"--pack {spec!r}: every channel is a constant; name a map")
+        map_format(self.filename)
+        object.__setattr__(self, "channels", tuple(sorted(
+            pairs, key=lambda pair: CHANNELS.index(pair[0]))))
+
+    @property
+    def spec(self) -> str:
+        """``FILE=R:src,…`` as ``--pack`` takes it."""
+        return f"{self.filename}=" + ",".join(f"{c}:{s}" for c, s in self.channels)
 
     @property
     def maps(self) -> tuple[str, ...]:
@@ -117,46 +149,42 @@ def _is_number(text: str) -> bool:
     return re.fullmatch(r"[0-9]*\.?[0-9]+", text) is not None
 
 
+def _check_source(spec: str, source: str) -> None:
+    """A pack source: a grey map, one channel of a colour map, or a constant in [0, 1]."""
+    base, _, part = source.partition(".")
+    if _is_number(source):
+        if float(source) > 1.0:
+            raise FuraoError(f"--pack {spec!r}: constant {source} must be in [0, 1]")
+        return
+    if base not in MAP_NAMES or base == "panel" or (part and part not in "rgba") or \
+            len(part) > 1:
+        raise FuraoError(f"--pack {spec!r}: unknown source {source!r} (use one of "
+                         + ", ".join(m for m in MAP_NAMES if m != "panel")
+                         + ", map.r|g|b for a colour map's channel, or a number)")
+    if MAP_CHANNELS[base] == 1 and part:
+        raise FuraoError(f"--pack {spec!r}: {base} has one channel, use {base!r}")
+    if MAP_CHANNELS[base] > 1 and not part:
+        raise FuraoError(f"--pack {spec!r}: {base} has {MAP_CHANNELS[base]} channels, "
+                         f"name one ({base}.r, {base}.g, …)")
+    if part and "rgba".index(part) >= MAP_CHANNELS[base]:
+        raise FuraoError(f"--pack {spec!r}: {base} has no channel {part}")
+
+
 def parse_pack(spec: str) -> Pack:
-    """Parse ``FILE=R:ao,G:cavity,B:height`` (sources: a map, ``map.r|g|b|a`` for one
+    """Parse ``FILE=R:ao,G:cavity,B:height`` (sources: a map, ``map.r|g|b`` for one
     channel of a colour map, or a constant in [0, 1]); channels R, G, B, A in any subset."""
     if not isinstance(spec, str):
         raise FuraoError(f"a pack must be a str FILE=R:map,G:map,…, got {type(spec).__name__}")
     name, sep, body = spec.partition("=")
     if not sep or not name.strip() or not body.strip():
         raise FuraoError(f"--pack {spec!r}: expected FILE=R:map,G:map,…")
-    pairs: dict[str, str] = {}
+    pairs: list[tuple[str, str]] = []
     for item in body.split(","):
         letter, colon, source = (part.strip() for part in item.partition(":"))
-        letter = letter.upper()
-        if not colon or letter not in CHANNELS or not source:
+        if not colon or letter.upper() not in CHANNELS or not source:
             raise FuraoError(f"--pack {spec!r}: bad channel {item!r} (use R:, G:, B: or A:)")
-        if letter in pairs:
-            raise FuraoError(f"--pack {spec!r}: channel {letter} is given twice")
-        base, _, part = source.partition(".")
-        if _is_number(source):
-            if float(source) > 1.0:
-                raise FuraoError(f"--pack {spec!r}: constant {source} must be in [0, 1]")
-        elif base not in MAP_NAMES or base == "panel" or (part and part not in "rgba") or \
-                len(part) > 1:
-            raise FuraoError(f"--pack {spec!r}: unknown source {source!r} (use one of "
-                             + ", ".join(m for m in MAP_NAMES if m != "panel")
-                             + ", map.r|g|b|a or a number)")
-        elif MAP_CHANNELS[base] == 1 and part:
-            raise FuraoError(f"--pack {spec!r}: {base} has one channel, use {base!r}")
-        elif MAP_CHANNELS[base] > 1 and not part:
-            raise FuraoError(f"--pack {spec!r}: {base} has {MAP_CHANNELS[base]} channels, "
-                             f"name one ({base}.r, {base}.g, …)")
-        elif part and "rgba".index(part) >= MAP_CHANNELS[base]:
-            raise FuraoError(f"--pack {spec!r}: {base} has no channel {part}")
-        pairs[letter] = source
-    if all(_is_number(source) for source in pairs.values()):
-        raise FuraoError(f"--pack {spec!r}: every channel is a constant; name a map")
-    from .io import map_format
-
-    map_format(name.strip())
-    return Pack(filename=name.strip(), channels=tuple(sorted(pairs.items(),
-                                                              key=lambda p: CHANNELS.index(p[0]))))
+        pairs.append((letter.upper(), source))
+    return Pack(filename=name.strip(), channels=tuple(pairs))
 
 
 def _channel(maps: Mapping[str, np.ndarray], source: str, shape: tuple[int, int]) -> np.ndarray:

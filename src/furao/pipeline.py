@@ -436,7 +436,7 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
     if screen is not None and not isinstance(screen, dict):
         raise FuraoError(f"screen must be a dict (or None), got {type(screen).__name__}")
     if screen and (set(screen) - {"surface", "ao"} or
-                   not isinstance(screen.get("surface"), (Surface, type(None)))):
+                   ("surface" in screen and not isinstance(screen["surface"], Surface))):
         raise FuraoError("screen holds what an earlier call of render put there (its "
                          "'surface' and 'ao'): pass an empty dict first")
     held = screen is not None  # a caller (the viewer) that keeps this frame's surface and AO

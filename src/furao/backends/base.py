@@ -281,7 +281,8 @@ class Backend:
         return None if isinstance(obj, np.ndarray) else self.impl.from_native(obj)
 
     def _out(self, array: DeviceArray, to_numpy: bool) -> Any:
-        return self.impl.to_numpy(array) if to_numpy else array
+        return self.impl.to_numpy(array) if check_flag("Backend", "to_numpy", to_numpy) \
+            else array
 
     def _plane(self, name: str, array: object) -> tuple[DeviceArray, tuple[int, int]]:
         native = self._native(array)
@@ -302,6 +303,7 @@ class Backend:
 
     def prepare_image(self, image: object, *, linear: bool = False) -> DeviceArray:
         """Check an image (see :func:`furao.validation.as_image`) and upload it."""
+        linear = check_flag("Backend", "linear", linear)
         native = self._native(image)
         if native is not None:
             return native
@@ -317,7 +319,7 @@ class Backend:
         """
         dev = self.prepare_image(rgb_linear, linear=linear)
         lstar, ab = self.impl.lab(dev, linear=linear, lstar_only=False)
-        if not to_numpy:
+        if not check_flag("lab", "to_numpy", to_numpy):
             return lstar, ab
         return np.concatenate([self.impl.to_numpy(lstar)[..., None], self.impl.to_numpy(ab)],
                               axis=-1)
