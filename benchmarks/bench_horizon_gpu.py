@@ -4,7 +4,9 @@ at Full HD on one GPU, each with the kernel the library chooses, and the horizon
 
 Times the raw SSAO kernel of each preset on Warp (CUDA: a CUDA graph of ``--reps`` launches
 replayed ``--replays`` times, timed with CUDA events; median per launch) and on OpenCL
-(kernel profiling events, median of ``--repeats`` calls after warm-up), on the same texture
+(device time: the summed kernel profiling events of each call; call time: queue markers
+around it; and the back-to-back span of the stage table; medians of ``--repeats`` calls after
+warm-up), on the same texture
 view of the built-in fur (tiled to the frame), and checks each result against the NumPy
 float64 reference on a central crop computed in the same run (same float32 inputs). Presets:
 the library defaults (radius and height scale relative to the frame: 4.6875 % and 9.375 % of
@@ -31,7 +33,7 @@ from furao.backends.base import z0_for
 from furao.bench.common import FULL_HD, PAPER_MS, tiled_fur
 from furao.bench.meta import backend_info, load_average, machine
 from furao.bench.output import log, write_json
-from furao.bench.timing import graph_times, measure
+from furao.bench.timing import graph_times, measure, measure_stage
 from furao.params import Camera, SSAOParams
 from furao.sampling import samples_for
 
@@ -89,9 +91,12 @@ def warp_graph_ms(backend: Any, run: Any, reps: int, replays: int) -> dict[str, 
 
 
 def opencl_ms(backend: Any, run: Any, repeats: int) -> dict[str, Any]:
-    t = measure(run, impl=backend.impl, repeats=repeats, warmup=3)
-    return {"device_ms": t.median_ms if t.clock != "host" else None,
-            "call_ms": t.median_ms, "clock": t.clock, "launches": t.repeats}
+    """Call time on the queue's markers, device time as the summed kernel events of the
+    same calls, and the back-to-back span (the stage table's clocks)."""
+    t, d = measure_stage(run, impl=backend.impl, repeats=repeats, warmup=3)
+    return {"device_ms": d.median_ms, "call_ms": t.median_ms,
+            "span_ms": d.extra.get("device_span_ms"),
+            "clock": f"call: {t.clock}; device: {d.clock}", "launches": t.repeats}
 
 
 def check(backend: Any, depth: Any, normals: Any, params: SSAOParams, got: np.ndarray,

@@ -457,8 +457,15 @@ def test_quick_table(tmp_path: Path) -> None:
     assert rows["lstar"]["max_abs_dlstar"] <= 1e-3
     # NumPy has no device clock: its rows say so instead of reporting a time
     assert all(r["device_ms"] is None and r["device_clock"] == "none" for r in rows.values())
-    assert rows["ssao_hemisphere"]["ratio_vs_paper"] == pytest.approx(
-        rows["ssao_hemisphere"]["median_ms"] / 3.6266)
+    # the paper's figures are of Full HD: a quick run at 256×144 has no ratio to them, and
+    # its machine line says it is a quick run
+    assert not any("ratio_vs_paper" in r for r in [*rows.values(), *data["peers"]])
+    from furao.bench.report import machine_line
+
+    assert machine_line(data).endswith("(quick run, 256×144)")
+    features = data["machine"]["cpu_details"].get("features")
+    if features is not None:  # Linux: the vector features PoCL and Warp compile for
+        assert set(features) <= {"avx512f", "avx2", "fma", "avx", "sse4_2"}
     peers = {p["peer"].split()[0]: p for p in data["peers"]}
     if "colour-science" in peers and "median_ms" in peers["colour-science"]:
         assert peers["colour-science"]["max_abs_dlstar"] == 0.0
@@ -646,3 +653,27 @@ def test_bench_refuses_an_output_path_that_is_a_file_before_running(
     taken.write_text("a file")
     with pytest.raises(FuraoError, match="exists and is not a folder"):
         bench.run("table", taken, quick=True, backends=["numpy"], show=False)
+
+
+def test_bench_checks_its_result_files_and_backends_before_running(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import furao.bench as bench
+    from furao.validation import FuraoError
+
+    def never(name: str) -> Any:
+        raise AssertionError("the benchmark ran")
+
+    monkeypatch.setattr(bench, "_runner", never)
+    (tmp_path / "error.json").mkdir()
+    with pytest.raises(FuraoError, match="result file .*error.json is a folder"):
+        bench.run("error", tmp_path, quick=True, backends=["numpy"], show=False)
+    with pytest.raises(FuraoError, match="--backends names numpy more than once"):
+        bench.run("table", tmp_path / "t", quick=True, backends=["numpy", "numpy"], show=False)
+
+
+def test_bench_scripts_report_errors_in_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    from furao.bench import main
+
+    assert main("table", ["--backends", "nosuch", "--quick"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("furao: error: unknown backend 'nosuch'")

@@ -58,13 +58,19 @@ SINGLE_BACKEND: dict[str, str] = {
 def run(name: str, out: Path = DEFAULT_OUT, *, quick: bool = False,
         backends: list[str] | None = None, show: bool = True) -> dict[str, Any]:
     """Run one report (see :data:`COMMANDS`) into folder ``out``."""
-    from ..io import check_outdir
+    from ..io import check_file_target, check_outdir
 
     if name not in COMMANDS:
         raise ValueError(f"unknown benchmark {name!r}: use one of {', '.join(COMMANDS)}")
     check_outdir(out)  # before the benchmark runs, not after
+    for suffix in (".json", ".csv"):
+        check_file_target(Path(out) / f"{name}{suffix}", "result file")
     if name in SINGLE_BACKEND and backends:
         raise FuraoError(f"--backends does not apply to bench {name}: {SINGLE_BACKEND[name]}")
+    twice = sorted({b for b in backends or () if list(backends or ()).count(b) > 1})
+    if twice:
+        raise FuraoError(f"--backends names {', '.join(twice)} more than once: give each "
+                         "backend once")
     return _runner(name)(Path(out), quick=quick, backend_names=backends, show=show)
 
 
@@ -100,9 +106,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def main(report: str, argv: Sequence[str] | None = None) -> int:
-    """Entry point of the thin scripts benchmarks/bench_<report>.py."""
-    p = argparse.ArgumentParser(prog=f"bench_{report}.py", description=COMMANDS[report])
-    _add_options(p)
-    args = p.parse_args(argv)
-    args.report = report
-    return _run_args(args)
+    """Entry point of the thin scripts benchmarks/bench_<report>.py: ``furao bench REPORT``,
+    with its one-line errors and exit status."""
+    import sys
+
+    from ..cli import main as cli_main
+
+    return cli_main(["bench", report, *(sys.argv[1:] if argv is None else argv)])

@@ -31,6 +31,39 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+#: The CPU features that change kernel speed (the vector width PoCL and Warp compile for).
+CPU_FEATURES = ("avx512f", "avx2", "fma", "avx", "sse4_2")
+
+
+def _cpu_details() -> dict[str, Any]:
+    """Family, model and stepping, and which of :data:`CPU_FEATURES` the CPU has: two hosts
+    with the same model name may differ in vector width, which moves CPU timings by 2-4×."""
+    details: dict[str, Any] = {}
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return details
+    for line in text.splitlines():
+        key, _, value = (part.strip() for part in line.partition(":"))
+        if key in ("cpu family", "model", "stepping") and key not in details:
+            details[key.replace(" ", "_")] = value
+        elif key == "flags" and "features" not in details:
+            flags = set(value.split())
+            details["features"] = [f for f in CPU_FEATURES if f in flags]
+    return details
+
+
+def cpu_isa(machine_info: dict[str, Any]) -> str | None:
+    """"AVX-512", "AVX2", … from a result's machine record (None where it was not kept)."""
+    features = machine_info.get("cpu_details", {}).get("features")
+    if features is None:
+        return None
+    for flag, label in (("avx512f", "AVX-512"), ("avx2", "AVX2"), ("avx", "AVX")):
+        if flag in features:
+            return label
+    return "no AVX"
+
+
 def _memory_gib() -> float | None:
     try:
         for line in Path("/proc/meminfo").read_text().splitlines():
@@ -71,12 +104,16 @@ def _git() -> dict[str, Any]:
     try:
         head = subprocess.run([exe, "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
                               text=True, timeout=10, check=False).stdout.strip()
-        dirty = subprocess.run([exe, "-C", str(root), "status", "--porcelain",
-                                "--untracked-files=no"], capture_output=True, text=True,
-                               timeout=10, check=False).stdout.strip()
+        status = subprocess.run([exe, "-C", str(root), "status", "--porcelain",
+                                 "--untracked-files=no"], capture_output=True, text=True,
+                                timeout=10, check=False).stdout
     except (OSError, subprocess.SubprocessError):
         return {}
-    return {"commit": head, "dirty": bool(dirty)} if head else {}
+    modified = sorted(line[3:] for line in status.splitlines() if line.strip())
+    # results and docs change as a run writes them; the code they came from is the rest
+    code = [m for m in modified if not m.startswith(("benchmarks/results/", "docs/"))
+            and m not in ("CHANGELOG.md", "README.md")]
+    return {"commit": head, "dirty": bool(modified), "code_modified": code} if head else {}
 
 
 def load_average() -> list[float] | None:
@@ -99,6 +136,7 @@ def machine(load_at_start: list[float] | None = None) -> dict[str, Any]:
         "host": platform.node(),
         "platform": platform.platform(),
         "cpu": _cpu_model(),
+        "cpu_details": _cpu_details(),
         "cpu_count": os.cpu_count(),
         "memory_gib": _memory_gib(),
         "gpus": _gpus(),

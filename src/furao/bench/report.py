@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from .error import error_md, error_summary_md  # the error report renders itself
+from .meta import cpu_isa
 
 
 def _ms(v: float | None) -> str:
@@ -43,8 +44,14 @@ def machine_line(result: dict[str, Any]) -> str:
     gpus = "; GPUs: " + ", ".join(m["gpus"]) if m.get("gpus") else ""
     pk = m.get("packages", {})
     versions = ", ".join(f"{k} {pk[k]}" for k in ("numpy", "warp-lang", "pyopencl") if k in pk)
-    return (f"{m['cpu']} ({m['cpu_count']} logical cores, {m.get('memory_gib')} GiB){gpus}; "
-            f"Python {m['python']}, {versions}; run {m['time_utc']}")
+    isa = cpu_isa(m)
+    cpu = f"{m['cpu']}, {isa}" if isa else m["cpu"]
+    config = result.get("config", {})
+    quick = (f" (quick run, {config['width']}×{config['height']})"
+             if result.get("quick") and "width" in config else
+             " (quick run)" if result.get("quick") else "")
+    return (f"{cpu} ({m['cpu_count']} logical cores, {m.get('memory_gib')} GiB){gpus}; "
+            f"Python {m['python']}, {versions}; run {m['time_utc']}{quick}")
 
 
 def table_md(result: dict[str, Any]) -> str:
@@ -89,13 +96,22 @@ def table_md(result: dict[str, Any]) -> str:
         out.append(_md(["device time ratio"] + list(ratios), rrows))
     peers = [p for p in result["peers"] if "median_ms" in p]
     if peers:
-        lstar = [(n, by[(n, "lstar")]) for n in names if (n, "lstar") in by]
-        prow = [[f"furao {n}", _cell(r["device"], 48), _ms(r["median_ms"]),
-                 f"{r['ratio_vs_paper']:.3g}", f"{r['max_abs_dlstar']:.2e}"] for n, r in lstar]
-        prow += [[p["peer"], _cell(p["device"], 48), _ms(p["median_ms"]),
-                  f"{p['ratio_vs_paper']:.3g}", f"{p['max_abs_dlstar']:.2e}"] for p in peers]
-        out.append(_md(["L* at the same size", "device", "ms (median)", "× paper",
-                        "max abs ΔL* vs colour-science"], prow))
+        def paper_ratio(r: dict[str, Any]) -> str:
+            return f"{r['ratio_vs_paper']:.3g}" if "ratio_vs_paper" in r else "–"
+
+        def lstar_error(r: dict[str, Any]) -> str:
+            return f"{r['max_abs_dlstar']:.2e}" if "max_abs_dlstar" in r else "–"
+
+        # furao's L* and L*a*b* rows beside the peers that do the same work
+        ours = [(n, s, by[(n, s)]) for s in ("lstar", "lab") for n in names if (n, s) in by]
+        prow = [[f"furao {n}", "L*" if s == "lstar" else "L*a*b*", _cell(r["device"], 48),
+                 _ms(r["median_ms"]), paper_ratio(r), lstar_error(r)] for n, s, r in ours]
+        # results from before the key: PyTorch's kernel is L* only, the libraries convert all
+        prow += [[p["peer"], p.get("computes") or ("L*" if p["peer"].startswith("PyTorch")
+                                                   else "L*a*b*"), _cell(p["device"], 48),
+                  _ms(p["median_ms"]), paper_ratio(p), lstar_error(p)] for p in peers]
+        out.append(_md(["L* at the same size", "computes", "device", "ms (median)",
+                        "× paper", "max abs ΔL* vs colour-science"], prow))
     skipped = [f"{p['peer']}: {p['skipped']}" for p in result["peers"] if "skipped" in p]
     if skipped:
         out.append("Skipped peers: " + "; ".join(skipped) + ".")

@@ -137,18 +137,22 @@ def _torch_lstar(torch: Any, device: str) -> Any:
 
 
 def peer_rows(image: np.ndarray, ref: np.ndarray, cfg: TableConfig) -> list[dict[str, Any]]:
-    """Time the L* stage of each installed peer library; error = max |ΔL*| vs colour-science."""
+    """Time the L* stage of each installed peer library; error = max |ΔL*| vs colour-science.
+    ``computes`` says what a peer's call makes: "L*a*b*" (OpenCV, scikit-image,
+    colour-science convert all three) or "L*" (the PyTorch kernel), to set beside furao's
+    rows of the same work."""
     rows: list[dict[str, Any]] = []
     kw: dict[str, Any] = {"repeats": cfg.repeats, "warmup": cfg.warmup, "budget_s": cfg.budget_s,
           "min_repeats": cfg.min_repeats}
 
     def add(name: str, device: str, timing: Timing | None, out: np.ndarray | None,
-            note: str = "", skipped: str = "") -> None:
-        row: dict[str, Any] = {"peer": name, "device": device}
+            note: str = "", skipped: str = "", computes: str = "L*a*b*") -> None:
+        row: dict[str, Any] = {"peer": name, "device": device, "computes": computes}
         if timing is not None and out is not None:
             row.update(timing.as_dict())
             row["max_abs_dlstar"] = float(np.max(np.abs(out.astype(np.float64) - ref)))
-            row["ratio_vs_paper"] = timing.median_ms / PAPER_MS["lstar"]
+            if (cfg.width, cfg.height) == FULL_HD:
+                row["ratio_vs_paper"] = timing.median_ms / PAPER_MS["lstar"]
         if note:
             row["what"] = note
         if skipped:
@@ -205,7 +209,8 @@ def peer_rows(image: np.ndarray, ref: np.ndarray, cfg: TableConfig) -> list[dict
             name = torch.cuda.get_device_name() if dev == "cuda" else \
                 f"host CPU ({torch.get_num_threads()} threads)"
             add(f"PyTorch {torch.__version__} float32 ({dev})", name, t, out,
-                note="plain tensor ops: decode, Y row, CIE f (uint8 input on the device)")
+                note="plain tensor ops: decode, Y row, CIE f (uint8 input on the device)",
+                computes="L*")
     return rows
 
 
@@ -343,7 +348,7 @@ def backend_rows(backend: Any, image: np.ndarray, ref: np.ndarray,
                  "ssao_sao": PAPER_MS["ssao"],
                  "frame_kept": PAPER_MS["lstar"] + PAPER_MS["ssao"],
                  "frame_cold": PAPER_MS["lstar"] + PAPER_MS["ssao"]}.get(key)
-        if paper is not None:
+        if paper is not None and (cfg.width, cfg.height) == FULL_HD:  # the paper's size only
             row["paper_ms"] = paper
             row["ratio_vs_paper"] = t.median_ms / paper
         rows.append(row)

@@ -211,8 +211,8 @@ class WarpBackend:
 
     def lstar_into(self, image: wp.array, out: wp.array, *, linear: bool) -> None:
         """L* of ``image`` into the (H, W) float32 ``out``: uint8 images 4 pixels a thread
-        (a byte → value table for the decode) where :meth:`_four_pixels` allows, else the
-        one-pixel-a-thread kernel (the reference peer)."""
+        (a byte → value table for the decode) where :meth:`_four_pixels` allows, else one
+        pixel a thread (uint8 through the same table)."""
         h, w, c = image.shape
         n = h * w
         kind = _np_dtype(image)
@@ -221,7 +221,8 @@ class WarpBackend:
                 self.flat_view(image, wp.uint32, n * c // 4), self.byte_tables[linear],
                 self.flat_view(out, wp.vec4, n // 4)])
             return
-        kernel = kc.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, True)
+        kernel = kc.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, True,
+                               kind == "uint8")
         self._launch(kernel, (h, w), [image, self.byte_tables[linear], out,
                                       self._dummy_plane.reshape((1, 1, 1))])
 
