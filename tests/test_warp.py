@@ -251,8 +251,8 @@ def test_vectorised_lstar(wb: backends.Backend, ref: backends.Backend,
 
 def test_colour_kernels_by_pixel_count(wb: backends.Backend,
                                        monkeypatch: pytest.MonkeyPatch) -> None:
-    """uint8 images of 4k pixels take the 4-pixels-a-thread kernels, others the one-pixel
-    kernel of byte loads."""
+    """uint8 images take the 4-pixels-a-thread kernels, and the rows holding the last
+    n mod 4 pixels the one-pixel kernel of byte loads; fewer than 4 pixels take only it."""
     impl = wb.impl
     ran: list[str] = []
     real = impl._launch
@@ -262,16 +262,30 @@ def test_colour_kernels_by_pixel_count(wb: backends.Backend,
         real(kernel, dim, inputs)
 
     monkeypatch.setattr(impl, "_launch", spy)
-    for shape, lstar_name, lab_name in (((76, 60), "lstar4", "lab4"), ((7, 9), "lab", "lab")):
+    for shape, lstar_names, lab_names in (((76, 60), ["lstar4"], ["lab4"]),
+                                          ((7, 9), ["lstar4", "lab"], ["lab4", "lab"]),
+                                          ((1, 3), ["lab"], ["lab"])):
         dev = impl.to_device(np.zeros((*shape, 3), dtype=np.uint8) + 7)
         lstar = wp.empty(shape, dtype=float, device=impl.wp_device)
         ab = wp.empty((*shape, 2), dtype=float, device=impl.wp_device)
         ran.clear()
         impl.lstar_into(dev, lstar, linear=False)
-        assert [k.rsplit("_", 1)[-1] for k in ran] == [lstar_name], ran
+        assert [k.rsplit("_", 1)[-1] for k in ran] == lstar_names, ran
         ran.clear()
         impl.lab_into(dev, lstar, ab, linear=False)
-        assert [k.rsplit("_", 1)[-1] for k in ran] == [lab_name], ran
+        assert [k.rsplit("_", 1)[-1] for k in ran] == lab_names, ran
+
+
+@pytest.mark.parametrize("shape", [(11, 13), (7, 1), (5, 2), (3, 3), (1, 7), (2, 1)])
+def test_colour_kernels_split_at_any_pixel_count(wb: backends.Backend, ref: backends.Backend,
+                                                 rng: np.random.Generator,
+                                                 shape: tuple[int, int]) -> None:
+    """The pixels the 4-pixel kernels leave (possibly spread over several short rows) get
+    the same L* and a*b* as the reference."""
+    image = rng.integers(0, 256, (*shape, 3), dtype=np.uint8)
+    np.testing.assert_allclose(wb.lstar(image), ref.lstar(image), atol=1e-3, rtol=0)
+    np.testing.assert_allclose(wb.lab(image, linear=False), ref.lab(image, linear=False),
+                               atol=2e-3, rtol=0)
 
 
 @pytest.mark.parametrize("channels", [1, 2, 3, 4])

@@ -186,45 +186,57 @@ class WarpBackend:
         self.lab_into(image, lstar, ab, linear=linear)
         return lstar, ab
 
-    def _four_pixels(self, image: wp.array, *outs: wp.array) -> bool:
-        """Whether a uint8 ``image`` takes the 4-pixels-a-thread kernel: the pixel count a
-        multiple of 4, the image word-aligned and the outputs 16-byte aligned."""
+    def _four_pixel_count(self, image: wp.array, *outs: wp.array) -> int:
+        """How many pixels (in row-major order, a multiple of 4) of a uint8 ``image`` the
+        4-pixels-a-thread kernels take: all but the last ``n mod 4`` where the image is
+        word-aligned and the outputs 16-byte aligned; 0 otherwise."""
         h, w, _ = image.shape
-        return (_np_dtype(image) == "uint8" and (h * w) % 4 == 0 and image.ptr % 4 == 0
-                and all(out.ptr % 16 == 0 for out in outs))
+        n = h * w
+        if _np_dtype(image) != "uint8" or n < 4 or image.ptr % 4 or \
+                any(out.ptr % 16 for out in outs):
+            return 0
+        return n - n % 4
 
     def lab_into(self, image: wp.array, lstar: wp.array, ab: wp.array, *,
                  linear: bool) -> None:
         """L* (H, W) and a*b* (H, W, 2) of ``image`` into the given float32 arrays: uint8
-        images 4 pixels a thread where :meth:`_four_pixels` allows, else one a thread."""
+        images 4 pixels a thread (the rows holding the last ``n mod 4`` pixels again one a
+        thread), other types one a thread."""
         h, w, c = image.shape
-        n = h * w
         kind = _np_dtype(image)
-        if self._four_pixels(image, lstar, ab):
-            self._launch(kc.lab_u8_kernel(c), (n // 4,), [
-                self.flat_view(image, wp.uint32, n * c // 4), self.byte_tables[linear],
-                self.flat_view(lstar, wp.vec4, n // 4), self.flat_view(ab, wp.vec4, n // 2)])
-            return
+        four = self._four_pixel_count(image, lstar, ab)
+        if four:
+            self._launch(kc.lab_u8_kernel(c), (four // 4,), [
+                self.flat_view(image, wp.uint32, four * c // 4), self.byte_tables[linear],
+                self.flat_view(lstar, wp.vec4, four // 4),
+                self.flat_view(ab, wp.vec4, four // 2)])
+            if four == h * w:
+                return
+            first = four // w  # the first row with a pixel the 4-pixel kernel left
+            image, lstar, ab = image[first:], lstar[first:], ab[first:]
         kernel = kc.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, False,
                                kind == "uint8")
-        self._launch(kernel, (h, w), [image, self.byte_tables[linear], lstar, ab])
+        self._launch(kernel, tuple(lstar.shape), [image, self.byte_tables[linear], lstar, ab])
 
     def lstar_into(self, image: wp.array, out: wp.array, *, linear: bool) -> None:
         """L* of ``image`` into the (H, W) float32 ``out``: uint8 images 4 pixels a thread
-        (a byte → value table for the decode) where :meth:`_four_pixels` allows, else one
-        pixel a thread (uint8 through the same table)."""
+        through a byte → value table (the rows holding the last ``n mod 4`` pixels again one
+        a thread, through the same table), other types one a thread."""
         h, w, c = image.shape
-        n = h * w
         kind = _np_dtype(image)
-        if self._four_pixels(image, out):
-            self._launch(kc.lstar_u8_kernel(c), (n // 4,), [
-                self.flat_view(image, wp.uint32, n * c // 4), self.byte_tables[linear],
-                self.flat_view(out, wp.vec4, n // 4)])
-            return
+        four = self._four_pixel_count(image, out)
+        if four:
+            self._launch(kc.lstar_u8_kernel(c), (four // 4,), [
+                self.flat_view(image, wp.uint32, four * c // 4), self.byte_tables[linear],
+                self.flat_view(out, wp.vec4, four // 4)])
+            if four == h * w:
+                return
+            first = four // w
+            image, out = image[first:], out[first:]
         kernel = kc.lab_kernel(_DTYPES[kind], _SCALES[kind], c < 3, linear, True,
                                kind == "uint8")
-        self._launch(kernel, (h, w), [image, self.byte_tables[linear], out,
-                                      self._dummy_plane.reshape((1, 1, 1))])
+        self._launch(kernel, tuple(out.shape), [image, self.byte_tables[linear], out,
+                                                self._dummy_plane.reshape((1, 1, 1))])
 
     def height(self, lstar: wp.array, *, invert: bool, normalize: bool) -> wp.array:
         out = self._empty(tuple(lstar.shape))
