@@ -36,6 +36,7 @@ from .heightmap import HeightMap
 from .io import (
     check_outdir,
     check_set_name,
+    is_png_bits,
     map_format,
     recover,
     write_map,
@@ -124,8 +125,7 @@ class BakeSettings:
             raise FuraoError("no outputs: name at least one map or --pack")
         if self.format not in FORMATS:
             raise FuraoError(f"format {self.format!r} is unknown: use png, exr or tiff")
-        if self.bits is not None and (isinstance(self.bits, bool) or self.bits not in (8, 16)
-                                      or not isinstance(self.bits, (int, np.integer))):
+        if self.bits is not None and not is_png_bits(self.bits):
             raise FuraoError(f"bit depth {self.bits!r} is out of range: must be 8 or 16")
         object.__setattr__(self, "make_tileable",
                            check_flag("BakeSettings", "make_tileable", self.make_tileable))

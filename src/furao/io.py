@@ -235,12 +235,18 @@ def _unit_range(image: np.ndarray) -> np.ndarray:
     return image.astype(np.float64) / (255.0 if image.dtype == np.uint8 else 65535.0)
 
 
+def is_png_bits(bits: object) -> bool:
+    """Whether ``bits`` is a PNG bit depth furao writes: the integer 8 or 16."""
+    return not isinstance(bits, bool) and isinstance(bits, (int, np.integer)) and \
+        bits in (8, 16)
+
+
 def quantize(image: np.ndarray, bits: int) -> np.ndarray:
     """Float [0, 1] → uint8 (bits = 8) or uint16 (bits = 16), rounded; clips out-of-range;
     refuses NaN, Inf and empty images. uint8 and uint16 images are taken as their full range
     (0 .. 255 or 0 .. 65535 is 0 .. 1) and rescaled to ``bits``, bool as 0 / 1; other
     integer types are refused."""
-    if isinstance(bits, bool) or not isinstance(bits, (int, np.integer)) or bits not in (8, 16):
+    if not is_png_bits(bits):
         raise FuraoError(f"bits = {bits!r} is out of range: must be 8 or 16")
     top = 255 if bits == 8 else 65535
     if image.dtype == (np.uint8 if bits == 8 else np.uint16):

@@ -11,6 +11,7 @@ Each ``run_*`` writes ``<name>.json`` (+ CSV, PNG) into the output folder and re
 from __future__ import annotations
 
 import argparse
+from collections import Counter
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -67,7 +68,7 @@ def run(name: str, out: Path = DEFAULT_OUT, *, quick: bool = False,
         check_file_target(Path(out) / f"{name}{suffix}", "result file")
     if name in SINGLE_BACKEND and backends:
         raise FuraoError(f"--backends does not apply to bench {name}: {SINGLE_BACKEND[name]}")
-    twice = sorted({b for b in backends or () if list(backends or ()).count(b) > 1})
+    twice = sorted(b for b, count in Counter(backends or ()).items() if count > 1)
     if twice:
         raise FuraoError(f"--backends names {', '.join(twice)} more than once: give each "
                          "backend once")
