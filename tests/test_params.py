@@ -53,6 +53,32 @@ def test_frozen_and_normalised() -> None:
         SSAOParams().samples = 3  # type: ignore[misc]
 
 
+def test_length_fields_parse_on_every_assignment_and_stay_frozen() -> None:
+    """radius and height_scale read back as float | Length: a string never stays, through
+    the constructor, replace, copy and pickle alike; assignment is refused like any field."""
+    import copy
+    import pickle
+
+    from furao import Length
+
+    p = SSAOParams(radius="2.5%", height_scale="24px")
+    assert p.radius == Length(2.5) and p.height_scale == 24.0
+    assert type(p.height_scale) is float
+    q = dataclasses.replace(p, radius="12px")
+    assert q.radius == 12.0 and type(q.radius) is float and q.height_scale == 24.0
+    for other in (copy.copy(p), copy.deepcopy(p), pickle.loads(pickle.dumps(p))):
+        assert other == p and hash(other) == hash(p) and other.radius == Length(2.5)
+    assert dataclasses.asdict(q)["radius"] == 12.0
+    assert SSAOParams.radius == Length(4.6875)  # the class attribute is the default
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.radius = 3.0  # type: ignore[misc]
+    with pytest.raises(ValueError, match=r"SSAOParams.radius = '-2%'"):
+        dataclasses.replace(p, radius="-2%")
+    with pytest.raises(ValueError, match=r"resolve it with SSAOParams.in_pixels"):
+        float(p.radius)
+    assert float(p.in_pixels(200, 100).radius) == 2.5
+
+
 def test_heightmap_validates_options() -> None:
     image = [[0.5]]
     with pytest.raises(ValueError, match=r"HeightMap.blur_sigma = -1"):

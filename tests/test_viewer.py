@@ -257,14 +257,19 @@ def test_render_writes_the_files_save_maps_writes(tmp_path):
 
 # -- the server ---------------------------------------------------------------------------------
 
+def _header(frame: bytes) -> dict:
+    """The JSON header of a binary frame message."""
+    (length,) = struct.unpack(">I", frame[:4])
+    return json.loads(frame[4:4 + length])
+
+
 def _frames(ws, count: int, timeout: float = 60.0) -> list[dict]:
     """Read messages until ``count`` frames arrived; return their headers."""
     headers = []
     while len(headers) < count:
         message = ws.recv(timeout=timeout)
         if isinstance(message, bytes):
-            (length,) = struct.unpack(">I", message[:4])
-            headers.append(json.loads(message[4:4 + length]))
+            headers.append(_header(message))
     return headers
 
 
@@ -344,6 +349,49 @@ def test_a_value_only_the_render_refuses_is_dropped_and_the_next_change_renders(
             pass
     saved = read_config(tmp_path / PRESET_NAME)
     assert saved["ka"] == 0.3 and saved["radius"] != 1e20  # what rendered, not what was refused
+
+
+def test_a_refused_change_merged_with_others_drops_only_itself(tmp_path, monkeypatch):
+    """Two changes that arrive while a frame renders merge into one frame; the render refuses
+    it (the radius). They render again one per frame: the radius's error names its id, and the
+    light and ka sent with it render."""
+    import threading
+    import time
+
+    from websockets.sync.client import connect
+
+    renders, lock = [], threading.Lock()
+    real_render = LiveSession.render
+
+    def render(self, settings, *args, **kwargs):
+        with lock:
+            renders.append((float(settings.ssao.radius), settings.phong.ka))
+            first = len(renders) == 1
+        if first:
+            time.sleep(1.0)  # the changes below arrive while the first frame renders
+        return real_render(self, settings, *args, **kwargs)
+
+    monkeypatch.setattr(LiveSession, "render", render)
+    with background(_config(tmp_path)) as url, connect(url.replace("http", "ws") + "ws") as ws:
+        assert json.loads(ws.recv(timeout=30))["type"] == "init"
+        ws.send(json.dumps({"type": "set", "id": 1, "params": {"ka": 0.3}}))
+        ws.send(json.dumps({"type": "set", "id": 2, "params": {"radius": 1e20}}))
+        ws.send(json.dumps({"type": "set", "id": 3, "params": {"light": [0.2, -0.3, -0.9]}}))
+        messages = []
+        while not messages or not isinstance(messages[-1], bytes) or \
+                _header(messages[-1])["id"] != 3:
+            messages.append(ws.recv(timeout=60))
+    errors = [json.loads(m) for m in messages if isinstance(m, str)]
+    ids = [_header(m)["id"] for m in messages if isinstance(m, bytes)]
+    assert [e["id"] for e in errors] == [2]
+    assert "lower height_scale or radius" in errors[0]["message"]
+    assert errors[0]["settings"]["ka"] == 0.3 and errors[0]["settings"]["radius"] != 1e20
+    light = Settings().apply({"light": [0.2, -0.3, -0.9]}).values()["light"]
+    assert errors[0]["settings"]["light"] == pytest.approx(light)
+    assert ids == [0, 1, 3]  # the first frame, then ka alone, then the light (radius dropped)
+    initial = renders[0][0]
+    assert renders == [(initial, Settings().phong.ka), (1e20, 0.3), (initial, 0.3), (1e20, 0.3),
+                       (initial, 0.3)]
 
 
 def test_frames_leave_in_render_order_when_encoders_finish_out_of_order(tmp_path, monkeypatch):
@@ -493,6 +541,23 @@ def test_a_refused_value_shows_an_error_and_the_next_good_one_renders(page):
     assert box.input_value() == "1e20" and "refused" in (box.get_attribute("class") or "")
     header = _next_frame(page, lambda: (box.fill("9.25"), box.press("Enter")))
     assert "R = 9.25" in next(s["reason"] for s in header["stages"] if s["name"] == "ssao")
+    # the refused value, then another control at once (two messages): the error marks the
+    # box whose message was refused, not the control touched last, and ka renders
+    ka = page.locator("input[name=ka-value]")
+    page.evaluate("""() => {
+        const set = (name, value) => { const b = document.querySelector(`input[name=${name}]`);
+            b.value = value; b.dispatchEvent(new Event('change')); };
+        set('radius-value', '1e20');
+        setTimeout(() => set('ka-value', '0.35'), 0); }""")
+    page.wait_for_function("furaoViewer.lastError !== null && furaoViewer.sentAt.size === 0 "
+                           "&& furaoViewer.lastFrame.id > furaoViewer.lastError.id",
+                           timeout=60000)
+    assert "lower height_scale or radius" in page.inner_text("#error")  # ka's frame kept it
+    assert box.input_value() == "1e20" and "refused" in (box.get_attribute("class") or "")
+    assert "refused" not in (ka.get_attribute("class") or "") and ka.input_value() == "0.35"
+    assert page.evaluate("[furaoViewer.settings.radius, furaoViewer.settings.ka]") == [9.25, 0.35]
+    _next_frame(page, lambda: (box.fill("9.5"), box.press("Enter")))  # a new radius clears it
+    assert page.is_hidden("#error") and "refused" not in (box.get_attribute("class") or "")
 
 
 def test_save_writes_complete_files(page):

@@ -406,7 +406,7 @@ def bake_one(source: str | None, settings: BakeSettings, outdir: str,
                         precision=settings.precision, outputs=settings.render_outputs)
         wanted = tuple(dict.fromkeys([*settings.maps,
                                       *(m for p in settings.packs for m in p.maps)]))
-        height_scale = settings.ssao.in_pixels(hm.shape[1], hm.shape[0]).height_scale
+        height_scale = float(settings.ssao.in_pixels(hm.shape[1], hm.shape[0]).height_scale)
         maps = make_maps(result, wanted, image=hm.image, height_scale=height_scale,
                          edge=hm.edge, normal_y=settings.normal_y,
                          cavity_scale=settings.cavity_scale,

@@ -10,7 +10,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass, field, fields
-from typing import Literal
+from typing import Literal, overload
 
 import numpy as np
 
@@ -217,6 +217,34 @@ def check_length(owner: str, name: str, value: object, *, lo_open: bool,
     return check_real(owner, name, value, lo=0.0, lo_open=lo_open, hi=hi)
 
 
+class LengthField:
+    """A dataclass field holding a length: set from a number (pixels / scene units), a
+    string ("12px", "2.3%") or a :class:`Length`, read back as ``float | Length`` (checked
+    with :func:`check_length` on every assignment, so a string never stays)."""
+
+    def __init__(self, default: float | Length, *, lo_open: bool,
+                 hi: float = MAX_LENGTH) -> None:
+        self._default, self._lo_open, self._hi = default, lo_open, hi
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self._owner, self._name, self._slot = owner.__name__, name, "_" + name
+
+    @overload
+    def __get__(self, obj: None, objtype: type | None = None) -> float | Length: ...
+    @overload
+    def __get__(self, obj: object, objtype: type | None = None) -> float | Length: ...
+
+    def __get__(self, obj: object | None, objtype: type | None = None) -> float | Length:
+        if obj is None:  # the class attribute: the dataclass's default
+            return self._default
+        value: float | Length = obj.__dict__[self._slot]
+        return value
+
+    def __set__(self, obj: object, value: float | Length | str) -> None:
+        obj.__dict__[self._slot] = check_length(self._owner, self._name, value,
+                                                lo_open=self._lo_open, hi=self._hi)
+
+
 @dataclass(frozen=True)
 class SSAOParams:
     """Screen-space ambient occlusion (SPEC stage 5).
@@ -231,15 +259,13 @@ class SSAOParams:
 
     samples: int = 64
     """Kernel size N of "hemisphere" and "sao", 1 .. 65536 ("horizon" uses slices × steps)."""
-    # typed as the resolved value every stage reads; a Length (or "2.3%") until in_pixels
-    radius: float = field(  # type: ignore[assignment]
-        default_factory=lambda: Length(DEFAULT_RADIUS_PERCENT))
+    radius: LengthField = LengthField(Length(DEFAULT_RADIUS_PERCENT), lo_open=True)
     """World radius R of the sampled neighbourhood, > 0 and <= 1e30; or a Length (> 0 %)."""
     method: Method = "horizon"
     """"horizon" (horizon-based, converges to the ray-traced AO), "hemisphere" (the paper's
     SSAO) or "sao" (Scalable Ambient Obscurance)."""
-    height_scale: float = field(  # type: ignore[assignment]
-        default_factory=lambda: Length(DEFAULT_HEIGHT_SCALE_PERCENT))
+    height_scale: LengthField = LengthField(Length(DEFAULT_HEIGHT_SCALE_PERCENT),
+                                            lo_open=False, hi=MAX_HEIGHT_SCALE)
     """Height scale s: the height map's 0..1 becomes 0..s of relief, >= 0 and <= 1e15; or a
     Length."""
     bias: float = 0.25
@@ -261,10 +287,7 @@ class SSAOParams:
     def __post_init__(self) -> None:
         o = "SSAOParams"
         _set(self, "samples", check_int(o, "samples", self.samples, lo=1, hi=MAX_SAMPLES))
-        _set(self, "radius", check_length(o, "radius", self.radius, lo_open=True))
         _set(self, "method", check_choice(o, "method", self.method, METHODS))
-        _set(self, "height_scale", check_length(o, "height_scale", self.height_scale,
-                                                lo_open=False, hi=MAX_HEIGHT_SCALE))
         _set(self, "bias", check_real(o, "bias", self.bias, lo=0.0, hi=MAX_LENGTH))
         _set(self, "intensity", check_real(o, "intensity", self.intensity, lo=0.0,
                                            hi=MAX_LENGTH))

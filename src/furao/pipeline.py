@@ -327,7 +327,7 @@ def _check_range(hm: HeightMap, plan: Plan, ssao: SSAOParams) -> None:
     if "height" not in plan.needs or not plan.needs & {"depth", "normals", "ao"}:
         return
     top = _largest_height(hm)
-    reach = ssao.height_scale * top + (ssao.radius if "ao" in plan.needs else 0.0)
+    reach = float(ssao.height_scale) * top + (float(ssao.radius) if "ao" in plan.needs else 0.0)
     if reach > MAX_RELIEF:
         raise FuraoError(f"height_scale × the largest height ({ssao.height_scale:g} × {top:g})"
                          + (f" + radius {ssao.radius:g}" if "ao" in plan.needs else "")
@@ -361,7 +361,7 @@ def _frame_stages(be: Backend, plan: Plan, view: View, mask: np.ndarray | None,
         with stage("surface"):
             surface = view.surface(be, inputs["height"], inputs["mask"], ssao, edge)
             if mask is not None and isinstance(view, TextureView):  # holes never occlude
-                surface.depth = holes.open_holes(impl, surface.depth, mask, ssao.radius)
+                surface.depth = holes.open_holes(impl, surface.depth, mask, float(ssao.radius))
         out["_new"].add("surface")
     surface = surface or held.get("surface")
     if plan.runs("ssao"):

@@ -63,7 +63,7 @@ class TextureView:
 
     def surface(self, backend: Backend, height: DeviceArray, texture_mask: DeviceArray | None,
                 params: SSAOParams, edge: str) -> Surface:
-        s = params.height_scale
+        s = float(params.height_scale)
         depth, normals = backend.impl.texture_surface(height, height_scale=s, z0=z0_for(s),
                                                       edge=edge)
         return Surface(depth=depth, normals=normals, mask=texture_mask,

@@ -374,8 +374,8 @@ class NumpyBackend:
         # normalised form: v/R, so no R² (which overflows float32 for R > 1.8e19) appears;
         # (vn − β)/(vv + 0.01R²) = ((v/R)·n − β/R) / (R·(|v/R|² + 0.01))
         with np.errstate(over="ignore"):
-            inv_r = dt(1.0 / params.radius)
-            bias_r = dt(params.bias / params.radius)
+            inv_r = dt(1.0 / float(params.radius))
+            bias_r = dt(params.bias / float(params.radius))
         px, py, pz = p
         nx, ny, nz = (np.ascontiguousarray(n[:, c]) for c in range(3))
         if camera.is_perspective:

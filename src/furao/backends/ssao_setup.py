@@ -51,10 +51,10 @@ def constants(params: SSAOParams, count: int, dtype: np.dtype | type = np.float3
     """The :class:`SSAOConstants` of ``params`` with ``count`` samples, cast to ``dtype``."""
     real = np.dtype(dtype).type
     with np.errstate(over="ignore", divide="ignore"):
-        inv_r = real(1.0 / params.radius)
-        bias_r = real(params.bias / params.radius)
+        inv_r = real(1.0 / float(params.radius))
+        bias_r = real(params.bias / float(params.radius))
         scale = real(params.intensity * 5.0 / count) * inv_r
-    return SSAOConstants(radius=params.radius, bias=params.bias, intensity=params.intensity,
+    return SSAOConstants(radius=float(params.radius), bias=params.bias, intensity=params.intensity,
                          power=params.power, inv_r=float(inv_r), bias_r=float(bias_r),
                          scale=float(scale))
 
@@ -76,7 +76,7 @@ def screen_radius_reach(camera: Camera, params: SSAOParams) -> int:
     """Pixels that bound any tap's distance from its pixel for any sample set of ``params``
     (R in pixels, rounded up) plus the bilinear footprint: the margin of tiles compiled for a
     fixed list of aprons. Orthographic cameras only."""
-    return math.ceil(params.radius / camera.pixel_size) + FOOTPRINT_MARGIN
+    return math.ceil(float(params.radius) / camera.pixel_size) + FOOTPRINT_MARGIN
 
 
 def tap_reach(camera: Camera, params: SSAOParams, samples: SampleSet) -> float:
@@ -86,7 +86,7 @@ def tap_reach(camera: Camera, params: SSAOParams, samples: SampleSet) -> float:
         longest = float(np.max(samples.offsets[:, 2]))  # α ≤ 1
     else:
         longest = float(np.max(np.linalg.norm(samples.offsets, axis=1)))
-    reach = params.radius * longest / camera.pixel_size * (1.0 + 1e-6)
+    reach = float(params.radius) * longest / camera.pixel_size * (1.0 + 1e-6)
     return float(math.ceil(reach) + FOOTPRINT_MARGIN) if math.isfinite(reach) else math.inf
 
 
@@ -111,7 +111,7 @@ CLASS_PAD_LIMIT = 1
 def class_margin(camera: Camera, params: SSAOParams) -> int:
     """The column-class planes' margin (pixels, a multiple of 4) that holds every tap of the
     orthographic horizon class kernels: the screen radius plus the bilinear cell."""
-    reach = params.radius / camera.pixel_size
+    reach = float(params.radius) / camera.pixel_size
     return 4 * math.ceil((math.ceil(reach) + 2) / 4)
 
 
@@ -119,7 +119,7 @@ def class_kernel_applies(camera: Camera, params: SSAOParams, shape: tuple[int, i
     """Why the horizon class kernels cannot take this launch, or "" where they can."""
     if camera.is_perspective:
         return "perspective camera"
-    if not params.radius >= camera.pixel_size:  # taps that may round onto the pixel itself
+    if not float(params.radius) >= camera.pixel_size:  # taps that may round onto the pixel itself
         return "screen radius below a pixel"
     if class_margin(camera, params) > CLASS_PAD_LIMIT * max(shape):
         return "taps reach beyond the image's size"
@@ -163,12 +163,13 @@ def class_taps(params: SSAOParams, camera: Camera, samples: SampleSet
     base = samples.offsets[:, :2].reshape(1, s, 2)
     dirs = np.stack([base[..., 0] * rot[..., 0] - base[..., 1] * rot[..., 1],
                      base[..., 1] * rot[..., 0] + base[..., 0] * rot[..., 1]], axis=-1)
-    screen_r = params.radius / camera.pixel_size
+    radius = float(params.radius)
+    screen_r = radius / camera.pixel_size
     t = screen_r * (np.arange(m).reshape(1, m) + samples.step_offset.reshape(16, 1)) / m
     delta = t[:, None, :, None] * dirs[:, :, None, :]  # (16, S, M, 2)
     dist = t * camera.pixel_size
     with np.errstate(divide="ignore"):
-        steps = np.stack([params.radius ** 2 - dist ** 2, 1.0 / dist], axis=-1)
+        steps = np.stack([radius ** 2 - dist ** 2, 1.0 / dist], axis=-1)
     return np.concatenate([delta, -delta], axis=-1), steps, dirs
 
 

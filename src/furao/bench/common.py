@@ -95,7 +95,7 @@ def device_scene(backend: Backend, image: np.ndarray, params: SSAOParams,
         h = impl.height(lstar, invert=False, normalize=False)
     else:
         h = impl.to_device(np.ascontiguousarray(height, dtype=backend.dtype))
-    s = params.in_pixels(image.shape[1], image.shape[0]).height_scale  # relative → pixels
+    s = float(params.in_pixels(image.shape[1], image.shape[0]).height_scale)  # relative → pixels
     depth, normals = impl.texture_surface(h, height_scale=s, z0=z0_for(s), edge=EDGE)
     impl.synchronize()
     return DeviceScene(backend, dev_image, lstar, h, depth, normals, s)

@@ -21,7 +21,7 @@ illumination (:func:`furao.samples.lit_fur`: a gradient and a soft shadow).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -162,7 +162,8 @@ def ao_scores(photos: dict[str, np.ndarray], true: np.ndarray, be: Backend, base
     """Every height's SSAO against the reference AO of the true height (central crop)."""
     lo = (cfg.size - cfg.crop) // 2
     region = (lo, lo + cfg.crop, lo, lo + cfg.crop)
-    ref = reference_ao(true, height_scale=base.height_scale, radius=base.radius, bias=0.0,
+    ref = reference_ao(true, height_scale=float(base.height_scale), radius=float(base.radius),
+                       bias=0.0,
                        rays=cfg.rays, step=cfg.step, edge=EDGE, region=region, seed=base.seed)
     heights: dict[str, np.ndarray] = {"true height": true}
     for photo, image in photos.items():
@@ -324,7 +325,7 @@ def run_height(out: Path, *, quick: bool = False, backend_names: list[str] | Non
         "benchmark": "height",
         "quick": quick,
         "config": {"size": cfg.size, "seeds": list(cfg.seeds), "edge": EDGE,
-                   "ssao": base.__dict__, "backend": be.name + " float64",
+                   "ssao": asdict(base), "backend": be.name + " float64",
                    "texture": "built-in fur (samples.fur / samples.lit_fur): true height, "
                               "albedo and strand directions from the generator",
                    "reference": {"crop": cfg.crop, "rays": cfg.rays, "step": cfg.step,

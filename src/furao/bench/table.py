@@ -313,8 +313,8 @@ def backend_rows(backend: Any, image: np.ndarray, ref: np.ndarray,
          lambda: impl.blur(scene.lstar, taps, EDGE), None),
         ("albedo", "albedo (Lab → RGB)", lambda: impl.albedo(blurred, ab), None),
         ("surface", "texture surface (depth, normals)",
-         lambda: impl.texture_surface(scene.height, height_scale=base.height_scale,
-                                      z0=1.0 + base.height_scale, edge=EDGE), None),
+         lambda: impl.texture_surface(scene.height, height_scale=scene.height_scale,
+                                      z0=1.0 + scene.height_scale, edge=EDGE), None),
     ]
     for method in ("hemisphere", "sao"):
         p = replace(base, method=method)

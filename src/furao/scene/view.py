@@ -131,7 +131,7 @@ class MeshView:
         s = self.uv_scale
         h_screen = impl.sample_uv(height.reshape((ht, wt, 1)), uv, mask, uv_scale=s)
         displaced = impl.displace(depth, normals, h_screen.reshape((h, w)), mask,
-                                  height_scale=params.height_scale)
+                                  height_scale=float(params.height_scale))
 
         def to_screen(texture: Any) -> Any:
             return impl.sample_uv(texture, uv, mask, uv_scale=s)
@@ -240,7 +240,8 @@ class Scene:
         """SSAO parameters in texels → world units (see the module doc)."""
         t = self.texel_size(texture_shape)
         params = params.in_pixels(texture_shape[1], texture_shape[0])  # relative → texels
-        return replace(params, radius=params.radius * t, height_scale=params.height_scale * t,
+        return replace(params, radius=float(params.radius) * t,
+                       height_scale=float(params.height_scale) * t,
                        bias=params.bias * t, intensity=params.intensity * t)
 
     def turntable(self, frames: int) -> list[Scene]:

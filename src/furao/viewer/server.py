@@ -11,7 +11,9 @@ of a 4-byte big-endian header length, the JSON header (id, stages, timings) and 
 
 Latest wins. Changes are checked as they arrive and only the newest waits for the renderer;
 a change that arrives while a frame is rendering replaces the waiting one (which is never
-rendered: it is counted as dropped). Rendering runs on one worker thread (the device is used
+rendered: it is counted as dropped). A frame that merged several changes and that the render
+refuses is not the end of them: they render again one per frame, so only the refused one
+is dropped (and reported, with its id). Rendering runs on one worker thread (the device is used
 by one thread); the display conversion and JPEG of a frame run on encoder threads while the
 next frame renders. When every encoder is busy the renderer waits (changes keep replacing
 the waiting one). Frames leave in the order they were rendered: one whose JPEG is ready
@@ -106,11 +108,16 @@ class Connection:
         self.config, self.ws = config, ws
         self.session: LiveSession = config.new_session()
         self.settings = config.initial
-        self.waiting: tuple[int, Settings] | None = (0, self.settings)
+        self.wanted = True
+        """Whether a frame waits for the renderer (the first one, or changes since)."""
         self.rendered = self.settings
         """The settings of the last frame that rendered."""
+        self.rendered_id = 0
         self.changes: list[tuple[int, Any]] = []
         """The changes applied since that frame: (id, params)."""
+        self.one_at_a_time = -1
+        """Changes with ids up to this render one per frame: those merged into a refused
+        frame, so that the refused one is found and only it is dropped."""
         self.render_wake = asyncio.Event()
         self.render_wake.set()
         self.encoders = asyncio.Semaphore(ENCODERS)
@@ -165,34 +172,57 @@ class Connection:
             raise FuraoError(f"id = {ident!r} must be an integer")
         self.settings = self.settings.apply(message.get("params"))
         self.changes.append((ident, message.get("params")))
-        if self.waiting is not None:
+        if self.wanted:
             self.dropped += 1
-        self.waiting = (ident, self.settings)
+        self.wanted = True
         self.render_wake.set()
+
+    def next_frame(self) -> tuple[int, Settings, int]:
+        """The frame to render now: (id, settings, changes it takes in). The newest settings,
+        all changes merged, except while changes from a refused frame render one by one."""
+        while self.changes and self.changes[0][0] <= self.one_at_a_time:
+            ident, params = self.changes[0]
+            try:
+                return ident, self.rendered.apply(params), 1
+            except (ValueError, TypeError, FuraoError):  # no longer applies: drop it
+                self.changes.pop(0)
+        if not self.changes:
+            return self.rendered_id, self.settings, 0
+        return self.changes[-1][0], self.settings, len(self.changes)
 
     async def render(self) -> None:
         pool = self.config.pools["render"]
         while True:
             await self.render_wake.wait()
             self.render_wake.clear()
-            if self.waiting is None:
+            if not self.wanted:
                 continue
-            ident, settings = self.waiting
-            self.waiting = None
+            ident, settings, merged = self.next_frame()
+            self.wanted = bool(self.changes) and self.changes[0][0] <= self.one_at_a_time \
+                and len(self.changes) > 1  # more to render one at a time
             try:
                 frame = await self.loop.run_in_executor(pool, self.session.render, settings)
             except (ValueError, FuraoError, MemoryError) as exc:  # a value the render refused
+                if merged > 1:  # which change was refused: render them one at a time
+                    self.one_at_a_time, self.wanted = ident, True
+                    self.render_wake.set()
+                    continue
                 self.refused(ident)
                 await self.send_json({"type": "error", "id": ident, "message": str(exc),
                                       "settings": self.settings.values()})
+                self.render_wake.set()
                 continue
             except Exception as exc:  # a backend failure: report it, keep serving
                 log.exception("frame %s failed", ident)
                 await self.send_json({"type": "error", "id": ident,
                                       "message": f"{type(exc).__name__}: {exc}"})
+                if self.wanted:
+                    self.render_wake.set()
                 continue
-            self.rendered = settings
+            self.rendered, self.rendered_id = settings, ident
             self.changes = [c for c in self.changes if c[0] > ident]
+            if self.wanted:
+                self.render_wake.set()
             await self.encoders.acquire()  # all busy: changes wait (newest wins) meanwhile
             before, sent = self.last_delivery, self.loop.create_future()
             self.last_delivery = sent
@@ -201,12 +231,11 @@ class Connection:
             task.add_done_callback(self.deliveries.discard)
 
     def refused(self, ident: int) -> None:
-        """Frame ``ident`` was refused (a value that only the render refuses, e.g. a relief
-        beyond float32): go back to the settings of the last frame that rendered, with the
-        changes made after ``ident`` applied again (those that still apply), so that one
-        refused value does not stay in every later frame. Changes merged into frame
-        ``ident`` go with it (which of them was refused is not known); the error message
-        carries the settings, and the page shows them."""
+        """Change ``ident``, rendered alone, was refused (a value that only the render
+        refuses, e.g. a relief beyond float32): go back to the settings of the last frame
+        that rendered, with the changes made after ``ident`` applied again (those that
+        still apply), so that one refused value does not stay in every later frame; the
+        error message carries the settings, and the page shows them."""
         self.changes = [c for c in self.changes if c[0] > ident]
         settings = self.rendered
         kept = []
@@ -215,8 +244,7 @@ class Connection:
                 settings = settings.apply(change[1])
                 kept.append(change)
         self.changes, self.settings = kept, settings
-        if self.waiting is not None:
-            self.waiting = (self.waiting[0], settings)
+        self.wanted = self.wanted or bool(kept)
 
     async def deliver(self, ident: int, frame: Frame, before: asyncio.Future[None] | None,
                       sent: asyncio.Future[None]) -> None:

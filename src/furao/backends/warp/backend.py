@@ -355,7 +355,8 @@ class WarpBackend:
         """Device copies of the classes kernel's column map and per-(class, sample) tables."""
         def make() -> tuple[wp.array, ...]:
             weights, screen, index = class_tables(samples.offsets, samples.rotation,
-                                                  params.radius, camera.pixel_size, apron)
+                                                  float(params.radius), camera.pixel_size,
+                                                  apron)
             return (wp.array(class_columns(apron), dtype=int, device=self.wp_device),
                     wp.array(weights, dtype=wp.vec4, device=self.wp_device),
                     wp.array(screen, dtype=wp.vec4, device=self.wp_device),

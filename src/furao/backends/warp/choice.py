@@ -188,7 +188,7 @@ def choose_ssao(device: Device, options: WarpOptions, req: Request) -> SSAOChoic
                           "perspective camera, clamp edges")
     if options.ssao == "plain":
         return _plain(req, "asked for")
-    if not req.params.radius >= req.camera.pixel_size:
+    if not float(req.params.radius) >= req.camera.pixel_size:
         # taps may round onto the pixel itself, where the quad blend need not give its own
         # depth to the last bit: the plain kernel reads the texels, as the reference does
         return _plain(req, "screen radius below a pixel")

@@ -10,6 +10,8 @@ const viewer = {
   model: null,
   nextId: 1,
   pending: {},
+  pendingInputs: new Set(),
+  sent: new Map(),  // message id → { params, inputs } of a change no frame has answered
   flushQueued: false,
   sentAt: new Map(),
   waiters: [],
@@ -37,7 +39,9 @@ const viewer = {
     const id = this.nextId++;
     this.sentAt.set(id, performance.now());
     this.ws.send(JSON.stringify({ type: "set", id, params: this.pending }));
+    this.sent.set(id, { params: this.pending, inputs: [...this.pendingInputs] });
     this.pending = {};
+    this.pendingInputs = new Set();
   },
   // Set controls and resolve with the frame header (or the error) that answers them.
   set(params) {
@@ -106,9 +110,12 @@ const viewer = {
         header.latency_ms = sent === undefined ? null : performance.now() - sent;
         header.decode_ms = performance.now() - arrived;
         for (const key of this.sentAt.keys()) if (key <= header.id) this.sentAt.delete(key);
+        if (this.lastError && header.id > this.lastError.id && this.retouched(header.id)) {
+          this.clearError();
+        }
+        for (const key of this.sent.keys()) if (key <= header.id) this.sent.delete(key);
         this.lastFrame = header;
         this.framesDrawn += 1;
-        if (this.lastError && header.id > this.lastError.id) this.clearError();
         showFrame(header);
         this.settle(header.id, header);
       });
@@ -125,16 +132,35 @@ const viewer = {
     refreshControls();
   },
   error(m) {
-    this.lastError = { id: m.id === null ? this.nextId - 1 : m.id, message: m.message };
+    // the inputs of the refused message (the server names it even when later ones
+    // rendered), else the last one touched
+    const refused = this.sent.get(m.id)?.inputs || (this.lastInput ? [this.lastInput] : []);
+    this.lastError = { id: m.id === null ? this.nextId - 1 : m.id, message: m.message, refused };
     const box = $("error");
     box.textContent = m.message;
     box.hidden = false;
-    if (this.lastInput) this.lastInput.classList.add("refused");
-    if (m.settings) {  // the server's settings: every control but the refused one shows them
+    for (const input of refused) input.classList.add("refused");
+    if (m.settings) {  // the server's settings: every control but the refused ones shows them
+      // with the changes made after the refused one on top (the server may not have had them)
       this.settings = m.settings;
-      refreshControls(this.lastInput);
+      for (const [key, change] of this.sent) {
+        if (key > m.id) Object.assign(this.settings, change.params);
+      }
+      Object.assign(this.settings, this.pending);
+      refreshControls(refused);
     }
     if (m.id !== null) this.settle(m.id, { error: m.message });
+  },
+  // Whether a frame up to message ``id`` carries a new value of a refused control: the error
+  // stands until then (a frame of other controls leaves it, and the box, as they are).
+  retouched(id) {
+    const rows = this.lastError.refused.map((input) => input.closest("[data-control]"));
+    if (!rows.length) return true;
+    for (const [key, change] of this.sent) {
+      if (key > this.lastError.id && key <= id &&
+          change.inputs.some((input) => rows.includes(input.closest("[data-control]")))) return true;
+    }
+    return false;
   },
   clearError() {
     this.lastError = null;
@@ -224,6 +250,7 @@ function buildControl(c) {
   const send = (value, input) => {
     viewer.change({ [c.name]: value });
     viewer.lastInput = input;
+    viewer.pendingInputs.add(input);
     input.classList.remove("refused");
   };
   if (c.kind === "range") {
@@ -257,9 +284,9 @@ function buildControl(c) {
   return row;
 }
 
-function refreshControls(keep = null) {
+function refreshControls(keep = []) {  // keep: inputs that go on showing what was typed
   for (const [name, setValue] of viewer.inputs) {
-    if (keep === null || !keep.closest(`[data-control="${name}"]`)) setValue(viewer.settings[name]);
+    if (!keep.some((input) => input.closest(`[data-control="${name}"]`))) setValue(viewer.settings[name]);
   }
   for (const b of $("displays").children) {
     b.setAttribute("aria-pressed", String(b.dataset.display === viewer.settings.display));
