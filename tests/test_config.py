@@ -129,6 +129,28 @@ def test_preset_table_reads_bench_error_rows() -> None:
     assert "| 1.2500 ± 0.0100 |" in lines[3] and "9.0000" not in table
 
 
+@pytest.mark.parametrize("line, key, field", [
+    ("direction-sigma = -2.0", "direction-sigma", "DirectionOptions.sigma = -2.0"),
+    ("direction-derivative-sigma = 1e-200", "direction-derivative-sigma",
+     "DirectionOptions.derivative_sigma = 1e-200"),
+    ("rotate = nan", "rotate", "DirectionOptions.rotation = nan"),
+    ("flow-weight = 3.0", "flow-weight", "DirectionOptions.flow_weight = 3.0"),
+    ("sigma = -3.0", "sigma", "HeightMap.blur_sigma = -3.0"),
+    ('deshade = "retinex"\nillumination-sigma = 0.0', "illumination-sigma",
+     "HeightMap.illumination_sigma = 0.0"),
+])
+def test_refused_direction_and_deshading_values_from_a_config_name_the_file_and_key(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], line: str, key: str,
+        field: str) -> None:
+    config = tmp_path / "bake.toml"
+    config.write_text(line + "\n")
+    assert main(["render", "--config", str(config), "--outputs", "direction,ao",
+                 "--size", "16", "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert f"{config}: bad value for key {key!r}: {field}" in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_refused_value_from_a_config_file_names_the_file_and_key(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     config = tmp_path / "bake.toml"

@@ -32,6 +32,41 @@ def test_stripes_give_their_direction(backend: Backend, strand_deg: float) -> No
     assert np.all((field[..., 0] >= 0.0) & (field[..., 0] < math.pi))
 
 
+@pytest.mark.parametrize("period", [3.0, 4.0, 6.0])
+def test_fine_stripes_give_their_direction_at_every_angle(backend: Backend,
+                                                          period: float) -> None:
+    """Strands 3–6 px apart, every 7.5°: within 1° (plain central differences were 7.2° off
+    at 4 px and 15° at 3 px, pulled toward the diagonals)."""
+    for strand_deg in np.arange(0.0, 180.0, 7.5):
+        field = D.estimate(stripes((40, 40), strand_deg, period), backend=backend,
+                           edge="clamp")
+        inner = field[10:-10, 10:-10]
+        err = np.degrees(D.angular_error(inner[..., 0], math.radians(strand_deg)))
+        assert err.max() < 1.0, (strand_deg, err.max())
+        assert inner[..., 1].min() > 0.95
+
+
+@pytest.mark.parametrize("edge", ["clamp", "wrap"])
+def test_structure_products_are_scharrs_gradient(edge: str) -> None:
+    """The NumPy products against a direct 3×3 correlation with Scharr's kernels over the
+    padded plane (edge-replicated or periodic)."""
+    rng = np.random.default_rng(3)
+    plane = rng.random((7, 9))
+    padded = np.pad(plane, 1, mode="edge" if edge == "clamp" else "wrap")
+    kx = np.array([[-3, 0, 3], [-10, 0, 10], [-3, 0, 3]]) / 32.0  # d/dx
+    ky = np.array([[3, 10, 3], [0, 0, 0], [-3, -10, -3]]) / 32.0  # y up: row above minus below
+    gx = np.zeros_like(plane)
+    gy = np.zeros_like(plane)
+    for r in range(3):
+        for c in range(3):
+            window = padded[r:r + plane.shape[0], c:c + plane.shape[1]]
+            gx += kx[r, c] * window
+            gy += ky[r, c] * window
+    for got, want in zip(D.structure_products(plane, edge), (gx * gx, gx * gy, gy * gy),
+                         strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+
+
 def test_flat_image_has_no_direction(backend: Backend) -> None:
     field = D.estimate(np.full((9, 11), 0.4), backend=backend)
     np.testing.assert_array_equal(field[..., 1], 0.0)
@@ -153,6 +188,44 @@ def test_comb_with_an_angle_and_strength() -> None:
     np.testing.assert_array_equal(out[0, 0], [0.0, 0.3])
 
 
+def test_blends_turn_through_the_directions_in_between() -> None:
+    """Fur combed across its lie bends: at weight w the angle has turned w of the way along
+    the shorter arc (counter-clockwise for an exact 90° tie), never snapping at w = 0.5."""
+    field = _constant(math.radians(90.0), (4, 4))
+    flow = D.field_to_flow(_constant(0.0, (4, 4), conf=1.0))
+    turned = [math.degrees(D.edit(field, D.DirectionOptions(flow_map=flow,
+                                                             flow_weight=w))[0, 0, 0])
+              for w in (0.0, 0.25, 0.49, 0.5, 0.51, 0.75)]
+    np.testing.assert_allclose(turned, [90.0, 112.5, 134.1, 135.0, 135.9, 157.5], atol=1e-6)
+    # not across the tie: 0° toward 80° at w = 0.5 is 40°, toward 100° (the arc through 180°)
+    # is 140°
+    for target, half in ((80.0, 40.0), (100.0, 140.0)):
+        flow = D.field_to_flow(_constant(math.radians(target), (4, 4), conf=1.0))
+        out = D.edit(_constant(0.0, (4, 4)), D.DirectionOptions(flow_map=flow, flow_weight=0.5))
+        assert math.degrees(out[0, 0, 0]) == pytest.approx(half, abs=1e-6)
+    # a comb across the fur: the angle changes monotonically with the distance from the stroke
+    comb = D.Comb(points=((0.0, 16.5), (64.0, 16.5)), radius=16.0)
+    out = D.edit(_constant(math.radians(90.0), (33, 64)), D.DirectionOptions(combs=comb))
+    profile = np.degrees(out[16:33, 32, 0])
+    profile = np.where(profile < 45.0, profile + 180.0, profile)  # 0° and 180° are one strand
+    assert np.all(np.diff(profile) <= 1e-9) and profile[0] == pytest.approx(180.0)
+    assert np.all(np.diff(profile) > -20.0)  # no jump: at most 20° a pixel over 16 px
+
+
+def test_edited_angles_stay_below_pi() -> None:
+    """A tiny negative rotation or stroke angle wraps to just below π, never to π (float64),
+    and a float32 field stays below float32's π (which is above π)."""
+    field = _constant(0.0, (4, 4))
+    for opts in (D.DirectionOptions(rotation=-1e-15),
+                 D.DirectionOptions(combs=(D.Comb([(1.0, 1.0)], angle=-1e-15, radius=3.0),))):
+        theta = D.edit(field, opts)[..., 0]
+        assert np.all((theta >= 0.0) & (theta < math.pi))
+    image = stripes((16, 16), 0.0)
+    got = D.estimate(image, D.DirectionOptions(rotation=-1e-8), backend="numpy",
+                     precision="float32")
+    assert got.dtype == np.float32 and np.all(got[..., 0] < np.float32(math.pi))
+
+
 @pytest.mark.parametrize("bad, match", [
     (lambda: D.Comb(points=()), "points"),
     (lambda: D.Comb(points=((1.0, 2.0),)), "angle"),
@@ -161,10 +234,38 @@ def test_comb_with_an_angle_and_strength() -> None:
     (lambda: D.DirectionOptions(sigma=-1.0), "sigma"),
     (lambda: D.DirectionOptions(flow_weight=2.0), "flow_weight"),
     (lambda: D.DirectionOptions(combs=("x",)), "combs"),
+    # σ² underflows below 1e-154 (all-NaN fields on NumPy): 0 or >= 0.001, like blur_sigma
+    (lambda: D.DirectionOptions(sigma=1e-200), r"sigma = 1e-200 .* must be 0 or >= 0.001"),
+    (lambda: D.DirectionOptions(derivative_sigma=1e-5), r"derivative_sigma = 1e-05"),
+    (lambda: furao.HeightMap(np.full((4, 4, 3), 0.5), deshade="retinex",
+                             illumination_sigma=1e-200), r"illumination_sigma = 1e-200"),
+    (lambda: furao.deshade.illumination(np.full((4, 4), 50.0), 1e-200, "clamp"), "sigma"),
+    (lambda: furao.deshade.illumination(np.full((4, 4), 50.0), 2.0, "mirror"), "edge"),
+    (lambda: D.estimate(np.full((4, 4), 0.5), edge="mirror"), r"estimate.edge = 'mirror'"),
+    (lambda: D.field_to_flow(np.zeros((4, 4))), r"H×W×2, got shape \(4, 4\)"),
+    (lambda: D.edit(np.full((2, 2, 2), np.nan), D.DirectionOptions()), "non-finite"),
 ])
 def test_bad_options_raise(bad, match: str) -> None:
     with pytest.raises((FuraoError, ValueError), match=match):
         bad()
+
+
+@pytest.mark.parametrize("flow, match", [
+    # a float map in 0..255 read as [0, 1] gave 38.8° for 30°
+    (lambda f: f * 255.0, r"the flow map has 768 value\(s\) outside \[0, 1\]; the first is at "
+                          r"index \(0, 0, 0\)"),
+    (lambda f: (f * 255).astype(np.int32), "unsupported dtype int32"),
+    (lambda f: f > 0.5, "unsupported dtype bool"),
+    (lambda f: f.astype(complex), "unsupported dtype complex128"),
+    (lambda f: 5, "unsupported dtype"),
+    (lambda f: f[..., 0], r"C >= 2"),
+    (lambda f: np.where(np.arange(3) == 1, np.nan, f), r"256 non-finite value\(s\) .* index "
+                                                        r"\(0, 0, 1\)"),
+])
+def test_bad_flow_maps_are_refused_when_the_options_are_made(flow, match: str) -> None:
+    good = D.field_to_flow(_constant(math.radians(30.0), (16, 16), conf=1.0))
+    with pytest.raises(FuraoError, match=match):
+        D.DirectionOptions(flow_map=flow(good))
 
 
 def test_flow_map_of_another_size_raises() -> None:
@@ -215,3 +316,8 @@ def test_cli_rejects_a_bad_comb(tmp_path, capsys) -> None:
                  "--comb", "1,2 3 r=4"]) == 2
     assert "bad comb stroke" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())
+
+
+def test_a_comb_key_given_twice_is_refused() -> None:
+    with pytest.raises(FuraoError, match=r"r= is given twice"):
+        D.parse_comb("10,10 20,20 r=5 r=7")

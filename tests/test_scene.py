@@ -515,6 +515,15 @@ def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
      "--direction-sigma, --rotate do not apply with --model"),
     (["--uv-projection", "box"], "--uv-projection does not apply without --model"),
     (["--illumination-sigma", "3"], "--illumination-sigma does not apply without --deshade"),
+    # the highlight at ks = 0 (the default) drew nothing: the composite was byte-identical
+    (["--specular", "kajiya-kay"], "--specular kajiya-kay draws the strand highlight at "
+                                   "strength --ks, which is 0: give --ks > 0"),
+    # direction edits nothing uses, and the blur's σ under Retinex de-shading
+    (["--rotate", "45", "--comb", "10,10 50,50 r=8", "--outputs", "composite,height"],
+     "--rotate, --comb do not apply here: the fur direction feeds the direction map"),
+    (["--flow-weight", "0.5", "--specular", "kajiya-kay", "--ks", "0.3", "--outputs", "ao"],
+     "--flow-weight does not apply here"),
+    (["--deshade", "retinex", "--sigma", "6"], "--sigma does not apply with --deshade retinex"),
 ])
 def test_cli_refuses_options_that_would_do_nothing(tmp_path: Path,
                                                    capsys: pytest.CaptureFixture[str],
@@ -523,6 +532,17 @@ def test_cli_refuses_options_that_would_do_nothing(tmp_path: Path,
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("options", [
+    ["--rotate", "45", "--outputs", "direction"],
+    ["--rotate", "45", "--specular", "kajiya-kay", "--ks", "0.3", "--outputs", "composite"],
+    ["--rotate", "45", "--pack", "p.png=R:direction.r,G:ao", "--outputs", "ao"],
+    ["--deshade", "retinex", "--illumination-sigma", "4"],
+])
+def test_cli_takes_the_same_options_where_they_apply(tmp_path: Path, options: list[str]) -> None:
+    assert main(["render", "--backend", "numpy", "--size", "16", "-o", str(tmp_path / "o"),
+                 *options]) == 0
 
 
 def test_a_config_file_value_that_would_do_nothing_is_refused_too(
@@ -578,3 +598,107 @@ def test_scene_directions_take_arrays_and_refuse_zero() -> None:
     for name in ("direction", "light_view"):
         with pytest.raises(FuraoError, match=rf"Scene.of.{name} = \(0, 0, 0\) .* non-zero"):
             Scene.of(mesh, **{name: (0, 0, 0)})
+
+
+# -- meshes as users' files come (stray vertices, placeholder UVs, views, bad arguments) -------
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".glb"])
+def test_a_vertex_no_face_uses_moves_no_measure(tmp_path: Path, suffix: str) -> None:
+    """PLY and glTF keep vertices no face uses; one at x = 100 made a unit ball's framing
+    radius 50.5 and its texel size 75× too large."""
+    ball = trimesh.creation.icosphere(2)
+    clean, stray = tmp_path / f"clean{suffix}", tmp_path / f"stray{suffix}"
+    trimesh.Trimesh(ball.vertices, ball.faces, process=False).export(clean)
+    vertices = np.vstack([ball.vertices, [[100.0, 0.0, 0.0]]])
+    trimesh.Trimesh(vertices, ball.faces, process=False).export(stray)
+    a, b = load_mesh(clean), load_mesh(stray)
+    assert b.vertices.shape == a.vertices.shape
+    np.testing.assert_allclose(b.center, a.center, atol=1e-6)
+    assert b.radius == pytest.approx(a.radius, rel=1e-6) and a.radius == pytest.approx(1.0)
+    assert b.texel_size((64, 64)) == pytest.approx(a.texel_size((64, 64)), rel=1e-6)
+    # a Mesh built in code: its measures skip the stray vertex too
+    s = uv_sphere(1.0, rings=8, segments=16)
+    extra = furao.scene.Mesh(np.vstack([s.vertices, [[100.0, 0.0, 0.0]]]), s.faces,
+                             np.vstack([s.normals, [[0.0, 0.0, 1.0]]]),
+                             np.vstack([s.uvs, [[0.0, 0.0]]]))
+    assert extra.radius == pytest.approx(s.radius) and extra.bounds[1][0] == pytest.approx(1.0)
+
+
+def test_placeholder_uvs_of_no_area_take_the_projection(tmp_path: Path) -> None:
+    ball = trimesh.creation.icosphere(2)
+    visual = trimesh.visual.TextureVisuals(uv=np.zeros((len(ball.vertices), 2)))
+    path = tmp_path / "zero_uv.glb"
+    trimesh.Trimesh(ball.vertices, ball.faces, visual=visual, process=False).export(path)
+    assert load_mesh(path).uv_mode == "spherical"
+    assert load_mesh(path, uv_fallback="box").uv_mode == "box"
+
+
+def test_an_empty_mesh_file_says_so(tmp_path: Path) -> None:
+    path = tmp_path / "empty.glb"
+    path.write_bytes(b"")
+    with pytest.raises(FuraoError, match=r"cannot read mesh .*empty.glb: the file is empty"):
+        load_mesh(path)
+
+
+@pytest.mark.parametrize("direction", [(0.0, 1.0, 0.0), (0.0, -1.0, 0.0)])
+def test_a_view_from_straight_above_or_below_frames_the_model(direction) -> None:
+    scene = Scene.of(torus(), width=32, height=24, direction=direction)
+    forward = scene.camera.rotation[2]  # the view's z row: the direction it looks along
+    np.testing.assert_allclose(forward[1], -direction[1], atol=1e-9)
+    gb = raycast(scene.mesh, scene.frame(), "numpy")
+    assert 0.2 < np.asarray(gb.mask).mean() < 0.9  # the ring is in the frame
+
+
+def test_far_away_meshes_keep_their_normals() -> None:
+    """Vertex normals shared by position: the position keys were v / (1e-7 of the size),
+    which overflowed int64 for a unit ball 3e12 units from the origin (normals 0.9 off)."""
+    ball = trimesh.creation.icosphere(2)
+    at_origin = furao.scene.geometry.smooth_normals(ball.vertices, ball.faces)
+    far = furao.scene.geometry.smooth_normals(ball.vertices + [3e12, 0.0, 0.0], ball.faces)
+    assert np.abs(far - at_origin).max() < 0.05  # float64 positions at 3e12 keep ~1e-4 units
+
+
+@pytest.mark.parametrize("bad, match", [
+    (lambda s: Scene(s.mesh, s.camera, far="5"), r"Scene.far = '5'"),
+    (lambda s: Scene(s.mesh, s.camera, far=-1.0), r"Scene.far = -1.0"),
+    (lambda s: render_scene(furao.HeightMap.from_sample(16), s, phong={"ka": 1}),
+     "render_scene: phong must be a PhongComposite"),
+    (lambda s: render_scene(furao.HeightMap.from_sample(16), s, caster=1),
+     "render_scene: caster must be a str"),
+    (lambda s: render_turntable(furao.HeightMap.from_sample(16), s.mesh, 2),
+     "render_turntable: scene must be a Scene"),
+    (lambda s: render_turntable(furao.HeightMap.from_sample(16), s, 2, progress=5),
+     "render_turntable: progress must be a callable"),
+    (lambda s: furao.scene.Mesh(s.mesh.vertices, s.mesh.faces + 0.5, s.mesh.normals,
+                                s.mesh.uvs), "faces must be integer vertex indices"),
+    (lambda s: furao.scene.Mesh(s.mesh.vertices, s.mesh.faces.astype(str), s.mesh.normals,
+                                s.mesh.uvs), "faces must be integer vertex indices"),
+    (lambda s: furao.scene.Mesh(s.mesh.vertices, s.mesh.faces.astype(np.int64) + 2**32,
+                                s.mesh.normals, s.mesh.uvs), "a face index is outside"),
+    (lambda s: furao.scene.Mesh([[0, 0, 0], [1, 0], [0, 1, 0]], [[0, 1, 2]],
+                                np.zeros((3, 3)), None, "box"), "numeric arrays"),
+])
+def test_bad_scene_arguments_are_one_line_errors(bad, match: str) -> None:
+    scene = Scene.of(uv_sphere(1.0, rings=6, segments=12), width=8, height=8)
+    with pytest.raises(FuraoError, match=match):
+        bad(scene)
+
+
+def test_cli_model_options_that_would_do_nothing_and_progress(tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]
+                                                             ) -> None:
+    # the built-in sphere has its own UVs: a projection would be ignored
+    assert main(["render", "--model", "sphere", "--uv-projection", "box", "--size", "8",
+                 "--backend", "numpy", "-o", str(tmp_path / "a")]) == 2
+    assert "--uv-projection box does not apply: sphere has its own UVs" in \
+        capsys.readouterr().err
+    # --no-progress silences the turntable's bar; a folder of one image is that image
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    iio.imwrite(photos / "fur.png", (furao.samples.fur(16).image * 255).astype(np.uint8))
+    assert main(["render", str(photos), "--model", "sphere", "--size", "8", "--turntable", "2",
+                 "--no-progress", "--backend", "numpy", "-o", str(tmp_path / "t")]) == 0
+    captured = capsys.readouterr()
+    assert "turntable" not in captured.err and "frame 1/" not in captured.err
+    assert "fur.png on sphere" in captured.out

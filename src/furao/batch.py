@@ -30,7 +30,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .backends.base import MAX_SIGMA
 from .direction import DirectionOptions
 from .heightmap import HeightMap
 from .io import (
@@ -55,13 +54,15 @@ from .maps import (
     pack_channels,
 )
 from .params import (
+    MAX_SIGMA,
+    MIN_SIGMA,
     PRECISIONS,
     Edge,
     PhongComposite,
     SSAOParams,
     check_choice,
     check_flag,
-    check_real,
+    check_sigma,
 )
 from .validation import FuraoError
 
@@ -135,11 +136,10 @@ class BakeSettings:
             raise FuraoError(f"normal convention {self.normal_y!r} is unknown: use "
                              "opengl or directx")
         try:
-            check_real("BakeSettings", "cavity_scale", self.cavity_scale, lo=0.0,
-                       lo_open=True, hi=MAX_SIGMA)
+            check_sigma("BakeSettings", "cavity_scale", self.cavity_scale, zero=False)
         except FuraoError:  # named as the option is
             raise FuraoError(f"cavity scale = {self.cavity_scale!r} is out of range: must be "
-                             f"> 0 and <= {MAX_SIGMA:g} px") from None
+                             f">= {MIN_SIGMA:g} and <= {MAX_SIGMA:g} px") from None
         try:
             self.name.format(stem="x", map="y", ext="z")
         except (KeyError, IndexError, ValueError, AttributeError) as exc:

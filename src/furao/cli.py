@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import math
 import os
 import re
 import signal
@@ -188,16 +189,19 @@ def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongCompos
 
     batch = is_batch(args.inputs)
     sources: list[str | None] = [str(p) for p in find_images(args.inputs)] or [None]
-    settings = BakeSettings(
-        ssao=ssao, phong=phong, blur_sigma=args.sigma, invert=args.invert,
-        normalize=args.normalize, edge=args.edge, make_tileable=args.make_tileable,
-        backend=args.backend, precision=args.precision, maps=args.outputs,
-        packs=tuple(parse_pack(spec) for spec in args.pack or ()),
-        name=args.name or (BATCH_NAME if batch else SINGLE_NAME), format=args.format,
-        bits=args.bit_depth, normal_y=args.normal_y, cavity_scale=args.cavity_scale,
-        sample_size=512 if args.size is None else args.size, sample_seed=args.seed,
-        direction=direction.options_from(args), deshade=args.deshade,
-        deshade_height=args.deshade_height, illumination_sigma=args.illumination_sigma)
+    try:
+        settings = BakeSettings(
+            ssao=ssao, phong=phong, blur_sigma=args.sigma, invert=args.invert,
+            normalize=args.normalize, edge=args.edge, make_tileable=args.make_tileable,
+            backend=args.backend, precision=args.precision, maps=args.outputs,
+            packs=tuple(parse_pack(spec) for spec in args.pack or ()),
+            name=args.name or (BATCH_NAME if batch else SINGLE_NAME), format=args.format,
+            bits=args.bit_depth, normal_y=args.normal_y, cavity_scale=args.cavity_scale,
+            sample_size=512 if args.size is None else args.size, sample_seed=args.seed,
+            direction=direction.options_from(args), deshade=args.deshade,
+            deshade_height=args.deshade_height, illumination_sigma=args.illumination_sigma)
+    except (ValueError, FuraoError) as exc:
+        raise _named_by_config(args, exc) from None
     check_jobs(args.jobs)
     if args.cluster is None:  # this machine bakes: its backend and precision, checked now
         if args.jobs == 1:
@@ -283,6 +287,16 @@ DIRECTION_OPTIONS = ("direction_sigma", "direction_derivative_sigma", "rotate", 
                      "flow_weight", "comb")
 
 
+def _uses_direction(args: argparse.Namespace) -> bool:
+    """Whether a texture render of ``args`` uses the fur direction: the direction map (named
+    or packed), or a Kajiya–Kay highlight (ks > 0) in a composite or panel."""
+    from .maps import parse_pack
+
+    wanted = set(args.outputs) | {m for spec in args.pack or () for m in parse_pack(spec).maps}
+    highlight = args.specular == "kajiya-kay" and args.ks > 0.0
+    return "direction" in wanted or (highlight and bool(wanted & {"composite", "panel"}))
+
+
 def _check_before_computing(args: argparse.Namespace) -> None:
     """The output folder, the inputs, --max-pixels (for every reader, worker and render of
     this run) and options that contradict each other, before anything is computed."""
@@ -306,6 +320,19 @@ def _check_before_computing(args: argparse.Namespace) -> None:
     if args.deshade != "retinex" and (given := _given(args, ("illumination_sigma",))):
         raise FuraoError(f"{_do(given)} not apply without --deshade retinex: it is the "
                          "Retinex illumination's σ")
+    if args.deshade == "retinex" and (given := _given(args, ("sigma",))):
+        raise FuraoError(f"{_do(given)} not apply with --deshade retinex: it is the blur "
+                         "de-shading's σ (the Retinex illumination's is --illumination-sigma)")
+    if args.specular == "kajiya-kay" and not args.ks > 0.0:
+        raise FuraoError("--specular kajiya-kay draws the strand highlight at strength --ks, "
+                         f"which is {args.ks:g}: give --ks > 0 (e.g. --ks 0.3)")
+    for stroke in args.comb:  # a bad stroke is its own error first
+        direction.parse_comb(stroke)
+    if args.model is None and not _uses_direction(args) and \
+            (given := _given(args, DIRECTION_OPTIONS)):
+        raise FuraoError(f"{_do(given)} not apply here: the fur direction feeds the direction "
+                         "map and the --specular kajiya-kay highlight, and this render makes "
+                         "neither (add --outputs …,direction or --specular kajiya-kay --ks 0.3)")
     if args.make_tileable and args.edge == "clamp":
         raise FuraoError("--make-tileable makes the texture wrap: drop --edge clamp")
     if args.cluster is None:  # this machine writes the maps
@@ -318,8 +345,11 @@ def _check_before_computing(args: argparse.Namespace) -> None:
                          "give --deshade retinex")
 
 
-#: Typed-API fields whose option has another name.
-_OPTION_OF_FIELD = {"light_dir": "light"}
+#: Typed-API fields ("Owner.field") whose option has another name.
+_OPTION_OF_FIELD = {"PhongComposite.light_dir": "light", "HeightMap.blur_sigma": "sigma",
+                    "DirectionOptions.sigma": "direction_sigma",
+                    "DirectionOptions.derivative_sigma": "direction_derivative_sigma",
+                    "DirectionOptions.rotation": "rotate"}
 
 
 def _named_by_config(args: argparse.Namespace, exc: Exception) -> Exception:
@@ -327,14 +357,18 @@ def _named_by_config(args: argparse.Namespace, exc: Exception) -> Exception:
     ("FILE: bad value for key 'radius': …"); other errors as they are."""
     from .config import read_config
 
-    found = re.match(r"\w+\.(\w+) = ", str(exc))
+    found = re.match(r"(\w+)\.(\w+) = ", str(exc))
     if not found or getattr(args, "config", None) is None:
         return exc
-    dest = _OPTION_OF_FIELD.get(found.group(1), found.group(1))
+    dest = _OPTION_OF_FIELD.get(f"{found.group(1)}.{found.group(2)}", found.group(2))
     key = dest.replace("_", "-")
     given = read_config(args.config)
     value = getattr(args, dest, None)
-    if key not in given or (list(value) if isinstance(value, tuple) else value) != given[key]:
+    if isinstance(value, tuple):
+        value = list(value)
+    nan = isinstance(value, float) and math.isnan(value) and isinstance(given.get(key), float) \
+        and math.isnan(given[key])
+    if key not in given or (value != given[key] and not nan):
         return exc  # not in the file, or a flag overrode it
     return FuraoError(f"{args.config}: bad value for key {key!r}: {exc}")
 
@@ -354,20 +388,26 @@ def _render(args: argparse.Namespace) -> int:
     _check_before_computing(args)
     if args.model is None:
         return _render_batch(args, ssao, phong)
-    if len(args.inputs) > 1:
-        raise FuraoError("--model renders one image: give one IMAGE")
-    args.image = args.inputs[0] if args.inputs else None
-    if args.image is None:
-        side = 512 if args.size is None or args.model is not None else args.size
-        hm = HeightMap.from_sample(side, args.seed, blur_sigma=args.sigma,
-                                   edge=args.edge or "wrap")
-        hm = hm.with_options(invert=args.invert, normalize=args.normalize)
-    else:
-        hm = HeightMap.from_image(args.image, blur_sigma=args.sigma, invert=args.invert,
-                                  normalize=args.normalize, edge=args.edge or "clamp")
-    hm = hm.with_options(direction_options=direction.options_from(args), deshade=args.deshade,
-                         deshade_height=args.deshade_height,
-                         illumination_sigma=args.illumination_sigma)
+    from .batch import find_images
+
+    images = find_images(args.inputs or ())  # a glob or folder of one image is that image
+    if len(images) > 1:
+        raise FuraoError(f"--model renders one image: {len(images)} images given")
+    args.image = images[0] if images else None
+    try:
+        if args.image is None:
+            side = 512 if args.size is None or args.model is not None else args.size
+            hm = HeightMap.from_sample(side, args.seed, blur_sigma=args.sigma,
+                                       edge=args.edge or "wrap")
+            hm = hm.with_options(invert=args.invert, normalize=args.normalize)
+        else:
+            hm = HeightMap.from_image(args.image, blur_sigma=args.sigma, invert=args.invert,
+                                      normalize=args.normalize, edge=args.edge or "clamp")
+        hm = hm.with_options(direction_options=direction.options_from(args),
+                             deshade=args.deshade, deshade_height=args.deshade_height,
+                             illumination_sigma=args.illumination_sigma)
+    except (ValueError, FuraoError) as exc:
+        raise _named_by_config(args, exc) from None
     if args.make_tileable:
         hm = hm.make_tileable()
     from .scene.command import render_model

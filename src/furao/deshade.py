@@ -23,8 +23,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import colour
-from .backends.base import MAX_SIGMA
+from .params import EDGES, MAX_SIGMA, check_choice, check_sigma
 from .sampling import gaussian_weights
+from .validation import as_plane
 
 if TYPE_CHECKING:
     from .backends.base import Backend, DeviceArray
@@ -50,6 +51,9 @@ def illumination(lstar: np.ndarray, sigma: float, edge: str,
     """
     from . import backends
 
+    sigma = check_sigma("illumination", "sigma", sigma, zero=False)
+    check_choice("illumination", "edge", edge, EDGES)
+    lstar = as_plane("lstar", lstar, np.dtype(np.float64))
     be = backends.get("numpy", "float64") if be is None else be
     log_y = np.log(np.maximum(luminance(lstar), Y_FLOOR))
     dev = be.impl.to_device(log_y.astype(be.dtype))

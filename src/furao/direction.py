@@ -7,17 +7,19 @@ on screen from the +x axis (to the right), so the strand's on-screen unit vector
 confidence in [0, 1].
 
 **Estimate** (every backend): the structure tensor of L*. L* is smoothed by a Gaussian of
-``derivative_sigma`` px, differentiated by central differences (gx = ∂L*/∂x, gy = −∂L*/∂row,
-y up), and the products J = (gx², gx·gy, gy²) are smoothed by a Gaussian of ``sigma`` px
-(both through the backend's separable blur). The strand runs along the eigenvector of least
+``derivative_sigma`` px, differentiated by Scharr's 3×3 gradient (the central difference
+along the axis, smoothed by (3, 10, 3)/16 across it; gx = ∂L*/∂x, gy = −∂L*/∂row, y up),
+and the products J = (gx², gx·gy, gy²) are smoothed by a Gaussian of ``sigma`` px (both
+through the backend's separable blur). The strand runs along the eigenvector of least
 change: θ = ½·atan2(2·Jxy, Jxx − Jyy) + π/2 (mod π), and the confidence is the coherence
 (λ1 − λ2)/(λ1 + λ2) = √((Jxx − Jyy)² + 4·Jxy²)/(Jxx + Jyy), 0 where the trace is below
 :data:`FLAT_TRACE` (a flat patch has no direction).
 
 **Edit** (host, float64, in this order): a global ``rotation`` (degrees, counter-clockwise),
 a user flow map blended in with weight ``flow_weight`` where it gives a direction, then the
-comb strokes. Blending happens on the doubled angle (cos 2θ, sin 2θ), where θ and θ + π
-coincide, so a blend of two nearly opposite-signed vectors is still the right strand.
+comb strokes. A blend with weight w turns the direction by w times the shorter arc between
+the two strands (measured on the doubled angle 2θ, where θ and θ + π coincide; counter-
+clockwise where they are exactly 90° apart), so it passes through the directions in between.
 
 **Flow map** (PNG): the usual 2-D flow-map encoding of hair, fur and flow shaders, the
 tangent-space direction in red and green remapped from [−1, 1] to [0, 1], x to the right and
@@ -38,9 +40,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .params import check_real
+from .params import EDGES, check_choice, check_real, check_sigma
 from .sampling import gaussian_weights
-from .validation import FuraoError
+from .validation import FuraoError, as_image, check_finite, first_bad_index
 
 if TYPE_CHECKING:
     from .backends.base import Backend, DeviceArray
@@ -121,8 +123,8 @@ class DirectionOptions:
     def __post_init__(self) -> None:
         o = "DirectionOptions"
         for name in ("sigma", "derivative_sigma"):
-            object.__setattr__(self, name, check_real(o, name, getattr(self, name), lo=0.0,
-                                                      hi=MAX_DIRECTION_SIGMA))
+            object.__setattr__(self, name, check_sigma(o, name, getattr(self, name),
+                                                       hi=MAX_DIRECTION_SIGMA))
         object.__setattr__(self, "rotation", check_real(o, "rotation", self.rotation))
         object.__setattr__(self, "flow_weight", check_real(o, "flow_weight", self.flow_weight,
                                                            lo=0.0, hi=1.0))
@@ -137,7 +139,7 @@ class DirectionOptions:
 
             object.__setattr__(self, "flow_map", read_image(self.flow_map))
         if self.flow_map is not None:
-            flow = np.array(self.flow_map)  # its own: the options compare by its pixels
+            flow = np.array(check_flow_map(self.flow_map))  # its own: compared by its pixels
             flow.setflags(write=False)
             object.__setattr__(self, "flow_map", flow)
 
@@ -177,8 +179,14 @@ class DirectionOptions:
 # -- the NumPy reference of the two estimate kernels ---------------------------------------
 
 
+#: Scharr's gradient: the central difference (f[+1] − f[−1])/2 along one axis, smoothed by
+#: (3, 10, 3)/16 across it, so that the x and y derivatives of a fine pattern shrink alike
+#: (plain central differences pull the angle of 4-px stripes 7° toward a diagonal).
+SCHARR_CENTRE, SCHARR_SIDE = 10.0 / 32.0, 3.0 / 32.0
+
+
 def structure_products(plane: np.ndarray, edge: str) -> tuple[np.ndarray, ...]:
-    """(gx², gx·gy, gy²) of an (H, W) plane by central differences, y up."""
+    """(gx², gx·gy, gy²) of an (H, W) plane by Scharr's 3×3 gradient, y up."""
     h, w = plane.shape
     xs, ys = np.arange(w), np.arange(h)
     if edge == "clamp":
@@ -186,9 +194,11 @@ def structure_products(plane: np.ndarray, edge: str) -> tuple[np.ndarray, ...]:
         yp, ym = np.minimum(ys + 1, h - 1), np.maximum(ys - 1, 0)
     else:
         xp, xm, yp, ym = (xs + 1) % w, (xs - 1) % w, (ys + 1) % h, (ys - 1) % h
-    half = plane.dtype.type(0.5)
-    gx = (plane[:, xp] - plane[:, xm]) * half
-    gy = (plane[ym, :] - plane[yp, :]) * half
+    centre, side = plane.dtype.type(SCHARR_CENTRE), plane.dtype.type(SCHARR_SIDE)
+    dx = plane[:, xp] - plane[:, xm]
+    dy = plane[ym, :] - plane[yp, :]  # y up
+    gx = dx * centre + (dx[ym, :] + dx[yp, :]) * side
+    gy = dy * centre + (dy[:, xm] + dy[:, xp]) * side
     return gx * gx, gx * gy, gy * gy
 
 
@@ -228,8 +238,11 @@ def field_on(be: Backend, lstar: DeviceArray, options: DirectionOptions,
     raw = estimate_on(be, lstar, options, edge)
     if not options.edits:
         return raw
-    edited = edit(be.impl.to_numpy(raw), options)
-    return be.impl.to_device(edited.astype(be.dtype))
+    edited = edit(be.impl.to_numpy(raw), options).astype(be.dtype)
+    # float32(π) is above π: angles just below it would round up out of [0, π)
+    below_pi = np.nextafter(be.dtype.type(math.pi), be.dtype.type(0.0))
+    edited[..., 0] = np.minimum(edited[..., 0], below_pi)
+    return be.impl.to_device(edited)
 
 
 def estimate(image: object, options: DirectionOptions | None = None, *,
@@ -243,22 +256,28 @@ def estimate(image: object, options: DirectionOptions | None = None, *,
     if not isinstance(options, DirectionOptions):
         raise FuraoError(f"options must be furao.DirectionOptions, got "
                          f"{type(options).__name__}")
+    check_choice("estimate", "edge", edge, EDGES)
     be = backend if isinstance(backend, _Backend) else backends.get(backend, precision)
     lstar = be.lstar(image, linear=linear, to_numpy=False)
     return be.impl.to_numpy(field_on(be, lstar, options, edge))
 
 
-def _doubled(theta: np.ndarray) -> np.ndarray:
-    return np.stack([np.cos(2.0 * theta), np.sin(2.0 * theta)], axis=-1)
+def _axial(theta: np.ndarray) -> np.ndarray:
+    """Angles reduced to [0, π) (``np.mod`` of a tiny negative angle rounds to π itself)."""
+    theta = np.mod(theta, math.pi)
+    return np.where(theta >= math.pi, theta - math.pi, theta)
 
 
 def _blend(field: np.ndarray, theta: np.ndarray, weight: np.ndarray) -> np.ndarray:
-    """Blend the field toward angle ``theta`` with per-pixel ``weight`` in [0, 1]."""
-    w = weight[..., None]
-    vec = (1.0 - w) * _doubled(field[..., 0]) + w * _doubled(theta)
+    """Turn the field toward angle ``theta`` by the fraction ``weight`` in [0, 1] of the
+    shorter arc between the two strands (the doubled angles' arc), counter-clockwise where
+    they are exactly 90° apart: a blend passes through the directions in between, so combing
+    across the fur bends it instead of snapping at half weight."""
+    doubled = np.mod(2.0 * (theta - field[..., 0]) + math.pi, 2.0 * math.pi) - math.pi
+    doubled = np.where(doubled <= -math.pi, math.pi, doubled)  # a tie turns counter-clockwise
     out = field.copy()
-    blended = 0.5 * np.arctan2(vec[..., 1], vec[..., 0])
-    out[..., 0] = np.where(weight > 0.0, np.mod(blended, math.pi), field[..., 0])
+    out[..., 0] = np.where(weight > 0.0, _axial(field[..., 0] + 0.5 * weight * doubled),
+                           field[..., 0])
     out[..., 1] = (1.0 - weight) * field[..., 1] + weight
     return out
 
@@ -266,54 +285,84 @@ def _blend(field: np.ndarray, theta: np.ndarray, weight: np.ndarray) -> np.ndarr
 def flow_to_field(flow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A flow map (H, W, C >= 2: R, G the direction; a 4th channel is alpha) → (θ, weight):
     weight 0 where it gives no direction (and × alpha)."""
-    img = np.asarray(flow)
-    if img.ndim != 3 or img.shape[2] < 2:
-        raise FuraoError(f"a flow map must be H×W×C with C >= 2 (R, G; a 4th channel is "
-                         f"alpha), got {img.shape}")
+    img = check_flow_map(flow)
     scale = {"uint8": 255.0, "uint16": 65535.0}.get(img.dtype.name, 1.0)
     rgba = img.astype(np.float64) / scale
-    if not np.all(np.isfinite(rgba)):
-        raise FuraoError("the flow map has NaN or infinite values")
     x, y = 2.0 * rgba[..., 0] - 1.0, 2.0 * rgba[..., 1] - 1.0
-    theta = np.mod(np.arctan2(y, x), math.pi)
+    theta = _axial(np.arctan2(y, x))
     weight = (np.hypot(x, y) >= FLOW_MIN_LENGTH).astype(np.float64)
     if rgba.shape[2] == 4:  # two channels are R, G: a direction needs both
         weight *= np.clip(rgba[..., 3], 0.0, 1.0)
     return theta, weight
 
 
+def check_flow_map(flow: object) -> np.ndarray:
+    """A flow map checked as given: (H, W, C), C = 2 (R, G), 3 (R, G, B) or 4 (alpha last),
+    uint8, uint16 or float in [0, 1] (a float map in 0 .. 255 would read as other angles),
+    finite; one-line errors name what is wrong."""
+    name = "the flow map"
+    try:
+        a = np.asarray(flow)
+    except Exception as exc:  # noqa: BLE001 - any conversion failure is a bad input
+        raise FuraoError(f"{name} is not an array: {exc}") from None
+    if a.dtype.kind == "f":
+        check_finite(name, a)
+        out = (a < 0.0) | (a > 1.0)
+        if out.any():
+            raise FuraoError(f"{name} has {int(out.sum())} value(s) outside [0, 1]; the first "
+                             f"is at index {first_bad_index(out)}: give floats in [0, 1], or "
+                             "uint8 / uint16")
+    a = as_image(a, name=name)
+    if a.shape[2] < 2:
+        raise FuraoError(f"{name} must be H×W×C with C >= 2 (R, G; a 4th channel is alpha), "
+                         f"got {a.shape}")
+    return a
+
+
 def field_to_flow(field: np.ndarray) -> np.ndarray:
     """Direction field (H, W, 2) → flow map (H, W, 3) float in [0, 1] (R, G: direction,
     B: confidence; see the module docstring)."""
+    field = np.asarray(field)
+    if field.ndim != 3 or field.shape[2] != 2:
+        raise FuraoError(f"a direction field must be H×W×2, got shape {field.shape}")
+    check_finite("the direction field", field)
     theta = np.asarray(field[..., 0], dtype=np.float64)
     return np.clip(np.stack([0.5 + 0.5 * np.cos(theta), 0.5 + 0.5 * np.sin(theta),
                              np.asarray(field[..., 1], dtype=np.float64)], axis=-1), 0.0, 1.0)
 
 
 def _stroke(comb: Comb, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """(θ, weight) of one comb stroke over an (H, W) grid."""
+    """(θ, weight) of one comb stroke over an (H, W) grid. Each segment is measured over the
+    pixels within ``radius`` of its bounding box only (the weight is 0 beyond), so a stroke
+    of many short segments costs about its area, not segments × pixels."""
     h, w = shape
-    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
-    xs += 0.5
-    ys += 0.5
     pts = np.asarray(comb.points, dtype=np.float64)
     best = np.full(shape, np.inf)
     theta = np.zeros(shape)
     segments = list(zip(pts[:-1], pts[1:], strict=True)) or [(pts[0], pts[0])]
     for a, b in segments:
+        # pixel centres (x + 0.5, y + 0.5) within the radius of the segment's box
+        x0, x1 = (int(np.clip(v, 0, w)) for v in (math.floor(min(a[0], b[0]) - comb.radius),
+                                                   math.ceil(max(a[0], b[0]) + comb.radius)))
+        y0, y1 = (int(np.clip(v, 0, h)) for v in (math.floor(min(a[1], b[1]) - comb.radius),
+                                                   math.ceil(max(a[1], b[1]) + comb.radius)))
+        if x0 >= x1 or y0 >= y1:
+            continue
+        ys, xs = np.mgrid[y0:y1, x0:x1].astype(np.float64) + 0.5
         d = b - a
         length2 = float(d @ d)
         t = np.clip(((xs - a[0]) * d[0] + (ys - a[1]) * d[1]) / max(length2, 1e-12), 0, 1)
         dist = np.hypot(xs - (a[0] + t * d[0]), ys - (a[1] + t * d[1]))
-        closer = dist < best
-        best = np.where(closer, dist, best)
+        box = (slice(y0, y1), slice(x0, x1))
+        closer = dist < best[box]
+        best[box] = np.where(closer, dist, best[box])
         # screen angle counter-clockwise: y up is −(row direction)
         seg = math.atan2(-d[1], d[0]) if length2 > 0 else 0.0
-        theta = np.where(closer, seg, theta)
+        theta[box] = np.where(closer, seg, theta[box])
     if comb.angle is not None:
         theta = np.full(shape, math.radians(comb.angle))
     falloff = np.clip(1.0 - (best / comb.radius) ** 2, 0.0, 1.0) ** 2
-    return np.mod(theta, math.pi), comb.strength * falloff
+    return _axial(theta), comb.strength * falloff
 
 
 def edit(field: np.ndarray, options: DirectionOptions) -> np.ndarray:
@@ -321,8 +370,9 @@ def edit(field: np.ndarray, options: DirectionOptions) -> np.ndarray:
     out = np.array(field, dtype=np.float64)
     if out.ndim != 3 or out.shape[2] != 2:
         raise FuraoError(f"a direction field must be H×W×2, got shape {out.shape}")
+    check_finite("the direction field", out)
     if options.rotation % 180.0:
-        out[..., 0] = np.mod(out[..., 0] + math.radians(options.rotation), math.pi)
+        out[..., 0] = _axial(out[..., 0] + math.radians(options.rotation))
     if options.flow_map is not None and options.flow_weight > 0.0:
         flow = np.asarray(options.flow_map)
         if flow.shape[:2] != out.shape[:2]:
@@ -369,6 +419,8 @@ def parse_comb(text: str) -> Comb:
                 key, value = token.split("=", 1)
                 if key not in names:
                     raise ValueError(f"unknown key {key!r} (use r=, a=, s=)")
+                if names[key] in keys:
+                    raise ValueError(f"{key}= is given twice")
                 keys[names[key]] = float(value)
             else:
                 parts = token.split(",")

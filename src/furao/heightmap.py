@@ -14,22 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from .backends.base import MAX_SIGMA, MIN_SIGMA
 from .deshade import DESHADES
 from .direction import DirectionOptions
 from .io import read_image
-from .params import EDGES, Edge, check_choice, check_flag, check_int, check_real
+from .params import EDGES, Edge, check_choice, check_flag, check_int, check_sigma
 from .resources import check_pixels
 from .validation import FuraoError, alpha_mask, as_image
-
-
-def check_sigma(owner: str, value: object, name: str = "blur_sigma") -> float:
-    """A de-shading σ in pixels: 0 (no blur) or MIN_SIGMA .. MAX_SIGMA."""
-    sigma = check_real(owner, name, value, lo=0.0, hi=MAX_SIGMA)
-    if 0.0 < sigma < MIN_SIGMA:
-        raise FuraoError(f"{owner}.{name} = {value!r} is out of range: must be 0 or "
-                         f">= {MIN_SIGMA:g} (and <= {MAX_SIGMA:g})")
-    return sigma
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,12 +62,12 @@ class HeightMap:
 
     def __post_init__(self) -> None:
         o = "HeightMap"
-        object.__setattr__(self, "blur_sigma", check_sigma(o, self.blur_sigma))
+        object.__setattr__(self, "blur_sigma", check_sigma(o, "blur_sigma", self.blur_sigma))
         check_choice(o, "edge", self.edge, EDGES)
         check_choice(o, "deshade", self.deshade, DESHADES)
         object.__setattr__(self, "illumination_sigma",
-                           check_real(o, "illumination_sigma", self.illumination_sigma,
-                                      lo=0.0, lo_open=True, hi=MAX_SIGMA))
+                           check_sigma(o, "illumination_sigma", self.illumination_sigma,
+                                       zero=False))
         if not isinstance(self.direction_options, DirectionOptions):
             raise FuraoError(f"{o}.direction_options must be furao.DirectionOptions, got "
                              f"{type(self.direction_options).__name__}")
@@ -121,7 +111,7 @@ class HeightMap:
         :data:`furao.resources.DEFAULT_MAX_PIXELS`), checked before decoding.
         """
         # options first: a bad option must not cost a decode
-        check_sigma("HeightMap", blur_sigma)
+        check_sigma("HeightMap", "blur_sigma", blur_sigma)
         check_choice("HeightMap", "edge", edge, EDGES)
         image = read_image(path, max_pixels=max_pixels)
         if linear is None:
@@ -148,7 +138,7 @@ class HeightMap:
             width = height = check_int("HeightMap.from_sample", "size", size, lo=8, hi=16384)
             size = width
         check_int("HeightMap.from_sample", "seed", seed, lo=0, hi=2**63 - 1)
-        check_sigma("HeightMap", blur_sigma)
+        check_sigma("HeightMap", "blur_sigma", blur_sigma)
         check_pixels("the built-in fur", height, width, max_pixels)
         return cls.from_array(fur(size, seed).image, blur_sigma=blur_sigma, edge=edge,
                               source=f"built-in fur (size={size}, seed={seed})")

@@ -22,8 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .backends.base import MAX_SIGMA
-from .params import Length, check_length, check_real
+from .params import Length, check_length, check_sigma
 from .validation import FuraoError, as_field, as_plane
 
 if TYPE_CHECKING:
@@ -90,7 +89,7 @@ def cavity_map(height: np.ndarray, height_scale: float | Length | str,
     """
     from . import backends
 
-    scale = check_real("cavity_map", "scale", scale, lo=0.0, lo_open=True, hi=MAX_SIGMA)
+    scale = check_sigma("cavity_map", "scale", scale, zero=False)
     h = as_plane("height", height, np.dtype(np.float64))
     length = check_length("cavity_map", "height_scale", height_scale, lo_open=False)
     s = length.pixels(h.shape[1], h.shape[0]) if isinstance(length, Length) else length

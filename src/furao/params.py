@@ -95,6 +95,23 @@ def check_real(
     return v
 
 
+#: Largest Gaussian σ, pixels (a blur is O(σ) per pixel).
+MAX_SIGMA = 1024.0
+#: Smallest non-zero Gaussian σ, pixels: below 0.1 px a blur is the identity to float64
+#: precision anyway, and below about 1e-154 σ² underflows and the Gaussian is undefined (0/0).
+MIN_SIGMA = 1e-3
+
+
+def check_sigma(owner: str, name: str, value: object, *, hi: float = MAX_SIGMA,
+                zero: bool = True) -> float:
+    """A Gaussian σ in pixels: 0 (no blur; only where ``zero``) or MIN_SIGMA .. ``hi``."""
+    allowed = (f"0 or >= {MIN_SIGMA:g}" if zero else f">= {MIN_SIGMA:g}") + f" and <= {hi:g}"
+    sigma = check_real(owner, name, value, lo=0.0, hi=hi)
+    if (sigma != 0.0 or not zero) and sigma < MIN_SIGMA:
+        raise _fail(owner, name, value, allowed)
+    return sigma
+
+
 def check_int(owner: str, name: str, value: object, *, lo: int, hi: int) -> int:
     """Return ``value`` as an int inside [lo, hi], else raise."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):

@@ -22,7 +22,8 @@ class InputRangeWarning(UserWarning):
     """Encoded float input outside [0, 1] was clipped."""
 
 
-def _first_bad(mask: np.ndarray) -> str:
+def first_bad_index(mask: np.ndarray) -> str:
+    """The index of the first True of a boolean array, as "(i, j, …)" for messages."""
     index = np.unravel_index(int(np.argmax(mask)), mask.shape)
     return "(" + ", ".join(str(int(i)) for i in index) + ")"
 
@@ -35,7 +36,7 @@ def check_finite(name: str, array: np.ndarray) -> None:
     if bad.any():
         raise FuraoError(
             f"{name} has {int(bad.sum())} non-finite value(s) (NaN or Inf); "
-            f"the first is at index {_first_bad(bad)}"
+            f"the first is at index {first_bad_index(bad)}"
         )
 
 
@@ -82,13 +83,13 @@ def as_image(image: object, *, name: str = "image", linear: bool = False) -> np.
                 raise FuraoError(
                     f"{name} (linear) has {int(high.sum())} value(s) above {MAX_LINEAR:g} "
                     f"(float32 intermediates would overflow); the first is at index "
-                    f"{_first_bad(high)}"
+                    f"{first_bad_index(high)}"
                 )
         if count:
             if linear:
                 raise FuraoError(
                     f"{name} (linear) has {count} negative value(s); the first is at index "
-                    f"{_first_bad(low)}"
+                    f"{first_bad_index(low)}"
                 )
             warnings.warn(
                 f"{name}: {count} sRGB value(s) outside [0, 1] were clipped",
@@ -128,7 +129,7 @@ def as_field(name: str, array: object, shape: tuple[int, ...], dtype: np.dtype) 
         bad = ~np.isfinite(cast)
         if bad.any():
             raise FuraoError(f"{name} has {int(bad.sum())} value(s) beyond the {cast.dtype} "
-                             f"range; the first is at index {_first_bad(bad)}")
+                             f"range; the first is at index {first_bad_index(bad)}")
     return cast
 
 
@@ -171,7 +172,7 @@ def as_normals(name: str, normals: object, shape: tuple[int, int], dtype: np.dty
     if bad.any():
         raise FuraoError(
             f"{name} has {int(bad.sum())} zero-length (< 1e-12) normal(s) on unmasked "
-            f"pixels; the first is at index {_first_bad(bad)}"
+            f"pixels; the first is at index {first_bad_index(bad)}"
         )
     n = scaled / np.maximum(np.sqrt(np.sum(scaled * scaled, axis=-1)), 1e-300)[..., None]
     if mask is not None:

@@ -28,6 +28,7 @@ from ..params import (
     check_choice,
     check_flag,
     check_real,
+    check_sigma,
 )
 from ..sampling import SampleSet, gaussian_weights, samples_for
 from ..validation import (
@@ -38,12 +39,6 @@ from ..validation import (
     as_normals,
     as_plane,
 )
-
-#: Largest de-shading σ, pixels (the blur is O(σ) per pixel).
-MAX_SIGMA = 1024.0
-#: Smallest non-zero σ, pixels: below 0.1 px the blur is the identity to float64 precision
-#: anyway, and below about 1e-154 σ² underflows and the Gaussian is undefined (0/0).
-MIN_SIGMA = 1e-3
 
 DeviceArray = Any
 
@@ -207,7 +202,7 @@ class ComputeBackend(Protocol):
 
     def structure_products(self, plane: DeviceArray,
                            edge: str) -> tuple[DeviceArray, DeviceArray, DeviceArray]:
-        """(gx², gx·gy, gy²) by central differences, y up (:mod:`furao.direction`)."""
+        """(gx², gx·gy, gy²) by Scharr's 3×3 gradient, y up (:mod:`furao.direction`)."""
         ...
 
     def orientation(self, jxx: DeviceArray, jxy: DeviceArray, jyy: DeviceArray) -> DeviceArray:
@@ -340,10 +335,7 @@ class Backend:
     def blur(self, x: object, sigma: float, edge: Edge = "clamp", *,
              to_numpy: bool = True) -> Any:
         """Separable Gaussian of σ pixels (radius ceil(3σ)); σ = 0 returns the input."""
-        sigma = check_real("blur", "sigma", sigma, lo=0.0, hi=MAX_SIGMA)
-        if 0.0 < sigma < MIN_SIGMA:
-            raise FuraoError(f"blur.sigma = {sigma!r} is out of range: must be 0 or "
-                             f">= {MIN_SIGMA:g}")
+        sigma = check_sigma("blur", "sigma", sigma)
         check_choice("blur", "edge", edge, _EDGES)
         plane, _ = self._plane("x", x)
         out = plane if sigma == 0.0 else self.impl.blur(plane, gaussian_weights(sigma), edge)

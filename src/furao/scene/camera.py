@@ -145,7 +145,10 @@ class LookAtCamera:
         distance = radius / math.sin(min(half * fill, math.pi / 2 - 1e-6))
         d = _unit(np.asarray(check_vector("LookAtCamera.framing", "direction", direction)))
         c = np.asarray(check_vector(o, "center", center), dtype=np.float64)
-        return cls(tuple(c + d * distance), tuple(c), (0.0, 1.0, 0.0), fov_y, width, height)
+        # straight from above (below), the world's up is the view axis: the screen's up is
+        # then −z (+z), the back of the model, as in a modelling tool's top view
+        up = (0.0, 1.0, 0.0) if abs(d[1]) < 1.0 - 1e-9 else (0.0, 0.0, -1.0 if d[1] > 0 else 1.0)
+        return cls(tuple(c + d * distance), tuple(c), up, fov_y, width, height)
 
 
 def rotation_about(axis: tuple[float, float, float] | np.ndarray, angle: float) -> np.ndarray:

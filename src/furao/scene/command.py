@@ -1,7 +1,8 @@
 """``furao render --model …``: one frame or a turntable of a model, written after computing.
 
 One frame writes ``composite.png``, ``ao.png``, ``normals.png`` and ``panel.png``; a turntable
-of N frames writes ``frames/frame_000.png`` …, ``turntable.gif`` and, when imageio-ffmpeg is
+of N frames writes ``frames/frame_000.png`` … (four digits from 1001 frames on),
+``turntable.gif`` and, when imageio-ffmpeg is
 installed, ``turntable.mp4``. SSAO lengths given on the command line are in texture pixels
 (texels) and are converted to world units with the model's texel size.
 """
@@ -23,7 +24,7 @@ from ..panel import panel
 from ..params import PhongComposite, SSAOParams
 from ..pipeline import TEXTURE_STAGES, RenderResult, as_display
 from ..validation import FuraoError
-from .mesh import model
+from .mesh import FALLBACKS, model
 from .view import Scene, render_scene, render_turntable
 
 #: Frame size when --size is not given.
@@ -110,8 +111,11 @@ def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
     if not 0 <= frames <= MAX_FRAMES:
         raise FuraoError(f"--turntable {frames} is out of range: must be 0 .. {MAX_FRAMES}")
     width, height = _frame_size(args.size)
-    scene = Scene.of(model(args.model, uv_fallback=args.uv_projection), width=width,
-                     height=height, light_view=args.light)
+    mesh = model(args.model, uv_fallback=args.uv_projection)
+    if args.uv_projection != FALLBACKS[0] and mesh.uv_mode == "vertex":
+        raise FuraoError(f"--uv-projection {args.uv_projection} does not apply: {mesh.name} "
+                         "has its own UVs (the projection is for a mesh file without them)")
+    scene = Scene.of(mesh, width=width, height=height, light_view=args.light)
     be = backends.get(args.backend, args.precision)
     out = Path(args.outdir)
     texel = scene.texel_size(hm.shape)  # refuses a mesh without a usable UV area first
@@ -134,15 +138,16 @@ def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
         print(result.plan.explain())
         print("wrote " + ", ".join(str(p) for p in written))
         return 0
-    update, close = _progress(frames)
+    update, close = (None, lambda: None) if args.no_progress else _progress(frames)
     try:
         results = render_turntable(hm, scene, frames, ssao, phong, ("composite",), be,
                                    progress=update)
     finally:
         close()
     pictures = [quantize(as_display(r, "composite"), 8) for r in results]
+    digits = max(3, len(str(frames - 1)))  # names sort in frame order past frame 999
     files: dict[str, Callable[[Path], object]] = {
-        f"frames/frame_{k:03d}.png": png_writer(p) for k, p in enumerate(pictures)}
+        f"frames/frame_{k:0{digits}d}.png": png_writer(p) for k, p in enumerate(pictures)}
     files["turntable.gif"] = lambda path: write_gif(path, pictures)
     if have_mp4():
         files["turntable.mp4"] = lambda path: write_mp4(path, pictures)

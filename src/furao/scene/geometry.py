@@ -54,15 +54,24 @@ class Mesh:
     _device: dict[Any, Any] = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        v = np.ascontiguousarray(self.vertices, dtype=np.float64)
-        f = np.ascontiguousarray(self.faces, dtype=np.int32)
-        n = np.ascontiguousarray(self.normals, dtype=np.float64)
+        try:
+            v = np.ascontiguousarray(self.vertices, dtype=np.float64)
+            n = np.ascontiguousarray(self.normals, dtype=np.float64)
+            raw_faces = np.asarray(self.faces)
+        except (TypeError, ValueError) as exc:
+            raise FuraoError(f"mesh {self.name!r}: vertices, normals and faces must be "
+                             f"numeric arrays ({' '.join(str(exc).split())[:80]})") from None
         if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] < 3:
             raise FuraoError(f"mesh {self.name!r}: vertices must be V×3 (V >= 3), got {v.shape}")
-        if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] < 1:
-            raise FuraoError(f"mesh {self.name!r}: faces must be F×3 (F >= 1), got {f.shape}")
-        if f.min() < 0 or f.max() >= v.shape[0]:
+        if raw_faces.dtype.kind not in "iu":  # 0.5 or "7" would be truncated or parsed
+            raise FuraoError(f"mesh {self.name!r}: faces must be integer vertex indices, got "
+                             f"dtype {raw_faces.dtype}")
+        if raw_faces.ndim != 2 or raw_faces.shape[1] != 3 or raw_faces.shape[0] < 1:
+            raise FuraoError(f"mesh {self.name!r}: faces must be F×3 (F >= 1), got "
+                             f"{raw_faces.shape}")
+        if raw_faces.min() < 0 or raw_faces.max() >= v.shape[0]:  # before int32 could wrap
             raise FuraoError(f"mesh {self.name!r}: a face index is outside 0..{v.shape[0] - 1}")
+        f = np.ascontiguousarray(raw_faces, dtype=np.int32)
         if n.shape != v.shape:
             raise FuraoError(f"mesh {self.name!r}: normals must match vertices {v.shape}")
         if not (np.all(np.isfinite(v)) and np.all(np.isfinite(n))):
@@ -92,9 +101,15 @@ class Mesh:
     # asks for them every frame)
 
     @cached_property
+    def _used(self) -> np.ndarray:
+        """The vertices some face uses: a stray vertex in a file moves no measure."""
+        return self.vertices[np.unique(self.faces)]
+
+    @cached_property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """(min corner, max corner) of the bounding box (read-only arrays)."""
-        lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        """(min corner, max corner) of the bounding box of the vertices faces use
+        (read-only arrays)."""
+        lo, hi = self._used.min(axis=0), self._used.max(axis=0)
         lo.setflags(write=False)
         hi.setflags(write=False)
         return lo, hi
@@ -110,7 +125,7 @@ class Mesh:
     @cached_property
     def radius(self) -> float:
         """Radius of the bounding sphere about :attr:`center`."""
-        return float(np.max(np.linalg.norm(self.vertices - self.center, axis=1)))
+        return float(np.max(np.linalg.norm(self._used - self.center, axis=1)))
 
     @cached_property
     def extent(self) -> float:
@@ -241,7 +256,9 @@ def smooth_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     scale = max(float(np.ptp(v, axis=0).max()), 1e-12)
-    keys = np.round(v / (scale * 1e-7)).astype(np.int64)
+    # positions relative to the box corner, in 1e-7 of its size: far from the origin the
+    # keys of v / step itself would overflow int64
+    keys = np.round((v - v.min(axis=0)) / (scale * 1e-7)).astype(np.int64)
     _, group = np.unique(keys, axis=0, return_inverse=True)
     group = group.reshape(-1)
     p = v[f]

@@ -1,11 +1,13 @@
 """Loading OBJ, PLY, STL, glTF / GLB and other trimesh formats as a :class:`Mesh`.
 
-A file's UVs are used when every part of it has them; otherwise the whole mesh gets the UV
-projection ``uv_fallback`` ("spherical", the default, or "box"; see
+A file's UVs are used when every part of it has them and some face's UVs have an area (an
+all-zero placeholder set has none); otherwise the whole mesh gets the UV projection
+``uv_fallback`` ("spherical", the default, or "box"; see
 :mod:`furao.scene.geometry`). Vertex normals are recomputed, area-weighted and shared by
 vertices at the same position, so UV seams (split vertices) do not show in the shading.
 Scenes (glTF, multi-object OBJ) are flattened with their node transforms. Anything trimesh
 cannot read, or a file without triangles, raises a one-line :class:`~furao.FuraoError`.
+Vertices no triangle uses are dropped, and so are triangles of no area.
 """
 
 from __future__ import annotations
@@ -63,6 +65,8 @@ def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical") -
         raise FuraoError(f"{p} is a folder, not a mesh file")
     if not p.is_file():
         raise FuraoError(f"mesh file not found: {p}")
+    if p.stat().st_size == 0:
+        raise FuraoError(f"cannot read mesh {p}: the file is empty")
     try:
         import trimesh
     except ImportError:
@@ -70,6 +74,9 @@ def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical") -
     try:
         loaded = trimesh.load(str(p), process=False)
         parts = _parts(loaded)
+    except ImportError:  # trimesh fell back to a reader it lacks: the bytes did not parse
+        raise FuraoError(f"cannot read mesh {p}: it does not parse as a {p.suffix or 'mesh'} "
+                         "file (truncated, or of another format than its name says?)") from None
     except Exception as exc:  # noqa: BLE001 - trimesh raises many types for bad files
         raise FuraoError(f"cannot read mesh {p}: {_one_line(exc)}") from None
     parts = [m for m in parts if len(m.faces) and len(m.vertices) >= 3]  # type: ignore[attr-defined]
@@ -86,18 +93,34 @@ def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical") -
         offset += v.shape[0]
     vertices = np.concatenate(verts)
     tri = np.concatenate(faces)
-    if not np.all(np.isfinite(vertices)):
+    if tri.min() < 0 or tri.max() >= vertices.shape[0]:
+        raise FuraoError(f"cannot read mesh {p}: a face index is outside the vertex list")
+    if not np.all(np.isfinite(vertices[tri])):
         raise FuraoError(f"cannot read mesh {p}: it has non-finite vertex positions")
     p3 = vertices[tri]
     area2 = np.linalg.norm(np.cross(p3[:, 1] - p3[:, 0], p3[:, 2] - p3[:, 0]), axis=1)
     tri = tri[area2 > 0]
     if tri.size == 0:
         raise FuraoError(f"cannot read mesh {p}: every triangle is degenerate")
+    # only the vertices the triangles use (PLY and glTF keep stray ones, which would move
+    # the framing, the projection's centre and the texel size)
+    used, tri = np.unique(tri, return_inverse=True)
+    tri = tri.reshape(-1, 3)
+    vertices = vertices[used]
+    uv = np.concatenate(uvs)[used] if all(u is not None for u in uvs) else None  # type: ignore[arg-type]
     normals = smooth_normals(vertices, tri)
-    if all(u is not None for u in uvs):
-        return Mesh(vertices, tri, normals, np.concatenate(uvs),  # type: ignore[arg-type]
-                    "vertex", name=p.name)
+    if uv is not None and _has_uv_area(uv, tri):
+        return Mesh(vertices, tri, normals, uv, "vertex", name=p.name)
+    # no UVs, or UVs of no area (a placeholder texture coordinate set): the projection
     return Mesh(vertices, tri, normals, None, uv_fallback, name=p.name)  # type: ignore[arg-type]
+
+
+def _has_uv_area(uv: np.ndarray, faces: np.ndarray) -> bool:
+    """Whether some face's UV triangle has an area (an all-zero UV set has none)."""
+    t = uv[faces]
+    cross = (t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1]) - \
+        (t[:, 1, 1] - t[:, 0, 1]) * (t[:, 2, 0] - t[:, 0, 0])
+    return bool(np.any(np.abs(cross) > 0.0))
 
 
 def model(spec: str, *, uv_fallback: str = "spherical") -> Mesh:

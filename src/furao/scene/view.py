@@ -183,6 +183,9 @@ class Scene:
         object.__setattr__(self, "uv_scale", check_real("Scene", "uv_scale", self.uv_scale,
                                                         lo=0.0, lo_open=True))
         object.__setattr__(self, "spin", check_real("Scene", "spin", self.spin))
+        if self.far is not None:
+            object.__setattr__(self, "far", check_real("Scene", "far", self.far, lo=0.0,
+                                                       lo_open=True))
 
     @classmethod
     def of(cls, mesh: Mesh, *, width: int = 960, height: int = 540, fov_y: float = 35.0,
@@ -266,6 +269,11 @@ def render_scene(hm: HeightMap, scene: Scene, ssao: SSAOParams | None = None,
     _check_type("render_scene", "scene", scene, Scene)
     ssao = SSAOParams() if ssao is None else ssao
     _check_type("render_scene", "ssao", ssao, SSAOParams)
+    if phong is not None:
+        _check_type("render_scene", "phong", phong, PhongComposite)
+    if caster is not None and not isinstance(caster, str):
+        raise FuraoError(f"render_scene: caster must be a str such as 'numpy' or 'warp:cpu', "
+                         f"got {type(caster).__name__}")
     if check_flag("render_scene", "texel_units", texel_units):
         ssao = scene.world_params(ssao, hm.shape)
     be = backend if isinstance(backend, Backend) else get_backend(backend, precision)
@@ -288,6 +296,11 @@ def render_turntable(hm: HeightMap, scene: Scene, frames: int,
     """One :func:`render_scene` per turntable frame; texture stages run in the first only
     (the HeightMap keeps them), which each frame's plan and timings show. ``progress(k, n)``
     is called after frame k (1-based)."""
+    _check_type("render_turntable", "hm", hm, HeightMap)
+    _check_type("render_turntable", "scene", scene, Scene)
+    if progress is not None and not callable(progress):
+        raise FuraoError(f"render_turntable: progress must be a callable (k, n), got "
+                         f"{type(progress).__name__}")
     be = backend if isinstance(backend, Backend) else get_backend(backend, precision)
     results = []
     spins = scene.turntable(frames)

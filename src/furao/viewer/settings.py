@@ -13,7 +13,6 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
-from ..heightmap import check_sigma
 from ..params import (
     EDGES,
     METHODS,
@@ -23,6 +22,7 @@ from ..params import (
     SSAOParams,
     check_choice,
     check_real,
+    check_sigma,
 )
 from ..validation import FuraoError
 
@@ -113,7 +113,7 @@ class Settings:
 
     def __post_init__(self) -> None:
         o = "view"
-        object.__setattr__(self, "sigma", check_sigma(o, self.sigma, "sigma"))
+        object.__setattr__(self, "sigma", check_sigma(o, "sigma", self.sigma))
         object.__setattr__(self, "invert", _bool(f"{o}.invert", self.invert))
         object.__setattr__(self, "normalize", _bool(f"{o}.normalize", self.normalize))
         check_choice(o, "edge", self.edge, EDGES)

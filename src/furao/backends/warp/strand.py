@@ -25,7 +25,7 @@ _PI = wp.constant(float(math.pi))
 
 
 def products_kernel(wrap: bool) -> Any:
-    """(gx², gx·gy, gy²) by central differences, y up."""
+    """(gx², gx·gy, gy²) by Scharr's 3×3 gradient (furao.direction.SCHARR_*), y up."""
 
     def build() -> Any:
         address = K.address_of(wrap)
@@ -36,8 +36,14 @@ def products_kernel(wrap: bool) -> Any:
             y, x = wp.tid()
             h = plane.shape[0]
             w = plane.shape[1]
-            gx = (plane[y, address(x + 1, w)] - plane[y, address(x - 1, w)]) * 0.5
-            gy = (plane[address(y - 1, h), x] - plane[address(y + 1, h), x]) * 0.5
+            xm = address(x - 1, w)
+            xp = address(x + 1, w)
+            ym = address(y - 1, h)
+            yp = address(y + 1, h)
+            gx = (plane[y, xp] - plane[y, xm]) * 0.3125 + \
+                ((plane[ym, xp] - plane[ym, xm]) + (plane[yp, xp] - plane[yp, xm])) * 0.09375
+            gy = (plane[ym, x] - plane[yp, x]) * 0.3125 + \
+                ((plane[ym, xm] - plane[yp, xm]) + (plane[ym, xp] - plane[yp, xp])) * 0.09375
             jxx[y, x] = gx * gx
             jxy[y, x] = gx * gy
             jyy[y, x] = gy * gy

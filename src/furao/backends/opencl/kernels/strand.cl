@@ -3,15 +3,21 @@
 
 #define PI_R RL(3.141592653589793)
 
-/* (gx^2, gx gy, gy^2) by central differences, y up (gy = -d/drow) */
+/* (gx^2, gx gy, gy^2) by Scharr's 3x3 gradient, y up (gy = -d/drow): the central difference
+ * along the axis, smoothed by (3, 10, 3)/16 across it (furao.direction.SCHARR_*) */
 __kernel void structure_products(__global const REAL *plane, const int w, const int h,
                                  __global REAL *jxx, __global REAL *jxy, __global REAL *jyy) {
     const int x = get_global_id(0), y = get_global_id(1);
     IN_RANGE(x < w && y < h);
-    const int row = y * w, i = row + x;
-    const REAL gx = (plane[row + address(x + 1, w)] - plane[row + address(x - 1, w)]) * RL(0.5);
-    const REAL gy =
-        (plane[address(y - 1, h) * w + x] - plane[address(y + 1, h) * w + x]) * RL(0.5);
+    const int i = y * w + x;
+    const int xm = address(x - 1, w), xp = address(x + 1, w);
+    const int rm = address(y - 1, h) * w, r0 = y * w, rp = address(y + 1, h) * w;
+    const REAL gx = (plane[r0 + xp] - plane[r0 + xm]) * RL(0.3125) +
+                    ((plane[rm + xp] - plane[rm + xm]) + (plane[rp + xp] - plane[rp + xm])) *
+                        RL(0.09375);
+    const REAL gy = (plane[rm + x] - plane[rp + x]) * RL(0.3125) +
+                    ((plane[rm + xm] - plane[rp + xm]) + (plane[rm + xp] - plane[rp + xp])) *
+                        RL(0.09375);
     jxx[i] = gx * gx;
     jxy[i] = gx * gy;
     jyy[i] = gy * gy;
