@@ -702,3 +702,67 @@ def test_cli_model_options_that_would_do_nothing_and_progress(tmp_path: Path,
     captured = capsys.readouterr()
     assert "turntable" not in captured.err and "frame 1/" not in captured.err
     assert "fur.png on sphere" in captured.out
+
+
+def test_crease_normals_keep_hard_edges_and_both_sides_of_a_card(tmp_path: Path) -> None:
+    from furao.scene import crease_normals
+
+    # a cube: every corner normal is its face's axis (smoothing rounded them by up to 55°)
+    box = trimesh.creation.box()
+    source, faces, normals = crease_normals(box.vertices, box.faces)
+    face_axes = np.asarray(box.face_normals)
+    np.testing.assert_allclose(normals[faces], np.repeat(face_axes[:, None], 3, axis=1),
+                               atol=1e-12)
+    np.testing.assert_allclose(np.asarray(box.vertices)[source][faces],
+                               np.asarray(box.vertices)[box.faces])  # same triangles
+    # an icosphere stays smooth: the normals are the sphere's to the tessellation's error
+    ball = trimesh.creation.icosphere(3)
+    source, faces, normals = crease_normals(ball.vertices, ball.faces)
+    true = ball.vertices[source] / np.linalg.norm(ball.vertices[source], axis=1, keepdims=True)
+    assert np.degrees(np.arccos(np.clip(np.sum(normals * true, axis=1), -1, 1))).max() < 1.0
+    assert source.size == len(ball.vertices)  # nothing split
+    # a double-sided card (the same quad twice, opposite winding): ±x, not a cancelled +z
+    quad = np.array([[0.0, -1.0, -1.0], [0.0, 1.0, -1.0], [0.0, 1.0, 1.0], [0.0, -1.0, 1.0]])
+    card = np.array([[0, 1, 2], [0, 2, 3], [0, 2, 1], [0, 3, 2]])
+    _, faces, normals = crease_normals(quad, card)
+    np.testing.assert_allclose(np.abs(normals[:, 0]), 1.0)
+    np.testing.assert_allclose(normals[faces[0], 0], -normals[faces[2], 0])
+    # 30 % of a ball's faces wound the other way: the others keep the sphere's normals
+    flipped = np.asarray(ball.faces).copy()
+    rng = np.random.default_rng(0)
+    turn = rng.random(len(flipped)) < 0.3
+    flipped[turn] = flipped[turn][:, [0, 2, 1]]
+    source, faces, normals = crease_normals(ball.vertices, flipped)
+    kept = ~turn
+    corner = normals[faces[kept]].reshape(-1, 3)
+    point = np.asarray(ball.vertices)[source[faces[kept]].reshape(-1)]
+    point /= np.linalg.norm(point, axis=1, keepdims=True)
+    assert np.degrees(np.arccos(np.clip(np.sum(corner * point, 1), -1, 1))).max() < 15.0
+    # crease 180: one normal per position, as smooth_normals
+    _, faces, normals = crease_normals(box.vertices, box.faces, 180.0)
+    np.testing.assert_allclose(normals[faces], furao.scene.smooth_normals(
+        box.vertices, box.faces)[box.faces], atol=1e-12)
+
+
+@pytest.mark.parametrize("caster", ["numpy", "warp:cpu"])
+def test_a_double_sided_card_renders_like_a_single_one(tmp_path: Path, caster: str) -> None:
+    if caster.startswith("warp"):
+        pytest.importorskip("warp")
+    quad = [[0.0, -1.0, -1.0], [0.0, 1.0, -1.0], [0.0, 1.0, 1.0], [0.0, -1.0, 1.0]]
+    single, double = tmp_path / "single.ply", tmp_path / "double.ply"
+    trimesh.Trimesh(quad, [[0, 1, 2], [0, 2, 3]], process=False).export(single)
+    trimesh.Trimesh(quad, [[0, 1, 2], [0, 2, 3], [0, 2, 1], [0, 3, 2]],
+                    process=False).export(double)
+    fur = furao.HeightMap.from_sample(32)
+    shots = []
+    for path in (single, double):
+        mesh = load_mesh(path, uv_fallback="box")
+        scene = Scene(mesh, LookAtCamera((3.0, 0.5, -2.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0),
+                                         40.0, 24, 16))
+        shots.append(render_scene(fur, scene, outputs=("normals", "composite"),
+                                  backend="numpy", caster=caster))
+    mask = np.isfinite(shots[0].outputs["normals"]).all(axis=-1)
+    np.testing.assert_allclose(shots[1].outputs["normals"][mask],
+                               shots[0].outputs["normals"][mask], atol=1e-5)
+    np.testing.assert_allclose(shots[1].outputs["composite"], shots[0].outputs["composite"],
+                               atol=1e-4)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from .camera import LookAtCamera, parse_size, rotation_about
 from .gbuffer import GBuffer, RayFrame, default_caster, raycast, raycast_numpy, raycast_warp
-from .geometry import BUILTIN, Mesh, plane, smooth_normals, torus, uv_sphere
+from .geometry import BUILTIN, Mesh, crease_normals, plane, smooth_normals, torus, uv_sphere
 from .mesh import load_mesh, model
 from .view import (
     DirectionalLight,
@@ -32,6 +32,7 @@ __all__ = [
     "MeshView",
     "RayFrame",
     "Scene",
+    "crease_normals",
     "default_caster",
     "frame_seconds",
     "load_mesh",

@@ -255,12 +255,7 @@ def smooth_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     where vertices are split, do not show in the shading)."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
-    scale = max(float(np.ptp(v, axis=0).max()), 1e-12)
-    # positions relative to the box corner, in 1e-7 of its size: far from the origin the
-    # keys of v / step itself would overflow int64
-    keys = np.round((v - v.min(axis=0)) / (scale * 1e-7)).astype(np.int64)
-    _, group = np.unique(keys, axis=0, return_inverse=True)
-    group = group.reshape(-1)
+    group = _position_groups(v)
     p = v[f]
     fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # length = 2·area
     acc = np.zeros((int(group.max()) + 1, 3))
@@ -270,6 +265,83 @@ def smooth_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     length = np.linalg.norm(n, axis=1, keepdims=True)
     fallback = np.array([0.0, 0.0, 1.0])
     return np.where(length > 1e-300, n / np.maximum(length, 1e-300), fallback)
+
+
+#: Default crease angle of :func:`crease_normals`, degrees: faces meeting at a sharper angle
+#: keep their own normals (a cube's 90° edges stay hard; a sphere of 20-odd segments or more
+#: stays smooth).
+CREASE_ANGLE = 60.0
+#: Corner pairs compared at once by :func:`crease_normals` (bounds its memory).
+_PAIR_CHUNK = 1 << 22
+
+
+def _position_groups(v: np.ndarray) -> np.ndarray:
+    """Per vertex, the index of its position (vertices within 1e-7 of the mesh's size are
+    one position); keys are relative to the bounding box, so far from the origin they do not
+    overflow int64."""
+    scale = max(float(np.ptp(v, axis=0).max()), 1e-12)
+    keys = np.round((v - v.min(axis=0)) / (scale * 1e-7)).astype(np.int64)
+    _, group = np.unique(keys, axis=0, return_inverse=True)
+    return group.reshape(-1)
+
+
+def crease_normals(vertices: np.ndarray, faces: np.ndarray, crease_angle: float = CREASE_ANGLE
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vertex normals that keep hard edges: each face corner averages (area-weighted) the
+    faces at its position whose normal is within ``crease_angle`` degrees (0 .. 180) of its
+    own face's. Vertices whose corners end up with different normals are split.
+
+    Returns (source, faces, normals): for each output vertex the input vertex it copies
+    (gather positions and UVs with it), the faces re-indexed into the output vertices, and
+    the (V', 3) unit normals. So a cube keeps flat faces, the two sides of a double-sided card
+    (the same faces twice, wound opposite ways) keep their own normals instead of cancelling,
+    and a face wound against its neighbours is shaded with its own normal (the G-buffer turns
+    normals toward the camera) instead of pulling theirs away.
+    """
+    crease_angle = check_real("crease_normals", "crease_angle", crease_angle, lo=0.0, hi=180.0)
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    p = v[f]
+    weighted = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # length = 2·area
+    length = np.linalg.norm(weighted, axis=1, keepdims=True)
+    unit = np.where(length > 0.0, weighted / np.maximum(length, 1e-300), 0.0)
+    cos_crease = math.cos(math.radians(crease_angle)) - 1e-12
+    corner_group = _position_groups(v)[f.reshape(-1)]  # (3F,)
+    corner_face = np.repeat(np.arange(f.shape[0]), 3)
+    order = np.argsort(corner_group, kind="stable")
+    sorted_group = corner_group[order]
+    starts = np.flatnonzero(np.r_[True, sorted_group[1:] != sorted_group[:-1]])
+    sizes = np.diff(np.r_[starts, sorted_group.size])
+    size_of = np.repeat(sizes, sizes)  # per sorted corner, its group's corner count
+    start_of = np.repeat(starts, sizes)
+    acc = np.zeros((order.size, 3))
+    # every pair (i, j) of corners at one position, in chunks of about _PAIR_CHUNK pairs
+    pairs_through = np.cumsum(size_of)
+    first = 0
+    while first < order.size:
+        done = int(pairs_through[first - 1]) if first else 0
+        last = max(first + 1, int(np.searchsorted(pairs_through, done + _PAIR_CHUNK, "right")))
+        rows = np.repeat(np.arange(first, last), size_of[first:last])
+        offsets = np.arange(rows.size) - np.repeat(np.cumsum(size_of[first:last])
+                                                   - size_of[first:last], size_of[first:last])
+        cols = start_of[rows] + offsets
+        fi, fj = corner_face[order[rows]], corner_face[order[cols]]
+        near = np.einsum("ij,ij->i", unit[fi], unit[fj]) >= cos_crease
+        for c in range(3):
+            acc[:, c] += np.bincount(rows[near], weights=weighted[fj[near], c],
+                                     minlength=order.size)
+        first = last
+    corner_normal = np.empty_like(acc)
+    corner_normal[order] = acc
+    norm = np.linalg.norm(corner_normal, axis=1, keepdims=True)
+    corner_normal = np.where(norm > 1e-300, corner_normal / np.maximum(norm, 1e-300),
+                             unit[corner_face])
+    # one output vertex per (input vertex, normal); corners of one smooth region share it
+    keys = np.concatenate([f.reshape(-1, 1).astype(np.float64),
+                           np.round(corner_normal * 1e9)], axis=1)
+    _, first_corner, index = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    source = f.reshape(-1)[first_corner]
+    return source, index.reshape(-1, 3).astype(np.int64), corner_normal[first_corner]
 
 
 def _grid_faces(rows: int, cols: int) -> np.ndarray:

@@ -3,8 +3,11 @@
 A file's UVs are used when every part of it has them and some face's UVs have an area (an
 all-zero placeholder set has none); otherwise the whole mesh gets the UV projection
 ``uv_fallback`` ("spherical", the default, or "box"; see
-:mod:`furao.scene.geometry`). Vertex normals are recomputed, area-weighted and shared by
-vertices at the same position, so UV seams (split vertices) do not show in the shading.
+:mod:`furao.scene.geometry`). Vertex normals are recomputed by
+:func:`~furao.scene.geometry.crease_normals`: area-weighted and shared by the faces at one
+position that meet at less than ``crease_angle`` (so UV seams, where vertices are split, do
+not show, and hard edges, double-sided cards and faces wound against their neighbours keep
+their own normals).
 Scenes (glTF, multi-object OBJ) are flattened with their node transforms. Anything trimesh
 cannot read, or a file without triangles, raises a one-line :class:`~furao.FuraoError`.
 Vertices no triangle uses are dropped, and so are triangles of no area.
@@ -18,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..validation import FuraoError
-from .geometry import BUILTIN, Mesh, smooth_normals
+from .geometry import BUILTIN, CREASE_ANGLE, Mesh, crease_normals
 
 FALLBACKS: tuple[str, ...] = ("spherical", "box")
 
@@ -54,8 +57,11 @@ def _uv_of(part: object) -> np.ndarray | None:
     return uv if uv.shape == (n, 2) and np.all(np.isfinite(uv)) else None
 
 
-def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical") -> Mesh:
-    """Read a mesh file with trimesh; see the module doc for UVs, normals and errors."""
+def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical",
+              crease_angle: float = CREASE_ANGLE) -> Mesh:
+    """Read a mesh file with trimesh; see the module doc for UVs, normals and errors.
+    ``crease_angle``: degrees, 0 .. 180; faces meeting at a sharper angle keep their own
+    normals (180 smooths everything, 0 shades every face flat)."""
     if uv_fallback not in FALLBACKS:
         raise FuraoError(f"uv_fallback {uv_fallback!r} is not one of {', '.join(FALLBACKS)}")
     if not isinstance(path, (str, os.PathLike)) or not str(path):
@@ -108,7 +114,9 @@ def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical") -
     tri = tri.reshape(-1, 3)
     vertices = vertices[used]
     uv = np.concatenate(uvs)[used] if all(u is not None for u in uvs) else None  # type: ignore[arg-type]
-    normals = smooth_normals(vertices, tri)
+    source, tri, normals = crease_normals(vertices, tri, crease_angle)
+    vertices = vertices[source]
+    uv = None if uv is None else uv[source]
     if uv is not None and _has_uv_area(uv, tri):
         return Mesh(vertices, tri, normals, uv, "vertex", name=p.name)
     # no UVs, or UVs of no area (a placeholder texture coordinate set): the projection
