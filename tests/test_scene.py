@@ -766,3 +766,16 @@ def test_a_double_sided_card_renders_like_a_single_one(tmp_path: Path, caster: s
                                shots[0].outputs["normals"][mask], atol=1e-5)
     np.testing.assert_allclose(shots[1].outputs["composite"], shots[0].outputs["composite"],
                                atol=1e-4)
+
+
+def test_iter_turntable_renders_a_frame_at_a_time() -> None:
+    from furao.scene import iter_turntable
+
+    calls: list[tuple[int, int]] = []
+    scene = Scene.of(uv_sphere(1.0, rings=6, segments=12), width=8, height=8)
+    frames = iter_turntable(furao.HeightMap.from_sample(16), scene, 3, backend="numpy",
+                            caster="numpy", progress=lambda k, n: calls.append((k, n)))
+    first = next(frames)
+    assert calls == [] and first.outputs["composite"].shape == (8, 8, 3)
+    rest = list(frames)
+    assert len(rest) == 2 and calls == [(1, 3), (2, 3), (3, 3)]

@@ -19,6 +19,7 @@ from .view import (
     MeshView,
     Scene,
     frame_seconds,
+    iter_turntable,
     render_scene,
     render_turntable,
 )
@@ -35,6 +36,7 @@ __all__ = [
     "crease_normals",
     "default_caster",
     "frame_seconds",
+    "iter_turntable",
     "load_mesh",
     "model",
     "parse_size",

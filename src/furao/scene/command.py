@@ -25,7 +25,7 @@ from ..params import PhongComposite, SSAOParams
 from ..pipeline import TEXTURE_STAGES, RenderResult, as_display
 from ..validation import FuraoError
 from .mesh import FALLBACKS, model
-from .view import Scene, render_scene, render_turntable
+from .view import Scene, iter_turntable, render_scene
 
 #: Frame size when --size is not given.
 DEFAULT_FRAME = (960, 540)
@@ -139,12 +139,21 @@ def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
         print("wrote " + ", ".join(str(p) for p in written))
         return 0
     update, close = (None, lambda: None) if args.no_progress else _progress(frames)
+    pictures: list[np.ndarray] = []  # 8-bit frames only: a float result is dropped at once
+    shown: list[RenderResult] = []  # the first two frames' plans and timings are printed
+    tex_ms: list[float] = []
+    frame_ms: list[float] = []
     try:
-        results = render_turntable(hm, scene, frames, ssao, phong, ("composite",), be,
-                                   progress=update)
+        for r in iter_turntable(hm, scene, frames, ssao, phong, ("composite",), be,
+                                progress=update):
+            pictures.append(quantize(as_display(r, "composite"), 8))
+            tex = sum(v for k, v in r.timings.items() if k in TEXTURE_STAGES) * 1e3
+            tex_ms.append(tex)
+            frame_ms.append(r.total_seconds * 1e3 - tex)
+            if len(shown) < 2:
+                shown.append(r)
     finally:
         close()
-    pictures = [quantize(as_display(r, "composite"), 8) for r in results]
     digits = max(3, len(str(frames - 1)))  # names sort in frame order past frame 999
     files: dict[str, Callable[[Path], object]] = {
         f"frames/frame_{k:0{digits}d}.png": png_writer(p) for k, p in enumerate(pictures)}
@@ -155,17 +164,12 @@ def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
     paths = write_output_set(out, files, replaces=("frames/frame_*.png",))
     written = paths[:frames]
     animations = paths[frames:]
-    tex_ms = [sum(v for k, v in r.timings.items() if k in TEXTURE_STAGES) * 1e3
-              for r in results]
-    frame_ms = [r.total_seconds * 1e3 - t for r, t in zip(results, tex_ms, strict=True)]
     print(f"texture stages: {tex_ms[0]:.2f} ms in frame 1, "
           f"{sum(tex_ms[1:]):.2f} ms in the {frames - 1} other frame(s); "
           f"per frame (surface, SSAO, shading): median {float(np.median(frame_ms)):.2f} ms")
-    print(f"frame 1 timings (ms): {_timings(results[0])}")
-    print("frame 1 " + results[0].plan.explain())
-    if frames > 1:
-        print(f"frame 2 timings (ms): {_timings(results[1])}")
-        print("frame 2 " + results[1].plan.explain())
+    for k, r in enumerate(shown, 1):
+        print(f"frame {k} timings (ms): {_timings(r)}")
+        print(f"frame {k} " + r.plan.explain())
     print(f"wrote {len(written)} frames in {out / 'frames'}, "
           + ", ".join(str(p) for p in animations))
     return 0

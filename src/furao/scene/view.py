@@ -16,7 +16,7 @@ look on a model as on the flat texture. :class:`MeshView` itself takes world uni
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Hashable, Iterable
+from collections.abc import Callable, Hashable, Iterable, Iterator
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -295,20 +295,39 @@ def render_turntable(hm: HeightMap, scene: Scene, frames: int,
                      progress: Callable[[int, int], None] | None = None) -> list[RenderResult]:
     """One :func:`render_scene` per turntable frame; texture stages run in the first only
     (the HeightMap keeps them), which each frame's plan and timings show. ``progress(k, n)``
-    is called after frame k (1-based)."""
+    is called after frame k (1-based). :func:`iter_turntable` gives the frames one at a time
+    (a long turntable need not hold them all)."""
+    return list(iter_turntable(hm, scene, frames, ssao, phong, outputs, backend, precision,
+                               caster, progress))
+
+
+def iter_turntable(hm: HeightMap, scene: Scene, frames: int,
+                   ssao: SSAOParams | None = None, phong: PhongComposite | None = None,
+                   outputs: Iterable[str] | str = ("composite",),
+                   backend: str | Backend | None = None, precision: str = "float32",
+                   caster: str | None = None,
+                   progress: Callable[[int, int], None] | None = None
+                   ) -> Iterator[RenderResult]:
+    """:func:`render_turntable`'s frames as they are rendered; the arguments are checked
+    before the first."""
     _check_type("render_turntable", "hm", hm, HeightMap)
     _check_type("render_turntable", "scene", scene, Scene)
     if progress is not None and not callable(progress):
         raise FuraoError(f"render_turntable: progress must be a callable (k, n), got "
                          f"{type(progress).__name__}")
     be = backend if isinstance(backend, Backend) else get_backend(backend, precision)
-    results = []
     spins = scene.turntable(frames)
+    return _turntable_frames(hm, spins, ssao, phong, outputs, be, caster, progress)
+
+
+def _turntable_frames(hm: HeightMap, spins: list[Scene], ssao: SSAOParams | None,
+                      phong: PhongComposite | None, outputs: Iterable[str] | str, be: Backend,
+                      caster: str | None, progress: Callable[[int, int], None] | None
+                      ) -> Iterator[RenderResult]:
     for k, frame in enumerate(spins, 1):
-        results.append(render_scene(hm, frame, ssao, phong, outputs, be, caster=caster))
+        yield render_scene(hm, frame, ssao, phong, outputs, be, caster=caster)
         if progress is not None:
             progress(k, len(spins))
-    return results
 
 
 def frame_seconds(result: RenderResult) -> dict[str, float]:
