@@ -779,3 +779,13 @@ def test_iter_turntable_renders_a_frame_at_a_time() -> None:
     assert calls == [] and first.outputs["composite"].shape == (8, 8, 3)
     rest = list(frames)
     assert len(rest) == 2 and calls == [(1, 3), (2, 3), (3, 3)]
+
+
+@pytest.mark.parametrize("radius, match", [
+    (1e-20, r"a model of radius 1e-20 .* too small to frame in float64"),
+    (1e20, r"one texel is 1.8e\+19 world units .*SSAOParams.height_scale"),
+])
+def test_meshes_of_extreme_size_are_refused_naming_the_size(radius: float, match: str) -> None:
+    with pytest.raises(FuraoError, match=match):
+        scene = Scene.of(uv_sphere(radius, rings=6, segments=12), width=8, height=8)
+        render_scene(furao.HeightMap.from_sample(16), scene, backend="numpy", caster="numpy")

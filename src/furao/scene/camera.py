@@ -148,7 +148,12 @@ class LookAtCamera:
         # straight from above (below), the world's up is the view axis: the screen's up is
         # then −z (+z), the back of the model, as in a modelling tool's top view
         up = (0.0, 1.0, 0.0) if abs(d[1]) < 1.0 - 1e-9 else (0.0, 0.0, -1.0 if d[1] > 0 else 1.0)
-        return cls(tuple(c + d * distance), tuple(c), up, fov_y, width, height)
+        eye = c + d * distance
+        if np.linalg.norm(eye - c) < 1e-12 * max(1.0, float(np.linalg.norm(c))):
+            raise FuraoError(f"LookAtCamera.framing: a model of radius {radius:.3g} at "
+                             f"{tuple(float(x) for x in c)} is too small to frame in float64: "
+                             "scale it up")
+        return cls(tuple(eye), tuple(c), up, fov_y, width, height)
 
 
 def rotation_about(axis: tuple[float, float, float] | np.ndarray, angle: float) -> np.ndarray:

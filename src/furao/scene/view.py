@@ -243,9 +243,15 @@ class Scene:
         """SSAO parameters in texels → world units (see the module doc)."""
         t = self.texel_size(texture_shape)
         params = params.in_pixels(texture_shape[1], texture_shape[0])  # relative → texels
-        return replace(params, radius=float(params.radius) * t,
-                       height_scale=float(params.height_scale) * t,
-                       bias=params.bias * t, intensity=params.intensity * t)
+        try:
+            return replace(params, radius=float(params.radius) * t,
+                           height_scale=float(params.height_scale) * t,
+                           bias=params.bias * t, intensity=params.intensity * t)
+        except ValueError as exc:  # a length the user gave in texels, out of range in world
+            raise FuraoError(f"mesh {self.mesh.name!r}: one texel is {t:.3g} world units "
+                             f"(the mesh is {self.mesh.radius:.3g} units in radius), which "
+                             f"puts the SSAO lengths in texels out of range ({exc}): scale "
+                             "the mesh, or give world units (texel_units=False)") from None
 
     def turntable(self, frames: int) -> list[Scene]:
         """``frames`` scenes spinning the model once round, 2π·k/frames for k = 0..frames−1."""
