@@ -11,6 +11,7 @@ import pytest
 
 from furao import SSAOParams
 from furao.cli import main
+from furao.io import write_png
 from furao.presets import PRESETS, preset_fields, table_markdown
 from furao.validation import FuraoError
 
@@ -138,12 +139,15 @@ def test_preset_table_reads_bench_error_rows() -> None:
     ("sigma = -3.0", "sigma", "HeightMap.blur_sigma = -3.0"),
     ('deshade = "retinex"\nillumination-sigma = 0.0', "illumination-sigma",
      "HeightMap.illumination_sigma = 0.0"),
+    ("cavity-scale = 0.0", "cavity-scale", "cavity scale = 0.0 is out of range"),
+    ('flow-map = "grey.png"', "flow-map", "the flow map must be H×W×C"),
 ])
 def test_refused_direction_and_deshading_values_from_a_config_name_the_file_and_key(
         tmp_path: Path, capsys: pytest.CaptureFixture[str], line: str, key: str,
         field: str) -> None:
     config = tmp_path / "bake.toml"
-    config.write_text(line + "\n")
+    config.write_text(line.replace("grey.png", str(tmp_path / "grey.png")) + "\n")
+    write_png(tmp_path / "grey.png", np.zeros((16, 16)))
     assert main(["render", "--config", str(config), "--outputs", "direction,ao",
                  "--size", "16", "-o", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err

@@ -212,6 +212,17 @@ def test_blends_turn_through_the_directions_in_between() -> None:
     assert np.all(np.diff(profile) > -20.0)  # no jump: at most 20° a pixel over 16 px
 
 
+def test_a_90_degree_tie_written_in_degrees_turns_counter_clockwise() -> None:
+    """Directions 90° apart given in degrees differ by π on the doubled angle only to
+    rounding, either way: every such tie turns counter-clockwise (138° toward 48° went to 93°,
+    139° toward 49° to 4°)."""
+    for deg in range(90, 180):
+        field = _constant(math.radians(deg), (2, 2))
+        flow = D.field_to_flow(_constant(math.radians(deg - 90), (2, 2), conf=1.0))
+        out = D.edit(field, D.DirectionOptions(flow_map=flow, flow_weight=0.5))
+        assert math.degrees(out[0, 0, 0]) == pytest.approx((deg + 45) % 180, abs=1e-6), deg
+
+
 def test_edited_angles_stay_below_pi() -> None:
     """A tiny negative rotation or stroke angle wraps to just below π, never to π (float64),
     and a float32 field stays below float32's π (which is above π)."""
@@ -257,8 +268,9 @@ def test_bad_options_raise(bad, match: str) -> None:
     (lambda f: (f * 255).astype(np.int32), "unsupported dtype int32"),
     (lambda f: f > 0.5, "unsupported dtype bool"),
     (lambda f: f.astype(complex), "unsupported dtype complex128"),
-    (lambda f: 5, "unsupported dtype"),
-    (lambda f: f[..., 0], r"C >= 2"),
+    (lambda f: 5, r"H×W×C with C = 2 \(R, G\), 3 \(R, G, B\) or 4 \(alpha last\), got shape \(\)"),
+    (lambda f: f[..., 0], r"got shape \(16, 16\)"),
+    (lambda f: np.concatenate([f, f[..., :2]], axis=-1), r"got shape \(16, 16, 5\)"),
     (lambda f: np.where(np.arange(3) == 1, np.nan, f), r"256 non-finite value\(s\) .* index "
                                                         r"\(0, 0, 1\)"),
 ])

@@ -77,6 +77,11 @@ def test_length_fields_parse_on_every_assignment_and_stay_frozen() -> None:
     with pytest.raises(ValueError, match=r"resolve it with SSAOParams.in_pixels"):
         float(p.radius)
     assert float(p.in_pixels(200, 100).radius) == 2.5
+    # a pickle from before the lengths were fields held them under their own names
+    old = SSAOParams.__new__(SSAOParams)
+    old.__setstate__({**{k: v for k, v in vars(q).items() if not k.startswith("_")},
+                      "radius": 12.0, "height_scale": 24.0})
+    assert old == dataclasses.replace(q, height_scale=24.0)
 
 
 def test_heightmap_validates_options() -> None:

@@ -524,6 +524,10 @@ def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (["--flow-weight", "0.5", "--specular", "kajiya-kay", "--ks", "0.3", "--outputs", "ao"],
      "--flow-weight does not apply here"),
     (["--deshade", "retinex", "--sigma", "6"], "--sigma does not apply with --deshade retinex"),
+    (["--rotate", "30", "--specular", "kajiya-kay", "--ks", "0.3", "--outputs", "ao,height"],
+     "--outputs asks for neither the direction map nor a composite or panel"),
+    (["--model", "sphere", "--specular", "kajiya-kay"],
+     "--specular kajiya-kay does not apply with --model"),
 ])
 def test_cli_refuses_options_that_would_do_nothing(tmp_path: Path,
                                                    capsys: pytest.CaptureFixture[str],
@@ -548,10 +552,14 @@ def test_cli_takes_the_same_options_where_they_apply(tmp_path: Path, options: li
 def test_a_config_file_value_that_would_do_nothing_is_refused_too(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     config = tmp_path / "c.toml"
-    config.write_text("rotate = 30.0\n")
+    config.write_text("rotate = 30.0\nsigma = 3.0\n")
     assert main(["render", "--model", "sphere", "--config", str(config), "--backend", "numpy",
                  "-o", str(tmp_path / "o")]) == 2
-    assert "--rotate does not apply with --model" in capsys.readouterr().err
+    assert f"--rotate (set in {config}) does not apply with --model" in capsys.readouterr().err
+    assert main(["render", "--config", str(config), "--deshade", "retinex", "--outputs",
+                 "direction", "--backend", "numpy", "-o", str(tmp_path / "o")]) == 2
+    assert f"--sigma (set in {config}) does not apply with --deshade retinex" in \
+        capsys.readouterr().err
 
 
 def test_a_frame_size_of_zero_is_refused_by_its_flag(capsys: pytest.CaptureFixture[str]
@@ -676,6 +684,8 @@ def test_far_away_meshes_keep_their_normals() -> None:
                                 s.mesh.uvs), "faces must be integer vertex indices"),
     (lambda s: furao.scene.Mesh(s.mesh.vertices, s.mesh.faces.astype(np.int64) + 2**32,
                                 s.mesh.normals, s.mesh.uvs), "a face index is outside"),
+    (lambda s: furao.scene.Mesh(s.mesh.vertices, [], s.mesh.normals, s.mesh.uvs),
+     r"faces must be F×3 \(F >= 1\), got \(0,\)"),
     (lambda s: furao.scene.Mesh([[0, 0, 0], [1, 0], [0, 1, 0]], [[0, 1, 2]],
                                 np.zeros((3, 3)), None, "box"), "numeric arrays"),
 ])
@@ -789,3 +799,31 @@ def test_meshes_of_extreme_size_are_refused_naming_the_size(radius: float, match
     with pytest.raises(FuraoError, match=match):
         scene = Scene.of(uv_sphere(radius, rings=6, segments=12), width=8, height=8)
         render_scene(furao.HeightMap.from_sample(16), scene, backend="numpy", caster="numpy")
+
+
+def test_crease_normals_of_a_wide_fan_and_of_a_face_of_no_area() -> None:
+    """A disc of 16,000 triangles round one centre vertex (pairs would cost 16,000²): the
+    disc's normal everywhere, quickly; a face of no area gets its position's normal, and
+    every normal is a unit vector."""
+    from furao.scene import crease_normals
+
+    n = 16000
+    angle = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    vertices = np.vstack([[0.0, 0.0, 0.0], np.c_[np.cos(angle), np.sin(angle), np.zeros(n)]])
+    fan = np.c_[np.zeros(n, int), 1 + np.arange(n), 1 + (np.arange(n) + 1) % n]
+    _, faces, normals = crease_normals(vertices, fan)
+    np.testing.assert_allclose(normals[faces], np.broadcast_to([0.0, 0.0, 1.0], (n, 3, 3)),
+                               atol=1e-9)
+    # a cone whose apex has 200 faces at 45°: the apex corners keep their own faces' normals
+    # (the faces are 45° from the axis, within 60° of it, so they take the apex's sum: +z)
+    k = 200
+    a = np.linspace(0.0, 2.0 * np.pi, k, endpoint=False)
+    cone = np.vstack([[0.0, 0.0, 1.0], np.c_[np.cos(a), np.sin(a), np.zeros(k)]])
+    sides = np.c_[np.zeros(k, int), 1 + np.arange(k), 1 + (np.arange(k) + 1) % k]
+    _, faces, normals = crease_normals(cone, sides)
+    np.testing.assert_allclose(normals[faces[:, 0]], np.broadcast_to([0.0, 0.0, 1.0], (k, 3)),
+                               atol=1e-9)
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [2, 0, 0], [3, 0, 0]], dtype=float)
+    _, faces, normals = crease_normals(v, np.array([[0, 1, 2], [1, 3, 4]]))
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0)
+    np.testing.assert_allclose(normals[faces[1]], np.broadcast_to([0.0, 0.0, 1.0], (3, 3)))

@@ -59,6 +59,21 @@ def test_view_options_set_the_first_frame_and_size_is_the_built_in_furs(tmp_path
     with pytest.raises(furao.FuraoError, match="--uv-projection does not apply without "
                        "--model"):
         _config(tmp_path / "o", "--uv-projection", "box")
+    # the built-in sphere has its own UVs: its preset would be refused by furao render
+    with pytest.raises(furao.FuraoError, match="--uv-projection box does not apply: sphere"):
+        _config(tmp_path / "o", "--model", "sphere", "--uv-projection", "box")
+
+
+def test_a_preset_of_kajiya_kay_at_ks_0_renders_with_the_cli(tmp_path):
+    """The viewer's specular model and ks are separate controls: a preset of Kajiya–Kay at
+    ks 0 (no highlight) leaves the model out, which furao render would refuse at ks 0."""
+    config = _config(tmp_path / "view")
+    s = config.initial.apply({"specular": "kajiya-kay"})
+    assert s.phong.ks == 0.0
+    preset = save_preset(config.source, s, config.outdir)
+    assert "specular" not in read_config(preset) or read_config(preset)["specular"] == "phong"
+    assert main(["render", "--config", str(preset), "--outputs", "composite",
+                 "-o", str(tmp_path / "cli")]) == 0
 
 
 def _ran(result) -> set[str]:
@@ -392,6 +407,54 @@ def test_a_refused_change_merged_with_others_drops_only_itself(tmp_path, monkeyp
     initial = renders[0][0]
     assert renders == [(initial, Settings().phong.ka), (1e20, 0.3), (initial, 0.3), (1e20, 0.3),
                        (initial, 0.3)]
+
+
+def test_a_refused_value_in_a_drag_costs_a_frame_per_control_not_per_message(tmp_path,
+                                                                            monkeypatch):
+    """A refused radius merged with a 40-message light drag and a ka whose frame fails on
+    the backend: each control renders once at its latest value (not each message), the
+    radius and the failing ka are reported once each and dropped, the newest light renders,
+    and the server does not loop on the failure."""
+    import threading
+    import time
+
+    from websockets.sync.client import connect
+
+    renders, lock = [], threading.Lock()
+    real_render = LiveSession.render
+
+    def render(self, settings, *args, **kwargs):
+        with lock:
+            renders.append(settings)
+            first = len(renders) == 1
+        if first:
+            time.sleep(1.0)  # every change below arrives while the first frame renders
+        if settings.phong.ka == 0.3 and float(settings.ssao.radius) < 1e6:
+            raise RuntimeError("device lost")  # a backend failure, not a refused value
+        return real_render(self, settings, *args, **kwargs)
+
+    monkeypatch.setattr(LiveSession, "render", render)
+    with background(_config(tmp_path)) as url, connect(url.replace("http", "ws") + "ws") as ws:
+        assert json.loads(ws.recv(timeout=30))["type"] == "init"
+        ws.send(json.dumps({"type": "set", "id": 1, "params": {"radius": 1e20}}))
+        ws.send(json.dumps({"type": "set", "id": 2, "params": {"ka": 0.3}}))
+        for k in range(3, 43):
+            ws.send(json.dumps({"type": "set", "id": k,
+                                "params": {"light": [0.01 * k, -0.3, -0.9]}}))
+        messages = []
+        while not messages or not isinstance(messages[-1], bytes) or \
+                _header(messages[-1])["id"] != 42:
+            messages.append(ws.recv(timeout=60))
+        time.sleep(0.5)  # a looping server would go on rendering
+    errors = [json.loads(m) for m in messages if isinstance(m, str)]
+    assert [e["id"] for e in errors] == [1, 2]
+    assert "lower height_scale or radius" in errors[0]["message"]
+    assert errors[1]["message"] == "RuntimeError: device lost"
+    assert errors[1]["settings"]["ka"] != 0.3 and errors[1]["settings"]["radius"] != 1e20
+    # the first frame, the merged one, then radius, ka and light alone
+    assert len(renders) == 5
+    light = Settings().apply({"light": [0.42, -0.3, -0.9]}).phong.light_dir
+    assert renders[-1].phong.light_dir == pytest.approx(light)
 
 
 def test_frames_leave_in_render_order_when_encoders_finish_out_of_order(tmp_path, monkeypatch):

@@ -267,10 +267,20 @@ def _render_defaults() -> dict[str, object]:
 def _given(args: argparse.Namespace, dests: Sequence[str]) -> list[str]:
     """The flags among ``dests`` whose value differs from its built-in default (given by a
     flag or by a config file; an empty list is a None default)."""
+    from .config import read_config
+
     defaults = _render_defaults()
-    return ["--" + dest.replace("_", "-") for dest in dests
-            if getattr(args, dest) not in (defaults[dest],
-                                           [] if defaults[dest] is None else defaults[dest])]
+    config = read_config(args.config) if getattr(args, "config", None) else {}
+    given = []
+    for dest in dests:
+        value = getattr(args, dest)
+        if value in (defaults[dest], [] if defaults[dest] is None else defaults[dest]):
+            continue
+        key = dest.replace("_", "-")
+        from_file = key in config and (list(value) if isinstance(value, tuple) else value) \
+            == config[key]
+        given.append(f"--{key}" + (f" (set in {args.config})" if from_file else ""))
+    return given
 
 
 #: The map and batch options: a model render writes its frame, or turntable, files only.
@@ -323,6 +333,9 @@ def _check_before_computing(args: argparse.Namespace) -> None:
     if args.deshade == "retinex" and (given := _given(args, ("sigma",))):
         raise FuraoError(f"{_do(given)} not apply with --deshade retinex: it is the blur "
                          "de-shading's σ (the Retinex illumination's is --illumination-sigma)")
+    if args.model is not None and args.specular == "kajiya-kay":
+        raise FuraoError("--specular kajiya-kay does not apply with --model: the strand "
+                         "highlight follows the fur direction, which needs the texture view")
     if args.specular == "kajiya-kay" and not args.ks > 0.0:
         raise FuraoError("--specular kajiya-kay draws the strand highlight at strength --ks, "
                          f"which is {args.ks:g}: give --ks > 0 (e.g. --ks 0.3)")
@@ -330,9 +343,13 @@ def _check_before_computing(args: argparse.Namespace) -> None:
         direction.parse_comb(stroke)
     if args.model is None and not _uses_direction(args) and \
             (given := _given(args, DIRECTION_OPTIONS)):
+        missing = ("--outputs asks for neither the direction map nor a composite or panel to "
+                   "draw the Kajiya–Kay highlight in (add direction or composite)"
+                   if args.specular == "kajiya-kay" else
+                   "this render makes neither (add --outputs …,direction or --specular "
+                   "kajiya-kay --ks 0.3)")
         raise FuraoError(f"{_do(given)} not apply here: the fur direction feeds the direction "
-                         "map and the --specular kajiya-kay highlight, and this render makes "
-                         "neither (add --outputs …,direction or --specular kajiya-kay --ks 0.3)")
+                         f"map and the --specular kajiya-kay highlight, and {missing}")
     if args.make_tileable and args.edge == "clamp":
         raise FuraoError("--make-tileable makes the texture wrap: drop --edge clamp")
     if args.cluster is None:  # this machine writes the maps
@@ -350,6 +367,8 @@ _OPTION_OF_FIELD = {"PhongComposite.light_dir": "light", "HeightMap.blur_sigma":
                     "DirectionOptions.sigma": "direction_sigma",
                     "DirectionOptions.derivative_sigma": "direction_derivative_sigma",
                     "DirectionOptions.rotation": "rotate"}
+#: Errors about one option that name no field, by how they start.
+_OPTION_OF_MESSAGE = {"the flow map": "flow_map", "cavity scale = ": "cavity_scale"}
 
 
 def _named_by_config(args: argparse.Namespace, exc: Exception) -> Exception:
@@ -358,9 +377,13 @@ def _named_by_config(args: argparse.Namespace, exc: Exception) -> Exception:
     from .config import read_config
 
     found = re.match(r"(\w+)\.(\w+) = ", str(exc))
-    if not found or getattr(args, "config", None) is None:
+    dest = next((d for prefix, d in _OPTION_OF_MESSAGE.items() if str(exc).startswith(prefix)),
+                None)
+    if (not found and dest is None) or getattr(args, "config", None) is None:
         return exc
-    dest = _OPTION_OF_FIELD.get(f"{found.group(1)}.{found.group(2)}", found.group(2))
+    if dest is None:
+        assert found is not None
+        dest = _OPTION_OF_FIELD.get(f"{found.group(1)}.{found.group(2)}", found.group(2))
     key = dest.replace("_", "-")
     given = read_config(args.config)
     value = getattr(args, dest, None)

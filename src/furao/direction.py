@@ -113,8 +113,8 @@ class DirectionOptions:
     rotation: float = 0.0
     """Global rotation, degrees, counter-clockwise on screen."""
     flow_map: np.ndarray | str | os.PathLike[str] | None = None
-    """A user flow map: an (H, W, 3|4) image (uint8, uint16 or float in [0, 1]) or a path;
-    alpha, where present, scales its weight."""
+    """A user flow map: an (H, W, 2..4) image (uint8, uint16 or float in [0, 1]; R, G the
+    direction, a 4th channel alpha, which scales its weight) or a path."""
     flow_weight: float = 1.0
     """Blend weight of the flow map where it gives a direction, 0 .. 1 (1 replaces)."""
     combs: tuple[Comb, ...] = ()
@@ -262,6 +262,10 @@ def estimate(image: object, options: DirectionOptions | None = None, *,
     return be.impl.to_numpy(field_on(be, lstar, options, edge))
 
 
+#: Doubled-angle differences this close to −π count as a 90° tie (radians).
+TIE_TOLERANCE = 1e-9
+
+
 def _axial(theta: np.ndarray) -> np.ndarray:
     """Angles reduced to [0, π) (``np.mod`` of a tiny negative angle rounds to π itself)."""
     theta = np.mod(theta, math.pi)
@@ -274,7 +278,9 @@ def _blend(field: np.ndarray, theta: np.ndarray, weight: np.ndarray) -> np.ndarr
     they are exactly 90° apart: a blend passes through the directions in between, so combing
     across the fur bends it instead of snapping at half weight."""
     doubled = np.mod(2.0 * (theta - field[..., 0]) + math.pi, 2.0 * math.pi) - math.pi
-    doubled = np.where(doubled <= -math.pi, math.pi, doubled)  # a tie turns counter-clockwise
+    # a tie turns counter-clockwise: directions 90° apart written in degrees differ by π only
+    # to rounding, either way
+    doubled = np.where(doubled <= -math.pi + TIE_TOLERANCE, math.pi, doubled)
     out = field.copy()
     out[..., 0] = np.where(weight > 0.0, _axial(field[..., 0] + 0.5 * weight * doubled),
                            field[..., 0])
@@ -312,11 +318,10 @@ def check_flow_map(flow: object) -> np.ndarray:
             raise FuraoError(f"{name} has {int(out.sum())} value(s) outside [0, 1]; the first "
                              f"is at index {first_bad_index(out)}: give floats in [0, 1], or "
                              "uint8 / uint16")
-    a = as_image(a, name=name)
-    if a.shape[2] < 2:
-        raise FuraoError(f"{name} must be H×W×C with C >= 2 (R, G; a 4th channel is alpha), "
-                         f"got {a.shape}")
-    return a
+    if a.ndim != 3 or not 2 <= a.shape[2] <= 4:
+        raise FuraoError(f"{name} must be H×W×C with C = 2 (R, G), 3 (R, G, B) or 4 (alpha "
+                         f"last), got shape {a.shape}")
+    return as_image(a, name=name)
 
 
 def field_to_flow(field: np.ndarray) -> np.ndarray:

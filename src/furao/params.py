@@ -10,7 +10,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass, field, fields
-from typing import Literal, overload
+from typing import Any, Literal
 
 import numpy as np
 
@@ -246,11 +246,6 @@ class LengthField:
     def __set_name__(self, owner: type, name: str) -> None:
         self._owner, self._name, self._slot = owner.__name__, name, "_" + name
 
-    @overload
-    def __get__(self, obj: None, objtype: type | None = None) -> float | Length: ...
-    @overload
-    def __get__(self, obj: object, objtype: type | None = None) -> float | Length: ...
-
     def __get__(self, obj: object | None, objtype: type | None = None) -> float | Length:
         if obj is None:  # the class attribute: the dataclass's default
             return self._default
@@ -332,6 +327,15 @@ class SSAOParams:
         """Whether the box-denoise pass runs (``blur >= 2``)."""
         return self.blur >= 2
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Unpickling: the lengths through their fields (a pickle from before they were
+        :class:`LengthField` s holds them under their own names)."""
+        state = dict(state)
+        for name in ("radius", "height_scale"):
+            if name in state:
+                state["_" + name] = state.pop(name)
+        self.__dict__.update(state)
+
     @property
     def is_relative(self) -> bool:
         """Whether ``radius`` or ``height_scale`` is relative to the texture's size."""
@@ -377,8 +381,8 @@ class SSAOParams:
         if isinstance(self.radius, Length):  # bias and intensity follow the radius
             k = min(int(width), int(height)) / REFERENCE_SIDE
             changes.update(bias=self.bias * k, intensity=self.intensity * k)
-        # every field is already valid (a resolved length is at most 10x the texture side):
-        # copy without validating again, which keeps values a caller set on purpose
+        # bias and intensity are valid already and are set without validating again (which
+        # keeps values a caller set on purpose); the lengths are checked as they are set
         out = copy.copy(self)
         for name, value in changes.items():
             _set(out, name, float(value))

@@ -24,6 +24,7 @@ from ..panel import panel
 from ..params import PhongComposite, SSAOParams
 from ..pipeline import TEXTURE_STAGES, RenderResult, as_display
 from ..validation import FuraoError
+from .geometry import Mesh
 from .mesh import FALLBACKS, model
 from .view import Scene, iter_turntable, render_scene
 
@@ -104,6 +105,14 @@ def _timings(result: RenderResult) -> str:
     return ", ".join(f"{k} {v * 1e3:.2f}" for k, v in result.timings.items())
 
 
+def refuse_uv_projection_with_uvs(projection: str, mesh: Mesh) -> None:
+    """--uv-projection other than the default on a mesh with its own UVs: an error (it
+    would do nothing)."""
+    if projection != FALLBACKS[0] and mesh.uv_mode == "vertex":
+        raise FuraoError(f"--uv-projection {projection} does not apply: {mesh.name} has its "
+                         "own UVs (the projection is for a mesh file without them)")
+
+
 def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
                  phong: PhongComposite) -> int:
     """Render ``hm`` on ``args.model`` as the ``render`` command's options say."""
@@ -112,9 +121,7 @@ def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
         raise FuraoError(f"--turntable {frames} is out of range: must be 0 .. {MAX_FRAMES}")
     width, height = _frame_size(args.size)
     mesh = model(args.model, uv_fallback=args.uv_projection)
-    if args.uv_projection != FALLBACKS[0] and mesh.uv_mode == "vertex":
-        raise FuraoError(f"--uv-projection {args.uv_projection} does not apply: {mesh.name} "
-                         "has its own UVs (the projection is for a mesh file without them)")
+    refuse_uv_projection_with_uvs(args.uv_projection, mesh)
     scene = Scene.of(mesh, width=width, height=height, light_view=args.light)
     be = backends.get(args.backend, args.precision)
     out = Path(args.outdir)

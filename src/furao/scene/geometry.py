@@ -63,12 +63,12 @@ class Mesh:
                              f"numeric arrays ({' '.join(str(exc).split())[:80]})") from None
         if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] < 3:
             raise FuraoError(f"mesh {self.name!r}: vertices must be V×3 (V >= 3), got {v.shape}")
-        if raw_faces.dtype.kind not in "iu":  # 0.5 or "7" would be truncated or parsed
-            raise FuraoError(f"mesh {self.name!r}: faces must be integer vertex indices, got "
-                             f"dtype {raw_faces.dtype}")
         if raw_faces.ndim != 2 or raw_faces.shape[1] != 3 or raw_faces.shape[0] < 1:
             raise FuraoError(f"mesh {self.name!r}: faces must be F×3 (F >= 1), got "
                              f"{raw_faces.shape}")
+        if raw_faces.dtype.kind not in "iu":  # 0.5 or "7" would be truncated or parsed
+            raise FuraoError(f"mesh {self.name!r}: faces must be integer vertex indices, got "
+                             f"dtype {raw_faces.dtype}")
         if raw_faces.min() < 0 or raw_faces.max() >= v.shape[0]:  # before int32 could wrap
             raise FuraoError(f"mesh {self.name!r}: a face index is outside 0..{v.shape[0] - 1}")
         f = np.ascontiguousarray(raw_faces, dtype=np.int32)
@@ -273,6 +273,9 @@ def smooth_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 CREASE_ANGLE = 60.0
 #: Corner pairs compared at once by :func:`crease_normals` (bounds its memory).
 _PAIR_CHUNK = 1 << 22
+#: Corners at one position above which :func:`crease_normals` compares each with the
+#: position's sum instead of with every other corner.
+_FAN = 64
 
 
 def _position_groups(v: np.ndarray) -> np.ndarray:
@@ -314,16 +317,25 @@ def crease_normals(vertices: np.ndarray, faces: np.ndarray, crease_angle: float 
     sizes = np.diff(np.r_[starts, sorted_group.size])
     size_of = np.repeat(sizes, sizes)  # per sorted corner, its group's corner count
     start_of = np.repeat(starts, sizes)
+    # the position's sum of every face there: the normal of a wide fan's corners (below), and
+    # the fallback of a corner whose own face has no area
+    group_sum = np.zeros((int(sorted_group.max()) + 1, 3))
+    for c in range(3):
+        group_sum[:, c] = np.bincount(corner_group, weights=weighted[corner_face, c],
+                                      minlength=group_sum.shape[0])
     acc = np.zeros((order.size, 3))
-    # every pair (i, j) of corners at one position, in chunks of about _PAIR_CHUNK pairs
-    pairs_through = np.cumsum(size_of)
+    # every pair (i, j) of corners at one position with at most _FAN corners, in chunks of
+    # about _PAIR_CHUNK pairs
+    narrow = np.flatnonzero(size_of <= _FAN)
+    pairs_through = np.cumsum(size_of[narrow])
     first = 0
-    while first < order.size:
+    while first < narrow.size:
         done = int(pairs_through[first - 1]) if first else 0
         last = max(first + 1, int(np.searchsorted(pairs_through, done + _PAIR_CHUNK, "right")))
-        rows = np.repeat(np.arange(first, last), size_of[first:last])
-        offsets = np.arange(rows.size) - np.repeat(np.cumsum(size_of[first:last])
-                                                   - size_of[first:last], size_of[first:last])
+        block = narrow[first:last]
+        rows = np.repeat(block, size_of[block])
+        offsets = np.arange(rows.size) - np.repeat(np.cumsum(size_of[block]) - size_of[block],
+                                                   size_of[block])
         cols = start_of[rows] + offsets
         fi, fj = corner_face[order[rows]], corner_face[order[cols]]
         near = np.einsum("ij,ij->i", unit[fi], unit[fj]) >= cos_crease
@@ -331,11 +343,24 @@ def crease_normals(vertices: np.ndarray, faces: np.ndarray, crease_angle: float 
             acc[:, c] += np.bincount(rows[near], weights=weighted[fj[near], c],
                                      minlength=order.size)
         first = last
+    # a wide fan (a cone's apex, a fine sphere's pole): pairs would cost its corners², so a
+    # corner takes the position's sum where its face is within the crease angle of it, else
+    # its own face's normal (exact for a flat fan such as a disc's centre)
+    wide = np.flatnonzero(size_of > _FAN)
+    if wide.size:
+        total = group_sum[sorted_group[wide]]
+        total_unit = total / np.maximum(np.linalg.norm(total, axis=1, keepdims=True), 1e-300)
+        own = corner_face[order[wide]]
+        along = np.einsum("ij,ij->i", total_unit, unit[own]) >= cos_crease
+        acc[wide] = np.where(along[:, None], total, weighted[own])
     corner_normal = np.empty_like(acc)
     corner_normal[order] = acc
+    fallback = group_sum[corner_group]  # a face of no area: its position's normal, else +z
+    fallback = np.where(np.linalg.norm(fallback, axis=1, keepdims=True) > 1e-300, fallback,
+                        np.array([0.0, 0.0, 1.0]))
     norm = np.linalg.norm(corner_normal, axis=1, keepdims=True)
-    corner_normal = np.where(norm > 1e-300, corner_normal / np.maximum(norm, 1e-300),
-                             unit[corner_face])
+    corner_normal = np.where(norm > 1e-300, corner_normal, fallback)
+    corner_normal /= np.linalg.norm(corner_normal, axis=1, keepdims=True)
     # one output vertex per (input vertex, normal); corners of one smooth region share it
     keys = np.concatenate([f.reshape(-1, 1).astype(np.float64),
                            np.round(corner_normal * 1e9)], axis=1)

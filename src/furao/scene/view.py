@@ -303,8 +303,8 @@ def render_turntable(hm: HeightMap, scene: Scene, frames: int,
     (the HeightMap keeps them), which each frame's plan and timings show. ``progress(k, n)``
     is called after frame k (1-based). :func:`iter_turntable` gives the frames one at a time
     (a long turntable need not hold them all)."""
-    return list(iter_turntable(hm, scene, frames, ssao, phong, outputs, backend, precision,
-                               caster, progress))
+    return list(_turntable("render_turntable", hm, scene, frames, ssao, phong, outputs,
+                           backend, precision, caster, progress))
 
 
 def iter_turntable(hm: HeightMap, scene: Scene, frames: int,
@@ -316,10 +316,18 @@ def iter_turntable(hm: HeightMap, scene: Scene, frames: int,
                    ) -> Iterator[RenderResult]:
     """:func:`render_turntable`'s frames as they are rendered; the arguments are checked
     before the first."""
-    _check_type("render_turntable", "hm", hm, HeightMap)
-    _check_type("render_turntable", "scene", scene, Scene)
+    return _turntable("iter_turntable", hm, scene, frames, ssao, phong, outputs, backend,
+                      precision, caster, progress)
+
+
+def _turntable(owner: str, hm: HeightMap, scene: Scene, frames: int, ssao: SSAOParams | None,
+               phong: PhongComposite | None, outputs: Iterable[str] | str,
+               backend: str | Backend | None, precision: str, caster: str | None,
+               progress: Callable[[int, int], None] | None) -> Iterator[RenderResult]:
+    _check_type(owner, "hm", hm, HeightMap)
+    _check_type(owner, "scene", scene, Scene)
     if progress is not None and not callable(progress):
-        raise FuraoError(f"render_turntable: progress must be a callable (k, n), got "
+        raise FuraoError(f"{owner}: progress must be a callable (k, n), got "
                          f"{type(progress).__name__}")
     be = backend if isinstance(backend, Backend) else get_backend(backend, precision)
     spins = scene.turntable(frames)

@@ -98,9 +98,11 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
     mesh = None
     frame = DEFAULT_FRAME
     if args.model is not None:
+        from ..scene.command import refuse_uv_projection_with_uvs
         from ..scene.mesh import model
 
         mesh = model(args.model, uv_fallback=args.uv_projection)
+        refuse_uv_projection_with_uvs(args.uv_projection, mesh)
         frame = size if isinstance(size, tuple) else DEFAULT_FRAME
     be = backends.get(args.backend, args.precision)
     ssao = SSAOParams(method=args.method, samples=args.samples, seed=args.seed,

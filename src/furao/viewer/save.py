@@ -84,7 +84,9 @@ def render_command(source: Source, settings: Settings, outdir: Path) -> list[str
         "edge": s.edge, "method": a.method, "slices": a.slices, "steps": a.steps,
         "samples": a.samples, "radius": a.radius, "height-scale": a.height_scale,
         "bias": a.bias, "intensity": a.intensity, "power": a.power, "blur": a.blur,
-        "ka": p.ka, "kd": p.kd, "ks": p.ks, "shininess": p.shininess, "specular": p.specular,
+        "ka": p.ka, "kd": p.kd, "ks": p.ks, "shininess": p.shininess,
+        # at ks = 0 no highlight is drawn, whichever model (the CLI refuses Kajiya–Kay there)
+        "specular": p.specular if p.ks > 0.0 else None,
         "light": ",".join(map(str, p.light_dir)), "outdir": outdir}
     args = ["furao", "render"] + ([source.image] if source.image else [])
     # --name=value: a value that starts with a minus (the default light) stays a value

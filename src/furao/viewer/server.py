@@ -11,14 +11,16 @@ of a 4-byte big-endian header length, the JSON header (id, stages, timings) and 
 
 Latest wins. Changes are checked as they arrive and only the newest waits for the renderer;
 a change that arrives while a frame is rendering replaces the waiting one (which is never
-rendered: it is counted as dropped). A frame that merged several changes and that the render
-refuses is not the end of them: they render again one per frame, so only the refused one
-is dropped (and reported, with its id). Rendering runs on one worker thread (the device is used
-by one thread); the display conversion and JPEG of a frame run on encoder threads while the
-next frame renders. When every encoder is busy the renderer waits (changes keep replacing
-the waiting one). Frames leave in the order they were rendered: one whose JPEG is ready
-before an older frame's waits for it, so encoders working side by side never drop each
-other's frames (each rendered frame is a newer state than the one before it).
+rendered: it is counted as dropped). A frame that merged changes to several controls and
+that the render refuses is not the end of them: the controls render again one per frame,
+each at its latest value, so only the refused one is dropped (and reported, with the id of
+the change that set it); a backend failure while one control is tried drops that control.
+Rendering runs on one worker thread (the device is used by one thread); the display
+conversion and JPEG of a frame run on encoder threads while the next frame renders. When
+every encoder is busy the renderer waits (changes keep replacing the waiting one). Frames
+leave in the order they were rendered: one whose JPEG is ready before an older frame's
+waits for it, so encoders working side by side never drop each other's frames (each
+rendered frame is a newer state than the one before it).
 """
 
 from __future__ import annotations
@@ -116,8 +118,9 @@ class Connection:
         self.changes: list[tuple[int, Any]] = []
         """The changes applied since that frame: (id, params)."""
         self.one_at_a_time = -1
-        """Changes with ids up to this render one per frame: those merged into a refused
-        frame, so that the refused one is found and only it is dropped."""
+        """The changes with ids up to this were merged into a refused frame: their controls
+        render one per frame (each at its latest value), so that the refused one is found
+        and only it is dropped."""
         self.render_wake = asyncio.Event()
         self.render_wake.set()
         self.encoders = asyncio.Semaphore(ENCODERS)
@@ -177,18 +180,45 @@ class Connection:
         self.wanted = True
         self.render_wake.set()
 
-    def next_frame(self) -> tuple[int, Settings, int]:
-        """The frame to render now: (id, settings, changes it takes in). The newest settings,
-        all changes merged, except while changes from a refused frame render one by one."""
-        while self.changes and self.changes[0][0] <= self.one_at_a_time:
-            ident, params = self.changes[0]
-            try:
-                return ident, self.rendered.apply(params), 1
-            except (ValueError, TypeError, FuraoError):  # no longer applies: drop it
-                self.changes.pop(0)
+    def _isolated(self) -> dict[str, tuple[int, Any]]:
+        """The controls of the changes merged into a refused frame, each at its latest value:
+        {control: (id of the change that set it, value)}."""
+        latest: dict[str, tuple[int, Any]] = {}
+        for ident, params in self.changes:
+            if ident <= self.one_at_a_time:
+                latest.update((key, (ident, value)) for key, value in params.items())
+        return latest
+
+    def next_frame(self) -> tuple[int, Settings, str | None]:
+        """The frame to render now: (id, settings, the one control it tries, or None). The
+        newest settings, all changes merged; after a merged frame was refused, its controls
+        one per frame, oldest first (a drag of many messages is one control)."""
+        while isolated := self._isolated():
+            key = min(isolated, key=lambda k: isolated[k][0])
+            ident, value = isolated[key]
+            try:  # each value was checked on arrival, and no control's check reads another's
+                return ident, self.rendered.apply({key: value}), key
+            except (ValueError, TypeError, FuraoError):
+                log.warning("change %s: %s no longer applies; dropped", ident, key)
+                self._settle(key)
         if not self.changes:
-            return self.rendered_id, self.settings, 0
-        return self.changes[-1][0], self.settings, len(self.changes)
+            return self.rendered_id, self.settings, None
+        return self.changes[-1][0], self.settings, None
+
+    def _settle(self, key: str) -> None:
+        """The isolated control ``key`` rendered or was dropped: no change holds it now."""
+        kept = []
+        for ident, params in self.changes:
+            if ident <= self.one_at_a_time:
+                params = {k: v for k, v in params.items() if k != key}
+                if not params:
+                    continue
+            kept.append((ident, params))
+        self.changes = kept
+
+    def _merged_controls(self, ident: int) -> int:
+        """How many controls the changes up to ``ident`` set."""
+        return len({k for i, params in self.changes if i <= ident for k in params})
 
     async def render(self) -> None:
         pool = self.config.pools["render"]
@@ -197,30 +227,32 @@ class Connection:
             self.render_wake.clear()
             if not self.wanted:
                 continue
-            ident, settings, merged = self.next_frame()
-            self.wanted = bool(self.changes) and self.changes[0][0] <= self.one_at_a_time \
-                and len(self.changes) > 1  # more to render one at a time
+            ident, settings, trying = self.next_frame()
+            self.wanted = False  # a change that arrives meanwhile sets it again
             try:
                 frame = await self.loop.run_in_executor(pool, self.session.render, settings)
-            except (ValueError, FuraoError, MemoryError) as exc:  # a value the render refused
-                if merged > 1:  # which change was refused: render them one at a time
-                    self.one_at_a_time, self.wanted = ident, True
-                    self.render_wake.set()
-                    continue
-                self.refused(ident)
-                await self.send_json({"type": "error", "id": ident, "message": str(exc),
-                                      "settings": self.settings.values()})
-                self.render_wake.set()
-                continue
-            except Exception as exc:  # a backend failure: report it, keep serving
-                log.exception("frame %s failed", ident)
-                await self.send_json({"type": "error", "id": ident,
-                                      "message": f"{type(exc).__name__}: {exc}"})
+            except Exception as exc:  # noqa: BLE001 - refused values and backend failures
+                refused = isinstance(exc, (ValueError, FuraoError, MemoryError))
+                if trying is None and refused and self._merged_controls(ident) > 1:
+                    self.one_at_a_time = ident  # which control was refused: one by one
+                else:
+                    if not refused:
+                        log.exception("frame %s failed", ident)
+                    message = str(exc) if refused else f"{type(exc).__name__}: {exc}"
+                    if trying is not None or refused:  # drop it: it stays refused
+                        self.refused(ident, trying)
+                    await self.send_json({"type": "error", "id": ident, "message": message,
+                                          "settings": self.settings.values()})
+                self.wanted = self.wanted or bool(self._isolated())
                 if self.wanted:
                     self.render_wake.set()
                 continue
             self.rendered, self.rendered_id = settings, ident
-            self.changes = [c for c in self.changes if c[0] > ident]
+            if trying is not None:
+                self._settle(trying)
+            else:
+                self.changes = [c for c in self.changes if c[0] > ident]
+            self.wanted = self.wanted or bool(self._isolated())
             if self.wanted:
                 self.render_wake.set()
             await self.encoders.acquire()  # all busy: changes wait (newest wins) meanwhile
@@ -230,13 +262,17 @@ class Connection:
             self.deliveries.add(task)
             task.add_done_callback(self.deliveries.discard)
 
-    def refused(self, ident: int) -> None:
-        """Change ``ident``, rendered alone, was refused (a value that only the render
-        refuses, e.g. a relief beyond float32): go back to the settings of the last frame
-        that rendered, with the changes made after ``ident`` applied again (those that
-        still apply), so that one refused value does not stay in every later frame; the
-        error message carries the settings, and the page shows them."""
-        self.changes = [c for c in self.changes if c[0] > ident]
+    def refused(self, ident: int, key: str | None = None) -> None:
+        """Frame ``ident`` was refused (a value that only the render refuses, e.g. a relief
+        beyond float32), or failed while it tried one control ``key``: drop the changes up to
+        ``ident`` (or that control only), go back to the settings of the last frame that
+        rendered with the other changes applied again (those that still apply), so that one
+        refused value does not stay in every later frame; the error message carries the
+        settings, and the page shows them."""
+        if key is None:
+            self.changes = [c for c in self.changes if c[0] > ident]
+        else:
+            self._settle(key)
         settings = self.rendered
         kept = []
         for change in self.changes:
@@ -244,7 +280,6 @@ class Connection:
                 settings = settings.apply(change[1])
                 kept.append(change)
         self.changes, self.settings = kept, settings
-        self.wanted = self.wanted or bool(kept)
 
     async def deliver(self, ident: int, frame: Frame, before: asyncio.Future[None] | None,
                       sent: asyncio.Future[None]) -> None:

@@ -34,7 +34,7 @@ TILED_THREADS = 512
 def tiled_apron(camera: Camera, params: SSAOParams) -> int | None:
     """The apron of the tiled horizon kernel (⌈R/px⌉ + 2 rounded up to a compiled apron), or
     None where the reach is past the largest."""
-    need = math.ceil(params.radius / camera.pixel_size) + 2
+    need = math.ceil(float(params.radius) / camera.pixel_size) + 2
     return next((a for a in TILED_APRONS if a >= need), None)
 
 
