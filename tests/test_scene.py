@@ -528,6 +528,9 @@ def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
      "--outputs asks for neither the direction map nor a composite or panel"),
     (["--model", "sphere", "--specular", "kajiya-kay"],
      "--specular kajiya-kay does not apply with --model"),
+    (["--crease-angle", "30"], "--crease-angle does not apply without --model"),
+    (["--model", "torus", "--crease-angle", "30"],
+     "--crease-angle does not apply to the built-in torus: its normals are exact"),
 ])
 def test_cli_refuses_options_that_would_do_nothing(tmp_path: Path,
                                                    capsys: pytest.CaptureFixture[str],
@@ -827,3 +830,20 @@ def test_crease_normals_of_a_wide_fan_and_of_a_face_of_no_area() -> None:
     _, faces, normals = crease_normals(v, np.array([[0, 1, 2], [1, 3, 4]]))
     np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0)
     np.testing.assert_allclose(normals[faces[1]], np.broadcast_to([0.0, 0.0, 1.0], (3, 3)))
+
+
+def test_cli_crease_angle_shapes_a_mesh_files_normals(tmp_path: Path) -> None:
+    """A cube from a file: hard at the default 60°, rounded at --crease-angle 180."""
+    cube = tmp_path / "cube.ply"
+    trimesh.creation.box(extents=(1.0, 1.0, 1.0)).export(cube)
+    pictures = {}
+    for angle in ("60", "180"):
+        out = tmp_path / angle
+        assert main(["render", "--model", str(cube), "--uv-projection", "box", "--crease-angle",
+                     angle, "--size", "48x48", "--backend", "numpy", "-o", str(out)]) == 0
+        pictures[angle] = iio.imread(out / "normals.png").astype(int)
+    # the front face seen head-on: one normal across it when hard, a spread when rounded
+    front = (slice(20, 28), slice(12, 36))
+    hard, round_ = pictures["60"][front], pictures["180"][front]
+    assert np.ptp(hard[..., :3], axis=(0, 1)).max() <= 2
+    assert np.ptp(round_[..., :3], axis=(0, 1)).max() > 20

@@ -84,7 +84,7 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     g = p.add_argument_group("3D scene")
     g.add_argument("--model", help="render on a model: sphere, torus, plane or a mesh file "
                    "(OBJ, PLY, STL, glTF/GLB; no UVs → spherical projection)")
-    add_uv_projection(g)
+    add_mesh_options(g)
     g.add_argument("--turntable", type=int, default=0, metavar="N",
                    help="with --model: N frames spinning the model once, plus an animated GIF "
                    "(and MP4 when imageio-ffmpeg is installed)")
@@ -232,22 +232,34 @@ def _reparse(command: argparse.ArgumentParser, parser: argparse.ArgumentParser,
     return args
 
 
-def add_uv_projection(group: argparse._ActionsContainer) -> None:
-    """--uv-projection (furao render and furao view)."""
+def add_mesh_options(group: argparse._ActionsContainer) -> None:
+    """--uv-projection and --crease-angle (furao render and furao view)."""
+    from .scene.geometry import CREASE_ANGLE
     from .scene.mesh import FALLBACKS
 
     group.add_argument("--uv-projection", choices=FALLBACKS, default=FALLBACKS[0],
                        help="with --model FILE: the projection a mesh without UVs gets (box "
                        "for flat meshes) [%(default)s]")
+    group.add_argument("--crease-angle", type=float, default=CREASE_ANGLE, metavar="DEG",
+                       help="with --model FILE: faces meeting at a sharper angle keep their "
+                       "own normals (180 smooths every edge, 0 shades faces flat) "
+                       "[%(default)s]")
 
 
-def refuse_uv_projection_without_model(projection: str, model: str | None) -> None:
-    """--uv-projection is a mesh file's: without --model, an error (it would do nothing)."""
+def refuse_mesh_options_without_model(args: argparse.Namespace) -> None:
+    """--uv-projection and --crease-angle are a mesh file's: without --model, an error (they
+    would do nothing)."""
+    from .scene.geometry import CREASE_ANGLE
     from .scene.mesh import FALLBACKS
 
-    if model is None and projection != FALLBACKS[0]:
+    if args.model is not None:
+        return
+    if args.uv_projection != FALLBACKS[0]:
         raise FuraoError("--uv-projection does not apply without --model: it is the "
                          "projection of a mesh file without UVs")
+    if args.crease_angle != CREASE_ANGLE:
+        raise FuraoError("--crease-angle does not apply without --model: it is how a mesh "
+                         "file's normals are made")
 
 
 def refuse_size_with_image(size: object, model: str | None, image: bool) -> None:
@@ -326,7 +338,7 @@ def _check_before_computing(args: argparse.Namespace) -> None:
     if args.model is not None and (given := _given(args, DIRECTION_OPTIONS)):
         raise FuraoError(f"{_do(given)} not apply with --model: the fur direction feeds the "
                          "direction map and Kajiya–Kay highlights, which need the texture view")
-    refuse_uv_projection_without_model(args.uv_projection, args.model)
+    refuse_mesh_options_without_model(args)
     if args.deshade != "retinex" and (given := _given(args, ("illumination_sigma",))):
         raise FuraoError(f"{_do(given)} not apply without --deshade retinex: it is the "
                          "Retinex illumination's σ")

@@ -24,7 +24,7 @@ from ..panel import panel
 from ..params import PhongComposite, SSAOParams
 from ..pipeline import TEXTURE_STAGES, RenderResult, as_display
 from ..validation import FuraoError
-from .geometry import Mesh
+from .geometry import BUILTIN, CREASE_ANGLE, Mesh
 from .mesh import FALLBACKS, model
 from .view import Scene, iter_turntable, render_scene
 
@@ -105,12 +105,18 @@ def _timings(result: RenderResult) -> str:
     return ", ".join(f"{k} {v * 1e3:.2f}" for k, v in result.timings.items())
 
 
-def refuse_uv_projection_with_uvs(projection: str, mesh: Mesh) -> None:
-    """--uv-projection other than the default on a mesh with its own UVs: an error (it
-    would do nothing)."""
-    if projection != FALLBACKS[0] and mesh.uv_mode == "vertex":
-        raise FuraoError(f"--uv-projection {projection} does not apply: {mesh.name} has its "
-                         "own UVs (the projection is for a mesh file without them)")
+def mesh_of(args: argparse.Namespace) -> Mesh:
+    """The mesh of --model, with --uv-projection and --crease-angle; either option where it
+    would do nothing (a mesh with its own UVs; a built-in shape, whose normals are exact) is
+    an error."""
+    if args.model in BUILTIN and args.crease_angle != CREASE_ANGLE:
+        raise FuraoError(f"--crease-angle does not apply to the built-in {args.model}: its "
+                         "normals are exact (the angle is for a mesh file's)")
+    mesh = model(args.model, uv_fallback=args.uv_projection, crease_angle=args.crease_angle)
+    if args.uv_projection != FALLBACKS[0] and mesh.uv_mode == "vertex":
+        raise FuraoError(f"--uv-projection {args.uv_projection} does not apply: {mesh.name} "
+                         "has its own UVs (the projection is for a mesh file without them)")
+    return mesh
 
 
 def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
@@ -120,8 +126,7 @@ def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
     if not 0 <= frames <= MAX_FRAMES:
         raise FuraoError(f"--turntable {frames} is out of range: must be 0 .. {MAX_FRAMES}")
     width, height = _frame_size(args.size)
-    mesh = model(args.model, uv_fallback=args.uv_projection)
-    refuse_uv_projection_with_uvs(args.uv_projection, mesh)
+    mesh = mesh_of(args)
     scene = Scene.of(mesh, width=width, height=height, light_view=args.light)
     be = backends.get(args.backend, args.precision)
     out = Path(args.outdir)

@@ -131,8 +131,10 @@ def _has_uv_area(uv: np.ndarray, faces: np.ndarray) -> bool:
     return bool(np.any(np.abs(cross) > 0.0))
 
 
-def model(spec: str, *, uv_fallback: str = "spherical") -> Mesh:
-    """A built-in shape by name ("sphere", "torus", "plane") or a mesh file path."""
+def model(spec: str, *, uv_fallback: str = "spherical",
+          crease_angle: float = CREASE_ANGLE) -> Mesh:
+    """A built-in shape by name ("sphere", "torus", "plane") or a mesh file path (read with
+    ``uv_fallback`` and ``crease_angle``, see :func:`load_mesh`)."""
     if spec in BUILTIN:
         return BUILTIN[spec]()
-    return load_mesh(spec, uv_fallback=uv_fallback)
+    return load_mesh(spec, uv_fallback=uv_fallback, crease_angle=crease_angle)

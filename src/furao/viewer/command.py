@@ -30,7 +30,7 @@ DEFAULT_FRAME = (960, 540)
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Install ``furao view``."""
-    from ..cli import add_uv_projection
+    from ..cli import add_mesh_options
 
     d = SSAOParams()
     p = sub.add_parser("view", help="interactive viewer in the browser",
@@ -39,7 +39,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("image", nargs="?", help="fur photo (PNG/JPEG, 8/16-bit, grey/RGB/RGBA)")
     p.add_argument("--model", help="show the fur on a model: sphere, torus, plane or a mesh "
                    "file (drag to orbit, scroll to zoom)")
-    add_uv_projection(p)
+    add_mesh_options(p)
     p.add_argument("--backend", help="backend name (see 'furao backends')")
     p.add_argument("--precision", choices=PRECISIONS, default="float32")
     p.add_argument("-o", "--outdir", default="furao-out",
@@ -82,13 +82,13 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
         from .server import ViewerConfig
     except ImportError as exc:
         raise FuraoError(f"furao view needs {exc.name}: pip install 'furao[viewer]'") from None
-    from ..cli import refuse_size_with_image, refuse_uv_projection_without_model
+    from ..cli import refuse_mesh_options_without_model, refuse_size_with_image
     from ..io import check_outdir
 
     outdir = check_outdir(args.outdir)  # Save writes there: refused now, not at the first save
     size = _size(args.size, args.model is not None)
     refuse_size_with_image(size, args.model, args.image is not None)
-    refuse_uv_projection_without_model(args.uv_projection, args.model)
+    refuse_mesh_options_without_model(args)
     if args.image is None:
         side = 512 if size is None or args.model is not None else size
         hm = HeightMap.from_sample(side, args.seed, blur_sigma=args.sigma,
@@ -98,11 +98,9 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
     mesh = None
     frame = DEFAULT_FRAME
     if args.model is not None:
-        from ..scene.command import refuse_uv_projection_with_uvs
-        from ..scene.mesh import model
+        from ..scene.command import mesh_of
 
-        mesh = model(args.model, uv_fallback=args.uv_projection)
-        refuse_uv_projection_with_uvs(args.uv_projection, mesh)
+        mesh = mesh_of(args)
         frame = size if isinstance(size, tuple) else DEFAULT_FRAME
     be = backends.get(args.backend, args.precision)
     ssao = SSAOParams(method=args.method, samples=args.samples, seed=args.seed,
@@ -115,7 +113,8 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
     image = None if args.image is None else str(Path(args.image).resolve())
     source = Source(image=image, seed=args.seed, size=args.size, model=args.model,
                     backend=be.name, precision=args.precision,
-                    uv_projection=args.uv_projection if mesh is not None else None)
+                    uv_projection=args.uv_projection if mesh is not None else None,
+                    crease_angle=args.crease_angle if mesh is not None else None)
     label = hm.source or "texture"
     if mesh is not None:
         label += f" on {mesh.name} ({mesh.triangle_count} triangles)"

@@ -41,6 +41,8 @@ class Source:
     precision: str
     uv_projection: str | None = None
     """--uv-projection for a mesh file without UVs (None: the default)."""
+    crease_angle: float | None = None
+    """--crease-angle of a mesh file's normals (None: the default)."""
 
 
 def _png(image: np.ndarray, bits: int = 8) -> Callable[[Path], None]:
@@ -79,6 +81,7 @@ def render_command(source: Source, settings: Settings, outdir: Path) -> list[str
     s, a, p = settings, settings.ssao, settings.phong
     options: dict[str, object] = {
         "model": source.model, "uv-projection": source.uv_projection,
+        "crease-angle": source.crease_angle,
         "size": source.size, "seed": source.seed,
         "backend": source.backend, "precision": source.precision, "sigma": s.sigma,
         "edge": s.edge, "method": a.method, "slices": a.slices, "steps": a.steps,
