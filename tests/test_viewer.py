@@ -366,36 +366,52 @@ def test_a_value_only_the_render_refuses_is_dropped_and_the_next_change_renders(
     assert saved["ka"] == 0.3 and saved["radius"] != 1e20  # what rendered, not what was refused
 
 
-def test_a_refused_change_merged_with_others_drops_only_itself(tmp_path, monkeypatch):
-    """Two changes that arrive while a frame renders merge into one frame; the render refuses
-    it (the radius). They render again one per frame: the radius's error names its id, and the
-    light and ka sent with it render."""
+def _slow_first_render(monkeypatch, fail=None) -> list:
+    """Patch LiveSession.render: record each frame's settings, sleep 1 s in the first (so
+    that the changes sent meanwhile merge), and raise what ``fail(settings)`` gives, if any."""
     import threading
     import time
-
-    from websockets.sync.client import connect
 
     renders, lock = [], threading.Lock()
     real_render = LiveSession.render
 
     def render(self, settings, *args, **kwargs):
         with lock:
-            renders.append((float(settings.ssao.radius), settings.phong.ka))
+            renders.append(settings)
             first = len(renders) == 1
         if first:
-            time.sleep(1.0)  # the changes below arrive while the first frame renders
+            time.sleep(1.0)
+        if fail is not None and (exc := fail(settings)) is not None:
+            raise exc
         return real_render(self, settings, *args, **kwargs)
 
     monkeypatch.setattr(LiveSession, "render", render)
+    return renders
+
+
+def _until_frame(ws, ident: int) -> list:
+    """Every message up to and including the frame ``ident``."""
+    messages = []
+    while not messages or not isinstance(messages[-1], bytes) or \
+            _header(messages[-1])["id"] != ident:
+        messages.append(ws.recv(timeout=60))
+    return messages
+
+
+def test_a_refused_change_merged_with_others_drops_only_itself(tmp_path, monkeypatch):
+    """Two changes that arrive while a frame renders merge into one frame; the render refuses
+    it (the radius). They render again one per frame: the radius's error names its id, and the
+    light and ka sent with it render."""
+    from websockets.sync.client import connect
+
+    frames = _slow_first_render(monkeypatch)  # the changes below arrive during the first
     with background(_config(tmp_path)) as url, connect(url.replace("http", "ws") + "ws") as ws:
         assert json.loads(ws.recv(timeout=30))["type"] == "init"
         ws.send(json.dumps({"type": "set", "id": 1, "params": {"ka": 0.3}}))
         ws.send(json.dumps({"type": "set", "id": 2, "params": {"radius": 1e20}}))
         ws.send(json.dumps({"type": "set", "id": 3, "params": {"light": [0.2, -0.3, -0.9]}}))
-        messages = []
-        while not messages or not isinstance(messages[-1], bytes) or \
-                _header(messages[-1])["id"] != 3:
-            messages.append(ws.recv(timeout=60))
+        messages = _until_frame(ws, 3)
+    renders = [(float(s.ssao.radius), s.phong.ka) for s in frames]
     errors = [json.loads(m) for m in messages if isinstance(m, str)]
     ids = [_header(m)["id"] for m in messages if isinstance(m, bytes)]
     assert [e["id"] for e in errors] == [2]
@@ -415,25 +431,14 @@ def test_a_refused_value_in_a_drag_costs_a_frame_per_control_not_per_message(tmp
     the backend: each control renders once at its latest value (not each message), the
     radius and the failing ka are reported once each and dropped, the newest light renders,
     and the server does not loop on the failure."""
-    import threading
     import time
 
     from websockets.sync.client import connect
 
-    renders, lock = [], threading.Lock()
-    real_render = LiveSession.render
-
-    def render(self, settings, *args, **kwargs):
-        with lock:
-            renders.append(settings)
-            first = len(renders) == 1
-        if first:
-            time.sleep(1.0)  # every change below arrives while the first frame renders
-        if settings.phong.ka == 0.3 and float(settings.ssao.radius) < 1e6:
-            raise RuntimeError("device lost")  # a backend failure, not a refused value
-        return real_render(self, settings, *args, **kwargs)
-
-    monkeypatch.setattr(LiveSession, "render", render)
+    # every change below arrives while the first frame renders; a normal radius with ka 0.3
+    # fails on the backend (not a refused value)
+    renders = _slow_first_render(monkeypatch, lambda s: RuntimeError("device lost") if (
+        s.phong.ka == 0.3 and float(s.ssao.radius) < 1e6) else None)
     with background(_config(tmp_path)) as url, connect(url.replace("http", "ws") + "ws") as ws:
         assert json.loads(ws.recv(timeout=30))["type"] == "init"
         ws.send(json.dumps({"type": "set", "id": 1, "params": {"radius": 1e20}}))
@@ -441,10 +446,7 @@ def test_a_refused_value_in_a_drag_costs_a_frame_per_control_not_per_message(tmp
         for k in range(3, 43):
             ws.send(json.dumps({"type": "set", "id": k,
                                 "params": {"light": [0.01 * k, -0.3, -0.9]}}))
-        messages = []
-        while not messages or not isinstance(messages[-1], bytes) or \
-                _header(messages[-1])["id"] != 42:
-            messages.append(ws.recv(timeout=60))
+        messages = _until_frame(ws, 42)
         time.sleep(0.5)  # a looping server would go on rendering
     errors = [json.loads(m) for m in messages if isinstance(m, str)]
     assert [e["id"] for e in errors] == [1, 2]

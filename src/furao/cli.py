@@ -279,20 +279,32 @@ def _render_defaults() -> dict[str, object]:
 def _given(args: argparse.Namespace, dests: Sequence[str]) -> list[str]:
     """The flags among ``dests`` whose value differs from its built-in default (given by a
     flag or by a config file; an empty list is a None default)."""
-    from .config import read_config
-
     defaults = _render_defaults()
-    config = read_config(args.config) if getattr(args, "config", None) else {}
     given = []
     for dest in dests:
-        value = getattr(args, dest)
-        if value in (defaults[dest], [] if defaults[dest] is None else defaults[dest]):
+        if getattr(args, dest) in (defaults[dest], [] if defaults[dest] is None else
+                                   defaults[dest]):
             continue
         key = dest.replace("_", "-")
-        from_file = key in config and (list(value) if isinstance(value, tuple) else value) \
-            == config[key]
-        given.append(f"--{key}" + (f" (set in {args.config})" if from_file else ""))
+        given.append(f"--{key}" + (f" (set in {args.config})" if _from_config(args, dest)
+                                   else ""))
     return given
+
+
+def _from_config(args: argparse.Namespace, dest: str) -> bool:
+    """Whether option ``dest``'s value is the one ``--config`` gave (not a flag's)."""
+    from .config import read_config
+
+    if getattr(args, "config", None) is None:
+        return False
+    key = dest.replace("_", "-")
+    given = read_config(args.config)
+    value = getattr(args, dest, None)
+    if isinstance(value, tuple):
+        value = list(value)
+    nan = isinstance(value, float) and math.isnan(value) and isinstance(given.get(key), float) \
+        and math.isnan(given[key])
+    return key in given and (value == given[key] or nan)
 
 
 #: The map and batch options: a model render writes its frame, or turntable, files only.
@@ -386,26 +398,14 @@ _OPTION_OF_MESSAGE = {"the flow map": "flow_map", "cavity scale = ": "cavity_sca
 def _named_by_config(args: argparse.Namespace, exc: Exception) -> Exception:
     """A refused value that came from ``--config``, named like the config's other errors
     ("FILE: bad value for key 'radius': …"); other errors as they are."""
-    from .config import read_config
-
     found = re.match(r"(\w+)\.(\w+) = ", str(exc))
     dest = next((d for prefix, d in _OPTION_OF_MESSAGE.items() if str(exc).startswith(prefix)),
                 None)
-    if (not found and dest is None) or getattr(args, "config", None) is None:
-        return exc
-    if dest is None:
-        assert found is not None
+    if dest is None and found is not None:
         dest = _OPTION_OF_FIELD.get(f"{found.group(1)}.{found.group(2)}", found.group(2))
-    key = dest.replace("_", "-")
-    given = read_config(args.config)
-    value = getattr(args, dest, None)
-    if isinstance(value, tuple):
-        value = list(value)
-    nan = isinstance(value, float) and math.isnan(value) and isinstance(given.get(key), float) \
-        and math.isnan(given[key])
-    if key not in given or (value != given[key] and not nan):
-        return exc  # not in the file, or a flag overrode it
-    return FuraoError(f"{args.config}: bad value for key {key!r}: {exc}")
+    if dest is None or not _from_config(args, dest):
+        return exc  # names no option, not in the file, or a flag overrode it
+    return FuraoError(f"{args.config}: bad value for key {dest.replace('_', '-')!r}: {exc}")
 
 
 def _render(args: argparse.Namespace) -> int:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..validation import FuraoError
-from .geometry import BUILTIN, CREASE_ANGLE, Mesh, crease_normals
+from .geometry import BUILTIN, CREASE_ANGLE, Mesh, _uv_areas, crease_normals
 
 FALLBACKS: tuple[str, ...] = ("spherical", "box")
 
@@ -117,18 +117,10 @@ def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical",
     source, tri, normals = crease_normals(vertices, tri, crease_angle)
     vertices = vertices[source]
     uv = None if uv is None else uv[source]
-    if uv is not None and _has_uv_area(uv, tri):
+    if uv is not None and _uv_areas(vertices[tri], uv[tri])[2].any():
         return Mesh(vertices, tri, normals, uv, "vertex", name=p.name)
     # no UVs, or UVs of no area (a placeholder texture coordinate set): the projection
     return Mesh(vertices, tri, normals, None, uv_fallback, name=p.name)  # type: ignore[arg-type]
-
-
-def _has_uv_area(uv: np.ndarray, faces: np.ndarray) -> bool:
-    """Whether some face's UV triangle has an area (an all-zero UV set has none)."""
-    t = uv[faces]
-    cross = (t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1]) - \
-        (t[:, 1, 1] - t[:, 0, 1]) * (t[:, 2, 0] - t[:, 0, 0])
-    return bool(np.any(np.abs(cross) > 0.0))
 
 
 def model(spec: str, *, uv_fallback: str = "spherical",
