@@ -847,3 +847,82 @@ def test_cli_crease_angle_shapes_a_mesh_files_normals(tmp_path: Path) -> None:
     hard, round_ = pictures["60"][front], pictures["180"][front]
     assert np.ptp(hard[..., :3], axis=(0, 1)).max() <= 2
     assert np.ptp(round_[..., :3], axis=(0, 1)).max() > 20
+
+
+def _ply_with_normals(path: Path, vertices: np.ndarray, faces: np.ndarray,
+                      normals: np.ndarray) -> Path:
+    """An ASCII PLY written here, not by trimesh: the normals are exactly the ones given."""
+    lines = ["ply", "format ascii 1.0", f"element vertex {len(vertices)}",
+             "property float x", "property float y", "property float z",
+             "property float nx", "property float ny", "property float nz",
+             f"element face {len(faces)}", "property list uchar int vertex_indices",
+             "end_header"]
+    lines += [" ".join(f"{x:.9g}" for x in (*v, *n)) for v, n in zip(vertices, normals)]
+    lines += ["3 " + " ".join(map(str, f)) for f in faces]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_a_mesh_files_own_normals_are_kept(tmp_path: Path) -> None:
+    """A cube whose file gives smooth corner normals (the diagonals) keeps them; asking for a
+    crease angle computes them instead (the faces' axes at 60°). A ball's exact normals are
+    kept to float32, where computed ones are off by the tessellation's error."""
+    box = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
+    corners = np.asarray(box.vertices) / np.sqrt(3.0)
+    cube = _ply_with_normals(tmp_path / "cube.ply", np.asarray(box.vertices),
+                             np.asarray(box.faces), corners)
+    mesh = load_mesh(cube, uv_fallback="box")
+    assert mesh.vertices.shape == (8, 3)  # not split
+    np.testing.assert_allclose(mesh.normals, corners, atol=1e-7)
+    hard = load_mesh(cube, uv_fallback="box", crease_angle=60.0)
+    face_axes = np.asarray(box.face_normals)
+    np.testing.assert_allclose(hard.normals[hard.faces],
+                               np.repeat(face_axes[:, None], 3, axis=1), atol=1e-12)
+    ball = trimesh.creation.icosphere(2)
+    radial = np.asarray(ball.vertices) / np.linalg.norm(ball.vertices, axis=1, keepdims=True)
+    path = _ply_with_normals(tmp_path / "ball.ply", np.asarray(ball.vertices),
+                             np.asarray(ball.faces), radial)
+    kept = load_mesh(path)
+    np.testing.assert_allclose(kept.normals, radial, atol=1e-7)
+    computed = load_mesh(path, crease_angle=60.0)
+    true = computed.vertices / np.linalg.norm(computed.vertices, axis=1, keepdims=True)
+    assert np.max(np.linalg.norm(computed.normals - true, axis=1)) > 1e-3
+    # an OBJ's vn (one per face corner: the file splits the corners itself)
+    obj = tmp_path / "cube.obj"
+    v = "".join(f"v {x:g} {y:g} {z:g}\n" for x, y, z in box.vertices)
+    vn = "".join(f"vn {x:.9g} {y:.9g} {z:.9g}\n" for x, y, z in corners)
+    f = "".join("f " + " ".join(f"{i + 1}//{i + 1}" for i in face) + "\n" for face in box.faces)
+    obj.write_text(v + vn + f)
+    np.testing.assert_allclose(load_mesh(obj, uv_fallback="box").normals, corners, atol=1e-7)
+
+
+def test_a_mesh_files_normals_follow_its_node_transform_or_are_computed(tmp_path: Path
+                                                                        ) -> None:
+    """glTF normals turn with the node's transform (by its inverse transpose, so a squashed
+    ball's normals stay perpendicular to its surface); a file whose normals cannot be used
+    whole (one of no length) gets computed ones; STL has none."""
+    ball = trimesh.creation.icosphere(2)
+    radial = np.asarray(ball.vertices) / np.linalg.norm(ball.vertices, axis=1, keepdims=True)
+    part = trimesh.Trimesh(ball.vertices, ball.faces, vertex_normals=radial, process=False)
+    squash = np.diag([2.0, 1.0, 0.5, 1.0])
+    squash[:3, :3] = trimesh.transformations.rotation_matrix(0.7, [0, 1, 1])[:3, :3] @ squash[:3, :3]
+    scene = trimesh.Scene()
+    scene.add_geometry(part, transform=squash)
+    glb = tmp_path / "squashed.glb"
+    scene.export(glb)
+    mesh = load_mesh(glb)
+    # the ellipsoid x·Q·x = 1, Q = A⁻ᵀA⁻¹: its normal at x is along Q·x
+    inv = np.linalg.inv(squash[:3, :3])
+    q = inv.T @ inv
+    expected = mesh.vertices @ q.T
+    expected /= np.linalg.norm(expected, axis=1, keepdims=True)
+    np.testing.assert_allclose(mesh.normals, expected, atol=1e-5)
+    # one normal of no length: all computed (no mix of the file's and computed ones)
+    broken = radial.copy()
+    broken[5] = 0.0
+    path = _ply_with_normals(tmp_path / "broken.ply", np.asarray(ball.vertices),
+                             np.asarray(ball.faces), broken)
+    np.testing.assert_allclose(load_mesh(path).normals, load_mesh(path, crease_angle=60.0).normals)
+    stl = tmp_path / "ball.stl"
+    ball.export(stl)
+    np.testing.assert_allclose(load_mesh(stl).normals, load_mesh(stl, crease_angle=60.0).normals)

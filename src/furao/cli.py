@@ -240,16 +240,16 @@ def add_mesh_options(group: argparse._ActionsContainer) -> None:
     group.add_argument("--uv-projection", choices=FALLBACKS, default=FALLBACKS[0],
                        help="with --model FILE: the projection a mesh without UVs gets (box "
                        "for flat meshes) [%(default)s]")
-    group.add_argument("--crease-angle", type=float, default=CREASE_ANGLE, metavar="DEG",
-                       help="with --model FILE: faces meeting at a sharper angle keep their "
-                       "own normals (180 smooths every edge, 0 shades faces flat) "
-                       "[%(default)s]")
+    group.add_argument("--crease-angle", type=float, default=None, metavar="DEG",
+                       help="with --model FILE: compute its normals, ignoring the file's own; "
+                       "faces meeting at a sharper angle keep their own normals (180 smooths "
+                       "every edge, 0 shades faces flat) [default: the file's normals, or "
+                       f"{CREASE_ANGLE:g} where it has none]")
 
 
 def refuse_mesh_options_without_model(args: argparse.Namespace) -> None:
     """--uv-projection and --crease-angle are a mesh file's: without --model, an error (they
     would do nothing)."""
-    from .scene.geometry import CREASE_ANGLE
     from .scene.mesh import FALLBACKS
 
     if args.model is not None:
@@ -257,7 +257,7 @@ def refuse_mesh_options_without_model(args: argparse.Namespace) -> None:
     if args.uv_projection != FALLBACKS[0]:
         raise FuraoError("--uv-projection does not apply without --model: it is the "
                          "projection of a mesh file without UVs")
-    if args.crease_angle != CREASE_ANGLE:
+    if args.crease_angle is not None:
         raise FuraoError("--crease-angle does not apply without --model: it is how a mesh "
                          "file's normals are made")
 

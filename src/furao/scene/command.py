@@ -24,7 +24,7 @@ from ..panel import panel
 from ..params import PhongComposite, SSAOParams
 from ..pipeline import TEXTURE_STAGES, RenderResult, as_display
 from ..validation import FuraoError
-from .geometry import BUILTIN, CREASE_ANGLE, Mesh
+from .geometry import BUILTIN, Mesh
 from .mesh import FALLBACKS, model
 from .view import Scene, iter_turntable, render_scene
 
@@ -109,7 +109,7 @@ def mesh_of(args: argparse.Namespace) -> Mesh:
     """The mesh of --model, with --uv-projection and --crease-angle; either option where it
     would do nothing (a mesh with its own UVs; a built-in shape, whose normals are exact) is
     an error."""
-    if args.model in BUILTIN and args.crease_angle != CREASE_ANGLE:
+    if args.model in BUILTIN and args.crease_angle is not None:
         raise FuraoError(f"--crease-angle does not apply to the built-in {args.model}: its "
                          "normals are exact (the angle is for a mesh file's)")
     mesh = model(args.model, uv_fallback=args.uv_projection, crease_angle=args.crease_angle)

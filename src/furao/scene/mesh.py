@@ -3,11 +3,13 @@
 A file's UVs are used when every part of it has them and some face's UVs have an area (an
 all-zero placeholder set has none); otherwise the whole mesh gets the UV projection
 ``uv_fallback`` ("spherical", the default, or "box"; see
-:mod:`furao.scene.geometry`). Vertex normals are recomputed by
-:func:`~furao.scene.geometry.crease_normals`: area-weighted and shared by the faces at one
-position that meet at less than ``crease_angle`` (so UV seams, where vertices are split, do
-not show, and hard edges, double-sided cards and faces wound against their neighbours keep
-their own normals).
+:mod:`furao.scene.geometry`). Vertex normals are the file's own where every part of it has
+them (OBJ ``vn``, PLY ``nx ny nz``, glTF ``NORMAL``: the smoothing the artist exported) and
+each is finite and of non-zero length; otherwise, or when ``crease_angle`` is given, they
+are computed by :func:`~furao.scene.geometry.crease_normals`: area-weighted and shared by
+the faces at one position that meet at less than the crease angle (so UV seams, where
+vertices are split, do not show, and hard edges, double-sided cards and faces wound against
+their neighbours keep their own normals).
 Scenes (glTF, multi-object OBJ) are flattened with their node transforms. Anything trimesh
 cannot read, or a file without triangles, raises a one-line :class:`~furao.FuraoError`.
 Vertices no triangle uses are dropped, and so are triangles of no area.
@@ -31,7 +33,21 @@ def _one_line(exc: BaseException) -> str:
     return text if len(text) <= 160 else text[:157] + "..."
 
 
-def _parts(loaded: object) -> list[object]:
+def _file_normals(part: object) -> np.ndarray | None:
+    """The vertex normals the file gave ``part``, or None where it gave none (STL, a PLY
+    without ``nx ny nz``, an OBJ without ``vn``). trimesh keeps normals it read in the mesh's
+    cache and computes them only when asked, so the cache tells which ones the file held."""
+    cache = getattr(part, "_cache", None)
+    if cache is None or "vertex_normals" not in cache:
+        return None
+    normals = np.asarray(cache["vertex_normals"], dtype=np.float64)
+    n = len(part.vertices)  # type: ignore[attr-defined]
+    return normals if normals.shape == (n, 3) else None
+
+
+def _parts(loaded: object) -> list[tuple[object, np.ndarray | None]]:
+    """The triangle meshes of what trimesh loaded, in world space, each with the normals its
+    file gave (turned by the node's transform) or None."""
     import trimesh
 
     if isinstance(loaded, trimesh.Scene):
@@ -40,11 +56,25 @@ def _parts(loaded: object) -> list[object]:
             transform, name = loaded.graph[node]
             geom = loaded.geometry[name]
             if isinstance(geom, trimesh.Trimesh):
+                normals = _file_normals(geom)  # read first: copying drops trimesh's cache
+                if normals is not None:  # normals turn by the inverse transpose
+                    normals = normals @ np.linalg.inv(np.asarray(transform)[:3, :3])
                 geom = geom.copy()
                 geom.apply_transform(transform)
-                parts.append(geom)
+                parts.append((geom, normals))
         return parts  # type: ignore[return-value]
-    return [loaded] if isinstance(loaded, trimesh.Trimesh) else []
+    if isinstance(loaded, trimesh.Trimesh):
+        return [(loaded, _file_normals(loaded))]
+    return []
+
+
+def _unit_or_none(normals: np.ndarray) -> np.ndarray | None:
+    """``normals`` as unit vectors, or None where one is not finite or of no length (a file
+    whose normals cannot be used whole gets computed ones)."""
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    if not (np.all(np.isfinite(length)) and np.all(length > 1e-12)):
+        return None
+    return normals / length
 
 
 def _uv_of(part: object) -> np.ndarray | None:
@@ -58,9 +88,11 @@ def _uv_of(part: object) -> np.ndarray | None:
 
 
 def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical",
-              crease_angle: float = CREASE_ANGLE) -> Mesh:
+              crease_angle: float | None = None) -> Mesh:
     """Read a mesh file with trimesh; see the module doc for UVs, normals and errors.
-    ``crease_angle``: degrees, 0 .. 180; faces meeting at a sharper angle keep their own
+    ``crease_angle``: None (the default) keeps the file's own vertex normals and computes
+    them at ``CREASE_ANGLE`` (60°) only where the file has none; degrees, 0 .. 180, compute
+    them at that angle, ignoring the file's: faces meeting at a sharper angle keep their own
     normals (180 smooths everything, 0 shades every face flat)."""
     if uv_fallback not in FALLBACKS:
         raise FuraoError(f"uv_fallback {uv_fallback!r} is not one of {', '.join(FALLBACKS)}")
@@ -85,17 +117,19 @@ def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical",
                          "file (truncated, or of another format than its name says?)") from None
     except Exception as exc:  # noqa: BLE001 - trimesh raises many types for bad files
         raise FuraoError(f"cannot read mesh {p}: {_one_line(exc)}") from None
-    parts = [m for m in parts if len(m.faces) and len(m.vertices) >= 3]  # type: ignore[attr-defined]
+    parts = [(m, n) for m, n in parts
+             if len(m.faces) and len(m.vertices) >= 3]  # type: ignore[attr-defined]
     if not parts:
         raise FuraoError(f"cannot read mesh {p}: it holds no triangles")
-    verts, faces, uvs = [], [], []
+    verts, faces, uvs, given = [], [], [], []
     offset = 0
-    for m in parts:
+    for m, n in parts:
         v = np.asarray(m.vertices, dtype=np.float64)  # type: ignore[attr-defined]
         f = np.asarray(m.faces, dtype=np.int64)  # type: ignore[attr-defined]
         verts.append(v)
         faces.append(f + offset)
         uvs.append(_uv_of(m))
+        given.append(n)
         offset += v.shape[0]
     vertices = np.concatenate(verts)
     tri = np.concatenate(faces)
@@ -114,9 +148,14 @@ def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical",
     tri = tri.reshape(-1, 3)
     vertices = vertices[used]
     uv = np.concatenate(uvs)[used] if all(u is not None for u in uvs) else None  # type: ignore[arg-type]
-    source, tri, normals = crease_normals(vertices, tri, crease_angle)
-    vertices = vertices[source]
-    uv = None if uv is None else uv[source]
+    normals = None
+    if crease_angle is None and all(n is not None for n in given):
+        normals = _unit_or_none(np.concatenate(given)[used])  # type: ignore[arg-type]
+    if normals is None:
+        angle = CREASE_ANGLE if crease_angle is None else crease_angle
+        source, tri, normals = crease_normals(vertices, tri, angle)
+        vertices = vertices[source]
+        uv = None if uv is None else uv[source]
     if uv is not None and _uv_areas(vertices[tri], uv[tri])[2].any():
         return Mesh(vertices, tri, normals, uv, "vertex", name=p.name)
     # no UVs, or UVs of no area (a placeholder texture coordinate set): the projection
@@ -124,7 +163,7 @@ def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical",
 
 
 def model(spec: str, *, uv_fallback: str = "spherical",
-          crease_angle: float = CREASE_ANGLE) -> Mesh:
+          crease_angle: float | None = None) -> Mesh:
     """A built-in shape by name ("sphere", "torus", "plane") or a mesh file path (read with
     ``uv_fallback`` and ``crease_angle``, see :func:`load_mesh`)."""
     if spec in BUILTIN:
