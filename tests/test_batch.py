@@ -17,7 +17,7 @@ from furao.maps import parse_pack
 from furao.params import SSAOParams
 from furao.validation import FuraoError
 
-FAST = ["--backend", "numpy", "--samples", "4", "--no-progress"]
+FAST = ["--backend", "numpy", "--steps", "2", "--no-progress"]
 
 
 def _images(folder: Path, count: int, size: int = 20) -> list[Path]:

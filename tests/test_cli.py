@@ -17,7 +17,7 @@ OUTPUTS = ("height.png", "ao.png", "albedo.png", "composite.png", "panel.png")
 def test_render_builtin_sample_writes_every_file(tmp_path: Path,
                                                  capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["render", "-o", str(tmp_path), "--size", "48", "--backend", "numpy",
-                 "--samples", "8"]) == 0
+                 "--steps", "4"]) == 0
     out = capsys.readouterr().out
     assert "backend numpy, 48×48 px" in out and "timings (ms)" in out and "run  ssao" in out
     for name in OUTPUTS:
@@ -120,7 +120,7 @@ def test_backends_shows_an_unknown_default_as_none(capsys: pytest.CaptureFixture
 
 def test_a_value_with_a_leading_minus_is_read_as_a_value(tmp_path: Path) -> None:
     """The default light, given on the command line as it is printed, renders the same."""
-    common = ["--size", "16", "--backend", "numpy", "--samples", "4", "--outputs", "composite"]
+    common = ["--size", "16", "--backend", "numpy", "--steps", "2", "--outputs", "composite"]
     assert main(["render", "-o", str(tmp_path / "given"), "--light", "-0.35,-0.45,-0.82",
                  *common]) == 0
     assert main(["render", "-o", str(tmp_path / "default"), *common]) == 0

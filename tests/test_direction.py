@@ -303,10 +303,10 @@ def test_cli_writes_the_direction_maps(tmp_path) -> None:
     tifffile = pytest.importorskip("tifffile")
 
     out = tmp_path / "out"
-    args = ["render", "--size", "40", "--backend", "numpy", "--samples", "4",
-            "--specular", "kajiya-kay", "--ks", "0.3", "--deshade", "retinex", "--rotate", "90",
-            "--comb", "2,2 30,30 r=6"]
-    assert main([*args, "-o", str(out), "--outputs", "direction,composite"]) == 0
+    args = ["render", "--size", "40", "--backend", "numpy", "--deshade", "retinex",
+            "--rotate", "90", "--comb", "2,2 30,30 r=6"]
+    assert main([*args, "-o", str(out), "--outputs", "direction,composite", "--steps", "2",
+                 "--specular", "kajiya-kay", "--ks", "0.3"]) == 0
     assert sorted(p.name for p in out.iterdir()
                   if p.name[0] != ".") == ["composite.png", "direction.png"]
     assert main([*args, "-o", str(tmp_path / "float"), "--outputs", "direction",

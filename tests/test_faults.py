@@ -415,7 +415,7 @@ def _env(pause: str | None = None) -> dict[str, str]:
 
 
 def _cli(seed: int, outdir: Path) -> list[str]:
-    return [sys.executable, "-m", "furao.cli", "render", "--size", "24", "--samples", "4",
+    return [sys.executable, "-m", "furao.cli", "render", "--size", "24", "--steps", "2",
             "--seed", str(seed), "-o", str(outdir)]
 
 
@@ -467,7 +467,7 @@ def reference_sets(tmp_path_factory: pytest.TempPathFactory) -> dict[int, dict[s
     sets = {}
     for seed in (1, 2):
         out = tmp_path_factory.mktemp(f"ref{seed}")
-        assert main(["render", "--size", "24", "--samples", "4", "--seed", str(seed),
+        assert main(["render", "--size", "24", "--steps", "2", "--seed", str(seed),
                      "--backend", "numpy", "-o", str(out)]) == 0
         sets[seed] = {n: (out / n).read_bytes() for n in OUTPUTS}
     assert sets[1] != sets[2]
@@ -495,7 +495,7 @@ def test_killed_render_never_leaves_a_mixed_set(tmp_path: Path, point: str, sign
                                                 reference_sets: dict[int, dict[str, bytes]]
                                                 ) -> None:
     out = tmp_path / "out"
-    assert main(["render", "--size", "24", "--samples", "4", "--seed", "1", "--backend",
+    assert main(["render", "--size", "24", "--steps", "2", "--seed", "1", "--backend",
                  "numpy", "-o", str(out)]) == 0
     committing = point.startswith("renamed:")
     with paused(2, out, point, tmp_path / "hook") as proc:

@@ -161,8 +161,7 @@ def test_float_maps_round_trip_bit_exactly(tmp_path: Path, suffix: str) -> None:
 
 
 def test_cli_writes_float_maps_that_match_the_16_bit_png(tmp_path: Path) -> None:
-    base = ["render", "--size", "32", "--backend", "numpy", "--samples", "4",
-            "--outputs", "height,normal,cavity"]
+    base = ["render", "--size", "32", "--backend", "numpy", "--outputs", "height,normal,cavity"]
     assert main([*base, "-o", str(tmp_path / "png")]) == 0
     assert main([*base, "-o", str(tmp_path / "exr"), "--format", "exr"]) == 0
     for name in ("height", "normal"):
@@ -180,7 +179,7 @@ def test_float_files_hold_the_pictures_as_linear_light(tmp_path: Path) -> None:
     reference); a float pack of an albedo channel is linear too, a data map is not."""
     import colour as cs
 
-    base = ["render", "--size", "32", "--backend", "numpy", "--samples", "4",
+    base = ["render", "--size", "32", "--backend", "numpy", "--steps", "2",
             "--outputs", "albedo,composite,ao"]
     assert main([*base, "-o", str(tmp_path / "png"), "--bit-depth", "16"]) == 0
     assert main([*base, "-o", str(tmp_path / "exr"), "--format", "exr",
@@ -202,22 +201,22 @@ def test_a_16_bit_input_keeps_16_bits_in_albedo_and_composite(tmp_path: Path) ->
     photo = rng.integers(20000, 45000, (24, 28, 3), dtype=np.uint16)
     write_png(tmp_path / "deep.png", photo, bits=16)
     assert main(["render", str(tmp_path / "deep.png"), "-o", str(tmp_path / "o"),
-                 "--backend", "numpy", "--samples", "4", "--sigma", "0"]) == 0
+                 "--backend", "numpy", "--steps", "2", "--sigma", "0"]) == 0
     for name in ("albedo", "composite"):
         data = read_image(tmp_path / "o" / f"{name}.png")
         assert data.dtype == np.uint16
         assert np.count_nonzero(data % 257) > data.size // 2  # not 8-bit data widened
     assert read_image(tmp_path / "o" / "ao.png").dtype == np.uint8
     assert main(["render", str(tmp_path / "deep.png"), "-o", str(tmp_path / "o8"),
-                 "--backend", "numpy", "--samples", "4", "--bit-depth", "8"]) == 0
+                 "--backend", "numpy", "--steps", "2", "--bit-depth", "8"]) == 0
     assert read_image(tmp_path / "o8" / "albedo.png").dtype == np.uint8
     assert read_image(tmp_path / "o8" / "normal.png").dtype == np.uint8
 
 
 def test_cli_pack_and_normal_convention(tmp_path: Path) -> None:
-    base = ["render", "--size", "24", "--backend", "numpy", "--samples", "4"]
+    base = ["render", "--size", "24", "--backend", "numpy"]
     assert main([*base, "-o", str(tmp_path / "gl"), "--outputs", "ao,cavity,height,normal",
-                 "--pack", "orm.png=R:ao,G:cavity,B:height"]) == 0
+                 "--pack", "orm.png=R:ao,G:cavity,B:height", "--steps", "2"]) == 0
     assert main([*base, "-o", str(tmp_path / "dx"), "--outputs", "normal",
                  "--normal-y", "directx"]) == 0
     orm = read_image(tmp_path / "gl" / "orm.png")

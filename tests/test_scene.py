@@ -445,7 +445,7 @@ def test_quarter_coverage(fur: furao.HeightMap) -> None:
 
 
 def test_cli_renders_one_frame(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["render", "--model", "sphere", "--size", "96x64", "--samples", "16",
+    assert main(["render", "--model", "sphere", "--size", "96x64", "--steps", "8",
                  "--backend", "numpy", "-o", str(tmp_path)]) == 0
     for name in ("composite", "ao", "normals"):
         assert iio.imread(tmp_path / f"{name}.png").shape[:2] == (64, 96)
@@ -456,7 +456,7 @@ def test_cli_turntable(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     obj = tmp_path / "ball.obj"
     _textured_sphere().export(obj)
     assert main(["render", "--model", str(obj), "--size", "96x64", "--turntable", "3",
-                 "--samples", "8", "--backend", "numpy", "-o", str(tmp_path / "out")]) == 0
+                 "--steps", "4", "--backend", "numpy", "-o", str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out
     frames = sorted((tmp_path / "out" / "frames").glob("frame_*.png"))
     assert len(frames) == 3 and iio.imread(frames[0]).shape == (64, 96, 3)
@@ -470,7 +470,7 @@ def test_cli_turntable(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     # a shorter turntable into the same folder: the frames folder is its two frames only
     (tmp_path / "out" / "frames" / "notes.txt").write_text("mine")
     assert main(["render", "--model", str(obj), "--size", "48x32", "--turntable", "2",
-                 "--samples", "4", "--backend", "numpy", "-o", str(tmp_path / "out")]) == 0
+                 "--steps", "2", "--backend", "numpy", "-o", str(tmp_path / "out")]) == 0
     frames = sorted(p.name for p in (tmp_path / "out" / "frames").glob("frame_*.png"))
     assert frames == ["frame_000.png", "frame_001.png"]
     assert (tmp_path / "out" / "frames" / "notes.txt").read_text() == "mine"
@@ -478,10 +478,10 @@ def test_cli_turntable(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
 
 def test_cli_size_meanings(tmp_path: Path) -> None:
     # without --model, WxH is the built-in fur's size; with --model, N is an N×N frame
-    assert main(["render", "--size", "40x24", "--samples", "4", "--backend", "numpy",
+    assert main(["render", "--size", "40x24", "--steps", "2", "--backend", "numpy",
                  "-o", str(tmp_path / "t")]) == 0
     assert iio.imread(tmp_path / "t" / "composite.png").shape[:2] == (24, 40)
-    assert main(["render", "--model", "torus", "--size", "36", "--samples", "4",
+    assert main(["render", "--model", "torus", "--size", "36", "--steps", "2",
                  "--backend", "numpy", "-o", str(tmp_path / "m")]) == 0
     assert iio.imread(tmp_path / "m" / "composite.png").shape[:2] == (36, 36)
 
@@ -531,6 +531,30 @@ def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (["--crease-angle", "30"], "--crease-angle does not apply without --model"),
     (["--model", "torus", "--crease-angle", "30"],
      "--crease-angle does not apply to the built-in torus: its normals are exact"),
+    # the paper's N under the horizon default (its taps are 2·S·M), and the other way round
+    (["--samples", "8"], "--samples does not apply to --method horizon, which reads --slices "
+                         "and --steps: it is for --method hemisphere or sao"),
+    (["--model", "sphere", "--method", "hemisphere", "--steps", "4"],
+     "--steps does not apply to --method hemisphere, which reads --samples and --bias"),
+    (["--method", "sao", "--slices", "4", "--steps", "4"],
+     "--slices, --steps do not apply to --method sao"),
+    (["--method", "hemisphere", "--intensity", "2"],
+     "--intensity does not apply to --method hemisphere"),
+    (["--preset", "quality", "--method", "hemisphere", "--slices", "5"],
+     "--slices does not apply to --method hemisphere"),
+    # options that change none of the maps asked for
+    (["--ks", "0.3", "--light", "1,0,-1", "--outputs", "height,ao"],
+     "--ks, --light do not apply here: they change only the composite and panel maps, and "
+     "this render makes height and ao (add composite to --outputs)"),
+    (["--radius", "6", "--steps", "4", "--outputs", "normal,cavity,albedo"],
+     "--radius, --steps do not apply here: they change only the ao, composite and panel maps"),
+    (["--height-scale", "5", "--outputs", "albedo,height"],
+     "--height-scale does not apply here: it changes only the ao, composite, normal and "
+     "panel maps"),
+    (["--sigma", "3", "--outputs", "ao"], "--sigma does not apply here"),
+    (["--normal-y", "directx", "--outputs", "ao"],
+     "--normal-y does not apply here: it changes only the normal map"),
+    (["--cavity-scale", "2", "--outputs", "height"], "--cavity-scale does not apply here"),
 ])
 def test_cli_refuses_options_that_would_do_nothing(tmp_path: Path,
                                                    capsys: pytest.CaptureFixture[str],
@@ -546,6 +570,17 @@ def test_cli_refuses_options_that_would_do_nothing(tmp_path: Path,
     ["--rotate", "45", "--specular", "kajiya-kay", "--ks", "0.3", "--outputs", "composite"],
     ["--rotate", "45", "--pack", "p.png=R:direction.r,G:ao", "--outputs", "ao"],
     ["--deshade", "retinex", "--illumination-sigma", "4"],
+    ["--method", "hemisphere", "--samples", "8", "--bias", "0.1", "--outputs", "ao"],
+    ["--method", "sao", "--samples", "8", "--intensity", "2", "--power", "2", "--outputs",
+     "panel"],
+    ["--slices", "1", "--steps", "2", "--radius", "3", "--pack", "p.png=R:ao", "--outputs",
+     "height"],
+    ["--height-scale", "5", "--normal-y", "directx", "--outputs", "normal"],
+    ["--ks", "0.3", "--sigma", "2", "--outputs", "composite"],
+    ["--sigma", "2", "--outputs", "albedo"],
+    # a preset's own fields are not the user's: overriding its method keeps them quiet
+    ["--preset", "quality", "--method", "hemisphere", "--samples", "8", "--outputs", "ao"],
+    ["--preset", "draft", "--outputs", "height"],
 ])
 def test_cli_takes_the_same_options_where_they_apply(tmp_path: Path, options: list[str]) -> None:
     assert main(["render", "--backend", "numpy", "--size", "16", "-o", str(tmp_path / "o"),
@@ -579,7 +614,7 @@ def test_a_flat_mesh_without_uvs_takes_the_box_projection(tmp_path: Path,
     card = tmp_path / "card.obj"
     trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 3]],
                     process=False).export(card)
-    common = ["render", "--model", str(card), "--size", "32x24", "--samples", "4",
+    common = ["render", "--model", str(card), "--size", "32x24", "--steps", "2",
               "--backend", "numpy"]
     assert main([*common, "-o", str(tmp_path / "a")]) == 2
     err = capsys.readouterr().err
@@ -857,7 +892,8 @@ def _ply_with_normals(path: Path, vertices: np.ndarray, faces: np.ndarray,
              "property float nx", "property float ny", "property float nz",
              f"element face {len(faces)}", "property list uchar int vertex_indices",
              "end_header"]
-    lines += [" ".join(f"{x:.9g}" for x in (*v, *n)) for v, n in zip(vertices, normals)]
+    rows = np.hstack([vertices, normals])
+    lines += [" ".join(f"{x:.9g}" for x in row) for row in rows]
     lines += ["3 " + " ".join(map(str, f)) for f in faces]
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -905,7 +941,8 @@ def test_a_mesh_files_normals_follow_its_node_transform_or_are_computed(tmp_path
     radial = np.asarray(ball.vertices) / np.linalg.norm(ball.vertices, axis=1, keepdims=True)
     part = trimesh.Trimesh(ball.vertices, ball.faces, vertex_normals=radial, process=False)
     squash = np.diag([2.0, 1.0, 0.5, 1.0])
-    squash[:3, :3] = trimesh.transformations.rotation_matrix(0.7, [0, 1, 1])[:3, :3] @ squash[:3, :3]
+    turn = trimesh.transformations.rotation_matrix(0.7, [0, 1, 1])[:3, :3]
+    squash[:3, :3] = turn @ squash[:3, :3]
     scene = trimesh.Scene()
     scene.add_geometry(part, transform=squash)
     glb = tmp_path / "squashed.glb"

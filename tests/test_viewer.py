@@ -265,7 +265,7 @@ def test_save_maps_and_the_preset_reproduce_the_render(tmp_path):
 
 
 def test_render_writes_the_files_save_maps_writes(tmp_path):
-    assert main(["render", "--backend", "numpy", "--size", "24", "--samples", "4",
+    assert main(["render", "--backend", "numpy", "--size", "24", "--steps", "2",
                  "-o", str(tmp_path)]) == 0
     assert sorted(p.name for p in tmp_path.iterdir() if p.name[0] != ".") == RENDER_FILES
 

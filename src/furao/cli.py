@@ -324,11 +324,76 @@ DIRECTION_OPTIONS = ("direction_sigma", "direction_derivative_sigma", "rotate", 
 def _uses_direction(args: argparse.Namespace) -> bool:
     """Whether a texture render of ``args`` uses the fur direction: the direction map (named
     or packed), or a Kajiya–Kay highlight (ks > 0) in a composite or panel."""
-    from .maps import parse_pack
-
-    wanted = set(args.outputs) | {m for spec in args.pack or () for m in parse_pack(spec).maps}
+    wanted = _wanted_maps(args)
     highlight = args.specular == "kajiya-kay" and args.ks > 0.0
     return "direction" in wanted or (highlight and bool(wanted & {"composite", "panel"}))
+
+
+#: The texture-view maps each option changes; asked for none of them, it would do nothing.
+_MAPS_OF_OPTION: dict[str, tuple[str, ...]] = {
+    **dict.fromkeys(("ka", "kd", "ks", "shininess", "light", "specular"),
+                    ("composite", "panel")),
+    **dict.fromkeys(("method", "samples", "radius", "bias", "intensity", "power", "blur",
+                     "slices", "steps"), ("ao", "composite", "panel")),
+    "height_scale": ("ao", "normal", "composite", "panel"),
+    "sigma": ("albedo", "composite", "panel"),
+    "normal_y": ("normal",),
+    "cavity_scale": ("cavity",),
+}
+
+
+def _wanted_maps(args: argparse.Namespace) -> set[str]:
+    """The maps a texture render of ``args`` makes: --outputs and the maps --pack packs."""
+    from .maps import parse_pack
+
+    return set(args.outputs) | {m for spec in args.pack or () for m in parse_pack(spec).maps}
+
+
+def _refuse_options_nothing_reads(args: argparse.Namespace) -> None:
+    """An SSAO option the chosen estimator does not read (``params.METHOD_FIELDS``), or, in
+    the texture view, an option that changes none of the maps asked for, is an error: the
+    output would be the same without it."""
+    from .maps import MAP_NAMES
+    from .params import METHOD_FIELDS
+
+    reads = METHOD_FIELDS[args.method]
+    unread = [f for m, fields in METHOD_FIELDS.items() for f in fields
+              if m != args.method and f not in reads]
+    if given := [d for d in dict.fromkeys(unread) if _set_here(args, d)]:
+        readers = [m for m, fields in METHOD_FIELDS.items() if set(given) & set(fields)]
+        raise FuraoError(f"{_do(_given(args, given))} not apply to --method {args.method}, "
+                         f"which reads {_and(['--' + f for f in reads])}: "
+                         f"{'it is' if len(given) == 1 else 'they are'} for --method "
+                         f"{' or '.join(readers)}")
+    if args.model is not None:  # a model render makes every map these options change
+        return
+    wanted = _wanted_maps(args)
+    if given := [d for d, maps in _MAPS_OF_OPTION.items()
+                 if not wanted & set(maps) and _set_here(args, d)]:
+        changed = [m for m in MAP_NAMES if any(m in _MAPS_OF_OPTION[d] for d in given)]
+        made = [m for m in MAP_NAMES if m in wanted]
+        maps = f"{_and(changed)} map{'s' if len(changed) > 1 else ''}"
+        raise FuraoError(f"{_do(_given(args, given))} not apply here: "
+                         f"{'it changes' if len(given) == 1 else 'they change'} only the "
+                         f"{maps}, and this render makes {_and(made)} (add {changed[0]} to "
+                         "--outputs)")
+
+
+def _set_here(args: argparse.Namespace, dest: str) -> bool:
+    """Whether option ``dest`` differs from its default by a flag or a config file, not by
+    ``--preset`` (a preset's fields are the preset's: ``--preset quality --method
+    hemisphere`` leaves its slices alone)."""
+    from .presets import preset_fields
+
+    if not _given(args, [dest]):
+        return False
+    preset = {} if args.preset is None else preset_fields(args.preset)
+    return not (dest in preset and preset[dest] == getattr(args, dest))
+
+
+def _and(items: Sequence[str]) -> str:
+    """``a``, ``a and b``, ``a, b and c``."""
+    return items[0] if len(items) == 1 else f"{', '.join(items[:-1])} and {items[-1]}"
 
 
 def _check_before_computing(args: argparse.Namespace) -> None:
@@ -374,6 +439,7 @@ def _check_before_computing(args: argparse.Namespace) -> None:
                    "kajiya-kay --ks 0.3)")
         raise FuraoError(f"{_do(given)} not apply here: the fur direction feeds the direction "
                          f"map and the --specular kajiya-kay highlight, and {missing}")
+    _refuse_options_nothing_reads(args)
     if args.make_tileable and args.edge == "clamp":
         raise FuraoError("--make-tileable makes the texture wrap: drop --edge clamp")
     if args.cluster is None:  # this machine writes the maps

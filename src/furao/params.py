@@ -23,6 +23,13 @@ Specular = Literal["phong", "kajiya-kay"]
 
 EDGES: tuple[str, ...] = ("clamp", "wrap")
 METHODS: tuple[str, ...] = ("hemisphere", "sao", "horizon")
+#: The :class:`SSAOParams` fields only some estimators read, by estimator (every one reads
+#: radius, height_scale, blur and seed); the others leave the AO unchanged whatever they hold.
+METHOD_FIELDS: dict[str, tuple[str, ...]] = {
+    "hemisphere": ("samples", "bias"),
+    "sao": ("samples", "bias", "intensity", "power"),
+    "horizon": ("slices", "steps"),
+}
 PRECISIONS: tuple[str, ...] = ("float32", "float64")
 SPECULARS: tuple[str, ...] = ("phong", "kajiya-kay")
 
