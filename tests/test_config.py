@@ -73,7 +73,7 @@ def test_editing_a_saved_configs_preset_changes_the_run(tmp_path: Path) -> None:
 def test_config_is_read_flags_override_it_and_a_saved_run_replays(tmp_path: Path) -> None:
     config = tmp_path / "bake.toml"
     config.write_text('preset = "quality"\nslices = 3\nheight-scale = 10.0\n'
-                      'outputs = ["ao", "height"]\nseed = 3\n')
+                      'outputs = ["ao", "height"]\nlight = [0.1, -0.2, -1.0]\n')
     saved = tmp_path / "effective.toml"
     assert main(["render", "-o", str(tmp_path / "a"), "--backend", "numpy", "--size", "16",
                  "--no-progress", "--config", str(config), "--radius", "6",
@@ -148,7 +148,7 @@ def test_refused_direction_and_deshading_values_from_a_config_name_the_file_and_
     config = tmp_path / "bake.toml"
     config.write_text(line.replace("grey.png", str(tmp_path / "grey.png")) + "\n")
     write_png(tmp_path / "grey.png", np.zeros((16, 16)))
-    assert main(["render", "--config", str(config), "--outputs", "direction,ao,albedo,cavity",
+    assert main(["render", "--config", str(config), "--outputs", "direction,ao",
                  "--size", "16", "-o", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert f"{config}: bad value for key {key!r}: {field}" in err and err.count("\n") == 1

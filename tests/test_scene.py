@@ -587,17 +587,33 @@ def test_cli_takes_the_same_options_where_they_apply(tmp_path: Path, options: li
                  *options]) == 0
 
 
-def test_a_config_file_value_that_would_do_nothing_is_refused_too(
+def test_a_config_files_values_this_run_does_not_read_are_left_alone(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A config file holds the defaults of runs that make different maps: what one run does
+    not read is left alone (the files are those of the run without it), where the same
+    value as a flag is refused."""
     config = tmp_path / "c.toml"
-    config.write_text("rotate = 30.0\nsigma = 3.0\n")
-    assert main(["render", "--model", "sphere", "--config", str(config), "--backend", "numpy",
-                 "-o", str(tmp_path / "o")]) == 2
-    assert f"--rotate (set in {config}) does not apply with --model" in capsys.readouterr().err
-    assert main(["render", "--config", str(config), "--deshade", "retinex", "--outputs",
-                 "direction", "--backend", "numpy", "-o", str(tmp_path / "o")]) == 2
-    assert f"--sigma (set in {config}) does not apply with --deshade retinex" in \
-        capsys.readouterr().err
+    config.write_text('rotate = 30.0\nsamples = 32\nks = 0.3\nbias = 0.1\n'
+                      'outputs = ["ao", "composite"]\n')
+    common = ["--backend", "numpy", "--size", "16x16"]
+    assert main(["render", "--model", "sphere", "--config", str(config), *common,
+                 "-o", str(tmp_path / "model")]) == 0
+    assert main(["render", "--model", "sphere", "--ks", "0.3", *common,
+                 "-o", str(tmp_path / "model0")]) == 0
+    assert (tmp_path / "model" / "ao.png").read_bytes() == \
+        (tmp_path / "model0" / "ao.png").read_bytes()
+    assert main(["render", "--config", str(config), "--outputs", "height", *common,
+                 "-o", str(tmp_path / "tex")]) == 0
+    assert main(["render", "--outputs", "height", *common, "-o", str(tmp_path / "tex0")]) == 0
+    assert (tmp_path / "tex" / "height.png").read_bytes() == \
+        (tmp_path / "tex0" / "height.png").read_bytes()
+    capsys.readouterr()
+    assert main(["render", "--config", str(config), "--outputs", "height", "--ks", "0.5",
+                 *common, "-o", str(tmp_path / "o")]) == 2
+    assert "--ks does not apply here" in capsys.readouterr().err
+    assert main(["render", "--model", "sphere", "--config", str(config), "--rotate", "45",
+                 *common, "-o", str(tmp_path / "o")]) == 2
+    assert "--rotate does not apply with --model" in capsys.readouterr().err
 
 
 def test_a_frame_size_of_zero_is_refused_by_its_flag(capsys: pytest.CaptureFixture[str]

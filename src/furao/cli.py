@@ -277,17 +277,22 @@ def _render_defaults() -> dict[str, object]:
 
 
 def _given(args: argparse.Namespace, dests: Sequence[str]) -> list[str]:
-    """The flags among ``dests`` whose value differs from its built-in default (given by a
-    flag or by a config file; an empty list is a None default)."""
+    """The flags among ``dests`` that the command line set to other than the built-in default
+    (an empty list is a None default). A value from ``--config`` or ``--preset`` does not
+    count: a config file holds the defaults of runs that make different maps, and a preset's
+    fields are the preset's, so that one this run does not read is left alone."""
+    from .presets import preset_fields
+
     defaults = _render_defaults()
+    preset = {} if getattr(args, "preset", None) is None else preset_fields(args.preset)
     given = []
     for dest in dests:
-        if getattr(args, dest) in (defaults[dest], [] if defaults[dest] is None else
-                                   defaults[dest]):
+        value = getattr(args, dest)
+        if value in (defaults[dest], [] if defaults[dest] is None else defaults[dest]):
             continue
-        key = dest.replace("_", "-")
-        given.append(f"--{key}" + (f" (set in {args.config})" if _from_config(args, dest)
-                                   else ""))
+        if _from_config(args, dest) or (dest in preset and preset[dest] == value):
+            continue
+        given.append("--" + dest.replace("_", "-"))
     return given
 
 
@@ -359,7 +364,7 @@ def _refuse_options_nothing_reads(args: argparse.Namespace) -> None:
     reads = METHOD_FIELDS[args.method]
     unread = [f for m, fields in METHOD_FIELDS.items() for f in fields
               if m != args.method and f not in reads]
-    if given := [d for d in dict.fromkeys(unread) if _set_here(args, d)]:
+    if given := [d for d in dict.fromkeys(unread) if _given(args, [d])]:
         readers = [m for m, fields in METHOD_FIELDS.items() if set(given) & set(fields)]
         raise FuraoError(f"{_do(_given(args, given))} not apply to --method {args.method}, "
                          f"which reads {_and(['--' + f for f in reads])}: "
@@ -369,7 +374,7 @@ def _refuse_options_nothing_reads(args: argparse.Namespace) -> None:
         return
     wanted = _wanted_maps(args)
     if given := [d for d, maps in _MAPS_OF_OPTION.items()
-                 if not wanted & set(maps) and _set_here(args, d)]:
+                 if not wanted & set(maps) and _given(args, [d])]:
         changed = [m for m in MAP_NAMES if any(m in _MAPS_OF_OPTION[d] for d in given)]
         made = [m for m in MAP_NAMES if m in wanted]
         maps = f"{_and(changed)} map{'s' if len(changed) > 1 else ''}"
@@ -377,18 +382,6 @@ def _refuse_options_nothing_reads(args: argparse.Namespace) -> None:
                          f"{'it changes' if len(given) == 1 else 'they change'} only the "
                          f"{maps}, and this render makes {_and(made)} (add {changed[0]} to "
                          "--outputs)")
-
-
-def _set_here(args: argparse.Namespace, dest: str) -> bool:
-    """Whether option ``dest`` differs from its default by a flag or a config file, not by
-    ``--preset`` (a preset's fields are the preset's: ``--preset quality --method
-    hemisphere`` leaves its slices alone)."""
-    from .presets import preset_fields
-
-    if not _given(args, [dest]):
-        return False
-    preset = {} if args.preset is None else preset_fields(args.preset)
-    return not (dest in preset and preset[dest] == getattr(args, dest))
 
 
 def _and(items: Sequence[str]) -> str:
