@@ -70,6 +70,7 @@ def test_render_a_file_with_alpha(tmp_path: Path) -> None:
         (["render", "--backend", "warp:cpu", "--precision", "float64"], "float64"),
         (["render", "{tmp}/folder", "--sigma", "-1"], "blur_sigma = -1.0"),
         (["render", "{tmp}/folder", "--backend", "bogus"], "unknown backend 'bogus'"),
+        (["render", "--outputs=", "--ks", "0.5"], "no outputs: name at least one map"),
     ],
 )
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path,

@@ -544,16 +544,24 @@ def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
      "--slices does not apply to --method hemisphere"),
     # options that change none of the maps asked for
     (["--ks", "0.3", "--light", "1,0,-1", "--outputs", "height,ao"],
-     "--ks, --light do not apply here: they change only the composite and panel maps, and "
-     "this render makes height and ao (add composite to --outputs)"),
+     "--ks, --light do not apply here: this render makes height and ao, and --ks and --light "
+     "change only the composite and panel maps (ask for one of those in --outputs or a "
+     "--pack)"),
     (["--radius", "6", "--steps", "4", "--outputs", "normal,cavity,albedo"],
-     "--radius, --steps do not apply here: they change only the ao, composite and panel maps"),
+     "this render makes albedo, normal and cavity, and --radius and --steps change only the "
+     "ao, composite and panel maps"),
     (["--height-scale", "5", "--outputs", "albedo,height"],
-     "--height-scale does not apply here: it changes only the ao, composite, normal and "
-     "panel maps"),
+     "--height-scale does not apply here: this render makes height and albedo, and it "
+     "changes only the ao, composite, normal, cavity and panel maps"),
     (["--sigma", "3", "--outputs", "ao"], "--sigma does not apply here"),
     (["--normal-y", "directx", "--outputs", "ao"],
-     "--normal-y does not apply here: it changes only the normal map"),
+     "--normal-y does not apply here: this render makes ao, and it changes only the normal map"),
+    # options of different maps: each with its own
+    (["--ks", "0.5", "--cavity-scale", "2", "--outputs", "height"],
+     "--ks changes only the composite and panel maps, --cavity-scale changes only the cavity "
+     "map"),
+    (["--method", "hemisphere", "--intensity", "2", "--slices", "3"],
+     "--intensity is for --method sao, --slices is for --method horizon"),
     (["--cavity-scale", "2", "--outputs", "height"], "--cavity-scale does not apply here"),
 ])
 def test_cli_refuses_options_that_would_do_nothing(tmp_path: Path,
@@ -581,6 +589,8 @@ def test_cli_refuses_options_that_would_do_nothing(tmp_path: Path,
     # a preset's own fields are not the user's: overriding its method keeps them quiet
     ["--preset", "quality", "--method", "hemisphere", "--samples", "8", "--outputs", "ao"],
     ["--preset", "draft", "--outputs", "height"],
+    ["--height-scale", "40px", "--outputs", "cavity"],
+    ["--height-scale", "40px", "--outputs", "height", "--pack", "orm.png=R:cavity,G:height"],
 ])
 def test_cli_takes_the_same_options_where_they_apply(tmp_path: Path, options: list[str]) -> None:
     assert main(["render", "--backend", "numpy", "--size", "16", "-o", str(tmp_path / "o"),
@@ -607,6 +617,24 @@ def test_a_config_files_values_this_run_does_not_read_are_left_alone(
     assert main(["render", "--outputs", "height", *common, "-o", str(tmp_path / "tex0")]) == 0
     assert (tmp_path / "tex" / "height.png").read_bytes() == \
         (tmp_path / "tex0" / "height.png").read_bytes()
+    # values the config's parser converts (a length, "x,y,z", a list as one string), a key
+    # written with underscores, the mesh options, and a run's own saved config
+    spelled = tmp_path / "spelled.toml"
+    spelled.write_text('radius = "3%"\nheight_scale = "12px"\nlight = "0.3,-0.4,-0.8"\n'
+                       'crease-angle = 60.0\nuv-projection = "box"\nturntable = 4\n')
+    assert main(["render", "--config", str(spelled), "--outputs", "height", *common,
+                 "-o", str(tmp_path / "sp")]) == 0
+    assert (tmp_path / "sp" / "height.png").read_bytes() == \
+        (tmp_path / "tex0" / "height.png").read_bytes()
+    listed = tmp_path / "listed.toml"
+    listed.write_text('outputs = "height,ao"\ncrease-angle = 60.0\n')  # a viewer's old preset
+    assert main(["render", "--config", str(listed), "--model", "sphere", *common,
+                 "-o", str(tmp_path / "ls")]) == 0
+    saved = tmp_path / "saved.toml"
+    assert main(["render", "--radius", "3%", "--height-scale", "20%", "--save-config",
+                 str(saved), *common, "-o", str(tmp_path / "s1")]) == 0
+    assert main(["render", "--config", str(saved), "--outputs", "height,albedo",
+                 "-o", str(tmp_path / "s2")]) == 0
     capsys.readouterr()
     assert main(["render", "--config", str(config), "--outputs", "height", "--ks", "0.5",
                  *common, "-o", str(tmp_path / "o")]) == 2
@@ -979,3 +1007,22 @@ def test_a_mesh_files_normals_follow_its_node_transform_or_are_computed(tmp_path
     stl = tmp_path / "ball.stl"
     ball.export(stl)
     np.testing.assert_allclose(load_mesh(stl).normals, load_mesh(stl, crease_angle=60.0).normals)
+
+
+def test_a_hidden_gltf_node_neither_breaks_the_file_nor_its_normals(tmp_path: Path) -> None:
+    """A node scaled to 0 (a hidden object) has no inverse transform and no area: the file
+    loads, with the visible node's own normals."""
+    ball = trimesh.creation.icosphere(1)
+    radial = np.asarray(ball.vertices) / np.linalg.norm(ball.vertices, axis=1, keepdims=True)
+    part = trimesh.Trimesh(ball.vertices, ball.faces, vertex_normals=radial, process=False)
+    scene = trimesh.Scene()
+    scene.add_geometry(part, node_name="shown", geom_name="ball")
+    scene.add_geometry(part, node_name="hidden", geom_name="ball",
+                       transform=np.diag([0.0, 0.0, 0.0, 1.0]))
+    path = tmp_path / "hidden.glb"
+    scene.export(path)
+    mesh = load_mesh(path)
+    assert mesh.vertices.shape == (len(ball.vertices), 3)
+    np.testing.assert_allclose(mesh.normals, mesh.vertices / np.linalg.norm(
+        mesh.vertices, axis=1, keepdims=True), atol=1e-6)
+    assert load_mesh(path, crease_angle=60.0).vertices.shape[0] >= len(ball.vertices)

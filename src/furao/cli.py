@@ -250,14 +250,12 @@ def add_mesh_options(group: argparse._ActionsContainer) -> None:
 def refuse_mesh_options_without_model(args: argparse.Namespace) -> None:
     """--uv-projection and --crease-angle are a mesh file's: without --model, an error (they
     would do nothing)."""
-    from .scene.mesh import FALLBACKS
-
     if args.model is not None:
         return
-    if args.uv_projection != FALLBACKS[0]:
+    if flags_given(args, ["uv_projection"]):
         raise FuraoError("--uv-projection does not apply without --model: it is the "
                          "projection of a mesh file without UVs")
-    if args.crease_angle is not None:
+    if flags_given(args, ["crease_angle"]):
         raise FuraoError("--crease-angle does not apply without --model: it is how a mesh "
                          "file's normals are made")
 
@@ -276,40 +274,36 @@ def _render_defaults() -> dict[str, object]:
     return vars(build_parser().parse_args(["render"]))
 
 
-def _given(args: argparse.Namespace, dests: Sequence[str]) -> list[str]:
+def flags_given(args: argparse.Namespace, dests: Sequence[str]) -> list[str]:
     """The flags among ``dests`` that the command line set to other than the built-in default
     (an empty list is a None default). A value from ``--config`` or ``--preset`` does not
     count: a config file holds the defaults of runs that make different maps, and a preset's
     fields are the preset's, so that one this run does not read is left alone."""
-    from .presets import preset_fields
-
     defaults = _render_defaults()
-    preset = {} if getattr(args, "preset", None) is None else preset_fields(args.preset)
-    given = []
-    for dest in dests:
-        value = getattr(args, dest)
-        if value in (defaults[dest], [] if defaults[dest] is None else defaults[dest]):
-            continue
-        if _from_config(args, dest) or (dest in preset and preset[dest] == value):
-            continue
-        given.append("--" + dest.replace("_", "-"))
-    return given
+    return ["--" + dest.replace("_", "-") for dest in dests
+            if not _same(getattr(args, dest), defaults[dest]) and not _layered(args, dest)]
+
+
+def _same(value: object, other: object) -> bool:
+    """Equal as option values: a tuple is its list, NaN is NaN, a None default is []."""
+    def plain(v: object) -> object:
+        return list(v) if isinstance(v, tuple) else [] if v is None else v
+
+    a, b = plain(value), plain(other)
+    nan = isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b)
+    return nan or a == b
+
+
+def _layered(args: argparse.Namespace, dest: str) -> bool:
+    """Whether option ``dest`` holds the value ``--config`` or ``--preset`` gave it (not a
+    flag's): ``args.layered`` is what :func:`furao.config.reparse` layered."""
+    layer = getattr(args, "layered", None) or {}
+    return dest in layer and _same(getattr(args, dest, None), layer[dest])
 
 
 def _from_config(args: argparse.Namespace, dest: str) -> bool:
     """Whether option ``dest``'s value is the one ``--config`` gave (not a flag's)."""
-    from .config import read_config
-
-    if getattr(args, "config", None) is None:
-        return False
-    key = dest.replace("_", "-")
-    given = read_config(args.config)
-    value = getattr(args, dest, None)
-    if isinstance(value, tuple):
-        value = list(value)
-    nan = isinstance(value, float) and math.isnan(value) and isinstance(given.get(key), float) \
-        and math.isnan(given[key])
-    return key in given and (value == given[key] or nan)
+    return getattr(args, "config", None) is not None and _layered(args, dest)
 
 
 #: The map and batch options: a model render writes its frame, or turntable, files only.
@@ -340,7 +334,7 @@ _MAPS_OF_OPTION: dict[str, tuple[str, ...]] = {
                     ("composite", "panel")),
     **dict.fromkeys(("method", "samples", "radius", "bias", "intensity", "power", "blur",
                      "slices", "steps"), ("ao", "composite", "panel")),
-    "height_scale": ("ao", "normal", "composite", "panel"),
+    "height_scale": ("ao", "normal", "cavity", "composite", "panel"),
     "sigma": ("albedo", "composite", "panel"),
     "normal_y": ("normal",),
     "cavity_scale": ("cavity",),
@@ -364,24 +358,40 @@ def _refuse_options_nothing_reads(args: argparse.Namespace) -> None:
     reads = METHOD_FIELDS[args.method]
     unread = [f for m, fields in METHOD_FIELDS.items() for f in fields
               if m != args.method and f not in reads]
-    if given := [d for d in dict.fromkeys(unread) if _given(args, [d])]:
-        readers = [m for m, fields in METHOD_FIELDS.items() if set(given) & set(fields)]
-        raise FuraoError(f"{_do(_given(args, given))} not apply to --method {args.method}, "
-                         f"which reads {_and(['--' + f for f in reads])}: "
-                         f"{'it is' if len(given) == 1 else 'they are'} for --method "
-                         f"{' or '.join(readers)}")
-    if args.model is not None:  # a model render makes every map these options change
-        return
+    if given := [d for d in dict.fromkeys(unread) if flags_given(args, [d])]:
+        readers = {d: " or ".join(m for m, fields in METHOD_FIELDS.items() if d in fields)
+                   for d in given}
+        uses = _clauses(given, readers, "is for --method ", "are for --method ")
+        raise FuraoError(f"{_do(flags_given(args, given))} not apply to --method {args.method}, "
+                         f"which reads {_and(['--' + f for f in reads])}: {uses}")
     wanted = _wanted_maps(args)
+    if args.model is not None or not wanted:  # a model makes every map; no maps: said later
+        return
     if given := [d for d, maps in _MAPS_OF_OPTION.items()
-                 if not wanted & set(maps) and _given(args, [d])]:
-        changed = [m for m in MAP_NAMES if any(m in _MAPS_OF_OPTION[d] for d in given)]
-        made = [m for m in MAP_NAMES if m in wanted]
-        maps = f"{_and(changed)} map{'s' if len(changed) > 1 else ''}"
-        raise FuraoError(f"{_do(_given(args, given))} not apply here: "
-                         f"{'it changes' if len(given) == 1 else 'they change'} only the "
-                         f"{maps}, and this render makes {_and(made)} (add {changed[0]} to "
-                         "--outputs)")
+                 if not wanted & set(maps) and flags_given(args, [d])]:
+        changes = {d: _maps_phrase([m for m in MAP_NAMES if m in _MAPS_OF_OPTION[d]])
+                   for d in given}
+        made = _and([m for m in MAP_NAMES if m in wanted])
+        uses = _clauses(given, changes, "changes only ", "change only ")
+        raise FuraoError(f"{_do(flags_given(args, given))} not apply here: this render makes "
+                         f"{made}, and {uses} (ask for one of those in --outputs or a --pack)")
+
+
+def _maps_phrase(maps: Sequence[str]) -> str:
+    """"the cavity map", "the composite and panel maps"."""
+    return f"the {_and(maps)} map{'s' if len(maps) > 1 else ''}"
+
+
+def _clauses(dests: Sequence[str], what: dict[str, str], one: str, many: str) -> str:
+    """"--a changes only X, --b and --c change only Y" (one: "it changes only X"):
+    ``dests`` grouped by ``what``."""
+    if len(dests) == 1:
+        return f"it {one}{what[dests[0]]}"
+    groups: dict[str, list[str]] = {}
+    for d in dests:
+        groups.setdefault(what[d], []).append("--" + d.replace("_", "-"))
+    return ", ".join(f"{_and(flags)} {one if len(flags) == 1 else many}{text}"
+                     for text, flags in groups.items())
 
 
 def _and(items: Sequence[str]) -> str:
@@ -402,17 +412,17 @@ def _check_before_computing(args: argparse.Namespace) -> None:
         os.environ[MAX_PIXELS_ENV] = str(max_pixels(args.max_pixels))
     images = find_images(args.inputs or ())
     refuse_size_with_image(args.size, args.model, bool(images))
-    if args.model is not None and (given := _given(args, MAP_OPTIONS)):
+    if args.model is not None and (given := flags_given(args, MAP_OPTIONS)):
         raise FuraoError(f"{_do(given)} not apply with --model, which writes the frame's "
                          "composite, ao, normals and panel (or the turntable's frames)")
-    if args.model is not None and (given := _given(args, DIRECTION_OPTIONS)):
+    if args.model is not None and (given := flags_given(args, DIRECTION_OPTIONS)):
         raise FuraoError(f"{_do(given)} not apply with --model: the fur direction feeds the "
                          "direction map and Kajiya–Kay highlights, which need the texture view")
     refuse_mesh_options_without_model(args)
-    if args.deshade != "retinex" and (given := _given(args, ("illumination_sigma",))):
+    if args.deshade != "retinex" and (given := flags_given(args, ("illumination_sigma",))):
         raise FuraoError(f"{_do(given)} not apply without --deshade retinex: it is the "
                          "Retinex illumination's σ")
-    if args.deshade == "retinex" and (given := _given(args, ("sigma",))):
+    if args.deshade == "retinex" and (given := flags_given(args, ("sigma",))):
         raise FuraoError(f"{_do(given)} not apply with --deshade retinex: it is the blur "
                          "de-shading's σ (the Retinex illumination's is --illumination-sigma)")
     if args.model is not None and args.specular == "kajiya-kay":
@@ -424,7 +434,7 @@ def _check_before_computing(args: argparse.Namespace) -> None:
     for stroke in args.comb:  # a bad stroke is its own error first
         direction.parse_comb(stroke)
     if args.model is None and not _uses_direction(args) and \
-            (given := _given(args, DIRECTION_OPTIONS)):
+            (given := flags_given(args, DIRECTION_OPTIONS)):
         missing = ("--outputs asks for neither the direction map nor a composite or panel to "
                    "draw the Kajiya–Kay highlight in (add direction or composite)"
                    if args.specular == "kajiya-kay" else
@@ -477,7 +487,7 @@ def _render(args: argparse.Namespace) -> int:
                                light_dir=args.light, specular=args.specular)
     except (ValueError, FuraoError) as exc:
         raise _named_by_config(args, exc) from None
-    if args.model is None and args.turntable:
+    if args.model is None and flags_given(args, ["turntable"]):
         raise FuraoError("--turntable needs --model")
     _check_before_computing(args)
     if args.model is None:

@@ -141,11 +141,17 @@ def layered_defaults(parser: argparse.ArgumentParser, config: str | None,
 
 def reparse(parser: argparse.ArgumentParser, command: argparse.ArgumentParser,
             argv: Sequence[str] | None, args: argparse.Namespace) -> argparse.Namespace:
-    """Parse ``argv`` again with the config and preset layers as ``command``'s defaults."""
+    """Parse ``argv`` again with the config and preset layers as ``command``'s defaults. The
+    result's ``layered`` holds those defaults (destination → value), so that a value can be
+    told from a flag's."""
     if getattr(args, "config", None) is None and getattr(args, "preset", None) is None:
+        args.layered = {}
         return args
-    command.set_defaults(**layered_defaults(command, args.config, args.preset))
-    return parser.parse_args(argv)
+    layer = layered_defaults(command, args.config, args.preset)
+    command.set_defaults(**layer)
+    result = parser.parse_args(argv)
+    result.layered = layer
+    return result
 
 
 def effective_options(command: argparse.ArgumentParser,

@@ -25,7 +25,7 @@ from ..params import PhongComposite, SSAOParams
 from ..pipeline import TEXTURE_STAGES, RenderResult, as_display
 from ..validation import FuraoError
 from .geometry import BUILTIN, Mesh
-from .mesh import FALLBACKS, model
+from .mesh import model
 from .view import Scene, iter_turntable, render_scene
 
 #: Frame size when --size is not given.
@@ -106,14 +106,16 @@ def _timings(result: RenderResult) -> str:
 
 
 def mesh_of(args: argparse.Namespace) -> Mesh:
-    """The mesh of --model, with --uv-projection and --crease-angle; either option where it
+    """The mesh of --model, with --uv-projection and --crease-angle; either flag where it
     would do nothing (a mesh with its own UVs; a built-in shape, whose normals are exact) is
-    an error."""
-    if args.model in BUILTIN and args.crease_angle is not None:
+    an error (a config file's value is left alone: a built-in shape ignores the angle)."""
+    from ..cli import flags_given
+
+    if args.model in BUILTIN and flags_given(args, ["crease_angle"]):
         raise FuraoError(f"--crease-angle does not apply to the built-in {args.model}: its "
                          "normals are exact (the angle is for a mesh file's)")
     mesh = model(args.model, uv_fallback=args.uv_projection, crease_angle=args.crease_angle)
-    if args.uv_projection != FALLBACKS[0] and mesh.uv_mode == "vertex":
+    if mesh.uv_mode == "vertex" and flags_given(args, ["uv_projection"]):
         raise FuraoError(f"--uv-projection {args.uv_projection} does not apply: {mesh.name} "
                          "has its own UVs (the projection is for a mesh file without them)")
     return mesh

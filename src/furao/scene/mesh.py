@@ -57,8 +57,10 @@ def _parts(loaded: object) -> list[tuple[object, np.ndarray | None]]:
             geom = loaded.geometry[name]
             if isinstance(geom, trimesh.Trimesh):
                 normals = _file_normals(geom)  # read first: copying drops trimesh's cache
+                turn = np.asarray(transform, dtype=np.float64)[:3, :3]
                 if normals is not None:  # normals turn by the inverse transpose
-                    normals = normals @ np.linalg.inv(np.asarray(transform)[:3, :3])
+                    with np.errstate(all="ignore"):  # a node scaled to 0 (hidden) has none
+                        normals = normals @ np.linalg.pinv(turn)
                 geom = geom.copy()
                 geom.apply_transform(transform)
                 parts.append((geom, normals))
@@ -66,6 +68,17 @@ def _parts(loaded: object) -> list[tuple[object, np.ndarray | None]]:
     if isinstance(loaded, trimesh.Trimesh):
         return [(loaded, _file_normals(loaded))]
     return []
+
+
+def _no_area(vertices: np.ndarray, faces: np.ndarray) -> bool:
+    """Whether every triangle of a part has no area (or an index out of range, which the
+    checks after concatenation report)."""
+    if faces.size == 0 or faces.min() < 0 or faces.max() >= vertices.shape[0]:
+        return False
+    p = vertices[faces]
+    with np.errstate(all="ignore"):
+        area2 = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    return bool(np.all(area2 == 0))
 
 
 def _unit_or_none(normals: np.ndarray) -> np.ndarray | None:
@@ -126,11 +139,15 @@ def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical",
     for m, n in parts:
         v = np.asarray(m.vertices, dtype=np.float64)  # type: ignore[attr-defined]
         f = np.asarray(m.faces, dtype=np.int64)  # type: ignore[attr-defined]
+        if _no_area(v, f):  # a hidden (zero-scale) node: nothing to draw, no say on normals
+            continue
         verts.append(v)
         faces.append(f + offset)
         uvs.append(_uv_of(m))
         given.append(n)
         offset += v.shape[0]
+    if not verts:
+        raise FuraoError(f"cannot read mesh {p}: every triangle is degenerate")
     vertices = np.concatenate(verts)
     tri = np.concatenate(faces)
     if tri.min() < 0 or tri.max() >= vertices.shape[0]:
