@@ -54,7 +54,8 @@ def test_batch_renders_every_image_and_lists_the_failure(
     out = tmp_path / "out"
     assert main(["render", str(tmp_path / "in"), "-o", str(out), *FAST]) == 1
     text = capsys.readouterr().out
-    assert "rendered 3" in text and "failed 1" in text and "broken.png: cannot read image" in text
+    assert "rendered 3" in text and "failed 1" in text
+    assert "failed: cannot read image " in text and text.count("broken.png") == 1
     for image in images:
         assert sorted(p.name for p in (out / image.stem).iterdir() if p.name[0] != ".") == sorted(
             f"{m}.png" for m in ("height", "ao", "albedo", "composite", "normal", "cavity",
@@ -365,3 +366,123 @@ def test_settings_values_and_packs_made_directly_are_checked() -> None:
         with pytest.raises(FuraoError, match=match):
             Pack("c.png", channels)
     assert Pack("c.png", (("B", "height"), ("R", "ao"))) == parse_pack("c.png=R:ao,B:height")
+
+
+def _settings(**changes: object) -> BakeSettings:
+    base = BakeSettings(ssao=SSAOParams(steps=2), backend="numpy", maps=("ao", "height"))
+    return dataclasses.replace(base, **changes)
+
+
+def test_an_interrupted_local_batch_drops_the_images_not_started(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl-C while a --jobs batch runs stops it after the images in flight (leaving the
+    pool's exit to wait for every queued image baked them all)."""
+    import tqdm
+
+    images = _images(tmp_path / "in", 16, size=12)
+
+    def interrupt(self: object, n: int = 1) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tqdm.tqdm, "update", interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        run_batch(images, _settings(), tmp_path / "out", jobs=2, progress=False)
+    baked = [p for p in (tmp_path / "out").iterdir() if p.is_dir() and p.name[0] != "."]
+    assert 1 <= len(baked) <= 8  # the first, those in flight and queued to workers; not 16
+    assert not list((tmp_path / "out").rglob("*.part"))
+
+
+def test_a_glob_into_the_output_folder_leaves_its_own_outputs_out(tmp_path: Path) -> None:
+    lib = tmp_path / "lib"
+    _images(lib / "cats", 2)
+    flat = ["--name", "{stem}_{map}.{ext}", "--outputs", "ao,height"]
+    for _ in range(3):
+        assert main(["render", str(lib / "**" / "*.png"), "-o", str(lib / "baked"), *flat,
+                     *FAST]) == 0
+    names = sorted(p.name for p in (lib / "baked").iterdir() if p.name[0] != ".")
+    assert names == ["img00_ao.png", "img00_height.png", "img01_ao.png", "img01_height.png"]
+    report = run_batch(find_images([str(lib / "**" / "*.png")]),
+                       _settings(name="{stem}_{map}.{ext}"), lib / "baked", progress=False)
+    assert len(report.left_out) == 4 and len(report.skipped) == 2
+    assert "left out 4 file(s) that this output folder's bakes wrote" in report.summary()
+    # the photos themselves may live in the output folder
+    assert main(["render", str(lib / "cats"), "-o", str(lib / "cats"), *flat, *FAST]) == 0
+    assert main(["render", str(lib / "cats"), "-o", str(lib / "cats"), *flat, *FAST]) == 0
+    assert len(list((lib / "cats").glob("*_ao_ao.png"))) == 0
+
+
+def test_another_folders_photo_of_the_same_name_size_and_time_is_baked(tmp_path: Path
+                                                                       ) -> None:
+    rng = np.random.default_rng(5)
+    for shoot in ("a", "b"):
+        write_png(tmp_path / shoot / "fur.png", rng.integers(0, 256, (16, 16, 3), np.uint8))
+    stat = (tmp_path / "a" / "fur.png").stat()
+    assert stat.st_size == (tmp_path / "b" / "fur.png").stat().st_size  # same size (raw PNG)
+    os.utime(tmp_path / "b" / "fur.png", ns=(stat.st_atime_ns, stat.st_mtime_ns))
+    first = run_batch([tmp_path / "a" / "fur.png"], _settings(), tmp_path / "out",
+                      progress=False)
+    second = run_batch([tmp_path / "b" / "fur.png"], _settings(), tmp_path / "out",
+                       progress=False)
+    assert len(first.done) == 1 and len(second.done) == 1 and not second.skipped
+
+
+def test_inputs_are_each_file_once_and_hidden_files_are_left_out(tmp_path: Path) -> None:
+    images = _images(tmp_path / "in", 2)
+    (tmp_path / "in" / "._img00.png").write_bytes(b"\0\5\26\7 AppleDouble")
+    same = [str(images[0]), str(images[0].absolute()), str(tmp_path / "in" / ".." / "in" /
+                                                           images[0].name)]
+    assert find_images(same) == [images[0]]
+    assert find_images([str(tmp_path / "in")]) == images
+    (tmp_path / "nested" / "inner").mkdir(parents=True)
+    _images(tmp_path / "nested" / "inner", 1)
+    with pytest.raises(FuraoError, match=r"its sub-folders are not searched: give '.*\*\*"):
+        find_images([str(tmp_path / "nested")])
+
+
+@pytest.mark.parametrize(("name", "fmt", "match"), [
+    ("{stem}/{map}.png", "exr", r"gives 'photo/ao.png', not a .exr name for --format exr"),
+    ("{stem}_{map}", "png", "not a .png name"),
+    ("../{stem}_{map}.{ext}", "png", "must stay in the output folder: no '..'"),
+])
+def test_a_name_template_must_end_in_its_formats_extension(name: str, fmt: str,
+                                                           match: str) -> None:
+    with pytest.raises(FuraoError, match=match):
+        _settings(name=name, format=fmt, maps=("ao",))
+    _settings(name="{stem}/{map}.tiff", format="tiff")  # either TIFF spelling
+
+
+def test_a_full_disk_stops_the_batch_after_the_first_image(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+
+    import furao.batch
+
+    images = _images(tmp_path / "in", 5)
+
+    def full(path: object, *args: object, **kwargs: object) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(furao.batch, "write_map", full)
+    report = run_batch(images, _settings(), tmp_path / "out", progress=False)
+    assert len(report.failed) == 1 and len(report.not_started) == 4 and not report.ok
+    text = report.summary()
+    assert "stopped: the output storage is full; 4 image(s) not started" in text
+    assert "no space left on the device" in text and text.count("failed: ") == 1
+    # a failure line names the image once, and no reason is given for skipping nothing
+    assert text.count(str(images[0])) == 1 and "skipped 0," in text
+
+
+def test_cluster_options_are_checked_first_and_force_is_not_saved(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _images(tmp_path / "in", 2)
+    assert main(["render", str(tmp_path / "in"), "-o", str(tmp_path / "o"), "--cluster",
+                 "local:0", *FAST]) == 2
+    assert "expected local:N with N >= 1" in capsys.readouterr().err
+    assert main(["render", str(tmp_path / "in"), "-o", str(tmp_path / "o"), "--cluster",
+                 "local:2", "--jobs", "2", *FAST]) == 2
+    assert "--jobs does not apply with --cluster" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+    saved = tmp_path / "run.toml"
+    assert main(["render", str(tmp_path / "in"), "-o", str(tmp_path / "o"), "--force",
+                 "--save-config", str(saved), *FAST]) == 0
+    assert "force" not in saved.read_text()

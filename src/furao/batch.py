@@ -15,15 +15,17 @@ N worker processes on 127.0.0.1). Every runner reports progress with a tqdm bar.
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import dataclasses
 import glob
 import hashlib
 import json
 import multiprocessing
 import os
+import signal
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -33,6 +35,7 @@ import numpy as np
 from .direction import DirectionOptions
 from .heightmap import HeightMap
 from .io import (
+    StorageFull,
     check_outdir,
     check_set_name,
     is_png_bits,
@@ -145,6 +148,16 @@ class BakeSettings:
         except (KeyError, IndexError, ValueError, AttributeError) as exc:
             raise FuraoError(f"--name {self.name!r} is not a valid template ({exc}): use "
                              "{stem}, {map} and {ext}") from None
+        example = self.name.format(stem="photo", map=(self.maps or ("ao",))[0],
+                                   ext=FORMATS[self.format])
+        try:  # engines pick a reader by the extension: it must be the format's
+            named = map_format(example)
+        except FuraoError:
+            named = None
+        if named != self.format:
+            raise FuraoError(f"--name {self.name!r} gives {example!r}, not a "
+                             f".{FORMATS[self.format]} name for --format {self.format}: end it "
+                             "with .{ext}")
         output_names(self, "{stem}")  # each file's name in the set, and no two the same
         # the texture options, checked by HeightMap itself (on a 1-pixel probe), and the
         # backend's name and precision, so that a bad option fails the batch, not each image
@@ -177,6 +190,8 @@ class BakeOutcome:
     error: str | None = None
     report: str = ""
     """Backend, size, per-stage timings and the plan, for a one-image run."""
+    storage_full: bool = False
+    """The error was the output storage filling up: every later image would fail too."""
 
 
 @dataclass
@@ -187,18 +202,32 @@ class BatchReport:
     skipped: list[str] = field(default_factory=list)
     failed: list[BakeOutcome] = field(default_factory=list)
     seconds: float = 0.0
+    not_started: list[str | None] = field(default_factory=list)
+    """Images left undone because the batch stopped (the output storage filled up)."""
+    left_out: list[str] = field(default_factory=list)
+    """Inputs that are this output folder's own outputs (a glob that reaches into it)."""
 
     @property
     def ok(self) -> bool:
-        return not self.failed
+        return not self.failed and not self.not_started
 
     def summary(self) -> str:
         """Counts, time, and one line per failed image with its error."""
-        lines = [f"rendered {len(self.done)}, skipped {len(self.skipped)} (outputs complete, "
-                 f"newer than the input and of these settings; --force redoes them), failed "
-                 f"{len(self.failed)};"
-                 f" {self.seconds:.1f} s"]
-        lines += [f"  failed: {o.source or 'the built-in fur'}: {o.error}" for o in self.failed]
+        why = (" (outputs complete, newer than the input and of these settings; --force "
+               "redoes them)") if self.skipped else ""
+        lines = [f"rendered {len(self.done)}, skipped {len(self.skipped)}{why}, failed "
+                 f"{len(self.failed)}; {self.seconds:.1f} s"]
+        if self.not_started:
+            lines.append(f"  stopped: the output storage is full; {len(self.not_started)} "
+                         "image(s) not started (free some space and run again)")
+        if self.left_out:
+            lines.append(f"  left out {len(self.left_out)} file(s) that this output folder's "
+                         "bakes wrote (they matched the inputs)")
+        for o in self.failed:
+            source = o.source or "the built-in fur"
+            named = o.source is not None and o.error is not None and (
+                o.source in o.error or str(Path(o.source).absolute()) in o.error)
+            lines.append(f"  failed: {o.error}" if named else f"  failed: {source}: {o.error}")
         return "\n".join(lines)
 
 
@@ -224,10 +253,15 @@ def find_images(patterns: Sequence[str | os.PathLike[str]] | str | os.PathLike[s
         if Path(pattern).is_file():
             found.append(Path(pattern))
         elif Path(pattern).is_dir():  # also a folder named like a pattern ("photos [2]")
-            matches = sorted(p for p in Path(pattern).iterdir() if _image_file(p))
+            # hidden files (macOS's ._photo.jpg beside photo.jpg) are left out, as globs do
+            matches = sorted(p for p in Path(pattern).iterdir()
+                             if not p.name.startswith(".") and _image_file(p))
             if not matches:
+                inner = any(p.is_dir() for p in Path(pattern).iterdir())
                 raise FuraoError(f"no image file ({', '.join(IMAGE_SUFFIXES)}) in folder "
-                                 f"{pattern}")
+                                 f"{pattern}" + (f" (its sub-folders are not searched: give "
+                                                 f"'{Path(pattern) / '**' / '*'}')"
+                                                 if inner else ""))
             found.extend(matches)
         elif _has_magic(pattern):
             matches = [Path(m) for m in sorted(glob.glob(pattern, recursive=True))
@@ -237,7 +271,10 @@ def find_images(patterns: Sequence[str | os.PathLike[str]] | str | os.PathLike[s
             found.extend(matches)
         else:
             raise FuraoError(f"image file not found: {pattern}")
-    return list(dict.fromkeys(found))
+    first: dict[Path, Path] = {}  # one file named two ways (photos/a.png, /abs/photos/a.png)
+    for path in found:
+        first.setdefault(path.resolve(), path)
+    return list(first.values())
 
 
 def is_batch(patterns: Sequence[str | os.PathLike[str]] | str | os.PathLike[str]) -> bool:
@@ -315,19 +352,22 @@ def record_name(settings: BakeSettings, stem: str) -> str:
     return (first.parent / f".{stem}.bake.json").as_posix()
 
 
-def input_stamp(source: str | None) -> dict[str, int] | None:
-    """The input file's size and modification time (ns), as a bake record keeps them: an
-    input replaced by other content, even an older file (``cp -p``, ``rsync -a``), differs."""
+def input_stamp(source: str | None) -> dict[str, int | str] | None:
+    """The input file's resolved path, size and modification time (ns), as a bake record
+    keeps them: an input replaced by other content, even an older file (``cp -p``,
+    ``rsync -a``), differs, and so does another folder's photo of the same name, size and
+    time."""
     if source is None:
         return None
     try:
         st = os.stat(source)
+        path = str(Path(source).resolve())
     except OSError:
         return None
-    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns}
+    return {"path": path, "size": st.st_size, "mtime_ns": st.st_mtime_ns}
 
 
-def _recorded(path: Path, digest: str, stamp: dict[str, int] | None) -> bool:
+def _recorded(path: Path, digest: str, stamp: dict[str, int | str] | None) -> bool:
     try:
         record = json.loads(path.read_text(encoding="utf-8"))
         return bool(record.get("settings") == digest and stamp is not None
@@ -424,7 +464,8 @@ def bake_one(source: str | None, settings: BakeSettings, outdir: str,
         record = record_name(settings, _stem(source))
         files[record] = _text_writer(json.dumps({"furao": "bake record",
                                                  "settings": settings_digest(settings),
-                                                 "input": stamp}))
+                                                 "input": stamp,
+                                                 "outputs": sorted(names.values())}))
         written = write_output_set(outdir, files)
         outcome.files = [str(p) for p in written  # the maps, not the record
                          if p.name != Path(record).name]
@@ -433,6 +474,7 @@ def bake_one(source: str | None, settings: BakeSettings, outdir: str,
         if not catch:
             raise
         outcome.error = str(exc) or type(exc).__name__
+        outcome.storage_full = isinstance(exc, StorageFull)
         if not isinstance(exc, (FuraoError, ValueError, OSError)):
             outcome.error = f"{type(exc).__name__}: {outcome.error}"
     outcome.seconds = time.perf_counter() - start
@@ -472,23 +514,48 @@ def plan_batch(sources: Sequence[str | None], settings: BakeSettings, outdir: st
     return todo, skipped
 
 
-Runner = Callable[[list[str | None], BakeSettings, str], Iterator[BakeOutcome]]
+#: What a runner yields: each image's outcome as its task ends (closing it cancels the rest).
+Outcomes = Generator[BakeOutcome, None, None]
+Runner = Callable[[list[str | None], BakeSettings, str], Outcomes]
 
 
 def _serial(todo: list[str | None], settings: BakeSettings, outdir: str,
-            catch: bool = True) -> Iterator[BakeOutcome]:
+            catch: bool = True) -> Outcomes:
     for source in todo:
         yield bake_one(source, settings, outdir, catch)
 
 
+class WorkerTerminated(Exception):
+    """SIGTERM in a local worker process: its image fails, and its half-written set is
+    removed on the way out."""
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise WorkerTerminated("the worker process was terminated (SIGTERM)")
+
+
+def _worker_signals() -> None:
+    """A local worker's signals. Ctrl-C in a terminal reaches the whole process group: the
+    parent stops the batch, cancelling the images not started, and a worker finishes the one
+    it is on. SIGTERM raises, so that the worker cleans up its temporary files."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _raise_terminated)
+
+
 def _processes(jobs: int) -> Runner:
     def run(todo: list[str | None], settings: BakeSettings,
-            outdir: str) -> Iterator[BakeOutcome]:
+            outdir: str) -> Outcomes:
         context = multiprocessing.get_context("spawn")
-        with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=context) as pool:
+        pool = concurrent.futures.ProcessPoolExecutor(jobs, mp_context=context,
+                                                      initializer=_worker_signals)
+        try:
             futures = {pool.submit(bake_one, s, settings, outdir): s for s in todo}
             for future in concurrent.futures.as_completed(futures):
                 yield _collect(futures[future], future.result)
+        except BaseException:  # Ctrl-C, SIGTERM, or the batch stopping: drop what is queued
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
 
     return run
 
@@ -511,7 +578,7 @@ LOST_WORKER = ("task failed: a worker process ended abruptly (killed, out of mem
 
 def _dask(address: str) -> Runner:
     def run(todo: list[str | None], settings: BakeSettings,
-            outdir: str) -> Iterator[BakeOutcome]:
+            outdir: str) -> Outcomes:
         try:
             from distributed import Client, LocalCluster, as_completed
         except ImportError:
@@ -519,8 +586,6 @@ def _dask(address: str) -> Runner:
                 from None
         if address.startswith("local:"):
             count = address.partition(":")[2]
-            if not count.isdigit() or int(count) < 1:
-                raise FuraoError(f"--cluster {address!r}: expected local:N with N >= 1")
             cluster = LocalCluster(n_workers=int(count), threads_per_worker=1, processes=True,
                                    host="127.0.0.1", dashboard_address=None)
             client = Client(cluster)
@@ -549,6 +614,20 @@ def _dask(address: str) -> Runner:
     return run
 
 
+def check_cluster(address: object) -> str | None:
+    """A cluster address: None, "local:N" (N >= 1) or a scheduler's address."""
+    if address is None:
+        return None
+    if not isinstance(address, str) or not address:
+        raise FuraoError(f"cluster = {address!r}: give a scheduler address "
+                         "(tcp://HOST:PORT) or local:N")
+    if address.startswith("local:"):
+        count = address.partition(":")[2]
+        if not count.isdigit() or int(count) < 1:
+            raise FuraoError(f"--cluster {address!r}: expected local:N with N >= 1")
+    return address
+
+
 def check_jobs(jobs: object) -> int:
     """The number of local worker processes: an integer >= 1."""
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
@@ -567,31 +646,58 @@ def run_batch(sources: Sequence[str | os.PathLike[str] | None], settings: BakeSe
     from tqdm import tqdm
 
     check_jobs(jobs)
+    check_cluster(cluster)
     if not isinstance(settings, BakeSettings):
         raise FuraoError(f"settings must be furao.batch.BakeSettings, got "
                          f"{type(settings).__name__}")
     paths = [None if s is None else os.fspath(s) for s in sources]
     out = str(check_outdir(outdir).absolute())
     recover(out)  # a killed run's half-moved set is finished before deciding what is done
+    own = _own_outputs(out, paths)
+    left_out = [s for s in paths if s is not None and Path(s).resolve() in own]
+    paths = [s for s in paths if s is None or Path(s).resolve() not in own]
     todo, skipped = plan_batch(paths, settings, out, force)
-    report = BatchReport(skipped=skipped)
+    report = BatchReport(skipped=skipped, left_out=left_out)
     start = time.perf_counter()
     if cluster is not None:
         runner: Runner = _dask(cluster)
     elif jobs > 1 and len(todo) > 1:
         runner = _processes(min(jobs, len(todo)))
     else:
-        def runner(t: list[str | None], s: BakeSettings, o: str) -> Iterator[BakeOutcome]:
+        def runner(t: list[str | None], s: BakeSettings, o: str) -> Outcomes:
             return _serial(t, s, o, catch)
     bar = tqdm(total=len(todo), unit="image", disable=not progress or not todo,
                file=sys.stderr, dynamic_ncols=True)
-    with bar:
-        for outcome in runner(todo, settings, out):
+    outcomes = runner(todo, settings, out)
+    with bar, contextlib.closing(outcomes):  # an interrupt cancels what has not started
+        for outcome in outcomes:
             (report.failed if outcome.error else report.done).append(outcome)
             bar.set_postfix(failed=len(report.failed), refresh=False)
             bar.update()
+            if outcome.storage_full:  # every later image would fail the same way
+                break
     report.seconds = time.perf_counter() - start
     order = {s: i for i, s in enumerate(todo)}
     report.done.sort(key=lambda o: order[o.source])
     report.failed.sort(key=lambda o: order[o.source])
+    if any(o.storage_full for o in report.failed):
+        ended = {o.source for o in (*report.done, *report.failed)}
+        report.not_started = [s for s in todo if s not in ended]
     return report
+
+
+def _own_outputs(outdir: str, sources: Sequence[str | None]) -> set[Path]:
+    """The files this output folder's bake records list (resolved), where some input lies
+    inside the folder: a glob such as ``lib/**/*.png`` with ``-o lib/baked`` must not bake
+    the maps it wrote as new photos."""
+    root = Path(outdir).resolve()
+    if not any(s is not None and Path(s).resolve().is_relative_to(root) for s in sources):
+        return set()
+    own: set[Path] = set()
+    for record in root.rglob(".*.bake.json"):
+        try:
+            listed = json.loads(record.read_text(encoding="utf-8")).get("outputs", [])
+        except (OSError, ValueError, AttributeError):
+            continue
+        own.update((root / rel).resolve() for rel in listed if isinstance(rel, str))
+    return own

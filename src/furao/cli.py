@@ -180,6 +180,7 @@ def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongCompos
         BATCH_NAME,
         SINGLE_NAME,
         BakeSettings,
+        check_cluster,
         check_jobs,
         find_images,
         is_batch,
@@ -203,6 +204,7 @@ def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongCompos
     except (ValueError, FuraoError) as exc:
         raise _named_by_config(args, exc) from None
     check_jobs(args.jobs)
+    check_cluster(args.cluster)
     if args.cluster is None:  # this machine bakes: its backend and precision, checked now
         if args.jobs == 1:
             backends.get(args.backend, args.precision)  # made once, and used
@@ -220,7 +222,7 @@ def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongCompos
         print("wrote " + ", ".join(report.done[0].files))
         return 0
     print(report.summary())
-    return 1 if report.failed else 0
+    return 0 if report.ok else 1
 
 
 def _reparse(command: argparse.ArgumentParser, parser: argparse.ArgumentParser,
@@ -443,6 +445,9 @@ def _check_before_computing(args: argparse.Namespace) -> None:
         raise FuraoError(f"{_do(given)} not apply here: the fur direction feeds the direction "
                          f"map and the --specular kajiya-kay highlight, and {missing}")
     _refuse_options_nothing_reads(args)
+    if args.cluster is not None and (given := flags_given(args, ["jobs"])):
+        raise FuraoError(f"{_do(given)} not apply with --cluster: the cluster's workers bake "
+                         "the images (local:N sets their number)")
     if args.make_tileable and args.edge == "clamp":
         raise FuraoError("--make-tileable makes the texture wrap: drop --edge clamp")
     if args.cluster is None:  # this machine writes the maps

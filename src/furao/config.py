@@ -30,6 +30,9 @@ else:  # pragma: no cover - Python 3.10
 
 #: Options never read from or written to a config file.
 NOT_SAVED = frozenset({"help", "config", "save_config"})
+#: Options a config file may hold but ``--save-config`` does not write: they say how this one
+#: run goes (redo every image), not what it makes.
+THIS_RUN_ONLY = frozenset({"force"})
 
 
 def _actions(parser: argparse.ArgumentParser) -> dict[str, argparse.Action]:
@@ -163,7 +166,7 @@ def effective_options(command: argparse.ArgumentParser,
     options: dict[str, Any] = {}
     for dest in _actions(command):
         value = getattr(args, dest, None)
-        if value is None:
+        if value is None or dest in THIS_RUN_ONLY:
             continue
         if isinstance(value, tuple):
             value = list(value)

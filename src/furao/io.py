@@ -305,9 +305,22 @@ class WriteFailed(FuraoError):
         return (type(self), (self.target, self.reason))  # across processes, as raised
 
 
+#: Reasons a write fails for want of room: every later write to that storage fails too.
+STORAGE_FULL: dict[int, str] = {errno.ENOSPC: "no space left on the device",
+                                errno.EDQUOT: "the disk quota is exceeded"}
+
+
+class StorageFull(FuraoError):
+    """An output set could not be written because its storage is full (or over quota)."""
+
+
 def _reason(exc: OSError) -> str:
-    return "no space left on the device" if exc.errno == errno.ENOSPC else \
-        exc.strerror or str(exc)
+    return STORAGE_FULL.get(exc.errno or 0) or exc.strerror or str(exc)
+
+
+def _write_error(message: str, reason: str) -> FuraoError:
+    """``message`` as a :class:`StorageFull` where ``reason`` says the storage is full."""
+    return (StorageFull if reason in STORAGE_FULL.values() else FuraoError)(message)
 
 
 @contextlib.contextmanager
@@ -489,8 +502,16 @@ def check_outdir(outdir: object) -> Path:
     if not probe.is_dir():
         raise FuraoError(f"output folder {root} cannot be made: {probe} is not a folder")
     if not os.access(probe, os.W_OK | os.X_OK):
-        raise FuraoError(f"output folder {root} is not writable ({probe}: permission denied)")
+        why = "a read-only file system" if _read_only(probe) else "permission denied"
+        raise FuraoError(f"output folder {root} is not writable ({probe}: {why})")
     return root
+
+
+def _read_only(folder: Path) -> bool:
+    try:
+        return bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
+    except (OSError, AttributeError):  # no statvfs (Windows)
+        return False
 
 
 def check_file_target(path: object, what: str = "output file") -> Path:
@@ -510,8 +531,11 @@ def check_set_name(key: object) -> str:
     """Refuse a name an output set cannot hold: absolute, with more than one sub-folder,
     ``..`` / ``.`` or the sets' own reserved prefix."""
     parts = Path(key).parts if isinstance(key, str) else ()
+    if any(part in ("..", ".") for part in parts):
+        raise FuraoError(f"output file name {key!r} must stay in the output folder: no '..' "
+                         "or '.' in it")
     if (not parts or len(parts) > 2 or Path(str(key)).is_absolute()
-            or any(part in ("..", ".") or part.startswith(SET_PREFIX) for part in parts)):
+            or any(part.startswith(SET_PREFIX) for part in parts)):
         raise FuraoError(f"output file name {key!r} must be a relative name with at most "
                          "one sub-folder")
     return str(key)
@@ -669,8 +693,8 @@ def _commit(root: Path, folder: Path, keys: list[str], replaces: Sequence[str]) 
         for key in keys:
             (root / key).parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise FuraoError(f"cannot make the sub-folders of the set in {root}: "
-                         f"{_reason(exc)}; the folder was left as it was") from None
+        raise _write_error(f"cannot make the sub-folders of the set in {root}: "
+                           f"{_reason(exc)}; the folder was left as it was", _reason(exc)) from None
     journal = folder / JOURNAL_NAME
     with open(journal.with_suffix(".tmp"), "w") as f:
         json.dump({"files": keys}, f)
@@ -740,8 +764,8 @@ def write_output_set(outdir: str | os.PathLike[str],
                     _fsync(tmp)
             except (OSError, WriteFailed) as exc:
                 reason = exc.reason if isinstance(exc, WriteFailed) else _reason(exc)
-                raise FuraoError(f"cannot write {key} in {root}: {reason}; the folder was "
-                                 "left as it was") from None
+                raise _write_error(f"cannot write {key} in {root}: {reason}; the folder was "
+                                   "left as it was", reason) from None
             except Exception as exc:  # noqa: BLE001 - a writer's own error, named with its file
                 reason = str(exc) or type(exc).__name__
                 raise FuraoError(f"cannot write {key} in {root}: {reason}; the folder was "
