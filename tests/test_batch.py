@@ -204,8 +204,10 @@ def test_the_settings_digest_sees_every_setting_and_a_flow_maps_pixels() -> None
     from furao.batch import settings_digest
     from furao.direction import DirectionOptions
 
-    base = BakeSettings()
-    assert settings_digest(base) == settings_digest(BakeSettings())
+    from furao.maps import MAP_NAMES
+
+    base = BakeSettings(maps=MAP_NAMES)  # every map, the direction map included
+    assert settings_digest(base) == settings_digest(BakeSettings(maps=MAP_NAMES))
     flow = np.zeros((8, 8, 3), np.uint8)
     edited = flow.copy()
     edited[3, 4, 0] = 9
@@ -486,3 +488,25 @@ def test_cluster_options_are_checked_first_and_force_is_not_saved(
     assert main(["render", str(tmp_path / "in"), "-o", str(tmp_path / "o"), "--force",
                  "--save-config", str(saved), *FAST]) == 0
     assert "force" not in saved.read_text()
+
+
+def test_the_digest_leaves_out_what_no_file_reads() -> None:
+    """Shading edits do not rebake an AO-only library, nor do the same maps named in another
+    order or twice; they do rebake a composite, a panel or a packed composite channel."""
+    from furao.batch import settings_digest
+
+    ao = BakeSettings(maps=("ao", "height"))
+    brighter = dataclasses.replace(ao, phong=furao.PhongComposite(ka=0.9),
+                                   normal_y="directx", cavity_scale=2.0)
+    assert settings_digest(brighter) == settings_digest(ao)
+    assert settings_digest(BakeSettings(maps=("height", "ao", "ao"))) == settings_digest(ao)
+    for maps, packs in [(("composite",), ()), (("panel",), ()),
+                        (("ao",), (parse_pack("p.png=R:composite.g"),))]:
+        base = BakeSettings(maps=maps, packs=packs)
+        assert settings_digest(dataclasses.replace(
+            base, phong=furao.PhongComposite(ka=0.9))) != settings_digest(base)
+    normal = BakeSettings(maps=("normal", "cavity"))
+    assert settings_digest(dataclasses.replace(normal, normal_y="directx")) != \
+        settings_digest(normal)
+    assert settings_digest(dataclasses.replace(normal, cavity_scale=2.0)) != \
+        settings_digest(normal)

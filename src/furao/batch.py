@@ -121,6 +121,7 @@ class BakeSettings:
     def __post_init__(self) -> None:
         if isinstance(self.maps, str):  # one map, as render(outputs="ao") takes one output
             object.__setattr__(self, "maps", (self.maps,))
+        object.__setattr__(self, "maps", tuple(dict.fromkeys(self.maps)))  # each map once
         unknown = [m for m in self.maps if m not in MAP_NAMES]
         if unknown:
             raise FuraoError(f"unknown map(s) {', '.join(map(repr, unknown))} in outputs: "
@@ -336,12 +337,35 @@ def _fingerprint(value: object) -> str:
     return repr(value)
 
 
+def _relevant(settings: BakeSettings) -> BakeSettings:
+    """``settings`` with what none of its files read set to the default (the shading
+    without a composite, the fur direction without a direction map or strand highlight, the
+    normal convention without a normal map, the cavity scale without a cavity map) and the
+    maps as a set: editing a shared config's shading does not rebake an AO-only library,
+    nor does naming the same maps in another order."""
+    outputs = settings.render_outputs
+    files = {*settings.maps, *(m for p in settings.packs for m in p.maps)}
+    default = BakeSettings()
+    changes: dict[str, object] = {"maps": tuple(sorted(set(settings.maps)))}
+    if "composite" not in outputs:
+        changes["phong"] = default.phong
+    if "direction" not in outputs and not ("composite" in outputs and settings.phong.strands):
+        changes["direction"] = default.direction
+    if "normal" not in files:
+        changes["normal_y"] = default.normal_y
+    if "cavity" not in files:
+        changes["cavity_scale"] = default.cavity_scale
+    return dataclasses.replace(settings, **changes)  # type: ignore[arg-type]
+
+
 def settings_digest(settings: BakeSettings) -> str:
     """SHA-256 of what an image's outputs depend on besides the image: furao's version and
-    every setting (a flow map, read when the options were made, by its pixels)."""
+    every setting its files read (a flow map, read when the options were made, by its
+    pixels); see :func:`_relevant`."""
     from . import __version__
 
-    return hashlib.sha256(f"furao {__version__}; {_fingerprint(settings)}".encode()).hexdigest()
+    text = f"furao {__version__}; {_fingerprint(_relevant(settings))}"
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def record_name(settings: BakeSettings, stem: str) -> str:
