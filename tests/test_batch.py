@@ -203,7 +203,6 @@ def test_a_rerun_with_other_settings_renders_again(tmp_path: Path) -> None:
 def test_the_settings_digest_sees_every_setting_and_a_flow_maps_pixels() -> None:
     from furao.batch import settings_digest
     from furao.direction import DirectionOptions
-
     from furao.maps import MAP_NAMES
 
     base = BakeSettings(maps=MAP_NAMES)  # every map, the direction map included
@@ -510,3 +509,19 @@ def test_the_digest_leaves_out_what_no_file_reads() -> None:
         settings_digest(normal)
     assert settings_digest(dataclasses.replace(normal, cavity_scale=2.0)) != \
         settings_digest(normal)
+
+
+def test_dir_in_the_name_tells_same_stems_in_two_folders_apart(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    for animal in ("cat", "dog"):
+        _images(tmp_path / animal, 1)
+    inputs = [str(tmp_path / "cat"), str(tmp_path / "dog")]
+    assert main(["render", *inputs, "-o", str(tmp_path / "o"), "--outputs", "ao",
+                 *FAST]) == 2
+    assert "'{dir}_{stem}/{map}.{ext}'" in capsys.readouterr().err
+    assert main(["render", *inputs, "-o", str(tmp_path / "o"), "--outputs", "ao",
+                 "--name", "{dir}_{stem}/{map}.{ext}", "--pack", "{dir}/{stem}_p.png=R:ao",
+                 *FAST]) == 0
+    assert sorted(p.relative_to(tmp_path / "o").as_posix()
+                  for p in (tmp_path / "o").rglob("*.png")) == [
+        "cat/img00_p.png", "cat_img00/ao.png", "dog/img00_p.png", "dog_img00/ao.png"]

@@ -102,7 +102,8 @@ class BakeSettings:
     maps: tuple[str, ...] = DEFAULT_MAPS
     packs: tuple[Pack, ...] = ()
     name: str = BATCH_NAME
-    """File name template: {stem} (input name without suffix), {map}, {ext}."""
+    """File name template: {stem} (input name without suffix), {dir} (the name of the folder
+    that holds the input), {map}, {ext}."""
     format: str = "png"
     bits: int | None = None
     """PNG bits per channel, 8 or 16; None: 16 for height and normal (and for albedo and
@@ -145,11 +146,11 @@ class BakeSettings:
             raise FuraoError(f"cavity scale = {self.cavity_scale!r} is out of range: must be "
                              f">= {MIN_SIGMA:g} and <= {MAX_SIGMA:g} px") from None
         try:
-            self.name.format(stem="x", map="y", ext="z")
+            self.name.format(stem="x", dir="w", map="y", ext="z")
         except (KeyError, IndexError, ValueError, AttributeError) as exc:
             raise FuraoError(f"--name {self.name!r} is not a valid template ({exc}): use "
-                             "{stem}, {map} and {ext}") from None
-        example = self.name.format(stem="photo", map=(self.maps or ("ao",))[0],
+                             "{stem}, {dir}, {map} and {ext}") from None
+        example = self.name.format(stem="photo", dir="photos", map=(self.maps or ("ao",))[0],
                                    ext=FORMATS[self.format])
         try:  # engines pick a reader by the extension: it must be the format's
             named = map_format(example)
@@ -159,7 +160,7 @@ class BakeSettings:
             raise FuraoError(f"--name {self.name!r} gives {example!r}, not a "
                              f".{FORMATS[self.format]} name for --format {self.format}: end it "
                              "with .{ext}")
-        output_names(self, "{stem}")  # each file's name in the set, and no two the same
+        output_names(self, "{stem}", "{dir}")  # each file's name, and no two the same
         # the texture options, checked by HeightMap itself (on a 1-pixel probe), and the
         # backend's name and precision, so that a bad option fails the batch, not each image
         HeightMap(image=np.zeros((1, 1, 3), np.uint8), blur_sigma=self.blur_sigma,
@@ -288,11 +289,12 @@ def is_batch(patterns: Sequence[str | os.PathLike[str]] | str | os.PathLike[str]
         for p in patterns)
 
 
-def output_names(settings: BakeSettings, stem: str) -> dict[str, str]:
-    """Each map's and pack's file name, relative to the output folder; raises when two of
-    them would be the same file."""
+def output_names(settings: BakeSettings, stem: str, folder: str = "") -> dict[str, str]:
+    """Each map's and pack's file name, relative to the output folder (``folder``: the name
+    of the input's folder, {dir}); raises when two of them would be the same file."""
     ext = FORMATS[settings.format]
-    names = {m: settings.name.format(stem=stem, map=m, ext=ext) for m in settings.maps}
+    names = {m: settings.name.format(stem=stem, dir=folder, map=m, ext=ext)
+             for m in settings.maps}
     what = {m: f"map {m}" for m in settings.maps}
     for pack in settings.packs:
         if pack.filename in names:
@@ -301,11 +303,12 @@ def output_names(settings: BakeSettings, stem: str) -> dict[str, str]:
         p = Path(pack.filename)
         try:
             names[pack.filename] = (
-                pack.filename.format(stem=stem) if "{" in pack.filename else
-                settings.name.format(stem=stem, map=p.stem, ext=p.suffix[1:]))
+                pack.filename.format(stem=stem, dir=folder) if "{" in pack.filename else
+                settings.name.format(stem=stem, dir=folder, map=p.stem, ext=p.suffix[1:]))
         except (KeyError, IndexError, ValueError, AttributeError) as exc:
             raise FuraoError(f"--pack {pack.filename!r} is not a valid file name template "
-                             f"({type(exc).__name__}: {exc}): a pack's name may hold {{stem}}"
+                             f"({type(exc).__name__}: {exc}): a pack's name may hold {{stem}} "
+                             "and {dir}"
                              ) from None
         what[pack.filename] = f"--pack {pack.filename}"
     owner: dict[str, str] = {}
@@ -321,6 +324,11 @@ def output_names(settings: BakeSettings, stem: str) -> dict[str, str]:
 
 def _stem(source: str | None) -> str:
     return BUILTIN_STEM if source is None else Path(source).stem
+
+
+def _folder(source: str | None) -> str:
+    """The name of the folder that holds the input ({dir} in a name template)."""
+    return "" if source is None else Path(source).absolute().parent.name
 
 
 def _fingerprint(value: object) -> str:
@@ -368,11 +376,11 @@ def settings_digest(settings: BakeSettings) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def record_name(settings: BakeSettings, stem: str) -> str:
+def record_name(settings: BakeSettings, stem: str, folder: str = "") -> str:
     """The bake record of image ``stem``, relative to the output folder: a hidden JSON file
     beside its first output that holds :func:`settings_digest`, so that a rerun with other
     settings is not skipped."""
-    first = Path(next(iter(output_names(settings, stem).values())))
+    first = Path(next(iter(output_names(settings, stem, folder).values())))
     return (first.parent / f".{stem}.bake.json").as_posix()
 
 
@@ -476,7 +484,7 @@ def bake_one(source: str | None, settings: BakeSettings, outdir: str,
                          cavity_scale=settings.cavity_scale,
                          ao_label=f"AO ({settings.ssao.label})")
         deep = hm.image.dtype == np.uint16
-        names = output_names(settings, _stem(source))
+        names = output_names(settings, _stem(source), _folder(source))
         files = {names[m]: _writer(file_values(m, maps[m], settings.format),
                                    _bits(settings, m, deep), settings.format)
                  for m in settings.maps}
@@ -485,7 +493,7 @@ def bake_one(source: str | None, settings: BakeSettings, outdir: str,
             fmt = map_format(pack.filename)
             values = {m: file_values(m, maps[m], fmt) for m in pack.maps}
             files[names[pack.filename]] = _writer(pack_channels(pack, values), bits, fmt)
-        record = record_name(settings, _stem(source))
+        record = record_name(settings, _stem(source), _folder(source))
         files[record] = _text_writer(json.dumps({"furao": "bake record",
                                                  "settings": settings_digest(settings),
                                                  "input": stamp,
@@ -522,14 +530,18 @@ def plan_batch(sources: Sequence[str | None], settings: BakeSettings, outdir: st
     digest = settings_digest(settings)
     for source in sources:
         targets = []
-        for rel in output_names(settings, _stem(source)).values():
+        for rel in output_names(settings, _stem(source), _folder(source)).values():
             if rel in owner:
+                hint = ("give --name a template that tells them apart, e.g. "
+                        "'{dir}_{stem}/{map}.{ext}' ({dir}: the input's folder)"
+                        if "{dir}" not in settings.name else
+                        "give --name a template that tells them apart")
                 raise FuraoError(f"{owner[rel] or 'the built-in fur'} and "
                                  f"{source or 'the built-in fur'} would both write {rel}: "
-                                 "give --name a template that tells them apart")
+                                 + hint)
             owner[rel] = source
             targets.append(Path(outdir) / rel)
-        record = Path(outdir) / record_name(settings, _stem(source))
+        record = Path(outdir) / record_name(settings, _stem(source), _folder(source))
         if (not force and source is not None and outputs_complete(source, targets)
                 and _recorded(record, digest, input_stamp(source))):
             skipped.append(source)

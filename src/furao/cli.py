@@ -143,7 +143,8 @@ def _add_batch_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("maps, batch and config (docs/maps.md)")
     g.add_argument("--outputs", type=_maps, default=DEFAULT_MAPS, metavar="MAP,…",
                    help=f"maps to write, of {','.join(MAP_NAMES)} [{','.join(DEFAULT_MAPS)}]")
-    g.add_argument("--name", help="file name template with {stem}, {map}, {ext} "
+    g.add_argument("--name", help="file name template with {stem}, {dir} (the input's "
+                   "folder), {map}, {ext} "
                    "[{map}.{ext} for one image, {stem}/{map}.{ext} for a batch]")
     g.add_argument("--format", choices=tuple(FORMATS), default="png",
                    help="png, or 32-bit float exr / tiff [%(default)s]")
