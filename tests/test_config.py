@@ -213,3 +213,13 @@ def test_saved_frame_size_and_light_read_back(tmp_path: Path) -> None:
     command = render.choices["render"]
     values = check_config(command, {"size": [96, 64], "light": [0, 0, -1]}, "t.toml")
     assert values == {"size": (96, 64), "light": (0.0, 0.0, -1.0)}
+
+
+def test_a_config_files_missing_input_names_the_file_and_key(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    config = tmp_path / "bake.toml"
+    config.write_text('inputs = ["no-such-photos/"]\n')
+    assert main(["render", "--config", str(config), "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert f"{config}: key 'inputs': image file not found: no-such-photos/" in err
+    assert "relative to the working folder" in err and err.count("\n") == 1

@@ -413,7 +413,13 @@ def _check_before_computing(args: argparse.Namespace) -> None:
         check_file_target(args.save_config, "--save-config")
     if args.max_pixels is not None:
         os.environ[MAX_PIXELS_ENV] = str(max_pixels(args.max_pixels))
-    images = find_images(args.inputs or ())
+    try:
+        images = find_images(args.inputs or ())
+    except FuraoError as exc:
+        if not _from_config(args, "inputs"):
+            raise
+        raise FuraoError(f"{args.config}: key 'inputs': {exc} (a config file's paths are "
+                         f"relative to the working folder, {os.getcwd()})") from None
     refuse_size_with_image(args.size, args.model, bool(images))
     if args.model is not None and (given := flags_given(args, MAP_OPTIONS)):
         raise FuraoError(f"{_do(given)} not apply with --model, which writes the frame's "
