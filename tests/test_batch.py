@@ -376,8 +376,9 @@ def _settings(**changes: object) -> BakeSettings:
 
 def test_an_interrupted_local_batch_drops_the_images_not_started(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Ctrl-C while a --jobs batch runs stops it after the images in flight (leaving the
-    pool's exit to wait for every queued image baked them all)."""
+    """Ctrl-C while a --jobs batch runs stops it after the images in flight: leaving the
+    pool used to wait for every queued image, and the pool hands each worker its next image
+    ahead of time, which the workers now leave undone."""
     import tqdm
 
     images = _images(tmp_path / "in", 16, size=12)
@@ -389,27 +390,63 @@ def test_an_interrupted_local_batch_drops_the_images_not_started(
     with pytest.raises(KeyboardInterrupt):
         run_batch(images, _settings(), tmp_path / "out", jobs=2, progress=False)
     baked = [p for p in (tmp_path / "out").iterdir() if p.is_dir() and p.name[0] != "."]
-    assert 1 <= len(baked) <= 8  # the first, those in flight and queued to workers; not 16
-    assert not list((tmp_path / "out").rglob("*.part"))
+    # the first image, one more that may have ended meanwhile, and the two in flight
+    assert 1 <= len(baked) <= 4
+    assert not list((tmp_path / "out").glob(".furao-set-*"))
 
 
-def test_a_glob_into_the_output_folder_leaves_its_own_outputs_out(tmp_path: Path) -> None:
+def test_a_stopped_or_terminated_worker_starts_no_image() -> None:
+    import multiprocessing
+    import signal
+
+    from furao import batch
+
+    stop = multiprocessing.get_context("spawn").Event()
+    batch._worker_init(stop)
+    try:
+        stop.set()
+        outcome = batch._bake_in_worker("never-read.png", _settings(), "unused")
+        assert outcome.error == batch.NOT_STARTED and not outcome.files
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        batch._STOP.clear()
+    # SIGTERM's exception passes bake_one's error handling (so the worker ends)
+    assert not issubclass(batch.WorkerTerminated, Exception)
+
+
+def test_a_glob_into_the_output_folder_leaves_its_own_outputs_out(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from furao.batch import own_outputs
+
     lib = tmp_path / "lib"
     _images(lib / "cats", 2)
-    flat = ["--name", "{stem}_{map}.{ext}", "--outputs", "ao,height"]
-    for _ in range(3):
-        assert main(["render", str(lib / "**" / "*.png"), "-o", str(lib / "baked"), *flat,
-                     *FAST]) == 0
+    flat = ["--name", "{stem}_{map}.{ext}", *FAST]
+    glob_ = str(lib / "**" / "*.png")
+    for outputs in ("ao,height", "ao", "ao"):  # a narrower rerun leaves height maps there
+        assert main(["render", glob_, "-o", str(lib / "baked"), "--outputs", outputs,
+                     *flat]) == 0
     names = sorted(p.name for p in (lib / "baked").iterdir() if p.name[0] != ".")
     assert names == ["img00_ao.png", "img00_height.png", "img01_ao.png", "img01_height.png"]
-    report = run_batch(find_images([str(lib / "**" / "*.png")]),
-                       _settings(name="{stem}_{map}.{ext}"), lib / "baked", progress=False)
-    assert len(report.left_out) == 4 and len(report.skipped) == 2
-    assert "left out 4 file(s) that this output folder's bakes wrote" in report.summary()
-    # the photos themselves may live in the output folder
-    assert main(["render", str(lib / "cats"), "-o", str(lib / "cats"), *flat, *FAST]) == 0
-    assert main(["render", str(lib / "cats"), "-o", str(lib / "cats"), *flat, *FAST]) == 0
-    assert len(list((lib / "cats").glob("*_ao_ao.png"))) == 0
+    assert "left out 4 file(s) that this output folder's bakes wrote" in capsys.readouterr().out
+    settings = _settings(name="{stem}_{map}.{ext}", maps=("ao",))
+    assert len(find_images([glob_], leave_out=own_outputs(lib / "baked", settings))) == 2
+    # records of an earlier release list no files: the names the settings give are taken
+    for record in (lib / "baked").glob(".*.bake.json"):
+        data = json.loads(record.read_text())
+        del data["outputs"]
+        record.write_text(json.dumps(data))
+    assert len(find_images([glob_], leave_out=own_outputs(lib / "baked", settings))) == 4
+    # a file named itself is rendered, even an output; photos may live in the output folder
+    assert main(["render", str(lib / "baked" / "img00_ao.png"), "-o", str(lib / "baked"),
+                 "--name", "again_{map}.{ext}", "--outputs", "ao", *FAST]) == 0
+    assert (lib / "baked" / "again_ao.png").is_file()
+    for _ in range(2):
+        assert main(["render", str(lib / "cats"), "-o", str(lib / "cats"), "--outputs", "ao",
+                     *flat]) == 0
+    assert not list((lib / "cats").glob("*_ao_ao.png"))
 
 
 def test_another_folders_photo_of_the_same_name_size_and_time_is_baked(tmp_path: Path
@@ -504,6 +541,13 @@ def test_the_digest_leaves_out_what_no_file_reads() -> None:
         base = BakeSettings(maps=maps, packs=packs)
         assert settings_digest(dataclasses.replace(
             base, phong=furao.PhongComposite(ka=0.9))) != settings_digest(base)
+    # the de-shading σ without albedo or composite; the SSAO but its relief without AO
+    assert settings_digest(dataclasses.replace(ao, blur_sigma=5.0)) == settings_digest(ao)
+    relief = BakeSettings(maps=("normal",))
+    assert settings_digest(dataclasses.replace(relief, ssao=SSAOParams(radius="9%"))) == \
+        settings_digest(relief)
+    assert settings_digest(dataclasses.replace(relief, ssao=SSAOParams(height_scale=3.0))) != \
+        settings_digest(relief)
     normal = BakeSettings(maps=("normal", "cavity"))
     assert settings_digest(dataclasses.replace(normal, normal_y="directx")) != \
         settings_digest(normal)
@@ -525,3 +569,51 @@ def test_dir_in_the_name_tells_same_stems_in_two_folders_apart(
     assert sorted(p.relative_to(tmp_path / "o").as_posix()
                   for p in (tmp_path / "o").rglob("*.png")) == [
         "cat/img00_p.png", "cat_img00/ao.png", "dog/img00_p.png", "dog_img00/ao.png"]
+
+
+def test_dir_of_a_relative_parent_and_of_the_built_in_fur(tmp_path: Path,
+                                                          monkeypatch: pytest.MonkeyPatch
+                                                          ) -> None:
+    from furao.batch import BUILTIN_DIR, output_names
+
+    (tmp_path / "sub").mkdir()
+    _images(tmp_path / "photos", 1)
+    monkeypatch.chdir(tmp_path / "sub")
+    settings = _settings(name="{dir}_{stem}/{map}.{ext}", maps=("ao",))
+    report = run_batch(["../photos/img00.png"], settings, tmp_path / "o", progress=False)
+    assert report.ok and (tmp_path / "o" / "photos_img00" / "ao.png").is_file()
+    assert output_names(settings, "fur", BUILTIN_DIR)["ao"] == "built-in_fur/ao.png"
+    assert run_batch([None], settings, tmp_path / "o", progress=False).ok
+    assert (tmp_path / "o" / "built-in_fur" / "ao.png").is_file()
+
+
+def test_a_packs_extension_survives_the_name_template() -> None:
+    with pytest.raises(FuraoError,
+                       match=r"--pack c.exr would be written as '{stem}/c.png' by --name"):
+        _settings(name="{stem}/{map}.png", maps=("ao",), packs=(parse_pack("c.exr=R:ao"),))
+    _settings(name="{stem}/{map}.{ext}", maps=("ao",), packs=(parse_pack("c.exr=R:ao"),))
+
+
+def test_the_order_of_outputs_does_not_rebake_with_a_folder_per_map(tmp_path: Path) -> None:
+    images = _images(tmp_path / "in", 2)
+    runs = [run_batch(images, _settings(name="{map}/{stem}.{ext}", maps=maps),
+                      tmp_path / "o", progress=False)
+            for maps in (("ao", "height"), ("height", "ao"))]
+    assert len(runs[0].done) == 2 and len(runs[1].skipped) == 2
+
+
+def test_a_full_disk_found_making_the_set_folder_stops_the_batch(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+
+    import furao.io
+
+    images = _images(tmp_path / "in", 4)
+
+    def full(*args: object, **kwargs: object) -> str:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(furao.io.tempfile, "mkdtemp", full)
+    report = run_batch(images, _settings(), tmp_path / "out", progress=False)
+    assert len(report.failed) == 1 and len(report.not_started) == 3
+    assert "no space left on the device" in (report.failed[0].error or "")

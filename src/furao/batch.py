@@ -22,6 +22,7 @@ import hashlib
 import json
 import multiprocessing
 import os
+import re
 import signal
 import sys
 import time
@@ -227,8 +228,9 @@ class BatchReport:
                          "bakes wrote (they matched the inputs)")
         for o in self.failed:
             source = o.source or "the built-in fur"
-            named = o.source is not None and o.error is not None and (
-                o.source in o.error or str(Path(o.source).absolute()) in o.error)
+            named = o.source is not None and o.error is not None and any(
+                re.search(rf"(^|\s){re.escape(name)}(:|\s|$)", o.error)
+                for name in (o.source, os.path.abspath(o.source)))
             lines.append(f"  failed: {o.error}" if named else f"  failed: {source}: {o.error}")
         return "\n".join(lines)
 
@@ -241,14 +243,16 @@ def _image_file(path: Path) -> bool:
     return path.is_file() and path.suffix.lower() in IMAGE_SUFFIXES
 
 
-def find_images(patterns: Sequence[str | os.PathLike[str]] | str | os.PathLike[str]
-                ) -> list[Path]:
+def find_images(patterns: Sequence[str | os.PathLike[str]] | str | os.PathLike[str], *,
+                leave_out: Iterable[str | os.PathLike[str]] = ()) -> list[Path]:
     """The images named by files, folders (their image files, sorted) and glob patterns
     (the image files they match, sorted), in order, each once; raises naming a missing file
     or a pattern that matches nothing. A file that exists is that file, whatever its name
-    (``fur [2].jpg``); one string or path is one pattern."""
+    (``fur [2].jpg``); one string or path is one pattern. Folder and glob matches among
+    ``leave_out`` (e.g. :func:`own_outputs`) are left out; a file named itself never is."""
     if isinstance(patterns, (str, os.PathLike)):
         patterns = [patterns]
+    skip = {os.path.abspath(p) for p in leave_out}
     found: list[Path] = []
     for entry in patterns:
         pattern = os.fspath(entry)
@@ -259,23 +263,24 @@ def find_images(patterns: Sequence[str | os.PathLike[str]] | str | os.PathLike[s
             matches = sorted(p for p in Path(pattern).iterdir()
                              if not p.name.startswith(".") and _image_file(p))
             if not matches:
-                inner = any(p.is_dir() for p in Path(pattern).iterdir())
+                inner = any(p.is_dir() and not p.name.startswith(".")
+                            for p in Path(pattern).iterdir())
                 raise FuraoError(f"no image file ({', '.join(IMAGE_SUFFIXES)}) in folder "
                                  f"{pattern}" + (f" (its sub-folders are not searched: give "
                                                  f"'{Path(pattern) / '**' / '*'}')"
                                                  if inner else ""))
-            found.extend(matches)
+            found.extend(m for m in matches if os.path.abspath(m) not in skip)
         elif _has_magic(pattern):
             matches = [Path(m) for m in sorted(glob.glob(pattern, recursive=True))
                        if _image_file(Path(m))]
             if not matches:
                 raise FuraoError(f"no image file matches {pattern!r}")
-            found.extend(matches)
+            found.extend(m for m in matches if os.path.abspath(m) not in skip)
         else:
             raise FuraoError(f"image file not found: {pattern}")
-    first: dict[Path, Path] = {}  # one file named two ways (photos/a.png, /abs/photos/a.png)
+    first: dict[str, Path] = {}  # one file named two ways (photos/a.png, /abs/photos/a.png)
     for path in found:
-        first.setdefault(path.resolve(), path)
+        first.setdefault(os.path.abspath(path), path)
     return list(first.values())
 
 
@@ -310,6 +315,10 @@ def output_names(settings: BakeSettings, stem: str, folder: str = "") -> dict[st
                              f"({type(exc).__name__}: {exc}): a pack's name may hold {{stem}} "
                              "and {dir}"
                              ) from None
+        if map_format(names[pack.filename]) != map_format(pack.filename):
+            raise FuraoError(f"--pack {pack.filename} would be written as "
+                             f"{names[pack.filename]!r} by --name {settings.name!r}: end the "
+                             "template with .{ext}, or give the pack its own {stem}")
         what[pack.filename] = f"--pack {pack.filename}"
     owner: dict[str, str] = {}
     for key, rel in names.items():
@@ -326,9 +335,13 @@ def _stem(source: str | None) -> str:
     return BUILTIN_STEM if source is None else Path(source).stem
 
 
+#: {dir} of the built-in fur, which has no folder.
+BUILTIN_DIR = "built-in"
+
+
 def _folder(source: str | None) -> str:
     """The name of the folder that holds the input ({dir} in a name template)."""
-    return "" if source is None else Path(source).absolute().parent.name
+    return BUILTIN_DIR if source is None else Path(os.path.abspath(source)).parent.name
 
 
 def _fingerprint(value: object) -> str:
@@ -347,16 +360,23 @@ def _fingerprint(value: object) -> str:
 
 def _relevant(settings: BakeSettings) -> BakeSettings:
     """``settings`` with what none of its files read set to the default (the shading
-    without a composite, the fur direction without a direction map or strand highlight, the
-    normal convention without a normal map, the cavity scale without a cavity map) and the
-    maps as a set: editing a shared config's shading does not rebake an AO-only library,
-    nor does naming the same maps in another order."""
+    without a composite, the de-shading σ without an albedo or composite, the SSAO but its
+    height scale without an AO or composite, the fur direction without a direction map or
+    strand highlight, the normal convention without a normal map, the cavity scale without
+    a cavity map) and the maps as a set: editing a shared config's shading does not rebake an
+    AO-only library, nor does naming the same maps in another order. (It errs toward
+    rebaking: what a file may read is kept.)"""
     outputs = settings.render_outputs
     files = {*settings.maps, *(m for p in settings.packs for m in p.maps)}
     default = BakeSettings()
     changes: dict[str, object] = {"maps": tuple(sorted(set(settings.maps)))}
     if "composite" not in outputs:
         changes["phong"] = default.phong
+    if "albedo" not in outputs and "composite" not in outputs:  # the de-shading blur's σ
+        changes["blur_sigma"] = default.blur_sigma
+    if "ao" not in outputs and "composite" not in outputs:  # the SSAO, but for its relief
+        changes["ssao"] = dataclasses.replace(default.ssao,
+                                              height_scale=settings.ssao.height_scale)
     if "direction" not in outputs and not ("composite" in outputs and settings.phong.strands):
         changes["direction"] = default.direction
     if "normal" not in files:
@@ -380,12 +400,14 @@ def record_name(settings: BakeSettings, stem: str, folder: str = "") -> str:
     """The bake record of image ``stem``, relative to the output folder: a hidden JSON file
     beside its first output that holds :func:`settings_digest`, so that a rerun with other
     settings is not skipped."""
-    first = Path(next(iter(output_names(settings, stem, folder).values())))
+    names = output_names(settings, stem, folder)  # the first map in the canonical order
+    key = min(names, key=lambda k: (MAP_NAMES.index(k) if k in MAP_NAMES else len(MAP_NAMES), k))
+    first = Path(names[key])
     return (first.parent / f".{stem}.bake.json").as_posix()
 
 
 def input_stamp(source: str | None) -> dict[str, int | str] | None:
-    """The input file's resolved path, size and modification time (ns), as a bake record
+    """The input file's absolute path, size and modification time (ns), as a bake record
     keeps them: an input replaced by other content, even an older file (``cp -p``,
     ``rsync -a``), differs, and so does another folder's photo of the same name, size and
     time."""
@@ -393,7 +415,7 @@ def input_stamp(source: str | None) -> dict[str, int | str] | None:
         return None
     try:
         st = os.stat(source)
-        path = str(Path(source).resolve())
+        path = os.path.abspath(source)
     except OSError:
         return None
     return {"path": path, "size": st.st_size, "mtime_ns": st.st_mtime_ns}
@@ -494,10 +516,11 @@ def bake_one(source: str | None, settings: BakeSettings, outdir: str,
             values = {m: file_values(m, maps[m], fmt) for m in pack.maps}
             files[names[pack.filename]] = _writer(pack_channels(pack, values), bits, fmt)
         record = record_name(settings, _stem(source), _folder(source))
+        listed = set(names.values()) | _listed(Path(outdir) / record)  # a narrower rerun's too
         files[record] = _text_writer(json.dumps({"furao": "bake record",
                                                  "settings": settings_digest(settings),
                                                  "input": stamp,
-                                                 "outputs": sorted(names.values())}))
+                                                 "outputs": sorted(listed)}))
         written = write_output_set(outdir, files)
         outcome.files = [str(p) for p in written  # the maps, not the record
                          if p.name != Path(record).name]
@@ -561,34 +584,63 @@ def _serial(todo: list[str | None], settings: BakeSettings, outdir: str,
         yield bake_one(source, settings, outdir, catch)
 
 
-class WorkerTerminated(Exception):
-    """SIGTERM in a local worker process: its image fails, and its half-written set is
-    removed on the way out."""
+class WorkerTerminated(BaseException):
+    """SIGTERM in a local worker process, raised past ``bake_one``'s error handling so that
+    every ``finally`` removes the half-written set; then the worker exits."""
 
 
 def _raise_terminated(signum: int, frame: object) -> None:
-    raise WorkerTerminated("the worker process was terminated (SIGTERM)")
+    if not _BAKING:  # between images: nothing to clean up
+        os._exit(128 + signal.SIGTERM)
+    raise WorkerTerminated
 
 
-def _worker_signals() -> None:
-    """A local worker's signals. Ctrl-C in a terminal reaches the whole process group: the
-    parent stops the batch, cancelling the images not started, and a worker finishes the one
-    it is on. SIGTERM raises, so that the worker cleans up its temporary files."""
+#: Whether this worker is baking an image (SIGTERM then cleans up before it exits).
+_BAKING: list[bool] = []
+
+
+#: Set by the parent when the batch stops: a worker takes no new image after it.
+_STOP: list[object] = []
+#: The outcome of an image a worker did not start because the batch had stopped.
+NOT_STARTED = "not started: the batch was stopped"
+
+
+def _worker_init(stop: object) -> None:
+    """A local worker's start. Ctrl-C in a terminal reaches the whole process group: the
+    parent stops the batch and sets ``stop``, and a worker finishes the image it is on but
+    starts no other (the pool hands each worker its next image ahead of time). SIGTERM
+    raises :class:`WorkerTerminated`."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _raise_terminated)
+    _STOP[:] = [stop]
+
+
+def _bake_in_worker(source: str | None, settings: BakeSettings, outdir: str) -> BakeOutcome:
+    if _STOP and _STOP[0].is_set():  # type: ignore[attr-defined]
+        return BakeOutcome(source=source, error=NOT_STARTED)
+    _BAKING.append(True)
+    try:
+        return bake_one(source, settings, outdir)
+    except WorkerTerminated:  # its temporary files are gone by now
+        os._exit(128 + signal.SIGTERM)
+    finally:
+        _BAKING.clear()
 
 
 def _processes(jobs: int) -> Runner:
     def run(todo: list[str | None], settings: BakeSettings,
             outdir: str) -> Outcomes:
         context = multiprocessing.get_context("spawn")
+        stop = context.Event()
         pool = concurrent.futures.ProcessPoolExecutor(jobs, mp_context=context,
-                                                      initializer=_worker_signals)
+                                                      initializer=_worker_init,
+                                                      initargs=(stop,))
         try:
-            futures = {pool.submit(bake_one, s, settings, outdir): s for s in todo}
+            futures = {pool.submit(_bake_in_worker, s, settings, outdir): s for s in todo}
             for future in concurrent.futures.as_completed(futures):
                 yield _collect(futures[future], future.result)
-        except BaseException:  # Ctrl-C, SIGTERM, or the batch stopping: drop what is queued
+        except BaseException:  # Ctrl-C, SIGTERM, or the batch stopping: start nothing more
+            stop.set()
             pool.shutdown(wait=True, cancel_futures=True)
             raise
         pool.shutdown(wait=True)
@@ -689,11 +741,8 @@ def run_batch(sources: Sequence[str | os.PathLike[str] | None], settings: BakeSe
     paths = [None if s is None else os.fspath(s) for s in sources]
     out = str(check_outdir(outdir).absolute())
     recover(out)  # a killed run's half-moved set is finished before deciding what is done
-    own = _own_outputs(out, paths)
-    left_out = [s for s in paths if s is not None and Path(s).resolve() in own]
-    paths = [s for s in paths if s is None or Path(s).resolve() not in own]
     todo, skipped = plan_batch(paths, settings, out, force)
-    report = BatchReport(skipped=skipped, left_out=left_out)
+    report = BatchReport(skipped=skipped)
     start = time.perf_counter()
     if cluster is not None:
         runner: Runner = _dask(cluster)
@@ -722,18 +771,30 @@ def run_batch(sources: Sequence[str | os.PathLike[str] | None], settings: BakeSe
     return report
 
 
-def _own_outputs(outdir: str, sources: Sequence[str | None]) -> set[Path]:
-    """The files this output folder's bake records list (resolved), where some input lies
-    inside the folder: a glob such as ``lib/**/*.png`` with ``-o lib/baked`` must not bake
-    the maps it wrote as new photos."""
-    root = Path(outdir).resolve()
-    if not any(s is not None and Path(s).resolve().is_relative_to(root) for s in sources):
+def _listed(record: Path) -> set[str]:
+    """The files a bake record lists (none for a record of an earlier release)."""
+    try:
+        listed = json.loads(record.read_text(encoding="utf-8")).get("outputs", [])
+    except (OSError, ValueError, AttributeError):
         return set()
-    own: set[Path] = set()
+    return {rel for rel in listed if isinstance(rel, str)} if isinstance(listed, list) else set()
+
+
+def own_outputs(outdir: str | os.PathLike[str], settings: BakeSettings | None = None
+                ) -> set[str]:
+    """The absolute paths of the files this output folder's bakes wrote, by their records:
+    leave them out of the inputs (:func:`find_images`), so that ``lib/**/*.png`` with ``-o
+    lib/baked`` does not bake its maps as photos. A record of an earlier release lists no
+    files: for it, the names ``settings`` would give its image are taken ({dir} is newer)."""
+    root = Path(outdir)
+    if not root.is_dir():
+        return set()
+    own: set[str] = set()
     for record in root.rglob(".*.bake.json"):
-        try:
-            listed = json.loads(record.read_text(encoding="utf-8")).get("outputs", [])
-        except (OSError, ValueError, AttributeError):
-            continue
-        own.update((root / rel).resolve() for rel in listed if isinstance(rel, str))
+        listed = _listed(record)
+        if not listed and settings is not None:
+            stem = record.name[1:-len(".bake.json")]
+            with contextlib.suppress(FuraoError):
+                listed = set(output_names(settings, stem).values())  # no {dir} back then
+        own.update(os.path.abspath(root / rel) for rel in listed)
     return own

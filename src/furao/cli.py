@@ -185,12 +185,12 @@ def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongCompos
         check_jobs,
         find_images,
         is_batch,
+        own_outputs,
         run_batch,
     )
     from .maps import parse_pack
 
     batch = is_batch(args.inputs)
-    sources: list[str | None] = [str(p) for p in find_images(args.inputs)] or [None]
     try:
         settings = BakeSettings(
             ssao=ssao, phong=phong, blur_sigma=args.sigma, invert=args.invert,
@@ -204,6 +204,11 @@ def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongCompos
             deshade_height=args.deshade_height, illumination_sigma=args.illumination_sigma)
     except (ValueError, FuraoError) as exc:
         raise _named_by_config(args, exc) from None
+    found = [str(p) for p in find_images(args.inputs)]
+    # a folder or glob that reaches into the output folder: its own outputs are not photos
+    own = own_outputs(args.outdir, settings) if batch else set()
+    kept = [str(p) for p in find_images(args.inputs, leave_out=own)] if own else found
+    sources: list[str | None] = list(kept) if found else [None]  # none: the built-in fur
     check_jobs(args.jobs)
     check_cluster(args.cluster)
     if args.cluster is None:  # this machine bakes: its backend and precision, checked now
@@ -215,6 +220,7 @@ def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongCompos
                        force=args.force or not batch,  # one image: always rendered
                        progress=batch and not args.no_progress,
                        catch=batch or args.jobs > 1 or args.cluster is not None)
+    report.left_out = [p for p in found if p not in kept]
     if not batch and report.failed:
         raise FuraoError(report.failed[0].error or "failed")
     _save_config(args)

@@ -696,11 +696,15 @@ def _commit(root: Path, folder: Path, keys: list[str], replaces: Sequence[str]) 
         raise _write_error(f"cannot make the sub-folders of the set in {root}: "
                            f"{_reason(exc)}; the folder was left as it was", _reason(exc)) from None
     journal = folder / JOURNAL_NAME
-    with open(journal.with_suffix(".tmp"), "w") as f:
-        json.dump({"files": keys}, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(journal.with_suffix(".tmp"), journal)
+    try:
+        with open(journal.with_suffix(".tmp"), "w") as f:
+            json.dump({"files": keys}, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(journal.with_suffix(".tmp"), journal)
+    except OSError as exc:
+        raise _write_error(f"cannot write the set's journal in {root}: {_reason(exc)}; the "
+                           "folder was left as it was", _reason(exc)) from None
     _fsync_folder(folder)
     with _signals_held():
         for key in keys:
@@ -750,14 +754,14 @@ def write_output_set(outdir: str | os.PathLike[str],
             owner = os.open(folder / OWNER_NAME, os.O_RDWR | os.O_CREAT, 0o600)
             _lock(owner)
     except OSError as exc:
-        raise FuraoError(f"cannot write into output folder {root}: "
-                         f"{exc.strerror or exc}") from None
+        raise _write_error(f"cannot write into output folder {root}: {_reason(exc)}",
+                           _reason(exc)) from None
     try:
         _pause("before-write")
         for key in keys:
             tmp = folder / key
-            tmp.parent.mkdir(parents=True, exist_ok=True)
             try:
+                tmp.parent.mkdir(parents=True, exist_ok=True)
                 files[key](tmp)
                 written = tmp.is_file()
                 if written:
