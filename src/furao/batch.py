@@ -20,6 +20,7 @@ import dataclasses
 import glob
 import hashlib
 import json
+import logging
 import multiprocessing
 import os
 import re
@@ -675,7 +676,8 @@ def _dask(address: str) -> Runner:
         if address.startswith("local:"):
             count = address.partition(":")[2]
             cluster = LocalCluster(n_workers=int(count), threads_per_worker=1, processes=True,
-                                   host="127.0.0.1", dashboard_address=None)
+                                   host="127.0.0.1", dashboard_address=None,
+                                   preload=[__name__])  # dask_setup, below
             client = Client(cluster)
         else:
             cluster = None
@@ -694,12 +696,23 @@ def _dask(address: str) -> Runner:
                 outcome = _collect(futures[future], future.result)
                 outcome.source = futures[future]
                 yield outcome
+        except BaseException:  # Ctrl-C: the tasks cancelled as the cluster closes are ours
+            logging.getLogger("distributed").setLevel(logging.ERROR)
+            raise
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
 
     return run
+
+
+def dask_setup(worker: object) -> None:
+    """Dask's preload hook, run in each worker of the ``local:N`` cluster furao starts: the
+    terminal's Ctrl-C reaches the workers too, and the batch stops from the client (which
+    cancels the tasks), so a worker ignores it; furao reports the tasks' failures itself."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    logging.getLogger("distributed").setLevel(logging.ERROR)
 
 
 def check_cluster(address: object) -> str | None:
