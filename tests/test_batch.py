@@ -548,6 +548,12 @@ def test_the_digest_leaves_out_what_no_file_reads() -> None:
         settings_digest(relief)
     assert settings_digest(dataclasses.replace(relief, ssao=SSAOParams(height_scale=3.0))) != \
         settings_digest(relief)
+    # options another estimator reads (the CLI refuses them as flags, a config may hold them)
+    assert settings_digest(dataclasses.replace(ao, ssao=SSAOParams(samples=8))) == \
+        settings_digest(ao)
+    paper = dataclasses.replace(ao, ssao=SSAOParams(method="hemisphere"))
+    assert settings_digest(dataclasses.replace(paper, ssao=SSAOParams(
+        method="hemisphere", samples=8))) != settings_digest(paper)
     normal = BakeSettings(maps=("normal", "cavity"))
     assert settings_digest(dataclasses.replace(normal, normal_y="directx")) != \
         settings_digest(normal)

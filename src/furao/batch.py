@@ -52,6 +52,7 @@ from .maps import (
     DEFAULT_MAPS,
     MAP_NAMES,
     MAP_NEEDS,
+    MAPS_OF_SETTING,
     NORMAL_Y,
     Pack,
     file_values,
@@ -60,6 +61,7 @@ from .maps import (
 )
 from .params import (
     MAX_SIGMA,
+    METHOD_FIELDS,
     MIN_SIGMA,
     PRECISIONS,
     Edge,
@@ -360,30 +362,34 @@ def _fingerprint(value: object) -> str:
 
 
 def _relevant(settings: BakeSettings) -> BakeSettings:
-    """``settings`` with what none of its files read set to the default (the shading
-    without a composite, the de-shading σ without an albedo or composite, the SSAO but its
-    height scale without an AO or composite, the fur direction without a direction map or
-    strand highlight, the normal convention without a normal map, the cavity scale without
-    a cavity map) and the maps as a set: editing a shared config's shading does not rebake an
-    AO-only library, nor does naming the same maps in another order. (It errs toward
-    rebaking: what a file may read is kept.)"""
-    outputs = settings.render_outputs
+    """``settings`` with what none of its files read set to the default
+    (:data:`furao.maps.MAPS_OF_SETTING`: the shading without a composite or panel, the
+    de-shading σ without an albedo, composite or panel, the SSAO without an AO, composite or
+    panel and its height scale without those, a normal or a cavity map, the normal
+    convention and the cavity scale without their maps; the estimator's options that another
+    estimator reads; the fur direction without a direction map or strand highlight) and the
+    maps as a set: editing a shared config's shading does not rebake an AO-only library,
+    nor does naming the same maps in another order. (It errs toward rebaking.)"""
     files = {*settings.maps, *(m for p in settings.packs for m in p.maps)}
+
+    def unread(setting: str) -> bool:
+        return not files & set(MAPS_OF_SETTING[setting])
+
     default = BakeSettings()
     changes: dict[str, object] = {"maps": tuple(sorted(set(settings.maps)))}
-    if "composite" not in outputs:
-        changes["phong"] = default.phong
-    if "albedo" not in outputs and "composite" not in outputs:  # the de-shading blur's σ
-        changes["blur_sigma"] = default.blur_sigma
-    if "ao" not in outputs and "composite" not in outputs:  # the SSAO, but for its relief
-        changes["ssao"] = dataclasses.replace(default.ssao,
-                                              height_scale=settings.ssao.height_scale)
+    for name in ("phong", "blur_sigma", "normal_y", "cavity_scale"):
+        if unread(name):
+            changes[name] = getattr(default, name)
+    ssao = settings.ssao
+    if unread("ssao"):  # the SSAO, but for its relief where that is read
+        ssao = dataclasses.replace(default.ssao, height_scale=(
+            default.ssao if unread("ssao.height_scale") else ssao).height_scale)
+    others = {f for fields in METHOD_FIELDS.values() for f in fields} - set(
+        METHOD_FIELDS[ssao.method])
+    changes["ssao"] = dataclasses.replace(ssao, **{f: getattr(default.ssao, f) for f in others})
+    outputs = settings.render_outputs
     if "direction" not in outputs and not ("composite" in outputs and settings.phong.strands):
         changes["direction"] = default.direction
-    if "normal" not in files:
-        changes["normal_y"] = default.normal_y
-    if "cavity" not in files:
-        changes["cavity_scale"] = default.cavity_scale
     return dataclasses.replace(settings, **changes)  # type: ignore[arg-type]
 
 

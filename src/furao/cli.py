@@ -337,17 +337,23 @@ def _uses_direction(args: argparse.Namespace) -> bool:
     return "direction" in wanted or (highlight and bool(wanted & {"composite", "panel"}))
 
 
-#: The texture-view maps each option changes; asked for none of them, it would do nothing.
-_MAPS_OF_OPTION: dict[str, tuple[str, ...]] = {
-    **dict.fromkeys(("ka", "kd", "ks", "shininess", "light", "specular"),
-                    ("composite", "panel")),
+#: The bake setting (``furao.maps.MAPS_OF_SETTING``) each option sets.
+_SETTING_OF_OPTION: dict[str, str] = {
+    **dict.fromkeys(("ka", "kd", "ks", "shininess", "light", "specular"), "phong"),
     **dict.fromkeys(("method", "samples", "radius", "bias", "intensity", "power", "blur",
-                     "slices", "steps"), ("ao", "composite", "panel")),
-    "height_scale": ("ao", "normal", "cavity", "composite", "panel"),
-    "sigma": ("albedo", "composite", "panel"),
-    "normal_y": ("normal",),
-    "cavity_scale": ("cavity",),
+                     "slices", "steps"), "ssao"),
+    "height_scale": "ssao.height_scale",
+    "sigma": "blur_sigma",
+    "normal_y": "normal_y",
+    "cavity_scale": "cavity_scale",
 }
+
+
+def _maps_of_option(dest: str) -> tuple[str, ...]:
+    """The texture-view maps option ``dest`` changes; asked for none, it would do nothing."""
+    from .maps import MAPS_OF_SETTING
+
+    return MAPS_OF_SETTING[_SETTING_OF_OPTION[dest]]
 
 
 def _wanted_maps(args: argparse.Namespace) -> set[str]:
@@ -376,9 +382,9 @@ def _refuse_options_nothing_reads(args: argparse.Namespace) -> None:
     wanted = _wanted_maps(args)
     if args.model is not None or not wanted:  # a model makes every map; no maps: said later
         return
-    if given := [d for d, maps in _MAPS_OF_OPTION.items()
-                 if not wanted & set(maps) and flags_given(args, [d])]:
-        changes = {d: _maps_phrase([m for m in MAP_NAMES if m in _MAPS_OF_OPTION[d]])
+    if given := [d for d in _SETTING_OF_OPTION
+                 if not wanted & set(_maps_of_option(d)) and flags_given(args, [d])]:
+        changes = {d: _maps_phrase([m for m in MAP_NAMES if m in _maps_of_option(d)])
                    for d in given}
         made = _and([m for m in MAP_NAMES if m in wanted])
         uses = _clauses(given, changes, "changes only ", "change only ")

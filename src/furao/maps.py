@@ -39,6 +39,18 @@ MAP_NEEDS: dict[str, tuple[str, ...]] = {
     "normal": ("normals",), "cavity": ("height",), "panel": ("height", "ao", "composite"),
     "direction": ("direction",),
 }
+#: The maps each bake setting changes (a ``BakeSettings`` field; "ssao.height_scale" is the
+#: SSAO's relief, which also shapes the normals and the cavity). A bake that makes none of a
+#: setting's maps is the same whatever it holds: the CLI refuses such a flag, and the bake
+#: digest leaves it out.
+MAPS_OF_SETTING: dict[str, tuple[str, ...]] = {
+    "phong": ("composite", "panel"),
+    "blur_sigma": ("albedo", "composite", "panel"),
+    "ssao": ("ao", "composite", "panel"),
+    "ssao.height_scale": ("ao", "normal", "cavity", "composite", "panel"),
+    "normal_y": ("normal",),
+    "cavity_scale": ("cavity",),
+}
 #: The maps that are pictures (sRGB-encoded in a PNG, linear light in a float file).
 COLOUR_MAPS: tuple[str, ...] = ("albedo", "composite", "panel")
 #: Channels of each map as make_maps makes it (a pack names one channel of a colour map).
