@@ -220,7 +220,8 @@ def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongCompos
                        force=args.force or not batch,  # one image: always rendered
                        progress=batch and not args.no_progress,
                        catch=batch or args.jobs > 1 or args.cluster is not None)
-    report.left_out = [p for p in found if p not in kept]
+    taken = set(kept)
+    report.left_out = [p for p in found if p not in taken]
     if not batch and report.failed:
         raise FuraoError(report.failed[0].error or "failed")
     _save_config(args)
