@@ -407,10 +407,14 @@ def record_name(settings: BakeSettings, stem: str, folder: str = "") -> str:
     """The bake record of image ``stem``, relative to the output folder: a hidden JSON file
     beside its first output that holds :func:`settings_digest`, so that a rerun with other
     settings is not skipped."""
-    names = output_names(settings, stem, folder)  # the first map in the canonical order
+    return _record_beside(output_names(settings, stem, folder), stem)
+
+
+def _record_beside(names: dict[str, str], stem: str) -> str:
+    """:func:`record_name` from the set's file names: beside the first map in the canonical
+    order."""
     key = min(names, key=lambda k: (MAP_NAMES.index(k) if k in MAP_NAMES else len(MAP_NAMES), k))
-    first = Path(names[key])
-    return (first.parent / f".{stem}.bake.json").as_posix()
+    return (Path(names[key]).parent / f".{stem}.bake.json").as_posix()
 
 
 def input_stamp(source: str | None) -> dict[str, int | str] | None:
@@ -428,13 +432,19 @@ def input_stamp(source: str | None) -> dict[str, int | str] | None:
     return {"path": path, "size": st.st_size, "mtime_ns": st.st_mtime_ns}
 
 
-def _recorded(path: Path, digest: str, stamp: dict[str, int | str] | None) -> bool:
+def _read_record(path: Path) -> dict[str, object]:
+    """A bake record's fields; none where it is missing or unreadable."""
     try:
         record = json.loads(path.read_text(encoding="utf-8"))
-        return bool(record.get("settings") == digest and stamp is not None
-                    and record.get("input") == stamp)
-    except (OSError, ValueError, AttributeError):
-        return False
+    except (OSError, ValueError):
+        return {}
+    return record if isinstance(record, dict) else {}
+
+
+def _recorded(path: Path, digest: str, stamp: dict[str, int | str] | None) -> bool:
+    record = _read_record(path)
+    return bool(record.get("settings") == digest and stamp is not None
+                and record.get("input") == stamp)
 
 
 def outputs_complete(source: str | None, targets: Iterable[str | os.PathLike[str]]) -> bool:
@@ -522,7 +532,7 @@ def bake_one(source: str | None, settings: BakeSettings, outdir: str,
             fmt = map_format(pack.filename)
             values = {m: file_values(m, maps[m], fmt) for m in pack.maps}
             files[names[pack.filename]] = _writer(pack_channels(pack, values), bits, fmt)
-        record = record_name(settings, _stem(source), _folder(source))
+        record = _record_beside(names, _stem(source))
         listed = set(names.values()) | _listed(Path(outdir) / record)  # a narrower rerun's too
         files[record] = _text_writer(json.dumps({"furao": "bake record",
                                                  "settings": settings_digest(settings),
@@ -560,7 +570,8 @@ def plan_batch(sources: Sequence[str | None], settings: BakeSettings, outdir: st
     digest = settings_digest(settings)
     for source in sources:
         targets = []
-        for rel in output_names(settings, _stem(source), _folder(source)).values():
+        names = output_names(settings, _stem(source), _folder(source))
+        for rel in names.values():
             if rel in owner:
                 hint = ("give --name a template that tells them apart, e.g. "
                         "'{dir}_{stem}/{map}.{ext}' ({dir}: the input's folder)"
@@ -571,7 +582,7 @@ def plan_batch(sources: Sequence[str | None], settings: BakeSettings, outdir: st
                                  + hint)
             owner[rel] = source
             targets.append(Path(outdir) / rel)
-        record = Path(outdir) / record_name(settings, _stem(source), _folder(source))
+        record = Path(outdir) / _record_beside(names, _stem(source))
         if (not force and source is not None and outputs_complete(source, targets)
                 and _recorded(record, digest, input_stamp(source))):
             skipped.append(source)
@@ -792,10 +803,7 @@ def run_batch(sources: Sequence[str | os.PathLike[str] | None], settings: BakeSe
 
 def _listed(record: Path) -> set[str]:
     """The files a bake record lists (none for a record of an earlier release)."""
-    try:
-        listed = json.loads(record.read_text(encoding="utf-8")).get("outputs", [])
-    except (OSError, ValueError, AttributeError):
-        return set()
+    listed = _read_record(record).get("outputs", [])
     return {rel for rel in listed if isinstance(rel, str)} if isinstance(listed, list) else set()
 
 
