@@ -61,7 +61,6 @@ from .maps import (
 )
 from .params import (
     MAX_SIGMA,
-    METHOD_FIELDS,
     MIN_SIGMA,
     PRECISIONS,
     Edge,
@@ -70,6 +69,7 @@ from .params import (
     check_choice,
     check_flag,
     check_sigma,
+    unread_fields,
 )
 from .validation import FuraoError
 
@@ -384,9 +384,8 @@ def _relevant(settings: BakeSettings) -> BakeSettings:
     if unread("ssao"):  # the SSAO, but for its relief where that is read
         ssao = dataclasses.replace(default.ssao, height_scale=(
             default.ssao if unread("ssao.height_scale") else ssao).height_scale)
-    others = {f for fields in METHOD_FIELDS.values() for f in fields} - set(
-        METHOD_FIELDS[ssao.method])
-    changes["ssao"] = dataclasses.replace(ssao, **{f: getattr(default.ssao, f) for f in others})
+    changes["ssao"] = dataclasses.replace(ssao, **{f: getattr(default.ssao, f)
+                                                   for f in unread_fields(ssao.method)})
     outputs = settings.render_outputs
     if "direction" not in outputs and not ("composite" in outputs and settings.phong.strands):
         changes["direction"] = default.direction

@@ -369,12 +369,10 @@ def _refuse_options_nothing_reads(args: argparse.Namespace) -> None:
     the texture view, an option that changes none of the maps asked for, is an error: the
     output would be the same without it."""
     from .maps import MAP_NAMES
-    from .params import METHOD_FIELDS
+    from .params import METHOD_FIELDS, unread_fields
 
     reads = METHOD_FIELDS[args.method]
-    unread = [f for m, fields in METHOD_FIELDS.items() for f in fields
-              if m != args.method and f not in reads]
-    if given := [d for d in dict.fromkeys(unread) if flags_given(args, [d])]:
+    if given := [d for d in unread_fields(args.method) if flags_given(args, [d])]:
         readers = {d: " or ".join(m for m, fields in METHOD_FIELDS.items() if d in fields)
                    for d in given}
         uses = _clauses(given, readers, "is for --method ", "are for --method ")

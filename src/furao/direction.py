@@ -291,7 +291,11 @@ def _blend(field: np.ndarray, theta: np.ndarray, weight: np.ndarray) -> np.ndarr
 def flow_to_field(flow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A flow map (H, W, C >= 2: R, G the direction; a 4th channel is alpha) → (θ, weight):
     weight 0 where it gives no direction (and × alpha)."""
-    img = check_flow_map(flow)
+    return _flow_angles(check_flow_map(flow))
+
+
+def _flow_angles(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`flow_to_field` of a map :func:`check_flow_map` has checked."""
     scale = {"uint8": 255.0, "uint16": 65535.0}.get(img.dtype.name, 1.0)
     rgba = img.astype(np.float64) / scale
     x, y = 2.0 * rgba[..., 0] - 1.0, 2.0 * rgba[..., 1] - 1.0
@@ -327,13 +331,20 @@ def check_flow_map(flow: object) -> np.ndarray:
 def field_to_flow(field: np.ndarray) -> np.ndarray:
     """Direction field (H, W, 2) → flow map (H, W, 3) float in [0, 1] (R, G: direction,
     B: confidence; see the module docstring)."""
-    field = np.asarray(field)
-    if field.ndim != 3 or field.shape[2] != 2:
-        raise FuraoError(f"a direction field must be H×W×2, got shape {field.shape}")
-    check_finite("the direction field", field)
-    theta = np.asarray(field[..., 0], dtype=np.float64)
+    f = _as_field(field)
+    theta = f[..., 0]
     return np.clip(np.stack([0.5 + 0.5 * np.cos(theta), 0.5 + 0.5 * np.sin(theta),
-                             np.asarray(field[..., 1], dtype=np.float64)], axis=-1), 0.0, 1.0)
+                             f[..., 1]], axis=-1), 0.0, 1.0)
+
+
+def _as_field(field: np.ndarray) -> np.ndarray:
+    """A direction field (H, W, 2) as a float64 copy; one-line errors for its shape and for
+    NaN or ±Inf."""
+    out = np.array(field, dtype=np.float64)
+    if out.ndim != 3 or out.shape[2] != 2:
+        raise FuraoError(f"a direction field must be H×W×2, got shape {out.shape}")
+    check_finite("the direction field", out)
+    return out
 
 
 def _stroke(comb: Comb, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -372,10 +383,7 @@ def _stroke(comb: Comb, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]
 
 def edit(field: np.ndarray, options: DirectionOptions) -> np.ndarray:
     """Apply rotation, flow map and comb strokes to a field (H, W, 2) → float64 (H, W, 2)."""
-    out = np.array(field, dtype=np.float64)
-    if out.ndim != 3 or out.shape[2] != 2:
-        raise FuraoError(f"a direction field must be H×W×2, got shape {out.shape}")
-    check_finite("the direction field", out)
+    out = _as_field(field)
     if options.rotation % 180.0:
         out[..., 0] = _axial(out[..., 0] + math.radians(options.rotation))
     if options.flow_map is not None and options.flow_weight > 0.0:
@@ -383,7 +391,7 @@ def edit(field: np.ndarray, options: DirectionOptions) -> np.ndarray:
         if flow.shape[:2] != out.shape[:2]:
             raise FuraoError(f"the flow map is {flow.shape[1]}×{flow.shape[0]} but the "
                              f"texture is {out.shape[1]}×{out.shape[0]}")
-        theta, weight = flow_to_field(flow)
+        theta, weight = _flow_angles(flow)  # checked when the options were made
         out = _blend(out, theta, options.flow_weight * weight)
     for comb in options.combs:
         theta, weight = _stroke(comb, out.shape[:2])

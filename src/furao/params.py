@@ -30,6 +30,14 @@ METHOD_FIELDS: dict[str, tuple[str, ...]] = {
     "sao": ("samples", "bias", "intensity", "power"),
     "horizon": ("slices", "steps"),
 }
+
+
+def unread_fields(method: str) -> tuple[str, ...]:
+    """The :data:`METHOD_FIELDS` of other estimators that ``method`` does not read, in the
+    table's order."""
+    reads = METHOD_FIELDS[method]
+    return tuple(dict.fromkeys(f for fields in METHOD_FIELDS.values() for f in fields
+                               if f not in reads))
 PRECISIONS: tuple[str, ...] = ("float32", "float64")
 SPECULARS: tuple[str, ...] = ("phong", "kajiya-kay")
 

@@ -22,11 +22,11 @@ from ..heightmap import HeightMap
 from ..io import atomic_path, png_writer, quantize, write_output_set
 from ..panel import panel
 from ..params import PhongComposite, SSAOParams
-from ..pipeline import TEXTURE_STAGES, RenderResult, as_display
+from ..pipeline import RenderResult, as_display
 from ..validation import FuraoError
 from .geometry import BUILTIN, Mesh
 from .mesh import model
-from .view import Scene, iter_turntable, render_scene
+from .view import Scene, frame_seconds, iter_turntable, render_scene
 
 #: Frame size when --size is not given.
 DEFAULT_FRAME = (960, 540)
@@ -161,9 +161,9 @@ def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
         for r in iter_turntable(hm, scene, frames, ssao, phong, ("composite",), be,
                                 progress=update):
             pictures.append(quantize(as_display(r, "composite"), 8))
-            tex = sum(v for k, v in r.timings.items() if k in TEXTURE_STAGES) * 1e3
-            tex_ms.append(tex)
-            frame_ms.append(r.total_seconds * 1e3 - tex)
+            seconds = frame_seconds(r)
+            tex_ms.append(seconds["texture"] * 1e3)
+            frame_ms.append(seconds["frame"] * 1e3)
             if len(shown) < 2:
                 shown.append(r)
     finally:

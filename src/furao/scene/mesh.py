@@ -152,13 +152,12 @@ def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical",
     tri = np.concatenate(faces)
     if tri.min() < 0 or tri.max() >= vertices.shape[0]:
         raise FuraoError(f"cannot read mesh {p}: a face index is outside the vertex list")
-    if not np.all(np.isfinite(vertices[tri])):
-        raise FuraoError(f"cannot read mesh {p}: it has non-finite vertex positions")
     p3 = vertices[tri]
+    if not np.all(np.isfinite(p3)):
+        raise FuraoError(f"cannot read mesh {p}: it has non-finite vertex positions")
+    # triangles of no area go (every part kept has one with an area, so some stay)
     area2 = np.linalg.norm(np.cross(p3[:, 1] - p3[:, 0], p3[:, 2] - p3[:, 0]), axis=1)
     tri = tri[area2 > 0]
-    if tri.size == 0:
-        raise FuraoError(f"cannot read mesh {p}: every triangle is degenerate")
     # only the vertices the triangles use (PLY and glTF keep stray ones, which would move
     # the framing, the projection's centre and the texel size)
     used, tri = np.unique(tri, return_inverse=True)

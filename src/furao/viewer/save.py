@@ -18,7 +18,7 @@ import numpy as np
 
 from ..io import write_output_set, write_png
 from ..panel import panel
-from ..params import METHOD_FIELDS
+from ..params import unread_fields
 from ..pipeline import as_display
 from ..validation import FuraoError
 from .session import LiveSession, texture_picture
@@ -92,10 +92,8 @@ def render_command(source: Source, settings: Settings, outdir: Path) -> list[str
         # at ks = 0 no highlight is drawn, whichever model (the CLI refuses Kajiya–Kay there)
         "specular": p.specular if p.ks > 0.0 else None,
         "light": ",".join(map(str, p.light_dir)), "outdir": outdir}
-    for fields in METHOD_FIELDS.values():  # only the estimator's own (the CLI refuses others)
-        for name in fields:
-            if name not in METHOD_FIELDS[a.method]:
-                options[name] = None
+    for name in unread_fields(a.method):  # only the estimator's own (the CLI refuses others)
+        options[name] = None
     args = ["furao", "render"] + ([source.image] if source.image else [])
     # --name=value: a value that starts with a minus (the default light) stays a value
     args += [f"--{name}={value}" for name, value in options.items() if value is not None]

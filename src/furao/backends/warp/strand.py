@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 import warp as wp
 
-from ...direction import FLAT_TRACE
+from ...direction import FLAT_TRACE, SCHARR_CENTRE, SCHARR_SIDE
 from ...params import Camera, PhongComposite
 from . import common as K
 from .screen import Phong, toward_eye, write_background, write_srgb
@@ -21,6 +21,8 @@ if TYPE_CHECKING:
     from .backend import WarpBackend
 
 _FLAT = wp.constant(float(FLAT_TRACE))
+_CENTRE = wp.constant(float(SCHARR_CENTRE))
+_SIDE = wp.constant(float(SCHARR_SIDE))
 _PI = wp.constant(float(math.pi))
 
 
@@ -40,10 +42,10 @@ def products_kernel(wrap: bool) -> Any:
             xp = address(x + 1, w)
             ym = address(y - 1, h)
             yp = address(y + 1, h)
-            gx = (plane[y, xp] - plane[y, xm]) * 0.3125 + \
-                ((plane[ym, xp] - plane[ym, xm]) + (plane[yp, xp] - plane[yp, xm])) * 0.09375
-            gy = (plane[ym, x] - plane[yp, x]) * 0.3125 + \
-                ((plane[ym, xm] - plane[yp, xm]) + (plane[ym, xp] - plane[yp, xp])) * 0.09375
+            gx = (plane[y, xp] - plane[y, xm]) * _CENTRE + \
+                ((plane[ym, xp] - plane[ym, xm]) + (plane[yp, xp] - plane[yp, xm])) * _SIDE
+            gy = (plane[ym, x] - plane[yp, x]) * _CENTRE + \
+                ((plane[ym, xm] - plane[yp, xm]) + (plane[ym, xp] - plane[yp, xp])) * _SIDE
             jxx[y, x] = gx * gx
             jxy[y, x] = gx * gy
             jyy[y, x] = gy * gy
