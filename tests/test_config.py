@@ -221,5 +221,66 @@ def test_a_config_files_missing_input_names_the_file_and_key(
     config.write_text('inputs = ["no-such-photos/"]\n')
     assert main(["render", "--config", str(config), "-o", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert f"{config}: key 'inputs': image file not found: no-such-photos/" in err
-    assert "relative to the working folder" in err and err.count("\n") == 1
+    assert f"{config}: key 'inputs': image file not found: {tmp_path}/no-such-photos/" in err
+    assert "relative to its folder" in err and err.count("\n") == 1
+
+
+def _photos(folder: Path, *names: str) -> None:
+    folder.mkdir(parents=True)
+    rng = np.random.default_rng(3)
+    for name in names:
+        write_png(folder / name, rng.integers(0, 256, (12, 14, 3), dtype=np.uint8))
+
+
+def test_a_config_files_paths_are_relative_to_its_folder(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    project = tmp_path / "shoot [2]"  # the folder's name is not read as a pattern
+    _photos(project / "photos", "a.png", "b.png")
+    (project / "bake.toml").write_text(
+        'inputs = ["photos/*.png"]\noutdir = "baked"\nbackend = "numpy"\n'
+        'outputs = ["ao"]\nno-progress = true\n')
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    assert main(["render", "--config", str(project / "bake.toml")]) == 0
+    assert sorted(p.relative_to(project).as_posix() for p in (project / "baked").rglob("*.png")) \
+        == ["baked/a/ao.png", "baked/b/ao.png"]
+    assert not any(elsewhere.iterdir())
+
+
+def test_a_config_files_home_and_absolute_paths_and_built_in_model(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import argparse
+
+    from furao.cli import build_parser
+    from furao.config import check_config
+
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    render = next(a for a in build_parser()._actions
+                  if isinstance(a, argparse._SubParsersAction)).choices["render"]
+    values = check_config(render, {"inputs": ["~/fur.png", "/abs/x.png", "y.png"],
+                                   "outdir": "out", "model": "torus",
+                                   "flow-map": "flow.png"}, "c.toml", tmp_path / "proj")
+    assert values == {"inputs": [str(tmp_path / "home" / "fur.png"), "/abs/x.png",
+                                 str(tmp_path / "proj" / "y.png")],
+                      "outdir": str(tmp_path / "proj" / "out"), "model": "torus",
+                      "flow_map": str(tmp_path / "proj" / "flow.png")}
+    mesh = check_config(render, {"model": "meshes/cat.obj"}, "c.toml", tmp_path / "proj")
+    assert mesh == {"model": str(tmp_path / "proj" / "meshes" / "cat.obj")}
+
+
+def test_save_config_writes_paths_relative_to_the_saved_file(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    _photos(tmp_path / "photos", "a.png")
+    monkeypatch.chdir(tmp_path)
+    saved = Path("configs") / "run.toml"
+    saved.parent.mkdir()
+    assert main(["render", "photos/a.png", "-o", "out", "--backend", "numpy",
+                 "--outputs", "ao", "--no-progress", "--save-config", str(saved)]) == 0
+    options = _saved(saved)
+    assert options["inputs"] == ["../photos/a.png"] and options["outdir"] == "../out"
+    # read back from another working folder: the same input, the same output folder
+    (tmp_path / "out" / "ao.png").rename(tmp_path / "first.png")
+    monkeypatch.chdir(tmp_path / "photos")
+    assert main(["render", "--config", str(tmp_path / saved)]) == 0
+    assert (tmp_path / "out" / "ao.png").read_bytes() == (tmp_path / "first.png").read_bytes()

@@ -430,7 +430,7 @@ def _check_before_computing(args: argparse.Namespace) -> None:
         if not _from_config(args, "inputs"):
             raise
         raise FuraoError(f"{args.config}: key 'inputs': {exc} (a config file's paths are "
-                         f"relative to the working folder, {os.getcwd()})") from None
+                         "relative to its folder)") from None
     refuse_size_with_image(args.size, args.model, bool(images))
     if args.model is not None and (given := flags_given(args, MAP_OPTIONS)):
         raise FuraoError(f"{_do(given)} not apply with --model, which writes the frame's "

@@ -7,11 +7,17 @@ key or a bad value is a one-line error naming the file and the key. The layers, 
 overriding the one before: built-in defaults, the config's ``preset``, the config's other
 keys, a ``--preset`` flag, then every explicit flag. ``--save-config`` writes the effective
 options of a run, which read back give the same run.
+
+A config file's paths (``inputs``, ``outdir``, a mesh ``model``, ``flow-map``) are relative
+to the file's folder, with ``~`` for the home folder, so that a project folder holding its
+config and its photos bakes the same from wherever it is run; ``--save-config`` writes them
+relative to the saved file's folder.
 """
 
 from __future__ import annotations
 
 import argparse
+import glob
 import os
 import sys
 from collections.abc import Mapping, Sequence
@@ -33,6 +39,51 @@ NOT_SAVED = frozenset({"help", "config", "save_config"})
 #: Options a config file may hold but ``--save-config`` does not write: they say how this one
 #: run goes (redo every image), not what it makes.
 THIS_RUN_ONLY = frozenset({"force"})
+#: Options holding paths, which a config file gives relative to its own folder.
+PATH_OPTIONS = ("inputs", "outdir", "model", "flow_map")
+
+
+def _is_path(dest: str, value: str) -> bool:
+    """Whether ``value`` of option ``dest`` is a path (a model may name a built-in shape)."""
+    if dest == "model":
+        from .scene.geometry import BUILTIN
+
+        return value not in BUILTIN
+    return True
+
+
+def _from_folder(folder: Path, dest: str, value: str) -> str:
+    """``value`` as the command line would give it, for a config file in ``folder``."""
+    if not _is_path(dest, value):
+        return value
+    value = os.path.expanduser(value)
+    if os.path.isabs(value) or folder == Path("."):
+        return value
+    # the folder's own name is not a pattern, whatever it holds ("shoot [2]/")
+    base = glob.escape(str(folder)) if dest == "inputs" and glob.has_magic(value) else str(folder)
+    return os.path.join(base, value)
+
+
+def _to_folder(folder: Path, dest: str, value: str) -> str:
+    """``value`` as the command line gives it, written for a config file in ``folder``."""
+    if not _is_path(dest, value) or os.path.isabs(value) or folder == Path("."):
+        return value
+    try:
+        return os.path.relpath(os.path.abspath(value), os.path.abspath(folder))
+    except ValueError:  # another drive (Windows): no relative path
+        return os.path.abspath(value)
+
+
+def _paths(values: dict[str, Any], move: Any, folder: Path) -> dict[str, Any]:
+    """``values`` with each path option's value(s) passed through ``move(folder, dest, v)``."""
+    out = dict(values)
+    for key, value in values.items():
+        dest = key.replace("-", "_")
+        if dest not in PATH_OPTIONS or value is None:
+            continue
+        out[key] = ([move(folder, dest, v) for v in value] if isinstance(value, list)
+                    else move(folder, dest, value))
+    return out
 
 
 def _actions(parser: argparse.ArgumentParser) -> dict[str, argparse.Action]:
@@ -101,8 +152,9 @@ def _convert(action: argparse.Action, value: Any) -> Any:
 
 
 def check_config(parser: argparse.ArgumentParser, values: Mapping[str, Any],
-                 source: str) -> dict[str, Any]:
-    """Config keys as the parser's destinations with checked, converted values."""
+                 source: str, folder: str | os.PathLike[str] = ".") -> dict[str, Any]:
+    """Config keys as the parser's destinations with checked, converted values; paths
+    relative to ``folder`` (the file's) as the command line would give them."""
     actions = _actions(parser)
     out: dict[str, Any] = {}
     for key, value in values.items():
@@ -114,7 +166,7 @@ def check_config(parser: argparse.ArgumentParser, values: Mapping[str, Any],
             out[dest] = _convert(actions[dest], value)
         except ValueError as exc:
             raise FuraoError(f"{source}: bad value for key {key!r}: {exc}") from None
-    return out
+    return _paths(out, _from_folder, Path(folder))
 
 
 def _preset_defaults(parser: argparse.ArgumentParser, name: str) -> dict[str, Any]:
@@ -132,7 +184,7 @@ def layered_defaults(parser: argparse.ArgumentParser, config: str | None,
     ``--preset`` flag (explicit flags still override all of them)."""
     layer: dict[str, Any] = {}
     if config is not None:
-        values = check_config(parser, read_config(config), str(config))
+        values = check_config(parser, read_config(config), str(config), Path(config).parent)
         if values.get("preset") is not None:
             layer.update(_preset_defaults(parser, values["preset"]))
         layer.update(values)
@@ -182,9 +234,11 @@ def effective_options(command: argparse.ArgumentParser,
 
 
 def save_config(path: str | os.PathLike[str], options: Mapping[str, Any]) -> Path:
-    """Write ``options`` as a TOML file, atomically."""
+    """Write ``options`` (paths as the command line gives them) as a TOML file, atomically,
+    with the paths relative to the file's folder, as :func:`check_config` reads them."""
     try:
         import tomli_w
     except ImportError:
         raise FuraoError("--save-config needs the tomli-w package") from None
-    return write_bytes(path, tomli_w.dumps(dict(options)).encode("utf-8"))
+    options = _paths(dict(options), _to_folder, Path(path).parent)
+    return write_bytes(path, tomli_w.dumps(options).encode("utf-8"))
