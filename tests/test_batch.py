@@ -554,6 +554,12 @@ def test_the_digest_leaves_out_what_no_file_reads() -> None:
     paper = dataclasses.replace(ao, ssao=SSAOParams(method="hemisphere"))
     assert settings_digest(dataclasses.replace(paper, ssao=SSAOParams(
         method="hemisphere", samples=8))) != settings_digest(paper)
+    # at ka = 0 the composite reads no AO (its relief still shades it)
+    flat = BakeSettings(maps=("composite",), phong=furao.PhongComposite(ka=0.0))
+    assert settings_digest(dataclasses.replace(flat, ssao=SSAOParams(radius="9%", blur=4))) \
+        == settings_digest(flat)
+    assert settings_digest(dataclasses.replace(flat, ssao=SSAOParams(height_scale=3.0))) != \
+        settings_digest(flat)
     normal = BakeSettings(maps=("normal", "cavity"))
     assert settings_digest(dataclasses.replace(normal, normal_y="directx")) != \
         settings_digest(normal)

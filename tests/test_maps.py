@@ -230,3 +230,29 @@ def test_cli_pack_and_normal_convention(tmp_path: Path) -> None:
     np.testing.assert_array_equal(gl[..., [0, 2]], dx[..., [0, 2]])
     assert np.abs(gl[..., 1] + dx[..., 1] - 65535).max() <= 1
     assert sorted(p.name for p in (tmp_path / "dx").iterdir() if p.name[0] != ".") == ["normal.png"]
+
+
+@pytest.mark.parametrize(("base", "change", "setting", "ambient"), [
+    ([], ["--ks", "0.4", "--light", "0.3,-0.2,-1"], "phong", True),
+    ([], ["--sigma", "4"], "blur_sigma", True),
+    ([], ["--radius", "9", "--steps", "4"], "ssao", True),
+    ([], ["--height-scale", "30"], "ssao.height_scale", True),
+    ([], ["--normal-y", "directx"], "normal_y", True),
+    ([], ["--cavity-scale", "2"], "cavity_scale", True),
+    (["--ka", "0"], ["--radius", "9", "--steps", "4"], "ssao", False),
+])
+def test_maps_reading_names_exactly_the_maps_a_setting_changes(
+        tmp_path: Path, base: list[str], change: list[str], setting: str,
+        ambient: bool) -> None:
+    """The table the CLI's refusals and the bake digest read, against renders: every map it
+    names changes, every other one is byte-identical."""
+    from furao.maps import MAP_NAMES, maps_reading
+
+    def bake(folder: str, *options: str) -> dict[str, bytes]:
+        assert main(["render", "--backend", "numpy", "--size", "24", "--outputs",
+                     ",".join(MAP_NAMES), "-o", str(tmp_path / folder), *base, *options]) == 0
+        return {m: (tmp_path / folder / f"{m}.png").read_bytes() for m in MAP_NAMES}
+
+    before, after = bake("before"), bake("after", *change)
+    changed = {m for m in MAP_NAMES if before[m] != after[m]}
+    assert changed == set(maps_reading(setting, ambient=ambient))

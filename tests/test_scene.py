@@ -563,6 +563,10 @@ def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (["--method", "hemisphere", "--intensity", "2", "--slices", "3"],
      "--intensity is for --method sao, --slices is for --method horizon"),
     (["--cavity-scale", "2", "--outputs", "height"], "--cavity-scale does not apply here"),
+    # without an ambient term the composite reads no AO
+    (["--ka", "0", "--radius", "6", "--outputs", "composite,height"],
+     "--radius does not apply here: this render makes height and composite, and it changes "
+     "only the ao and panel maps (at --ka 0 the composite has no ambient term; ask for one"),
 ])
 def test_cli_refuses_options_that_would_do_nothing(tmp_path: Path,
                                                    capsys: pytest.CaptureFixture[str],
@@ -591,6 +595,8 @@ def test_cli_refuses_options_that_would_do_nothing(tmp_path: Path,
     ["--preset", "draft", "--outputs", "height"],
     ["--height-scale", "40px", "--outputs", "cavity"],
     ["--height-scale", "40px", "--outputs", "height", "--pack", "orm.png=R:cavity,G:height"],
+    ["--ka", "0", "--radius", "6", "--outputs", "composite,panel"],
+    ["--ka", "0", "--height-scale", "6", "--outputs", "composite"],
 ])
 def test_cli_takes_the_same_options_where_they_apply(tmp_path: Path, options: list[str]) -> None:
     assert main(["render", "--backend", "numpy", "--size", "16", "-o", str(tmp_path / "o"),

@@ -52,11 +52,11 @@ from .maps import (
     DEFAULT_MAPS,
     MAP_NAMES,
     MAP_NEEDS,
-    MAPS_OF_SETTING,
     NORMAL_Y,
     Pack,
     file_values,
     make_maps,
+    maps_reading,
     pack_channels,
 )
 from .params import (
@@ -363,17 +363,18 @@ def _fingerprint(value: object) -> str:
 
 def _relevant(settings: BakeSettings) -> BakeSettings:
     """``settings`` with what none of its files read set to the default
-    (:data:`furao.maps.MAPS_OF_SETTING`: the shading without a composite or panel, the
-    de-shading σ without an albedo, composite or panel, the SSAO without an AO, composite or
-    panel and its height scale without those, a normal or a cavity map, the normal
-    convention and the cavity scale without their maps; the estimator's options that another
-    estimator reads; the fur direction without a direction map or strand highlight) and the
-    maps as a set: editing a shared config's shading does not rebake an AO-only library,
-    nor does naming the same maps in another order. (It errs toward rebaking.)"""
+    (:func:`furao.maps.maps_reading`: the shading without a composite or panel, the
+    de-shading σ without an albedo, composite or panel, the SSAO without an AO, composite
+    (with an ambient term) or panel and its height scale without those, a normal or a cavity
+    map, the normal convention and the cavity scale without their maps; the estimator's
+    options that another estimator reads; the fur direction without a direction map or
+    strand highlight) and the maps as a set: editing a shared config's shading does not
+    rebake an AO-only library, nor does naming the same maps in another order. (It errs
+    toward rebaking.)"""
     files = {*settings.maps, *(m for p in settings.packs for m in p.maps)}
 
     def unread(setting: str) -> bool:
-        return not files & set(MAPS_OF_SETTING[setting])
+        return not files & set(maps_reading(setting, ambient=settings.phong.needs_ao))
 
     default = BakeSettings()
     changes: dict[str, object] = {"maps": tuple(sorted(set(settings.maps)))}

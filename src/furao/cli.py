@@ -350,11 +350,12 @@ _SETTING_OF_OPTION: dict[str, str] = {
 }
 
 
-def _maps_of_option(dest: str) -> tuple[str, ...]:
-    """The texture-view maps option ``dest`` changes; asked for none, it would do nothing."""
-    from .maps import MAPS_OF_SETTING
+def _maps_of_option(dest: str, ka: float) -> tuple[str, ...]:
+    """The texture-view maps option ``dest`` changes at ambient weight ``ka``; asked for
+    none, it would do nothing."""
+    from .maps import maps_reading
 
-    return MAPS_OF_SETTING[_SETTING_OF_OPTION[dest]]
+    return maps_reading(_SETTING_OF_OPTION[dest], ambient=ka > 0.0)
 
 
 def _wanted_maps(args: argparse.Namespace) -> set[str]:
@@ -382,13 +383,16 @@ def _refuse_options_nothing_reads(args: argparse.Namespace) -> None:
     if args.model is not None or not wanted:  # a model makes every map; no maps: said later
         return
     if given := [d for d in _SETTING_OF_OPTION
-                 if not wanted & set(_maps_of_option(d)) and flags_given(args, [d])]:
-        changes = {d: _maps_phrase([m for m in MAP_NAMES if m in _maps_of_option(d)])
+                 if not wanted & set(_maps_of_option(d, args.ka)) and flags_given(args, [d])]:
+        changes = {d: _maps_phrase([m for m in MAP_NAMES if m in _maps_of_option(d, args.ka)])
                    for d in given}
         made = _and([m for m in MAP_NAMES if m in wanted])
         uses = _clauses(given, changes, "changes only ", "change only ")
+        ambient = any(_SETTING_OF_OPTION[d] == "ssao" for d in given) and "composite" in wanted
         raise FuraoError(f"{_do(flags_given(args, given))} not apply here: this render makes "
-                         f"{made}, and {uses} (ask for one of those in --outputs or a --pack)")
+                         f"{made}, and {uses} ("
+                         + ("at --ka 0 the composite has no ambient term; " if ambient else "")
+                         + "ask for one of those in --outputs or a --pack)")
 
 
 def _maps_phrase(maps: Sequence[str]) -> str:

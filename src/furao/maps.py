@@ -51,6 +51,16 @@ MAPS_OF_SETTING: dict[str, tuple[str, ...]] = {
     "normal_y": ("normal",),
     "cavity_scale": ("cavity",),
 }
+
+
+def maps_reading(setting: str, *, ambient: bool = True) -> tuple[str, ...]:
+    """The maps that bake setting ``setting`` (a key of :data:`MAPS_OF_SETTING`) changes;
+    with ``ambient`` false (``ka = 0``) the composite has no ambient term and reads no SSAO
+    (the panel still shows the AO)."""
+    maps = MAPS_OF_SETTING[setting]
+    return maps if ambient or setting != "ssao" else tuple(m for m in maps if m != "composite")
+
+
 #: The maps that are pictures (sRGB-encoded in a PNG, linear light in a float file).
 COLOUR_MAPS: tuple[str, ...] = ("albedo", "composite", "panel")
 #: Channels of each map as make_maps makes it (a pack names one channel of a colour map).
