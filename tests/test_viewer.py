@@ -324,7 +324,7 @@ def test_latest_change_wins_and_errors_keep_the_server_running(tmp_path):
         ws.send(json.dumps({"type": "set", "id": 1, "params": {"radius": -3}}))
         error = json.loads(ws.recv(timeout=30))
         assert error.pop("settings")["radius"] > 0  # unchanged, sent for the page to show
-        assert error == {"type": "error", "id": 1,
+        assert error == {"type": "error", "id": 1, "controls": ["radius"],
                          "message": "SSAOParams.radius = -3 is out of range: "
                                     "must be > 0 and <= 1e+30"}
         ws.send(json.dumps({"type": "set", "id": 2, "params": {"samples": 96}}))
@@ -398,6 +398,85 @@ def _until_frame(ws, ident: int) -> list:
     return messages
 
 
+def test_a_refused_value_sent_with_another_control_leaves_that_one_applied(tmp_path):
+    """A typed box and a slider moved in one task go as one message: the refused box is
+    named, and the slider's value applies and renders."""
+    from websockets.sync.client import connect
+
+    with background(_config(tmp_path)) as url, connect(url.replace("http", "ws") + "ws") as ws:
+        assert json.loads(ws.recv(timeout=30))["type"] == "init"
+        _frames(ws, 1)
+        ws.send(json.dumps({"type": "set", "id": 1, "params": {"ka": 0.3, "radius": -3,
+                                                               "sigma": -1}}))
+        messages = _until_frame(ws, 1)
+    errors = [json.loads(m) for m in messages if isinstance(m, str)]
+    assert len(errors) == 1 and errors[0]["controls"] == ["radius", "sigma"]
+    assert errors[0]["message"].startswith("SSAOParams.radius = -3 is out of range")
+    assert errors[0]["settings"]["ka"] == 0.3 and errors[0]["settings"]["radius"] > 0
+    assert errors[0]["settings"]["sigma"] == Settings().sigma
+
+
+def test_outputs_are_404_until_the_first_save(tmp_path):
+    with background(_config(tmp_path / "not-yet")) as url:
+        with pytest.raises(urllib.error.HTTPError) as caught:
+            urllib.request.urlopen(url + "outputs/composite.png")
+    assert caught.value.code == 404
+
+
+def test_page_controls_reach_a_large_photos_lengths_and_a_model_has_no_kajiya_kay():
+    from furao.viewer.settings import page_controls
+
+    initial = Settings(ssao=furao.SSAOParams().in_pixels(3000, 2000))
+    controls = {c["name"]: c for g in page_controls(initial) for c in g["controls"]}
+    for name in ("radius", "height_scale", "bias", "intensity"):
+        value = initial.values()[name]
+        assert controls[name]["max"] >= 2 * value, name
+    assert controls["radius"]["max"] == 200 and controls["height_scale"]["max"] == 500
+    assert controls["radius"]["relative"] and controls["height_scale"]["relative"]
+    assert "kajiya-kay" in controls["specular"]["choices"]
+    small = {c["name"]: c for g in page_controls(Settings(), model=True) for c in g["controls"]}
+    assert small["radius"]["max"] == 64 and small["specular"]["choices"] == ["phong"]
+
+
+def test_the_preset_of_a_project_folder_renders_that_folders_files(tmp_path, monkeypatch):
+    """Started in a project folder with relative paths, the preset names them relative to
+    itself: a copy of the folder renders its own photo into its own folder."""
+    import shutil
+
+    project = tmp_path / "shoot"
+    project.mkdir()
+    Image.fromarray(np.random.default_rng(1).integers(0, 256, (24, 24, 3), np.uint8)).save(
+        project / "photo.png")
+    monkeypatch.chdir(project)
+    args = build_parser().parse_args(["view", "photo.png", "--backend", "numpy",
+                                      "--no-browser", "-o", "out"])
+    config = build_config(args)
+    preset = save_preset(config.source, config.initial, config.outdir)
+    saved = read_config(preset)
+    assert saved["inputs"] == ["../photo.png"] and saved["outdir"] == "."
+    shutil.copytree(project, tmp_path / "copy")
+    monkeypatch.chdir(tmp_path)
+    assert main(["render", "--config", str(tmp_path / "copy" / "out" / PRESET_NAME),
+                 "--outputs", "composite"]) == 0
+    assert (tmp_path / "copy" / "out" / "composite.png").exists()
+    assert not (project / "out" / "composite.png").exists()
+
+
+def test_a_model_frame_above_the_pixel_limit_is_refused(tmp_path, monkeypatch):
+    from furao.resources import MAX_PIXELS_ENV
+
+    monkeypatch.setenv(MAX_PIXELS_ENV, str(300_000))  # the built-in fur's 512² is below
+    with pytest.raises(furao.FuraoError, match=r"the frame is 640×480 = 307,200 pixels, above"):
+        _config(tmp_path, "--model", "sphere", "--size", "640x480")
+    from furao.scene.view import Scene
+
+    scene = Scene.builtin("sphere", width=640, height=480)
+    hm = furao.HeightMap.from_sample(32)
+    with pytest.raises(furao.FuraoError, match=r"the frame is 640×480"):
+        furao.render(hm, furao.SSAOParams(radius=0.1, height_scale=0.01), backend="numpy",
+                     view=scene.view(), outputs="composite")
+
+
 def test_a_refused_change_merged_with_others_drops_only_itself(tmp_path, monkeypatch):
     """Two changes that arrive while a frame renders merge into one frame; the render refuses
     it (the radius). They render again one per frame: the radius's error names its id, and the
@@ -414,7 +493,7 @@ def test_a_refused_change_merged_with_others_drops_only_itself(tmp_path, monkeyp
     renders = [(float(s.ssao.radius), s.phong.ka) for s in frames]
     errors = [json.loads(m) for m in messages if isinstance(m, str)]
     ids = [_header(m)["id"] for m in messages if isinstance(m, bytes)]
-    assert [e["id"] for e in errors] == [2]
+    assert [e["id"] for e in errors] == [2] and errors[0]["controls"] == ["radius"]
     assert "lower height_scale or radius" in errors[0]["message"]
     assert errors[0]["settings"]["ka"] == 0.3 and errors[0]["settings"]["radius"] != 1e20
     light = Settings().apply({"light": [0.2, -0.3, -0.9]}).values()["light"]
@@ -623,6 +702,58 @@ def test_a_refused_value_shows_an_error_and_the_next_good_one_renders(page):
     assert page.evaluate("[furaoViewer.settings.radius, furaoViewer.settings.ka]") == [9.25, 0.35]
     _next_frame(page, lambda: (box.fill("9.5"), box.press("Enter")))  # a new radius clears it
     assert page.is_hidden("#error") and "refused" not in (box.get_attribute("class") or "")
+
+
+def test_a_box_typed_then_a_slider_moved_at_once_marks_only_the_box(page):
+    """A refused box and a slider moved in the same task go as one message: only the box is
+    outlined, and the slider's later moves leave the error standing (the box still shows a
+    value that is not in use) until the box gets a new value."""
+    box, ka = page.locator("input[name=radius-value]"), page.locator("#c-ka")
+    page.evaluate("""() => {
+        const b = document.querySelector('input[name=radius-value]');
+        b.value = '1e20'; b.dispatchEvent(new Event('change'));
+        const k = document.getElementById('c-ka');
+        k.value = '0.45'; k.dispatchEvent(new Event('input')); }""")
+    page.wait_for_function("furaoViewer.lastError !== null && furaoViewer.sentAt.size === 0",
+                           timeout=60000)
+    assert "lower height_scale or radius" in page.inner_text("#error")
+    assert "refused" in (box.get_attribute("class") or "")
+    assert "refused" not in (ka.get_attribute("class") or "")
+    assert page.evaluate("furaoViewer.settings.ka") == 0.45
+    _next_frame(page, lambda: ka.fill("0.5"))
+    assert page.is_visible("#error") and "refused" in (box.get_attribute("class") or "")
+    _next_frame(page, lambda: (box.fill("9.5"), box.press("Enter")))
+    assert page.is_hidden("#error") and "refused" not in (box.get_attribute("class") or "")
+
+
+def test_a_length_box_takes_a_percentage_of_the_texture(page):
+    box = page.locator("input[name=radius-value]")
+    _next_frame(page, lambda: (box.fill("5%"), box.press("Enter")))
+    assert page.evaluate("furaoViewer.settings.radius") == 0.05 * SIDE  # of its shorter side
+    assert box.input_value() == "2" and page.input_value("#c-radius") == "2"
+    _next_frame(page, lambda: (box.fill("9.5px"), box.press("Enter")))
+    assert page.evaluate("furaoViewer.settings.radius") == 9.5
+
+
+def test_a_reload_keeps_the_tabs_settings_and_reset_goes_back(browser, tmp_path):
+    with background(_config(tmp_path)) as url:
+        tab = _open(browser, url)
+        _next_frame(tab, lambda: tab.evaluate("furaoViewer.change({ka: 0.9, sigma: 3})"))
+        tab.wait_for_function("furaoViewer.sentAt.size === 0", timeout=60000)
+        tab.reload()
+        tab.wait_for_function("window.furaoViewer && furaoViewer.lastFrame !== null && "
+                              "furaoViewer.lastFrame.id >= 1 && furaoViewer.sentAt.size === 0",
+                              timeout=60000)
+        assert tab.input_value("input[name=ka-value]") == "0.9"
+        assert tab.evaluate("[furaoViewer.settings.ka, furaoViewer.settings.sigma]") == [0.9, 3]
+        _next_frame(tab, lambda: tab.click("#reset"))
+        initial = Settings()
+        assert tab.evaluate("[furaoViewer.settings.ka, furaoViewer.settings.sigma]") == \
+            [initial.phong.ka, initial.sigma]
+        tab.close()
+        other = _open(browser, url)  # another tab starts from the viewer's own settings
+        assert other.evaluate("furaoViewer.settings.ka") == initial.phong.ka
+        other.close()
 
 
 def test_save_writes_complete_files(page):

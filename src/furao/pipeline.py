@@ -336,9 +336,11 @@ def _check_range(hm: HeightMap, plan: Plan, ssao: SSAOParams) -> None:
 
 
 def _check_memory(hm: HeightMap, plan: Plan, be: Backend, kept: Iterable[str],
-                  max_pixels: int | None) -> None:
+                  max_pixels: int | None, view: View) -> None:
     h, w = hm.shape
     resources.check_pixels("the image", h, w, max_pixels)
+    if (frame := getattr(view, "shape", None)) is not None:  # a model's frame
+        resources.check_pixels("the frame", int(frame[0]), int(frame[1]), max_pixels)
     need = resources.estimate(plan.needs - set(kept), h, w, hm.image.shape[2],
                               hm.image.dtype.itemsize, be.dtype.itemsize, be.impl)
     resources.check_memory(need, be.impl, f"rendering {w}×{h} px on {be.name}")
@@ -451,7 +453,7 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
                          "changes")
     plan = make_plan(hm, outputs, ssao, phong, be.name, view, set(kept) | set(screen))
     _check_range(hm, plan, ssao)
-    _check_memory(hm, plan, be, set(kept) | set(screen), max_pixels)
+    _check_memory(hm, plan, be, set(kept) | set(screen), max_pixels, view)
     clock = _Clock(be)
     impl = be.impl
     mask = hm.mask

@@ -38,7 +38,8 @@ class View(Protocol):
     A view may also define ``replay_structure(backend) -> Hashable | None``: what its
     launches on ``backend`` bake in beyond the texture and the parameters, or None when its
     frames must not be recorded and replayed (:mod:`furao.replay`). A view without it is
-    never replayed.
+    never replayed. A view whose frame is not the texture's size has ``shape``, its
+    (height, width) in pixels, which ``render`` checks against the pixel limit.
     """
 
     @property

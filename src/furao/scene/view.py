@@ -80,6 +80,8 @@ class MeshView:
         self.caster = caster
         self.last_gbuffer: GBuffer | None = gbuffer
         shape = gbuffer.shape if gbuffer is not None else (frame.height, frame.width)  # type: ignore[union-attr]
+        self.shape: tuple[int, int] = (int(shape[0]), int(shape[1]))
+        """The frame, (height, width) pixels (``render`` checks it against the pixel limit)."""
         name = mesh.name if mesh is not None else "G-buffer"
         how = "given G-buffer" if gbuffer is not None else \
             f"ray-cast by {caster or 'the backend caster'}"

@@ -9,7 +9,6 @@ import threading
 import time
 import webbrowser
 from collections.abc import Iterator
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .. import __version__, backends
@@ -84,6 +83,7 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
         raise FuraoError(f"furao view needs {exc.name}: pip install 'furao[viewer]'") from None
     from ..cli import refuse_mesh_options_without_model, refuse_size_with_image
     from ..io import check_outdir
+    from ..resources import check_pixels
 
     outdir = check_outdir(args.outdir)  # Save writes there: refused now, not at the first save
     size = _size(args.size, args.model is not None)
@@ -102,6 +102,7 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
 
         mesh = mesh_of(args)
         frame = size if isinstance(size, tuple) else DEFAULT_FRAME
+        check_pixels("the frame", frame[1], frame[0])  # refused now, not at the first frame
     be = backends.get(args.backend, args.precision)
     ssao = SSAOParams(method=args.method, samples=args.samples, seed=args.seed,
                       slices=args.slices, steps=args.steps)
@@ -110,8 +111,10 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
         return LiveSession(hm, be, mesh, frame)
 
     initial = new_session().defaults(ssao)
-    image = None if args.image is None else str(Path(args.image).resolve())
-    source = Source(image=image, seed=args.seed, size=args.size, model=args.model,
+    # paths as given (the server never changes folder): the preset writes them relative to
+    # itself, as --save-config does, so a copied project folder renders its own files
+    source = Source(image=args.image, outdir=args.outdir, seed=args.seed, size=args.size,
+                    model=args.model,
                     backend=be.name, precision=args.precision,
                     uv_projection=args.uv_projection if mesh is not None else None,
                     crease_angle=args.crease_angle if mesh is not None else None)

@@ -33,7 +33,10 @@ class Source:
     """What the viewer was started on, as ``furao render`` options (never from the page)."""
 
     image: str | None
-    """Absolute path of the texture, or None for the built-in fur."""
+    """Path of the texture as given (relative to the working folder), or None for the
+    built-in fur."""
+    outdir: str
+    """The ``-o`` folder as given."""
     seed: int
     size: str | None
     """--size as given (fur side or model frame), or None."""
@@ -77,8 +80,9 @@ def save_maps(session: LiveSession, settings: Settings, source: Source,
     return write_output_set(outdir, files)
 
 
-def render_command(source: Source, settings: Settings, outdir: Path) -> list[str]:
-    """The ``furao render`` arguments that reproduce ``settings``' composite."""
+def render_command(source: Source, settings: Settings) -> list[str]:
+    """The ``furao render`` arguments that reproduce ``settings``' composite (paths as the
+    viewer was given them)."""
     s, a, p = settings, settings.ssao, settings.phong
     options: dict[str, object] = {
         "model": source.model, "uv-projection": source.uv_projection,
@@ -91,7 +95,7 @@ def render_command(source: Source, settings: Settings, outdir: Path) -> list[str
         "ka": p.ka, "kd": p.kd, "ks": p.ks, "shininess": p.shininess,
         # at ks = 0 no highlight is drawn, whichever model (the CLI refuses Kajiya–Kay there)
         "specular": p.specular if p.ks > 0.0 else None,
-        "light": ",".join(map(str, p.light_dir)), "outdir": outdir}
+        "light": ",".join(map(str, p.light_dir)), "outdir": source.outdir}
     for name in unread_fields(a.method):  # only the estimator's own (the CLI refuses others)
         options[name] = None
     args = ["furao", "render"] + ([source.image] if source.image else [])
@@ -108,7 +112,7 @@ def save_preset(source: Source, settings: Settings, outdir: Path) -> Path:
     from ..cli import build_parser
     from ..config import effective_options, save_config
 
-    argv = render_command(source, settings, outdir)[1:]
+    argv = render_command(source, settings)[1:]
     parser = build_parser()
     try:
         args: Any = parser.parse_args(argv)

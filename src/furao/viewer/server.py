@@ -5,9 +5,11 @@ folder, read-only) and ``/ws``. Nothing else is served, and the page never names
 
 Protocol. The page sends JSON text messages: ``{"type": "set", "id": n, "params": {control:
 value}}`` and ``{"type": "save", "what": "maps" | "preset"}``. The server answers ``init``
-(controls, settings, backend) on connect, ``error`` (one line, with the id of the refused
-change; the settings stay as they were), ``saved`` (file names) and frames: binary messages
-of a 4-byte big-endian header length, the JSON header (id, stages, timings) and a JPEG.
+(controls, settings, backend, the texture's shorter side for "%" lengths) on connect,
+``error`` (one line, with the id of the refused change and the ``controls`` refused: the
+other controls of a merged change still apply; the settings as they now are), ``saved``
+(file names) and frames: binary messages of a 4-byte big-endian header length, the JSON
+header (id, stages, timings) and a JPEG.
 
 Latest wins. Changes are checked as they arrive and only the newest waits for the renderer;
 a change that arrives while a frame is rendering replaces the waiting one (which is never
@@ -50,7 +52,7 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 from ..validation import FuraoError
 from .save import Source, save_maps, save_preset
 from .session import Frame, LiveSession
-from .settings import CONTROLS, DISPLAYS, Settings
+from .settings import DISPLAYS, Settings, page_controls
 
 STATIC = Path(__file__).parent / "static"
 #: Host names a local server answers to (unless --host was given).
@@ -97,6 +99,22 @@ def _origin_ok(config: ViewerConfig, ws: WebSocket) -> bool:
         (parts.hostname or "") in LOCAL_HOSTS
 
 
+class RefusedControls(FuraoError):
+    """A change of which ``controls`` were refused (the others applied)."""
+
+    def __init__(self, message: str, controls: list[str]) -> None:
+        super().__init__(message)
+        self.controls = controls
+
+
+class _Outputs(StaticFiles):
+    """The ``-o`` folder, which the first Save creates: until then every file is a 404."""
+
+    async def check_config(self) -> None:
+        if self.directory is not None and Path(self.directory).is_dir():
+            await super().check_config()
+
+
 def pack_frame(header: dict[str, Any], jpeg: bytes) -> bytes:
     """One binary frame message: header length, JSON header, JPEG."""
     text = json.dumps(header).encode()
@@ -125,6 +143,9 @@ class Connection:
         self.render_wake.set()
         self.encoders = asyncio.Semaphore(ENCODERS)
         self.deliveries: set[asyncio.Task[None]] = set()
+        self.saves: set[asyncio.Task[None]] = set()
+        """Saves under way: they finish (their files are written whole) even if the page
+        goes."""
         self.sent = -1
         self.dropped = 0
         self.last_delivery: asyncio.Future[None] | None = None  # the newest frame's sending
@@ -136,10 +157,12 @@ class Connection:
             await self.ws.send_text(json.dumps(message))
 
     async def run(self) -> None:
+        model = self.config.source.model
         await self.send_json({
-            "type": "init", "controls": [{"group": g, "controls": list(c)} for g, c in CONTROLS],
+            "type": "init", "controls": page_controls(self.settings, model is not None),
             "displays": list(DISPLAYS), "settings": self.settings.values(),
-            "backend": self.session.backend.name, "model": self.config.source.model,
+            "length_base": min(self.session.base.shape),
+            "backend": self.session.backend.name, "model": model,
             "source": self.config.label, "outdir": str(self.config.outdir)})
         tasks = [asyncio.create_task(t) for t in (self.receive(), self.render())]
         try:
@@ -161,24 +184,51 @@ class Connection:
                 if kind == "set":
                     self.change(message)
                 elif kind == "save":
-                    asyncio.create_task(self.save(message.get("what")))
+                    task = asyncio.create_task(self.save(message.get("what")))
+                    self.saves.add(task)
+                    task.add_done_callback(self.saves.discard)
                 else:
                     raise FuraoError(f"unknown message type {kind!r}: use 'set' or 'save'")
-            except (ValueError, TypeError, FuraoError) as exc:  # the settings are unchanged
+            except (ValueError, TypeError, FuraoError) as exc:  # those controls are unchanged
                 ident = message.get("id") if isinstance(message, dict) else None
+                params = message.get("params") if isinstance(message, dict) else None
+                controls = exc.controls if isinstance(exc, RefusedControls) else \
+                    list(params) if isinstance(params, dict) else []
                 await self.send_json({"type": "error", "id": ident, "message": str(exc),
-                                      "settings": self.settings.values()})
+                                      "controls": controls, "settings": self.settings.values()})
 
     def change(self, message: dict[str, Any]) -> None:
+        """Apply a change; a refused value of a change to several controls (a typed box
+        and a slider moved at once) leaves the others applied and raises
+        :class:`RefusedControls` naming it."""
         ident = message.get("id", 0)
         if not isinstance(ident, int):
             raise FuraoError(f"id = {ident!r} must be an integer")
-        self.settings = self.settings.apply(message.get("params"))
-        self.changes.append((ident, message.get("params")))
+        params = message.get("params")
+        refused: list[str] = []
+        try:
+            self.settings = self.settings.apply(params)
+        except (ValueError, TypeError, FuraoError) as exc:
+            if not isinstance(params, dict) or len(params) < 2:
+                raise
+            first, good = str(exc), {}
+            for key, value in params.items():  # no control's check reads another's
+                try:
+                    self.settings = self.settings.apply({key: value})
+                    good[key] = value
+                except (ValueError, TypeError, FuraoError) as one:
+                    first = str(one) if not refused else first
+                    refused.append(key)
+            if not good:
+                raise RefusedControls(first, refused) from None
+            params, error = good, RefusedControls(first, refused)
+        self.changes.append((ident, params))
         if self.wanted:
             self.dropped += 1
         self.wanted = True
         self.render_wake.set()
+        if refused:
+            raise error
 
     def _isolated(self) -> dict[str, tuple[int, Any]]:
         """The controls of the changes merged into a refused frame, each at its latest value:
@@ -239,9 +289,12 @@ class Connection:
                     if not refused:
                         log.exception("frame %s failed", ident)
                     message = str(exc) if refused else f"{type(exc).__name__}: {exc}"
+                    controls = [trying] if trying is not None else sorted(
+                        {k for i, params in self.changes if i <= ident for k in params})
                     if trying is not None or refused:  # drop it: it stays refused
                         self.refused(ident, trying)
                     await self.send_json({"type": "error", "id": ident, "message": message,
+                                          "controls": controls,
                                           "settings": self.settings.values()})
                 self.wanted = self.wanted or bool(self._isolated())
                 if self.wanted:
@@ -322,10 +375,14 @@ class Connection:
             else:
                 raise FuraoError(f"save what = {what!r}: use 'maps' or 'preset'")
         except (ValueError, OSError, FuraoError) as exc:
-            await self.send_json({"type": "error", "id": None, "message": f"save: {exc}"})
-            return
-        await self.send_json({"type": "saved", "what": what, "outdir": str(outdir),
-                              "files": [p.relative_to(outdir).as_posix() for p in paths]})
+            answer: dict[str, Any] = {"type": "error", "id": None, "controls": [],
+                                      "message": f"save: {exc}"}
+        else:
+            answer = {"type": "saved", "what": what, "outdir": str(outdir),
+                      "files": [p.relative_to(outdir).as_posix() for p in paths]}
+        # the page may have gone meanwhile: the files are written, there is no one to tell
+        with contextlib.suppress(WebSocketDisconnect, RuntimeError):
+            await self.send_json(answer)
 
 
 def create_app(config: ViewerConfig) -> Starlette:
@@ -358,5 +415,5 @@ def create_app(config: ViewerConfig) -> Starlette:
         [Middleware(TrustedHostMiddleware, allowed_hosts=list(LOCAL_HOSTS))]
     routes = [Route("/", index), WebSocketRoute("/ws", socket),
               Mount("/static", StaticFiles(directory=STATIC)),
-              Mount("/outputs", StaticFiles(directory=config.outdir, check_dir=False))]
+              Mount("/outputs", _Outputs(directory=config.outdir, check_dir=False))]
     return Starlette(routes=routes, middleware=middleware, lifespan=lifespan)

@@ -84,6 +84,42 @@ CONTROLS: tuple[tuple[str, tuple[dict[str, Any], ...]], ...] = (
 )
 
 
+#: Controls whose box also takes "N%" (of the texture's shorter side) and "Npx".
+LENGTHS = ("radius", "height_scale")
+#: Controls whose slider reaches at least twice the first frame's value (lengths, and the
+#: bias and intensity that scale with the radius): the relative defaults of a large photo
+#: are past the fixed ranges.
+_WIDENED = (*LENGTHS, "bias", "intensity")
+
+
+def _nice_above(value: float) -> float:
+    """The smallest 1, 2 or 5 × 10^k at or above ``value`` (> 0)."""
+    power = 10.0 ** math.floor(math.log10(value))
+    return next(m * power for m in (1.0, 2.0, 5.0, 10.0) if m * power >= value)
+
+
+def page_controls(initial: Settings, model: bool = False) -> list[dict[str, Any]]:
+    """:data:`CONTROLS` for a page starting at ``initial``: slider ranges that reach twice
+    its lengths, the length boxes marked as taking "%", and no Kajiya–Kay on a model (its
+    direction field is in texture space)."""
+    values = initial.values()
+    groups = []
+    for group, controls in CONTROLS:
+        out = []
+        for c in controls:
+            c = dict(c)
+            value = values[c["name"]]
+            if c["name"] in _WIDENED and isinstance(value, (int, float)) and value > 0:
+                c["max"] = max(c["max"], _nice_above(2.0 * float(value)))
+            if c["name"] in LENGTHS:
+                c["relative"] = True
+            if c["name"] == "specular" and model:
+                c["choices"] = [v for v in c["choices"] if v != "kajiya-kay"]
+            out.append(c)
+        groups.append({"group": group, "controls": out})
+    return groups
+
+
 def _bool(name: str, value: object) -> bool:
     if not isinstance(value, bool):
         raise ValueError(f"{name} = {value!r} is out of range: must be true or false")

@@ -21,6 +21,9 @@ const viewer = {
   incoming: null,
   drawing: false,
   inputs: new Map(),
+  initial: {},
+  lengthBase: null,  // the texture's shorter side, px: what "N%" of a length box is of
+  storeKey: null,
 
   // -- sending ------------------------------------------------------------------------
   change(params) {
@@ -114,6 +117,7 @@ const viewer = {
           this.clearError();
         }
         for (const key of this.sent.keys()) if (key <= header.id) this.sent.delete(key);
+        this.remember();
         this.lastFrame = header;
         this.framesDrawn += 1;
         showFrame(header);
@@ -121,8 +125,10 @@ const viewer = {
       });
   },
   init(m) {
-    this.settings = m.settings;
+    this.settings = { ...m.settings };
+    this.initial = m.settings;
     this.model = m.model;
+    this.lengthBase = m.length_base;
     $("source").textContent = `${m.source} · backend ${m.backend}`;
     buildDisplays(m.displays);
     buildControls(m.controls);
@@ -130,11 +136,43 @@ const viewer = {
     if (this.model) setupOrbit();
     $("hint").textContent = this.model ? "drag to orbit, scroll to zoom" : "";
     refreshControls();
+    // a reload (or a new server on the same texture) goes on from this tab's last settings
+    this.storeKey = `furao-view ${m.source} · ${m.backend}`;
+    let stored = null;
+    try { stored = JSON.parse(sessionStorage.getItem(this.storeKey) || "null"); } catch { /* none */ }
+    const changes = {};
+    for (const [name, value] of Object.entries(stored || {})) {
+      if (name in m.settings && JSON.stringify(value) !== JSON.stringify(m.settings[name])) {
+        changes[name] = value;
+      }
+    }
+    if (Object.keys(changes).length) { this.change(changes); refreshControls(); }
+  },
+  // This tab's settings, kept across a reload (sessionStorage: per tab, gone with it).
+  remember() {
+    if (this.storeKey === null) return;
+    try { sessionStorage.setItem(this.storeKey, JSON.stringify(this.settings)); } catch { /* full */ }
+  },
+  reset() {
+    const changes = {};
+    for (const [name, value] of Object.entries(this.initial)) {
+      if (JSON.stringify(value) !== JSON.stringify(this.settings[name])) changes[name] = value;
+    }
+    this.clearError();
+    if (Object.keys(changes).length) this.change(changes);
+    refreshControls();
   },
   error(m) {
     // the inputs of the refused message (the server names it even when later ones
-    // rendered), else the last one touched
-    const refused = this.sent.get(m.id)?.inputs || (this.lastInput ? [this.lastInput] : []);
+    // rendered), else the last one touched; of those, the refused controls' (a box typed
+    // and a slider moved at once go as one message, and only the box may be refused)
+    const touched = this.sent.get(m.id)?.inputs || (this.lastInput ? [this.lastInput] : []);
+    const refused = m.controls ? touched.filter(
+      (input) => m.controls.includes(input.closest("[data-control]")?.dataset.control)) : touched;
+    // an earlier refusal's outlines go: its boxes show the server's settings again below
+    for (const input of document.querySelectorAll(".refused")) {
+      if (!refused.includes(input)) input.classList.remove("refused");
+    }
     this.lastError = { id: m.id === null ? this.nextId - 1 : m.id, message: m.message, refused };
     const box = $("error");
     box.textContent = m.message;
@@ -165,7 +203,7 @@ const viewer = {
   clearError() {
     this.lastError = null;
     $("error").hidden = true;
-    for (const input of document.querySelectorAll("input.refused")) input.classList.remove("refused");
+    for (const input of document.querySelectorAll(".refused")) input.classList.remove("refused");
   },
   saved(m) {
     const box = $("saved");
@@ -226,6 +264,18 @@ function numberOf(text) {
   return trimmed === "" || Number.isNaN(Number(trimmed)) ? trimmed : Number(trimmed);
 }
 
+// A length box: "12", "12px" or "2.3%" (of the texture's shorter side) → pixels; anything
+// else goes to the server as typed, which refuses it with the reason.
+function lengthOf(text) {
+  const t = text.trim().toLowerCase();
+  const number = (s) => (s.trim() === "" ? NaN : Number(s));
+  if (t.endsWith("%") && viewer.lengthBase && Number.isFinite(number(t.slice(0, -1)))) {
+    return Math.round(number(t.slice(0, -1)) * viewer.lengthBase * 10) / 1000;
+  }
+  if (t.endsWith("px") && Number.isFinite(number(t.slice(0, -2)))) return number(t.slice(0, -2));
+  return numberOf(text);
+}
+
 function buildControls(groups) {
   const root = $("controls");
   root.replaceChildren();
@@ -245,6 +295,7 @@ function buildControl(c) {
   row.dataset.control = c.name;
   const label = document.createElement("label");
   label.textContent = c.label;
+  label.title = c.label;
   label.htmlFor = `c-${c.name}`;
   row.append(label);
   const send = (value, input) => {
@@ -258,11 +309,21 @@ function buildControl(c) {
     Object.assign(range, { type: "range", min: c.min, max: c.max, step: c.step, id: `c-${c.name}` });
     range.name = c.name;
     const box = document.createElement("input");
-    Object.assign(box, { type: "number", step: "any" });
+    // a length box takes "2.3%" too, which a number box would not let one type
+    Object.assign(box, c.relative ? { type: "text", inputMode: "decimal" } : { type: "number", step: "any" });
     box.name = `${c.name}-value`;
+    box.title = c.relative ? `${c.label}: px, or % of the texture's shorter side` : c.label;
     box.setAttribute("aria-label", c.label);
+    range.title = c.label;
     range.oninput = () => { box.value = range.value; send(Number(range.value), range); };
-    box.onchange = () => { range.value = box.value; send(numberOf(box.value), box); };
+    box.onchange = () => {
+      const value = c.relative ? lengthOf(box.value) : numberOf(box.value);
+      if (typeof value === "number") {
+        range.value = value;
+        if (/(%|px)\s*$/i.test(box.value)) box.value = value;  // the pixels it came to
+      }
+      send(value, box);
+    };
     row.append(range, box);
     viewer.inputs.set(c.name, (v) => { range.value = v; box.value = v; });
   } else if (c.kind === "choice") {
@@ -368,5 +429,6 @@ function setupOrbit() {
 }
 
 $("save-maps").onclick = () => viewer.save("maps");
+$("reset").onclick = () => viewer.reset();
 $("save-preset").onclick = () => viewer.save("preset");
 viewer.connect();
