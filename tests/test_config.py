@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -221,7 +223,8 @@ def test_a_config_files_missing_input_names_the_file_and_key(
     config.write_text('inputs = ["no-such-photos/"]\n')
     assert main(["render", "--config", str(config), "-o", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert f"{config}: key 'inputs': image file not found: {tmp_path}/no-such-photos/" in err
+    missing = os.path.relpath(tmp_path / "no-such-photos")  # as one would type it from here
+    assert f"{config}: key 'inputs': image file not found: {missing}" in err
     assert "relative to its folder" in err and err.count("\n") == 1
 
 
@@ -261,12 +264,13 @@ def test_a_config_files_home_and_absolute_paths_and_built_in_model(
     values = check_config(render, {"inputs": ["~/fur.png", "/abs/x.png", "y.png"],
                                    "outdir": "out", "model": "torus",
                                    "flow-map": "flow.png"}, "c.toml", tmp_path / "proj")
+    here = os.path.relpath  # relative values stay relative, to the working folder now
     assert values == {"inputs": [str(tmp_path / "home" / "fur.png"), "/abs/x.png",
-                                 str(tmp_path / "proj" / "y.png")],
-                      "outdir": str(tmp_path / "proj" / "out"), "model": "torus",
-                      "flow_map": str(tmp_path / "proj" / "flow.png")}
+                                 here(tmp_path / "proj" / "y.png")],
+                      "outdir": here(tmp_path / "proj" / "out"), "model": "torus",
+                      "flow_map": here(tmp_path / "proj" / "flow.png")}
     mesh = check_config(render, {"model": "meshes/cat.obj"}, "c.toml", tmp_path / "proj")
-    assert mesh == {"model": str(tmp_path / "proj" / "meshes" / "cat.obj")}
+    assert mesh == {"model": here(tmp_path / "proj" / "meshes" / "cat.obj")}
 
 
 def test_save_config_writes_paths_relative_to_the_saved_file(
@@ -284,3 +288,55 @@ def test_save_config_writes_paths_relative_to_the_saved_file(
     monkeypatch.chdir(tmp_path / "photos")
     assert main(["render", "--config", str(tmp_path / saved)]) == 0
     assert (tmp_path / "out" / "ao.png").read_bytes() == (tmp_path / "first.png").read_bytes()
+
+
+def test_a_config_read_by_its_absolute_path_saves_relative_paths(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Relative in, relative out: a copy of the project folder bakes its own photos."""
+    project = tmp_path / "proj"
+    _photos(project / "photos", "a.png")
+    (project / "bake.toml").write_text('inputs = ["photos/*.png"]\noutdir = "out"\n'
+                                       'backend = "numpy"\noutputs = ["ao"]\n')
+    monkeypatch.chdir(tmp_path)
+    assert main(["render", "--config", str(project / "bake.toml"), "--no-progress",
+                 "--save-config", str(project / "saved.toml")]) == 0
+    saved = _saved(project / "saved.toml")
+    assert saved["inputs"] == ["photos/*.png"] and saved["outdir"] == "out"
+    shutil.copytree(project, tmp_path / "copy")
+    shutil.rmtree(tmp_path / "copy" / "out")
+    assert main(["render", "--config", str(tmp_path / "copy" / "saved.toml"),
+                 "--no-progress"]) == 0
+    assert (tmp_path / "copy" / "out" / "a" / "ao.png").exists()
+
+
+def test_a_config_saved_through_a_linked_folder_reads_back(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    _photos(tmp_path / "photos", "a.png")
+    (tmp_path / "elsewhere" / "presets").mkdir(parents=True)
+    (tmp_path / "link").symlink_to(tmp_path / "elsewhere" / "presets")
+    monkeypatch.chdir(tmp_path)
+    assert main(["render", "photos/a.png", "-o", "out", "--backend", "numpy", "--outputs",
+                 "ao", "--save-config", "link/run.toml"]) == 0
+    assert _saved(tmp_path / "link" / "run.toml")["inputs"] == ["../photos/a.png"]
+    assert main(["render", "--config", "link/run.toml", "-o", "again"]) == 0
+    assert (tmp_path / "again" / "ao.png").exists()
+
+
+def test_bracketed_names_in_a_bracketed_folder_and_a_literal_tilde(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A file that exists is that file, whatever its name, in a config's folder too; a
+    folder literally named ~ reads back as that folder, not the home folder."""
+    shoot = tmp_path / "shoot [2]"
+    _photos(shoot, "fur [1].png")  # read as a pattern it would match nothing
+    (shoot / "bake.toml").write_text('inputs = ["fur [1].png"]\nbackend = "numpy"\n'
+                                     'outputs = ["ao"]\noutdir = "out"\n')
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert main(["render", "--config", "shoot [2]/bake.toml"]) == 0
+    assert (shoot / "out" / "ao.png").exists()
+    assert main(["render", "shoot [2]/fur [1].png", "--backend", "numpy", "--outputs", "ao",
+                 "--outdir=~/out", "--save-config", "t.toml"]) == 0
+    assert (tmp_path / "~" / "out" / "ao.png").exists()
+    assert _saved(tmp_path / "t.toml")["outdir"] == "./~/out"
+    assert main(["render", "--config", "t.toml", "--force"]) == 0
+    assert not (tmp_path / "home").exists()

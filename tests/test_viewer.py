@@ -416,6 +416,32 @@ def test_a_refused_value_sent_with_another_control_leaves_that_one_applied(tmp_p
     assert errors[0]["settings"]["sigma"] == Settings().sigma
 
 
+def test_a_relative_length_is_kept_in_the_textures_pixels(tmp_path):
+    """"5%" (also as Python reads numbers: "1_0%") becomes pixels of the texture on arrival,
+    so every later message can carry the settings."""
+    from websockets.sync.client import connect
+
+    assert Settings(texture=(40, 30)).apply({"radius": "5%"}).ssao.radius == 1.5
+    with background(_config(tmp_path)) as url, connect(url.replace("http", "ws") + "ws") as ws:
+        assert json.loads(ws.recv(timeout=30))["type"] == "init"
+        _frames(ws, 1)
+        ws.send(json.dumps({"type": "set", "id": 1, "params": {"radius": "1_0%"}}))
+        assert _frames(ws, 1)[0]["id"] == 1
+        ws.send(json.dumps({"type": "set", "id": 2, "params": {"ka": -1}}))
+        error = json.loads(ws.recv(timeout=30))
+    assert error["controls"] == ["ka"] and error["settings"]["radius"] == 0.1 * SIDE
+
+
+def test_a_preset_of_an_image_named_like_an_option(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Image.fromarray(np.full((16, 16, 3), 90, np.uint8)).save(tmp_path / "-fur.png")
+    args = build_parser().parse_args(["view", "--backend", "numpy", "--no-browser", "-o",
+                                      "out", "--", "-fur.png"])
+    config = build_config(args)
+    assert read_config(save_preset(config.source, config.initial, config.outdir))[
+        "inputs"] == ["../-fur.png"]
+
+
 def test_outputs_are_404_until_the_first_save(tmp_path):
     with background(_config(tmp_path / "not-yet")) as url:
         with pytest.raises(urllib.error.HTTPError) as caught:
@@ -475,6 +501,8 @@ def test_a_model_frame_above_the_pixel_limit_is_refused(tmp_path, monkeypatch):
     with pytest.raises(furao.FuraoError, match=r"the frame is 640×480"):
         furao.render(hm, furao.SSAOParams(radius=0.1, height_scale=0.01), backend="numpy",
                      view=scene.view(), outputs="composite")
+    # furao view's own --max-pixels raises it (for this process, as furao render's does)
+    _config(tmp_path, "--model", "sphere", "--size", "640x480", "--max-pixels", "400000")
 
 
 def test_a_refused_change_merged_with_others_drops_only_itself(tmp_path, monkeypatch):
@@ -735,8 +763,17 @@ def test_a_length_box_takes_a_percentage_of_the_texture(page):
     assert page.evaluate("furaoViewer.settings.radius") == 9.5
 
 
-def test_a_reload_keeps_the_tabs_settings_and_reset_goes_back(browser, tmp_path):
-    with background(_config(tmp_path)) as url:
+def test_a_reload_keeps_the_tabs_changes_and_reset_goes_back(browser, tmp_path):
+    """A reload re-applies the controls the tab changed (not the others: a server restarted
+    with other flags keeps those); Reset goes back to the starting settings; a new tab
+    starts from them."""
+    import socket
+
+    with socket.socket() as probe:  # one port for both servers: the page's storage is its
+        probe.bind(("127.0.0.1", 0))  # origin's
+        port = probe.getsockname()[1]
+    initial = Settings()
+    with background(_config(tmp_path), port=port) as url:
         tab = _open(browser, url)
         _next_frame(tab, lambda: tab.evaluate("furaoViewer.change({ka: 0.9, sigma: 3})"))
         tab.wait_for_function("furaoViewer.sentAt.size === 0", timeout=60000)
@@ -747,9 +784,16 @@ def test_a_reload_keeps_the_tabs_settings_and_reset_goes_back(browser, tmp_path)
         assert tab.input_value("input[name=ka-value]") == "0.9"
         assert tab.evaluate("[furaoViewer.settings.ka, furaoViewer.settings.sigma]") == [0.9, 3]
         _next_frame(tab, lambda: tab.click("#reset"))
-        initial = Settings()
         assert tab.evaluate("[furaoViewer.settings.ka, furaoViewer.settings.sigma]") == \
             [initial.phong.ka, initial.sigma]
+        _next_frame(tab, lambda: tab.evaluate("furaoViewer.change({ka: 0.9})"))
+        tab.wait_for_function("furaoViewer.sentAt.size === 0", timeout=60000)
+    with background(_config(tmp_path, "--sigma", "4"), port=port) as url:
+        tab.reload()
+        tab.wait_for_function("window.furaoViewer && furaoViewer.lastFrame !== null && "
+                              "furaoViewer.lastFrame.id >= 1 && furaoViewer.sentAt.size === 0",
+                              timeout=60000)
+        assert tab.evaluate("[furaoViewer.settings.ka, furaoViewer.settings.sigma]") == [0.9, 4]
         tab.close()
         other = _open(browser, url)  # another tab starts from the viewer's own settings
         assert other.evaluate("furaoViewer.settings.ka") == initial.phong.ka

@@ -53,25 +53,36 @@ def _is_path(dest: str, value: str) -> bool:
 
 
 def _from_folder(folder: Path, dest: str, value: str) -> str:
-    """``value`` as the command line would give it, for a config file in ``folder``."""
+    """``value`` as the command line would give it (relative to the working folder where it
+    was relative to the file's), for a config file in ``folder``. ``..`` is taken
+    lexically, as :func:`_to_folder` writes it (through a linked folder too)."""
     if not _is_path(dest, value):
         return value
     value = os.path.expanduser(value)
     if os.path.isabs(value) or folder == Path("."):
         return value
-    # the folder's own name is not a pattern, whatever it holds ("shoot [2]/")
-    base = glob.escape(str(folder)) if dest == "inputs" and glob.has_magic(value) else str(folder)
-    return os.path.join(base, value)
+    try:
+        base = os.path.relpath(os.path.abspath(folder))
+    except ValueError:  # another drive (Windows)
+        base = os.path.abspath(folder)
+    plain = os.path.normpath(os.path.join(base, value))
+    if dest == "inputs" and glob.has_magic(value) and not os.path.exists(plain):
+        # a pattern: the folder's own name is not one, whatever it holds ("shoot [2]/")
+        return os.path.normpath(os.path.join(glob.escape(base), value))
+    return plain
 
 
 def _to_folder(folder: Path, dest: str, value: str) -> str:
-    """``value`` as the command line gives it, written for a config file in ``folder``."""
-    if not _is_path(dest, value) or os.path.isabs(value) or folder == Path("."):
+    """``value`` as the command line gives it, written for a config file in ``folder``
+    (a relative path that starts with ``~`` gets ``./``, so that it is not read as home)."""
+    if not _is_path(dest, value) or os.path.isabs(value):
         return value
-    try:
-        return os.path.relpath(os.path.abspath(value), os.path.abspath(folder))
-    except ValueError:  # another drive (Windows): no relative path
-        return os.path.abspath(value)
+    if folder != Path("."):
+        try:
+            value = os.path.relpath(os.path.abspath(value), os.path.abspath(folder))
+        except ValueError:  # another drive (Windows): no relative path
+            return os.path.abspath(value)
+    return os.path.join(os.curdir, value) if value.startswith("~") else value
 
 
 def _paths(values: dict[str, Any], move: Any, folder: Path) -> dict[str, Any]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import socket
 import threading
 import time
@@ -53,6 +54,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "built-in fur [512]; with --model: the frame, WxH [960x540]")
     p.add_argument("--seed", type=int, default=d.seed,
                    help="seed of the built-in fur and of the SSAO samples [%(default)s]")
+    p.add_argument("--max-pixels", type=int, default=None, metavar="N",
+                   help="refuse an image or model frame above N pixels [8192×8192; "
+                   "FURAO_MAX_PIXELS]")
     p.add_argument("--sigma", type=float, default=2.0, help="initial de-shading σ, px")
     p.add_argument("--edge", choices=EDGES, default=None,
                    help="initial border addressing [clamp for photos, wrap for the fur]")
@@ -83,8 +87,10 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
         raise FuraoError(f"furao view needs {exc.name}: pip install 'furao[viewer]'") from None
     from ..cli import refuse_mesh_options_without_model, refuse_size_with_image
     from ..io import check_outdir
-    from ..resources import check_pixels
+    from ..resources import MAX_PIXELS_ENV, check_pixels, max_pixels
 
+    if args.max_pixels is not None:  # for every read and render of this viewer, as render's
+        os.environ[MAX_PIXELS_ENV] = str(max_pixels(args.max_pixels))
     outdir = check_outdir(args.outdir)  # Save writes there: refused now, not at the first save
     size = _size(args.size, args.model is not None)
     refuse_size_with_image(size, args.model, args.image is not None)

@@ -98,12 +98,12 @@ def render_command(source: Source, settings: Settings) -> list[str]:
         "light": ",".join(map(str, p.light_dir)), "outdir": source.outdir}
     for name in unread_fields(a.method):  # only the estimator's own (the CLI refuses others)
         options[name] = None
-    args = ["furao", "render"] + ([source.image] if source.image else [])
+    args = ["furao", "render"]
     # --name=value: a value that starts with a minus (the default light) stays a value
     args += [f"--{name}={value}" for name, value in options.items() if value is not None]
     args += ["--invert"] if s.invert else []
     args += ["--normalize"] if s.normalize else []
-    return args
+    return args + (["--", source.image] if source.image else [])  # "-fur.png" is an image
 
 
 def save_preset(source: Source, settings: Settings, outdir: Path) -> Path:

@@ -143,8 +143,8 @@ class LiveSession:
         hm = self.base
         h, w = hm.shape  # relative lengths → this texture's pixels, which the page shows
         settings = Settings(ssao=(ssao or SSAOParams()).in_pixels(w, h), sigma=hm.blur_sigma,
-                            invert=hm.invert,
-                            normalize=hm.normalize, edge=hm.edge, **options)
+                            invert=hm.invert, normalize=hm.normalize, edge=hm.edge,
+                            texture=(w, h), **options)
         if self.model is not None and "pitch" not in options:
             from ..scene.view import VIEW_DIRECTIONS
 

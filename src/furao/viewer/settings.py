@@ -18,6 +18,7 @@ from ..params import (
     METHODS,
     SPECULARS,
     Edge,
+    Length,
     PhongComposite,
     SSAOParams,
     check_choice,
@@ -146,9 +147,18 @@ class Settings:
     """Model camera: factor of the default framing, 0.3 .. 3."""
     display: str = "composite"
     """What the page shows (one of :data:`DISPLAYS`)."""
+    texture: tuple[int, int] | None = None
+    """(width, height) of the texture that "2.3%" lengths are of: they are kept in its
+    pixels, which the page shows (None: kept relative)."""
 
     def __post_init__(self) -> None:
         o = "view"
+        if self.texture is not None:
+            w, h = self.texture
+            pixels: dict[str, Any] = {k: v.pixels(w, h) for k in LENGTHS
+                      if isinstance(v := getattr(self.ssao, k), Length)}
+            if pixels:
+                object.__setattr__(self, "ssao", replace(self.ssao, **pixels))
         object.__setattr__(self, "sigma", check_sigma(o, "sigma", self.sigma))
         object.__setattr__(self, "invert", _bool(f"{o}.invert", self.invert))
         object.__setattr__(self, "normalize", _bool(f"{o}.normalize", self.normalize))
@@ -166,7 +176,7 @@ class Settings:
         flat.update({name: getattr(self.phong, name) for name in _PHONG_FIELDS[:-1]})
         flat["light"] = list(self.phong.light_dir)
         flat.update({f.name: getattr(self, f.name) for f in fields(self)
-                     if f.name not in ("ssao", "phong")})
+                     if f.name not in ("ssao", "phong", "texture")})
         return flat
 
     def apply(self, changes: object) -> Settings:

@@ -148,10 +148,18 @@ const viewer = {
     }
     if (Object.keys(changes).length) { this.change(changes); refreshControls(); }
   },
-  // This tab's settings, kept across a reload (sessionStorage: per tab, gone with it).
+  // The controls this tab changed from the viewer's starting settings (and the display),
+  // kept across a reload (sessionStorage: per tab, gone with it); a restarted server's own
+  // flags hold for every other control.
   remember() {
     if (this.storeKey === null) return;
-    try { sessionStorage.setItem(this.storeKey, JSON.stringify(this.settings)); } catch { /* full */ }
+    const changed = {};
+    for (const [name, value] of Object.entries(this.settings)) {
+      if (name in this.initial && JSON.stringify(value) !== JSON.stringify(this.initial[name])) {
+        changed[name] = value;
+      }
+    }
+    try { sessionStorage.setItem(this.storeKey, JSON.stringify(changed)); } catch { /* full */ }
   },
   reset() {
     const changes = {};
@@ -265,15 +273,17 @@ function numberOf(text) {
 }
 
 // A length box: "12", "12px" or "2.3%" (of the texture's shorter side) → pixels; anything
-// else goes to the server as typed, which refuses it with the reason.
+// else (a negative percentage too) goes to the server as typed, which converts it the way
+// the library does or refuses it with the reason, naming what was typed.
+const DECIMAL = /^\s*(\d+\.?\d*|\.\d+)(e[+-]?\d+)?\s*(%|px)\s*$/i;
 function lengthOf(text) {
-  const t = text.trim().toLowerCase();
-  const number = (s) => (s.trim() === "" ? NaN : Number(s));
-  if (t.endsWith("%") && viewer.lengthBase && Number.isFinite(number(t.slice(0, -1)))) {
-    return Math.round(number(t.slice(0, -1)) * viewer.lengthBase * 10) / 1000;
+  const m = DECIMAL.exec(text);
+  if (!m) return numberOf(text);
+  const value = Number(m[1] + (m[2] || ""));
+  if (m[3] === "%") {
+    return viewer.lengthBase ? Math.round(value * viewer.lengthBase * 10) / 1000 : text.trim();
   }
-  if (t.endsWith("px") && Number.isFinite(number(t.slice(0, -2)))) return number(t.slice(0, -2));
-  return numberOf(text);
+  return value;
 }
 
 function buildControls(groups) {
