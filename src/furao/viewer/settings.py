@@ -3,8 +3,9 @@
 The page sends changes as ``{name: value}``; :meth:`Settings.apply` merges them and builds
 :class:`~furao.SSAOParams`, :class:`~furao.PhongComposite` and the texture options, so a
 refused value raises the same one-line ``ValueError`` as the library (the old settings stay).
-:data:`CONTROLS` describes the controls to the page (the slider ranges are only the page's;
-the number boxes accept anything the typed API does).
+:data:`CONTROLS` describes the controls to the page, :func:`page_controls` for one texture
+(the slider ranges are only the page's, widened to reach a large texture's lengths; the
+boxes accept anything the typed API does).
 """
 
 from __future__ import annotations
