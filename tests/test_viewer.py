@@ -442,6 +442,24 @@ def test_a_preset_of_an_image_named_like_an_option(tmp_path, monkeypatch):
         "inputs"] == ["../-fur.png"]
 
 
+def test_a_page_closed_during_a_save_leaves_whole_files_and_no_traceback(tmp_path, caplog):
+    import gc
+    import logging
+    import time
+
+    from websockets.sync.client import connect
+
+    with caplog.at_level(logging.ERROR), background(_config(tmp_path / "o")) as url:
+        with connect(url.replace("http", "ws") + "ws") as ws:
+            assert json.loads(ws.recv(timeout=30))["type"] == "init"
+            ws.send(json.dumps({"type": "save", "what": "maps"}))
+        time.sleep(3)  # the save finishes after the page has gone
+        gc.collect()
+    assert sorted(p.name for p in (tmp_path / "o").iterdir() if p.name[0] != ".") == \
+        RENDER_FILES
+    assert not [r for r in caplog.records if "exception" in r.getMessage().lower()]
+
+
 def test_outputs_are_404_until_the_first_save(tmp_path):
     with background(_config(tmp_path / "not-yet")) as url:
         with pytest.raises(urllib.error.HTTPError) as caught:
