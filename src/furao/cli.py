@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import functools
 import math
-import os
 import re
 import signal
 import sys
@@ -421,13 +420,12 @@ def _check_before_computing(args: argparse.Namespace) -> None:
     """The output folder, the inputs, --max-pixels (for every reader, worker and render of
     this run) and options that contradict each other, before anything is computed."""
     from .batch import find_images
-    from .resources import MAX_PIXELS_ENV, max_pixels
+    from .resources import limit_pixels
 
     check_outdir(args.outdir)
     if getattr(args, "save_config", None):
         check_file_target(args.save_config, "--save-config")
-    if args.max_pixels is not None:
-        os.environ[MAX_PIXELS_ENV] = str(max_pixels(args.max_pixels))
+    limit_pixels(args.max_pixels)
     try:
         images = find_images(args.inputs or ())
     except FuraoError as exc:

@@ -58,6 +58,13 @@ def max_pixels(value: int | None = None) -> int:
     return value
 
 
+def limit_pixels(value: int | None) -> None:
+    """Set this process's pixel limit (``FURAO_MAX_PIXELS``, for every reader, worker and
+    render it starts) to ``value``, checked; None leaves it as it is."""
+    if value is not None:
+        os.environ[MAX_PIXELS_ENV] = str(max_pixels(value))
+
+
 def check_pixels(what: str, height: int, width: int, limit: int | None = None) -> None:
     """Raise if a ``height`` × ``width`` image is above the pixel limit."""
     top = max_pixels(limit)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
 import socket
 import threading
 import time
@@ -87,10 +86,9 @@ def build_config(args: argparse.Namespace) -> ViewerConfig:
         raise FuraoError(f"furao view needs {exc.name}: pip install 'furao[viewer]'") from None
     from ..cli import refuse_mesh_options_without_model, refuse_size_with_image
     from ..io import check_outdir
-    from ..resources import MAX_PIXELS_ENV, check_pixels, max_pixels
+    from ..resources import check_pixels, limit_pixels
 
-    if args.max_pixels is not None:  # for every read and render of this viewer, as render's
-        os.environ[MAX_PIXELS_ENV] = str(max_pixels(args.max_pixels))
+    limit_pixels(args.max_pixels)  # for every read and render of this viewer, as render's
     outdir = check_outdir(args.outdir)  # Save writes there: refused now, not at the first save
     size = _size(args.size, args.model is not None)
     refuse_size_with_image(size, args.model, args.image is not None)

@@ -140,12 +140,7 @@ const viewer = {
     this.storeKey = `furao-view ${m.source} · ${m.backend}`;
     let stored = null;
     try { stored = JSON.parse(sessionStorage.getItem(this.storeKey) || "null"); } catch { /* none */ }
-    const changes = {};
-    for (const [name, value] of Object.entries(stored || {})) {
-      if (name in m.settings && JSON.stringify(value) !== JSON.stringify(m.settings[name])) {
-        changes[name] = value;
-      }
-    }
+    const changes = changedFrom(stored || {}, m.settings);
     if (Object.keys(changes).length) { this.change(changes); refreshControls(); }
   },
   // The controls this tab changed from the viewer's starting settings (and the display),
@@ -153,19 +148,11 @@ const viewer = {
   // flags hold for every other control.
   remember() {
     if (this.storeKey === null) return;
-    const changed = {};
-    for (const [name, value] of Object.entries(this.settings)) {
-      if (name in this.initial && JSON.stringify(value) !== JSON.stringify(this.initial[name])) {
-        changed[name] = value;
-      }
-    }
+    const changed = changedFrom(this.settings, this.initial);
     try { sessionStorage.setItem(this.storeKey, JSON.stringify(changed)); } catch { /* full */ }
   },
   reset() {
-    const changes = {};
-    for (const [name, value] of Object.entries(this.initial)) {
-      if (JSON.stringify(value) !== JSON.stringify(this.settings[name])) changes[name] = value;
-    }
+    const changes = changedFrom(this.initial, this.settings);
     this.clearError();
     if (Object.keys(changes).length) this.change(changes);
     refreshControls();
@@ -228,6 +215,12 @@ const viewer = {
   },
 };
 window.furaoViewer = viewer;
+
+// The entries of ``values`` that ``base`` has with another value.
+function changedFrom(values, base) {
+  return Object.fromEntries(Object.entries(values).filter(
+    ([name, value]) => name in base && JSON.stringify(value) !== JSON.stringify(base[name])));
+}
 
 function badge(text, cls) {
   const b = $("connection");
