@@ -167,9 +167,15 @@ def test_a_failed_frame_leaves_nothing_stale(session, monkeypatch):
     with pytest.raises(furao.FuraoError, match="out of memory"):  # made one line by render
         live.result(s1, ("composite",))  # its surface was made before SSAO failed
     monkeypatch.setattr(impl, "ssao", ssao)
-    again, _ = live.result(s0, ("composite",))
-    fresh = furao.render(hm, s0.ssao, s0.phong, outputs="composite", backend="numpy")
+    s2 = s0.apply({"light": [0.3, -0.2, -0.9]})
+    again, _ = live.result(s2, ("composite",))
+    assert _ran(again) == {"composite"}  # the last good frame's surface and AO are still kept
+    fresh = furao.render(hm, s2.ssao, s2.phong, outputs="composite", backend="numpy")
     np.testing.assert_allclose(again.composite, fresh.composite, rtol=0, atol=1e-6)
+    failed, _ = live.result(s1, ("composite",))  # and the failed settings render in full
+    assert {"surface", "ssao"} <= _ran(failed)
+    fresh = furao.render(hm, s1.ssao, s1.phong, outputs="composite", backend="numpy")
+    np.testing.assert_allclose(failed.composite, fresh.composite, rtol=0, atol=1e-6)
 
 
 def _holed_texture() -> furao.HeightMap:

@@ -216,13 +216,14 @@ class LiveSession:
         """Render ``outputs`` for ``s``, recomputing only what changed since the last call."""
         hm = self.heightmap(s)
         view, ssao = self.view(s, hm)
+        kept = dict(self.screen)  # the last good frame's surface and AO (render stores new ones)
         self._invalidate(s, hm)
         try:
             result = render(hm, ssao=ssao, phong=s.phong, outputs=outputs,
                             backend=self.backend, view=view, screen=self.screen)
         except BaseException:
-            self.screen.clear()  # it may hold a surface of ``s`` that the next frame lacks
-            self._last = None
+            self.screen.clear()  # it may hold a surface of ``s``: back to the last good frame's
+            self.screen.update(kept)
             raise
         self._last = s
         return result, hm
