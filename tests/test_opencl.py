@@ -161,8 +161,9 @@ def test_options_are_defines_and_colour_comes_from_colour_py(found) -> None:
     backend = ob.OpenCLBackend(found, "float32")
     assert "-cl-fast-relaxed-math" not in backend._base
     expected = f"-DC_RGB2XYZ_11=({float(colour.RGB_TO_XYZ[1, 1])!r}f)"
-    assert expected in ob.colour_defines(double=False)
-    assert f"-DC_WHITE_X=({float(colour.WHITE_XYZ[0])!r})" in ob.colour_defines(double=True)
+    assert expected in ob.constant_defines(double=False)
+    assert f"-DC_WHITE_X=({float(colour.WHITE_XYZ[0])!r})" in ob.constant_defines(double=True)
+    assert "-DC_SCHARR_SIDE=(0.09375)" in ob.constant_defines(double=True)
 
 
 def test_fast_math_only_when_asked(monkeypatch, found) -> None:

@@ -57,14 +57,14 @@ from .devices import (
     devices,
     refresh,
 )
-from .programs import colour_defines
+from .programs import constant_defines
 from .ssao import SSAO_TILES, TILE_H, TILE_W
 
 __all__ = ["BLUR_ROWS", "FAST_MATH_ENV", "INSTALL_HINT", "KERNEL_SHAPES",
            "LOCAL_1D", "LOCAL_2D", "MAX_VECTOR_WIDTH", "RANK_GPU", "RANK_OTHER", "RANK_POCL",
            "SHAPE_ENV", "SSAO_TILES", "TILE_H", "TILE_W", "Found", "OpenCLBackend",
            "OpenCLOptions", "_devices_found", "_select", "_slug", "cl", "cla",
-           "colour_defines", "create", "default_shape", "devices", "refresh"]
+           "constant_defines", "create", "default_shape", "devices", "refresh"]
 
 
 def create(name: str, precision: str, options: OpenCLOptions | None = None, *,

@@ -19,7 +19,7 @@ from ...validation import FuraoError
 from ..options import OpenCLOptions
 from . import strand
 from .devices import KERNEL_SHAPES, Found, default_shape, vector_width
-from .programs import _literal, _source, _state, colour_defines
+from .programs import _literal, _source, _state, constant_defines
 from .ssao import TILE_H, TILE_W, SSAOLaunchers
 
 #: GPU shape: local size of 1-D kernels and of 2-D (image) kernels, work-items.
@@ -123,7 +123,7 @@ class OpenCLBackend(SSAOLaunchers):
         base = ["-DREAL_DOUBLE"] if double else []
         if fast_math:
             base.append("-cl-fast-relaxed-math")
-        self._base = tuple(base + colour_defines(double))
+        self._base = tuple(base + constant_defines(double))
         self._real = self.dtype.type
         self._tables: dict[tuple[object, ...], cla.Array] = {}
         #: GPU shape: groups of 4 pixels each work-item of the uint8 L* / L*a*b* kernel

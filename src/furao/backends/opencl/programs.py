@@ -1,5 +1,5 @@
-"""OpenCL programs: per-device context, queue and buffer pool, kernel sources, the colour
-``-D`` options, and the cache of built programs and kernels."""
+"""OpenCL programs: per-device context, queue and buffer pool, kernel sources, the ``-D``
+options carrying furao's constants, and the cache of built programs and kernels."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from typing import Any
 import pyopencl as cl
 import pyopencl.tools as cl_tools
 
-from ... import colour
+from ... import colour, direction
 
 # -- per-device state: context, queue, program and kernel caches -------------------------------
 
@@ -63,8 +63,9 @@ def _literal(value: float, double: bool) -> str:
     return f"({text})" if double else f"({text}f)"
 
 
-def colour_defines(double: bool) -> list[str]:
-    """The -D options carrying :mod:`furao.colour`'s constants (C_* names in common.cl)."""
+def constant_defines(double: bool) -> list[str]:
+    """The -D options carrying :mod:`furao.colour`'s constants and Scharr's gradient weights
+    of :mod:`furao.direction` (C_* names in the kernels)."""
     values: dict[str, float] = {
         "SRGB_DECODE_BREAK": colour.SRGB_DECODE_BREAK,
         "SRGB_ENCODE_BREAK": colour.SRGB_ENCODE_BREAK,
@@ -75,6 +76,8 @@ def colour_defines(double: bool) -> list[str]:
         "LAB_EPSILON": colour.LAB_EPSILON,
         "LAB_SLOPE": colour.LAB_SLOPE,
         "LAB_OFFSET": colour.LAB_OFFSET,
+        "SCHARR_CENTRE": direction.SCHARR_CENTRE,
+        "SCHARR_SIDE": direction.SCHARR_SIDE,
     }
     for axis, white in zip("XYZ", colour.WHITE_XYZ, strict=True):
         values[f"WHITE_{axis}"] = white

@@ -5,7 +5,7 @@
  *   VW               SIMD width of the vectorised kernels (1, 2, 4, 8 or 16)
  *   EDGE_WRAP        wrap addressing (else clamp)
  *   GPU_SHAPE        the GPU kernel shape (see IN_RANGE); else the CPU shape
- *   C_*              colour constants generated from furao/colour.py
+ *   C_*              colour constants from furao/colour.py, Scharr weights from direction.py
  */
 
 #ifdef REAL_DOUBLE

@@ -4,7 +4,7 @@
 #define PI_R RL(3.141592653589793)
 
 /* (gx^2, gx gy, gy^2) by Scharr's 3x3 gradient, y up (gy = -d/drow): the central difference
- * along the axis, smoothed by (3, 10, 3)/16 across it (furao.direction.SCHARR_*) */
+ * along the axis, smoothed by (3, 10, 3)/16 across it (C_SCHARR_*: furao.direction.SCHARR_*) */
 __kernel void structure_products(__global const REAL *plane, const int w, const int h,
                                  __global REAL *jxx, __global REAL *jxy, __global REAL *jyy) {
     const int x = get_global_id(0), y = get_global_id(1);
@@ -12,12 +12,12 @@ __kernel void structure_products(__global const REAL *plane, const int w, const 
     const int i = y * w + x;
     const int xm = address(x - 1, w), xp = address(x + 1, w);
     const int rm = address(y - 1, h) * w, r0 = y * w, rp = address(y + 1, h) * w;
-    const REAL gx = (plane[r0 + xp] - plane[r0 + xm]) * RL(0.3125) +
+    const REAL gx = (plane[r0 + xp] - plane[r0 + xm]) * C_SCHARR_CENTRE +
                     ((plane[rm + xp] - plane[rm + xm]) + (plane[rp + xp] - plane[rp + xm])) *
-                        RL(0.09375);
-    const REAL gy = (plane[rm + x] - plane[rp + x]) * RL(0.3125) +
+                        C_SCHARR_SIDE;
+    const REAL gy = (plane[rm + x] - plane[rp + x]) * C_SCHARR_CENTRE +
                     ((plane[rm + xm] - plane[rp + xm]) + (plane[rm + xp] - plane[rp + xp])) *
-                        RL(0.09375);
+                        C_SCHARR_SIDE;
     jxx[i] = gx * gx;
     jxy[i] = gx * gy;
     jyy[i] = gy * gy;
