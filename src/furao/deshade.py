@@ -54,7 +54,12 @@ def illumination(lstar: np.ndarray, sigma: float, edge: str,
     sigma = check_sigma("illumination", "sigma", sigma, zero=False)
     check_choice("illumination", "edge", edge, EDGES)
     lstar = as_plane("lstar", lstar, np.dtype(np.float64))
-    be = backends.get("numpy", "float64") if be is None else be
+    return _illumination(lstar, sigma, edge,
+                         backends.get("numpy", "float64") if be is None else be)
+
+
+def _illumination(lstar: np.ndarray, sigma: float, edge: str, be: Backend) -> np.ndarray:
+    """:func:`illumination` of checked arguments (the pipeline's, checked by HeightMap)."""
     log_y = np.log(np.maximum(luminance(lstar), Y_FLOOR))
     dev = be.impl.to_device(log_y.astype(be.dtype))
     smooth = np.zeros_like(log_y)
@@ -81,9 +86,10 @@ def retinex_albedo(lstar: np.ndarray, ab: np.ndarray, illum: np.ndarray) -> np.n
 
 def retinex_on(be: Backend, lstar: DeviceArray, sigma: float,
                edge: str) -> tuple[np.ndarray, DeviceArray]:
-    """(illumination I on the host, de-shaded L* on ``be``'s device) of a device L* plane."""
+    """(illumination I on the host, de-shaded L* on ``be``'s device) of a device L* plane;
+    ``sigma`` and ``edge`` as checked by :class:`furao.HeightMap`."""
     host_lstar = np.asarray(be.impl.to_numpy(lstar), dtype=np.float64)
-    illum = illumination(host_lstar, sigma, edge, be)
+    illum = _illumination(host_lstar, sigma, edge, be)
     return illum, be.impl.to_device(deshaded_lstar(host_lstar, illum).astype(be.dtype))
 
 
