@@ -279,41 +279,46 @@ class Connection:
                 continue
             ident, settings, trying = self.next_frame()
             self.wanted = False  # a change that arrives meanwhile sets it again
+            frame: Frame | None = None
             try:
                 frame = await self.loop.run_in_executor(pool, self.session.render, settings)
             except Exception as exc:  # noqa: BLE001 - refused values and backend failures
-                refused = isinstance(exc, (ValueError, FuraoError, MemoryError))
-                if trying is None and refused and self._merged_controls(ident) > 1:
-                    self.one_at_a_time = ident  # which control was refused: one by one
-                else:
-                    if not refused:
-                        log.exception("frame %s failed", ident)
-                    message = str(exc) if refused else f"{type(exc).__name__}: {exc}"
-                    controls = [trying] if trying is not None else sorted(
-                        {k for i, params in self.changes if i <= ident for k in params})
-                    if trying is not None or refused:  # drop it: it stays refused
-                        self.refused(ident, trying)
-                    await self.send_json({"type": "error", "id": ident, "message": message,
-                                          "controls": controls,
-                                          "settings": self.settings.values()})
-                self.wanted = self.wanted or bool(self._isolated())
-                if self.wanted:
-                    self.render_wake.set()
-                continue
-            self.rendered, self.rendered_id = settings, ident
-            if trying is not None:
-                self._settle(trying)
+                await self.failed(exc, ident, trying)
             else:
-                self.changes = [c for c in self.changes if c[0] > ident]
-            self.wanted = self.wanted or bool(self._isolated())
+                self.rendered, self.rendered_id = settings, ident
+                if trying is not None:
+                    self._settle(trying)
+                else:
+                    self.changes = [c for c in self.changes if c[0] > ident]
+            self.wanted = self.wanted or bool(self._isolated())  # refused controls' turns
             if self.wanted:
                 self.render_wake.set()
+            if frame is None:
+                continue
             await self.encoders.acquire()  # all busy: changes wait (newest wins) meanwhile
             before, sent = self.last_delivery, self.loop.create_future()
             self.last_delivery = sent
             task = asyncio.create_task(self.deliver(ident, frame, before, sent))
             self.deliveries.add(task)
             task.add_done_callback(self.deliveries.discard)
+
+    async def failed(self, exc: Exception, ident: int, trying: str | None) -> None:
+        """Frame ``ident`` (trying one control ``trying``, or all changes up to it) raised
+        ``exc``: a refused frame of several merged controls is tried again one control per
+        frame; otherwise the page gets the error and the changes are dropped."""
+        refused = isinstance(exc, (ValueError, FuraoError, MemoryError))
+        if trying is None and refused and self._merged_controls(ident) > 1:
+            self.one_at_a_time = ident  # which control was refused: one by one
+            return
+        if not refused:
+            log.exception("frame %s failed", ident)
+        message = str(exc) if refused else f"{type(exc).__name__}: {exc}"
+        controls = [trying] if trying is not None else sorted(
+            {k for i, params in self.changes if i <= ident for k in params})
+        if trying is not None or refused:  # drop it: it stays refused
+            self.refused(ident, trying)
+        await self.send_json({"type": "error", "id": ident, "message": message,
+                              "controls": controls, "settings": self.settings.values()})
 
     def refused(self, ident: int, key: str | None = None) -> None:
         """Frame ``ident`` was refused (a value that only the render refuses, e.g. a relief
