@@ -162,3 +162,24 @@ def test_a_map_format_without_its_package_is_refused_before_computing(
     err = capsys.readouterr().err
     assert "EXR output needs the OpenEXR package" in err and "timings" not in err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(("argv", "dest", "home_path"), [
+    (["render", "--outdir=~/out"], "outdir", "out"),
+    (["render", "~/photos/a.png"], "inputs", ["photos/a.png"]),
+    (["render", "--model=~/cat.obj"], "model", "cat.obj"),
+    (["render", "--flow-map=~/flow.png"], "flow_map", "flow.png"),
+    (["render", "--config=~/bake.toml"], "config", "bake.toml"),
+    (["render", "--save-config=~/run.toml"], "save_config", "run.toml"),
+    (["view", "~/a.png", "--outdir=~/out", "--model=~/cat.obj"], "outdir", "out"),
+    (["bench", "table", "--out=~/results"], "out", "results"),
+])
+def test_a_tilde_the_shell_left_is_the_home_folder(argv, dest, home_path, monkeypatch):
+    from furao.cli import build_parser
+
+    monkeypatch.setenv("HOME", "/home/artist")
+    value = getattr(build_parser().parse_args(argv), dest)
+    expected = ([f"/home/artist/{p}" for p in home_path] if isinstance(home_path, list)
+                else f"/home/artist/{home_path}")
+    assert (str(value) if dest == "out" else value) == expected
+    assert build_parser().parse_args(["render", "--outdir=./~/out"]).outdir == "./~/out"

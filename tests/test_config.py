@@ -325,7 +325,8 @@ def test_a_config_saved_through_a_linked_folder_reads_back(
 def test_bracketed_names_in_a_bracketed_folder_and_a_literal_tilde(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """A file that exists is that file, whatever its name, in a config's folder too; a
-    folder literally named ~ reads back as that folder, not the home folder."""
+    folder literally named ~ (./~ on the command line) reads back as that folder, not the
+    home folder, and ~ left unexpanded by the shell (--outdir=~/out) is the home folder."""
     shoot = tmp_path / "shoot [2]"
     _photos(shoot, "fur [1].png")  # read as a pattern it would match nothing
     (shoot / "bake.toml").write_text('inputs = ["fur [1].png"]\nbackend = "numpy"\n'
@@ -335,8 +336,12 @@ def test_bracketed_names_in_a_bracketed_folder_and_a_literal_tilde(
     assert main(["render", "--config", "shoot [2]/bake.toml"]) == 0
     assert (shoot / "out" / "ao.png").exists()
     assert main(["render", "shoot [2]/fur [1].png", "--backend", "numpy", "--outputs", "ao",
-                 "--outdir=~/out", "--save-config", "t.toml"]) == 0
+                 "--outdir=./~/out", "--save-config", "t.toml"]) == 0
     assert (tmp_path / "~" / "out" / "ao.png").exists()
     assert _saved(tmp_path / "t.toml")["outdir"] == "./~/out"
     assert main(["render", "--config", "t.toml", "--force"]) == 0
     assert not (tmp_path / "home").exists()
+    assert main(["render", "shoot [2]/fur [1].png", "--backend", "numpy", "--outputs", "ao",
+                 "--outdir=~/out", "--save-config", "home.toml"]) == 0
+    assert (tmp_path / "home" / "out" / "ao.png").exists()
+    assert _saved(tmp_path / "home.toml")["outdir"] == str(tmp_path / "home" / "out")

@@ -21,7 +21,7 @@ from typing import NoReturn
 
 from . import __version__, backends, direction
 from .heightmap import HeightMap
-from .io import check_file_target, check_outdir, require_writer
+from .io import check_file_target, check_outdir, require_writer, user_path
 from .params import EDGES, METHODS, PRECISIONS, Length, PhongComposite, SSAOParams
 from .validation import FuraoError
 from .viewer import add_parser as _add_view
@@ -65,10 +65,11 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     d_ssao, d_phong = SSAOParams(), PhongComposite()
     p = sub.add_parser("render", help="height, AO, albedo and composite maps of a fur image",
                        description="Render the maps of IMAGE (default: the built-in fur).")
-    p.add_argument("inputs", nargs="*", metavar="IMAGE",
+    p.add_argument("inputs", nargs="*", metavar="IMAGE", type=user_path,
                    help="fur photos (PNG/JPEG, 8/16-bit, grey/RGB/RGBA), folders of them or "
                    "glob patterns; none: the built-in fur")
-    p.add_argument("-o", "--outdir", default="furao-out", help="output folder [%(default)s]")
+    p.add_argument("-o", "--outdir", default="furao-out", type=user_path,
+                   help="output folder [%(default)s]")
     p.add_argument("--backend", help="backend name (see 'furao backends'); default: "
                    "FURAO_BACKEND or the fastest available")
     p.add_argument("--precision", choices=PRECISIONS, default="float32")
@@ -81,8 +82,9 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
                    help="refuse images above N pixels, checked before decoding [8192×8192; "
                    "FURAO_MAX_PIXELS]")
     g = p.add_argument_group("3D scene")
-    g.add_argument("--model", help="render on a model: sphere, torus, plane or a mesh file "
-                   "(OBJ, PLY, STL, glTF/GLB; no UVs → spherical projection)")
+    g.add_argument("--model", type=user_path,
+                   help="render on a model: sphere, torus, plane or a mesh file (OBJ, PLY, STL, "
+                   "glTF/GLB; no UVs → spherical projection)")
     add_mesh_options(g)
     g.add_argument("--turntable", type=int, default=0, metavar="N",
                    help="with --model: N frames spinning the model once, plus an animated GIF "
@@ -169,9 +171,9 @@ def _add_batch_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     g.add_argument("--preset", choices=PRESET_NAMES,
                    help="named AO settings; explicit AO flags override it")
-    g.add_argument("--config", metavar="FILE.toml", help="read options from a TOML file; "
-                   "explicit flags override it")
-    g.add_argument("--save-config", metavar="FILE.toml",
+    g.add_argument("--config", metavar="FILE.toml", type=user_path,
+                   help="read options from a TOML file; explicit flags override it")
+    g.add_argument("--save-config", metavar="FILE.toml", type=user_path,
                    help="write this run's effective options as TOML")
 
 

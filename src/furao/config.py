@@ -56,9 +56,8 @@ def _from_folder(folder: Path, dest: str, value: str) -> str:
     """``value`` as the command line would give it (relative to the working folder where it
     was relative to the file's), for a config file in ``folder``. ``..`` is taken
     lexically, as :func:`_to_folder` writes it (through a linked folder too)."""
-    if not _is_path(dest, value):
+    if not _is_path(dest, value):  # ``~`` was expanded by the option's type (io.user_path)
         return value
-    value = os.path.expanduser(value)
     if os.path.isabs(value) or folder == Path("."):
         return value
     try:

@@ -448,6 +448,8 @@ def parse_comb(text: str) -> Comb:
 
 def add_arguments(parser: Any) -> None:
     """The render command's "direction and strands" options."""
+    from .io import user_path
+
     d = DirectionOptions()
     g = parser.add_argument_group("fur direction, strand shading, de-shading")
     g.add_argument("--deshade", choices=("blur", "retinex"), default="blur",
@@ -465,8 +467,9 @@ def add_arguments(parser: Any) -> None:
                    help="L* smoothing before the gradient, px [%(default)s]")
     g.add_argument("--rotate", type=float, default=0.0, metavar="DEG",
                    help="rotate the fur direction counter-clockwise [%(default)s]")
-    g.add_argument("--flow-map", metavar="PNG", help="a flow map (R, G = direction, y up) "
-                   "that replaces the estimate where it gives one")
+    g.add_argument("--flow-map", metavar="PNG", type=user_path,
+                   help="a flow map (R, G = direction, y up) that replaces the estimate where "
+                   "it gives one")
     g.add_argument("--flow-weight", type=float, default=1.0,
                    help="blend weight of --flow-map, 0..1 [%(default)s]")
     g.add_argument("--comb", action="append", default=[], metavar="STROKE",

@@ -58,6 +58,13 @@ def _png_header(head: bytes) -> tuple[int, int] | None:
     return head[24], head[25]
 
 
+def user_path(text: str) -> str:
+    """A path as typed on the command line: ``~`` (or ``~user``) at its start is the home
+    folder, also where the shell leaves it (``--outdir=~/out``); ``./~`` is a folder named
+    ``~``."""
+    return os.path.expanduser(text)
+
+
 def _as_path(path: object, what: str = "image path") -> Path:
     if not isinstance(path, (str, os.PathLike)):
         raise FuraoError(f"{what} must be a str or os.PathLike, got {type(path).__name__}")

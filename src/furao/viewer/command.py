@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from .. import __version__, backends
 from ..heightmap import HeightMap
+from ..io import user_path
 from ..params import EDGES, METHODS, PRECISIONS, SSAOParams
 from ..validation import FuraoError
 from .save import Source
@@ -35,13 +36,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("view", help="interactive viewer in the browser",
                        description="Serve an interactive viewer of IMAGE (default: the "
                        "built-in fur) on a local web server and open it in the browser.")
-    p.add_argument("image", nargs="?", help="fur photo (PNG/JPEG, 8/16-bit, grey/RGB/RGBA)")
-    p.add_argument("--model", help="show the fur on a model: sphere, torus, plane or a mesh "
-                   "file (drag to orbit, scroll to zoom)")
+    p.add_argument("image", nargs="?", type=user_path,
+                   help="fur photo (PNG/JPEG, 8/16-bit, grey/RGB/RGBA)")
+    p.add_argument("--model", type=user_path, help="show the fur on a model: sphere, torus, "
+                   "plane or a mesh file (drag to orbit, scroll to zoom)")
     add_mesh_options(p)
     p.add_argument("--backend", help="backend name (see 'furao backends')")
     p.add_argument("--precision", choices=PRECISIONS, default="float32")
-    p.add_argument("-o", "--outdir", default="furao-out",
+    p.add_argument("-o", "--outdir", default="furao-out", type=user_path,
                    help="folder that Save writes into [%(default)s]")
     p.add_argument("--host", default=None,
                    help="address to listen on; giving it accepts pages of any origin "
