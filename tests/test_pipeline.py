@@ -120,6 +120,19 @@ def test_unknown_outputs_and_backends() -> None:
         render(hm, outputs=("height",), backend="vulkan")
 
 
+def test_each_output_is_an_attribute_and_one_not_asked_for_is_an_error() -> None:
+    hm = HeightMap.from_sample(16)
+    res = render(hm, outputs=("height", "ao"), backend="numpy")
+    np.testing.assert_array_equal(res.height, res.outputs["height"])
+    assert res.ao.shape == (16, 16) and res.ao.dtype == np.float32
+    with pytest.raises(furao.FuraoError, match=r"'composite' is not among this render's "
+                       r"outputs \(height, ao\): ask for it in outputs="):
+        res.composite
+    with pytest.raises(AttributeError):
+        res.ambient  # type: ignore[attr-defined]
+    assert set(furao.pipeline.OUTPUTS) <= {n for n in dir(res) if not n.startswith("_")}
+
+
 def test_a_screen_dict_of_another_texture_size_is_refused() -> None:
     screen: dict = {}
     render(HeightMap.from_sample(24), outputs="composite", backend="numpy", screen=screen)

@@ -74,7 +74,7 @@ from .params import (
 from .validation import FuraoError
 
 if TYPE_CHECKING:
-    from .pipeline import RenderResult
+    from .pipeline import HostArray, RenderResult
 
 #: File extensions a folder argument or a glob is searched for (what read_image reads).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".exr", ".bmp", ".webp", ".tga",
@@ -488,7 +488,7 @@ def _writer(image: np.ndarray, bits: int, fmt: str) -> Callable[[Path], None]:
     return write
 
 
-def _summary(hm: HeightMap, result: RenderResult, settings: BakeSettings) -> str:
+def _summary(hm: HeightMap, result: RenderResult[HostArray], settings: BakeSettings) -> str:
     from . import __version__
 
     h, w = hm.shape

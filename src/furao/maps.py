@@ -26,7 +26,7 @@ from .params import Length, check_length, check_sigma
 from .validation import FuraoError, as_field, as_plane
 
 if TYPE_CHECKING:
-    from .pipeline import RenderResult
+    from .pipeline import HostArray, RenderResult
 
 #: Every map a bake can write, in the default order.
 MAP_NAMES: tuple[str, ...] = ("height", "ao", "albedo", "composite", "normal", "cavity", "panel",
@@ -264,7 +264,7 @@ def file_values(name: str, image: np.ndarray, fmt: str) -> np.ndarray:
     return srgb_decode(np.clip(image, 0.0, 1.0))
 
 
-def make_maps(result: RenderResult, names: tuple[str, ...], *, image: np.ndarray,
+def make_maps(result: RenderResult[HostArray], names: tuple[str, ...], *, image: np.ndarray,
               height_scale: float, edge: str, normal_y: str = "opengl",
               cavity_scale: float = CAVITY_SCALE, ao_label: str = "AO") -> dict[str, np.ndarray]:
     """Every map in ``names`` as float [0, 1] from a render that produced their

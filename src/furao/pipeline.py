@@ -13,9 +13,10 @@ from collections.abc import Callable, Iterable, Iterator
 from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass, replace
 from functools import cache, partial
-from typing import Any
+from typing import Any, Generic, Literal, TypeVar, overload
 
 import numpy as np
+from numpy.typing import NDArray
 
 from . import backends, deshade, direction, holes, replay, resources
 from .backends.base import Backend
@@ -87,11 +88,20 @@ class Plan:
         return "\n".join(lines)
 
 
-@dataclass
-class RenderResult:
-    """The outputs of :func:`render`, per-stage seconds and the plan."""
+#: A host output of :func:`render`: float32 or float64 as the backend computes.
+HostArray = NDArray[np.floating[Any]]
+ArrayT = TypeVar("ArrayT")
 
-    outputs: dict[str, Any]
+
+@dataclass
+class RenderResult(Generic[ArrayT]):
+    """The outputs of :func:`render`, per-stage seconds and the plan. ``ArrayT`` is
+    :data:`HostArray` (NumPy, the default) or the backend's device array
+    (``to_numpy=False``). Texture-space outputs are (H, W[, C]) of the texture; screen-space
+    ones (depth, normals, ao, composite) are of the frame, the texture's size in the
+    texture view."""
+
+    outputs: dict[str, ArrayT]
     timings: dict[str, float]
     """Seconds per stage that ran: device time between queue markers on a GPU backend (Warp
     CUDA, OpenCL on a GPU; the call waits once, at its end), host wall time with the device
@@ -99,10 +109,57 @@ class RenderResult:
     plan: Plan
     backend: str
 
-    def __getattr__(self, name: str) -> Any:
-        if name in OUTPUTS:
-            return self.outputs.get(name)
-        raise AttributeError(name)
+    def _output(self, name: str) -> ArrayT:
+        try:
+            return self.outputs[name]
+        except KeyError:
+            raise FuraoError(f"{name!r} is not among this render's outputs "
+                             f"({', '.join(self.outputs)}): ask for it in outputs=") from None
+
+    @property
+    def lstar(self) -> ArrayT:
+        """(H, W) CIE L* of the texture, 0–100 for sRGB input."""
+        return self._output("lstar")
+
+    @property
+    def height(self) -> ArrayT:
+        """(H, W) height h = L*/100 (after invert / normalize), in [0, 1] for sRGB input."""
+        return self._output("height")
+
+    @property
+    def lstar_blurred(self) -> ArrayT:
+        """(H, W) L* after the de-shading blur (σ = ``blur_sigma`` px)."""
+        return self._output("lstar_blurred")
+
+    @property
+    def albedo(self) -> ArrayT:
+        """(H, W, 3) de-shaded diffuse albedo, linear RGB ≥ 0."""
+        return self._output("albedo")
+
+    @property
+    def direction(self) -> ArrayT:
+        """(H, W, 2) fur direction: angle θ in [0, π) rad, confidence in [0, 1]."""
+        return self._output("direction")
+
+    @property
+    def depth(self) -> ArrayT:
+        """(h, w) view-space depth z > 0 of the frame (texture view: 1 + s − s·h, px)."""
+        return self._output("depth")
+
+    @property
+    def normals(self) -> ArrayT:
+        """(h, w, 3) unit view-space normals, toward the camera (n_z < 0)."""
+        return self._output("normals")
+
+    @property
+    def ao(self) -> ArrayT:
+        """(h, w) ambient accessibility A in [0, 1]: 1 is unoccluded (and masked pixels)."""
+        return self._output("ao")
+
+    @property
+    def composite(self) -> ArrayT:
+        """(h, w, 3) the Phong composite, sRGB-encoded in [0, 1]."""
+        return self._output("composite")
 
     @property
     def total_seconds(self) -> float:
@@ -402,11 +459,27 @@ def _defaults() -> tuple[SSAOParams, PhongComposite]:
     return SSAOParams(), PhongComposite()
 
 
+@overload
+def render(hm: HeightMap, ssao: SSAOParams | None = ..., phong: PhongComposite | None = ...,
+           outputs: Iterable[str] | str = ..., backend: str | Backend | None = ...,
+           precision: str | None = ..., view: View | None = ...,
+           to_numpy: Literal[True] = ..., screen: dict[str, Any] | None = ...,
+           max_pixels: int | None = ...) -> RenderResult[HostArray]: ...
+
+
+@overload
+def render(hm: HeightMap, ssao: SSAOParams | None = ..., phong: PhongComposite | None = ...,
+           outputs: Iterable[str] | str = ..., backend: str | Backend | None = ...,
+           precision: str | None = ..., view: View | None = ..., *,
+           to_numpy: bool, screen: dict[str, Any] | None = ...,
+           max_pixels: int | None = ...) -> RenderResult[Any]: ...
+
+
 def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite | None = None,
            outputs: Iterable[str] | str = ("ao", "composite"), backend: str | Backend | None = None,
            precision: str | None = None, view: View | None = None,
            to_numpy: bool = True, screen: dict[str, Any] | None = None,
-           max_pixels: int | None = None) -> RenderResult:
+           max_pixels: int | None = None) -> RenderResult[Any]:
     """Run the stages ``outputs`` need on one backend; return outputs, timings and the plan.
 
     ``backend``: a name (see :func:`furao.backends.get`), a Backend, or None for
@@ -535,7 +608,7 @@ def render(hm: HeightMap, ssao: SSAOParams | None = None, phong: PhongComposite 
     return RenderResult(outputs=results, timings=timings, plan=plan, backend=be.name)
 
 
-def as_display(result: RenderResult, name: str) -> np.ndarray:
+def as_display(result: RenderResult[Any], name: str) -> np.ndarray:
     """An output as a float [0, 1] picture: L* / 100, height, AO and composite as they are,
     albedo sRGB-encoded, normals mapped from [−1, 1]."""
     from .colour import srgb_encode

@@ -22,7 +22,7 @@ from ..heightmap import HeightMap
 from ..io import atomic_path, png_writer, quantize, write_output_set
 from ..panel import panel
 from ..params import PhongComposite, SSAOParams
-from ..pipeline import RenderResult, as_display
+from ..pipeline import HostArray, RenderResult, as_display
 from ..validation import FuraoError
 from .geometry import BUILTIN, Mesh
 from .mesh import model
@@ -101,7 +101,7 @@ def _texture_picture(hm: HeightMap) -> np.ndarray:
     return t[..., :3] if t.shape[2] >= 3 else t[..., 0]
 
 
-def _timings(result: RenderResult) -> str:
+def _timings(result: RenderResult[HostArray]) -> str:
     return ", ".join(f"{k} {v * 1e3:.2f}" for k, v in result.timings.items())
 
 
@@ -154,7 +154,7 @@ def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
         return 0
     update, close = (None, lambda: None) if args.no_progress else _progress(frames)
     pictures: list[np.ndarray] = []  # 8-bit frames only: a float result is dropped at once
-    shown: list[RenderResult] = []  # the first two frames' plans and timings are printed
+    shown: list[RenderResult[HostArray]] = []  # the first two frames' plans and timings are printed
     tex_ms: list[float] = []
     frame_ms: list[float] = []
     try:

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Hashable, Iterable, Iterator
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 
@@ -33,7 +33,7 @@ from ..params import (
     check_real,
     check_vector,
 )
-from ..pipeline import RenderResult, render
+from ..pipeline import HostArray, RenderResult, render
 from ..surface import Surface
 from ..validation import FuraoError
 from .camera import LookAtCamera, rotation_about
@@ -265,12 +265,28 @@ class Scene:
         return replace(self, camera=self.camera.with_size(width, height))
 
 
+@overload
+def render_scene(hm: HeightMap, scene: Scene, ssao: SSAOParams | None = ...,
+                 phong: PhongComposite | None = ..., outputs: Iterable[str] | str = ...,
+                 backend: str | Backend | None = ..., precision: str = ...,
+                 caster: str | None = ..., texel_units: bool = ...,
+                 to_numpy: Literal[True] = ...) -> RenderResult[HostArray]: ...
+
+
+@overload
+def render_scene(hm: HeightMap, scene: Scene, ssao: SSAOParams | None = ...,
+                 phong: PhongComposite | None = ..., outputs: Iterable[str] | str = ...,
+                 backend: str | Backend | None = ..., precision: str = ...,
+                 caster: str | None = ..., texel_units: bool = ..., *,
+                 to_numpy: bool) -> RenderResult[Any]: ...
+
+
 def render_scene(hm: HeightMap, scene: Scene, ssao: SSAOParams | None = None,
                  phong: PhongComposite | None = None,
                  outputs: Iterable[str] | str = ("ao", "composite"),
                  backend: str | Backend | None = None, precision: str = "float32",
                  caster: str | None = None, texel_units: bool = True,
-                 to_numpy: bool = True) -> RenderResult:
+                 to_numpy: bool = True) -> RenderResult[Any]:
     """Render ``hm`` on ``scene`` with :func:`furao.render`; ``ssao`` in texels unless
     ``texel_units`` is False (then world units); ``phong`` gets the scene's light."""
     _check_type("render_scene", "hm", hm, HeightMap)
@@ -300,7 +316,8 @@ def render_turntable(hm: HeightMap, scene: Scene, frames: int,
                      outputs: Iterable[str] | str = ("composite",),
                      backend: str | Backend | None = None, precision: str = "float32",
                      caster: str | None = None,
-                     progress: Callable[[int, int], None] | None = None) -> list[RenderResult]:
+                     progress: Callable[[int, int], None] | None = None
+                     ) -> list[RenderResult[HostArray]]:
     """One :func:`render_scene` per turntable frame; texture stages run in the first only
     (the HeightMap keeps them), which each frame's plan and timings show. ``progress(k, n)``
     is called after frame k (1-based). :func:`iter_turntable` gives the frames one at a time
@@ -315,7 +332,7 @@ def iter_turntable(hm: HeightMap, scene: Scene, frames: int,
                    backend: str | Backend | None = None, precision: str = "float32",
                    caster: str | None = None,
                    progress: Callable[[int, int], None] | None = None
-                   ) -> Iterator[RenderResult]:
+                   ) -> Iterator[RenderResult[HostArray]]:
     """:func:`render_turntable`'s frames as they are rendered; the arguments are checked
     before the first."""
     return _turntable("iter_turntable", hm, scene, frames, ssao, phong, outputs, backend,
@@ -325,7 +342,7 @@ def iter_turntable(hm: HeightMap, scene: Scene, frames: int,
 def _turntable(owner: str, hm: HeightMap, scene: Scene, frames: int, ssao: SSAOParams | None,
                phong: PhongComposite | None, outputs: Iterable[str] | str,
                backend: str | Backend | None, precision: str, caster: str | None,
-               progress: Callable[[int, int], None] | None) -> Iterator[RenderResult]:
+               progress: Callable[[int, int], None] | None) -> Iterator[RenderResult[HostArray]]:
     _check_type(owner, "hm", hm, HeightMap)
     _check_type(owner, "scene", scene, Scene)
     if progress is not None and not callable(progress):
@@ -339,14 +356,14 @@ def _turntable(owner: str, hm: HeightMap, scene: Scene, frames: int, ssao: SSAOP
 def _turntable_frames(hm: HeightMap, spins: list[Scene], ssao: SSAOParams | None,
                       phong: PhongComposite | None, outputs: Iterable[str] | str, be: Backend,
                       caster: str | None, progress: Callable[[int, int], None] | None
-                      ) -> Iterator[RenderResult]:
+                      ) -> Iterator[RenderResult[HostArray]]:
     for k, frame in enumerate(spins, 1):
         yield render_scene(hm, frame, ssao, phong, outputs, be, caster=caster)
         if progress is not None:
             progress(k, len(spins))
 
 
-def frame_seconds(result: RenderResult) -> dict[str, float]:
+def frame_seconds(result: RenderResult[Any]) -> dict[str, float]:
     """A result's per-stage seconds split into texture-space and per-frame totals."""
     from ..pipeline import TEXTURE_STAGES
 

@@ -38,7 +38,7 @@ from ..heightmap import HeightMap
 from ..io import quantize
 from ..panel import panel
 from ..params import SSAOParams
-from ..pipeline import RenderResult, StagePlan, as_display, render
+from ..pipeline import HostArray, RenderResult, StagePlan, as_display, render
 from ..surface import TextureView, View
 from .settings import DISPLAYS, Settings, camera_direction, pitch_of
 
@@ -99,7 +99,7 @@ def texture_picture(hm: HeightMap) -> np.ndarray:
     return t[..., :3] if t.shape[2] >= 3 else t[..., 0]
 
 
-def to_uint8(result: RenderResult, name: str) -> np.ndarray:
+def to_uint8(result: RenderResult[HostArray], name: str) -> np.ndarray:
     """An output as uint8 for the screen (composite, AO and height without float64 copies)."""
     if name in ("composite", "ao", "height"):
         value = np.asarray(result.outputs[name], dtype=np.float32)
@@ -212,7 +212,8 @@ class LiveSession:
 
     # -- frames -------------------------------------------------------------------------
 
-    def result(self, s: Settings, outputs: tuple[str, ...]) -> tuple[RenderResult, HeightMap]:
+    def result(self, s: Settings,
+               outputs: tuple[str, ...]) -> tuple[RenderResult[HostArray], HeightMap]:
         """Render ``outputs`` for ``s``, recomputing only what changed since the last call."""
         hm = self.heightmap(s)
         view, ssao = self.view(s, hm)
@@ -237,7 +238,7 @@ class LiveSession:
                      stages=result.plan.stages, timings=dict(result.timings),
                      render_seconds=time.perf_counter() - start)
 
-    def picture(self, s: Settings, result: RenderResult, hm: HeightMap) -> np.ndarray:
+    def picture(self, s: Settings, result: RenderResult[HostArray], hm: HeightMap) -> np.ndarray:
         """``s.display`` of ``result`` as uint8 (reads only ``result`` and ``hm``)."""
         assert s.display in DISPLAYS
         if s.display == "texture":
