@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The product's GPU figures in one sitting: the CUDA / NVIDIA-OpenCL test subset, the horizon
 # estimator beside the hemisphere (Warp CUDA and OpenCL on the same GPU, Full HD), the stage
-# table, the mesh frame and the viewer's light drag.
+# table, the mesh frame and the viewer's light drag (with its frame encoding alone).
 #
 #   bash benchmarks/run_gpu.sh OUTDIR [STEPS]     (warp-lang and pyopencl importable)
 #
@@ -25,5 +25,6 @@ step frame 90 sh -c "python3 benchmarks/bench_frame_call.py --backend warp:cuda:
 step table 120 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nvidia \
   --out "$out" --no-progress
 step scene 90 python3 benchmarks/bench_scene.py --gpu --methods horizon,hemisphere --out "$out"
-step viewer 90 python3 benchmarks/bench_viewer.py drag --backend warp:cuda:0 --size 1920x1080 \
-  --client ws --rate 120 --seconds 10 --out "$out"
+step viewer 120 sh -c "python3 benchmarks/bench_encode.py --size 1920x1080 --seconds 1 \
+  --out '$out' && python3 benchmarks/bench_viewer.py drag --backend warp:cuda:0 \
+  --size 1920x1080 --client ws --rate 120 --seconds 10 --out '$out'"

@@ -116,6 +116,25 @@ def test_settings_apply_builds_the_typed_objects():
     assert s.values()["light"] == [0.0, 0.0, -1.0]
 
 
+@pytest.mark.parametrize("shape", [(37, 53, 3), (24, 31)])
+@pytest.mark.parametrize("memfd", [True, False])
+def test_frames_encode_as_pillows_jpeg_with_or_without_an_in_memory_file(shape, memfd,
+                                                                          monkeypatch):
+    import os
+
+    picture = np.random.default_rng(1).integers(0, 256, shape, dtype=np.uint8)
+    buffer = io.BytesIO()
+    Image.fromarray(picture).save(buffer, format="JPEG", quality=90, subsampling=0)
+    if not memfd:
+        monkeypatch.delattr(os, "memfd_create", raising=False)
+    elif not hasattr(os, "memfd_create"):
+        pytest.skip("no memfd_create on this platform")
+    jpeg = encode_jpeg(picture)
+    assert jpeg == buffer.getvalue()
+    decoded = np.asarray(Image.open(io.BytesIO(jpeg))).astype(int)
+    assert decoded.shape == shape and np.abs(decoded - picture).mean() < 12
+
+
 # -- only what changed is recomputed, and the frame equals a fresh render -----------------------
 
 @pytest.mark.parametrize(("changes", "stages"), [

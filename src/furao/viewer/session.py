@@ -24,6 +24,7 @@ so a change of radius re-runs the surface.
 from __future__ import annotations
 
 import io
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -111,11 +112,24 @@ def to_uint8(result: RenderResult[HostArray], name: str) -> np.ndarray:
 
 
 def encode_jpeg(picture: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
-    """uint8 (H, W) or (H, W, 3) as JPEG bytes."""
-    buffer = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(picture)).save(buffer, format="JPEG", quality=quality,
-                                                        subsampling=0)
-    return buffer.getvalue()
+    """uint8 (H, W) or (H, W, 3) as JPEG bytes.
+
+    Encoded into an in-memory file where the platform has one (Linux ``memfd_create``):
+    Pillow encodes into a file descriptor without holding the GIL, so the viewer's encoder
+    threads run in parallel; into a ``BytesIO`` it holds the GIL throughout, which made a
+    Full HD drag as slow as one encoder. The bytes are the same either way.
+    """
+    image = Image.fromarray(np.ascontiguousarray(picture))
+    options: dict[str, Any] = {"format": "JPEG", "quality": quality, "subsampling": 0}
+    memfd_create = getattr(os, "memfd_create", None)
+    if memfd_create is None:
+        buffer = io.BytesIO()
+        image.save(buffer, **options)
+        return buffer.getvalue()
+    with os.fdopen(memfd_create("furao-frame", os.MFD_CLOEXEC), "w+b") as file:
+        image.save(file, **options)
+        file.seek(0)
+        return file.read()
 
 
 class LiveSession:
