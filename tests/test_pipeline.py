@@ -127,9 +127,9 @@ def test_each_output_is_an_attribute_and_one_not_asked_for_is_an_error() -> None
     assert res.ao.shape == (16, 16) and res.ao.dtype == np.float32
     with pytest.raises(furao.FuraoError, match=r"'composite' is not among this render's "
                        r"outputs \(height, ao\): ask for it in outputs="):
-        res.composite
+        _ = res.composite
     with pytest.raises(AttributeError):
-        res.ambient  # type: ignore[attr-defined]
+        _ = res.ambient  # type: ignore[attr-defined]
     assert set(furao.pipeline.OUTPUTS) <= {n for n in dir(res) if not n.startswith("_")}
 
 

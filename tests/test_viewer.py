@@ -116,8 +116,12 @@ def test_settings_apply_builds_the_typed_objects():
     assert s.values()["light"] == [0.0, 0.0, -1.0]
 
 
+def _refused(*args):
+    raise PermissionError(1, "Operation not permitted")
+
+
 @pytest.mark.parametrize("shape", [(37, 53, 3), (24, 31)])
-@pytest.mark.parametrize("memfd", [True, False])
+@pytest.mark.parametrize("memfd", ["used", "missing", "refused"])
 def test_frames_encode_as_pillows_jpeg_with_or_without_an_in_memory_file(shape, memfd,
                                                                           monkeypatch):
     import os
@@ -125,10 +129,12 @@ def test_frames_encode_as_pillows_jpeg_with_or_without_an_in_memory_file(shape, 
     picture = np.random.default_rng(1).integers(0, 256, shape, dtype=np.uint8)
     buffer = io.BytesIO()
     Image.fromarray(picture).save(buffer, format="JPEG", quality=90, subsampling=0)
-    if not memfd:
+    if memfd == "missing":
         monkeypatch.delattr(os, "memfd_create", raising=False)
     elif not hasattr(os, "memfd_create"):
         pytest.skip("no memfd_create on this platform")
+    elif memfd == "refused":
+        monkeypatch.setattr(os, "memfd_create", _refused)
     jpeg = encode_jpeg(picture)
     assert jpeg == buffer.getvalue()
     decoded = np.asarray(Image.open(io.BytesIO(jpeg))).astype(int)

@@ -36,12 +36,12 @@ res = furao.render(hm, ssao=paper, phong=phong, outputs=("ao", "composite"), bac
 assert_type(res.timings, "dict[str, float]")
 assert_type(res.total_seconds, float)
 explained: str = res.plan.explain()
-assert_type(res.composite, "NDArray[np.floating[Any]]")  # NumPy unless to_numpy=False
-assert_type(res.outputs, "dict[str, NDArray[np.floating[Any]]]")
+assert_type(res.composite, NDArray[np.floating[Any]])  # NumPy unless to_numpy=False
+assert_type(res.outputs, dict[str, NDArray[np.floating[Any]]])
 ao_mean: float = float(res.ao.mean())
 on_device = furao.render(hm, paper, outputs="ao", backend="numpy", to_numpy=False)
 assert_type(on_device.ao, Any)  # the backend's device array
-res.ambient  # type: ignore[attr-defined]
+misspelt = res.ambient  # type: ignore[attr-defined]
 
 params = SSAOParams.preset("quality", seed=1)
 cavity = maps.cavity_map(res.outputs["height"], params.height_scale, scale=4.0, edge=hm.edge)

@@ -121,12 +121,13 @@ def encode_jpeg(picture: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
     """
     image = Image.fromarray(np.ascontiguousarray(picture))
     options: dict[str, Any] = {"format": "JPEG", "quality": quality, "subsampling": 0}
-    memfd_create = getattr(os, "memfd_create", None)
-    if memfd_create is None:
+    try:
+        fd = os.memfd_create("furao-frame", os.MFD_CLOEXEC)
+    except (AttributeError, OSError):  # not Linux, or a sandbox that refuses it
         buffer = io.BytesIO()
         image.save(buffer, **options)
         return buffer.getvalue()
-    with os.fdopen(memfd_create("furao-frame", os.MFD_CLOEXEC), "w+b") as file:
+    with os.fdopen(fd, "w+b") as file:
         image.save(file, **options)
         file.seek(0)
         return file.read()
