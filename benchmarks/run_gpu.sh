@@ -26,5 +26,5 @@ step table 120 python3 -m furao.cli bench table --backends warp:cuda:0 opencl:nv
   --out "$out" --no-progress
 step scene 90 python3 benchmarks/bench_scene.py --gpu --methods horizon,hemisphere --out "$out"
 step viewer 120 sh -c "python3 benchmarks/bench_encode.py --size 1920x1080 --seconds 1 \
-  --out '$out' && python3 benchmarks/bench_viewer.py drag --backend warp:cuda:0 \
+  --out '$out'; python3 benchmarks/bench_viewer.py drag --backend warp:cuda:0 \
   --size 1920x1080 --client ws --rate 120 --seconds 10 --out '$out'"

@@ -341,6 +341,20 @@ def test_bracketed_names_in_a_bracketed_folder_and_a_literal_tilde(
     assert _saved(tmp_path / "t.toml")["outdir"] == "./~/out"
     assert main(["render", "--config", "t.toml", "--force"]) == 0
     assert not (tmp_path / "home").exists()
+    (tmp_path / "sub").mkdir()  # saved as ../~/out, which reads back as ~/out from here
+    assert main(["render", "shoot [2]/fur [1].png", "--backend", "numpy", "--outputs", "ao",
+                 "--outdir=./~/out2", "--save-config", "sub/t.toml"]) == 0
+    assert _saved(tmp_path / "sub" / "t.toml")["outdir"] == "../~/out2"
+    (tmp_path / "~" / "out2" / "ao.png").unlink()
+    assert main(["render", "--config", "sub/t.toml"]) == 0
+    assert (tmp_path / "~" / "out2" / "ao.png").exists()
+    (tmp_path / "~" / "inner").mkdir()  # a config inside the folder named ~
+    (tmp_path / "~" / "inner" / "bake.toml").write_text(
+        'inputs = ["../../shoot [2]/fur [1].png"]\nbackend = "numpy"\noutputs = ["ao"]\n'
+        'outdir = "out"\n')
+    assert main(["render", "--config", "./~/inner/bake.toml"]) == 0
+    assert (tmp_path / "~" / "inner" / "out" / "ao.png").exists()
+    assert not (tmp_path / "home").exists()
     assert main(["render", "shoot [2]/fur [1].png", "--backend", "numpy", "--outputs", "ao",
                  "--outdir=~/out", "--save-config", "home.toml"]) == 0
     assert (tmp_path / "home" / "out" / "ao.png").exists()

@@ -178,10 +178,16 @@ def test_going_back_reuses_nothing_stale(session):
     np.testing.assert_allclose(back.composite, fresh.composite, rtol=0, atol=1e-6)
 
 
-def test_a_failed_frame_leaves_nothing_stale(session, monkeypatch):
+# an AO change that fails keeps the last good frame's surface and AO; a surface change holds
+# no old surface beside the new one (memory), so after it fails the surface is made again
+@pytest.mark.parametrize(("change", "after"), [
+    ({"radius": 5.0}, {"composite"}),
+    ({"height_scale": 5.0}, {"surface", "ssao", "composite"}),
+])
+def test_a_failed_frame_leaves_nothing_stale(session, monkeypatch, change, after):
     live, s0, hm = session
     live.result(s0, ("composite",))
-    s1 = s0.apply({"height_scale": 5.0})
+    s1 = s0.apply(change)
     impl = live.backend.impl
     ssao = impl.ssao
 
@@ -194,11 +200,11 @@ def test_a_failed_frame_leaves_nothing_stale(session, monkeypatch):
     monkeypatch.setattr(impl, "ssao", ssao)
     s2 = s0.apply({"light": [0.3, -0.2, -0.9]})
     again, _ = live.result(s2, ("composite",))
-    assert _ran(again) == {"composite"}  # the last good frame's surface and AO are still kept
+    assert _ran(again) == after
     fresh = furao.render(hm, s2.ssao, s2.phong, outputs="composite", backend="numpy")
     np.testing.assert_allclose(again.composite, fresh.composite, rtol=0, atol=1e-6)
     failed, _ = live.result(s1, ("composite",))  # and the failed settings render in full
-    assert {"surface", "ssao"} <= _ran(failed)
+    assert {"ssao"} <= _ran(failed)
     fresh = furao.render(hm, s1.ssao, s1.phong, outputs="composite", backend="numpy")
     np.testing.assert_allclose(failed.composite, fresh.composite, rtol=0, atol=1e-6)
 

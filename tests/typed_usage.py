@@ -41,6 +41,8 @@ assert_type(res.outputs, dict[str, NDArray[np.floating[Any]]])
 ao_mean: float = float(res.ao.mean())
 on_device = furao.render(hm, paper, outputs="ao", backend="numpy", to_numpy=False)
 assert_type(on_device.ao, Any)  # the backend's device array
+positional = furao.render(hm, paper, phong, "ao", "numpy", None, None, False)
+assert_type(positional, furao.RenderResult[Any])
 misspelt = res.ambient  # type: ignore[attr-defined]
 
 params = SSAOParams.preset("quality", seed=1)

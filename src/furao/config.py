@@ -59,7 +59,7 @@ def _from_folder(folder: Path, dest: str, value: str) -> str:
     if not _is_path(dest, value):  # ``~`` was expanded by the option's type (io.user_path)
         return value
     if os.path.isabs(value) or folder == Path("."):
-        return value
+        return _literal_tilde(value)
     try:
         base = os.path.relpath(os.path.abspath(folder))
     except ValueError:  # another drive (Windows)
@@ -67,8 +67,15 @@ def _from_folder(folder: Path, dest: str, value: str) -> str:
     plain = os.path.normpath(os.path.join(base, value))
     if dest == "inputs" and glob.has_magic(value) and not os.path.exists(plain):
         # a pattern: the folder's own name is not one, whatever it holds ("shoot [2]/")
-        return os.path.normpath(os.path.join(glob.escape(base), value))
-    return plain
+        return _literal_tilde(os.path.normpath(os.path.join(glob.escape(base), value)))
+    return _literal_tilde(plain)
+
+
+def _literal_tilde(value: str) -> str:
+    """A relative path that starts with a folder named ``~`` as ``./~/…``, so that it is not
+    read as the home folder: written into a config file, or handed to the parser as a
+    default, which the option's type (:func:`furao.io.user_path`) reads again."""
+    return os.path.join(os.curdir, value) if value.startswith("~") else value
 
 
 def _to_folder(folder: Path, dest: str, value: str) -> str:
@@ -81,7 +88,7 @@ def _to_folder(folder: Path, dest: str, value: str) -> str:
             value = os.path.relpath(os.path.abspath(value), os.path.abspath(folder))
         except ValueError:  # another drive (Windows): no relative path
             return os.path.abspath(value)
-    return os.path.join(os.curdir, value) if value.startswith("~") else value
+    return _literal_tilde(value)
 
 
 def _paths(values: dict[str, Any], move: Any, folder: Path) -> dict[str, Any]:

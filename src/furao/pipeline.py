@@ -88,6 +88,11 @@ class Plan:
         return "\n".join(lines)
 
 
+class MissingOutput(FuraoError, AttributeError):
+    """An output that the render was not asked for (an AttributeError too, so ``hasattr``
+    and ``getattr(result, name, None)`` treat it as absent)."""
+
+
 #: A host output of :func:`render`: float32 or float64 as the backend computes.
 HostArray = NDArray[np.floating[Any]]
 ArrayT = TypeVar("ArrayT")
@@ -113,8 +118,8 @@ class RenderResult(Generic[ArrayT]):
         try:
             return self.outputs[name]
         except KeyError:
-            raise FuraoError(f"{name!r} is not among this render's outputs "
-                             f"({', '.join(self.outputs)}): ask for it in outputs=") from None
+            raise MissingOutput(f"{name!r} is not among this render's outputs "
+                                f"({', '.join(self.outputs)}): ask for it in outputs=") from None
 
     @property
     def lstar(self) -> ArrayT:
@@ -472,6 +477,14 @@ def render(hm: HeightMap, ssao: SSAOParams | None = ..., phong: PhongComposite |
            outputs: Iterable[str] | str = ..., backend: str | Backend | None = ...,
            precision: str | None = ..., view: View | None = ..., *,
            to_numpy: bool, screen: dict[str, Any] | None = ...,
+           max_pixels: int | None = ...) -> RenderResult[Any]: ...
+
+
+@overload
+def render(hm: HeightMap, ssao: SSAOParams | None, phong: PhongComposite | None,
+           outputs: Iterable[str] | str, backend: str | Backend | None,
+           precision: str | None, view: View | None, to_numpy: bool,
+           screen: dict[str, Any] | None = ...,
            max_pixels: int | None = ...) -> RenderResult[Any]: ...
 
 

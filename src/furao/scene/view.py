@@ -281,6 +281,13 @@ def render_scene(hm: HeightMap, scene: Scene, ssao: SSAOParams | None = ...,
                  to_numpy: bool) -> RenderResult[Any]: ...
 
 
+@overload
+def render_scene(hm: HeightMap, scene: Scene, ssao: SSAOParams | None,
+                 phong: PhongComposite | None, outputs: Iterable[str] | str,
+                 backend: str | Backend | None, precision: str, caster: str | None,
+                 texel_units: bool, to_numpy: bool) -> RenderResult[Any]: ...
+
+
 def render_scene(hm: HeightMap, scene: Scene, ssao: SSAOParams | None = None,
                  phong: PhongComposite | None = None,
                  outputs: Iterable[str] | str = ("ao", "composite"),

@@ -58,8 +58,9 @@ STATIC = Path(__file__).parent / "static"
 #: Host names a local server answers to (unless --host was given).
 LOCAL_HOSTS = ("127.0.0.1", "localhost")
 log = logging.getLogger("furao.viewer")
-#: Frames encoded at once (display conversion and JPEG release the GIL): half the cores, ≤ 8
-#: (a Full HD frame takes 40–60 ms to convert and encode on one core).
+#: Frames encoded at once: half the cores, ≤ 8 (a Full HD frame takes 40–60 ms to convert and
+#: encode on one core). The conversion releases the GIL, and so does the JPEG encoder where
+#: ``encode_jpeg`` has an in-memory file (Linux); elsewhere the encoders take turns.
 ENCODERS = max(1, min(8, (os.cpu_count() or 2) // 2))
 
 _HEADERS = {

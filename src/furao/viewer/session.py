@@ -234,11 +234,15 @@ class LiveSession:
         view, ssao = self.view(s, hm)
         kept = dict(self.screen)  # the last good frame's surface and AO (render stores new ones)
         self._invalidate(s, hm)
+        if "surface" not in self.screen:  # a new surface: no old one held beside it (memory)
+            kept = {}
         try:
             result = render(hm, ssao=ssao, phong=s.phong, outputs=outputs,
                             backend=self.backend, view=view, screen=self.screen)
         except BaseException:
-            self.screen.clear()  # it may hold a surface of ``s``: back to the last good frame's
+            # back to the last good frame's AO (or to nothing kept, after a new surface): the
+            # screen may hold a surface of ``s`` by now
+            self.screen.clear()
             self.screen.update(kept)
             raise
         self._last = s
