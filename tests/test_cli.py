@@ -183,3 +183,16 @@ def test_a_tilde_the_shell_left_is_the_home_folder(argv, dest, home_path, monkey
                 else f"/home/artist/{home_path}")
     assert (str(value) if dest == "out" else value) == expected
     assert build_parser().parse_args(["render", "--outdir=./~/out"]).outdir == "./~/out"
+
+
+def test_the_maintainer_scripts_read_a_tilde_as_home(tmp_path, monkeypatch, capsys):
+    import shutil
+
+    from furao import presets
+    from furao.bench import path_arg
+
+    monkeypatch.setenv("HOME", str(tmp_path))
+    shutil.copy(Path(__file__).parents[1] / "benchmarks" / "results" / "error.json", tmp_path)
+    assert presets.main(["~/error.json"]) == 0
+    assert "| draft |" in capsys.readouterr().out
+    assert path_arg("~/results") == tmp_path / "results"

@@ -104,13 +104,17 @@ def update_doc(doc: Path, table: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="print the preset table from bench error")
-    parser.add_argument("result", nargs="?", default="benchmarks/results/error.json")
+    from .io import user_path
+
+    parser.add_argument("result", nargs="?", default="benchmarks/results/error.json",
+                        type=user_path)
     parser.add_argument("--backend", default="opencl:pocl")
-    parser.add_argument("--doc", type=Path, help="rewrite the table in this Markdown file")
+    parser.add_argument("--doc", type=user_path,
+                        help="rewrite the table in this Markdown file")
     args = parser.parse_args(argv)
     table = table_markdown(json.loads(Path(args.result).read_text()), args.backend)
     if args.doc is not None:
-        update_doc(args.doc, table)
+        update_doc(Path(args.doc), table)
     else:
         print(table)
     return 0

@@ -26,8 +26,9 @@ __all__ = ["COMMANDS", "EventTimer", "Timing", "add_parser", "device_timer", "ma
 DEFAULT_OUT = Path("benchmarks") / "results"
 
 
-def _folder(text: str) -> Path:
-    """``--out``: a folder, ``~`` for the home folder (:func:`furao.io.user_path`)."""
+def path_arg(text: str) -> Path:
+    """A path option of the benchmark commands, ``~`` for the home folder
+    (:func:`furao.io.user_path`)."""
     from ..io import user_path
 
     return Path(user_path(text))
@@ -87,7 +88,7 @@ def _add_options(p: argparse.ArgumentParser) -> None:
                    help="small sizes and few repeats (a smoke test, under a minute)")
     p.add_argument("--backends", nargs="+", metavar="NAME",
                    help="backend names (default: every available one)")
-    p.add_argument("--out", type=_folder, default=DEFAULT_OUT,
+    p.add_argument("--out", type=path_arg, default=DEFAULT_OUT,
                    help="output folder [%(default)s]")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 

@@ -186,13 +186,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         import argparse
 
         p = argparse.ArgumentParser(prog="python -m furao.bench.report")
-        p.add_argument("--doc", type=Path, required=True)
-        p.add_argument("--cpu", type=Path, default=Path("benchmarks/results"))
-        p.add_argument("--gpu", type=Path)
+        from . import path_arg
+
+        p.add_argument("--doc", type=path_arg, required=True)
+        p.add_argument("--cpu", type=path_arg, default=Path("benchmarks/results"))
+        p.add_argument("--gpu", type=path_arg)
         ns = p.parse_args(args)
         print("updated: " + ", ".join(update_doc(ns.doc, ns.cpu, ns.gpu)))
         return 0
-    folders = [Path(a) for a in args] or [Path("benchmarks/results")]
+    from ..io import user_path
+
+    folders = [Path(user_path(a)) for a in args] or [Path("benchmarks/results")]
     for folder in folders:
         for name, fn in (("table", table_md), ("error", error_md), ("scaling", scaling_md),
                          ("height", height_summary_md)):
