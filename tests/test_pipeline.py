@@ -129,6 +129,9 @@ def test_each_output_is_an_attribute_and_one_not_asked_for_is_an_error() -> None
                        r"outputs \(height, ao\): ask for it in outputs="):
         _ = res.composite
     assert not hasattr(res, "composite") and getattr(res, "composite", None) is None
+    with pytest.raises(AttributeError, match="read-only"):
+        res.ao = res.height  # type: ignore[assignment]
+    assert "in [0, 1]" in (type(res).ao.__doc__ or "")
     with pytest.raises(AttributeError):
         _ = res.ambient  # type: ignore[attr-defined]
     assert set(furao.pipeline.OUTPUTS) <= {n for n in dir(res) if not n.startswith("_")}

@@ -44,6 +44,7 @@ assert_type(on_device.ao, Any)  # the backend's device array
 positional = furao.render(hm, paper, phong, "ao", "numpy", None, None, False)
 assert_type(positional, furao.RenderResult[Any])
 misspelt = res.ambient  # type: ignore[attr-defined]
+res.ao = res.ao  # type: ignore[assignment]  # read-only
 
 params = SSAOParams.preset("quality", seed=1)
 cavity = maps.cavity_map(res.outputs["height"], params.height_scale, scale=4.0, edge=hm.edge)

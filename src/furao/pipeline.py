@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable, Iterator
 from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass, replace
 from functools import cache, partial
-from typing import Any, Generic, Literal, TypeVar, overload
+from typing import Any, Generic, Literal, NoReturn, TypeVar, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -98,6 +98,30 @@ HostArray = NDArray[np.floating[Any]]
 ArrayT = TypeVar("ArrayT")
 
 
+class _Output:
+    """One output of a :class:`RenderResult` as a read-only attribute of that name; its
+    docstring gives the shape and range."""
+
+    def __init__(self, doc: str) -> None:
+        self.__doc__ = doc
+        self.name = ""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    @overload
+    def __get__(self, result: None, owner: type) -> _Output: ...
+
+    @overload
+    def __get__(self, result: RenderResult[ArrayT], owner: type) -> ArrayT: ...
+
+    def __get__(self, result: RenderResult[Any] | None, owner: type) -> Any:
+        return self if result is None else result._output(self.name)
+
+    def __set__(self, result: RenderResult[Any], value: NoReturn) -> None:
+        raise AttributeError(f"{self.name} is read-only: the outputs are in .outputs")
+
+
 @dataclass
 class RenderResult(Generic[ArrayT]):
     """The outputs of :func:`render`, per-stage seconds and the plan. ``ArrayT`` is
@@ -121,50 +145,17 @@ class RenderResult(Generic[ArrayT]):
             raise MissingOutput(f"{name!r} is not among this render's outputs "
                                 f"({', '.join(self.outputs)}): ask for it in outputs=") from None
 
-    @property
-    def lstar(self) -> ArrayT:
-        """(H, W) CIE L* of the texture, 0–100 for sRGB input."""
-        return self._output("lstar")
-
-    @property
-    def height(self) -> ArrayT:
-        """(H, W) height h = L*/100 (after invert / normalize), in [0, 1] for sRGB input."""
-        return self._output("height")
-
-    @property
-    def lstar_blurred(self) -> ArrayT:
-        """(H, W) L* after the de-shading blur (σ = ``blur_sigma`` px)."""
-        return self._output("lstar_blurred")
-
-    @property
-    def albedo(self) -> ArrayT:
-        """(H, W, 3) de-shaded diffuse albedo, linear RGB ≥ 0."""
-        return self._output("albedo")
-
-    @property
-    def direction(self) -> ArrayT:
-        """(H, W, 2) fur direction: angle θ in [0, π) rad, confidence in [0, 1]."""
-        return self._output("direction")
-
-    @property
-    def depth(self) -> ArrayT:
-        """(h, w) view-space depth z > 0 of the frame (texture view: 1 + s − s·h, px)."""
-        return self._output("depth")
-
-    @property
-    def normals(self) -> ArrayT:
-        """(h, w, 3) unit view-space normals, toward the camera (n_z < 0)."""
-        return self._output("normals")
-
-    @property
-    def ao(self) -> ArrayT:
-        """(h, w) ambient accessibility A in [0, 1]: 1 is unoccluded (and masked pixels)."""
-        return self._output("ao")
-
-    @property
-    def composite(self) -> ArrayT:
-        """(h, w, 3) the Phong composite, sRGB-encoded in [0, 1]."""
-        return self._output("composite")
+    lstar = _Output("(H, W) CIE L* of the texture, 0–100 for sRGB input.")
+    height = _Output("(H, W) height h = L*/100 (after invert / normalize), in [0, 1] for sRGB "
+                     "input.")
+    lstar_blurred = _Output("(H, W) L* after the de-shading blur (σ = ``blur_sigma`` px).")
+    albedo = _Output("(H, W, 3) de-shaded diffuse albedo, linear RGB ≥ 0.")
+    direction = _Output("(H, W, 2) fur direction: angle θ in [0, π) rad, confidence in [0, 1].")
+    depth = _Output("(h, w) view-space depth z > 0 of the frame (texture view: 1 + s − s·h, px).")
+    normals = _Output("(h, w, 3) unit view-space normals, toward the camera (n_z < 0).")
+    ao = _Output("(h, w) ambient accessibility A in [0, 1]: 1 is unoccluded (and masked "
+                 "pixels).")
+    composite = _Output("(h, w, 3) the Phong composite, sRGB-encoded in [0, 1].")
 
     @property
     def total_seconds(self) -> float:
