@@ -116,8 +116,8 @@ def encode_jpeg(picture: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
 
     Encoded into an in-memory file where the platform has one (Linux ``memfd_create``):
     Pillow encodes into a file descriptor without holding the GIL, so the viewer's encoder
-    threads run in parallel; into a ``BytesIO`` it holds the GIL throughout, which made a
-    Full HD drag as slow as one encoder. The bytes are the same either way.
+    threads run in parallel; into a ``BytesIO`` it holds the GIL throughout, so they take
+    turns. The bytes are the same either way.
     """
     image = Image.fromarray(np.ascontiguousarray(picture))
     options: dict[str, Any] = {"format": "JPEG", "quality": quality, "subsampling": 0}
