@@ -65,6 +65,12 @@ def user_path(text: str) -> str:
     return os.path.expanduser(text)
 
 
+def path_arg(text: str) -> Path:
+    """:func:`user_path` as a Path: the ``type=`` of the benchmark and maintainer scripts'
+    path options."""
+    return Path(user_path(text))
+
+
 def _as_path(path: object, what: str = "image path") -> Path:
     if not isinstance(path, (str, os.PathLike)):
         raise FuraoError(f"{what} must be a str or os.PathLike, got {type(path).__name__}")

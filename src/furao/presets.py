@@ -104,17 +104,17 @@ def update_doc(doc: Path, table: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="print the preset table from bench error")
-    from .io import user_path
+    from .io import path_arg
 
     parser.add_argument("result", nargs="?", default="benchmarks/results/error.json",
-                        type=user_path)
+                        type=path_arg)
     parser.add_argument("--backend", default="opencl:pocl")
-    parser.add_argument("--doc", type=user_path,
+    parser.add_argument("--doc", type=path_arg,
                         help="rewrite the table in this Markdown file")
     args = parser.parse_args(argv)
-    table = table_markdown(json.loads(Path(args.result).read_text()), args.backend)
+    table = table_markdown(json.loads(args.result.read_text()), args.backend)
     if args.doc is not None:
-        update_doc(Path(args.doc), table)
+        update_doc(args.doc, table)
     else:
         print(table)
     return 0

@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..io import path_arg
 from ..validation import FuraoError
 from .timing import EventTimer, Timing, device_timer, measure
 
@@ -24,14 +25,6 @@ __all__ = ["COMMANDS", "EventTimer", "Timing", "add_parser", "device_timer", "ma
 
 #: Default output folder (relative to the working directory).
 DEFAULT_OUT = Path("benchmarks") / "results"
-
-
-def path_arg(text: str) -> Path:
-    """A path option of the benchmark commands, ``~`` for the home folder
-    (:func:`furao.io.user_path`)."""
-    from ..io import user_path
-
-    return Path(user_path(text))
 
 
 def _runner(name: str) -> Callable[..., dict[str, Any]]:

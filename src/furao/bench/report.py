@@ -186,7 +186,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         import argparse
 
         p = argparse.ArgumentParser(prog="python -m furao.bench.report")
-        from . import path_arg
+        from ..io import path_arg
 
         p.add_argument("--doc", type=path_arg, required=True)
         p.add_argument("--cpu", type=path_arg, default=Path("benchmarks/results"))
@@ -194,9 +194,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         ns = p.parse_args(args)
         print("updated: " + ", ".join(update_doc(ns.doc, ns.cpu, ns.gpu)))
         return 0
-    from ..io import user_path
+    from ..io import path_arg
 
-    folders = [Path(user_path(a)) for a in args] or [Path("benchmarks/results")]
+    folders = [path_arg(a) for a in args] or [Path("benchmarks/results")]
     for folder in folders:
         for name, fn in (("table", table_md), ("error", error_md), ("scaling", scaling_md),
                          ("height", height_summary_md)):
