@@ -256,3 +256,20 @@ def test_maps_reading_names_exactly_the_maps_a_setting_changes(
     before, after = bake("before"), bake("after", *change)
     changed = {m for m in MAP_NAMES if before[m] != after[m]}
     assert changed == set(maps_reading(setting, ambient=ambient))
+
+
+@pytest.mark.parametrize("dtype, top", [(np.uint8, 255), (np.uint16, 65535), (np.float32, 1.0)])
+@pytest.mark.parametrize("channels", [1, 2, 3, 4])
+def test_texture_tile_scales_and_drops_alpha(dtype: type, top: float, channels: int) -> None:
+    from furao.panel import panel, texture_tile
+    from furao.validation import as_image
+
+    rng = np.random.default_rng(channels)
+    raw = (rng.random((5, 7, channels)) * top).astype(dtype)
+    tile = texture_tile(as_image(raw))
+    colour = 3 if channels >= 3 else 1
+    expected = raw[..., :colour].astype(np.float64) / top
+    assert tile.dtype == np.float32
+    assert tile.shape == ((5, 7, 3) if channels >= 3 else (5, 7))
+    np.testing.assert_allclose(tile.reshape(5, 7, -1), expected, atol=1e-6)
+    assert panel([("texture", tile)]).shape[2] == 3

@@ -245,14 +245,6 @@ def pack_channels(pack: Pack, maps: Mapping[str, np.ndarray]) -> np.ndarray:
     return out
 
 
-def texture_display(image: np.ndarray) -> np.ndarray:
-    """A checked source image as float [0, 1] RGB or grey, for the panel."""
-    texture = np.asarray(image)
-    if texture.dtype.kind == "u":
-        texture = texture.astype(np.float64) / (255.0 if texture.dtype == np.uint8 else 65535.0)
-    return texture[..., :3] if texture.shape[2] >= 3 else texture[..., :1]
-
-
 def file_values(name: str, image: np.ndarray, fmt: str) -> np.ndarray:
     """What a file of format ``fmt`` ("png", "exr", "tiff") holds for map ``name`` of
     :func:`make_maps`: colour maps become linear light in float files, as engines read
@@ -269,7 +261,7 @@ def make_maps(result: RenderResult[HostArray], names: tuple[str, ...], *, image:
               cavity_scale: float = CAVITY_SCALE, ao_label: str = "AO") -> dict[str, np.ndarray]:
     """Every map in ``names`` as float [0, 1] from a render that produced their
     :data:`MAP_NEEDS`; ``image`` is the source texture (for the panel)."""
-    from .panel import panel
+    from .panel import panel, texture_tile
     from .pipeline import as_display
 
     unknown = [n for n in names if n not in MAP_NAMES]
@@ -289,7 +281,7 @@ def make_maps(result: RenderResult[HostArray], names: tuple[str, ...], *, image:
 
             maps[name] = field_to_flow(result.outputs["direction"])
         else:
-            maps[name] = panel([("texture", texture_display(image)),
+            maps[name] = panel([("texture", texture_tile(image)),
                                 ("height (L*)", as_display(result, "height")),
                                 (ao_label, as_display(result, "ao")),
                                 ("composite", as_display(result, "composite"))]) / 255.0

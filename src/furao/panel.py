@@ -25,6 +25,16 @@ def _to_rgb8(image: np.ndarray) -> Image.Image:
     return Image.fromarray(np.ascontiguousarray(data[..., :3]), "RGB")
 
 
+def texture_tile(image: np.ndarray) -> np.ndarray:
+    """A checked source image (uint8 / uint16 / float, (H, W, C)) as the float32 [0, 1]
+    picture a panel or a screen shows: RGB (H, W, 3), or grey (H, W); alpha dropped."""
+    texture = np.asarray(image)
+    if texture.dtype.kind == "u":
+        texture = np.multiply(texture, 1.0 / (255.0 if texture.dtype == np.uint8 else 65535.0),
+                              dtype=np.float32)
+    return texture[..., :3] if texture.shape[2] >= 3 else texture[..., 0]
+
+
 def panel(tiles: Sequence[tuple[str, np.ndarray]], *, tile_width: int | None = None,
           background: tuple[int, int, int] = (24, 24, 24)) -> np.ndarray:
     """Lay out (label, image) pairs left to right with labels above; returns uint8 RGB.

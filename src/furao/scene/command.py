@@ -20,7 +20,7 @@ import numpy as np
 from .. import __version__, backends
 from ..heightmap import HeightMap
 from ..io import atomic_path, png_writer, quantize, write_output_set
-from ..panel import panel
+from ..panel import panel, texture_tile
 from ..params import PhongComposite, SSAOParams
 from ..pipeline import HostArray, RenderResult, as_display
 from ..validation import FuraoError
@@ -94,13 +94,6 @@ def _frame_size(size: int | tuple[int, int] | None) -> tuple[int, int]:
     return size
 
 
-def _texture_picture(hm: HeightMap) -> np.ndarray:
-    t = np.asarray(hm.image)
-    if t.dtype.kind == "u":
-        t = t.astype(np.float64) / (255.0 if t.dtype == np.uint8 else 65535.0)
-    return t[..., :3] if t.shape[2] >= 3 else t[..., 0]
-
-
 def _timings(result: RenderResult[HostArray]) -> str:
     return ", ".join(f"{k} {v * 1e3:.2f}" for k, v in result.timings.items())
 
@@ -141,7 +134,7 @@ def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
     if frames == 0:
         result = render_scene(hm, scene, ssao, phong, ("ao", "normals", "composite"), be)
         composite = as_display(result, "composite")
-        picture = panel([("texture", _texture_picture(hm)),
+        picture = panel([("texture", texture_tile(hm.image)),
                          (f"AO ({ssao.label})", as_display(result, "ao")),
                          ("composite", composite)])
         written = write_output_set(out, {

@@ -17,11 +17,11 @@ from typing import Any
 import numpy as np
 
 from ..io import write_output_set, write_png
-from ..panel import panel
+from ..panel import panel, texture_tile
 from ..params import unread_fields
 from ..pipeline import as_display
 from ..validation import FuraoError
-from .session import LiveSession, texture_picture
+from .session import LiveSession
 from .settings import Settings
 
 #: The preset's file name in the output folder (``furao render --config preset.toml``).
@@ -72,7 +72,7 @@ def save_maps(session: LiveSession, settings: Settings, source: Source,
         return [Path(f) for f in outcome.files]
     result, hm = session.result(s, ("ao", "normals", "composite"))
     composite, ao = as_display(result, "composite"), as_display(result, "ao")
-    picture = panel([("texture", texture_picture(hm)),
+    picture = panel([("texture", texture_tile(hm.image)),
                      (f"AO ({s.ssao.label})", ao),
                      ("composite", composite)])
     files = {"composite.png": _png(composite), "ao.png": _png(ao),

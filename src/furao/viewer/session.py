@@ -37,7 +37,7 @@ from PIL import Image
 from ..backends.base import Backend
 from ..heightmap import HeightMap
 from ..io import quantize
-from ..panel import panel
+from ..panel import panel, texture_tile
 from ..params import SSAOParams
 from ..pipeline import HostArray, RenderResult, StagePlan, as_display, render
 from ..surface import TextureView, View
@@ -90,14 +90,6 @@ class Frame:
             "render_ms": round(self.render_seconds * 1e3, 3),
             "encode_ms": round((time.perf_counter() - start) * 1e3, 3),
         }
-
-
-def texture_picture(hm: HeightMap) -> np.ndarray:
-    """The source texture as a float [0, 1] RGB or grey picture (alpha dropped)."""
-    t = np.asarray(hm.image)
-    if t.dtype.kind == "u":
-        t = t.astype(np.float32) / (255.0 if t.dtype == np.uint8 else 65535.0)
-    return t[..., :3] if t.shape[2] >= 3 else t[..., 0]
 
 
 def to_uint8(result: RenderResult[HostArray], name: str) -> np.ndarray:
@@ -261,9 +253,9 @@ class LiveSession:
         """``s.display`` of ``result`` as uint8 (reads only ``result`` and ``hm``)."""
         assert s.display in DISPLAYS
         if s.display == "texture":
-            return quantize(texture_picture(hm), 8)
+            return quantize(texture_tile(hm.image), 8)
         if s.display == "panel":
-            tiles = [("texture", texture_picture(hm))]
+            tiles = [("texture", texture_tile(hm.image))]
             if self.model is None:
                 tiles.append(("height (L*)", as_display(result, "height")))
             tiles += [(f"AO ({s.ssao.label})", as_display(result, "ao")),
