@@ -157,6 +157,42 @@ def test_refused_direction_and_deshading_values_from_a_config_name_the_file_and_
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("line, key, field", [
+    ("jobs = 0", "jobs", "jobs = 0 is out of range"),
+    ("max-pixels = 0", "max-pixels", "max_pixels = 0 is out of range"),
+    ('cluster = "local:0"', "cluster", "--cluster 'local:0'"),
+    ('name = "{stm}/{map}.{ext}"', "name", "is not a valid template"),
+    ('pack = ["o.png=R:foo"]', "pack", "unknown source 'foo'"),
+    ('comb = ["bad"]', "comb", "bad comb stroke 'bad'"),
+    ('backend = "foo"', "backend", "unknown backend 'foo'"),
+    ("size = 100", "size", "--size sets the built-in fur's size"),
+    ('flow-map = "missing.png"\noutputs = ["direction"]', "flow-map",
+     "the flow map: image file not found"),
+    ('model = "missing.obj"', "model", "mesh file not found"),
+])
+def test_refused_batch_and_file_values_from_a_config_name_the_file_and_key(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], line: str, key: str,
+        field: str) -> None:
+    """Values checked outside the typed API (batch, cluster, names, packs, files) are named
+    by the file and key too, whatever their message starts with."""
+    config = tmp_path / "bake.toml"
+    config.write_text(line + "\n")
+    write_png(tmp_path / "photo.png", np.full((16, 16, 3), 0.5))
+    assert main(["render", str(tmp_path / "photo.png"), "--config", str(config),
+                 "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert f"{config}: bad value for key {key!r}: " in err and field in err
+    assert err.count("\n") == 1 and not (tmp_path / "o").exists()
+
+
+def test_the_pixel_limit_from_the_environment_is_named_by_its_variable(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("FURAO_MAX_PIXELS", "-5")
+    assert main(["render", "--size", "16", "-o", str(tmp_path / "o")]) == 2
+    assert "FURAO_MAX_PIXELS = '-5' is out of range" in capsys.readouterr().err
+
+
 def test_a_refused_value_from_a_config_file_names_the_file_and_key(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     config = tmp_path / "bake.toml"

@@ -243,7 +243,10 @@ def test_output_folder_problems_are_found_before_computing(
     def no_render(*args: object, **kwargs: object) -> None:
         raise AssertionError("rendered before checking the output folder")
 
-    monkeypatch.setattr("furao.pipeline.render", no_render)
+    import furao.scene.view  # noqa: F401 - first imported under the patch, it would keep it
+
+    for holder in ("furao.pipeline", "furao.scene.view"):
+        monkeypatch.setattr(f"{holder}.render", no_render)
     (tmp_path / "file").write_text("x")
     locked = tmp_path / "locked"
     locked.mkdir(mode=0o500)
@@ -324,6 +327,61 @@ def test_a_sub_folder_blocked_by_a_file_is_refused_before_any_rename(tmp_path: P
     assert "cannot write maps/d.txt" in msg and "maps is there and is not a folder" in msg
     assert _contents(tmp_path) == before  # the old set, every file
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(io.SET_PREFIX)] == []
+
+
+def _refuse_renames_onto(monkeypatch: pytest.MonkeyPatch, *targets: Path) -> None:
+    """os.replace onto ``targets`` fails as it does onto a file that another user owns in a
+    sticky shared folder, or an immutable one (EPERM); other renames run."""
+    real = os.replace
+
+    def replace(src: object, dst: object) -> None:
+        if Path(str(dst)) in targets:
+            raise PermissionError(errno.EPERM, "Operation not permitted", str(dst))
+        real(src, dst)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(io.os, "replace", replace)
+
+
+@pytest.mark.parametrize("links", [True, False])
+def test_a_rename_failing_part_way_puts_the_old_set_back(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, links: bool) -> None:
+    """The files moved before the failing one get their old versions back (kept as hard
+    links, or copies where the file system has none); a file the old set lacked is removed,
+    and so is a sub-folder made for the new set."""
+    out = tmp_path / "out"
+    io.write_output_set(out, _writers("old"))
+    before = _contents(out)
+    if not links:
+        def no_link(*args: object, **kwargs: object) -> None:
+            raise OSError(errno.EPERM, "Operation not permitted")
+        monkeypatch.setattr(io.os, "link", no_link)
+    _refuse_renames_onto(monkeypatch, out / "sub" / "c.txt")
+    files = {"new.txt": _text("new"), **_writers("new"), "fresh/d.txt": _text("new")}
+    with pytest.raises(FuraoError) as exc:
+        io.write_output_set(out, files)  # type: ignore[arg-type]
+    msg = one_line(exc)
+    assert "cannot write sub/c.txt" in msg and "cannot be replaced" in msg
+    assert "left as it was" in msg and io.SET_PREFIX not in msg
+    assert _contents(out) == before
+    assert sorted(p.name for p in out.iterdir()) == ["a.txt", "b.txt", "sub"]
+    monkeypatch.undo()
+    io.write_output_set(out, _writers("after"))  # nothing left to roll forward, no lock held
+    assert _contents(out) == {k: v.replace("old", "after") for k, v in before.items()}
+
+
+def test_a_set_that_fails_leaves_no_folder_it_made(tmp_path: Path) -> None:
+    def broken(path: Path) -> None:
+        raise RuntimeError("boom")
+
+    target = tmp_path / "new" / "deeper"
+    with pytest.raises(FuraoError, match="boom"):
+        io.write_output_set(target, {"a.txt": _text("x"), "b.txt": broken})
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "kept").mkdir()  # a folder that was there stays, empty or not
+    with pytest.raises(FuraoError, match="boom"):
+        io.write_output_set(tmp_path / "kept", {"a.txt": broken})
+    assert [p.name for p in tmp_path.iterdir()] == ["kept"]
+    assert list((tmp_path / "kept").iterdir()) == []
 
 
 def test_a_set_replaces_the_files_its_patterns_name(tmp_path: Path) -> None:

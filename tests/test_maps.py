@@ -260,16 +260,46 @@ def test_maps_reading_names_exactly_the_maps_a_setting_changes(
 
 @pytest.mark.parametrize("dtype, top", [(np.uint8, 255), (np.uint16, 65535), (np.float32, 1.0)])
 @pytest.mark.parametrize("channels", [1, 2, 3, 4])
-def test_texture_tile_scales_and_drops_alpha(dtype: type, top: float, channels: int) -> None:
+@pytest.mark.parametrize("linear", [False, True])
+def test_texture_tile_scales_encodes_and_blanks_holes(dtype: type, top: float, channels: int,
+                                                      linear: bool) -> None:
+    import colour
+
     from furao.panel import panel, texture_tile
     from furao.validation import as_image
 
     rng = np.random.default_rng(channels)
     raw = (rng.random((5, 7, channels)) * top).astype(dtype)
-    tile = texture_tile(as_image(raw))
-    colour = 3 if channels >= 3 else 1
-    expected = raw[..., :colour].astype(np.float64) / top
+    if channels in (2, 4):
+        raw[0, :3, -1] = 0  # three holes (alpha 0), the rest fur
+        raw[1:, :, -1] = np.maximum(raw[1:, :, -1], 1)
+    if linear and dtype == np.float32:
+        raw[2, 2, 0] = 7.5  # HDR: shown clipped
+    tile = texture_tile(as_image(raw, linear=linear), linear=linear)
+    expected = raw[..., : 3 if channels >= 3 else 1].astype(np.float64) / top
+    if linear:
+        expected = colour.cctf_encoding(np.clip(expected, 0.0, 1.0), function="sRGB")
+    if channels in (2, 4):
+        expected[0, :3] = 0.0
     assert tile.dtype == np.float32
     assert tile.shape == ((5, 7, 3) if channels >= 3 else (5, 7))
-    np.testing.assert_allclose(tile.reshape(5, 7, -1), expected, atol=1e-6)
+    np.testing.assert_allclose(tile.reshape(5, 7, -1), expected, atol=2e-6)
     assert panel([("texture", tile)]).shape[2] == 3
+
+
+def test_panel_texture_tile_of_a_linear_float_photo_matches_its_albedo(tmp_path: Path) -> None:
+    """A float TIFF is linear light: the panel's texture tile shows it sRGB-encoded, as bright
+    as the albedo made from it (σ = 0: albedo = the texture)."""
+    import furao
+    from furao.maps import make_maps
+
+    rng = np.random.default_rng(3)
+    linear = (rng.random((24, 24, 3)) ** 2.2).astype(np.float32)
+    hm = furao.HeightMap.from_array(linear, blur_sigma=0, linear=True)
+    res = furao.render(hm, backend="numpy", outputs=("height", "ao", "albedo", "composite"))
+    maps = make_maps(res, ("albedo", "panel"), image=hm.image, height_scale=24.0,
+                     edge=hm.edge, linear=hm.linear)
+    from furao.panel import GAP, LABEL_HEIGHT
+
+    tile = maps["panel"][GAP + LABEL_HEIGHT:GAP + LABEL_HEIGHT + 24, GAP:GAP + 24]
+    np.testing.assert_allclose(tile, maps["albedo"], atol=0.6 / 255 + 2e-3)

@@ -521,7 +521,7 @@ def bake_one(source: str | None, settings: BakeSettings, outdir: str,
         maps = make_maps(result, wanted, image=hm.image, height_scale=height_scale,
                          edge=hm.edge, normal_y=settings.normal_y,
                          cavity_scale=settings.cavity_scale,
-                         ao_label=f"AO ({settings.ssao.label})")
+                         ao_label=f"AO ({settings.ssao.label})", linear=hm.linear)
         deep = hm.image.dtype == np.uint16
         names = output_names(settings, _stem(source), _folder(source))
         files = {names[m]: _writer(file_values(m, maps[m], settings.format),

@@ -192,19 +192,16 @@ def _render_batch(args: argparse.Namespace, ssao: SSAOParams, phong: PhongCompos
     from .maps import parse_pack
 
     batch = is_batch(args.inputs)
-    try:
-        settings = BakeSettings(
-            ssao=ssao, phong=phong, blur_sigma=args.sigma, invert=args.invert,
-            normalize=args.normalize, edge=args.edge, make_tileable=args.make_tileable,
-            backend=args.backend, precision=args.precision, maps=args.outputs,
-            packs=tuple(parse_pack(spec) for spec in args.pack or ()),
-            name=args.name or (BATCH_NAME if batch else SINGLE_NAME), format=args.format,
-            bits=args.bit_depth, normal_y=args.normal_y, cavity_scale=args.cavity_scale,
-            sample_size=512 if args.size is None else args.size, sample_seed=args.seed,
-            direction=direction.options_from(args), deshade=args.deshade,
-            deshade_height=args.deshade_height, illumination_sigma=args.illumination_sigma)
-    except (ValueError, FuraoError) as exc:
-        raise _named_by_config(args, exc) from None
+    settings = BakeSettings(
+        ssao=ssao, phong=phong, blur_sigma=args.sigma, invert=args.invert,
+        normalize=args.normalize, edge=args.edge, make_tileable=args.make_tileable,
+        backend=args.backend, precision=args.precision, maps=args.outputs,
+        packs=tuple(parse_pack(spec) for spec in args.pack or ()),
+        name=args.name or (BATCH_NAME if batch else SINGLE_NAME), format=args.format,
+        bits=args.bit_depth, normal_y=args.normal_y, cavity_scale=args.cavity_scale,
+        sample_size=512 if args.size is None else args.size, sample_seed=args.seed,
+        direction=direction.options_from(args), deshade=args.deshade,
+        deshade_height=args.deshade_height, illumination_sigma=args.illumination_sigma)
     found = [str(p) for p in find_images(args.inputs)]
     # a folder or glob that reaches into the output folder: its own outputs are not photos
     own = own_outputs(args.outdir, settings) if batch else set()
@@ -487,33 +484,43 @@ _OPTION_OF_FIELD = {"PhongComposite.light_dir": "light", "HeightMap.blur_sigma":
                     "DirectionOptions.sigma": "direction_sigma",
                     "DirectionOptions.derivative_sigma": "direction_derivative_sigma",
                     "DirectionOptions.rotation": "rotate"}
-#: Errors about one option that name no field, by how they start.
-_OPTION_OF_MESSAGE = {"the flow map": "flow_map", "cavity scale = ": "cavity_scale"}
+#: Errors about one option that name no field or flag, by how they start.
+_OPTION_OF_MESSAGE = {"the flow map": "flow_map", "cavity scale = ": "cavity_scale",
+                      "bad comb stroke": "comb", "unknown backend": "backend",
+                      "mesh file": "model"}
+
+
+def _option_named(message: str) -> str | None:
+    """The option (its dest) an error is about: by its typed-API field ("SSAOParams.radius
+    = …", "jobs = …"), its flag ("--pack '…': …") or how it starts; None for others."""
+    dest = next((d for prefix, d in _OPTION_OF_MESSAGE.items() if message.startswith(prefix)),
+                None)
+    if dest is not None:
+        return dest
+    if found := re.match(r"(?:(\w+)\.)?(\w+) = ", message):
+        return _OPTION_OF_FIELD.get(f"{found.group(1)}.{found.group(2)}", found.group(2))
+    if found := re.match(r"--([a-z][\w-]*)\b", message):
+        return found.group(1).replace("-", "_")
+    return None
 
 
 def _named_by_config(args: argparse.Namespace, exc: Exception) -> Exception:
     """A refused value that came from ``--config``, named like the config's other errors
-    ("FILE: bad value for key 'radius': …"); other errors as they are."""
-    found = re.match(r"(\w+)\.(\w+) = ", str(exc))
-    dest = next((d for prefix, d in _OPTION_OF_MESSAGE.items() if str(exc).startswith(prefix)),
-                None)
-    if dest is None and found is not None:
-        dest = _OPTION_OF_FIELD.get(f"{found.group(1)}.{found.group(2)}", found.group(2))
+    ("FILE: bad value for key 'radius': …"); other errors as they are (:func:`main` passes
+    every error of a run through this)."""
+    dest = _option_named(str(exc))
     if dest is None or not _from_config(args, dest):
         return exc  # names no option, not in the file, or a flag overrode it
     return FuraoError(f"{args.config}: bad value for key {dest.replace('_', '-')!r}: {exc}")
 
 
 def _render(args: argparse.Namespace) -> int:
-    try:
-        ssao = SSAOParams(samples=args.samples, radius=args.radius, method=args.method,
-                          height_scale=args.height_scale, bias=args.bias,
-                          intensity=args.intensity, power=args.power, blur=args.blur,
-                          seed=args.seed, slices=args.slices, steps=args.steps)
-        phong = PhongComposite(ka=args.ka, kd=args.kd, ks=args.ks, shininess=args.shininess,
-                               light_dir=args.light, specular=args.specular)
-    except (ValueError, FuraoError) as exc:
-        raise _named_by_config(args, exc) from None
+    ssao = SSAOParams(samples=args.samples, radius=args.radius, method=args.method,
+                      height_scale=args.height_scale, bias=args.bias,
+                      intensity=args.intensity, power=args.power, blur=args.blur,
+                      seed=args.seed, slices=args.slices, steps=args.steps)
+    phong = PhongComposite(ka=args.ka, kd=args.kd, ks=args.ks, shininess=args.shininess,
+                           light_dir=args.light, specular=args.specular)
     if args.model is None and flags_given(args, ["turntable"]):
         raise FuraoError("--turntable needs --model")
     _check_before_computing(args)
@@ -525,20 +532,17 @@ def _render(args: argparse.Namespace) -> int:
     if len(images) > 1:
         raise FuraoError(f"--model renders one image: {len(images)} images given")
     args.image = images[0] if images else None
-    try:
-        if args.image is None:
-            side = 512 if args.size is None or args.model is not None else args.size
-            hm = HeightMap.from_sample(side, args.seed, blur_sigma=args.sigma,
-                                       edge=args.edge or "wrap")
-            hm = hm.with_options(invert=args.invert, normalize=args.normalize)
-        else:
-            hm = HeightMap.from_image(args.image, blur_sigma=args.sigma, invert=args.invert,
-                                      normalize=args.normalize, edge=args.edge or "clamp")
-        hm = hm.with_options(direction_options=direction.options_from(args),
-                             deshade=args.deshade, deshade_height=args.deshade_height,
-                             illumination_sigma=args.illumination_sigma)
-    except (ValueError, FuraoError) as exc:
-        raise _named_by_config(args, exc) from None
+    if args.image is None:
+        side = 512 if args.size is None or args.model is not None else args.size
+        hm = HeightMap.from_sample(side, args.seed, blur_sigma=args.sigma,
+                                   edge=args.edge or "wrap")
+        hm = hm.with_options(invert=args.invert, normalize=args.normalize)
+    else:
+        hm = HeightMap.from_image(args.image, blur_sigma=args.sigma, invert=args.invert,
+                                  normalize=args.normalize, edge=args.edge or "clamp")
+    hm = hm.with_options(direction_options=direction.options_from(args),
+                         deshade=args.deshade, deshade_height=args.deshade_height,
+                         illumination_sigma=args.illumination_sigma)
     if args.make_tileable:
         hm = hm.make_tileable()
     from .scene.command import render_model
@@ -660,7 +664,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.debug:
             traceback.print_exc()
         else:
-            text = str(exc) if not isinstance(exc, MemoryError) else \
+            text = str(_named_by_config(args, exc)) if not isinstance(exc, MemoryError) else \
                 "out of memory: lower the image size or ask for fewer outputs"
             print(f"furao: error: {text}", file=sys.stderr)
         return 2

@@ -137,7 +137,10 @@ class DirectionOptions:
         if isinstance(self.flow_map, (str, os.PathLike)):
             from .io import read_image
 
-            object.__setattr__(self, "flow_map", read_image(self.flow_map))
+            try:
+                object.__setattr__(self, "flow_map", read_image(self.flow_map))
+            except FuraoError as exc:
+                raise FuraoError(f"the flow map: {exc}") from None
         if self.flow_map is not None:
             flow = np.array(check_flow_map(self.flow_map))  # its own: compared by its pixels
             flow.setflags(write=False)

@@ -331,6 +331,17 @@ def _reason(exc: OSError) -> str:
     return STORAGE_FULL.get(exc.errno or 0) or exc.strerror or str(exc)
 
 
+def _folder_reason(folder: Path, exc: OSError) -> str:
+    """Why ``folder`` could not be made or written: "NAME is not a folder" where a file
+    stands at it or above it (mkdir says only "File exists"), else the error's reason."""
+    probe = folder
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        return f"{probe} is not a folder"
+    return _reason(exc)
+
+
 def _write_error(message: str, reason: str) -> FuraoError:
     """``message`` as a :class:`StorageFull` where ``reason`` says the storage is full."""
     return (StorageFull if reason in STORAGE_FULL.values() else FuraoError)(message)
@@ -350,7 +361,7 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
     except OSError as exc:
-        raise WriteFailed(target, _reason(exc)) from None
+        raise WriteFailed(target, _folder_reason(target.parent, exc)) from None
     try:
         _lock(fd)
         yield Path(tmp)
@@ -692,9 +703,55 @@ def _signals_held() -> Iterator[None]:
             signal.raise_signal(sig)
 
 
-def _commit(root: Path, folder: Path, keys: list[str], replaces: Sequence[str]) -> list[Path]:
+def _keep_replaced(root: Path, folder: Path, keys: list[str]) -> dict[str, Path | None]:
+    """Before a commit: a hard link (a copy where links are refused) of each file the set
+    replaces, in ``folder``'s own sub-folder, so that a rename failing part-way can put the
+    old files back. Maps each key to its kept file, None where the target is new; a target
+    that can be neither linked nor read is left out (it cannot be put back)."""
+    kept: dict[str, Path | None] = {}
+    store = folder / f"{SET_PREFIX}replaced"
+    for key in keys:
+        target = root / key
+        if not (target.exists() or target.is_symlink()):
+            kept[key] = None
+            continue
+        backup = store / key
+        try:
+            backup.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                os.link(target, backup, follow_symlinks=False)
+            except OSError:  # no hard links here, or an immutable target: copy it
+                shutil.copy2(target, backup, follow_symlinks=False)
+        except OSError:
+            continue
+        kept[key] = backup
+    return kept
+
+
+def _put_back(root: Path, kept: dict[str, Path | None], renamed: list[str]) -> bool:
+    """Undo the renames of a failed commit; False where a file could not be put back."""
+    whole = True
+    for key in reversed(renamed):
+        if key not in kept:
+            whole = False
+            continue
+        backup = kept[key]
+        try:
+            if backup is None:
+                (root / key).unlink()
+            else:
+                os.replace(backup, root / key)
+        except OSError:
+            whole = False
+    return whole
+
+
+def _commit(root: Path, folder: Path, keys: list[str], replaces: Sequence[str],
+            made: list[Path]) -> list[Path]:
     """Journal the set, then move every file into place with termination signals held; then
-    remove the files that match ``replaces`` and are not in the set."""
+    remove the files that match ``replaces`` and are not in the set. A rename that fails
+    (a target another user owns in a shared folder, say) puts the files already moved back
+    and raises :class:`FuraoError`; the sub-folders the set made are appended to ``made``."""
     for key in keys:  # everything that could stop a rename, refused before the first one
         if (root / key).is_dir():
             raise FuraoError(f"cannot write {key} in {root}: a folder of that name is there")
@@ -704,14 +761,19 @@ def _commit(root: Path, folder: Path, keys: list[str], replaces: Sequence[str]) 
                              "not a folder")
     try:
         for key in keys:
-            (root / key).parent.mkdir(parents=True, exist_ok=True)
+            parent = (root / key).parent
+            if not parent.exists():
+                parent.mkdir(parents=True, exist_ok=True)
+                made.append(parent)
     except OSError as exc:
         raise _write_error(f"cannot make the sub-folders of the set in {root}: "
                            f"{_reason(exc)}; the folder was left as it was", _reason(exc)) from None
+    kept = _keep_replaced(root, folder, keys)
+    order = [k for k in keys if k in kept] + [k for k in keys if k not in kept]  # see above
     journal = folder / JOURNAL_NAME
     try:
         with open(journal.with_suffix(".tmp"), "w") as f:
-            json.dump({"files": keys}, f)
+            json.dump({"files": order}, f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(journal.with_suffix(".tmp"), journal)
@@ -720,18 +782,37 @@ def _commit(root: Path, folder: Path, keys: list[str], replaces: Sequence[str]) 
                            "folder was left as it was", _reason(exc)) from None
     _fsync_folder(folder)
     with _signals_held():
-        for key in keys:
-            os.replace(folder / key, root / key)
-            _pause(f"renamed:{key}")
+        renamed: list[str] = []
+        try:
+            for key in order:
+                os.replace(folder / key, root / key)
+                renamed.append(key)
+                _pause(f"renamed:{key}")
+        except OSError as exc:
+            journal.unlink()  # not to be rolled forward: this rename would fail again
+            whole = _put_back(root, kept, renamed)
+            _fsync_folder(root)
+            failed = order[len(renamed)]
+            raise FuraoError(
+                f"cannot write {failed} in {root}: {_reason(exc)} (the file there cannot be "
+                "replaced); " + ("the folder was left as it was" if whole else
+                                 "the files already moved could not all be put back")) from None
         _fsync_folder(root)
         journal.unlink()
-    kept = set(keys)
+    kept_names = set(keys)
     for pattern in replaces:
         for stale in root.glob(pattern):
-            if stale.is_file() and stale.relative_to(root).as_posix() not in kept:
+            if stale.is_file() and stale.relative_to(root).as_posix() not in kept_names:
                 with contextlib.suppress(FileNotFoundError):
                     stale.unlink()
     return [root / key for key in keys]
+
+
+def _remove_made(made: list[Path]) -> None:
+    """After a failed set: remove the folders it made, deepest first, where still empty."""
+    for path in sorted(set(made), key=lambda p: len(p.parts), reverse=True):
+        with contextlib.suppress(OSError):
+            path.rmdir()
 
 
 def write_output_set(outdir: str | os.PathLike[str],
@@ -759,6 +840,7 @@ def write_output_set(outdir: str | os.PathLike[str],
     """
     keys = _check_keys(files)
     root = check_outdir(outdir)
+    made = [p for p in (root, *root.parents) if not p.exists()]  # removed again on failure
     try:
         root.mkdir(parents=True, exist_ok=True)
         with _folder_lock(root):
@@ -767,8 +849,10 @@ def write_output_set(outdir: str | os.PathLike[str],
             owner = os.open(folder / OWNER_NAME, os.O_RDWR | os.O_CREAT, 0o600)
             _lock(owner)
     except OSError as exc:
+        _remove_made(made)
         raise _write_error(f"cannot write into output folder {root}: {_reason(exc)}",
                            _reason(exc)) from None
+    done = False
     try:
         _pause("before-write")
         for key in keys:
@@ -792,10 +876,14 @@ def write_output_set(outdir: str | os.PathLike[str],
             _pause(f"written:{key}")
         _pause("before-commit")
         with _folder_lock(root):
-            return _commit(root, folder, keys, replaces)
+            paths = _commit(root, folder, keys, replaces, made)
+        done = True
+        return paths
     finally:
-        if (folder / JOURNAL_NAME).exists():  # a rename failed part-way: finish the set
+        if (folder / JOURNAL_NAME).exists():  # stopped after the renames: finish the set
             with contextlib.suppress(OSError):
                 _roll_forward(root, folder)
         shutil.rmtree(folder, ignore_errors=True)
+        if not done:
+            _remove_made(made)
         os.close(owner)

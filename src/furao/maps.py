@@ -258,9 +258,11 @@ def file_values(name: str, image: np.ndarray, fmt: str) -> np.ndarray:
 
 def make_maps(result: RenderResult[HostArray], names: tuple[str, ...], *, image: np.ndarray,
               height_scale: float, edge: str, normal_y: str = "opengl",
-              cavity_scale: float = CAVITY_SCALE, ao_label: str = "AO") -> dict[str, np.ndarray]:
+              cavity_scale: float = CAVITY_SCALE, ao_label: str = "AO",
+              linear: bool = False) -> dict[str, np.ndarray]:
     """Every map in ``names`` as float [0, 1] from a render that produced their
-    :data:`MAP_NEEDS`; ``image`` is the source texture (for the panel)."""
+    :data:`MAP_NEEDS`; ``image`` is the source texture (for the panel), ``linear`` whether
+    it holds linear light (the HeightMap's)."""
     from .panel import panel, texture_tile
     from .pipeline import as_display
 
@@ -281,7 +283,7 @@ def make_maps(result: RenderResult[HostArray], names: tuple[str, ...], *, image:
 
             maps[name] = field_to_flow(result.outputs["direction"])
         else:
-            maps[name] = panel([("texture", texture_tile(image)),
+            maps[name] = panel([("texture", texture_tile(image, linear=linear)),
                                 ("height (L*)", as_display(result, "height")),
                                 (ao_label, as_display(result, "ao")),
                                 ("composite", as_display(result, "composite"))]) / 255.0

@@ -7,7 +7,9 @@ from collections.abc import Sequence
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from .colour import srgb_encode
 from .io import quantize
+from .validation import alpha_mask
 
 #: Height of the label strip above each tile, pixels.
 LABEL_HEIGHT = 28
@@ -25,14 +27,26 @@ def _to_rgb8(image: np.ndarray) -> Image.Image:
     return Image.fromarray(np.ascontiguousarray(data[..., :3]), "RGB")
 
 
-def texture_tile(image: np.ndarray) -> np.ndarray:
+def texture_tile(image: np.ndarray, *, linear: bool = False) -> np.ndarray:
     """A checked source image (uint8 / uint16 / float, (H, W, C)) as the float32 [0, 1]
-    picture a panel or a screen shows: RGB (H, W, 3), or grey (H, W); alpha dropped."""
+    picture a panel or a screen shows: RGB (H, W, 3), or grey (H, W).
+
+    ``linear`` (the HeightMap's): the values are linear light, sRGB-encoded here (above 1
+    clipped), as the albedo and composite are shown. Pixels of alpha 0 (no fur) are black,
+    as in the composite; alpha is dropped.
+    """
     texture = np.asarray(image)
-    if texture.dtype.kind == "u":
-        texture = np.multiply(texture, 1.0 / (255.0 if texture.dtype == np.uint8 else 65535.0),
-                              dtype=np.float32)
-    return texture[..., :3] if texture.shape[2] >= 3 else texture[..., 0]
+    colour = texture[..., :3] if texture.shape[2] >= 3 else texture[..., 0]
+    if colour.dtype.kind == "u":
+        colour = np.multiply(colour, 1.0 / (255.0 if colour.dtype == np.uint8 else 65535.0),
+                             dtype=np.float32)
+    if linear:
+        colour = srgb_encode(np.clip(colour, 0.0, 1.0)).astype(np.float32)
+    mask = alpha_mask(texture)
+    if mask is not None:
+        colour = np.where((mask if colour.ndim == 2 else mask[..., None]) != 0,
+                          np.float32(0.0), colour).astype(np.float32)
+    return colour
 
 
 def panel(tiles: Sequence[tuple[str, np.ndarray]], *, tile_width: int | None = None,

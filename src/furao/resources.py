@@ -53,6 +53,9 @@ def max_pixels(value: int | None = None) -> int:
             value = int(env)
         except ValueError:
             raise FuraoError(f"{MAX_PIXELS_ENV} = {env!r} is not an integer") from None
+        if value < 1:
+            raise FuraoError(f"{MAX_PIXELS_ENV} = {env!r} is out of range: must be an "
+                             "integer >= 1")
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise FuraoError(f"max_pixels = {value!r} is out of range: must be an integer >= 1")
     return value

@@ -134,7 +134,7 @@ def render_model(args: argparse.Namespace, hm: HeightMap, ssao: SSAOParams,
     if frames == 0:
         result = render_scene(hm, scene, ssao, phong, ("ao", "normals", "composite"), be)
         composite = as_display(result, "composite")
-        picture = panel([("texture", texture_tile(hm.image)),
+        picture = panel([("texture", texture_tile(hm.image, linear=hm.linear)),
                          (f"AO ({ssao.label})", as_display(result, "ao")),
                          ("composite", composite)])
         written = write_output_set(out, {

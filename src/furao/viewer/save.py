@@ -72,7 +72,7 @@ def save_maps(session: LiveSession, settings: Settings, source: Source,
         return [Path(f) for f in outcome.files]
     result, hm = session.result(s, ("ao", "normals", "composite"))
     composite, ao = as_display(result, "composite"), as_display(result, "ao")
-    picture = panel([("texture", texture_tile(hm.image)),
+    picture = panel([("texture", texture_tile(hm.image, linear=hm.linear)),
                      (f"AO ({s.ssao.label})", ao),
                      ("composite", composite)])
     files = {"composite.png": _png(composite), "ao.png": _png(ao),

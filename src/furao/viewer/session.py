@@ -253,9 +253,9 @@ class LiveSession:
         """``s.display`` of ``result`` as uint8 (reads only ``result`` and ``hm``)."""
         assert s.display in DISPLAYS
         if s.display == "texture":
-            return quantize(texture_tile(hm.image), 8)
+            return quantize(texture_tile(hm.image, linear=hm.linear), 8)
         if s.display == "panel":
-            tiles = [("texture", texture_tile(hm.image))]
+            tiles = [("texture", texture_tile(hm.image, linear=hm.linear))]
             if self.model is None:
                 tiles.append(("height (L*)", as_display(result, "height")))
             tiles += [(f"AO ({s.ssao.label})", as_display(result, "ao")),
