@@ -91,4 +91,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from furao.bench.output import script_main
+
+    raise SystemExit(script_main(main))

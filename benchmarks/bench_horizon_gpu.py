@@ -195,4 +195,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from furao.bench.output import script_main
+
+    raise SystemExit(script_main(main))

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -307,6 +306,19 @@ def table(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def at_least(low: int) -> Callable[[str], int]:
+    """An argparse type: an integer >= ``low``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{value} is below {low}")
+        return value
+    return parse
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--gpu", action="store_true", help="the GPU benchmark (Warp CUDA)")
@@ -314,11 +326,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--size", default=None, help="frame WxH [640x360 CPU, 1920x1080 GPU]")
     p.add_argument("--backends", help="CPU mode: comma-separated names [all available]")
     p.add_argument("--backend", help="GPU mode: the Warp CUDA backend [warp:cuda:0]")
-    p.add_argument("--triangles", type=int, default=100_000)
+    p.add_argument("--triangles", type=at_least(1000), default=100_000,
+                   help="UV sphere triangles, >= 1000 (a coarser sphere leaves the close-up "
+                        "frame partly empty) [%(default)s]")
     p.add_argument("--samples", type=int, default=64)
     p.add_argument("--method", default="hemisphere", help="CPU mode: SSAO estimator")
     p.add_argument("--methods", default="hemisphere,sao", help="GPU mode: estimators")
-    p.add_argument("--repeats", type=int, default=None, help="[5 CPU, 50 GPU]")
+    p.add_argument("--repeats", type=at_least(1), default=None, help="[5 CPU, 50 GPU]")
     p.add_argument("--with-cpu", action="store_true",
                    help="GPU mode: also time the CPU backends at the same size (2 repeats)")
     p.add_argument("--budget", type=float, default=60.0,
@@ -342,4 +356,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from furao.bench.output import script_main
+
+    raise SystemExit(script_main(main))

@@ -117,4 +117,6 @@ def write_figure(rows: list[tuple[str, str, furao.HeightMap, dict[str, np.ndarra
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from furao.bench.output import script_main
+
+    raise SystemExit(script_main(main))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -14,6 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+import furao
 from furao import backends
 from furao.bench import measure
 from furao.bench import timing as btiming
@@ -463,6 +465,14 @@ def test_quick_table(tmp_path: Path) -> None:
     from furao.bench.report import machine_line
 
     assert machine_line(data).endswith("(quick run, 256×144)")
+    # settings under their public names; every row ran the quick run's own repeats, so the
+    # table marks none as cut short by the budget
+    assert {"radius", "height_scale"} <= set(data["config"]["ssao"])
+    assert not any(k.startswith("_") for k in data["config"]["ssao"])
+    assert all(r["repeats"] == data["config"]["repeats"] for r in rows.values())
+    from furao.bench.report import table_md
+
+    assert f"[{data['config']['repeats']}]" not in table_md(data)
     features = data["machine"]["cpu_details"].get("features")
     if features is not None:  # Linux: the vector features PoCL and Warp compile for
         assert set(features) <= {"avx512f", "avx2", "fma", "avx", "sse4_2"}
@@ -551,6 +561,12 @@ def test_quick_error(tmp_path: Path) -> None:
     assert {r["method"] for r in rows} == {"horizon", "hemisphere", "sao"}
     for r in rows:
         assert 0.0 <= r["rmse_mean"] <= 1.0 and r["rmse_std"] >= 0.0
+        ssao = r["ssao"]  # the spread of the timing, not only its median
+        assert len(ssao["samples_ms"]) == r["repeats"]
+        assert ssao["min_ms"] <= ssao["median_ms"] <= ssao["max_ms"]
+        extra = r["denoise"]["median_ms"] if r["blur"] >= 2 else 0.0
+        assert r["time_ms"] == pytest.approx(ssao["median_ms"] + extra)
+        assert ("denoise" in r) == (r["blur"] >= 2)
         assert len(r["rmse_seeds"]) == 2
         assert r["rmse_min"] <= r["rmse_mean"] <= r["rmse_max"]
     # more slices and steps: closer to the ray-traced reference (raw horizon)
@@ -574,7 +590,11 @@ def test_significant_front_needs_more_than_the_spread() -> None:
 def test_quick_scaling_and_height(tmp_path: Path) -> None:
     assert cli_main(["bench", "scaling", "--quick", "--backends", "numpy", "--out",
                      str(tmp_path), "--no-progress"]) == 0
-    slopes = _load(tmp_path / "scaling.json")["slopes"]["numpy"]
+    scaling = _load(tmp_path / "scaling.json")
+    for r in scaling["rows"]:
+        assert len(r["samples_ms"]) == r["repeats"] and r["min_ms"] <= r["time_ms"] <= r["max_ms"]
+    assert not any(k.startswith("_") for k in scaling["config"]["ssao"])
+    slopes = scaling["slopes"]["numpy"]
     assert 0.5 < slopes["ssao_hemisphere vs pixels"] < 1.5
     assert 0.3 < slopes["ssao_hemisphere vs samples"] < 1.5
     # the height study runs on the NumPy float64 reference only: --backends is refused
@@ -677,3 +697,66 @@ def test_bench_scripts_report_errors_in_one_line(capsys: pytest.CaptureFixture[s
     assert main("table", ["--backends", "nosuch", "--quick"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("furao: error: unknown backend 'nosuch'")
+
+
+def test_bench_scripts_have_their_own_usage_and_refuse_an_empty_out(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from furao.bench import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main("table", ["--help"])
+    assert exit_.value.code == 0
+    usage = capsys.readouterr().out
+    assert usage.startswith("usage: bench_table.py [-h] [--quick]") and "{table" not in usage
+    for argv, text in ((["table"], "unrecognized arguments: table"),
+                       (["--out", ""], "argument --out: an empty name")):
+        with pytest.raises(SystemExit) as exit_:
+            main("table", argv)
+        assert exit_.value.code == 2 and text in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        cli_main(["bench", "table", "--quick", "--out", ""])
+    assert exit_.value.code == 2 and "argument --out: an empty name" in capsys.readouterr().err
+
+
+def test_report_refuses_what_it_cannot_print(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    from furao.bench.report import main
+
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "doc.md").write_text("<!-- bench:table -->\nold\n<!-- /bench:table -->\n")
+    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    for argv, text in (([str(tmp_path / "nothing")], "is not a folder"),
+                       ([str(results / "table.json")], "is not a folder"),
+                       ([str(tmp_path / "empty")], "holds none of table.json"),
+                       (["--cpu", str(results)], "--cpu and --gpu go with --doc"),
+                       (["--doc", str(tmp_path / "no.md")], "no.md: no such file"),
+                       (["--doc", str(tmp_path / "doc.md"), "--cpu", str(tmp_path / "empty")],
+                        "--cpu " + str(tmp_path / "empty") + " holds none"),
+                       (["--doc", str(tmp_path / "doc.md"), "--cpu", str(results),
+                         "--gpu", str(tmp_path / "empty")], "holds none of table.json")):
+        with pytest.raises(SystemExit) as exit_:
+            main(argv)
+        assert exit_.value.code == 2, argv
+        assert text in capsys.readouterr().err, argv
+    assert (tmp_path / "doc.md").read_text().splitlines()[1] == "old"  # never rewritten
+    assert main([str(results)]) == 0
+    assert capsys.readouterr().out.startswith(f"### table ({results / 'table.json'})")
+
+
+@pytest.mark.parametrize("argv, text", [
+    (["--size", "0x0"], "bench_scene.py: error: size '0x0' is out of range"),
+    (["--triangles", "3"], "argument --triangles: 3 is below 1000"),
+    (["--repeats", "0"], "argument --repeats: 0 is below 1"),
+])
+def test_benchmark_scripts_refuse_bad_values_in_one_line(tmp_path: Path, argv: list[str],
+                                                         text: str) -> None:
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_scene.py"
+    src = str(Path(furao.__file__).resolve().parents[1])
+    done = subprocess.run([sys.executable, str(script), "--out", str(tmp_path / "o"), *argv],
+                          capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "PYTHONPATH": src})
+    assert done.returncode == 2 and text in done.stderr
+    assert "Traceback" not in done.stderr and not (tmp_path / "o").exists()

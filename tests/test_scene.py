@@ -16,6 +16,7 @@ from furao import FuraoError, PhongComposite, SSAOParams, backends
 from furao.cli import main
 from furao.scene import (
     LookAtCamera,
+    Mesh,
     MeshView,
     RayFrame,
     Scene,
@@ -332,6 +333,47 @@ def test_bad_mesh_files_give_one_line_errors(tmp_path: Path) -> None:
         load_mesh(empty, uv_fallback="cylinder")
 
 
+def test_mesh_files_of_no_known_format_or_with_missing_parts_are_named(tmp_path: Path) -> None:
+    trimesh = pytest.importorskip("trimesh")
+    sphere = trimesh.creation.icosphere(1)
+    sphere.export(tmp_path / "s.glb")
+    (tmp_path / "s.glb").rename(tmp_path / "noext")
+    (tmp_path / "s.glb2").write_bytes((tmp_path / "noext").read_bytes())
+    sphere.export(tmp_path / "s.gltf")
+    for buffer in tmp_path.glob("*.bin"):
+        buffer.unlink()
+    for name, message in (("noext", "the file has no extension"),
+                          ("s.glb2", "trimesh reads no .glb2 files"),
+                          ("s.gltf", "a file it refers to is missing beside it: gltf_buffer")):
+        with pytest.raises(FuraoError) as info:
+            load_mesh(tmp_path / name)
+        text = str(info.value)
+        assert text.startswith(f"cannot read mesh {tmp_path / name}: ") and message in text
+        assert "\n" not in text and ("extension names the format" in text) == (name != "s.gltf")
+
+
+def test_the_numpy_caster_is_silent_and_unchanged_with_a_degenerate_face() -> None:
+    """A hand-built Mesh may keep a zero-area face (load_mesh drops them): the NumPy caster
+    sees the same G-buffer as without it, with no NumPy warning."""
+    import warnings
+
+    from furao.scene.gbuffer import raycast_numpy
+
+    vertices = np.array([[-1, -1, 0], [1, -1, 0], [-1, 1, 0], [2, -1, 0]], float)
+    normals = np.tile([0.0, 0.0, 1.0], (4, 1))
+    clean = Mesh(vertices, np.array([[0, 1, 2]]), normals, None, "box")
+    degenerate = Mesh(vertices, np.array([[0, 1, 2], [0, 1, 3]]), normals, None, "box")
+    frame = Scene.of(clean, width=24, height=16).frame()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = raycast_numpy(degenerate, frame)
+    want = raycast_numpy(clean, frame)
+    np.testing.assert_array_equal(got.mask, want.mask)
+    live = want.mask == 0
+    assert live.any()
+    np.testing.assert_allclose(got.depth[live], want.depth[live], rtol=0, atol=1e-12)
+
+
 # -- shading on every backend -----------------------------------------------------------------
 
 
@@ -575,6 +617,19 @@ def test_cli_refuses_options_that_would_do_nothing(tmp_path: Path,
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("angle", ["200", "-1", "nan"])
+def test_a_crease_angle_out_of_range_is_named_by_its_flag(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], angle: str) -> None:
+    trimesh = pytest.importorskip("trimesh")
+    trimesh.creation.icosphere(1).export(tmp_path / "ico.stl")
+    with pytest.raises(SystemExit):
+        main(["render", "--model", str(tmp_path / "ico.stl"), "--crease-angle", angle,
+              "-o", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert f"argument --crease-angle: {angle} is out of range: must be 0 .. 180" in err
+    assert "crease_normals" not in err and not (tmp_path / "o").exists()
 
 
 @pytest.mark.parametrize("options", [

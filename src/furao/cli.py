@@ -240,6 +240,17 @@ def _reparse(command: argparse.ArgumentParser, parser: argparse.ArgumentParser,
     return args
 
 
+def _crease_angle(text: str) -> float:
+    """--crease-angle: degrees, 0 .. 180 (named by its flag, not by the function it feeds)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of degrees") from None
+    if not 0.0 <= value <= 180.0:
+        raise argparse.ArgumentTypeError(f"{text} is out of range: must be 0 .. 180 degrees")
+    return value
+
+
 def add_mesh_options(group: argparse._ActionsContainer) -> None:
     """--uv-projection and --crease-angle (furao render and furao view)."""
     from .scene.geometry import CREASE_ANGLE
@@ -248,7 +259,7 @@ def add_mesh_options(group: argparse._ActionsContainer) -> None:
     group.add_argument("--uv-projection", choices=FALLBACKS, default=FALLBACKS[0],
                        help="with --model FILE: the projection a mesh without UVs gets (box "
                        "for flat meshes) [%(default)s]")
-    group.add_argument("--crease-angle", type=float, default=None, metavar="DEG",
+    group.add_argument("--crease-angle", type=_crease_angle, default=None, metavar="DEG",
                        help="with --model FILE: compute its normals, ignoring the file's own; "
                        "faces meeting at a sharper angle keep their own normals (180 smooths "
                        "every edge, 0 shades faces flat) [default: the file's normals, or "
@@ -481,6 +492,7 @@ def _check_before_computing(args: argparse.Namespace) -> None:
 
 #: Typed-API fields ("Owner.field") whose option has another name.
 _OPTION_OF_FIELD = {"PhongComposite.light_dir": "light", "HeightMap.blur_sigma": "sigma",
+                    "crease_normals.crease_angle": "crease_angle",
                     "DirectionOptions.sigma": "direction_sigma",
                     "DirectionOptions.derivative_sigma": "direction_derivative_sigma",
                     "DirectionOptions.rotation": "rotate"}

@@ -67,7 +67,11 @@ def user_path(text: str) -> str:
 
 def path_arg(text: str) -> Path:
     """:func:`user_path` as a Path: the ``type=`` of the benchmark and maintainer scripts'
-    path options."""
+    path options. An empty name is refused (``Path("")`` would be the working folder)."""
+    if text == "":
+        import argparse
+
+        raise argparse.ArgumentTypeError("an empty name: give a path")
     return Path(user_path(text))
 
 

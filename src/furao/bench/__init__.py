@@ -114,4 +114,10 @@ def main(report: str, argv: Sequence[str] | None = None) -> int:
 
     from ..cli import main as cli_main
 
-    return cli_main(["bench", report, *(sys.argv[1:] if argv is None else argv)])
+    args = list(sys.argv[1:] if argv is None else argv)
+    p = argparse.ArgumentParser(prog=f"bench_{report}.py",
+                                description=f"The same as `furao bench {report}`: "
+                                            f"{COMMANDS[report]}.")
+    _add_options(p)
+    p.parse_args(args)  # the script's own usage, --help and errors
+    return cli_main(["bench", report, *args])

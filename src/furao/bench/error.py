@@ -174,6 +174,9 @@ def _sweep_backend(backend: Any, image: np.ndarray, refs: dict[float, np.ndarray
                 "samples": p.samples if p.method != "horizon" else None, "taps": p.taps,
                 "blur": blur, "preset": label(p, blur), "pixels": pixels, "time_ms": ms,
                 "ms_per_mp": ms / (pixels / 1e6), "repeats": t.repeats, "clock": t.clock,
+                "ssao": {"median_ms": t.median_ms, **t.spread_dict()},
+                **({"denoise": {"median_ms": denoise_t.median_ms, **denoise_t.spread_dict()}}
+                   if blur >= 2 else {}),
                 **_summary(per_blur[blur]),
             })
     return rows

@@ -21,7 +21,7 @@ illumination (:func:`furao.samples.lit_fur`: a gradient and a soft shadow).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +36,7 @@ from ..pipeline import render
 from ..reference import reference_ao
 from ..samples import FurSample, LitFur, fur, lit_fur
 from .common import EDGE, device_scene, error_stats, quiet_colour, run_ao
-from .meta import load_average, machine, registry
+from .meta import load_average, machine, record, registry
 from .output import have_matplotlib, log, progress, save_figure, write_csv, write_json
 
 #: The heights whose AO is scored, per photo.
@@ -325,7 +325,7 @@ def run_height(out: Path, *, quick: bool = False, backend_names: list[str] | Non
         "benchmark": "height",
         "quick": quick,
         "config": {"size": cfg.size, "seeds": list(cfg.seeds), "edge": EDGE,
-                   "ssao": asdict(base), "backend": be.name + " float64",
+                   "ssao": record(base), "backend": be.name + " float64",
                    "texture": "built-in fur (samples.fur / samples.lit_fur): true height, "
                               "albedo and strand directions from the generator",
                    "reference": {"crop": cfg.crop, "rays": cfg.rays, "step": cfg.step,

@@ -154,6 +154,19 @@ def machine(load_at_start: list[float] | None = None) -> dict[str, Any]:
     return info
 
 
+def record(params: Any) -> dict[str, Any]:
+    """A dataclass of settings (``SSAOParams``, …) as JSON values under its public field
+    names: a relative length as its text ("4.6875%"), tuples as lists."""
+    def plain(value: Any) -> Any:
+        if isinstance(value, tuple):
+            return [plain(v) for v in value]
+        if isinstance(value, (bool, int, float, str)) or value is None:
+            return value
+        return str(value)
+
+    return {f.name: plain(getattr(params, f.name)) for f in dataclasses.fields(params)}
+
+
 def backend_info(backend: Any) -> dict[str, Any]:
     """Name, precision and device of one :class:`furao.backends.Backend`."""
     impl = backend.impl

@@ -7,7 +7,7 @@ import io
 import json
 import math
 import sys
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -105,3 +105,15 @@ def log(message: str) -> None:
         print(message, file=sys.stderr, flush=True)
     else:
         tqdm.write(message, file=sys.stderr)
+
+
+def script_main(main: Callable[[], int]) -> int:
+    """Run a benchmark script's ``main``: a refused value (:class:`furao.FuraoError`) prints
+    one line, ``SCRIPT: error: …``, and exits 2, as the ``furao`` commands do."""
+    from ..validation import FuraoError
+
+    try:
+        return main()
+    except FuraoError as exc:
+        print(f"{Path(sys.argv[0]).name}: error: {exc}", file=sys.stderr)
+        return 2

@@ -57,6 +57,7 @@ def machine_line(result: dict[str, Any]) -> str:
 def table_md(result: dict[str, Any]) -> str:
     """Stage × backend medians (ms) and the ratio to the paper; then the L* peers."""
     rows = result["rows"]
+    planned = result.get("config", {}).get("repeats", 20)  # fewer: cut short by the budget
     failed = "".join(f"\n\nFailed: {f['backend']}: {f['error']}" for f in result.get("failed", []))
     if not rows:
         return "No backend finished." + failed
@@ -73,7 +74,7 @@ def table_md(result: dict[str, Any]) -> str:
                 cells.append("–")
                 continue
             ratio = "" if "ratio_vs_paper" not in r else f" (×{_ms(r['ratio_vs_paper'])})"
-            runs = f" [{r['repeats']}]" if r["repeats"] < 20 else ""
+            runs = f" [{r['repeats']}]" if r["repeats"] < planned else ""
             device = "" if r.get("device_ms") is None else f"; device {_ms(r['device_ms'])}"
             if r.get("device_span_ms") is not None:
                 device += f", back to back {_ms(r['device_span_ms'])}"
@@ -180,30 +181,57 @@ def update_doc(doc: Path, folder: Path, gpu: Path | None = None) -> list[str]:
     return done
 
 
+#: The reports a result folder may hold, and how each prints.
+REPORTS = {"table": table_md, "error": error_md, "scaling": scaling_md,
+           "height": height_summary_md}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = list(sys.argv[1:] if argv is None else argv)
-    if "--doc" in args:
-        import argparse
+    import argparse
 
-        p = argparse.ArgumentParser(prog="python -m furao.bench.report")
-        from ..io import path_arg
-
-        p.add_argument("--doc", type=path_arg, required=True)
-        p.add_argument("--cpu", type=path_arg, default=Path("benchmarks/results"))
-        p.add_argument("--gpu", type=path_arg)
-        ns = p.parse_args(args)
-        print("updated: " + ", ".join(update_doc(ns.doc, ns.cpu, ns.gpu)))
-        return 0
     from ..io import path_arg
 
-    folders = [path_arg(a) for a in args] or [Path("benchmarks/results")]
-    for folder in folders:
-        for name, fn in (("table", table_md), ("error", error_md), ("scaling", scaling_md),
-                         ("height", height_summary_md)):
-            path = folder / f"{name}.json"
-            if path.is_file():
-                result = json.loads(path.read_text())
-                print(f"### {name} ({path})\n\n{machine_line(result)}\n\n{fn(result)}\n")
+    p = argparse.ArgumentParser(
+        prog="python -m furao.bench.report",
+        description="Print the tables of benchmark result folders (their table, error, "
+                    "scaling and height JSON), or refresh a document's generated sections.")
+    p.add_argument("folders", nargs="*", type=path_arg,
+                   help="result folders to print (default: benchmarks/results)")
+    p.add_argument("--doc", type=path_arg,
+                   help="rewrite this document's <!-- bench:KEY --> sections instead")
+    p.add_argument("--cpu", type=path_arg,
+                   help="with --doc: the CPU results folder (default: benchmarks/results)")
+    p.add_argument("--gpu", type=path_arg, help="with --doc: the GPU results folder")
+    ns = p.parse_args(argv)
+
+    def results(folder: Path, option: str, names: Sequence[str] = tuple(REPORTS)) -> None:
+        if not folder.is_dir():
+            p.error(f"{option}{folder} is not a folder")
+        if not any((folder / f"{n}.json").is_file() for n in names):
+            p.error(f"{option}{folder} holds none of " + ", ".join(f"{n}.json" for n in names))
+
+    if ns.doc is None:
+        if ns.cpu is not None or ns.gpu is not None:
+            p.error("--cpu and --gpu go with --doc")
+        folders = ns.folders or [Path("benchmarks/results")]
+        for folder in folders:
+            results(folder, "")
+        for folder in folders:
+            for name, fn in REPORTS.items():
+                path = folder / f"{name}.json"
+                if path.is_file():
+                    result = json.loads(path.read_text())
+                    print(f"### {name} ({path})\n\n{machine_line(result)}\n\n{fn(result)}\n")
+        return 0
+    if ns.folders:
+        p.error("with --doc, give the folders as --cpu and --gpu")
+    if not ns.doc.is_file():
+        p.error(f"--doc {ns.doc}: no such file")
+    cpu = ns.cpu or Path("benchmarks/results")
+    results(cpu, "--cpu ")
+    if ns.gpu is not None:
+        results(ns.gpu, "--gpu ", ("table",))
+    print("updated: " + ", ".join(update_doc(ns.doc, cpu, ns.gpu)))
     return 0
 
 

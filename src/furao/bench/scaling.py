@@ -17,7 +17,7 @@ from .common import (
     size_for_megapixels,
     tiled_fur,
 )
-from .meta import backend_info, load_average, machine, registry
+from .meta import backend_info, load_average, machine, record, registry
 from .output import have_matplotlib, log, progress, save_figure, write_csv, write_json
 from .timing import measure
 
@@ -132,8 +132,8 @@ def run_scaling(out: Path, *, quick: bool = False, backend_names: list[str] | No
                 rows.append({"backend": backend.name, "device": backend.device, "sweep": sweep,
                              "stage": stage, "width": width, "height": height,
                              "megapixels": width * height / 1e6, "samples": n,
-                             "time_ms": t.median_ms, "repeats": t.repeats, "clock": t.clock,
-                             "note": t.note})
+                             "time_ms": t.median_ms, **t.spread_dict(), "repeats": t.repeats,
+                             "clock": t.clock, "note": t.note})
         scene = None
     slopes: dict[str, dict[str, float]] = {}
     for sweep, xkey in (("pixels", "megapixels"), ("samples", "samples")):
@@ -148,7 +148,7 @@ def run_scaling(out: Path, *, quick: bool = False, backend_names: list[str] | No
         "config": {**{k: (list(v) if isinstance(v, tuple) else v)
                       for k, v in cfg.__dict__.items()},
                    "texture": "built-in fur, a tileable 1024² tile repeated to size",
-                   "ssao": {**base.__dict__, "blur": 0},
+                   "ssao": {**record(base), "blur": 0},
                    "fit": "least squares of log(time) on log(x) over every point"},
         "machine": machine(load0),
         "backends": [backend_info(b) for b in chosen],

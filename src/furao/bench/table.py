@@ -37,7 +37,7 @@ from .common import (
     quiet_colour,
     select_backends,
 )
-from .meta import backend_info, load_average, machine, registry
+from .meta import backend_info, load_average, machine, record, registry
 from .output import log, progress, write_csv, write_json
 from .timing import GRAPH_CALLS, Timing, measure, measure_stage
 
@@ -397,7 +397,7 @@ def run_table(out: Path, *, quick: bool = False, backend_names: list[str] | None
         "benchmark": "table",
         "quick": quick,
         "config": {**cfg.__dict__, "texture": "built-in fur (seed 0)", "edge": EDGE,
-                   "ssao": replace(PAPER_PRESET, samples=cfg.samples).__dict__,
+                   "ssao": record(replace(PAPER_PRESET, samples=cfg.samples)),
                    "input": "sRGB uint8 RGB, already on the device (no transfers timed)"},
         "paper": {"device": PAPER_DEVICE, "size": "1920×1080", "samples": 64,
                   "lstar_ms": PAPER_MS["lstar"], "ssao_ms": PAPER_MS["ssao"],

@@ -115,15 +115,18 @@ class Timing:
         med = self.median_s
         return (max(self.samples_s) - min(self.samples_s)) / med if med > 0 else 0.0
 
+    def spread_dict(self) -> dict[str, Any]:
+        """min, max and every sample, ms (what a sweep's row keeps beside its median)."""
+        return {"min_ms": min(self.samples_s) * 1e3, "max_ms": max(self.samples_s) * 1e3,
+                "samples_ms": [s * 1e3 for s in self.samples_s]}
+
     def as_dict(self) -> dict[str, Any]:
         return {
             "median_ms": self.median_ms,
-            "min_ms": min(self.samples_s) * 1e3,
-            "max_ms": max(self.samples_s) * 1e3,
+            **self.spread_dict(),
             "repeats": self.repeats,
             "warmup": self.warmup,
             "clock": self.clock,
-            "samples_ms": [s * 1e3 for s in self.samples_s],
             **({"note": self.note} if self.note else {}),
             **self.extra,
         }
@@ -218,6 +221,11 @@ class DeviceTiming:
     def median_ms(self) -> float | None:
         """Median device time, ms; None when there is none."""
         return float(statistics.median(self.samples_s)) * 1e3 if self.samples_s else None
+
+    def spread_dict(self) -> dict[str, Any]:
+        """min, max and every sample, ms (what a sweep's row keeps beside its median)."""
+        return {"min_ms": min(self.samples_s) * 1e3, "max_ms": max(self.samples_s) * 1e3,
+                "samples_ms": [s * 1e3 for s in self.samples_s]}
 
     def as_dict(self) -> dict[str, Any]:
         return {

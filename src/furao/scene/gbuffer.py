@@ -189,7 +189,8 @@ def _intersect(d: np.ndarray, eye: np.ndarray, p0: np.ndarray, e1: np.ndarray,
             b1 = np.sum(pvec * s[None], axis=2) * inv
             b2 = (dd @ q.T) * inv
             t = t_num[None, :] * inv
-        ok = (det != 0) & (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1) & (t > 0)
+            # a degenerate face (det 0) gives ±inf barycentrics, whose sum may be NaN
+            ok = (det != 0) & (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1) & (t > 0)
         t = np.where(ok, t, np.inf)
         k = np.argmin(t, axis=1)
         rows = np.arange(dd.shape[0])

@@ -122,9 +122,19 @@ def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical",
         import trimesh
     except ImportError:
         raise FuraoError("loading meshes needs trimesh: pip install 'furao[mesh]'") from None
+    formats = sorted(f for f in trimesh.available_formats()
+                     if f not in ("bz2", "zip", "tar.bz2", "tar.gz", "stl_ascii"))
+    suffix = p.suffix.lower().lstrip(".")
+    if suffix not in formats:
+        what = f"trimesh reads no .{suffix} files" if suffix else "the file has no extension"
+        raise FuraoError(f"cannot read mesh {p}: {what}; the extension names the format "
+                         f"({', '.join(formats)})")
     try:
         loaded = trimesh.load(str(p), process=False)
         parts = _parts(loaded)
+    except (FileNotFoundError, KeyError) as exc:  # a buffer, material or texture it names
+        raise FuraoError(f"cannot read mesh {p}: a file it refers to is missing beside it: "
+                         f"{_one_line(exc)}") from None
     except ImportError:  # trimesh fell back to a reader it lacks: the bytes did not parse
         raise FuraoError(f"cannot read mesh {p}: it does not parse as a {p.suffix or 'mesh'} "
                          "file (truncated, or of another format than its name says?)") from None
