@@ -122,7 +122,6 @@ def run_backend(name: str, image: np.ndarray, args: argparse.Namespace,
                "plain kernel": backends.WarpOptions(ssao="plain")} if name.startswith("warp")
               else {"plain kernel": backends.OpenCLOptions(ssao_tile="global")})
     h, w = image.shape[:2]
-    cam = Camera.orthographic()
     rows: dict[str, Any] = {}
     table = presets(w, h)
     runs: list[tuple[str, SSAOParams, Any]] = [(label, params, None)
@@ -130,36 +129,49 @@ def run_backend(name: str, image: np.ndarray, args: argparse.Namespace,
     runs += [(f"{label}, {kernel}", table[label], options) for label in PLAIN_ROWS
              for kernel, options in others.items()]
     for label, params, options in runs:
-        backend = backends.get(name, "float32", options=options)
-        impl = backend.impl
-        depth, normals = surface(backend, image, float(params.height_scale))
-        samples = samples_for(params)
-        if name.startswith("warp"):
-            out = impl._empty((h, w))
-
-            def run(p: SSAOParams = params, s: Any = samples, o: Any = out,
-                    d: Any = depth, n: Any = normals, be: Any = impl) -> None:
-                be.ssao_into(d, n, None, cam, p, s, EDGE, o)
-
-            timing = warp_graph_ms(backend, run, args.reps, args.replays)
-            got = impl.to_numpy(out)
-        else:
-            def run(p: SSAOParams = params, s: Any = samples, d: Any = depth,
-                    n: Any = normals, be: Any = impl) -> Any:
-                return be.ssao(d, n, None, cam, p, s, EDGE)
-
-            timing = opencl_ms(backend, run, args.repeats)
-            got = impl.to_numpy(run())
-        kernel = impl.explain_ssao(cam, params, EDGE, False, (h, w))
-        rows[label] = {**timing, "kernel": kernel, "radius_px": float(params.radius),
-                       "height_scale_px": float(params.height_scale), "taps": params.taps,
-                       "check_vs_numpy_float64": check(backend, depth, normals, params, got,
-                                                       reference)}
+        try:
+            rows[label] = run_row(name, image, args, reference, params, options)
+        except Exception as exc:  # noqa: BLE001 - one kernel failing must not cost the rest
+            rows[label] = {"error": f"{type(exc).__name__}: {exc}"[:2000]}
+            log(f"{name:14s} {label:36s} failed: {rows[label]['error'][:300]}")
+            continue
         dev = rows[label]["device_ms"]
         log(f"{name:14s} {label:36s} device {dev if dev is not None else float('nan'):.4f} ms"
-            f"  call {timing['call_ms']:.4f} ms  within 1e-3: "
+            f"  call {rows[label]['call_ms']:.4f} ms  within 1e-3: "
             f"{rows[label]['check_vs_numpy_float64']['share_within_1e-3']:.4f}")
     return {"backend": backend_info(backends.get(name, "float32")), "presets": rows}
+
+
+def run_row(name: str, image: np.ndarray, args: argparse.Namespace, reference: Any,
+            params: SSAOParams, options: Any) -> dict[str, Any]:
+    """One preset on one kernel: its times, the kernel's name and its check."""
+    h, w = image.shape[:2]
+    cam = Camera.orthographic()
+    backend = backends.get(name, "float32", options=options)
+    impl = backend.impl
+    depth, normals = surface(backend, image, float(params.height_scale))
+    samples = samples_for(params)
+    if name.startswith("warp"):
+        out = impl._empty((h, w))
+
+        def run(p: SSAOParams = params, s: Any = samples, o: Any = out,
+                d: Any = depth, n: Any = normals, be: Any = impl) -> None:
+            be.ssao_into(d, n, None, cam, p, s, EDGE, o)
+
+        timing = warp_graph_ms(backend, run, args.reps, args.replays)
+        got = impl.to_numpy(out)
+    else:
+        def run(p: SSAOParams = params, s: Any = samples, d: Any = depth,
+                n: Any = normals, be: Any = impl) -> Any:
+            return be.ssao(d, n, None, cam, p, s, EDGE)
+
+        timing = opencl_ms(backend, run, args.repeats)
+        got = impl.to_numpy(run())
+    kernel = impl.explain_ssao(cam, params, EDGE, False, (h, w))
+    return {**timing, "kernel": kernel, "radius_px": float(params.radius),
+            "height_scale_px": float(params.height_scale), "taps": params.taps,
+            "check_vs_numpy_float64": check(backend, depth, normals, params, got,
+                                            reference)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -185,11 +197,16 @@ def main(argv: list[str] | None = None) -> int:
         "paper_ssao_ms": PAPER_MS["ssao"], "edge": EDGE,
         "goal": "horizon S=4 M=8 (and the default S=2 M=16) <= 0.10 ms device time "
                 "(Warp, H100); OpenCL within 1.5x",
-        "runs": {name: run_backend(name, image, args, reference) for name in names},
+        "runs": {},
     }
+    partial = args.out / "horizon_gpu_partial.json"  # what is done, should a later one hang
+    for name in names:
+        result["runs"][name] = run_backend(name, image, args, reference)
+        write_json(partial, result)
     device = "_".join(r["backend"].get("device", n) for n, r in result["runs"].items())
     slug = "".join(c if c.isalnum() else "_" for c in device)[:80]
     path = write_json(args.out / f"horizon_gpu_{slug}.json", result)
+    partial.unlink(missing_ok=True)
     log(f"wrote {path}")
     return 0
 
