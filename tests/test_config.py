@@ -165,7 +165,7 @@ def test_refused_direction_and_deshading_values_from_a_config_name_the_file_and_
     ('pack = ["o.png=R:foo"]', "pack", "unknown source 'foo'"),
     ('comb = ["bad"]', "comb", "bad comb stroke 'bad'"),
     ('backend = "foo"', "backend", "unknown backend 'foo'"),
-    ("size = 100", "size", "--size sets the built-in fur's size"),
+    ("size = 2", "size", "HeightMap.from_sample.size = 2 is out of range"),
     ('flow-map = "missing.png"\noutputs = ["direction"]', "flow-map",
      "the flow map: image file not found"),
     ('model = "missing.obj"', "model", "mesh file not found"),
@@ -178,11 +178,32 @@ def test_refused_batch_and_file_values_from_a_config_name_the_file_and_key(
     config = tmp_path / "bake.toml"
     config.write_text(line + "\n")
     write_png(tmp_path / "photo.png", np.full((16, 16, 3), 0.5))
-    assert main(["render", str(tmp_path / "photo.png"), "--config", str(config),
-                 "-o", str(tmp_path / "o")]) == 2
+    image = [] if key == "size" else [str(tmp_path / "photo.png")]
+    assert main(["render", *image, "--config", str(config), "-o", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert f"{config}: bad value for key {key!r}: " in err and field in err
     assert err.count("\n") == 1 and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("line, typed, key, message", [
+    ("size = 100", ["photo.png"], "size", "--size sets the built-in fur's size"),
+    ("make-tileable = true", ["--edge", "clamp"], "make-tileable",
+     "--make-tileable makes the texture wrap: drop --edge clamp"),
+    ('specular = "kajiya-kay"\nks = 0.3', ["--ks", "0"], "specular",
+     "--specular kajiya-kay draws the strand highlight at strength --ks, which is 0"),
+])
+def test_a_config_value_in_a_refused_combination_is_named_as_set_by_the_file(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], line: str, typed: list[str],
+        key: str, message: str) -> None:
+    """A value that is fine alone but clashes with what was typed is not called bad: the
+    error says the file set it."""
+    config = tmp_path / "bake.toml"
+    config.write_text(line + "\n")
+    write_png(tmp_path / "photo.png", np.full((16, 16, 3), 0.5))
+    typed = [str(tmp_path / t) if t.endswith(".png") else t for t in typed]
+    assert main(["render", *typed, "--config", str(config), "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert f"{config} sets key {key!r}: {message}" in err and "bad value" not in err
 
 
 def test_the_pixel_limit_from_the_environment_is_named_by_its_variable(

@@ -369,6 +369,26 @@ def test_a_rename_failing_part_way_puts_the_old_set_back(
     assert _contents(out) == {k: v.replace("old", "after") for k, v in before.items()}
 
 
+def test_a_rename_failing_for_want_of_room_is_storage_full(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A rename refused for want of room is the StorageFull a batch stops on, and does not
+    claim the file there cannot be replaced (there is none)."""
+    real = os.replace
+
+    def replace(src: object, dst: object) -> None:
+        if Path(str(dst)).name == "b.txt" and "replaced" not in str(src):
+            raise OSError(errno.ENOSPC, "No space left on device", str(dst))
+        real(src, dst)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(io.os, "replace", replace)
+    with pytest.raises(io.StorageFull) as exc:
+        io.write_output_set(tmp_path / "out", _writers("new"))
+    msg = one_line(exc)
+    assert "cannot write b.txt" in msg and "no space left on the device" in msg
+    assert "cannot be replaced" not in msg and "left as it was" in msg
+    assert not (tmp_path / "out").exists()  # the folder it made is gone again
+
+
 def test_a_set_that_fails_leaves_no_folder_it_made(tmp_path: Path) -> None:
     def broken(path: Path) -> None:
         raise RuntimeError("boom")
@@ -517,6 +537,63 @@ def release(hook: Path, proc: subprocess.Popen[str]) -> None:
         if proc.poll() is not None:
             raise AssertionError(f"render ended while paused: {proc.communicate()}")
         select.select([], [], [], 0.05)
+
+
+def test_a_kill_while_a_failed_commit_is_undone_is_finished_by_the_next_write(
+        tmp_path: Path) -> None:
+    """The undo of a failed commit is journalled first: a writer killed half-way through
+    putting the old files back leaves a journal that :func:`furao.io.recover` (or the next
+    write) finishes, so the folder holds the old set, not a mix."""
+    out = tmp_path / "out"
+    io.write_output_set(out, _writers("old"))
+    before = _contents(out)
+    refused = out / "sub" / "c.txt"
+    child = f"""
+import errno, os
+from pathlib import Path
+from furao import io
+real = os.replace
+def replace(src, dst):
+    if Path(str(dst)) == Path({str(refused)!r}) and "replaced" not in str(src):
+        raise PermissionError(errno.EPERM, "Operation not permitted", str(dst))
+    real(src, dst)
+io.os.replace = replace
+io.write_output_set({str(out)!r}, {{n: (lambda p, n=n: Path(p).write_text("new:" + n))
+                                  for n in ("a.txt", "b.txt", "sub/c.txt")}})
+"""
+    with paused(0, out, "undo", tmp_path / "hook", [sys.executable, "-c", child]) as proc:
+        assert _contents(out)["a.txt"] == "new:a.txt"  # moved, not yet put back
+        proc.kill()
+        proc.wait()
+    io.recover(out)
+    assert _contents(out) == before
+    assert [p for p in out.iterdir() if p.name.startswith(io.SET_PREFIX)] == []
+
+
+def test_a_folder_removed_while_a_writer_waits_for_its_lock_is_made_again(
+        tmp_path: Path) -> None:
+    """A failed set removes the output folder it made, under the folder's lock; a writer
+    that opened that folder meanwhile and waits on its lock makes it anew instead of
+    writing into a removed folder."""
+    import threading
+    import time
+
+    root = tmp_path / "out"
+    root.mkdir()
+    seen: list[bool] = []
+
+    def writer() -> None:
+        with io._folder_lock(root, make=True):
+            seen.append(root.is_dir())
+            (root / "mine").write_text("x")
+
+    with io._folder_lock(root):
+        thread = threading.Thread(target=writer)
+        thread.start()
+        time.sleep(0.2)  # most often the writer waits on the old folder's lock by now
+        root.rmdir()
+    thread.join(10)
+    assert seen == [True] and (root / "mine").read_text() == "x"
 
 
 @pytest.fixture(scope="module")

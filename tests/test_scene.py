@@ -350,6 +350,20 @@ def test_mesh_files_of_no_known_format_or_with_missing_parts_are_named(tmp_path:
         text = str(info.value)
         assert text.startswith(f"cannot read mesh {tmp_path / name}: ") and message in text
         assert "\n" not in text and ("extension names the format" in text) == (name != "s.gltf")
+    # a field the file lacks is not a missing file
+    import base64
+    import json
+
+    data = "data:application/octet-stream;base64," + base64.b64encode(bytes(36)).decode()
+    (tmp_path / "field.gltf").write_text(json.dumps({
+        "asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0}], "buffers": [{"uri": data, "byteLength": 36}],
+        "bufferViews": [{"buffer": 0, "byteLength": 36}],
+        "accessors": [{"bufferView": 0, "count": 3, "type": "VEC3"}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}]}))
+    with pytest.raises(FuraoError, match="componentType") as info:
+        load_mesh(tmp_path / "field.gltf")
+    assert "missing beside it" not in str(info.value)
 
 
 def test_the_numpy_caster_is_silent_and_unchanged_with_a_degenerate_face() -> None:

@@ -502,28 +502,34 @@ _OPTION_OF_MESSAGE = {"the flow map": "flow_map", "cavity scale = ": "cavity_sca
                       "mesh file": "model"}
 
 
-def _option_named(message: str) -> str | None:
-    """The option (its dest) an error is about: by its typed-API field ("SSAOParams.radius
-    = …", "jobs = …"), its flag ("--pack '…': …") or how it starts; None for others."""
+def _option_named(message: str) -> tuple[str, bool] | None:
+    """The option (its dest) an error is about, and whether the error refuses its value (by
+    its typed-API field, "SSAOParams.radius = …", "jobs = …"; its flag and quoted value,
+    "--pack '…': …"; or how it starts) rather than a combination that starts with its flag
+    ("--model renders one image: …"); None for others."""
     dest = next((d for prefix, d in _OPTION_OF_MESSAGE.items() if message.startswith(prefix)),
                 None)
     if dest is not None:
-        return dest
-    if found := re.match(r"(?:(\w+)\.)?(\w+) = ", message):
-        return _OPTION_OF_FIELD.get(f"{found.group(1)}.{found.group(2)}", found.group(2))
-    if found := re.match(r"--([a-z][\w-]*)\b", message):
-        return found.group(1).replace("-", "_")
+        return dest, True
+    if found := re.match(r"(?:([\w.]+)\.)?(\w+) = ", message):
+        return _OPTION_OF_FIELD.get(f"{found.group(1)}.{found.group(2)}", found.group(2)), True
+    if found := re.match(r"--([a-z][\w-]*)( ')?", message):
+        return found.group(1).replace("-", "_"), found.group(2) is not None
     return None
 
 
 def _named_by_config(args: argparse.Namespace, exc: Exception) -> Exception:
-    """A refused value that came from ``--config``, named like the config's other errors
-    ("FILE: bad value for key 'radius': …"); other errors as they are (:func:`main` passes
-    every error of a run through this)."""
-    dest = _option_named(str(exc))
-    if dest is None or not _from_config(args, dest):
+    """An error about an option whose value came from ``--config``, named like the config's
+    other errors: "FILE: bad value for key 'radius': …" for a refused value, "FILE sets key
+    'model': …" for a combination it is part of; other errors as they are (:func:`main`
+    passes every error of a run through this)."""
+    named = _option_named(str(exc))
+    if named is None or not _from_config(args, named[0]):
         return exc  # names no option, not in the file, or a flag overrode it
-    return FuraoError(f"{args.config}: bad value for key {dest.replace('_', '-')!r}: {exc}")
+    key = named[0].replace("_", "-")
+    if named[1]:
+        return FuraoError(f"{args.config}: bad value for key {key!r}: {exc}")
+    return FuraoError(f"{args.config} sets key {key!r}: {exc}")
 
 
 def _render(args: argparse.Namespace) -> int:

@@ -512,7 +512,8 @@ SET_PREFIX = ".furao-set-"
 #: Inside a set folder: held locked by its writer while it lives; the commit journal.
 OWNER_NAME, JOURNAL_NAME = ".owner", ".commit.json"
 #: Test hook: ``POINT:DIR`` pauses the writer at POINT (``before-write``, ``written:KEY``,
-#: ``before-commit``, ``renamed:KEY``) until DIR/go is opened; it first opens DIR/reached.
+#: ``before-commit``, ``renamed:KEY``, ``undo``) until DIR/go is opened; it first opens
+#: DIR/reached.
 PAUSE_ENV = "FURAO_TEST_PAUSE_WRITE"
 
 
@@ -609,9 +610,14 @@ def _fsync_folder(path: Path) -> None:
 
 
 def _roll_forward(root: Path, folder: Path) -> None:
-    """Finish an interrupted commit: move every file its journal names that is still here."""
-    keys = json.loads((folder / JOURNAL_NAME).read_text())["files"]
-    for key in keys:
+    """Finish an interrupted commit from its journal: move every file it names that is still
+    here; or, where the journal says a failed commit was being undone ("undo"), finish
+    putting the old files back."""
+    journal = json.loads((folder / JOURNAL_NAME).read_text())
+    if "undo" in journal:
+        _put_back(root, folder, journal["undo"])
+        return
+    for key in journal["files"]:
         src = folder / key
         if src.exists():
             (root / key).parent.mkdir(parents=True, exist_ok=True)
@@ -666,15 +672,35 @@ def recover(outdir: str | os.PathLike[str]) -> None:
 
 
 @contextlib.contextmanager
-def _folder_lock(root: Path) -> Iterator[None]:
-    # the lock is on the folder itself: no file to leave behind, and no window in which two
-    # runs could lock two different lock files
-    fd = os.open(root, os.O_RDONLY)
-    try:
-        _lock(fd)
-        yield
-    finally:
-        os.close(fd)
+def _folder_lock(root: Path, *, make: bool = False) -> Iterator[None]:
+    """Hold the lock on folder ``root`` (made first with ``make``).
+
+    The lock is on the folder itself: no file to leave behind, and no window in which two
+    runs could lock two different lock files. With ``make``, a folder that a failed set
+    removed again (empty, under this lock) between its making and its locking is made anew.
+    """
+    for _ in range(64):
+        try:
+            if make:
+                root.mkdir(parents=True, exist_ok=True)
+            fd = os.open(root, os.O_RDONLY)
+        except FileNotFoundError:
+            if not make:
+                raise
+            continue
+        try:
+            _lock(fd)
+            try:
+                here = os.path.samestat(os.fstat(fd), os.stat(root))
+            except FileNotFoundError:
+                here = False
+            if here or not make:
+                yield
+                return
+        finally:
+            os.close(fd)
+    raise FileNotFoundError(errno.ENOENT, "the folder was removed while it was being locked",
+                            str(root))
 
 
 _DEFERRED = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGINT", "SIGHUP")
@@ -732,30 +758,43 @@ def _keep_replaced(root: Path, folder: Path, keys: list[str]) -> dict[str, Path 
     return kept
 
 
-def _put_back(root: Path, kept: dict[str, Path | None], renamed: list[str]) -> bool:
-    """Undo the renames of a failed commit; False where a file could not be put back."""
+def _put_back(root: Path, folder: Path, undo: dict[str, str]) -> bool:
+    """Undo renames of a failed commit: each key of ``undo`` gets its kept old file back
+    ("kept": from ``folder``'s store) or is removed ("new": the old set had none); "lost"
+    ones (no copy could be kept) stay new. Idempotent, so that an interrupted undo can be
+    finished from its journal. False where a file could not be put back."""
     whole = True
-    for key in reversed(renamed):
-        if key not in kept:
-            whole = False
-            continue
-        backup = kept[key]
+    store = folder / f"{SET_PREFIX}replaced"
+    for key, how in undo.items():
         try:
-            if backup is None:
-                (root / key).unlink()
-            else:
-                os.replace(backup, root / key)
+            if how == "new":
+                (root / key).unlink(missing_ok=True)
+            elif how == "kept" and (store / key).exists():
+                os.replace(store / key, root / key)
+            elif how != "kept":
+                whole = False
         except OSError:
             whole = False
     return whole
 
 
-def _commit(root: Path, folder: Path, keys: list[str], replaces: Sequence[str],
-            made: list[Path]) -> list[Path]:
+def _write_journal(folder: Path, content: dict[str, Any]) -> None:
+    journal = folder / JOURNAL_NAME
+    with open(journal.with_suffix(".tmp"), "w") as f:
+        json.dump(content, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(journal.with_suffix(".tmp"), journal)
+    _fsync_folder(folder)
+
+
+def _commit(root: Path, folder: Path, keys: list[str], replaces: Sequence[str]) -> list[Path]:
     """Journal the set, then move every file into place with termination signals held; then
     remove the files that match ``replaces`` and are not in the set. A rename that fails
     (a target another user owns in a shared folder, say) puts the files already moved back
-    and raises :class:`FuraoError`; the sub-folders the set made are appended to ``made``."""
+    (journalled, so that a kill meanwhile is finished by :func:`clean_stale`) and raises
+    :class:`FuraoError`; the sub-folders it made are removed again. Runs under the folder
+    lock."""
     for key in keys:  # everything that could stop a rename, refused before the first one
         if (root / key).is_dir():
             raise FuraoError(f"cannot write {key} in {root}: a folder of that name is there")
@@ -763,46 +802,53 @@ def _commit(root: Path, folder: Path, keys: list[str], replaces: Sequence[str],
         if parent != root and (parent.exists() or parent.is_symlink()) and not parent.is_dir():
             raise FuraoError(f"cannot write {key} in {root}: {parent.name} is there and is "
                              "not a folder")
+    made: list[Path] = []
     try:
-        for key in keys:
-            parent = (root / key).parent
-            if not parent.exists():
-                parent.mkdir(parents=True, exist_ok=True)
-                made.append(parent)
-    except OSError as exc:
-        raise _write_error(f"cannot make the sub-folders of the set in {root}: "
-                           f"{_reason(exc)}; the folder was left as it was", _reason(exc)) from None
-    kept = _keep_replaced(root, folder, keys)
-    order = [k for k in keys if k in kept] + [k for k in keys if k not in kept]  # see above
-    journal = folder / JOURNAL_NAME
-    try:
-        with open(journal.with_suffix(".tmp"), "w") as f:
-            json.dump({"files": order}, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(journal.with_suffix(".tmp"), journal)
-    except OSError as exc:
-        raise _write_error(f"cannot write the set's journal in {root}: {_reason(exc)}; the "
-                           "folder was left as it was", _reason(exc)) from None
-    _fsync_folder(folder)
-    with _signals_held():
-        renamed: list[str] = []
         try:
-            for key in order:
-                os.replace(folder / key, root / key)
-                renamed.append(key)
-                _pause(f"renamed:{key}")
+            for key in keys:
+                parent = (root / key).parent
+                if not parent.exists():
+                    parent.mkdir(parents=True, exist_ok=True)
+                    made.append(parent)
         except OSError as exc:
-            journal.unlink()  # not to be rolled forward: this rename would fail again
-            whole = _put_back(root, kept, renamed)
+            raise _write_error(f"cannot make the sub-folders of the set in {root}: "
+                               f"{_reason(exc)}; the folder was left as it was",
+                               _reason(exc)) from None
+        kept = _keep_replaced(root, folder, keys)
+        order = [k for k in keys if k in kept] + [k for k in keys if k not in kept]
+        try:
+            _write_journal(folder, {"files": order})
+        except OSError as exc:
+            raise _write_error(f"cannot write the set's journal in {root}: {_reason(exc)}; "
+                               "the folder was left as it was", _reason(exc)) from None
+        with _signals_held():
+            renamed: list[str] = []
+            try:
+                for key in order:
+                    os.replace(folder / key, root / key)
+                    renamed.append(key)
+                    _pause(f"renamed:{key}")
+            except OSError as exc:
+                failed = order[len(renamed)]
+                undo = {k: "lost" if k not in kept else "new" if kept[k] is None else "kept"
+                        for k in reversed(renamed)}
+                _write_journal(folder, {"files": order, "undo": undo})
+                _pause("undo")
+                whole = _put_back(root, folder, undo)
+                _fsync_folder(root)
+                (folder / JOURNAL_NAME).unlink()
+                reason = _reason(exc)
+                if exc.errno in (errno.EPERM, errno.EACCES) and (root / failed).exists():
+                    reason += " (the file there cannot be replaced)"
+                raise _write_error(
+                    f"cannot write {failed} in {root}: {reason}; " +
+                    ("the folder was left as it was" if whole else
+                     "the files already moved could not all be put back"), _reason(exc)) from None
             _fsync_folder(root)
-            failed = order[len(renamed)]
-            raise FuraoError(
-                f"cannot write {failed} in {root}: {_reason(exc)} (the file there cannot be "
-                "replaced); " + ("the folder was left as it was" if whole else
-                                 "the files already moved could not all be put back")) from None
-        _fsync_folder(root)
-        journal.unlink()
+            (folder / JOURNAL_NAME).unlink()
+    except BaseException:
+        _remove_empty(made)  # still under the lock: no other commit is using them
+        raise
     kept_names = set(keys)
     for pattern in replaces:
         for stale in root.glob(pattern):
@@ -812,11 +858,21 @@ def _commit(root: Path, folder: Path, keys: list[str], replaces: Sequence[str],
     return [root / key for key in keys]
 
 
-def _remove_made(made: list[Path]) -> None:
-    """After a failed set: remove the folders it made, deepest first, where still empty."""
-    for path in sorted(set(made), key=lambda p: len(p.parts), reverse=True):
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove the folders a failed set made, deepest first, where still empty."""
+    for path in sorted(set(folders), key=lambda p: len(p.parts), reverse=True):
         with contextlib.suppress(OSError):
             path.rmdir()
+
+
+def _remove_made_root(root: Path, made: list[Path]) -> None:
+    """After a failed set: the output folder (and parents) it made, if still empty, under
+    the folder's lock, so that a writer locking it meanwhile makes it anew."""
+    if not made:
+        return
+    with contextlib.suppress(OSError), _folder_lock(root):
+        _remove_empty([p for p in made if p == root])
+    _remove_empty([p for p in made if p != root])
 
 
 def write_output_set(outdir: str | os.PathLike[str],
@@ -846,14 +902,13 @@ def write_output_set(outdir: str | os.PathLike[str],
     root = check_outdir(outdir)
     made = [p for p in (root, *root.parents) if not p.exists()]  # removed again on failure
     try:
-        root.mkdir(parents=True, exist_ok=True)
-        with _folder_lock(root):
+        with _folder_lock(root, make=True):
             clean_stale(root)
             folder = Path(tempfile.mkdtemp(prefix=SET_PREFIX, dir=root))
             owner = os.open(folder / OWNER_NAME, os.O_RDWR | os.O_CREAT, 0o600)
             _lock(owner)
     except OSError as exc:
-        _remove_made(made)
+        _remove_made_root(root, made)
         raise _write_error(f"cannot write into output folder {root}: {_reason(exc)}",
                            _reason(exc)) from None
     done = False
@@ -880,7 +935,7 @@ def write_output_set(outdir: str | os.PathLike[str],
             _pause(f"written:{key}")
         _pause("before-commit")
         with _folder_lock(root):
-            paths = _commit(root, folder, keys, replaces, made)
+            paths = _commit(root, folder, keys, replaces)
         done = True
         return paths
     finally:
@@ -889,5 +944,5 @@ def write_output_set(outdir: str | os.PathLike[str],
                 _roll_forward(root, folder)
         shutil.rmtree(folder, ignore_errors=True)
         if not done:
-            _remove_made(made)
+            _remove_made_root(root, made)
         os.close(owner)

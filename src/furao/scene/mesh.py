@@ -132,7 +132,11 @@ def load_mesh(path: str | os.PathLike[str], *, uv_fallback: str = "spherical",
     try:
         loaded = trimesh.load(str(p), process=False)
         parts = _parts(loaded)
-    except (FileNotFoundError, KeyError) as exc:  # a buffer, material or texture it names
+    except (FileNotFoundError, KeyError) as exc:
+        name = exc.args[0] if exc.args and isinstance(exc.args[0], str) else ""
+        if isinstance(exc, KeyError) and not Path(name).suffix:  # a field the file lacks
+            raise FuraoError(f"cannot read mesh {p}: {_one_line(exc)}") from None
+        # a buffer, material or texture the file names, looked up beside it
         raise FuraoError(f"cannot read mesh {p}: a file it refers to is missing beside it: "
                          f"{_one_line(exc)}") from None
     except ImportError:  # trimesh fell back to a reader it lacks: the bytes did not parse
