@@ -769,7 +769,7 @@ def _put_back(root: Path, folder: Path, undo: dict[str, str]) -> bool:
         try:
             if how == "new":
                 (root / key).unlink(missing_ok=True)
-            elif how == "kept" and (store / key).exists():
+            elif how == "kept" and os.path.lexists(store / key):
                 os.replace(store / key, root / key)
             elif how != "kept":
                 whole = False
