@@ -222,11 +222,6 @@ class DeviceTiming:
         """Median device time, ms; None when there is none."""
         return float(statistics.median(self.samples_s)) * 1e3 if self.samples_s else None
 
-    def spread_dict(self) -> dict[str, Any]:
-        """min, max and every sample, ms (what a sweep's row keeps beside its median)."""
-        return {"min_ms": min(self.samples_s) * 1e3, "max_ms": max(self.samples_s) * 1e3,
-                "samples_ms": [s * 1e3 for s in self.samples_s]}
-
     def as_dict(self) -> dict[str, Any]:
         return {
             "device_ms": self.median_ms,
