@@ -492,7 +492,6 @@ def _check_before_computing(args: argparse.Namespace) -> None:
 
 #: Typed-API fields ("Owner.field") whose option has another name.
 _OPTION_OF_FIELD = {"PhongComposite.light_dir": "light", "HeightMap.blur_sigma": "sigma",
-                    "crease_normals.crease_angle": "crease_angle",
                     "DirectionOptions.sigma": "direction_sigma",
                     "DirectionOptions.derivative_sigma": "direction_derivative_sigma",
                     "DirectionOptions.rotation": "rotate"}

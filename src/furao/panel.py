@@ -28,8 +28,9 @@ def _to_rgb8(image: np.ndarray) -> Image.Image:
 
 
 def texture_tile(image: np.ndarray, *, linear: bool = False) -> np.ndarray:
-    """A checked source image (uint8 / uint16 / float, (H, W, C)) as the float32 [0, 1]
-    picture a panel or a screen shows: RGB (H, W, 3), or grey (H, W).
+    """A checked source image (uint8 / uint16 / float, (H, W, C)) as the float [0, 1]
+    picture a panel or a screen shows (float32 from 8/16-bit input, else the input's float):
+    RGB (H, W, 3), or grey (H, W).
 
     ``linear`` (the HeightMap's): the values are linear light, sRGB-encoded here (above 1
     clipped), as the albedo and composite are shown. Pixels of alpha 0 (no fur) are black,
@@ -41,11 +42,11 @@ def texture_tile(image: np.ndarray, *, linear: bool = False) -> np.ndarray:
         colour = np.multiply(colour, 1.0 / (255.0 if colour.dtype == np.uint8 else 65535.0),
                              dtype=np.float32)
     if linear:
-        colour = srgb_encode(np.clip(colour, 0.0, 1.0)).astype(np.float32)
+        colour = srgb_encode(np.clip(colour, 0.0, 1.0)).astype(colour.dtype)
     mask = alpha_mask(texture)
     if mask is not None:
         colour = np.where((mask if colour.ndim == 2 else mask[..., None]) != 0,
-                          np.float32(0.0), colour).astype(np.float32)
+                          colour.dtype.type(0), colour)
     return colour
 
 
