@@ -9,8 +9,11 @@ recording switched on (the product records on CUDA only); ``run_gpu.sh`` runs th
 
 from __future__ import annotations
 
+import gc
+import weakref
 from collections.abc import Iterator
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -18,7 +21,7 @@ import pytest
 import furao
 from furao import HeightMap, PhongComposite, SSAOParams, render
 from furao import replay as rp
-from furao.backends import Backend
+from furao.backends import Backend, WarpOptions
 from furao.scene import MeshView, Scene, render_scene, uv_sphere
 
 wp = pytest.importorskip("warp")
@@ -36,12 +39,17 @@ def _devices() -> list[str]:
     return found
 
 
+def _recording_backend(device: str, ssao: str = "auto") -> Backend:
+    """A fresh Warp backend that records frames on ``device`` (CPU included)."""
+    impl = warp_backend.WarpBackend(device, WarpOptions(ssao=ssao))
+    impl.frame_capture = lambda: capture_mod.WarpFrameCapture(impl.wp_device)
+    return Backend(impl)
+
+
 @pytest.fixture(params=_devices())
 def recording(request) -> Iterator[Backend]:
     """A fresh Warp backend that records frames on its device (CPU included)."""
-    impl = warp_backend.WarpBackend(request.param)
-    impl.frame_capture = lambda: capture_mod.WarpFrameCapture(impl.wp_device)
-    yield Backend(impl)
+    yield _recording_backend(request.param)
 
 
 _PLAIN: dict[str, Backend] = {}
@@ -246,3 +254,95 @@ def test_structures_seen_once_are_remembered_up_to_a_bound(recording, monkeypatc
                                  backend=recording).timings
     assert "frame" in render(hm, SSAOParams(radius=4.0), outputs=("ao",),
                              backend=recording).timings
+
+
+# -- what a recording reads without owning it -------------------------------------------------
+
+def _flood(render_one: Any, count: int = 20) -> None:
+    """Render ``count`` new structures once each (first sights: nothing recorded), which
+    fills the backends' table and scratch caches past their size, and collect."""
+    for i in range(count):
+        render_one(i)
+    gc.collect()
+
+
+def _live_arrays() -> list[weakref.ref[Any]]:
+    return [weakref.ref(o) for o in gc.get_objects() if isinstance(o, wp.array)]
+
+
+def _held_only_by_the_graph(graph: Any, before: list[weakref.ref[Any]]) -> list[tuple]:
+    """The arrays that existed before ``graph`` (a CPU recording) was made, that its launches
+    take, and that nothing but Warp's CPU recording holds: a CUDA graph, which keeps only
+    their addresses, would read them after they are freed."""
+    regions = graph._apic_capture._regions  # Warp's CPU recording keeps every array it read
+    entries = {id(entry) for entry in regions.values()}
+    older = {id(a) for ref in before if (a := ref()) is not None}
+    lonely = []
+    for entry in regions.values():
+        base = entry[3]
+        if id(base) not in older:
+            continue  # made inside the recording: the graph's own allocation
+        others = [r for r in gc.get_referrers(base) if id(r) not in entries
+                  and r is not regions and not isinstance(r, list)]
+        if not others:
+            lonely.append((tuple(base.shape), str(base.dtype)))
+    return lonely
+
+
+@pytest.mark.parametrize("kernel, ssao", [
+    ("auto", SSAOParams(radius=5.0, slices=3, steps=4)),           # the CPU's class kernel
+    ("tiled", SSAOParams(radius=5.0, slices=3, steps=4)),          # CUDA's tiled default
+    ("auto", SSAOParams(method="hemisphere", samples=16, blur=4)),  # samples, denoise taps
+    ("auto", SSAOParams(method="sao", samples=16)),
+])
+def test_a_recording_holds_the_cached_tables_it_reads(kernel, ssao) -> None:
+    """Tables a recorded frame reads from a cache stay alive when the cache makes room, and
+    the frame replayed after that equals a plain frame."""
+    be = _recording_backend("cpu", kernel)
+    hm = HeightMap.from_sample(40, 1)
+    render(hm, ssao, outputs=OUTPUTS, backend=be)
+    before = _live_arrays()
+    assert "frame" in render(hm, ssao, outputs=OUTPUTS, backend=be).timings  # recorded
+    _flood(lambda i: render(hm, replace(ssao, radius=6.0 + 0.25 * i), outputs=("ao",),
+                            backend=be))
+    (rec,) = [r for r in rp.replays_for(be)._recorded.values()]
+    assert _held_only_by_the_graph(rec.graph.graph, before) == []
+    got = render(hm, ssao, outputs=OUTPUTS, backend=be)
+    assert "frame" in got.timings
+    _same(got, _plain(HeightMap.from_sample(40, 1), be, ssao=ssao))
+
+
+def test_a_mesh_recording_holds_its_scratch_buffer() -> None:
+    """The perspective kernel's per-size scratch buffer, dropped when five other frame sizes
+    have come since, stays the recording's."""
+    be = _recording_backend("cpu")
+    hm = HeightMap.from_sample(32, 1)
+    ssao = SSAOParams(method="hemisphere", samples=16, radius=4.0)
+    scene = _scene()
+    render_scene(hm, scene, ssao, backend=be)
+    before = _live_arrays()
+    assert "frame" in render_scene(hm, scene, ssao, backend=be).timings
+    _flood(lambda i: render_scene(hm, Scene.of(_SPHERE, width=20 + 2 * i, height=16), ssao,
+                                  backend=be), count=6)
+    (rec,) = [r for r in rp.replays_for(be)._recorded.values()]
+    assert _held_only_by_the_graph(rec.graph.graph, before) == []
+    got = render_scene(hm, scene, ssao, backend=be)
+    want = render_scene(hm, scene, ssao, backend=_plain_backend(be))
+    assert "frame" in got.timings
+    np.testing.assert_allclose(np.asarray(got.outputs["composite"]),
+                               np.asarray(want.outputs["composite"]), rtol=0, atol=1e-6)
+
+
+def test_a_table_gone_between_two_sights_defers_the_recording(recording) -> None:
+    """A cache that made room between a structure's first and second sight: the second runs
+    as usual (a recording cannot upload a table) and the third records and replays it."""
+    hm = HeightMap.from_sample(32, 2)
+    ssao = SSAOParams(radius=4.0, slices=2, steps=4)
+    render(hm, ssao, outputs=("ao",), backend=recording)
+    _flood(lambda i: render(hm, replace(ssao, radius=6.0 + 0.25 * i), outputs=("ao",),
+                            backend=recording))
+    assert "frame" not in render(hm, ssao, outputs=("ao",), backend=recording).timings
+    assert "frame" in render(hm, ssao, outputs=("ao",), backend=recording).timings
+    again = render(hm, ssao, outputs=("ao",), backend=recording)
+    np.testing.assert_allclose(np.asarray(again.ao), np.asarray(
+        _plain(HeightMap.from_sample(32, 2), recording, ssao=ssao).ao), rtol=0, atol=1e-6)

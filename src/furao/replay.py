@@ -12,7 +12,10 @@ buffers (only those whose source changed since the last replay) and replays the 
 launch instead of a launch, a check and an allocation per kernel.
 
 A structure is recorded the second time it is seen (the first frame runs as usual and
-warms every table and kernel the launches use, which a recording cannot upload or build),
+warms every table and kernel the launches use, which a recording cannot upload or build;
+where a table is gone again by then, the backend raises :class:`NotWarm` and the frame is
+recorded at its next sight; a recording holds the tables it reads, as a device graph holds
+only their addresses),
 at most :data:`KEPT` structures are kept per backend (least recently used first out), and
 one whose recording fails runs as usual from then on. Backends offer recording through the
 optional ``frame_capture()`` method (:class:`FrameCapture`); Warp does on CUDA devices.
@@ -46,6 +49,12 @@ SEEN = 64
 
 #: The stages a replay covers, in order.
 FRAME_STAGES = ("surface", "ssao", "denoise", "composite")
+
+
+class NotWarm(RuntimeError):
+    """Raised inside a recording by a backend whose frame needs device state that the
+    frame's first run left but that is gone since (a cache made room): the frame runs as
+    usual, which makes it again, and is recorded at its next sight."""
 
 
 class FrameCapture(Protocol):
@@ -152,6 +161,8 @@ class FrameReplays:
             with self.capture.recording() as recording:
                 surface, outputs, plan = run({**inputs, **owned}, _unclocked)
             graph = recording.graph
+        except NotWarm:
+            return None
         except Exception:  # noqa: BLE001 - a frame that cannot be recorded runs as usual
             _remember(self._failed, key)
             return None

@@ -23,7 +23,7 @@ from . import screen as ks
 from . import strand
 from . import texture as kt
 from .choice import Device, Request, SSAOChoice, choose_ssao, tiled_apron
-from .common import per_sample_set
+from .common import cached, per_sample_set
 from .ssao_common import TILE_H, TILE_THREADS, TILE_W, Cam, pad_kernel
 from .ssao_horizon import ssao_horizon, ssao_horizon_classes
 from .ssao_horizon_tiled import ssao_horizon_tiled
@@ -154,14 +154,9 @@ class WarpBackend:
     def _tap_array(self, weights: np.ndarray) -> wp.array:
         padded = kt.padded_taps(weights, self.options.blur_static_taps)
         key = np.asarray(padded, dtype=np.float32).tobytes()
-        taps = self._taps.get(key)
-        if taps is None:
-            if len(self._taps) > 32:
-                self._taps.clear()
-            taps = wp.array(np.frombuffer(key, dtype=np.float32), dtype=float,
-                            device=self.wp_device)
-            self._taps[key] = taps
-        return taps
+        return cached(self._taps, key,
+                      lambda: wp.array(np.frombuffer(key, dtype=np.float32), dtype=float,
+                                       device=self.wp_device), 32)
 
     def sample_arrays(self, samples: SampleSet) -> tuple[wp.array, wp.array]:
         """Device copies of a sample set: offsets as vec4 (SAO: w = α²), rotations as vec2."""
@@ -393,12 +388,10 @@ class WarpBackend:
         cam = self.ssao_struct(camera, params, samples.count)
         m = self.mask_or_dummy(mask)
         if choice.launch == "perspective":
-            quads = self._quad_scratch.get((h, w))
-            if quads is None:  # kept per size: 16 bytes a texel, rewritten by every call
-                if len(self._quad_scratch) > 4:
-                    self._quad_scratch.clear()
-                quads = wp.empty((h + 1, w + 1), dtype=wp.vec4, device=self.wp_device)
-                self._quad_scratch[(h, w)] = quads
+            # kept per size: 16 bytes a texel, rewritten by every call
+            quads = cached(self._quad_scratch, (h, w),
+                           lambda: wp.empty((h + 1, w + 1), dtype=wp.vec4,
+                                            device=self.wp_device), 4)
             self._launch(quad_plane_kernel(), (h + 1, w + 1), [depth, quads])
             self._launch(choice.kernel, (h, w), [depth, quads.flatten(), normals, m, offsets,
                                                  rotation, cam, out])

@@ -2,9 +2,28 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any
 
 import warp as wp
+
+from .common import noting_cached
+
+
+@dataclass(frozen=True)
+class RecordedFrame:
+    """A Warp graph and what its launches read or write without owning it (the cached
+    device tables and scratch buffers, :func:`~furao.backends.warp.common.cached`): a CUDA
+    graph holds only their addresses, so they live as long as the recording."""
+
+    graph: Any
+    kept: tuple[Any, ...]
+
+
+class _Recording:
+    graph: RecordedFrame | None = None
 
 
 class WarpFrameCapture:
@@ -14,11 +33,15 @@ class WarpFrameCapture:
     def __init__(self, device: Any) -> None:
         self.device = device
 
-    def recording(self) -> Any:
-        return wp.ScopedCapture(device=self.device)
+    @contextmanager
+    def recording(self) -> Iterator[_Recording]:
+        recording = _Recording()
+        with noting_cached() as kept, wp.ScopedCapture(device=self.device) as capture:
+            yield recording
+        recording.graph = RecordedFrame(capture.graph, tuple(kept))
 
-    def replay(self, graph: Any) -> None:
-        wp.capture_launch(graph)
+    def replay(self, graph: RecordedFrame) -> None:
+        wp.capture_launch(graph.graph)
 
     def busy(self) -> bool:
         return bool(self.device.is_capturing)

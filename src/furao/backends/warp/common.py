@@ -7,12 +7,17 @@ compile-time constants (``wp.static``), and cache it (:func:`variant`). Every co
 colour formulas is read from :mod:`furao.colour` through ``wp.constant``.
 """
 
-from collections.abc import Callable
-from typing import Any
+import threading
+from collections.abc import Callable, Hashable, Iterator
+from contextlib import contextmanager
+from typing import Any, TypeVar
 
 import warp as wp
 
 from ... import colour
+from ...replay import NotWarm
+
+T = TypeVar("T")
 
 # -- constants (all read from furao.colour) ------------------------------------------------
 
@@ -57,19 +62,54 @@ def variant(key: tuple[Any, ...], build: Callable[[], Any]) -> Any:
 SAMPLE_CACHE_SIZE = 16
 
 
+class _Recording(threading.local):
+    kept: list[Any] | None = None
+
+
+_recording = _Recording()
+
+
+@contextmanager
+def noting_cached() -> Iterator[list[Any]]:
+    """While inside (a frame being recorded, :mod:`furao.replay`), every value a launch takes
+    from a :func:`cached` cache is appended to the yielded list, and a miss raises
+    :class:`furao.replay.NotWarm`. A CUDA graph holds raw pointers only, so its recording
+    must hold the device tables it reads (a cache may drop them), and a table uploaded from
+    host memory cannot be part of one."""
+    outer = _recording.kept
+    kept: list[Any] = []
+    _recording.kept = kept
+    try:
+        yield kept
+    finally:
+        _recording.kept = outer
+
+
+def cached(cache: dict[Any, T], key: Hashable, make: Callable[[], T], size: int,
+           valid: Callable[[T], bool] | None = None) -> T:
+    """``cache[key]`` (device tables or buffers), made by ``make()`` where it is missing or
+    not ``valid``; a full cache (``size`` entries) starts again. Inside
+    :func:`noting_cached` the value is noted and a miss refused."""
+    value = cache.get(key)
+    if value is None or (valid is not None and not valid(value)):
+        if _recording.kept is not None:
+            raise NotWarm(f"a device table the frame's first run did not leave ({key!r})")
+        value = make()
+        if len(cache) >= size:
+            cache.clear()
+        cache[key] = value
+    if _recording.kept is not None:
+        _recording.kept.append(value)
+    return value
+
+
 def per_sample_set(cache: dict[Any, tuple[Any, Any]], key: tuple[Any, ...], samples: Any,
                    make: Callable[[], Any]) -> Any:
-    """``make()`` (device tables of a sample set), cached under ``(id(samples), *key)``: a hit
-    counts only while the cached entry holds that very sample set (ids are reused)."""
-    full = (id(samples), *key)
-    hit = cache.get(full)
-    if hit is not None and hit[0] is samples:
-        return hit[1]
-    value = make()
-    if len(cache) > SAMPLE_CACHE_SIZE:
-        cache.clear()
-    cache[full] = (samples, value)
-    return value
+    """``make()`` (device tables of a sample set), :func:`cached` under
+    ``(id(samples), *key)``: a hit counts only while the cached entry holds that very sample
+    set (ids are reused)."""
+    return cached(cache, (id(samples), *key), lambda: (samples, make()), SAMPLE_CACHE_SIZE,
+                  lambda entry: entry[0] is samples)[1]
 
 
 def variant_count() -> int:
