@@ -263,6 +263,41 @@ def test_opencl_stage_markers_time_every_stage() -> None:
         np.testing.assert_array_equal(got.outputs[name], want.outputs[name])
 
 
+def test_opencl_markers_without_times_fall_back_to_the_host_clock(monkeypatch) -> None:
+    """A driver that times kernels but not markers: render keeps working, timed by the host
+    clock, instead of failing on the first marker it reads."""
+    cl = pytest.importorskip("pyopencl")
+    from furao import backends
+
+    if not any(n.startswith("opencl") for n in backends.available()):
+        pytest.skip("no OpenCL device here")
+    from furao.backends.opencl.backend import OpenCLBackend
+
+    be = backends.get("opencl")
+    impl = be.impl
+    if impl.device_clock() is None:
+        pytest.skip("the queue does not profile")
+    fresh = OpenCLBackend.__new__(OpenCLBackend)
+    fresh.__dict__.update(impl.__dict__, _on_host=False, _marks_readable=None)
+
+    class Untimed:
+        def wait(self) -> None:
+            pass
+
+        @property
+        def profile(self) -> object:
+            raise cl.RuntimeError("clGetEventProfilingInfo failed: PROFILING_INFO_NOT_AVAILABLE")
+
+    monkeypatch.setattr(cl, "enqueue_marker", lambda queue: Untimed())
+    assert fresh.stage_marks() is None
+    got = render(HeightMap.from_sample(24), SSAOParams(radius=4.0), outputs=("ao",),
+                 backend=backends.Backend(fresh))
+    ran = [s.name for s in got.plan.stages if s.runs]
+    assert list(got.timings) == ran and all(v >= 0.0 for v in got.timings.values())
+    np.testing.assert_array_equal(got.ao, render(HeightMap.from_sample(24), SSAOParams(
+        radius=4.0), outputs=("ao",), backend=be).ao)
+
+
 @pytest.mark.parametrize("screen", [{"surface": 5}, {"surface": None},
                                     {"depth": np.zeros((4, 4))}])
 def test_a_screen_dict_not_made_by_render_is_refused(screen: dict) -> None:

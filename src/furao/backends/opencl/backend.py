@@ -78,6 +78,17 @@ class OpenCLMarks:
     def seconds(self, start: cl.Event, stop: cl.Event) -> float:
         return float(stop.profile.end - start.profile.end) * 1e-9
 
+    @staticmethod
+    def readable(queue: cl.CommandQueue) -> bool:
+        """Whether ``queue``'s markers carry profiling counters (a driver may time kernels
+        but not markers, CL_PROFILING_INFO_NOT_AVAILABLE)."""
+        try:
+            marker = cl.enqueue_marker(queue)
+            marker.wait()
+            return int(marker.profile.end) > 0
+        except cl.Error:
+            return False
+
 
 class OpenCLBackend(SSAOLaunchers):
     """Every SPEC stage as OpenCL C kernels on one device, in ``precision``."""
@@ -134,6 +145,7 @@ class OpenCLBackend(SSAOLaunchers):
             self.local_mem = options.local_mem
         self._recording: list[list[cl.Event]] = []
         self._clock: OpenCLClock | None = None
+        self._marks_readable: bool | None = None
         #: The allocator of every buffer this backend makes (outputs, uploads, tables): the
         #: device's pool, so that a stage's output reuses a buffer a freed array returned
         #: (a fresh buffer costs a driver allocation on the host, and NVIDIA's OpenCL maps
@@ -200,10 +212,13 @@ class OpenCLBackend(SSAOLaunchers):
     def stage_marks(self) -> OpenCLMarks | None:
         """Queue markers between the pipeline's stages (see
         :class:`furao.backends.base.StageMarks`) on a device apart from the host (a GPU)
-        whose queue profiles; None on a CPU device, where the host clock is the device's."""
+        whose queue profiles and times its markers; None on a CPU device, where the host
+        clock is the device's, and where markers carry no time (host clock then too)."""
         if self.device_clock() is None or self._on_host:
             return None
-        return OpenCLMarks(self.queue)
+        if self._marks_readable is None:
+            self._marks_readable = OpenCLMarks.readable(self.queue)
+        return OpenCLMarks(self.queue) if self._marks_readable else None
 
     @contextmanager
     def record_events(self) -> Iterator[list[cl.Event]]:
