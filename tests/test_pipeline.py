@@ -277,6 +277,8 @@ def test_opencl_markers_without_times_fall_back_to_the_host_clock(monkeypatch) -
     impl = be.impl
     if impl.device_clock() is None:
         pytest.skip("the queue does not profile")
+    want = render(HeightMap.from_sample(24), SSAOParams(radius=4.0), outputs=("ao",),
+                  backend=be).ao
     fresh = OpenCLBackend.__new__(OpenCLBackend)
     fresh.__dict__.update(impl.__dict__, _on_host=False, _marks_readable=None)
 
@@ -294,8 +296,8 @@ def test_opencl_markers_without_times_fall_back_to_the_host_clock(monkeypatch) -
                  backend=backends.Backend(fresh))
     ran = [s.name for s in got.plan.stages if s.runs]
     assert list(got.timings) == ran and all(v >= 0.0 for v in got.timings.values())
-    np.testing.assert_array_equal(got.ao, render(HeightMap.from_sample(24), SSAOParams(
-        radius=4.0), outputs=("ao",), backend=be).ao)
+    monkeypatch.undo()
+    np.testing.assert_array_equal(got.ao, want)
 
 
 @pytest.mark.parametrize("screen", [{"surface": 5}, {"surface": None},

@@ -292,7 +292,7 @@ def _held_only_by_the_graph(graph: Any, before: list[weakref.ref[Any]]) -> list[
 @pytest.mark.parametrize("kernel, ssao", [
     ("auto", SSAOParams(radius=5.0, slices=3, steps=4)),           # the CPU's class kernel
     ("tiled", SSAOParams(radius=5.0, slices=3, steps=4)),          # CUDA's tiled default
-    ("auto", SSAOParams(method="hemisphere", samples=16, blur=4)),  # samples, denoise taps
+    ("auto", SSAOParams(method="hemisphere", samples=16, blur=4)),  # the sample sets
     ("auto", SSAOParams(method="sao", samples=16)),
 ])
 def test_a_recording_holds_the_cached_tables_it_reads(kernel, ssao) -> None:
@@ -303,8 +303,9 @@ def test_a_recording_holds_the_cached_tables_it_reads(kernel, ssao) -> None:
     render(hm, ssao, outputs=OUTPUTS, backend=be)
     before = _live_arrays()
     assert "frame" in render(hm, ssao, outputs=OUTPUTS, backend=be).timings  # recorded
-    _flood(lambda i: render(hm, replace(ssao, radius=6.0 + 0.25 * i), outputs=("ao",),
-                            backend=be))
+    # new radii drop the tables keyed by radius, new seeds the sample sets' tables
+    _flood(lambda i: render(hm, replace(ssao, radius=6.0 + 0.25 * i, seed=100 + i),
+                            outputs=("ao",), backend=be))
     (rec,) = [r for r in rp.replays_for(be)._recorded.values()]
     assert _held_only_by_the_graph(rec.graph.graph, before) == []
     got = render(hm, ssao, outputs=OUTPUTS, backend=be)
@@ -346,3 +347,19 @@ def test_a_table_gone_between_two_sights_defers_the_recording(recording) -> None
     again = render(hm, ssao, outputs=("ao",), backend=recording)
     np.testing.assert_allclose(np.asarray(again.ao), np.asarray(
         _plain(HeightMap.from_sample(32, 2), recording, ssao=ssao).ao), rtol=0, atol=1e-6)
+
+
+def test_a_backend_that_recorded_a_mesh_frame_can_be_freed() -> None:
+    """The recordings live on the backend: a recorded mesh surface refers back to its backend,
+    and that must not keep the backend (and its device memory) alive once the caller drops
+    it."""
+    be = _recording_backend("cpu")
+    hm = HeightMap.from_sample(32, 1)
+    scene = _scene()
+    for _ in range(2):
+        render_scene(hm, scene, SSAOParams(radius=4.0), backend=be)
+    assert rp.replays_for(be)._recorded
+    gone = weakref.ref(be.impl)
+    del be
+    gc.collect()
+    assert gone() is None

@@ -13,8 +13,8 @@ launch instead of a launch, a check and an allocation per kernel.
 
 A structure is recorded the second time it is seen (the first frame runs as usual and
 warms every table and kernel the launches use, which a recording cannot upload or build;
-where a table is gone again by then, the backend raises :class:`NotWarm` and the frame is
-recorded at its next sight; a recording holds the tables it reads, as a device graph holds
+where a table is gone again by then, the backend raises :class:`NotWarm`, the frame runs
+as usual and a later sight records; a recording holds the tables it reads, as a device graph holds
 only their addresses),
 at most :data:`KEPT` structures are kept per backend (least recently used first out), and
 one whose recording fails runs as usual from then on. Backends offer recording through the
@@ -27,7 +27,6 @@ turntable) is a new structure every frame, so it runs as usual.
 
 from __future__ import annotations
 
-import weakref
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from contextlib import AbstractContextManager, contextmanager
@@ -179,19 +178,23 @@ class FrameReplays:
         return rec
 
 
-_replays: weakref.WeakKeyDictionary[Any, FrameReplays] = weakref.WeakKeyDictionary()
+#: The attribute of a compute backend that holds its recorded frames. They live on the backend
+#: itself, not in a table keyed by it: a recorded surface may refer back to its backend (a
+#: mesh view's screen mapping does), which would keep a table's weak key alive for ever.
+_ATTRIBUTE = "_furao_frame_replays"
 
 
 def replays_for(backend: Backend) -> FrameReplays | None:
     """The recorded frames of ``backend`` (None when it cannot record)."""
     impl = backend.impl
-    found = _replays.get(impl)
+    found: FrameReplays | None = getattr(impl, _ATTRIBUTE, None)
     if found is None:
         make = getattr(impl, "frame_capture", None)
         capture = make() if make is not None else None
         if capture is None:
             return None
-        found = _replays[impl] = FrameReplays(capture)
+        found = FrameReplays(capture)
+        setattr(impl, _ATTRIBUTE, found)
     return found
 
 

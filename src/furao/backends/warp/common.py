@@ -83,6 +83,8 @@ def noting_cached() -> Iterator[list[Any]]:
         yield kept
     finally:
         _recording.kept = outer
+        if outer is not None:  # a recording inside another: the outer one reads these too
+            outer.extend(kept)
 
 
 def cached(cache: dict[Any, T], key: Hashable, make: Callable[[], T], size: int,
