@@ -161,6 +161,7 @@ class FrameReplays:
                 surface, outputs, plan = run({**inputs, **owned}, _unclocked)
             graph = recording.graph
         except NotWarm:
+            _remember(self._seen, key)  # seen again: a later sight records
             return None
         except Exception:  # noqa: BLE001 - a frame that cannot be recorded runs as usual
             _remember(self._failed, key)
