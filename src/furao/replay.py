@@ -14,8 +14,8 @@ launch instead of a launch, a check and an allocation per kernel.
 A structure is recorded the second time it is seen (the first frame runs as usual and
 warms every table and kernel the launches use, which a recording cannot upload or build;
 where a table is gone again by then, the backend raises :class:`NotWarm`, the frame runs
-as usual and a later sight records; a recording holds the tables it reads, as a device graph holds
-only their addresses),
+as usual and a later sight records; a recording holds the tables it reads, as a device
+graph holds only their addresses),
 at most :data:`KEPT` structures are kept per backend (least recently used first out), and
 one whose recording fails runs as usual from then on. Backends offer recording through the
 optional ``frame_capture()`` method (:class:`FrameCapture`); Warp does on CUDA devices.
@@ -53,7 +53,7 @@ FRAME_STAGES = ("surface", "ssao", "denoise", "composite")
 class NotWarm(RuntimeError):
     """Raised inside a recording by a backend whose frame needs device state that the
     frame's first run left but that is gone since (a cache made room): the frame runs as
-    usual, which makes it again, and is recorded at its next sight."""
+    usual, which makes it again, and a later sight records it."""
 
 
 class FrameCapture(Protocol):
