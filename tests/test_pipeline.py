@@ -7,6 +7,7 @@ import pytest
 
 import furao
 from furao import HeightMap, PhongComposite, SSAOParams, render
+from furao.backends import Backend
 
 
 def runs(result: furao.RenderResult) -> set[str]:
@@ -201,7 +202,6 @@ class _CountingMarks:
 def test_stage_markers_replace_the_waits_between_stages() -> None:
     """A backend with stage markers is waited on once per call, at its end, and the stage
     times are what its markers say; the outputs are those of the waiting path."""
-    from furao.backends import Backend
     from furao.backends.numpy_backend import NumpyBackend
 
     class Marked(NumpyBackend):
@@ -232,18 +232,24 @@ def test_stage_markers_replace_the_waits_between_stages() -> None:
         np.testing.assert_array_equal(got.outputs[name], want.outputs[name])
 
 
-def test_opencl_stage_markers_time_every_stage() -> None:
-    """OpenCL's queue markers (used on GPUs) on whatever OpenCL device is here: every stage
-    that ran gets a non-negative device time and the outputs are the waiting path's."""
+def _profiling_opencl() -> Backend:
+    """The default OpenCL backend, where there is one whose queue profiles."""
     pytest.importorskip("pyopencl")
     from furao import backends
 
     if not any(n.startswith("opencl") for n in backends.available()):
         pytest.skip("no OpenCL device here")
     be = backends.get("opencl")
-    impl = be.impl
-    if impl.device_clock() is None:
+    if be.impl.device_clock() is None:
         pytest.skip("the queue does not profile")
+    return be
+
+
+def test_opencl_stage_markers_time_every_stage() -> None:
+    """OpenCL's queue markers (used on GPUs) on whatever OpenCL device is here: every stage
+    that ran gets a non-negative device time and the outputs are the waiting path's."""
+    be = _profiling_opencl()
+    impl = be.impl
     hm = HeightMap.from_sample(24)
     params = SSAOParams(radius=4.0)
     want = render(hm, params, outputs=("ao", "composite"), backend=be)
@@ -266,17 +272,12 @@ def test_opencl_stage_markers_time_every_stage() -> None:
 def test_opencl_markers_without_times_fall_back_to_the_host_clock(monkeypatch) -> None:
     """A driver that times kernels but not markers: render keeps working, timed by the host
     clock, instead of failing on the first marker it reads."""
-    cl = pytest.importorskip("pyopencl")
-    from furao import backends
+    be = _profiling_opencl()
+    impl = be.impl
+    import pyopencl as cl
 
-    if not any(n.startswith("opencl") for n in backends.available()):
-        pytest.skip("no OpenCL device here")
     from furao.backends.opencl.backend import OpenCLBackend
 
-    be = backends.get("opencl")
-    impl = be.impl
-    if impl.device_clock() is None:
-        pytest.skip("the queue does not profile")
     want = render(HeightMap.from_sample(24), SSAOParams(radius=4.0), outputs=("ao",),
                   backend=be).ao
     fresh = OpenCLBackend.__new__(OpenCLBackend)
@@ -293,7 +294,7 @@ def test_opencl_markers_without_times_fall_back_to_the_host_clock(monkeypatch) -
     monkeypatch.setattr(cl, "enqueue_marker", lambda queue: Untimed())
     assert fresh.stage_marks() is None
     got = render(HeightMap.from_sample(24), SSAOParams(radius=4.0), outputs=("ao",),
-                 backend=backends.Backend(fresh))
+                 backend=Backend(fresh))
     ran = [s.name for s in got.plan.stages if s.runs]
     assert list(got.timings) == ran and all(v >= 0.0 for v in got.timings.values())
     monkeypatch.undo()
