@@ -62,11 +62,11 @@ def variant(key: tuple[Any, ...], build: Callable[[], Any]) -> Any:
 SAMPLE_CACHE_SIZE = 16
 
 
-class _Recording(threading.local):
+class _Ledger(threading.local):
     kept: list[Any] | None = None
 
 
-_recording = _Recording()
+_recording = _Ledger()
 
 
 @contextmanager
