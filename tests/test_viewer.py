@@ -692,8 +692,8 @@ def _open(browser, url: str):
 
 
 @pytest.fixture(scope="module")
-def page(browser):
-    outdir = Path(tempfile.mkdtemp(prefix="furao-view-"))
+def page(browser, tmp_path_factory):
+    outdir = tmp_path_factory.mktemp("view")
     with background(_config(outdir)) as url:
         tab = _open(browser, url)
         tab.outdir = outdir
