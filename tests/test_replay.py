@@ -363,3 +363,50 @@ def test_a_backend_that_recorded_a_mesh_frame_can_be_freed() -> None:
     del be
     gc.collect()
     assert gone() is None
+
+
+def test_a_full_cache_drops_its_least_recently_used_entry() -> None:
+    """A table stays while fewer than the cache's size of other keys are used after it: a
+    hit counts as a use, and a new entry drops only the oldest use."""
+    from furao.backends.warp import common
+    cache: dict[str, int] = {}
+    for key in "abc":
+        common.cached(cache, key, lambda k=key: ord(k), 3)
+    assert common.cached(cache, "a", lambda: -1, 3) == ord("a")  # a hit: "a" is used last
+    common.cached(cache, "d", lambda: ord("d"), 3)
+    assert list(cache) == ["c", "a", "d"]  # "b", the least recently used, went
+
+
+def test_a_miss_while_recording_leaves_the_cache_as_it_was() -> None:
+    from furao.backends.warp import common
+    cache = {"a": 1, "b": 2}
+    with common.noting_cached() as kept:
+        assert common.cached(cache, "a", lambda: -1, 2) == 1
+        with pytest.raises(rp.NotWarm):
+            common.cached(cache, "c", lambda: 3, 2)
+        with pytest.raises(rp.NotWarm):
+            common.cached(cache, "b", lambda: 3, 2, valid=lambda v: v != 2)
+    assert kept == [1]
+    assert cache == {"a": 1, "b": 2}
+
+
+def test_horizon_tables_belong_to_their_backend() -> None:
+    """Renders on another backend do not drop a backend's horizon tables, and a backend's
+    tables are freed with it."""
+    hm = HeightMap.from_sample(32, 1)
+    ssao = SSAOParams(radius=4.0, slices=2, steps=4)
+    mine = warp_backend.WarpBackend("cpu")
+    render(hm, ssao, outputs=("ao",), backend=Backend(mine))
+    held = {name: dict(cache) for name, cache in mine.horizon_caches.items()}
+    assert any(held.values())
+    other = warp_backend.WarpBackend("cpu")
+    _flood(lambda i: render(hm, replace(ssao, radius=6.0 + 0.25 * i, seed=100 + i),
+                            outputs=("ao",), backend=Backend(other)))
+    for name, cache in mine.horizon_caches.items():
+        assert all(cache.get(key) is entry for key, entry in held[name].items())
+    tables = [weakref.ref(a) for cache in other.horizon_caches.values()
+              for _, arrays in cache.values() for a in arrays]
+    assert tables
+    del other
+    gc.collect()
+    assert all(ref() is None for ref in tables)

@@ -64,7 +64,7 @@ def study(device: str, impl: Any, image: np.ndarray, params: SSAOParams, reps: i
     planes = wp.empty(4 * geo.hp * geo.wq, dtype=float, device=impl.wp_device)
     pad = sh.pad_planes_kernel(EDGE == "wrap")
     pad_inputs = [depth, geo.pad, geo.wq, geo.hp, planes]
-    tables = sh.class_arrays(samples, cam, params, geo, impl.wp_device)
+    tables = sh.class_arrays(impl, samples, cam, params, geo)
     kernel = sh.horizon_classes_kernel(False)
     out = impl._empty((h, w))
     inputs = [planes, geo.wq, geo.hp, geo.pad, geo.blocks, normals, impl.mask_or_dummy(None),

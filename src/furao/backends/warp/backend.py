@@ -63,6 +63,10 @@ class WarpBackend:
         self._sample_arrays: dict[Any, tuple[SampleSet, Any]] = {}
         self._quad_scratch: dict[tuple[int, int], wp.array] = {}
         self._class_arrays: dict[Any, tuple[SampleSet, Any]] = {}
+        #: The horizon kernels' device tap tables, one cache a kernel ("plain", "classes",
+        #: "tiled"; :func:`.common.per_sample_set`), freed with the backend.
+        self.horizon_caches: dict[str, dict[Any, tuple[SampleSet, Any]]] = {
+            "plain": {}, "classes": {}, "tiled": {}}
         self._marks: Any = None
 
     def device_clock(self) -> Any:

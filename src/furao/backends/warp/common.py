@@ -58,7 +58,7 @@ def variant(key: tuple[Any, ...], build: Callable[[], Any]) -> Any:
     return kernel
 
 
-#: Entries a :func:`per_sample_set` cache keeps before it starts again.
+#: Entries a :func:`per_sample_set` cache keeps (the least recently used goes first).
 SAMPLE_CACHE_SIZE = 16
 
 
@@ -90,16 +90,19 @@ def noting_cached() -> Iterator[list[Any]]:
 def cached(cache: dict[Any, T], key: Hashable, make: Callable[[], T], size: int,
            valid: Callable[[T], bool] | None = None) -> T:
     """``cache[key]`` (device tables or buffers), made by ``make()`` where it is missing or
-    not ``valid``; a full cache (``size`` entries) starts again. Inside
+    not ``valid``. The cache keeps ``size`` entries: a new one drops the least recently used,
+    so an entry stays while fewer than ``size`` other keys are used after it. Inside
     :func:`noting_cached` the value is noted and a miss refused."""
-    value = cache.get(key)
+    value = cache.pop(key, None)  # put back last: the order of ``cache`` is that of use
     if value is None or (valid is not None and not valid(value)):
         if _recording.kept is not None:
+            if value is not None:
+                cache[key] = value
             raise NotWarm(f"a device table the frame's first run did not leave ({key!r})")
         value = make()
-        if len(cache) >= size:
-            cache.clear()
-        cache[key] = value
+        while len(cache) >= size:
+            del cache[next(iter(cache))]
+    cache[key] = value
     if _recording.kept is not None:
         _recording.kept.append(value)
     return value

@@ -231,19 +231,17 @@ def ssao_horizon(be: Any, kernel: Any, depth: wp.array, normals: wp.array,
                  samples: SampleSet, out: wp.array) -> None:
     """Launch the chosen horizon ``kernel`` on ``be`` (a WarpBackend) into ``out``."""
     h, w = depth.shape
-    tables = horizon_tables(samples, be.wp_device)
+    tables = horizon_tables(be, samples)
     be._launch(kernel, (h, w), [depth, normals, be.mask_or_dummy(mask), *tables,
                                 cam_for(camera, params), out])
 
 
-_tables: dict[Any, tuple[SampleSet, tuple[wp.array, ...]]] = {}
-
-
-def horizon_tables(samples: SampleSet, device: Any) -> tuple[wp.array, ...]:
-    """Device copies of a horizon sample set (slice directions, rotations, step offsets),
-    cached per sample set and device."""
+def horizon_tables(be: Any, samples: SampleSet) -> tuple[wp.array, ...]:
+    """Device copies of a horizon sample set (slice directions, rotations, step offsets) on
+    ``be`` (a WarpBackend), cached per sample set there."""
     assert samples.step_offset is not None, "not a horizon sample set"
     step_offset = samples.step_offset
+    device = be.wp_device
 
     def make() -> tuple[wp.array, ...]:
         return (wp.array(samples.offsets[:, :2].astype(np.float32), dtype=wp.vec2,
@@ -253,7 +251,7 @@ def horizon_tables(samples: SampleSet, device: Any) -> tuple[wp.array, ...]:
                 wp.array(step_offset.reshape(16).astype(np.float32), dtype=float,
                          device=device))
 
-    return K.per_sample_set(_tables, (str(device),), samples, make)
+    return K.per_sample_set(be.horizon_caches["plain"], (), samples, make)
 
 
 # -- the jitter-class kernel (orthographic cameras) --------------------------------------------
@@ -392,9 +390,6 @@ def horizon_classes_kernel(masked: bool) -> Any:
     return K.variant(("horizon_classes", masked), build)
 
 
-_class_tables: dict[tuple[Any, ...], tuple[SampleSet, tuple[wp.array, ...]]] = {}
-
-
 def ssao_horizon_classes(be: Any, kernel: Any, depth: wp.array, normals: wp.array,
                          mask: wp.array | None, camera: Camera, params: SSAOParams,
                          samples: SampleSet, edge: str, out: wp.array) -> None:
@@ -404,16 +399,18 @@ def ssao_horizon_classes(be: Any, kernel: Any, depth: wp.array, normals: wp.arra
     planes = wp.empty(4 * geo.hp * geo.wq, dtype=float, device=be.wp_device)
     be._launch(pad_planes_kernel(edge == "wrap"), (geo.hp, 4 * geo.wq),
                [depth, geo.pad, geo.wq, geo.hp, planes])
-    cells, weights, steps, dirs = class_arrays(samples, camera, params, geo, be.wp_device)
+    cells, weights, steps, dirs = class_arrays(be, samples, camera, params, geo)
     be._launch(kernel, (h, 4 * geo.blocks),
                [planes, geo.wq, geo.hp, geo.pad, geo.blocks, normals, be.mask_or_dummy(mask),
                 cells, weights, steps, dirs, samples.count, params.steps, out])
 
 
-def class_arrays(samples: SampleSet, camera: Camera, params: SSAOParams, geo: ClassPlanes,
-                 device: Any) -> tuple[wp.array, ...]:
-    """Device copies of the class kernel's tap tables, cached per sample set, lengths,
-    plane geometry and device."""
+def class_arrays(be: Any, samples: SampleSet, camera: Camera, params: SSAOParams,
+                 geo: ClassPlanes) -> tuple[wp.array, ...]:
+    """Device copies of the class kernel's tap tables on ``be`` (a WarpBackend), cached per
+    sample set, lengths and plane geometry there."""
+    device = be.wp_device
+
     def make() -> tuple[wp.array, ...]:
         cells, weights, steps, dirs = class_tables(params, camera, samples, geo)
         with np.errstate(over="ignore"):  # R² past float32 is +inf on purpose: all taps count
@@ -425,5 +422,5 @@ def class_arrays(samples: SampleSet, camera: Camera, params: SSAOParams, geo: Cl
                     wp.array(dirs.reshape(-1, 2).astype(np.float32), dtype=wp.vec2,
                              device=device))
 
-    key = (float(params.radius), params.steps, float(camera.pixel_size), geo, str(device))
-    return K.per_sample_set(_class_tables, key, samples, make)
+    key = (float(params.radius), params.steps, float(camera.pixel_size), geo)
+    return K.per_sample_set(be.horizon_caches["classes"], key, samples, make)

@@ -171,9 +171,6 @@ def horizon_tiled_kernel(masked: bool, apron: int, taps: int) -> Any:
     return K.variant(("horizon_tiled", masked, apron, taps), build)
 
 
-_tiled_tables: dict[tuple[Any, ...], tuple[SampleSet, tuple[wp.array, ...]]] = {}
-
-
 def ssao_horizon_tiled(be: Any, kernel: Any, apron: int, depth: wp.array, normals: wp.array,
                        mask: wp.array | None, camera: Camera, params: SSAOParams,
                        samples: SampleSet, edge: str, out: wp.array) -> None:
@@ -189,9 +186,8 @@ def ssao_horizon_tiled(be: Any, kernel: Any, apron: int, depth: wp.array, normal
                 wp.array(consts, dtype=wp.vec4, device=be.wp_device),
                 wp.array(dirs, dtype=wp.vec2, device=be.wp_device))
 
-    key = (float(params.radius), params.steps, float(camera.pixel_size), apron,
-           str(be.wp_device))
-    tables = K.per_sample_set(_tiled_tables, key, samples, make)
+    key = (float(params.radius), params.steps, float(camera.pixel_size), apron)
+    tables = K.per_sample_set(be.horizon_caches["tiled"], key, samples, make)
     grid = (math.ceil(h / CLASS_TILE), math.ceil(w / CLASS_TILE))
     wp.launch_tiled(kernel, dim=grid,
                     inputs=[padded, normals, be.mask_or_dummy(mask), *tables, samples.count,
