@@ -210,6 +210,32 @@ def test_horizon_radius_far_below_a_pixel_is_open(backend: Backend, radius: floa
         assert ao.min() == 1.0, (radius, cam.kind, float(ao.min()))
 
 
+@pytest.mark.parametrize("nz_tilt", [0.0, 1e-6])
+def test_horizon_normals_facing_away_are_open(backend: Backend, nz_tilt: float) -> None:
+    # a normal opposite V (user-given normals only): sign(0) is +1 in γ, so the exact case
+    # gives what a normal a hair off it gives, A = 1 (docs/algorithm.md)
+    height = np.random.default_rng(5).random((12, 12)).astype(np.float32)
+    depth, _ = backend.texture_surface(height, 4.0)
+    away = np.array([nz_tilt, 0.0, 1.0]) / math.hypot(nz_tilt, 1.0)
+    normals = np.ascontiguousarray(np.broadcast_to(away, (12, 12, 3)), dtype=np.float32)
+    params = SSAOParams(method="horizon", radius=3.0, slices=3, steps=6, seed=2)
+    np.testing.assert_array_equal(np.asarray(backend.ssao(depth, normals, params)), 1.0)
+
+
+@pytest.mark.parametrize("radius", [0.05, 1e-4])
+def test_horizon_small_radius_is_not_open(reference: Backend, radius: float) -> None:
+    # below a pixel the AO tends to that of the bilinear surface's corner at each pixel
+    # centre (docs/algorithm.md), which the ray-marched reference sees too: not to 1
+    height = np.random.default_rng(5).random((12, 12))
+    depth, normals = reference.texture_surface(height, 4.0)
+    params = SSAOParams(method="horizon", radius=radius, slices=32, steps=32)
+    ao = np.asarray(reference.ssao(depth, normals, params))
+    want = reference_ao(height, height_scale=4.0, radius=radius, rays=4096, step=radius / 10)
+    assert ao.min() < 0.5
+    assert float(np.abs(ao - want).mean()) <= 5e-3
+    assert float(np.abs(ao - want).max()) <= 0.03
+
+
 @pytest.mark.parametrize("radius", [1e6, 1e20, MAX_LENGTH])
 @pytest.mark.parametrize("height_scale", [1.0, 1e8, MAX_HEIGHT_SCALE])
 def test_horizon_huge_lengths_stay_finite(backend: Backend, reference: Backend, radius: float,
