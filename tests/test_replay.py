@@ -390,6 +390,11 @@ def test_a_miss_while_recording_leaves_the_cache_as_it_was() -> None:
     assert cache == {"a": 1, "b": 2}
 
 
+def _flood_radii(hm: HeightMap, ssao: SSAOParams, be: Backend) -> None:
+    _flood(lambda i: render(hm, replace(ssao, radius=6.0 + 0.25 * i, seed=100 + i),
+                            outputs=("ao",), backend=be))
+
+
 def test_horizon_tables_belong_to_their_backend() -> None:
     """Renders on another backend do not drop a backend's horizon tables, and a backend's
     tables are freed with it."""
@@ -400,8 +405,7 @@ def test_horizon_tables_belong_to_their_backend() -> None:
     held = {name: dict(cache) for name, cache in mine.horizon_caches.items()}
     assert any(held.values())
     other = warp_backend.WarpBackend("cpu")
-    _flood(lambda i: render(hm, replace(ssao, radius=6.0 + 0.25 * i, seed=100 + i),
-                            outputs=("ao",), backend=Backend(other)))
+    _flood_radii(hm, ssao, Backend(other))
     for name, cache in mine.horizon_caches.items():
         assert all(cache.get(key) is entry for key, entry in held[name].items())
     tables = [weakref.ref(a) for cache in other.horizon_caches.values()
