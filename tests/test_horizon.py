@@ -212,8 +212,9 @@ def test_horizon_radius_far_below_a_pixel_is_open(backend: Backend, radius: floa
 
 @pytest.mark.parametrize("nz_tilt", [0.0, 1e-6])
 def test_horizon_normals_facing_away_are_open(backend: Backend, nz_tilt: float) -> None:
-    # a normal opposite V (user-given normals only): sign(0) is +1 in γ, so the exact case
-    # gives what a normal a hair off it gives, A = 1 (docs/algorithm.md)
+    # a normal opposite V (user-given normals only): γ = ±π and an unoccluded arc of −1, so
+    # A = 1 by SPEC's rule for a denominator ≤ 0, as a normal a hair off it gets; a backend
+    # that took γ = 0 there (sign(0) = 0, cos γ from γ) would shade it as facing the camera
     height = np.random.default_rng(5).random((12, 12)).astype(np.float32)
     depth, _ = backend.texture_surface(height, 4.0)
     away = np.array([nz_tilt, 0.0, 1.0]) / math.hypot(nz_tilt, 1.0)

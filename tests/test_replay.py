@@ -10,6 +10,8 @@ recording switched on (the product records on CUDA only); ``run_gpu.sh`` runs th
 from __future__ import annotations
 
 import gc
+import sys
+import threading
 import weakref
 from collections.abc import Iterator
 from dataclasses import replace
@@ -314,7 +316,7 @@ def test_a_recording_holds_the_cached_tables_it_reads(kernel, ssao) -> None:
 
 
 def test_a_mesh_recording_holds_its_scratch_buffer() -> None:
-    """The perspective kernel's per-size scratch buffer, dropped when five other frame sizes
+    """The perspective kernel's per-size scratch buffer, dropped when four other frame sizes
     have come since, stays the recording's."""
     be = _recording_backend("cpu")
     hm = HeightMap.from_sample(32, 1)
@@ -375,6 +377,36 @@ def test_a_full_cache_drops_its_least_recently_used_entry() -> None:
     assert common.cached(cache, "a", lambda: -1, 3) == ord("a")  # a hit: "a" is used last
     common.cached(cache, "d", lambda: ord("d"), 3)
     assert list(cache) == ["c", "a", "d"]  # "b", the least recently used, went
+
+
+def test_the_caches_are_thread_safe() -> None:
+    """Two threads on one backend's cache: a key that is always there is never made again,
+    and evictions from both at once lose nothing they should not."""
+    from furao.backends.warp import common
+    hot: dict[str, int] = {"hot": 0}
+    churn: dict[int, int] = {}
+    made: list[int] = []
+    errors: list[BaseException] = []
+
+    def work(offset: int) -> None:
+        try:
+            for i in range(20000):
+                common.cached(hot, "hot", lambda: made.append(1) or 0, 8)
+                common.cached(churn, (offset + i) % 7, lambda k=i: k, 4)
+        except BaseException as error:  # reported below
+            errors.append(error)
+
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    try:
+        threads = [threading.Thread(target=work, args=(k,)) for k in (0, 3)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        sys.setswitchinterval(interval)
+    assert errors == [] and made == [] and len(churn) <= 4
 
 
 def test_a_miss_while_recording_leaves_the_cache_as_it_was() -> None:

@@ -67,6 +67,7 @@ class _Ledger(threading.local):
 
 
 _recording = _Ledger()
+_cache_lock = threading.RLock()
 
 
 @contextmanager
@@ -92,20 +93,23 @@ def cached(cache: dict[Any, T], key: Hashable, make: Callable[[], T], size: int,
     """``cache[key]`` (device tables or buffers), made by ``make()`` where it is missing or
     not ``valid``. The cache keeps ``size`` entries: a new one drops the least recently used,
     so an entry stays while fewer than ``size`` other keys are used after it. Inside
-    :func:`noting_cached` the value is noted and a miss refused."""
-    value = cache.pop(key, None)  # put back last: the order of ``cache`` is that of use
-    if value is None or (valid is not None and not valid(value)):
+    :func:`noting_cached` the value is noted and a miss refused. Thread-safe: one lock for
+    every cache (a backend is shared by the threads that ask for it by name)."""
+    with _cache_lock:
+        value = cache.get(key)
+        if value is None or (valid is not None and not valid(value)):
+            if _recording.kept is not None:
+                raise NotWarm(f"a device table the frame's first run did not leave ({key!r})")
+            value = make()
+            cache.pop(key, None)
+            while len(cache) >= size:
+                del cache[next(iter(cache))]
+        else:
+            del cache[key]  # put back last: the order of ``cache`` is that of use
+        cache[key] = value
         if _recording.kept is not None:
-            if value is not None:
-                cache[key] = value
-            raise NotWarm(f"a device table the frame's first run did not leave ({key!r})")
-        value = make()
-        while len(cache) >= size:
-            del cache[next(iter(cache))]
-    cache[key] = value
-    if _recording.kept is not None:
-        _recording.kept.append(value)
-    return value
+            _recording.kept.append(value)
+        return value
 
 
 def per_sample_set(cache: dict[Any, tuple[Any, Any]], key: tuple[Any, ...], samples: Any,
