@@ -29,6 +29,7 @@ from furao.scene import MeshView, Scene, render_scene, uv_sphere
 wp = pytest.importorskip("warp")
 warp_backend = pytest.importorskip("furao.backends.warp.backend")
 capture_mod = pytest.importorskip("furao.backends.warp.capture")
+common = pytest.importorskip("furao.backends.warp.common")
 
 OUTPUTS = ("height", "depth", "normals", "ao", "composite")
 _SPHERE = uv_sphere(rings=16, segments=24)
@@ -268,6 +269,12 @@ def _flood(render_one: Any, count: int = 20) -> None:
     gc.collect()
 
 
+def _flood_radii(hm: HeightMap, ssao: SSAOParams, be: Backend) -> None:
+    """New radii (the tables keyed by radius) and new seeds (the sample sets' tables)."""
+    _flood(lambda i: render(hm, replace(ssao, radius=6.0 + 0.25 * i, seed=100 + i),
+                            outputs=("ao",), backend=be))
+
+
 def _live_arrays() -> list[weakref.ref[Any]]:
     return [weakref.ref(o) for o in gc.get_objects() if isinstance(o, wp.array)]
 
@@ -305,9 +312,7 @@ def test_a_recording_holds_the_cached_tables_it_reads(kernel, ssao) -> None:
     render(hm, ssao, outputs=OUTPUTS, backend=be)
     before = _live_arrays()
     assert "frame" in render(hm, ssao, outputs=OUTPUTS, backend=be).timings  # recorded
-    # new radii drop the tables keyed by radius, new seeds the sample sets' tables
-    _flood(lambda i: render(hm, replace(ssao, radius=6.0 + 0.25 * i, seed=100 + i),
-                            outputs=("ao",), backend=be))
+    _flood_radii(hm, ssao, be)
     (rec,) = [r for r in rp.replays_for(be)._recorded.values()]
     assert _held_only_by_the_graph(rec.graph.graph, before) == []
     got = render(hm, ssao, outputs=OUTPUTS, backend=be)
@@ -370,7 +375,6 @@ def test_a_backend_that_recorded_a_mesh_frame_can_be_freed() -> None:
 def test_a_full_cache_drops_its_least_recently_used_entry() -> None:
     """A table stays while fewer than the cache's size of other keys are used after it: a
     hit counts as a use, and a new entry drops only the oldest use."""
-    from furao.backends.warp import common
     cache: dict[str, int] = {}
     for key in "abc":
         common.cached(cache, key, lambda k=key: ord(k), 3)
@@ -382,7 +386,6 @@ def test_a_full_cache_drops_its_least_recently_used_entry() -> None:
 def test_the_caches_are_thread_safe() -> None:
     """Two threads on one backend's cache: a key that is always there is never made again,
     and evictions from both at once lose nothing they should not."""
-    from furao.backends.warp import common
     hot: dict[str, int] = {"hot": 0}
     churn: dict[int, int] = {}
     made: list[int] = []
@@ -410,7 +413,6 @@ def test_the_caches_are_thread_safe() -> None:
 
 
 def test_a_miss_while_recording_leaves_the_cache_as_it_was() -> None:
-    from furao.backends.warp import common
     cache = {"a": 1, "b": 2}
     with common.noting_cached() as kept:
         assert common.cached(cache, "a", lambda: -1, 2) == 1
@@ -420,11 +422,6 @@ def test_a_miss_while_recording_leaves_the_cache_as_it_was() -> None:
             common.cached(cache, "b", lambda: 3, 2, valid=lambda v: v != 2)
     assert kept == [1]
     assert cache == {"a": 1, "b": 2}
-
-
-def _flood_radii(hm: HeightMap, ssao: SSAOParams, be: Backend) -> None:
-    _flood(lambda i: render(hm, replace(ssao, radius=6.0 + 0.25 * i, seed=100 + i),
-                            outputs=("ao",), backend=be))
 
 
 def test_horizon_tables_belong_to_their_backend() -> None:
